@@ -1,0 +1,81 @@
+"""Benchmark: decomposition + essential phase of a large strongly connected digraph.
+
+Target (issue 2): 10^6 nodes, 5*10^6 edges in under a minute on a 2-core machine.
+Also prints sparse-vs-dense time and agreement at a size both can do.
+
+Run:  python benchmarks/bench_essential.py [n_nodes] [edges_per_node]
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+import scipy.sparse as sp
+
+from phasesync.essential import essential_phase_root, left_null_vector
+from phasesync.graph import decompose, laplacian_matrix
+
+
+def random_strongly_connected(n: int, m_per_node: int, seed: int = 0) -> sp.csr_matrix:
+    """A directed ring (strong connectivity) plus random weighted edges; ~m_per_node*n edges."""
+    rng = np.random.default_rng(seed)
+    extra = (m_per_node - 1) * n
+    i = rng.integers(0, n, extra)
+    j = rng.integers(0, n, extra)
+    keep = i != j
+    rows = np.concatenate([i[keep], (np.arange(n) + 1) % n])
+    cols = np.concatenate([j[keep], np.arange(n)])
+    w = rng.uniform(0.5, 2.0, rows.size)
+    return sp.csr_matrix((w, (rows, cols)), shape=(n, n))
+
+
+def run(n: int, k: int) -> None:
+    t0 = time.perf_counter()
+    A = random_strongly_connected(n, k)
+    t1 = time.perf_counter()
+    L = laplacian_matrix(A, sparse=True)
+    t2 = time.perf_counter()
+    F = decompose(L)
+    t3 = time.perf_counter()
+    td = t3 - t2
+    B = F.block(0, dense=False)
+    tv = time.perf_counter()
+    left_null_vector(B)
+    tv = time.perf_counter() - tv
+    t3 = time.perf_counter()
+    ess = essential_phase_root(B)
+    t4 = time.perf_counter()
+    print(f"n={n:,} edges={A.nnz:,} components={F.n_components}")
+    print(f"  generate {t1 - t0:6.2f} s | laplacian {t2 - t1:6.2f} s | decompose {td:6.2f} s"
+          f" | essential phase {t4 - t3:6.2f} s (null vector {tv:5.2f} s)"
+          f" | total (laplacian..phase) {t4 - t1:6.2f} s")
+    print(f"  phi_ess = {ess.value:.9f} ({ess.method})")
+
+
+def compare_dense(n: int = 1500, k: int = 5) -> None:
+    import phasesync.essential as E
+
+    A = random_strongly_connected(n, k, seed=1)
+    L = laplacian_matrix(A, sparse=True)
+    old = E.DENSE_LIMIT
+    try:
+        E.DENSE_LIMIT = 10**9
+        t0 = time.perf_counter()
+        dense = essential_phase_root(L.toarray()).value
+        t1 = time.perf_counter()
+        E.DENSE_LIMIT = 100
+        sparse = essential_phase_root(L).value
+        t2 = time.perf_counter()
+    finally:
+        E.DENSE_LIMIT = old
+    print(f"n={n} dense {t1 - t0:.2f} s, sparse {t2 - t1:.2f} s, ratio dense/sparse "
+          f"{(t1 - t0) / (t2 - t1):.1f}x, |difference| = {abs(dense - sparse):.2e}")
+
+
+if __name__ == "__main__":
+    n = int(sys.argv[1]) if len(sys.argv) > 1 else 1_000_000
+    k = int(sys.argv[2]) if len(sys.argv) > 2 else 5
+    compare_dense()
+    run(n, k)

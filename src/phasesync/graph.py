@@ -1,0 +1,321 @@
+"""Digraph Laplacians and their Frobenius normal form (paper Sec. II-A, eq. (9)).
+
+Convention (the paper's): ``a_ij > 0`` when agent ``i`` *receives* from agent ``j``;
+``L = D - A`` with ``D = diag(sum_j a_ij)``, so ``L 1 = 0``. A directed edge ``(u, v)``
+(networkx, edge lists) means information flows from ``u`` to ``v``: it sets ``a_vu``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import networkx as nx
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+from scipy.sparse.csgraph import breadth_first_order, connected_components
+
+from .errors import GraphError, NoSpanningTreeError
+
+__all__ = [
+    "adjacency_from_edges",
+    "laplacian_matrix",
+    "validate_laplacian",
+    "FrobeniusForm",
+    "decompose",
+]
+
+_ZERO_ROW_TOL = 1e-9
+
+
+def adjacency_from_edges(
+    edges: Iterable[tuple], n: int | None = None
+) -> sp.csr_matrix:
+    """Adjacency ``A`` (``A[v, u] = w``) from edges ``(u, v[, w])`` meaning ``u -> v``.
+
+    Parameters
+    ----------
+    edges : iterable of (u, v) or (u, v, w)
+        0-based agent indices; ``w`` defaults to 1. Repeated edges add up.
+    n : int, optional
+        Number of agents (default: largest index + 1).
+
+    Raises
+    ------
+    GraphError
+        Bad indices, self-loops, negative or non-finite weights.
+    """
+    rows, cols, vals = [], [], []
+    for k, e in enumerate(edges):
+        if len(e) not in (2, 3):
+            raise GraphError(f"edge {k} must be (u, v) or (u, v, weight); got {e!r}")
+        u, v = e[0], e[1]
+        w = e[2] if len(e) == 3 else 1.0
+        if not all(isinstance(x, (int, np.integer)) and not isinstance(x, bool) for x in (u, v)):
+            raise GraphError(f"edge {k}: agent indices must be integers; got {e!r}")
+        try:
+            w = float(w)
+        except (TypeError, ValueError) as exc:
+            raise GraphError(f"edge {k}: weight must be a number; got {w!r}") from exc
+        if u < 0 or v < 0:
+            raise GraphError(f"edge {k}: negative agent index in {e!r}")
+        if u == v:
+            raise GraphError(f"edge {k}: self-loop at agent {u} is not allowed")
+        if not np.isfinite(w) or w < 0:
+            raise GraphError(f"edge {k} ({u} -> {v}): weight must be finite and >= 0; got {w}")
+        rows.append(v)
+        cols.append(u)
+        vals.append(w)
+    size = n if n is not None else (max(rows + cols) + 1 if rows else 0)
+    if rows and max(rows + cols) >= size:
+        raise GraphError(f"edge index {max(rows + cols)} out of range for n = {size} agents")
+    return sp.csr_matrix((vals, (rows, cols)), shape=(size, size))
+
+
+def _adjacency(source) -> sp.csr_matrix:
+    if isinstance(source, nx.Graph):
+        nodes = list(source.nodes)
+        if nodes != list(range(len(nodes))):
+            source = nx.convert_node_labels_to_integers(source, ordering="sorted")
+        G = source.to_directed() if not source.is_directed() else source
+        edges = [(u, v, d.get("weight", 1.0)) for u, v, d in G.edges(data=True)]
+        return adjacency_from_edges(edges, n=G.number_of_nodes())
+    if sp.issparse(source):
+        A = sp.csr_matrix(source, dtype=float)
+    elif isinstance(source, (list, tuple)) and source and all(isinstance(e, tuple) for e in source):
+        return adjacency_from_edges(source)
+    else:
+        try:
+            A = sp.csr_matrix(np.asarray(source, dtype=float))
+        except (TypeError, ValueError) as exc:
+            raise GraphError(f"adjacency must be numeric; got {type(source).__name__}") from exc
+    if A.shape[0] != A.shape[1]:
+        raise GraphError(f"adjacency must be square; got shape {A.shape}")
+    if not np.all(np.isfinite(A.data)):
+        raise GraphError("adjacency has non-finite entries")
+    if (A.data < 0).any():
+        i, j = (x[0] for x in (A < 0).nonzero())
+        raise GraphError(f"negative weight a[{i},{j}] = {A[i, j]} (weights must be >= 0)")
+    if A.diagonal().any():
+        i = int(np.flatnonzero(A.diagonal())[0])
+        raise GraphError(f"self-loop at agent {i} (a[{i},{i}] = {A[i, i]}) is not allowed")
+    return A
+
+
+def laplacian_matrix(source, *, sparse: bool | None = None):
+    """Laplacian ``L = D - A`` in the paper's convention.
+
+    Parameters
+    ----------
+    source : array_like, scipy sparse matrix, networkx graph or list of edges
+        * (n, n) array or sparse matrix: the adjacency, ``A[i, j] = a_ij`` (i receives
+          from j);
+        * networkx ``DiGraph``/``Graph``: edge ``u -> v`` with attribute ``weight``;
+        * list of ``(u, v[, w])`` *tuples*: edges ``u -> v`` (a list of lists or an
+          ndarray is read as a matrix).
+    sparse : bool, optional
+        Return a ``scipy.sparse.csr_matrix`` (default: sparse iff the input is sparse,
+        a graph, or has more than 2000 nodes).
+
+    Returns
+    -------
+    L : (n, n) ndarray or csr_matrix
+
+    Raises
+    ------
+    GraphError
+        Non-square, non-finite, negative weights, self-loops.
+
+    Examples
+    --------
+    >>> laplacian_matrix([(0, 1, 2.0)]).tolist()
+    [[0.0, 0.0], [-2.0, 2.0]]
+    """
+    A = _adjacency(source)
+    L = sp.diags(np.asarray(A.sum(axis=1)).ravel()) - A
+    if sparse is None:
+        sparse = sp.issparse(source) or isinstance(source, nx.Graph) or A.shape[0] > 2000
+    return sp.csr_matrix(L) if sparse else L.toarray()
+
+
+def validate_laplacian(L, name: str = "L"):
+    """Check that ``L`` is a Laplacian: square, finite, ``L_ij <= 0`` off the diagonal,
+    zero row sums, and return it as float (dense stays dense, sparse becomes CSR).
+
+    Raises
+    ------
+    GraphError
+    """
+    if sp.issparse(L):
+        M = sp.csr_matrix(L, dtype=float)
+        data = M.data
+    else:
+        try:
+            M = np.asarray(L, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise GraphError(f"{name} must be a numeric matrix") from exc
+        data = M
+    if M.ndim != 2 or M.shape[0] != M.shape[1] or M.shape[0] == 0:
+        raise GraphError(f"{name} must be a non-empty square matrix; got shape {M.shape}")
+    if not np.all(np.isfinite(data)):
+        raise GraphError(f"{name} has non-finite entries")
+    off = M - sp.diags(M.diagonal()) if sp.issparse(M) else M - np.diag(np.diag(M))
+    if (off > 0).sum() if sp.issparse(off) else (off > 0).any():
+        i, j = _first_positive(off)
+        raise GraphError(
+            f"{name}[{i},{j}] = {M[i, j]} > 0: off-diagonal entries of a Laplacian must be <= 0"
+        )
+    rs = np.asarray(M.sum(axis=1)).ravel()
+    scale = max(float(abs(M).max()), 1.0)
+    bad = np.flatnonzero(np.abs(rs) > _ZERO_ROW_TOL * scale)
+    if bad.size:
+        raise GraphError(
+            f"{name} row {bad[0]} sums to {rs[bad[0]]:.6g}; Laplacian rows must sum to 0"
+        )
+    return M
+
+
+def _first_positive(off):
+    if sp.issparse(off):
+        C = sp.coo_matrix(off)
+        k = int(np.flatnonzero(C.data > 0)[0])
+        return int(C.row[k]), int(C.col[k])
+    i, j = np.argwhere(off > 0)[0]
+    return int(i), int(j)
+
+
+@dataclass(frozen=True)
+class FrobeniusForm:
+    """Frobenius normal form of a Laplacian with a spanning tree (eq. (9)).
+
+    Agents are relabelled by ``order`` so that ``L[order][:, order]`` is block lower
+    triangular: the root component is block 0 and block ``j`` receives only from
+    blocks ``< j``.
+
+    Attributes
+    ----------
+    L : (n, n) csr_matrix
+        The Laplacian, in the original agent labels.
+    order : (n,) int ndarray
+        Permutation: position ``p`` of the normal form holds agent ``order[p]``.
+    offsets : (mu + 1,) int ndarray
+        Block ``j`` occupies positions ``offsets[j]:offsets[j+1]``.
+    labels : (n,) int ndarray
+        ``labels[i]`` is the block index of agent ``i``.
+    """
+
+    L: sp.csr_matrix
+    order: NDArray[np.intp]
+    offsets: NDArray[np.intp]
+    labels: NDArray[np.intp]
+
+    @property
+    def n_components(self) -> int:
+        """Number ``mu`` of strongly connected components."""
+        return len(self.offsets) - 1
+
+    @property
+    def sizes(self) -> NDArray[np.intp]:
+        """Component sizes, root first."""
+        return np.diff(self.offsets)
+
+    def component(self, j: int) -> NDArray[np.intp]:
+        """Agents (original 0-based labels, ascending) of component ``j``."""
+        return np.sort(self.order[self.offsets[j] : self.offsets[j + 1]])
+
+    @property
+    def components(self) -> list[NDArray[np.intp]]:
+        """All components, root first (may be long for huge graphs)."""
+        return [self.component(j) for j in range(self.n_components)]
+
+    def block(self, j: int, *, dense: bool | None = None):
+        """Diagonal block ``L_jj`` (rows/columns ordered as :meth:`component`)."""
+        idx = self.component(j)
+        B = self.L[idx][:, idx]
+        if dense is None:
+            dense = idx.size <= 2000
+        return B.toarray() if dense else sp.csr_matrix(B)
+
+    @property
+    def single_leader(self) -> bool:
+        """``True`` when ``L_11`` is the 1x1 zero matrix (remark after Theorem 1)."""
+        return bool(self.sizes[0] == 1)
+
+    def permuted(self) -> sp.csr_matrix:
+        """``L`` in normal form (block lower triangular)."""
+        return sp.csr_matrix(self.L[self.order][:, self.order])
+
+
+def _flow_graph(L: sp.csr_matrix) -> sp.csr_matrix:
+    """Graph with an edge ``j -> i`` whenever ``a_ij > 0`` (information flow)."""
+    A = -(L - sp.diags(L.diagonal()))
+    A.eliminate_zeros()
+    return sp.csr_matrix(A.T)
+
+
+def decompose(L) -> FrobeniusForm:
+    """Frobenius normal form of eq. (9): strongly connected components, root first.
+
+    Parameters
+    ----------
+    L : (n, n) array_like or sparse matrix
+        A Laplacian (validated by :func:`validate_laplacian`).
+
+    Returns
+    -------
+    FrobeniusForm
+
+    Raises
+    ------
+    NoSpanningTreeError
+        If more than one component receives from no other component; the message
+        names the agents that the first candidate root does not reach.
+
+    Notes
+    -----
+    Linear in the number of edges: scipy's strong-components routine (Pearce's
+    algorithm) labels components in reverse topological order of the condensation;
+    the order is verified on every inter-component edge and, should it ever fail,
+    recomputed with networkx's topological sort of the condensation.
+
+    Examples
+    --------
+    >>> F = decompose(laplacian_matrix([(0, 1), (1, 0), (1, 2)]))
+    >>> [c.tolist() for c in F.components]
+    [[0, 1], [2]]
+    """
+    Ls = validate_laplacian(L if sp.issparse(L) else np.asarray(L, dtype=float))
+    Ls = sp.csr_matrix(Ls)
+    n = Ls.shape[0]
+    G = _flow_graph(Ls)
+    ncomp, lab = connected_components(G, directed=True, connection="strong")
+    lab = lab.astype(np.intp)
+    coo = sp.coo_matrix(G)
+    src, dst = lab[coo.row], lab[coo.col]
+    cross = src != dst
+    src, dst = src[cross], dst[cross]
+    indeg = np.bincount(dst, minlength=ncomp)
+    sources = np.flatnonzero(indeg == 0)
+    if sources.size != 1:
+        root_agent = int(np.flatnonzero(lab == sources[0])[0])
+        reached = breadth_first_order(G, root_agent, directed=True, return_predecessors=False)
+        missing = np.setdiff1d(np.arange(n), reached)
+        shown = ", ".join(map(str, missing[:20])) + (" ..." if missing.size > 20 else "")
+        raise NoSpanningTreeError(
+            f"graph has no spanning tree: {sources.size} components receive from no other "
+            f"agent; from agent {root_agent}, agents [{shown}] are not reached"
+        )
+    # scipy labels come in reverse topological order: rank = ncomp - 1 - label
+    rank = (ncomp - 1) - np.arange(ncomp)
+    if src.size and not np.all(rank[src] < rank[dst]):
+        cond = nx.DiGraph()
+        cond.add_nodes_from(range(ncomp))
+        cond.add_edges_from(zip(src.tolist(), dst.tolist(), strict=True))
+        topo = list(nx.topological_sort(cond))
+        rank = np.empty(ncomp, dtype=np.intp)
+        rank[np.asarray(topo)] = np.arange(ncomp)
+    labels = rank[lab]
+    order = np.argsort(labels, kind="stable")
+    offsets = np.concatenate([[0], np.cumsum(np.bincount(labels, minlength=ncomp))])
+    return FrobeniusForm(L=Ls, order=order, offsets=offsets.astype(np.intp), labels=labels)

@@ -1,0 +1,435 @@
+"""Matrix phases, numerical ranges and the sectorial classes (paper Sec. IV-A).
+
+Conventions
+-----------
+For a square matrix ``A`` we write ``Re A = (A + A*)/2`` and ``Im A = (A - A*)/(2j)``
+(both Hermitian). ``A`` is *semi-sectorial* when 0 is not an interior point of the
+numerical range ``W(A)``; then a closed half plane ``{z : Re(e^{-j theta} z) >= 0}``
+contains ``W(A)`` and the phases live in ``[theta - pi/2, theta + pi/2]``.
+
+Tolerances
+----------
+All decisions are made relative to the scale ``||A||_2``: a quantity ``x`` counts as
+zero when ``|x| <= tol * ||A||_2`` with ``tol = DEFAULT_TOL = 1e-9`` unless given.
+Phases of sectorial matrices are computed from a Hermitian generalized eigenproblem
+and are accurate to roughly machine precision times the condition number of
+``Re(e^{-j theta} A)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import minimize_scalar
+
+from .errors import MatrixError, NoPhaseError
+
+__all__ = [
+    "DEFAULT_TOL",
+    "MatrixClass",
+    "as_square_matrix",
+    "hermitian_parts",
+    "numerical_range",
+    "classify",
+    "phases",
+    "phase_interval",
+    "max_abs_phase",
+    "phase_lmi_holds",
+    "accretive_phases",
+]
+
+DEFAULT_TOL = 1e-9
+_GRID = 256  # rotation samples used to find the supporting half plane
+
+
+def as_square_matrix(A: ArrayLike, name: str = "A") -> NDArray[np.complex128]:
+    """Validate and convert ``A`` to a finite square complex ndarray.
+
+    Parameters
+    ----------
+    A : (m, m) array_like
+    name : str
+        Name used in error messages.
+
+    Raises
+    ------
+    MatrixError
+        If ``A`` is not a non-empty finite square numeric 2-D array.
+    """
+    try:
+        M = np.asarray(A, dtype=complex)
+    except (TypeError, ValueError) as exc:
+        raise MatrixError(f"{name} must be a numeric matrix; got {type(A).__name__}") from exc
+    if M.ndim != 2 or M.shape[0] != M.shape[1] or M.shape[0] == 0:
+        raise MatrixError(f"{name} must be a non-empty square matrix; got shape {M.shape}")
+    if not np.all(np.isfinite(M)):
+        raise MatrixError(f"{name} has non-finite entries (nan or inf)")
+    return M
+
+
+def hermitian_parts(A: ArrayLike) -> tuple[NDArray, NDArray]:
+    """Return ``(Re A, Im A)``, the Hermitian and skew-Hermitian/j parts of ``A``."""
+    M = np.asarray(A, dtype=complex)
+    H = (M + M.conj().T) / 2
+    S = (M - M.conj().T) / 2j
+    return H, S
+
+
+def _lambda_min_rot(H: NDArray, S: NDArray, t: float) -> float:
+    """Smallest eigenvalue of ``Re(e^{-jt} A) = cos t Re A + sin t Im A``."""
+    return float(np.linalg.eigvalsh(np.cos(t) * H + np.sin(t) * S)[0])
+
+
+def _support_angle(H: NDArray, S: NDArray) -> tuple[float, float]:
+    """Rotation ``theta`` maximising ``lambda_min(Re(e^{-j theta} A))``, and that maximum.
+
+    The maximum is positive iff ``A`` is sectorial and nonnegative (to tolerance)
+    iff ``A`` is semi-sectorial; ``theta`` is then the centre of the sector.
+    """
+    ts = np.linspace(-np.pi, np.pi, _GRID, endpoint=False)
+    stack = np.cos(ts)[:, None, None] * H + np.sin(ts)[:, None, None] * S
+    vals = np.linalg.eigvalsh(stack)[:, 0]
+    # deterministic tie-break (e.g. rotated Hermitian matrices): theta nearest 0, then > 0
+    near = np.flatnonzero(vals >= vals.max() - 1e-12)
+    k = int(near[np.lexsort((-ts[near], np.abs(ts[near])))[0]])
+    step = 2 * np.pi / _GRID
+    res = minimize_scalar(
+        lambda t: -_lambda_min_rot(H, S, t),
+        bounds=(ts[k] - step, ts[k] + step),
+        method="bounded",
+        options={"xatol": 1e-13},
+    )
+    t_best, v_best = (float(res.x), -float(res.fun)) if -res.fun >= vals[k] else (ts[k], vals[k])
+    return float(np.angle(np.exp(1j * t_best))), float(v_best)
+
+
+def numerical_range(A: ArrayLike, n_angles: int = 361, tol: float = DEFAULT_TOL) -> NDArray:
+    """Points on the boundary of the numerical range ``W(A)`` (rotation method).
+
+    For each direction ``t`` the top eigenvector ``x`` of ``Re(e^{-jt} A)`` gives the
+    boundary point ``x* A x`` (Johnson's method). When the top eigenvalue is
+    repeated the boundary has a flat segment in that direction; both end points of the
+    segment are returned (extremes of ``Im(e^{-jt} A)`` compressed to the eigenspace).
+
+    Parameters
+    ----------
+    A : (m, m) array_like
+    n_angles : int
+        Number of support directions in ``[0, 2 pi)``.
+    tol : float
+        Relative tolerance for a repeated top eigenvalue.
+
+    Returns
+    -------
+    (p,) complex ndarray
+        Boundary points, counter-clockwise, first point repeated at the end.
+
+    Examples
+    --------
+    >>> pts = numerical_range([[1, 0], [0, 1j]], n_angles=8)
+    >>> bool(abs(pts.real).max() <= 1 + 1e-12)
+    True
+    """
+    M = as_square_matrix(A)
+    scale = max(np.linalg.norm(M, 2), 1e-300)
+    pts: list[complex] = []
+    for t in np.linspace(0.0, 2 * np.pi, n_angles, endpoint=False):
+        R = np.exp(-1j * t) * M
+        Ht, St = hermitian_parts(R)
+        w, V = np.linalg.eigh(Ht)
+        top = V[:, w >= w[-1] - tol * scale]
+        if top.shape[1] == 1:
+            x = top[:, 0]
+            pts.append(complex(x.conj() @ M @ x))
+        else:
+            ws, U = np.linalg.eigh(top.conj().T @ St @ top)
+            # going counter-clockwise, the segment is traversed from low to high Im part
+            for idx in (0, -1):
+                x = top @ U[:, idx]
+                pts.append(complex(x.conj() @ M @ x))
+    pts.append(pts[0])
+    return np.asarray(pts)
+
+
+@dataclass(frozen=True)
+class MatrixClass:
+    """Result of :func:`classify`.
+
+    Attributes
+    ----------
+    kind : str
+        The most specific class: ``"zero"``, ``"sectorial"``, ``"quasi-sectorial"``,
+        ``"rotationally-indefinite-hermitian"``, ``"semi-sectorial"`` or ``"none"``.
+    sectorial, quasi_sectorial, semi_sectorial, rotationally_indefinite_hermitian : bool
+        Membership flags (the classes are nested: sectorial => quasi => semi).
+    theta : float or None
+        Centre ``theta(A)`` of a supporting half plane (semi-sectorial only).
+    margin : float
+        ``max_t lambda_min(Re(e^{-jt} A)) / ||A||_2``: positive iff sectorial.
+    rank : int
+    """
+
+    kind: str
+    sectorial: bool
+    quasi_sectorial: bool
+    semi_sectorial: bool
+    rotationally_indefinite_hermitian: bool
+    theta: float | None
+    margin: float
+    rank: int
+
+
+def _rotated_hermitian(M: NDArray, tol: float) -> NDArray | None:
+    """Return the real eigenvalues of ``e^{j a} M`` if it is Hermitian for some ``a``."""
+    nrm2 = np.vdot(M, M).real
+    c = np.vdot(M, M.conj().T) / nrm2  # best c with M* ~ c M
+    if abs(abs(c) - 1) > 1e-6 or np.linalg.norm(M.conj().T - c * M) > tol * np.sqrt(nrm2):
+        return None
+    a = np.angle(c) / 2
+    Hm = np.exp(1j * a) * M
+    return np.linalg.eigvalsh((Hm + Hm.conj().T) / 2)
+
+
+def _range_basis(M: NDArray, tol: float) -> NDArray:
+    """Orthonormal basis of ``ker(M)^perp`` (row space), rank decided relative to ``||M||``."""
+    _, s, Vh = np.linalg.svd(M)
+    r = int(np.sum(s > tol * s[0])) if s[0] > 0 else 0
+    return Vh[:r].conj().T
+
+
+def classify(A: ArrayLike, tol: float = DEFAULT_TOL) -> MatrixClass:
+    """Classify a square matrix as in Sec. IV-A.
+
+    Parameters
+    ----------
+    A : (m, m) array_like
+    tol : float
+        Relative tolerance (see module notes).
+
+    Returns
+    -------
+    MatrixClass
+
+    Notes
+    -----
+    * sectorial: ``0 not in W(A)`` <=> ``max_t lambda_min(Re e^{-jt}A) > 0``;
+    * semi-sectorial: 0 not interior to ``W(A)`` <=> that maximum is ``>= 0``;
+    * quasi-sectorial: semi-sectorial and the compression of ``A`` onto
+      ``ker(A)^perp`` is sectorial (``A = T* diag(0, D) T``, D sectorial diagonal);
+    * rotationally indefinite Hermitian: ``e^{ja} A`` indefinite Hermitian for some a.
+
+    Examples
+    --------
+    >>> classify([[1, 0], [0, -1]]).kind
+    'rotationally-indefinite-hermitian'
+    >>> classify([[1, 1], [0, 1]]).kind
+    'sectorial'
+    """
+    M = as_square_matrix(A)
+    scale = np.linalg.norm(M, 2)
+    if scale == 0:
+        return MatrixClass("zero", False, False, True, False, None, 0.0, 0)
+    H, S = hermitian_parts(M / scale)
+    theta, margin = _support_angle(H, S)
+    U = _range_basis(M, tol)
+    rank = U.shape[1]
+    semi = margin >= -tol
+    sect = margin > tol
+    rih = False
+    ev = _rotated_hermitian(M / scale, tol)
+    if ev is not None and ev[0] < -tol and ev[-1] > tol:
+        rih = True
+        semi = True
+    quasi = sect
+    if semi and not sect and not rih:
+        C = U.conj().T @ M @ U
+        Hc, Sc = hermitian_parts(C / np.linalg.norm(C, 2))
+        theta_c, margin_c = _support_angle(Hc, Sc)
+        quasi = margin_c > tol
+        if quasi:
+            theta = theta_c  # centre of the sector of the nonzero part
+    if sect:
+        kind = "sectorial"
+    elif quasi:
+        kind = "quasi-sectorial"
+    elif rih:
+        kind = "rotationally-indefinite-hermitian"
+    elif semi:
+        kind = "semi-sectorial"
+    else:
+        kind = "none"
+    return MatrixClass(kind, sect, quasi, semi, rih, theta if semi else None, margin, rank)
+
+
+def phases(A: ArrayLike, tol: float = DEFAULT_TOL) -> NDArray[np.float64]:
+    """Phases of a semi-sectorial matrix, in ascending order.
+
+    Parameters
+    ----------
+    A : (m, m) array_like
+        A nonzero semi-sectorial matrix (real or complex).
+    tol : float
+        Relative tolerance (rank and sectoriality decisions).
+
+    Returns
+    -------
+    (r,) ndarray
+        The ``r = rank(A)`` phases of the nonzero part of ``A`` in
+        ``[theta(A) - pi/2, theta(A) + pi/2]``.
+
+    Raises
+    ------
+    NoPhaseError
+        If ``A`` is zero or not semi-sectorial (0 interior to ``W(A)``).
+
+    Notes
+    -----
+    ``A`` is first compressed onto ``ker(A)^perp`` (for semi-sectorial A,
+    ``ker A = ker A*``, so this keeps every nonzero value of ``x* A x``; compression
+    lemma, Lemma 2). For the compressed, nonsingular ``C`` rotated into the right half
+    plane, ``H = Re C > 0`` and the phases are ``theta + arctan(eig(H^{-1/2} S H^{-1/2}))``
+    with ``S = Im C`` (``C = T* diag(e^{j phi_k}) T``, Lemma 1's proof). When ``Re C`` is
+    only semidefinite (0 on the smooth boundary of ``W(A)``), the extreme phases are
+    ``theta +- pi/2`` exactly and the others are the limits of the phases of
+    ``C + delta I`` as ``delta -> 0`` (computed with ``delta = tol``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> np.round(phases(np.diag([1, 1j])), 6).tolist()
+    [0.0, 1.570796]
+    """
+    M = as_square_matrix(A)
+    scale = np.linalg.norm(M, 2)
+    if scale == 0:
+        raise NoPhaseError("the zero matrix has no phases")
+    M = M / scale
+    H0, S0 = hermitian_parts(M)
+    _, margin0 = _support_angle(H0, S0)
+    if margin0 < -tol:
+        ev = _rotated_hermitian(M, tol)
+        if ev is None or not (ev[0] < -tol and ev[-1] > tol):
+            raise NoPhaseError(
+                "matrix is not semi-sectorial: 0 is an interior point of its numerical "
+                f"range (largest rotated Re-part minimum eigenvalue {margin0:.3e} < 0)"
+            )
+    U = _range_basis(M, tol)
+    C = U.conj().T @ M @ U
+    H, S = hermitian_parts(C)
+    theta, margin = _support_angle(H, S)
+    rot = np.exp(-1j * theta)
+    Hr, Sr = hermitian_parts(rot * C)
+    degenerate = margin <= tol
+    if degenerate:
+        Hr = Hr + tol * np.eye(Hr.shape[0])
+    w = sla.eigh(Sr, Hr, eigvals_only=True)
+    ph = theta + np.arctan(w)
+    if degenerate:
+        ph[0], ph[-1] = theta - np.pi / 2, theta + np.pi / 2
+        ph = np.clip(ph, theta - np.pi / 2, theta + np.pi / 2)
+    return np.sort(ph)
+
+
+def phase_interval(A: ArrayLike, tol: float = DEFAULT_TOL) -> tuple[float, float]:
+    """Phase interval ``Phi(A) = [phi_min(A), phi_max(A)]`` of a semi-sectorial matrix.
+
+    See :func:`phases` for the method and the errors.
+
+    Examples
+    --------
+    >>> lo, hi = phase_interval([[2.0]])
+    >>> (lo, hi)
+    (0.0, 0.0)
+    """
+    ph = phases(A, tol)
+    return float(ph[0]), float(ph[-1])
+
+
+def max_abs_phase(A: ArrayLike, tol: float = DEFAULT_TOL) -> float:
+    """``max(|phi_min(A)|, |phi_max(A)|)``; ``0.0`` for the zero matrix.
+
+    The smallest ``alpha`` with ``Phi(A)`` in ``[-alpha, alpha]`` (Definition 1).
+    Returns ``pi/2`` where ``A`` has no phases other than through 0 in the interior.
+    """
+    M = as_square_matrix(A)
+    if np.linalg.norm(M, 2) == 0:
+        return 0.0
+    try:
+        lo, hi = phase_interval(M, tol)
+    except NoPhaseError:
+        return float(np.pi)
+    return max(abs(lo), abs(hi))
+
+
+def phase_lmi_holds(A: ArrayLike, alpha: float, tol: float = DEFAULT_TOL) -> bool:
+    """Lemma 1: ``Phi(A) in [-alpha, alpha]`` iff the phase LMIs hold.
+
+    Tests ``Re A >= 0`` and ``-tan(alpha) Re A <= Im A <= tan(alpha) Re A`` (all
+    Hermitian semidefinite orders), with eigenvalues ``>= -tol * ||A||_2`` counted as
+    nonnegative.
+
+    Parameters
+    ----------
+    A : (m, m) array_like
+    alpha : float
+        Half-width in ``[0, pi/2)``.
+    tol : float
+
+    Examples
+    --------
+    >>> phase_lmi_holds([[1 + 0.5j]], 0.5)
+    True
+    >>> phase_lmi_holds([[1 + 0.5j]], 0.4)
+    False
+    """
+    if not 0 <= alpha < np.pi / 2:
+        raise MatrixError(f"alpha must lie in [0, pi/2); got {alpha}")
+    M = as_square_matrix(A)
+    thr = -tol * max(np.linalg.norm(M, 2), 1e-300)
+    H, S = hermitian_parts(M)
+    t = np.tan(alpha)
+    return bool(
+        np.linalg.eigvalsh(H)[0] >= thr
+        and np.linalg.eigvalsh(t * H - S)[0] >= thr
+        and np.linalg.eigvalsh(t * H + S)[0] >= thr
+    )
+
+
+def accretive_phases(B: ArrayLike) -> NDArray[np.float64]:
+    """Phases of a stack of strictly accretive matrices (``Re B_k > 0``), batched.
+
+    Parameters
+    ----------
+    B : (N, r, r) array_like
+
+    Returns
+    -------
+    (N, r) ndarray
+        Ascending phases in ``(-pi/2, pi/2)``; a row is all ``nan`` where ``Re B_k`` is
+        not positive definite (use :func:`phases` for those).
+
+    Notes
+    -----
+    With ``Re B = G G*`` (Cholesky), the phases are ``arctan eig(G^{-1} Im B G^{-*})``
+    (Lemma 1's congruence ``B = T* diag(1 + j tan phi) T``). Exact up to rounding; used
+    to re-check every solver answer.
+    """
+    M = np.asarray(B, dtype=complex)
+    if M.ndim == 2:
+        M = M[None]
+    H = (M + np.swapaxes(M.conj(), -1, -2)) / 2
+    S = (M - np.swapaxes(M.conj(), -1, -2)) / 2j
+    out = np.full(M.shape[:2], np.nan)
+    w_min = np.linalg.eigvalsh(H)[:, 0]
+    scale = np.linalg.norm(M, axis=(-2, -1)) + 1e-300
+    ok = w_min > 1e-12 * scale
+    if ok.any():
+        G = np.linalg.cholesky(H[ok])
+        Gi = np.linalg.inv(G)
+        X = Gi @ S[ok] @ np.swapaxes(Gi.conj(), -1, -2)
+        X = (X + np.swapaxes(X.conj(), -1, -2)) / 2
+        out[ok] = np.arctan(np.linalg.eigvalsh(X))
+    return out

@@ -1,0 +1,110 @@
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from scipy.optimize import minimize
+
+from phasesync.essential import (
+    essential_phase,
+    essential_phase_bound,
+    essential_phase_exact,
+    essential_phase_root,
+    left_null_vector,
+)
+from phasesync.graph import decompose, laplacian_matrix
+from phasesync.phase import max_abs_phase, numerical_range
+
+
+def test_paper_root_closed_form_vs_numerical_range(paper_L):
+    L11 = paper_L[:3, :3]
+    ess = essential_phase_root(L11)
+    v = left_null_vector(L11)
+    np.testing.assert_allclose(v @ L11, 0, atol=1e-12)
+    # independent: angular extent of the boundary of W(V^{1/2} L V^{-1/2}), away from 0
+    X = np.diag(np.sqrt(v)) @ L11 @ np.diag(1 / np.sqrt(v))
+    pts = numerical_range(X, n_angles=20000)
+    pts = pts[abs(pts) > 1e-6]
+    np.testing.assert_allclose(np.abs(np.angle(pts)).max(), ess.value, atol=1e-6)
+    # the printed 0.3614 is the angle of L11's nonzero eigenvalues: a lower bound only
+    eig_angle = np.abs(np.angle(np.linalg.eigvals(L11))).max()
+    np.testing.assert_allclose(eig_angle, 0.3614, atol=1e-4)
+    assert ess.value > eig_angle + 0.05
+
+
+def test_root_scaling_is_unique(paper_L):
+    # any other diagonal scaling leaves 0 inside W(D^-1 L D): no smaller phase exists
+    L11 = paper_L[:3, :3]
+    d0 = essential_phase_root(L11).scaling
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        d = d0 * np.exp(0.05 * rng.standard_normal(3))
+        if np.allclose(d / d[0], d0 / d0[0]):
+            continue
+        assert max_abs_phase(np.diag(1 / d) @ L11 @ np.diag(d)) > np.pi / 2
+
+
+def test_symmetric_after_scaling_is_zero():
+    L = laplacian_matrix([(0, 1, 1), (1, 0, 1), (1, 2, 2), (2, 1, 2)])
+    assert essential_phase(L).value == 0.0
+    # essentially undirected: V L symmetric for a non-symmetric L
+    S = np.array([[2.0, -1, -1], [-1, 2, -1], [-1, -1, 2]])
+    V = np.diag([1.0, 2.0, 4.0])
+    Ld = np.linalg.inv(V) @ S
+    assert essential_phase(Ld).value == 0.0
+    assert essential_phase(Ld).method == "symmetric"
+
+
+def test_directed_cycle_closed_form():
+    # unweighted directed n-cycle: balanced, W(L) known: phase = pi/2 - pi/n
+    n = 7
+    L = laplacian_matrix([(i, (i + 1) % n) for i in range(n)])
+    np.testing.assert_allclose(essential_phase(L).value, np.pi / 2 - np.pi / n, atol=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_follower_exact_vs_direct_minimisation(seed):
+    rng = np.random.default_rng(seed)
+    r = 4
+    A = (rng.random((r, r)) < 0.6) * rng.uniform(0.2, 3, (r, r))
+    np.fill_diagonal(A, 0)
+    A += np.roll(np.eye(r), 1, axis=1)  # irreducible
+    M = np.diag(A.sum(1) + rng.uniform(0.1, 1, r)) - A
+    ex = essential_phase_exact(M)
+    bd = essential_phase_bound(M)
+    assert ex.lower <= ex.upper <= bd.value + 1e-9
+    assert ex.upper - ex.lower <= 1e-6
+    d = ex.scaling
+    np.testing.assert_allclose(max_abs_phase(np.diag(1 / d) @ M @ np.diag(d)), ex.value, atol=1e-9)
+    best = min(
+        minimize(
+            lambda ld: max_abs_phase(np.diag(np.exp(-ld)) @ M @ np.diag(np.exp(ld))),
+            x0,
+            method="Nelder-Mead",
+            options=dict(xatol=1e-10, fatol=1e-12, maxiter=8000),
+        ).fun
+        for x0 in (np.log(bd.scaling), np.zeros(r))
+    )
+    assert best >= ex.lower - 1e-7  # nothing beats the certified lower bound
+    assert ex.upper <= best + 1e-6  # and the LMI finds the minimiser
+
+
+def test_sparse_root_matches_dense():
+    rng = np.random.default_rng(5)
+    n = 1600  # above DENSE_LIMIT: LOBPCG path
+    i = rng.integers(0, n, 6 * n)
+    j = rng.integers(0, n, 6 * n)
+    keep = i != j
+    A = sp.csr_matrix((rng.uniform(0.5, 2, keep.sum()), (i[keep], j[keep])), shape=(n, n))
+    A = A + sp.csr_matrix((np.ones(n), (np.arange(n), (np.arange(n) + 1) % n)), shape=(n, n))
+    L = laplacian_matrix(A, sparse=True)
+    F = decompose(L)
+    assert F.n_components == 1
+    sparse_val = essential_phase_root(L).value
+    dense_val = essential_phase_root(L.toarray()).value
+    np.testing.assert_allclose(sparse_val, dense_val, atol=1e-7)
+
+
+def test_paper_blocks(paper_L):
+    F = decompose(paper_L)
+    vals = [essential_phase(F.block(j)).value for j in range(F.n_components)]
+    np.testing.assert_allclose(vals[1:], [0.0, 0.0])
+    assert 0.42 < vals[0] < 0.421

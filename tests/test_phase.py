@@ -1,0 +1,164 @@
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from phasesync import errors
+from phasesync.phase import (
+    accretive_phases,
+    classify,
+    max_abs_phase,
+    numerical_range,
+    phase_interval,
+    phase_lmi_holds,
+    phases,
+)
+
+
+def random_unitary(rng, m):
+    Z = rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m))
+    Q, R = np.linalg.qr(Z)
+    return Q * (np.diag(R) / abs(np.diag(R)))
+
+
+def with_phases(rng, ph, rank=None):
+    """T* diag(|d| e^{j phi}) T with a random nonsingular T."""
+    m = len(ph)
+    T = rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m))
+    d = rng.uniform(0.5, 2.0, m) * np.exp(1j * np.asarray(ph))
+    if rank is not None:
+        d[rank:] = 0
+    return T.conj().T @ np.diag(d) @ T
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_phases_of_congruent_diagonal(seed):
+    rng = np.random.default_rng(seed)
+    ph = np.sort(rng.uniform(-1.4, 1.4, 4))
+    theta = rng.uniform(-np.pi, np.pi)
+    ph = np.sort(ph * 0.5 + theta)
+    A = with_phases(rng, ph)
+    np.testing.assert_allclose(phases(A), ph, atol=1e-9)
+
+
+def test_singular_phases_compression():
+    rng = np.random.default_rng(3)
+    ph = np.array([-0.7, 0.2, 0.5, 0.0])
+    A = with_phases(rng, ph, rank=3)
+    np.testing.assert_allclose(phases(A), np.sort(ph[:3]), atol=1e-8)
+    assert classify(A).kind == "quasi-sectorial"
+    assert classify(A).rank == 3
+
+
+def test_classes():
+    assert classify(np.eye(2)).kind == "sectorial"
+    assert classify(np.diag([1.0, 0.0])).kind == "quasi-sectorial"
+    assert classify(np.diag([1.0, -1.0])).kind == "rotationally-indefinite-hermitian"
+    assert classify(1j * np.diag([2.0, -1.0])).kind == "rotationally-indefinite-hermitian"
+    assert classify(np.zeros((2, 2))).kind == "zero"
+    # Jordan-type block of Lemma 1's proof: W is a disk touching 0 (smooth boundary)
+    J = np.array([[1.0, 2.0], [0.0, 1.0]])
+    assert classify(J).kind == "semi-sectorial"
+    # 0 in the interior: three directions 120 degrees apart
+    N = np.diag(np.exp(1j * np.array([0, 2.1, 4.2])))
+    assert classify(N).kind == "none"
+
+
+def test_degenerate_phases():
+    J = np.array([[1.0, 2.0], [0.0, 1.0]])
+    np.testing.assert_allclose(phase_interval(J), (-np.pi / 2, np.pi / 2), atol=1e-12)
+    np.testing.assert_allclose(phases(np.diag([1.0, 1j])), [0, np.pi / 2], atol=1e-6)
+    np.testing.assert_allclose(phase_interval(np.diag([1.0, -1.0])), (0.0, np.pi), atol=1e-9)
+
+
+def test_no_phases_errors():
+    with pytest.raises(errors.NoPhaseError, match="zero matrix"):
+        phases(np.zeros((2, 2)))
+    with pytest.raises(errors.NoPhaseError, match="not semi-sectorial"):
+        phases(np.diag(np.exp(1j * np.array([0, 2.1, 4.2]))))
+    with pytest.raises(errors.MatrixError, match="square"):
+        phases(np.ones((2, 3)))
+    with pytest.raises(errors.MatrixError, match="non-finite"):
+        phases([[1.0, np.nan], [0, 1]])
+    with pytest.raises(ValueError):  # project errors subclass ValueError
+        phases("abc")
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10**6), c=st.floats(0.01, 100.0))
+def test_invariances(seed, c):
+    rng = np.random.default_rng(seed)
+    ph = np.sort(rng.uniform(-1.2, 1.2, 3))
+    A = with_phases(rng, ph)
+    U = random_unitary(rng, 3)
+    T = rng.standard_normal((3, 3)) + 1j * rng.standard_normal((3, 3))
+    ref = phases(A)
+    np.testing.assert_allclose(phases(U.conj().T @ A @ U), ref, atol=1e-8)  # unitary similarity
+    np.testing.assert_allclose(phases(T.conj().T @ A @ T), ref, atol=1e-7)  # congruence
+    np.testing.assert_allclose(phases(c * A), ref, atol=1e-8)  # positive scaling
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10**6))
+def test_compression_lemma(seed):
+    rng = np.random.default_rng(seed)
+    A = with_phases(rng, rng.uniform(-1.3, 1.3, 4))
+    V = np.linalg.qr(rng.standard_normal((4, 2)) + 1j * rng.standard_normal((4, 2)))[0]
+    lo, hi = phase_interval(A)
+    clo, chi = phase_interval(V.conj().T @ A @ V)
+    assert lo - 1e-9 <= clo and chi <= hi + 1e-9
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10**6))
+def test_product_eigenvalue_lemma(seed):
+    rng = np.random.default_rng(seed)
+    A = with_phases(rng, rng.uniform(-0.7, 0.7, 3))
+    B = with_phases(rng, rng.uniform(-0.7, 0.7, 3))
+    alo, ahi = phase_interval(A)
+    blo, bhi = phase_interval(B)
+    ang = np.angle(np.linalg.eigvals(A @ B))
+    assert np.all(ang >= alo + blo - 1e-9) and np.all(ang <= ahi + bhi + 1e-9)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_agrees_with_numerical_range(seed):
+    rng = np.random.default_rng(seed)
+    A = with_phases(rng, np.sort(rng.uniform(-1.0, 1.0, 3)) + 0.3)
+    pts = numerical_range(A, n_angles=4000)
+    lo, hi = phase_interval(A)
+    ang = np.angle(pts)
+    np.testing.assert_allclose([ang.min(), ang.max()], [lo, hi], atol=2e-4)
+    # every eigenvalue lies inside W(A): inside the convex hull of the boundary points
+    assert np.all(np.angle(np.linalg.eigvals(A)) >= lo - 1e-9)
+
+
+def test_numerical_range_flat_segment():
+    # W(diag(0, 1)) is the segment [0, 1]; both ends must be reported
+    pts = numerical_range(np.diag([0.0, 1.0]), n_angles=4)
+    assert np.isclose(pts.real.min(), 0) and np.isclose(pts.real.max(), 1)
+    # normal matrix: W is the polygon of the eigenvalues
+    ev = np.exp(1j * np.array([0.1, 1.0, 2.5]))
+    pts = numerical_range(np.diag(ev), n_angles=720)
+    for e in ev:
+        assert np.min(abs(pts - e)) < 1e-9
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_phase_lmi_lemma(seed):
+    rng = np.random.default_rng(seed)
+    A = with_phases(rng, rng.uniform(-1.2, 1.2, 3))
+    alpha = max_abs_phase(A)
+    assert phase_lmi_holds(A, min(alpha + 1e-6, np.pi / 2 - 1e-9))
+    assert not phase_lmi_holds(A, alpha - 1e-3)
+    with pytest.raises(errors.MatrixError, match="alpha"):
+        phase_lmi_holds(A, np.pi / 2)
+
+
+def test_accretive_batch_matches_phases(rng):
+    mats = np.stack([with_phases(rng, rng.uniform(-1.3, 1.3, 2)) for _ in range(20)])
+    batch = accretive_phases(mats)
+    for k in range(20):
+        np.testing.assert_allclose(batch[k], phases(mats[k]), atol=1e-9)
+    bad = accretive_phases(np.diag([1.0, -1.0])[None])
+    assert np.isnan(bad).all()
