@@ -5,6 +5,12 @@ Multi-Agent System Applied to a Synchronization Problem*.
 """
 
 from . import errors as errors
+from .alignment import AlignmentProblem as AlignmentProblem
+from .alignment import AlignmentResult as AlignmentResult
+from .alignment import Diversity as Diversity
+from .alignment import align as align
+from .alignment import diversity as diversity
+from .alignment import robust_align as robust_align
 from .analysis import GraphAnalysis as GraphAnalysis
 from .analysis import analyze_graph as analyze_graph
 from .essential import EssentialPhase as EssentialPhase

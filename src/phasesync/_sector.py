@@ -44,6 +44,18 @@ __all__ = ["SectorProgram", "SolveOutcome", "embed_real", "solver_chain"]
 # status strings that count as an answer
 _OK = {cp.OPTIMAL}
 
+#: Solver settings. Clarabel's dual residual on these embedded LMIs stalls near 1e-7
+#: while gap and primal residual reach 1e-9, so its feasibility tolerance is 1e-6
+#: (gap tolerances stay at the default 1e-8). Every primal answer is re-measured anyway.
+SOLVER_OPTIONS = {"CLARABEL": {"tol_feas": 1e-6}, "SCS": {"max_iters": 5000, "eps": 1e-7}}
+
+#: Near the optimum the margin LMI is degenerate and Clarabel may stop with
+#: "AlmostSolved" after its iterates have converged (gap ~1e-9, dual residual jumping
+#: at the last step). Such a margin decides a sign only when |s| exceeds this value
+#: (100x the observed gap); otherwise the solve counts as unknown. An independent
+#: Farkas check from the duals (:meth:`SectorProgram.farkas_bound`) is recorded too.
+INACCURATE_MARGIN = 1e-7
+
 
 def solver_chain() -> list[str]:
     """Solvers tried in order: MOSEK when installed, then Clarabel, then SCS."""
@@ -73,6 +85,7 @@ class SolveOutcome:
     solver: str | None
     margin: float | None
     x: NDArray | None
+    accurate: bool = True
 
 
 def _herm_parts(B: NDArray) -> tuple[NDArray, NDArray]:
@@ -88,16 +101,18 @@ class SectorProgram:
     basis : list of (N_g, d, r_g, r_g) complex ndarrays
         For each group ``g`` of blocks of equal size ``r_g``: the images of the ``d``
         unit vectors of ``x``; ``B_k(x) = sum_p x_p basis[g][k, p]``.
-    weights : list of (N_g, r_g, r_g) ndarrays
-        ``W_k`` of the normalisation ``sum tr(W_k Re B_k) = 1``.
+    scalings : list of (N_g, r_g, r_g) ndarrays
+        Initial margin scalings ``N_k`` (Hermitian positive definite).
     symmetric : bool
         ``True`` when every ``B_k(x)`` is real for real ``x`` (then one LMI side
         suffices: a real matrix has a symmetric phase interval).
     nonneg : (d,) bool ndarray, optional
         Coordinates of ``x`` constrained to be ``>= 0``.
+    equalities : (q, d) ndarray, optional
+        Linear constraints ``E x = 0`` (kernel conditions of singular matrices).
     """
 
-    def __init__(self, basis, weights, symmetric: bool, nonneg=None):
+    def __init__(self, basis, scalings, symmetric: bool, nonneg=None, equalities=None):
         self.basis = basis
         self.symmetric = symmetric
         d = basis[0].shape[1]
@@ -106,10 +121,19 @@ class SectorProgram:
         self.s = cp.Variable()
         self.sin = cp.Parameter(nonneg=True)
         self.cos = cp.Parameter(nonneg=True)
-        self.R = []
+        # margin scaling R_k = theta N_k + Re B_k(xs): d + 1 parameters only (a vector
+        # parameter per matrix entry would make compilation quadratic in N)
+        self.theta = cp.Parameter(nonneg=True)
+        self.xs = cp.Parameter(d)
         cons = [self.s <= 1]
-        norm = np.zeros(d)
-        for Bg, Wg in zip(basis, weights, strict=True):
+        self._coef = []  # per PSD constraint: (Th, Ts, side, N, r)
+        self._ranks = [Bg.shape[2] for Bg in basis]
+        big = np.concatenate([Bg.reshape(Bg.shape[0], d, -1).transpose(0, 2, 1).reshape(-1, d)
+                              for Bg in basis])
+        self._sigma_min = float(np.linalg.svd(np.vstack([big.real, big.imag]),
+                                              compute_uv=False)[-1])
+        self._Ninit = scalings
+        for Bg, Ng in zip(basis, scalings, strict=True):
             N, _, r, _ = Bg.shape
             Hb, Sb = _herm_parts(Bg)  # (N, d, r, r)
             Eh = embed_real(Hb)  # (N, d, 2r, 2r)
@@ -117,27 +141,94 @@ class SectorProgram:
             # coefficient matrices: vec over (N, 2r, 2r) in C order, columns = d
             Th = np.moveaxis(Eh, 1, -1).reshape(N * 4 * r * r, d)
             Ts = np.moveaxis(Es, 1, -1).reshape(N * 4 * r * r, d)
-            Rg = cp.Parameter(N * 4 * r * r)
-            self.R.append(Rg)
+            N0 = embed_real(Ng).reshape(-1)
+            scaled = (self.s * self.theta) * N0 + Th @ (self.s * self.xs)
             sides = (-1.0,) if symmetric else (-1.0, 1.0)
             for sg in sides:
-                lin = self.sin * (Th @ self.x) + (sg * self.cos) * (Ts @ self.x) - self.s * Rg
+                lin = self.sin * (Th @ self.x) + (sg * self.cos) * (Ts @ self.x) - scaled
                 cons.append(cp.reshape(lin, (N, 2 * r, 2 * r), order="C") >> 0)
-            norm += np.einsum("kij,kpji->p", Wg, Hb).real
-        cons.append(norm @ self.x == 1)
+                self._coef.append((Th, Ts, sg, N, r, len(cons) - 1))
+        self._herm = [_herm_parts(Bg)[0] for Bg in basis]
+        self.c = cp.Parameter(d)
+        cons.append(self.c @ self.x == 1)
+        self._total_rank = sum(Bg.shape[0] * Bg.shape[2] for Bg in basis)
+        self._E = None
+        if equalities is not None and len(equalities):
+            self._E = np.asarray(equalities, dtype=float)
+            cons.append(self._E @ self.x == 0)
+        self._nonneg = None
         if nonneg is not None and np.any(nonneg):
-            cons.append(self.x[np.flatnonzero(nonneg)] >= 0)
+            self._nonneg = np.flatnonzero(nonneg)
+            cons.append(self.x[self._nonneg] >= 0)
+            self._nonneg_con = len(cons) - 1
         self.problem = cp.Problem(cp.Maximize(self.s), cons)
         self.n_solves = 0
+
+    def farkas_bound(self, alpha: float) -> float | None:
+        """Independent check of infeasibility at ``alpha`` from the last solve's duals.
+
+        With ``Z_k >= 0`` (the duals, projected onto the PSD cone) and the multipliers of
+        ``x >= 0``, every ``x`` feasible at ``alpha`` (margin 0) and normalised satisfies
+        ``0 <= g(Z)^T x = nu + r^T x <= nu + ||r|| X_max``, where ``g`` is the adjoint image,
+        ``nu`` its component along the normalisation and ``X_max`` a bound on feasible
+        ``x`` implied by the normalisation. Returns ``nu + ||r|| X_max`` (negative proves
+        infeasibility), or ``None`` when no duals are available.
+        """
+        g = np.zeros(self.d)
+        sa, ca = np.sin(alpha), np.cos(alpha)
+        for Th, Ts, sg, N, r, idx in self._coef:
+            Z = self.problem.constraints[idx].dual_value
+            if Z is None:
+                return None
+            Z = np.asarray(Z, dtype=float).reshape(N, 2 * r, 2 * r)
+            Z = (Z + np.swapaxes(Z, -1, -2)) / 2
+            w, V = np.linalg.eigh(Z)
+            Z = np.einsum("kij,kj,klj->kil", V, np.clip(w, 0, None), V)
+            g += sa * (Th.T @ Z.reshape(-1)) + sg * ca * (Ts.T @ Z.reshape(-1))
+        if self._nonneg is not None:
+            lam = self.problem.constraints[self._nonneg_con].dual_value
+            if lam is not None:
+                g[self._nonneg] += np.clip(np.asarray(lam, dtype=float), 0, None)
+        scale = np.abs(g).max()
+        if scale == 0:
+            return None
+        g = g / scale
+        c = self._norm
+        # g = nu c + E^T mu + r : equality multipliers are free, so project them out
+        basis = c[:, None] if self._E is None else np.column_stack([c, self._E.T])
+        coef = np.linalg.lstsq(basis, g, rcond=None)[0]
+        nu = float(coef[0])
+        res = g - basis @ coef
+        t = np.tan(min(alpha, np.pi / 2 - 1e-12))
+        bnorm = np.sqrt(sum(float(np.sum((tau * (1 + np.sqrt(r) * t)) ** 2))
+                            for tau, r in zip(self._tau, self._ranks, strict=True)))
+        x_max = bnorm / self._sigma_min if self._sigma_min > 0 else np.inf
+        return nu + float(np.linalg.norm(res)) * x_max
 
     def blocks(self, x: NDArray) -> list[NDArray]:
         """The matrices ``B_k(x)``, one stack per group."""
         return [np.einsum("p,kpij->kij", x, Bg) for Bg in self.basis]
 
-    def set_scaling(self, R: list[NDArray]) -> None:
-        """Set the margin scalings ``R_k`` (Hermitian PD, one stack per group)."""
-        for Rg, Rk in zip(self.R, R, strict=True):
-            Rg.value = embed_real(np.asarray(Rk, dtype=complex)).reshape(-1)
+    def set_scaling(self, x: NDArray | None = None) -> None:
+        """Scale the margin by ``R_k = Re B_k(x)`` (Dinkelbach step; ``x`` must make every
+        block strictly accretive) or, with ``x=None``, by the initial ``N_k``. The
+        normalisation becomes ``sum tr(W_k Re B_k) = 1`` with ``W_k = R_k^{-1}/(sum of
+        ranks)``, so blocks near the scaling point all look like the identity."""
+        if x is None:
+            self.theta.value, self.xs.value = 1.0, np.zeros(self.d)
+            R = self._Ninit
+        else:
+            self.theta.value, self.xs.value = 0.0, np.asarray(x, dtype=float)
+            R = [_herm_parts(B)[0] for B in self.blocks(x)]
+        norm = np.zeros(self.d)
+        tau = []
+        for Rk, Hb in zip(R, self._herm, strict=True):
+            Wk = np.linalg.inv(np.asarray(Rk, dtype=complex)) / self._total_rank
+            norm += np.einsum("kij,kpji->p", Wk, Hb).real
+            tau.append(1.0 / np.linalg.eigvalsh((Wk + np.swapaxes(Wk.conj(), -1, -2)) / 2)[:, 0])
+        self.c.value = norm
+        self._norm = norm
+        self._tau = tau
 
     def solve(self, alpha: float) -> SolveOutcome:
         """Maximise the margin at ``alpha``; try the solver chain until one is optimal."""
@@ -146,18 +237,28 @@ class SectorProgram:
         last = "not solved"
         for name in solver_chain():
             self.n_solves += 1
+            opts = SOLVER_OPTIONS.get(name, {})
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
-                    self.problem.solve(solver=name, enforce_dpp=True)
+                    self.problem.solve(solver=name, enforce_dpp=True, **opts)
             except cp.error.SolverError as exc:
                 last = f"{name} failed: {exc}"
                 continue
             status = self.problem.status
+            x = None if self.x.value is None else np.asarray(self.x.value, dtype=float)
             if status in _OK and self.s.value is not None:
-                return SolveOutcome(alpha, status, name, float(self.s.value),
-                                    np.asarray(self.x.value, dtype=float))
+                return SolveOutcome(alpha, status, name, float(self.s.value), x)
             last = f"{name}: {status}"
+            if status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE) and name != "SCS":
+                # the margin is free, so only the normalisation can be infeasible: no x
+                # makes every block accretive, at any alpha (a certificate)
+                return SolveOutcome(alpha, last, name, -np.inf, None,
+                                    accurate=status == cp.INFEASIBLE)
+            if status == cp.OPTIMAL_INACCURATE and x is not None and self.s.value is not None:
+                # x is still a candidate whose phases can be measured; the margin is kept
+                # with accurate=False (see INACCURATE_MARGIN)
+                return SolveOutcome(alpha, last, name, float(self.s.value), x, accurate=False)
         return SolveOutcome(alpha, last, None, None, None)
 
 
@@ -193,70 +294,100 @@ def measure(prog: SectorProgram, x: NDArray) -> float:
 
 def minimize_sector(
     prog: SectorProgram,
-    R0: list[NDArray],
     tol: float = 1e-6,
     alpha_max: float = np.pi / 2 - 1e-6,
-    max_solves: int = 40,
+    max_solves: int = 30,
     s_tol: float = 1e-8,
     x0: NDArray | None = None,
+    alpha_start: float | None = None,
 ) -> SectorResult:
     """Bracket ``min_x max_k max|Phi(B_k(x))|`` to within ``tol``.
 
     Notes
     -----
-    A Dinkelbach-type iteration (Crouzeix-Ferland for generalized fractional programs):
-    the margin is solved at the *measured* level ``u_k`` of the current point with the
-    scalings ``R_k = Re B_k(x_k)``, so the margin ``s`` is, to first order,
-    ``sin(u_k - alpha*)/cos(alpha*)`` and the next measured level is a Newton step.
-    Once the improvement stalls, one solve at ``upper - 0.9 tol`` certifies the lower
-    end (``s < -s_tol``). Unknown statuses fall back to bisection of the bracket.
+    *Descend*: a Dinkelbach-type iteration (Crouzeix-Ferland for generalized
+    fractional programs). The margin is maximised at the *measured* level ``u_k`` of
+    the current point with scalings ``R_k = Re B_k(x_k)``; to first order the margin is
+    ``sin(u_k - alpha*)/cos(alpha*)`` and the next measured level is a Newton step, so
+    convergence is superlinear. *Certify*: when the gain of a step drops below
+    ``30 tol`` (or the margin is ~0), one solve at ``upper - 0.9 tol`` must return a
+    negative margin, which proves the lower end. A status other than optimal never
+    moves ``lower``; its point is still measured (a valid upper bound).
     """
     lo, hi = 0.0, float(np.pi / 2)
     x_best = None
     hist = []
-    R = R0
-    prog.set_scaling(R)
-    alpha = alpha_max
-    unknown = False
     start = prog.n_solves
-    certify = False
+    unknown = False
+    alpha = alpha_start if alpha_start is not None else (np.pi / 4 if x0 is None else None)
+    prog.set_scaling(None)
+
+    def rescale():
+        prog.set_scaling(x_best)
+
     if x0 is not None:
         u0 = measure(prog, x0)
         if np.isfinite(u0):
-            hi, x_best, alpha = u0, np.asarray(x0, float), u0
-            R = [(Bk + np.swapaxes(Bk.conj(), -1, -2)) / 2 for Bk in prog.blocks(x_best)]
-            prog.set_scaling(R)
+            hi, x_best = u0, np.asarray(x0, float)
+            rescale()
+            alpha = hi
+        elif alpha is None:
+            alpha = np.pi / 4
+    probing = False  # the last solve was a certification probe
+    failed_probes = 0
+    last_gain = 0.0
     while prog.n_solves - start < max_solves and hi - lo > tol:
         out = prog.solve(alpha)
         u = measure(prog, out.x) if out.x is not None else float("inf")
         hist.append((alpha, out.status, out.margin, u))
-        prev_hi = hi
+        gain = hi - u
         if u < hi:
             hi, x_best = u, out.x
-        if out.margin is None:
+            rescale()
+        thr = s_tol if out.accurate else INACCURATE_MARGIN
+        infeasible = out.margin is not None and out.margin < -thr
+        fb = None
+        if out.solver is not None and (out.margin is None or out.margin < 0):
+            fb = prog.farkas_bound(alpha)  # independent certificate, any status
+            infeasible = infeasible or (fb is not None and fb < 0)
+        hist[-1] = hist[-1] + (fb,)
+        if out.margin is None or (not out.accurate and abs(out.margin) <= thr):
             unknown = True
-            alpha = (lo + hi) / 2 if np.isfinite(hi) else (lo + alpha) / 2
-            certify = False
-            continue
-        if out.margin < -s_tol:
+        if infeasible:
             lo = max(lo, alpha)
-            if alpha >= alpha_max:
-                break  # not alignable below alpha_max
-        elif out.margin <= s_tol and not (u < prev_hi):
-            # stalled at this level: no strictly better point exists above alpha
-            certify = True
-        else:
-            certify = certify or (prev_hi - hi) < 30 * tol
-        if x_best is not None:
-            R = [(Bk + np.swapaxes(Bk.conj(), -1, -2)) / 2 for Bk in prog.blocks(x_best)]
-            prog.set_scaling(R)
         if hi - lo <= tol:
             break
-        if hi >= np.pi / 2:
-            alpha = (lo + alpha) / 2 if lo < alpha < hi else (lo + hi) / 2
-        elif certify:
-            alpha = max(lo + (hi - lo) / 2, hi - 0.9 * tol) if lo > hi - tol else hi - 0.9 * tol
-            certify = False
-        else:
+        if out.margin == -np.inf and out.accurate:
+            lo = max(lo, alpha_max)  # normalisation infeasible: no alpha works
+            break
+        if x_best is None:  # nothing measured yet: look higher, up to alpha_max
+            if infeasible and alpha >= alpha_max:
+                break  # certified: not alignable below alpha_max
+            alpha = alpha_max if alpha_max - alpha < 1e-3 else (alpha + alpha_max) / 2
+            continue
+        # superlinear convergence: the remaining gain is predicted from the last two
+        # quadratic model (e_{k+1} ~ C e_k^2): next gain ~ gain^3 / last_gain^2
+        rho = gain / last_gain if last_gain > 0 else 1.0
+        remaining = gain * rho * rho if rho < 1 else np.inf
+        if gain > 0:
+            last_gain = gain
+        big_step = (out.margin is not None and out.margin > thr and gain >= tol
+                    and remaining >= 0.5 * tol)
+        if big_step and not probing:
+            alpha = hi  # Dinkelbach step
+            continue
+        if probing and big_step:
+            probing = False
             alpha = hi
-    return SectorResult(lo, hi, x_best, prog.n_solves - start, tuple(hist), unknown)
+            continue
+        if probing and not infeasible:
+            failed_probes += 1
+            if failed_probes >= 3:
+                break
+            if failed_probes == 2:
+                alpha, probing = hi, False  # refine the point once more, then probe again
+                continue
+        probing = True
+        alpha = max(lo, hi - 0.9 * tol)
+    return SectorResult(lo, hi, x_best, prog.n_solves - start, tuple(hist),
+                        unknown or hi - lo > tol)

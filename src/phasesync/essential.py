@@ -237,10 +237,10 @@ def essential_phase_exact(M, tol: float = 1e-6) -> EssentialPhase:
     basis = np.zeros((1, r, r, r), dtype=complex)
     for p in range(r):
         basis[0, p, :, p] = A[:, p]
-    prog = SectorProgram([basis], [np.eye(r)[None] / r], symmetric=True, nonneg=np.ones(r, bool))
+    prog = SectorProgram([basis], [np.eye(r)[None]], symmetric=True, nonneg=np.ones(r, bool))
     p0 = b.scaling**2
     p0 = p0 / float(np.trace(A * p0[None, :]) / r)
-    res = minimize_sector(prog, [np.eye(r)[None]], tol=tol, x0=p0)
+    res = minimize_sector(prog, tol=tol, x0=p0)
     if res.x is None or not np.all(res.x > 0):
         return EssentialPhase(b.value, res.lower, b.value, b.scaling, "perron-bound", b.value,
                               res.n_solves)

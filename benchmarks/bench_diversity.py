@@ -1,0 +1,97 @@
+"""Benchmark: diversity (Definition 2) with the compiled Dinkelbach-type solver.
+
+For n random complex m x m matrices, alignable by construction (A_i = T_i* D_i T_i K0^{-1}
+with |phases(D_i)| <= a0), prints time per diversity, solves per diversity and the
+bracket width at tol = 1e-6, and compares with plain bisection that rebuilds the CVXPY
+problem of Proposition 1 at every step.
+
+Run:  python benchmarks/bench_diversity.py [--quick]
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+import warnings
+
+import cvxpy as cp
+import numpy as np
+
+from phasesync.alignment import AlignmentProblem
+from phasesync.phase import max_abs_phase
+
+warnings.simplefilter("ignore")
+
+
+def alignable_set(n: int, m: int, a0: float, rng) -> list[np.ndarray]:
+    K0 = rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m))
+    K0i = np.linalg.inv(K0)
+    out = []
+    for _ in range(n):
+        T = rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m))
+        d = np.exp(1j * rng.uniform(-a0, a0, m)) * rng.uniform(0.5, 2, m)
+        out.append(T.conj().T @ np.diag(d) @ T @ K0i)
+    return out
+
+
+def bisection_rebuild(mats, tol=1e-6):
+    """Baseline: halve [0, pi/2], building and solving Proposition 1's LMIs each step."""
+    m = mats[0].shape[0]
+    lo, hi, solves, K_hi = 0.0, np.pi / 2, 0, None
+    while hi - lo > tol:
+        a = (lo + hi) / 2
+        K = cp.Variable((m, m), complex=True)
+        cons = []
+        for A in mats:
+            M = A @ K
+            H = (M + M.H) / 2
+            S = (M - M.H) / 2j
+            cons += [H - A @ A.conj().T >> 0, np.tan(a) * H - S >> 0, np.tan(a) * H + S >> 0]
+        prob = cp.Problem(cp.Minimize(0), cons)
+        try:
+            prob.solve(solver="CLARABEL")
+        except cp.error.SolverError:
+            pass  # the naive baseline reads a crash as "not feasible"
+        solves += 1
+        if prob.status == cp.OPTIMAL:
+            hi, K_hi = a, K.value
+        else:
+            lo = a
+    return lo, hi, solves, K_hi
+
+
+def run(n, m, reps, baseline, rng):
+    t_ours, s_ours, widths, t_base, gaps = [], [], [], [], []
+    for _ in range(reps):
+        mats = alignable_set(n, m, rng.uniform(0.2, 1.2), rng)
+        t0 = time.perf_counter()
+        d = AlignmentProblem(mats).diversity(tol=1e-6)
+        t_ours.append(time.perf_counter() - t0)
+        s_ours.append(d.n_solves)
+        widths.append(d.upper - d.lower)
+        assert max(max_abs_phase(A @ d.K) for A in mats) <= d.upper + 1e-9
+        if baseline:
+            t0 = time.perf_counter()
+            lo, hi, _, _ = bisection_rebuild(mats)
+            t_base.append(time.perf_counter() - t0)
+            gaps.append(max(abs(lo - d.lower), abs(hi - d.upper)))
+    line = (f"n={n:5d} m={m}: {np.mean(t_ours):7.3f} s/diversity, solves "
+            f"mean {np.mean(s_ours):.1f} max {max(s_ours)}, width max {max(widths):.1e}")
+    if baseline:
+        line += (f" | rebuild-bisection {np.mean(t_base):7.2f} s -> speed-up "
+                 f"{np.mean(t_base) / np.mean(t_ours):5.1f}x (bracket agreement {max(gaps):.1e})")
+    print(line, flush=True)
+    return np.mean(t_ours)
+
+
+if __name__ == "__main__":
+    quick = "--quick" in sys.argv
+    rng = np.random.default_rng(0)
+    times = {}
+    for n, m, reps, base in [(10, 2, 5, True), (100, 2, 3 if quick else 5, True),
+                             (1000, 2, 1 if quick else 3, False),
+                             (10, 4, 3, False), (100, 4, 2, False),
+                             (10, 8, 3, False), (100, 8, 1 if quick else 2, False)]:
+        times[(n, m)] = run(n, m, reps, base, rng)
+    print(f"time growth n=10 -> 100 -> 1000 (m=2): x{times[(100, 2)] / times[(10, 2)]:.1f}, "
+          f"x{times[(1000, 2)] / times[(100, 2)]:.1f} (linear would be x10, x10)")

@@ -1,0 +1,371 @@
+"""Simultaneous alignment and diversity of a set of matrices (paper Sec. IV-B).
+
+Definition 2: ``div(A) = inf { alpha : exists K, rank(A_i K) = rank(A_i),
+Phi(A_i K) in [-alpha, alpha] for all i }`` (``pi/2`` when the set is empty).
+
+Each ``A_i`` is compressed onto its range: with ``U_i`` an orthonormal basis of
+``R(A_i)`` and ``C_i = U_i* A_i``, the nonzero phases of ``A_i K`` are those of the
+``r_i x r_i`` matrix ``B_i(K) = C_i K U_i`` and ``rank(A_i K) = rank(A_i)`` iff
+``B_i(K)`` is nonsingular. Proposition 1's LMIs then become strictly feasible
+(``Re B_i(K) > 0``) and are solved by the compiled margin program of
+:mod:`phasesync._sector`. Every answer is re-checked by recomputing the phases of
+``A_i K`` with :func:`phasesync.phase.phases`.
+
+Tolerances: ranks are decided with ``svd`` relative tolerance ``RANK_TOL = 1e-9``;
+margins ``|s| <= 1e-8`` (Clarabel's default accuracy) count as *unknown*; the
+diversity bracket has width ``<= tol`` (default 1e-6 rad).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ._sector import SectorProgram, measure, minimize_sector
+from .errors import MatrixError
+from .phase import accretive_phases, phase_interval
+
+__all__ = [
+    "AlignmentResult",
+    "Diversity",
+    "AlignmentProblem",
+    "align",
+    "diversity",
+    "robust_align",
+]
+
+RANK_TOL = 1e-9
+S_TOL = 1e-8
+ALPHA_MAX = np.pi / 2 - 1e-6
+
+
+def _as_matrix_set(mats) -> tuple[list[NDArray], bool]:
+    if isinstance(mats, np.ndarray) and mats.ndim == 2:
+        mats = [mats]
+    try:
+        arrs = [np.asarray(A) for A in mats]
+    except TypeError as exc:
+        raise MatrixError("matrices must be a sequence of square arrays") from exc
+    if not arrs:
+        raise MatrixError("the matrix set is empty")
+    m = None
+    out = []
+    for i, A in enumerate(arrs):
+        if not np.issubdtype(A.dtype, np.number):
+            raise MatrixError(f"matrix {i} is not numeric (dtype {A.dtype})")
+        if A.ndim != 2 or A.shape[0] != A.shape[1]:
+            raise MatrixError(f"matrix {i} must be square; got shape {A.shape}")
+        if m is None:
+            m = A.shape[0]
+        elif A.shape[0] != m:
+            raise MatrixError(f"matrix {i} has shape {A.shape}; expected ({m}, {m}) like matrix 0")
+        if not np.all(np.isfinite(A)):
+            raise MatrixError(f"matrix {i} has non-finite entries")
+        out.append(A.astype(complex))
+    real = all(np.allclose(A.imag, 0, atol=0) for A in out)
+    return out, real
+
+
+@dataclass(frozen=True)
+class AlignmentResult:
+    """Result of :func:`align` / :func:`robust_align`.
+
+    Attributes
+    ----------
+    status : str
+        ``"aligned"``, ``"infeasible"`` (certified by a negative margin) or ``"unknown"``.
+    K : (m, m) ndarray or None
+        Aligning matrix, real for real sets, scaled so that
+        ``Re(A_i K) >= A_i A_i^*`` (Proposition 1's normalisation).
+    phases : list of (2,) tuples
+        Recomputed phase interval of every ``A_i K`` (``(0, 0)`` for zero ``A_i``).
+    max_phase : float
+        ``max_i max |Phi(A_i K)|`` (recomputed).
+    alpha : float
+        The half-width that was asked for.
+    margin : float or None
+        LMI margin ``s`` (or the angular margin ``alpha - max_phase`` for
+        :func:`robust_align`).
+    """
+
+    status: str
+    K: NDArray | None
+    phases: list
+    max_phase: float
+    alpha: float
+    margin: float | None
+    solver: str | None = None
+
+    @property
+    def success(self) -> bool:
+        """``True`` iff an aligner was found and re-checked."""
+        return self.status == "aligned"
+
+
+@dataclass(frozen=True)
+class Diversity:
+    """Certified bracket of ``div(A)`` (Definition 2).
+
+    Attributes
+    ----------
+    lower, upper : float
+        ``lower <= div <= upper``; ``upper - lower <= tol`` unless ``unknown``.
+    K : (m, m) ndarray or None
+        Aligner attaining ``upper`` (recomputed phases in ``phases``).
+    phases : list of (2,) tuples
+    n_solves : int
+    alignable : bool
+        ``False`` when no ``alpha < pi/2`` works (then ``value = pi/2``).
+    reason : str
+        Why the set is not alignable, or ``""``.
+    unknown : bool
+        A solver returned no usable status at some step (bracket still valid).
+    history : tuple
+        Every solve as ``(alpha, status, margin, measured)``.
+    """
+
+    lower: float
+    upper: float
+    K: NDArray | None
+    phases: list
+    n_solves: int
+    alignable: bool
+    reason: str = ""
+    unknown: bool = False
+    history: tuple = field(default=(), repr=False)
+
+    @property
+    def value(self) -> float:
+        """The reported diversity: the certified upper end (``pi/2`` if not alignable)."""
+        return self.upper if self.alignable else float(np.pi / 2)
+
+
+class AlignmentProblem:
+    """A matrix set with its compiled sector LMI, reusable across many ``alpha``.
+
+    Parameters
+    ----------
+    mats : sequence of (m, m) array_like
+    complex_aligner : bool, optional
+        Search complex ``K``. Default: only when some matrix is complex (for a real
+        set a real aligner exists whenever a complex one does: average ``K`` and
+        ``conj(K)``).
+    """
+
+    def __init__(self, mats, complex_aligner: bool | None = None):
+        self.mats, self.real = _as_matrix_set(mats)
+        self.m = self.mats[0].shape[0]
+        self.complex_aligner = (not self.real) if complex_aligner is None else complex_aligner
+        m = self.m
+        groups: dict[int, list] = {}
+        eq_rows: list[NDArray] = []
+        self.active = []
+        for i, A in enumerate(self.mats):
+            U, sv, _ = np.linalg.svd(A)
+            r = int(np.sum(sv > RANK_TOL * sv[0])) if sv[0] > 0 else 0
+            if r == 0:
+                continue  # zero matrix: rank(0 K) = 0 and no phases, no constraint
+            self.active.append(i)
+            Ui = U[:, :r]
+            Ci = Ui.conj().T @ A  # (r, m)
+            # B(K) = C K U, basis over the entries K_ab (and j K_ab when complex)
+            real_basis = np.einsum("ia,bj->abij", Ci, Ui).reshape(m * m, r, r)
+            basis = (np.concatenate([real_basis, 1j * real_basis]) if self.complex_aligner
+                     else real_basis)
+            Ni = Ci @ Ci.conj().T
+            groups.setdefault(r, []).append((i, basis, Ni))
+            if r < m:
+                # Prop. 1's full LMI forces A_i K z = 0 for z orthogonal to R(A_i):
+                # C_i K Z_i = 0, linear in K (real and imaginary parts)
+                Zi = U[:, r:]
+                rows = np.einsum("ia,bj->ijab", Ci, Zi).reshape(-1, m * m)
+                if self.complex_aligner:
+                    rows = np.concatenate([rows, 1j * rows], axis=1)
+                eq_rows.append(rows.real)
+                if self.complex_aligner or not self.real:
+                    eq_rows.append(rows.imag)
+        if not self.active:
+            raise MatrixError("every matrix in the set is zero: nothing to align")
+        self.group_index = [[g[0] for g in groups[r]] for r in sorted(groups)]
+        self._basis = [np.stack([g[1] for g in groups[r]]) for r in sorted(groups)]
+        self._N = [np.stack([g[2] for g in groups[r]]) for r in sorted(groups)]
+        symmetric = self.real and not self.complex_aligner
+        E = np.vstack(eq_rows) if eq_rows else None
+        if E is not None:
+            E = E[np.linalg.norm(E, axis=1) > 1e-12]
+        self._E = E if E is not None and len(E) else None
+        self.program = SectorProgram(self._basis, self._N, symmetric=symmetric,
+                                     equalities=self._E)
+
+    # -- helpers --------------------------------------------------------------------
+    def K_from_x(self, x: NDArray) -> NDArray:
+        """The aligner ``K`` for the program variable ``x`` (before normalisation)."""
+        m2 = self.m * self.m
+        K = x[:m2].reshape(self.m, self.m).astype(complex)
+        if self.complex_aligner:
+            K = K + 1j * x[m2:].reshape(self.m, self.m)
+        return K
+
+    def normalise(self, K: NDArray) -> NDArray:
+        """Scale ``K`` by the least ``mu > 0`` with ``Re(A_i mu K) >= A_i A_i^*`` (Prop. 1)."""
+        mu = 0.0
+        for A in (self.mats[i] for i in self.active):
+            M = A @ K
+            H = (M + M.conj().T) / 2
+            w = np.linalg.eigvals(np.linalg.pinv(H) @ (A @ A.conj().T))
+            mu = max(mu, float(np.max(w.real)))
+        Kn = mu * K if mu > 0 else K
+        return Kn.real if not self.complex_aligner else Kn
+
+    def recheck(self, K: NDArray) -> tuple[list, float]:
+        """Recompute ``Phi(A_i K)`` for every matrix with :func:`phase_interval`."""
+        prods = np.stack([A @ K for A in self.mats])
+        fast = accretive_phases(prods)  # exact when Re(A_i K) > 0 (nonsingular A_i)
+        out, worst = [], 0.0
+        for i, A in enumerate(self.mats):
+            if np.linalg.norm(A) == 0:
+                out.append((0.0, 0.0))
+                continue
+            if np.isnan(fast[i]).any():
+                lo, hi = phase_interval(prods[i])  # singular or degenerate: general path
+            else:
+                lo, hi = float(fast[i, 0]), float(fast[i, -1])
+            out.append((lo, hi))
+            worst = max(worst, abs(lo), abs(hi))
+        return out, worst
+
+    def ranks_kept(self, K: NDArray) -> bool:
+        """``rank(A_i K) == rank(A_i)`` for every ``i``."""
+        def rk(M):
+            s = np.linalg.svd(M, compute_uv=False)
+            return int(np.sum(s > RANK_TOL * max(s[0], 1e-300))) if s[0] > 0 else 0
+        return all(rk(A @ K) == rk(A) for A in self.mats)
+
+    # -- solves ---------------------------------------------------------------------
+    def align(self, alpha: float) -> AlignmentResult:
+        """Proposition 1 at ``alpha`` with the largest LMI margin."""
+        if not 0 <= alpha < np.pi / 2:
+            raise MatrixError(f"alpha must lie in [0, pi/2); got {alpha}")
+        self.program.set_scaling(None)
+        out = self.program.solve(alpha)
+        if out.margin is None:
+            return AlignmentResult("unknown", None, [], float("nan"), alpha, None)
+        if out.margin < -S_TOL:
+            return AlignmentResult("infeasible", None, [], float("nan"), alpha, out.margin,
+                                   out.solver)
+        K = self.normalise(self.K_from_x(out.x))
+        ph, worst = self.recheck(K)
+        ok = worst <= alpha + 1e-9 and self.ranks_kept(K) and out.margin > S_TOL
+        return AlignmentResult("aligned" if ok else "unknown", K if ok else None, ph, worst,
+                               alpha, out.margin, out.solver)
+
+    def initial_point(self) -> NDArray:
+        """Least-squares aligner ``K0 = (sum A_i* A_i)^+ sum A_i*`` (``A_i`` scaled to unit
+        norm), i.e. ``A_i K0 ~ I``, as a program variable: a free warm start."""
+        As = [self.mats[i] / np.linalg.norm(self.mats[i], 2) for i in self.active]
+        G = sum(A.conj().T @ A for A in As)
+        K0 = np.linalg.pinv(G) @ sum(A.conj().T for A in As)
+        x = K0.real.reshape(-1)
+        if self.complex_aligner:
+            x = np.concatenate([x, K0.imag.reshape(-1)])
+        if self._E is not None:  # project onto the kernel conditions E x = 0
+            x = x - np.linalg.pinv(self._E) @ (self._E @ x)
+        return x
+
+    def diversity(self, tol: float = 1e-6) -> Diversity:
+        """Certified bracket of the diversity (see :func:`diversity`)."""
+        res = minimize_sector(self.program, tol=tol, alpha_max=ALPHA_MAX, s_tol=S_TOL,
+                              x0=self.initial_point())
+        if res.x is None or not np.isfinite(res.upper) or res.upper >= np.pi / 2:
+            reason = (f"no aligner with Phi(A_i K) in [-a, a] exists for a = {ALPHA_MAX:.7f} "
+                      "(certified by a negative LMI margin)") if res.lower >= ALPHA_MAX else (
+                      "solver returned no usable answer near pi/2")
+            return Diversity(res.lower, float(np.pi / 2), None, [], res.n_solves, False, reason,
+                             res.unknown, res.history)
+        K = self.normalise(self.K_from_x(res.x))
+        ph, worst = self.recheck(K)
+        upper = min(max(worst, measure(self.program, res.x)), np.pi / 2)
+        return Diversity(min(res.lower, upper), upper, K, ph, res.n_solves, True, "",
+                         res.unknown, res.history)
+
+
+def align(mats, alpha: float, complex_aligner: bool | None = None) -> AlignmentResult:
+    """Find ``K`` with ``rank(A_i K) = rank(A_i)`` and ``Phi(A_i K) in [-alpha, alpha]``.
+
+    Parameters
+    ----------
+    mats : sequence of (m, m) array_like
+    alpha : float
+        Half-width in ``[0, pi/2)``.
+    complex_aligner : bool, optional
+        Allow complex ``K`` (default: iff some matrix is complex).
+
+    Returns
+    -------
+    AlignmentResult
+        ``status`` is ``"aligned"`` only after the recomputed phases of every
+        ``A_i K`` are within ``[-alpha, alpha]`` and the ranks are kept.
+
+    Notes
+    -----
+    Proposition 1 with a margin: ``sin(a) Re B_i -+ cos(a) Im B_i >= s N_i`` over the
+    range compressions ``B_i = U_i* A_i K U_i``, ``N_i = U_i* A_i A_i* U_i``.
+
+    Examples
+    --------
+    >>> r = align([[[1.0, 0], [0, 2]], [[2.0, 0], [0, 1]]], 0.1)
+    >>> r.success, r.max_phase < 0.1
+    (True, True)
+    """
+    return AlignmentProblem(mats, complex_aligner).align(alpha)
+
+
+def diversity(mats, tol: float = 1e-6, complex_aligner: bool | None = None) -> Diversity:
+    """Diversity of a matrix set (Definition 2) as a certified bracket.
+
+    Parameters
+    ----------
+    mats : sequence of (m, m) array_like
+    tol : float
+        Width of the returned bracket ``[lower, upper]``.
+
+    Returns
+    -------
+    Diversity
+
+    Notes
+    -----
+    The margin LMI is compiled once; the level is updated Dinkelbach-style from the
+    *measured* phases of each solution (see :func:`phasesync._sector.minimize_sector`),
+    and the lower end is certified by one infeasible margin solve just below the
+    upper end. Typically 3-5 solves at ``tol = 1e-6``.
+
+    Examples
+    --------
+    >>> d = diversity([[[1.0, 0], [0, 1]]])
+    >>> d.upper < 1e-6
+    True
+    """
+    return AlignmentProblem(mats, complex_aligner).diversity(tol)
+
+
+def robust_align(mats, beta: float, tol: float = 1e-6,
+                 complex_aligner: bool | None = None) -> AlignmentResult:
+    """The aligner whose phases sit deepest inside ``[-beta, beta]``.
+
+    The angular margin ``beta - max_i max|Phi(A_i K)|`` is maximised by the minimiser of
+    the diversity problem, so this returns the diversity's ``K`` (normalised as in
+    Proposition 1) when ``div < beta``; ``margin`` is the angular margin.
+
+    Returns
+    -------
+    AlignmentResult
+        ``status == "infeasible"`` when ``div >= beta`` (certified lower end).
+    """
+    d = AlignmentProblem(mats, complex_aligner).diversity(tol)
+    if d.alignable and d.upper < beta:
+        return AlignmentResult("aligned", d.K, d.phases, d.upper, beta, beta - d.upper)
+    status = "infeasible" if d.lower >= beta else "unknown"
+    return AlignmentResult(status, None, [], d.upper, beta, beta - d.upper)

@@ -1,0 +1,185 @@
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from phasesync import errors
+from phasesync.alignment import AlignmentProblem, align, diversity, robust_align
+from phasesync.phase import max_abs_phase
+
+TOL = 1e-6
+
+
+def alignable(n, m, a0, rng, real=False):
+    K0 = rng.standard_normal((m, m)) + (0 if real else 1j) * rng.standard_normal((m, m))
+    out = []
+    for _ in range(n):
+        T = rng.standard_normal((m, m)) + (0 if real else 1j) * rng.standard_normal((m, m))
+        if real:
+            Sk = rng.uniform(-1, 1, (m, m))
+            core = np.eye(m) + np.tan(a0) * (Sk - Sk.T) / 2 / max(1, np.abs(Sk).max())
+        else:
+            core = np.diag(np.exp(1j * rng.uniform(-a0, a0, m)) * rng.uniform(0.5, 2, m))
+        out.append(T.conj().T @ core @ T @ np.linalg.inv(K0))
+    return out
+
+
+def check_certificate(mats, d):
+    """Recompute the phases of A_i K independently and check the bracket."""
+    assert d.lower <= d.upper and d.upper - d.lower <= TOL + 1e-12
+    worst = max(max_abs_phase(A @ d.K) for A in mats)
+    assert worst <= d.upper + 1e-9
+
+
+def test_property_single_matrix(rng):
+    A = rng.standard_normal((3, 3)) + 1j * rng.standard_normal((3, 3))
+    d = diversity([A])
+    assert d.upper <= TOL
+    check_certificate([A], d)
+
+
+def test_property_identical_and_positive_multiples(rng):
+    A = rng.standard_normal((2, 2))
+    assert diversity([A, A, A]).upper <= TOL
+    d = diversity([A, 3 * A, 0.1 * A])
+    assert d.upper <= TOL
+    assert np.isrealobj(d.K)
+
+
+def test_property_psd_set(rng):
+    mats = []
+    for _ in range(4):
+        X = rng.standard_normal((3, 3)) + 1j * rng.standard_normal((3, 3))
+        mats.append(X @ X.conj().T)
+    assert diversity(mats).upper <= TOL
+
+
+def test_property_plus_minus_not_alignable(rng):
+    A = rng.standard_normal((2, 2))
+    d = diversity([A, -A])
+    assert not d.alignable and d.value == pytest.approx(np.pi / 2)
+    assert d.reason
+    assert d.lower >= np.pi / 2 - 1e-5  # certified: infeasible just below pi/2
+
+
+def test_property_subsets(rng):
+    mats = alignable(6, 2, 0.8, rng)
+    full = diversity(mats)
+    sub = diversity(mats[:3])
+    assert sub.lower <= full.upper + TOL
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_scalar_family_closed_form(seed):
+    # 1x1: K = e^{-jc} rotates every phase: div = (max - min) / 2
+    rng = np.random.default_rng(seed)
+    th = rng.uniform(-1.0, 1.5, 5)
+    mats = [np.array([[rng.uniform(0.5, 3) * np.exp(1j * t)]]) for t in th]
+    d = diversity(mats)
+    expected = (th.max() - th.min()) / 2
+    assert d.lower - 1e-7 <= expected <= d.upper + 1e-7
+    check_certificate(mats, d)
+
+
+def test_real_scalars_with_both_signs_not_alignable():
+    d = diversity([np.array([[1.0]]), np.array([[-2.0]])])
+    assert not d.alignable
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_random_sets_against_independent_search(seed):
+    rng = np.random.default_rng(100 + seed)
+    mats = alignable(5, 2, 0.7, rng)
+    d = diversity(mats)
+    check_certificate(mats, d)
+
+    def f(v):
+        K = (v[:4] + 1j * v[4:]).reshape(2, 2)
+        return max(max_abs_phase(A @ K) for A in mats)
+
+    best = np.inf
+    for s in range(4):
+        v0 = np.concatenate([d.K.real.ravel(), d.K.imag.ravel()])
+        v0 = v0 + 0.3 * np.random.default_rng(s).standard_normal(8) * np.abs(v0).max()
+        r = minimize(f, v0, method="Nelder-Mead", options=dict(maxiter=3000, xatol=1e-10))
+        best = min(best, r.fun)
+    assert best >= d.lower - 1e-7  # nothing found below the certified lower bound
+
+
+def test_real_set_gets_real_aligner(rng):
+    mats = alignable(4, 2, 0.5, rng, real=True)
+    d = diversity(mats)
+    assert np.isrealobj(d.K)
+    check_certificate(mats, d)
+    # a complex aligner cannot do better on a real set
+    dc = diversity(mats, complex_aligner=True)
+    assert abs(dc.upper - d.upper) <= 2 * TOL
+
+
+def test_singular_matrices_keep_rank():
+    # kernel conditions force K = [[-2b, -c], [b, c]]: AK = diag(-b, 0), BK = diag(0, c);
+    # b = -1, c = 2 also makes K itself accretive, so the set is alignable
+    A = np.array([[1.0, 1.0], [0.0, 0.0]])  # rank 1
+    B = np.array([[0.0, 0.0], [1.0, 2.0]])  # rank 1
+    C = np.eye(2)
+    P = AlignmentProblem([A, B, C])
+    d = P.diversity()
+    assert d.alignable
+    assert P.ranks_kept(d.K)
+    for M in (A, B, C):
+        assert np.linalg.matrix_rank(M @ d.K) == np.linalg.matrix_rank(M)
+    check_certificate([A, B, C], d)
+
+
+def test_zero_matrix_in_set(rng):
+    A = rng.standard_normal((2, 2))
+    d = diversity([A, np.zeros((2, 2)), 2 * A])
+    assert d.upper <= TOL and d.phases[1] == (0.0, 0.0)
+    with pytest.raises(errors.MatrixError, match="every matrix"):
+        diversity([np.zeros((2, 2))])
+
+
+@pytest.mark.parametrize(
+    "mats, match",
+    [
+        ([np.eye(2), np.eye(3)], "expected"),
+        ([np.ones((2, 3))], "square"),
+        ([np.array([[np.nan]])], "non-finite"),
+        ([], "empty"),
+        ([np.array([["a"]])], "not numeric"),
+    ],
+)
+def test_bad_sets(mats, match):
+    with pytest.raises(errors.MatrixError, match=match):
+        diversity(mats)
+
+
+def test_align_agrees_with_diversity(rng):
+    mats = alignable(5, 2, 0.6, rng)
+    d = diversity(mats)
+    ok = align(mats, d.upper + 1e-3)
+    assert ok.success and ok.max_phase <= d.upper + 1e-3
+    # Proposition 1's normalisation: Re(A_i K) >= A_i A_i^*
+    for A in mats:
+        M = A @ ok.K
+        assert np.linalg.eigvalsh((M + M.conj().T) / 2 - A @ A.conj().T)[0] >= -1e-7
+    bad = align(mats, max(d.lower - 1e-2, 0.0))
+    assert bad.status == "infeasible" and bad.K is None
+    with pytest.raises(errors.MatrixError, match="alpha"):
+        align(mats, 2.0)
+
+
+def test_robust_align_margin(rng):
+    mats = alignable(4, 2, 0.4, rng)
+    r = robust_align(mats, 1.0)
+    assert r.success and r.margin > 0
+    assert max(max_abs_phase(A @ r.K) for A in mats) <= 1.0 - r.margin + 1e-9
+    assert robust_align([np.eye(2), -np.eye(2)], 1.0).status != "aligned"
+
+
+def test_singular_set_that_cannot_be_aligned():
+    # kernel conditions force K = [[a, -2c], [a, c]] with a > 0 > c, and then
+    # det(diag(2, 1) K) = 6ac < 0: real eigenvalues of both signs, never alignable
+    A = np.array([[1.0, 2.0], [0.0, 0.0]])
+    B = np.array([[0.0, 0.0], [1.0, -1.0]])
+    d = diversity([A, B, np.diag([2.0, 1.0])])
+    assert not d.alignable and d.lower > 1.5
