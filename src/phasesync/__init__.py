@@ -5,6 +5,8 @@ Multi-Agent System Applied to a Synchronization Problem*.
 """
 
 from . import errors as errors
+from .agents import Agent as Agent
+from .agents import PersistentPart as PersistentPart
 from .alignment import AlignmentProblem as AlignmentProblem
 from .alignment import AlignmentResult as AlignmentResult
 from .alignment import Diversity as Diversity
@@ -18,10 +20,15 @@ from .essential import essential_phase as essential_phase
 from .essential import essential_phase_bound as essential_phase_bound
 from .essential import essential_phase_exact as essential_phase_exact
 from .essential import essential_phase_root as essential_phase_root
+from .examples import paper_network as paper_network
 from .graph import FrobeniusForm as FrobeniusForm
 from .graph import decompose as decompose
 from .graph import laplacian_matrix as laplacian_matrix
 from .graph import validate_laplacian as validate_laplacian
+from .network import Network as Network
+from .nonlinear import StableNonlinearity as StableNonlinearity
+from .nonlinear import make_nonlinearity as make_nonlinearity
+from .nonlinear import register as register_nonlinearity
 from .phase import MatrixClass as MatrixClass
 from .phase import classify as classify
 from .phase import max_abs_phase as max_abs_phase
@@ -29,5 +36,7 @@ from .phase import numerical_range as numerical_range
 from .phase import phase_interval as phase_interval
 from .phase import phase_lmi_holds as phase_lmi_holds
 from .phase import phases as phases
+from .spec import dump_network as dump_network
+from .spec import load_network as load_network
 
 __version__ = "0.1.0"

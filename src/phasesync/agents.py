@@ -1,0 +1,424 @@
+"""Persistent LTI parts of the agents, their modes and residues (paper Sec. III, eq. (2)).
+
+``Pbar_i(z) = C_i (zI - A_i)^{-1} B_i`` is strictly proper, every eigenvalue of ``A_i``
+lies on the unit circle, each mode is semisimple with geometric = algebraic multiplicity
+``m``, and ``(A_i, B_i)`` / ``(C_i, A_i)`` are controllable / observable. Then
+
+    Pbar_i(z) = N_0i/(z-1) + N_pi,i/(z+1) + sum_l [N_li/(z - e^{jw_l}) + conj(N_li)/(z - e^{-jw_l})]
+
+and the residues ``N_li`` (real at +-1, complex at ``e^{jw}``, full rank ``m``) are what
+the conditions of Theorems 1-3 use.
+
+Tolerances: an eigenvalue counts as on the unit circle when ``||lambda| - 1| <= 1e-8``;
+two eigenvalues are the same mode when their angles differ by ``<= 1e-6`` rad; ranks use
+``svd`` with relative tolerance ``1e-9``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import AgentError, ModeError
+
+__all__ = ["PersistentPart", "Agent", "mode_label", "MODE_TOL", "UNIT_TOL"]
+
+UNIT_TOL = 1e-8
+MODE_TOL = 1e-6
+RANK_TOL = 1e-9
+
+
+def mode_label(omega: float) -> str:
+    """Readable name of a mode angle: ``"1"``, ``"-1"`` or ``"e^{j0.785398}"``."""
+    if abs(omega) <= MODE_TOL:
+        return "1"
+    if abs(omega - np.pi) <= MODE_TOL:
+        return "-1"
+    return f"e^{{j{omega:.6f}}}"
+
+
+def _rank(M: NDArray) -> int:
+    s = np.linalg.svd(M, compute_uv=False)
+    return int(np.sum(s > RANK_TOL * max(s[0], 1e-300))) if s.size and s[0] > 0 else 0
+
+
+def _real_matrix(x, what: str, shape=None) -> NDArray:
+    try:
+        M = np.asarray(x, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise AgentError(f"{what} must be a real numeric array") from exc
+    if M.ndim == 0:
+        M = M.reshape(1, 1)
+    if M.ndim == 1:
+        M = M.reshape(1, -1) if shape is None else M.reshape(shape)
+    if shape is not None and M.shape != shape:
+        raise AgentError(f"{what} must have shape {shape}; got {M.shape}")
+    if not np.all(np.isfinite(M)):
+        raise AgentError(f"{what} has non-finite entries")
+    return M
+
+
+def _realization_from_residues(omegas: NDArray, residues: list[NDArray], m: int):
+    """Minimal real realization of ``sum`` of the eq. (2) terms (each residue rank m)."""
+    blocks_A, blocks_B, blocks_C = [], [], []
+    for w, N in zip(omegas, residues, strict=True):
+        if abs(w) <= MODE_TOL or abs(w - np.pi) <= MODE_TOL:
+            lam = 1.0 if abs(w) <= MODE_TOL else -1.0
+            blocks_A.append(lam * np.eye(m))
+            blocks_B.append(np.eye(m))
+            blocks_C.append(N.real)
+        else:
+            a, b = np.cos(w), np.sin(w)
+            I = np.eye(m)
+            blocks_A.append(np.block([[a * I, -b * I], [b * I, a * I]]))
+            blocks_B.append(np.vstack([I, np.zeros((m, m))]))
+            blocks_C.append(np.hstack([2 * N.real, -2 * N.imag]))
+    n = sum(A.shape[0] for A in blocks_A)
+    A = np.zeros((n, n))
+    k = 0
+    for Ab in blocks_A:
+        A[k : k + Ab.shape[0], k : k + Ab.shape[0]] = Ab
+        k += Ab.shape[0]
+    return A, np.vstack(blocks_B), np.hstack(blocks_C)
+
+
+@dataclass(frozen=True)
+class PersistentPart:
+    """Persistent LTI part ``Pbar_i`` of an agent (validated, minimal, real).
+
+    Use the constructors :meth:`from_state_space`, :meth:`from_transfer_function`,
+    :meth:`from_residues` (or :meth:`from_control`).
+
+    Attributes
+    ----------
+    A, B, C : ndarray
+        A minimal real realization, ``(n, n)``, ``(n, m)``, ``(m, n)``.
+    omegas : (p,) ndarray
+        Mode angles in ``[0, pi]``, ascending (``0`` for ``z = 1``, ``pi`` for ``-1``).
+    residues : list of (m, m) complex ndarray
+        ``N_l`` at ``e^{j omega_l}`` (real at ``1`` and ``-1``).
+    source : dict
+        The data as given (kept so that nothing a user wrote is lost).
+    """
+
+    A: NDArray
+    B: NDArray
+    C: NDArray
+    omegas: NDArray
+    residues: list
+    source: dict = field(default_factory=dict, compare=False, repr=False)
+
+    @property
+    def m(self) -> int:
+        """Number of inputs = outputs."""
+        return self.B.shape[1]
+
+    @property
+    def order(self) -> int:
+        """State dimension ``n_i``."""
+        return self.A.shape[0]
+
+    def residue(self, omega: float) -> NDArray:
+        """Residue at ``e^{j omega}`` (``omega`` one of :attr:`omegas`)."""
+        k = np.flatnonzero(np.abs(self.omegas - omega) <= MODE_TOL)
+        if not k.size:
+            raise ModeError(f"no mode {mode_label(omega)} in this agent "
+                            f"(modes: {[mode_label(w) for w in self.omegas]})")
+        return self.residues[int(k[0])]
+
+    def evaluate(self, z: complex) -> NDArray:
+        """``Pbar(z) = C (zI - A)^{-1} B``."""
+        return self.C @ np.linalg.solve(z * np.eye(self.order) - self.A, self.B)
+
+    # -- constructors -----------------------------------------------------------------
+    @classmethod
+    def from_state_space(cls, A: ArrayLike, B: ArrayLike, C: ArrayLike,
+                         D: ArrayLike | None = None, name: str = "agent") -> PersistentPart:
+        """Validate ``(A, B, C[, D])`` and compute the modes and residues.
+
+        Raises
+        ------
+        AgentError
+            Shapes, non-finite entries, ``D != 0``, uncontrollable or unobservable modes.
+        ModeError
+            An eigenvalue off the unit circle, or a mode that is not semisimple with
+            multiplicity ``m``.
+        """
+        A = _real_matrix(A, f"{name}: A")
+        n = A.shape[0]
+        if A.shape != (n, n) or n == 0:
+            raise AgentError(f"{name}: A must be square; got shape {A.shape}")
+        B = _real_matrix(B, f"{name}: B")
+        if B.shape[0] != n:
+            raise AgentError(f"{name}: B must have {n} rows (the order of A); got {B.shape}")
+        m = B.shape[1]
+        C = _real_matrix(C, f"{name}: C")
+        if C.shape != (m, n):
+            raise AgentError(f"{name}: C must have shape ({m}, {n}) (m outputs = m inputs); "
+                             f"got {C.shape}")
+        if D is not None:
+            Dm = _real_matrix(D, f"{name}: D")
+            if np.any(Dm != 0):
+                raise AgentError(f"{name}: the persistent part must be strictly proper (D = 0)")
+        lam, V = np.linalg.eig(A)
+        off = np.abs(np.abs(lam) - 1) > UNIT_TOL
+        if off.any():
+            bad = lam[off][0]
+            raise ModeError(f"{name}: eigenvalue {bad:.6g} of A is not on the unit circle "
+                            f"(|lambda| = {abs(bad):.6g}); the persistent part has only "
+                            "modes on the unit circle")
+        ang = np.abs(np.angle(lam))
+        omegas = []
+        for w in np.sort(ang):
+            if not omegas or abs(w - omegas[-1]) > MODE_TOL:
+                omegas.append(float(w))
+        omegas = np.array(omegas)
+        residues = []
+        scale = max(1.0, np.abs(A).max())
+        for w in omegas:
+            p = np.exp(1j * w)
+            alg = int(np.sum(np.abs(lam - p) <= 1e-6))
+            geo = n - _rank(A - p * np.eye(n))
+            if geo != alg:
+                raise ModeError(f"{name}: mode {mode_label(w)} is not semisimple "
+                                f"(algebraic multiplicity {alg}, geometric {geo})")
+            if alg != m:
+                raise ModeError(f"{name}: mode {mode_label(w)} has multiplicity {alg}; every "
+                                f"mode must have multiplicity m = {m}")
+            if _rank(np.hstack([A - p * np.eye(n), B])) < n:
+                raise AgentError(f"{name}: (A, B) is not controllable at mode {mode_label(w)}")
+            if _rank(np.vstack([A - p * np.eye(n), C])) < n:
+                raise AgentError(f"{name}: (C, A) is not observable at mode {mode_label(w)}")
+            # residue C P B with the spectral projector P of the semisimple eigenvalue p
+            idx = np.abs(lam - p) <= 1e-6 * scale
+            Vi = np.linalg.inv(V)
+            N = C @ V[:, idx] @ Vi[idx, :] @ B
+            residues.append(N)
+        residues = [_snap_real(w, N) for w, N in zip(omegas, residues, strict=True)]
+        return cls(A, B, C, omegas, residues,
+                   {"form": "state_space", "A": A.tolist(), "B": B.tolist(), "C": C.tolist()})
+
+    @classmethod
+    def from_residues(cls, modes: dict | list, name: str = "agent") -> PersistentPart:
+        """Build from the partial-fraction form of eq. (2).
+
+        Parameters
+        ----------
+        modes : dict ``{omega: N}`` or list of ``(omega, N)``
+            ``omega`` in ``[0, pi]``; ``N`` the ``m x m`` residue at ``e^{j omega}`` (real at
+            ``0`` and ``pi``; the conjugate term at ``e^{-j omega}`` is implied).
+        """
+        items = list(modes.items()) if isinstance(modes, dict) else list(modes)
+        if not items:
+            raise AgentError(f"{name}: at least one mode is required")
+        omegas, res = [], []
+        m = None
+        for k, (w, N) in enumerate(items):
+            try:
+                w = float(w)
+            except (TypeError, ValueError) as exc:
+                raise AgentError(f"{name}: mode {k}: omega must be a number; got {w!r}") from exc
+            if not (-MODE_TOL <= w <= np.pi + MODE_TOL) or not np.isfinite(w):
+                raise ModeError(f"{name}: mode {k}: omega = {w} must lie in [0, pi]")
+            try:
+                Nm = np.asarray(N, dtype=complex)
+            except (TypeError, ValueError) as exc:
+                raise AgentError(f"{name}: mode {k}: residue must be numeric") from exc
+            if Nm.ndim == 0:
+                Nm = Nm.reshape(1, 1)
+            if Nm.ndim != 2 or Nm.shape[0] != Nm.shape[1]:
+                raise AgentError(f"{name}: mode {k}: residue must be square; got {Nm.shape}")
+            if not np.all(np.isfinite(Nm)):
+                raise AgentError(f"{name}: mode {k}: residue has non-finite entries")
+            if m is None:
+                m = Nm.shape[0]
+            elif Nm.shape[0] != m:
+                raise AgentError(f"{name}: mode {k}: residue is {Nm.shape}, expected ({m}, {m})")
+            real_pole = abs(w) <= MODE_TOL or abs(w - np.pi) <= MODE_TOL
+            if real_pole and np.any(np.abs(Nm.imag) > 0):
+                raise AgentError(f"{name}: residue at {mode_label(w)} must be real")
+            if _rank(Nm) < m:
+                raise ModeError(f"{name}: residue at {mode_label(w)} has rank {_rank(Nm)} < m = "
+                                f"{m}: the mode would not have multiplicity m")
+            omegas.append(0.0 if abs(w) <= MODE_TOL else (np.pi if abs(w - np.pi) <= MODE_TOL
+                                                          else w))
+            res.append(Nm)
+        order = np.argsort(omegas)
+        omegas = np.array(omegas)[order]
+        if np.any(np.diff(omegas) <= MODE_TOL):
+            raise ModeError(f"{name}: the same mode is listed twice")
+        res = [res[i] for i in order]
+        A, B, C = _realization_from_residues(omegas, res, m)
+        src = {"form": "residues",
+               "modes": [{"omega": float(w), "residue": N.tolist()} for w, N in items]}
+        return cls(A, B, C, omegas, res, src)
+
+    @classmethod
+    def from_transfer_function(cls, terms, name: str = "agent") -> PersistentPart:
+        """Build from a sum of rational matrices ``num(z) / den(z)``.
+
+        Parameters
+        ----------
+        terms : list of (num, den)
+            ``den``: coefficient list (highest power first) of a scalar denominator, or an
+            ``m x m`` nested list of such lists; ``num``: ``m x m`` nested list of
+            coefficient lists. The paper's form ``N0/(z-1) + (M1 z + M0)/(z^2 - sqrt2 z + 1)``
+            is two terms.
+
+        Notes
+        -----
+        Every term must be strictly proper with simple poles on the unit circle; the
+        residue at a pole ``p`` of ``n(z)/d(z)`` is ``n(p)/d'(p)`` (e.g. ``(M1 p + M0)/(p -
+        conj p)`` for the quadratic term).
+        """
+        acc: dict[int, list] = {}
+        m = None
+        for t, term in enumerate(terms):
+            try:
+                num, den = term
+            except (TypeError, ValueError) as exc:
+                raise AgentError(f"{name}: term {t} must be a (num, den) pair") from exc
+            num_arr = _poly_matrix(num, f"{name}: term {t}: num")
+            if m is None:
+                m = num_arr.shape[0]
+            if num_arr.shape[:2] != (m, m):
+                raise AgentError(f"{name}: term {t}: num must be {m}x{m}; got "
+                                 f"{num_arr.shape[0]}x{num_arr.shape[1]}")
+            den_list = _den_matrix(den, m, f"{name}: term {t}: den")
+            for i in range(m):
+                for j in range(m):
+                    n_ij = np.trim_zeros(np.asarray(num_arr[i, j], float), "f")
+                    d_ij = np.trim_zeros(np.asarray(den_list[i][j], float), "f")
+                    if d_ij.size == 0:
+                        raise AgentError(f"{name}: term {t}: den[{i}][{j}] is zero")
+                    if n_ij.size == 0:
+                        continue
+                    if n_ij.size >= d_ij.size:
+                        raise AgentError(f"{name}: term {t}: entry ({i},{j}) is not strictly "
+                                         "proper (deg num >= deg den)")
+                    for p in np.roots(d_ij):
+                        if abs(abs(p) - 1) > 1e-7:
+                            raise ModeError(f"{name}: term {t}: pole {p:.6g} of entry ({i},{j})"
+                                            " is not on the unit circle")
+                        dd = np.polyval(np.polyder(d_ij), p)
+                        if abs(dd) < 1e-9 * max(1, np.abs(d_ij).max()):
+                            raise ModeError(f"{name}: term {t}: repeated pole {p:.6g} in entry "
+                                            f"({i},{j}): the mode would not be semisimple")
+                        if np.angle(p) < -MODE_TOL:
+                            continue  # the conjugate term is implied
+                        w = float(abs(np.angle(p)))
+                        key = int(round(w / MODE_TOL))
+                        slot = acc.setdefault(key, [w, np.zeros((m, m), complex)])
+                        slot[1][i, j] += np.polyval(n_ij, p) / dd
+        if not acc:
+            raise AgentError(f"{name}: the transfer function has no poles")
+        modes = [(w, _snap_real(w, N)) for w, N in acc.values()]
+        part = cls.from_residues(modes, name=name)
+        src = {"form": "transfer_function",
+               "terms": [{"num": _tolist(n), "den": _tolist(d)} for n, d in terms]}
+        return cls(part.A, part.B, part.C, part.omegas, part.residues, src)
+
+    @classmethod
+    def from_control(cls, sys, name: str = "agent") -> PersistentPart:
+        """From a python-control discrete-time ``StateSpace`` or ``TransferFunction``."""
+        import control
+
+        if not control.isdtime(sys, strict=True):
+            raise AgentError(f"{name}: the system must be discrete-time (dt=True or dt>0)")
+        if isinstance(sys, control.TransferFunction):
+            terms = [([[list(sys.num[i][j]) for j in range(sys.ninputs)]
+                       for i in range(sys.noutputs)],
+                      [[list(sys.den[i][j]) for j in range(sys.ninputs)]
+                       for i in range(sys.noutputs)])]
+            return cls.from_transfer_function(terms, name=name)
+        return cls.from_state_space(sys.A, sys.B, sys.C, sys.D, name=name)
+
+    def to_control(self):
+        """The realization as a python-control ``StateSpace`` (``dt=True``)."""
+        import control
+
+        return control.ss(self.A, self.B, self.C, np.zeros((self.m, self.m)), dt=True)
+
+
+def _snap_real(w: float, N: NDArray) -> NDArray:
+    if abs(w) <= MODE_TOL or abs(w - np.pi) <= MODE_TOL:
+        return N.real.astype(complex)
+    return N
+
+
+def _tolist(x):
+    return np.asarray(x, dtype=object).tolist() if not isinstance(x, list) else x
+
+
+def _poly_matrix(x, what: str) -> NDArray:
+    if not isinstance(x, (list, tuple, np.ndarray)) or not len(x):
+        raise AgentError(f"{what} must be a nested list (m x m of coefficient lists)")
+    rows = []
+    for i, row in enumerate(x):
+        if not isinstance(row, (list, tuple, np.ndarray)):
+            raise AgentError(f"{what}[{i}] must be a list of coefficient lists")
+        r = []
+        for j, c in enumerate(row):
+            try:
+                arr = np.atleast_1d(np.asarray(c, dtype=float))
+            except (TypeError, ValueError) as exc:
+                raise AgentError(f"{what}[{i}][{j}] must be a list of numbers; got {c!r}") from exc
+            if arr.ndim != 1 or not np.all(np.isfinite(arr)):
+                raise AgentError(f"{what}[{i}][{j}] must be a finite coefficient list")
+            r.append(arr)
+        rows.append(r)
+    if any(len(r) != len(rows) for r in rows):
+        raise AgentError(f"{what} must be square (m x m)")
+    out = np.empty((len(rows), len(rows)), dtype=object)
+    for i, r in enumerate(rows):
+        for j, c in enumerate(r):
+            out[i, j] = c
+    return out
+
+
+def _den_matrix(den, m: int, what: str):
+    try:
+        flat = np.asarray(den, dtype=float)
+        if flat.ndim == 1:
+            if not np.all(np.isfinite(flat)):
+                raise AgentError(f"{what} has non-finite coefficients")
+            return [[flat] * m for _ in range(m)]
+    except (TypeError, ValueError):
+        pass
+    arr = _poly_matrix(den, what)
+    if arr.shape != (m, m):
+        raise AgentError(f"{what} must be a coefficient list or {m}x{m} of them")
+    return [[arr[i, j] for j in range(m)] for i in range(m)]
+
+
+@dataclass(frozen=True)
+class Agent:
+    """An agent ``P_i = Pbar_i + Delta_i`` (eq. (1)).
+
+    Attributes
+    ----------
+    name : str
+    persistent : PersistentPart
+    nonlinear : StableNonlinearity or None
+        Stable perturbation acting on the agent's input (``y = Pbar u + Delta u``).
+    x0 : (n_i,) ndarray or None
+        Initial state of the persistent part (the paper's bias ``w_i``); ``None`` lets
+        the simulator draw it from a seeded generator.
+    """
+
+    name: str
+    persistent: PersistentPart
+    nonlinear: object | None = None
+    x0: NDArray | None = None
+
+    @property
+    def m(self) -> int:
+        """Input/output dimension."""
+        return self.persistent.m
+
+    @property
+    def order(self) -> int:
+        """State dimension of the persistent part."""
+        return self.persistent.order

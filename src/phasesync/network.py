@@ -1,0 +1,100 @@
+"""The network: agents + Laplacian (+ clusters, initial conditions).
+
+The one object every later step (analysis, design, simulation) takes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from .agents import MODE_TOL, Agent, mode_label
+from .errors import GraphError, ModeError, PhaseSyncError
+from .graph import validate_laplacian
+
+__all__ = ["Network"]
+
+
+@dataclass(frozen=True)
+class Network:
+    """Heterogeneous network of Sec. III.
+
+    Parameters
+    ----------
+    agents : sequence of Agent
+    L : (n, n) array_like or sparse
+        Laplacian in the paper's convention (``a_ij > 0``: i receives from j).
+    clusters : sequence of int, optional
+        Cluster label per agent (for the 4C architecture, Theorem 3).
+    name : str
+
+    Raises
+    ------
+    GraphError, ModeError, PhaseSyncError
+        Size mismatch, agents with different ``m``, agents that do not share the modes.
+    """
+
+    agents: tuple
+    L: object
+    clusters: tuple | None = None
+    name: str = "network"
+    meta: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def __post_init__(self):
+        agents = tuple(self.agents)
+        object.__setattr__(self, "agents", agents)
+        if not agents:
+            raise PhaseSyncError("a network needs at least one agent")
+        L = validate_laplacian(self.L)
+        if L.shape[0] != len(agents):
+            raise GraphError(f"Laplacian is {L.shape[0]}x{L.shape[0]} but there are "
+                             f"{len(agents)} agents")
+        object.__setattr__(self, "L", L)
+        m = agents[0].m
+        ref = agents[0].persistent.omegas
+        for a in agents[1:]:
+            if a.m != m:
+                raise PhaseSyncError(f"agent {a.name!r} has m = {a.m}; agent "
+                                     f"{agents[0].name!r} has m = {m} (all must agree)")
+            om = a.persistent.omegas
+            for w in ref:
+                if not np.any(np.abs(om - w) <= MODE_TOL):
+                    raise ModeError(f"agent {a.name!r} lacks the mode {mode_label(w)} of agent "
+                                    f"{agents[0].name!r}: the agents must share their modes")
+            for w in om:
+                if not np.any(np.abs(ref - w) <= MODE_TOL):
+                    raise ModeError(f"agent {a.name!r} has the mode {mode_label(w)} that agent "
+                                    f"{agents[0].name!r} lacks: the agents must share modes")
+        if self.clusters is not None:
+            cl = tuple(int(c) for c in self.clusters)
+            if len(cl) != len(agents):
+                raise PhaseSyncError(f"clusters has {len(cl)} labels for {len(agents)} agents")
+            object.__setattr__(self, "clusters", cl)
+
+    @property
+    def n(self) -> int:
+        """Number of agents."""
+        return len(self.agents)
+
+    @property
+    def m(self) -> int:
+        """Input/output dimension of every agent."""
+        return self.agents[0].m
+
+    @property
+    def omegas(self) -> NDArray:
+        """Common mode angles in ``[0, pi]`` (the set ``Omega``), ascending."""
+        return self.agents[0].persistent.omegas
+
+    def residues(self, omega: float) -> list[NDArray]:
+        """``N_{l i}`` of every agent at mode ``e^{j omega}``."""
+        return [a.persistent.residue(omega) for a in self.agents]
+
+    def laplacian(self, dense: bool = True):
+        """The Laplacian (dense ndarray or CSR)."""
+        if dense:
+            return self.L.toarray() if sp.issparse(self.L) else np.asarray(self.L)
+        return sp.csr_matrix(self.L)

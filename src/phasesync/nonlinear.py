@@ -1,0 +1,238 @@
+"""Stable nonlinear parts ``Delta_i`` (paper Sec. III and VI).
+
+Each operator is causal, maps 0 to 0 and has a finite l2 gain bound ``gamma`` that the
+small-gain certificate uses. It acts on the agent's input ``u`` (``m`` channels) and its
+output adds to the persistent part's output (``P = Pbar + Delta``, eq. (1)).
+
+The dynamic ones have the form ``x+ = f(x) + g u, y = c x`` (per channel) with ``f``
+Lipschitz with constant ``L < 1`` and ``f(0) = 0``; then, from ``x(0) = 0``,
+``||x||_2 <= L ||x||_2 + |g| ||u||_2`` so the gain is at most ``|c g| / (1 - L)``.
+
+Adding one's own: subclass :class:`StableNonlinearity`, set ``kind``, implement
+``n_states``, ``gain_bound`` and the vectorized ``step(x, u)``, and call
+:func:`register`; the spec files and the simulator then accept it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import NonlinearityError
+
+__all__ = [
+    "StableNonlinearity",
+    "Saturation",
+    "DeadZone",
+    "Oscillator",
+    "NonlinearDamping",
+    "LogisticMap",
+    "register",
+    "make_nonlinearity",
+    "NONLINEARITIES",
+]
+
+NONLINEARITIES: dict[str, type] = {}
+
+
+def register(cls):
+    """Class decorator: make a nonlinearity available to specs under ``cls.kind``."""
+    NONLINEARITIES[cls.kind] = cls
+    return cls
+
+
+def _positive(name, value, kind, strict=True):
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        raise NonlinearityError(f"{kind}: {name} must be a number; got {value!r}") from exc
+    if not np.isfinite(v) or (v <= 0 if strict else v < 0):
+        raise NonlinearityError(f"{kind}: {name} must be {'>' if strict else '>='} 0; got {v}")
+    return v
+
+
+class StableNonlinearity:
+    """Base class. State arrays have shape ``(..., m, n_states)``, inputs ``(..., m)``."""
+
+    kind = "base"
+    n_states = 0
+
+    def gain_bound(self) -> float:
+        """An upper bound on the l2 gain (finite)."""
+        raise NotImplementedError
+
+    def step(self, x: NDArray, u: NDArray) -> tuple[NDArray, NDArray]:
+        """One step: ``(x_next, y)`` from state ``x`` and input ``u``."""
+        raise NotImplementedError
+
+    def params(self) -> dict:
+        """Parameters as written in a spec."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def response(self, u: NDArray) -> NDArray:
+        """Output sequence for an input sequence ``u`` of shape ``(T, m)`` from rest."""
+        u = np.asarray(u, dtype=float)
+        x = np.zeros(u.shape[1:] + (self.n_states,))
+        out = np.empty_like(u)
+        for t in range(u.shape[0]):
+            x, out[t] = self.step(x, u[t])
+        return out
+
+
+@register
+@dataclass(frozen=True)
+class Saturation(StableNonlinearity):
+    """``y = gain * clip(u, -limit, limit)``; l2 gain ``<= gain``."""
+
+    gain: float = 0.1
+    limit: float = 1.0
+    kind = "saturation"
+    n_states = 0
+
+    def __post_init__(self):
+        _positive("gain", self.gain, self.kind, strict=False)
+        _positive("limit", self.limit, self.kind)
+
+    def gain_bound(self) -> float:  # noqa: D102
+        return abs(self.gain)
+
+    def step(self, x, u):  # noqa: D102
+        return x, self.gain * np.clip(u, -self.limit, self.limit)
+
+
+@register
+@dataclass(frozen=True)
+class DeadZone(StableNonlinearity):
+    """``y = gain * (u - clip(u, -width, width))``; l2 gain ``<= gain``."""
+
+    gain: float = 0.1
+    width: float = 0.5
+    kind = "dead_zone"
+    n_states = 0
+
+    def __post_init__(self):
+        _positive("gain", self.gain, self.kind, strict=False)
+        _positive("width", self.width, self.kind, strict=False)
+
+    def gain_bound(self) -> float:  # noqa: D102
+        return abs(self.gain)
+
+    def step(self, x, u):  # noqa: D102
+        return x, self.gain * (u - np.clip(u, -self.width, self.width))
+
+
+@register
+@dataclass(frozen=True)
+class Oscillator(StableNonlinearity):
+    """Input-driven, damped limit-cycle-type oscillator per channel.
+
+    ``x+ = rho R(theta) x + gain [tanh(u), 0]^T``, ``y = x_1``: a rotation by ``theta``
+    contracted by ``rho < 1`` and excited through a saturating input; ``||rho R|| = rho``
+    so the gain is ``<= gain / (1 - rho)``.
+    """
+
+    gain: float = 0.05
+    rho: float = 0.9
+    theta: float = 0.5
+    kind = "oscillator"
+    n_states = 2
+
+    def __post_init__(self):
+        _positive("gain", self.gain, self.kind, strict=False)
+        r = _positive("rho", self.rho, self.kind, strict=False)
+        if r >= 1:
+            raise NonlinearityError(f"{self.kind}: rho must be < 1 for stability; got {r}")
+
+    def gain_bound(self) -> float:  # noqa: D102
+        return abs(self.gain) / (1 - self.rho)
+
+    def step(self, x, u):  # noqa: D102
+        c, s = np.cos(self.theta), np.sin(self.theta)
+        x1, x2 = x[..., 0], x[..., 1]
+        n1 = self.rho * (c * x1 - s * x2) + self.gain * np.tanh(u)
+        n2 = self.rho * (s * x1 + c * x2)
+        return np.stack([n1, n2], axis=-1), x1
+
+
+@register
+@dataclass(frozen=True)
+class NonlinearDamping(StableNonlinearity):
+    """``x+ = a x / (1 + c x^2) + gain u``, ``y = x``: damping grows with amplitude.
+
+    ``|d/dx (a x / (1 + c x^2))| <= |a|`` for ``c >= 0``, so with ``|a| < 1`` the gain is
+    ``<= gain / (1 - |a|)``.
+    """
+
+    gain: float = 0.05
+    a: float = 0.8
+    c: float = 1.0
+    kind = "nonlinear_damping"
+    n_states = 1
+
+    def __post_init__(self):
+        _positive("gain", self.gain, self.kind, strict=False)
+        _positive("c", self.c, self.kind, strict=False)
+        if not abs(float(self.a)) < 1:
+            raise NonlinearityError(f"{self.kind}: |a| must be < 1 for stability; got {self.a}")
+
+    def gain_bound(self) -> float:  # noqa: D102
+        return abs(self.gain) / (1 - abs(self.a))
+
+    def step(self, x, u):  # noqa: D102
+        z = x[..., 0]
+        nz = self.a * z / (1 + self.c * z * z) + self.gain * u
+        return nz[..., None], z
+
+
+@register
+@dataclass(frozen=True)
+class LogisticMap(StableNonlinearity):
+    """Logistic-map dynamics made input-driven and stable.
+
+    ``x+ = r s (1 - |s|) + gain u`` with ``s = clip(x, -1, 1)``, ``y = x``. The map
+    ``s (1 - |s|)`` is the logistic parabola (odd extension, so ``Delta(0) = 0``) with
+    slope ``<= 1``; with ``|r| < 1`` it is a contraction and the gain is
+    ``<= gain / (1 - |r|)``. (The classical chaotic regime ``r > 1`` is not finite-gain.)
+    """
+
+    gain: float = 0.05
+    r: float = 0.9
+    kind = "logistic"
+    n_states = 1
+
+    def __post_init__(self):
+        _positive("gain", self.gain, self.kind, strict=False)
+        if not abs(float(self.r)) < 1:
+            raise NonlinearityError(f"{self.kind}: |r| must be < 1 for a finite gain; got "
+                                    f"{self.r}")
+
+    def gain_bound(self) -> float:  # noqa: D102
+        return abs(self.gain) / (1 - abs(self.r))
+
+    def step(self, x, u):  # noqa: D102
+        z = x[..., 0]
+        s = np.clip(z, -1, 1)
+        nz = self.r * s * (1 - np.abs(s)) + self.gain * u
+        return nz[..., None], z
+
+
+def make_nonlinearity(kind: str, **params) -> StableNonlinearity:
+    """Instantiate a registered nonlinearity by ``kind`` name.
+
+    Raises
+    ------
+    NonlinearityError
+        Unknown kind or bad parameters.
+    """
+    cls = NONLINEARITIES.get(kind)
+    if cls is None:
+        raise NonlinearityError(f"unknown nonlinearity kind {kind!r}; known: "
+                                f"{sorted(NONLINEARITIES)}")
+    allowed = {f.name for f in fields(cls)}
+    extra = set(params) - allowed
+    if extra:
+        raise NonlinearityError(f"{kind}: unknown parameter(s) {sorted(extra)}; allowed: "
+                                f"{sorted(allowed)}")
+    return cls(**params)

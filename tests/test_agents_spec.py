@@ -1,0 +1,136 @@
+from pathlib import Path
+
+import control
+import numpy as np
+import pytest
+
+from phasesync import errors
+from phasesync.agents import PersistentPart
+from phasesync.examples import paper_network, paper_spec_path
+from phasesync.graph import decompose
+from phasesync.nonlinear import (
+    NONLINEARITIES,
+    DeadZone,
+    LogisticMap,
+    NonlinearDamping,
+    Oscillator,
+    Saturation,
+    make_nonlinearity,
+)
+from phasesync.spec import dumps_network, load_network, loads_network
+
+SPECS = Path(__file__).parent / "specs"
+BAD = sorted((SPECS / "bad").glob("*.toml"))
+
+
+def test_paper_modes_residues_components():
+    net = paper_network()
+    assert net.n == 5 and net.m == 2
+    np.testing.assert_allclose(net.omegas, [0.0, np.pi / 4], atol=1e-12)
+    # residue of the quadratic term at e^{j pi/4}: (M1 p + M0) / (p - conj p)
+    p = np.exp(1j * np.pi / 4)
+    M1 = np.array([[7.5, 8.7], [50.2, 8.7]])
+    M0 = np.array([[-18.7, -4.4], [-67.0, -29.2]])
+    np.testing.assert_allclose(net.residues(np.pi / 4)[4], (M1 * p + M0) / (p - np.conj(p)),
+                               atol=1e-12)
+    np.testing.assert_allclose(net.residues(0.0)[1], [[0.8, 6.6], [2.2, -3.6]], atol=1e-12)
+    assert [c.tolist() for c in decompose(net.L).components] == [[0, 1, 2], [3], [4]]
+    kinds = {a.nonlinear.kind for a in net.agents}
+    assert kinds == {"saturation", "dead_zone", "oscillator", "nonlinear_damping", "logistic"}
+
+
+def test_three_forms_agree():
+    net = paper_network()
+    tf_part = net.agents[2].persistent
+    ss_part = PersistentPart.from_state_space(tf_part.A, tf_part.B, tf_part.C)
+    res_part = PersistentPart.from_residues(list(zip(tf_part.omegas, tf_part.residues,
+                                                     strict=True)))
+    for part in (ss_part, res_part):
+        for w in tf_part.omegas:
+            np.testing.assert_allclose(part.residue(w), tf_part.residue(w), atol=1e-9)
+        # same transfer function at a test point
+        np.testing.assert_allclose(part.evaluate(0.3 + 0.4j), tf_part.evaluate(0.3 + 0.4j),
+                                   atol=1e-9)
+    # python-control objects in and out
+    sys = tf_part.to_control()
+    back = PersistentPart.from_control(sys)
+    np.testing.assert_allclose(back.residue(np.pi / 4), tf_part.residue(np.pi / 4), atol=1e-9)
+    tfm = PersistentPart.from_control(control.tf(
+        [[[1.0], [0.0]], [[0.0], [2.0]]], [[[1.0, -1.0], [1.0]], [[1.0], [1.0, -1.0]]], dt=True))
+    np.testing.assert_allclose(tfm.residue(0.0), np.diag([1.0, 2.0]), atol=1e-12)
+
+
+def test_continuous_time_rejected():
+    with pytest.raises(errors.AgentError, match="discrete-time"):
+        PersistentPart.from_control(control.ss(0, 1, 1, 0))
+
+
+def test_heterogeneous_orders_state_space():
+    # an agent with extra (non-minimal-looking but valid) structure still gives residues
+    A = np.diag([1.0, 1.0, -1.0, -1.0])
+    B = np.vstack([np.eye(2), np.eye(2)])
+    C = np.hstack([np.eye(2), 2 * np.eye(2)])
+    part = PersistentPart.from_state_space(A, B, C)
+    np.testing.assert_allclose(part.omegas, [0, np.pi])
+    np.testing.assert_allclose(part.residue(np.pi).real, 2 * np.eye(2), atol=1e-12)
+
+
+@pytest.mark.parametrize("cls", [Saturation, DeadZone, Oscillator, NonlinearDamping, LogisticMap])
+def test_nonlinear_parts_are_finite_gain(cls):
+    op = cls()
+    assert op.response(np.zeros((20, 2))).tolist() == np.zeros((20, 2)).tolist()  # Delta(0)=0
+    gamma = op.gain_bound()
+    assert np.isfinite(gamma) and gamma >= 0
+    rng = np.random.default_rng(0)
+    for scale in (0.1, 1.0, 10.0):
+        u = scale * rng.standard_normal((400, 2))
+        u[200:] = 0  # the response must also die out (stability)
+        y = op.response(u)
+        assert np.linalg.norm(y) <= gamma * np.linalg.norm(u) + 1e-12
+        assert np.abs(y[-1]).max() < 1e-3 * max(1, np.abs(y).max())
+
+
+def test_registry_and_custom_nonlinearity():
+    assert set(NONLINEARITIES) >= {"saturation", "dead_zone", "oscillator",
+                                   "nonlinear_damping", "logistic"}
+    with pytest.raises(errors.NonlinearityError, match="unknown nonlinearity"):
+        make_nonlinearity("nope")
+    with pytest.raises(errors.NonlinearityError, match="rho must be < 1"):
+        Oscillator(rho=1.2)
+
+
+def test_spec_round_trip(tmp_path):
+    net = paper_network()
+    text = dumps_network(net)
+    again = loads_network(text)
+    np.testing.assert_array_equal(again.laplacian(), net.laplacian())
+    for a, b in zip(net.agents, again.agents, strict=True):
+        assert a.name == b.name and a.nonlinear == b.nonlinear
+        for w in net.omegas:
+            np.testing.assert_array_equal(a.persistent.residue(w), b.persistent.residue(w))
+    assert dumps_network(again) == text  # writer is a fixed point
+    # loading never modifies the file
+    before = paper_spec_path().read_text()
+    load_network(str(paper_spec_path()))
+    assert paper_spec_path().read_text() == before
+
+
+def test_good_spec_with_two_forms():
+    net = load_network(SPECS / "good_two_forms.toml")
+    assert net.n == 2 and net.agents[0].nonlinear.kind == "saturation"
+    np.testing.assert_allclose(net.residues(np.pi / 4)[0], np.eye(2) * (1 + 0.5j))
+
+
+def test_at_least_twenty_kinds_of_bad_specs():
+    assert len(BAD) >= 20
+
+
+@pytest.mark.parametrize("path", BAD, ids=[p.stem for p in BAD])
+def test_bad_spec_gives_its_own_clear_error(path):
+    expect = path.read_text().splitlines()[0].removeprefix("# expect: ")
+    with pytest.raises(errors.SpecError) as info:
+        load_network(path)
+    msg = str(info.value)
+    assert expect in msg, msg
+    assert str(path) in msg  # names the file
+    assert "\n" not in msg  # one line
