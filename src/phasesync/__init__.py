@@ -28,7 +28,7 @@ from .graph import validate_laplacian as validate_laplacian
 from .network import Network as Network
 from .nonlinear import StableNonlinearity as StableNonlinearity
 from .nonlinear import make_nonlinearity as make_nonlinearity
-from .nonlinear import register as register_nonlinearity
+from .nonlinear import register_nonlinearity as register_nonlinearity
 from .phase import MatrixClass as MatrixClass
 from .phase import classify as classify
 from .phase import max_abs_phase as max_abs_phase

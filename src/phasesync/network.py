@@ -11,7 +11,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from .agents import MODE_TOL, Agent, mode_label
+from .agents import MODE_TOL, mode_label
 from .errors import GraphError, ModeError, PhaseSyncError
 from .graph import validate_laplacian
 

@@ -30,6 +30,7 @@ __all__ = [
     "NonlinearDamping",
     "LogisticMap",
     "register",
+    "register_nonlinearity",
     "make_nonlinearity",
     "NONLINEARITIES",
 ]
@@ -41,6 +42,9 @@ def register(cls):
     """Class decorator: make a nonlinearity available to specs under ``cls.kind``."""
     NONLINEARITIES[cls.kind] = cls
     return cls
+
+
+register_nonlinearity = register
 
 
 def _positive(name, value, kind, strict=True):
