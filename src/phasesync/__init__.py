@@ -15,6 +15,8 @@ from .alignment import diversity as diversity
 from .alignment import robust_align as robust_align
 from .analysis import GraphAnalysis as GraphAnalysis
 from .analysis import analyze_graph as analyze_graph
+from .controllers import FIRController as FIRController
+from .controllers import StateSpaceController as StateSpaceController
 from .essential import EssentialPhase as EssentialPhase
 from .essential import essential_phase as essential_phase
 from .essential import essential_phase_bound as essential_phase_bound
@@ -36,6 +38,8 @@ from .phase import numerical_range as numerical_range
 from .phase import phase_interval as phase_interval
 from .phase import phase_lmi_holds as phase_lmi_holds
 from .phase import phases as phases
+from .simulate import SimulationResult as SimulationResult
+from .simulate import simulate as simulate
 from .spec import dump_network as dump_network
 from .spec import load_network as load_network
 

@@ -252,7 +252,7 @@ class PersistentPart:
         res = [res[i] for i in order]
         A, B, C = _realization_from_residues(omegas, res, m)
         src = {"form": "residues",
-               "modes": [{"omega": float(w), "residue": N.tolist()} for w, N in items]}
+               "modes": [{"omega": float(w), "residue": np.asarray(N).tolist()} for w, N in items]}
         return cls(A, B, C, omegas, res, src)
 
     @classmethod

@@ -8,8 +8,13 @@ The dynamic ones have the form ``x+ = f(x) + g u, y = c x`` (per channel) with `
 Lipschitz with constant ``L < 1`` and ``f(0) = 0``; then, from ``x(0) = 0``,
 ``||x||_2 <= L ||x||_2 + |g| ||u||_2`` so the gain is at most ``|c g| / (1 - L)``.
 
+All operators are *strictly causal* (the output at time t depends on inputs before t):
+the static ones (saturation, dead zone) act on the previous input. This keeps the loop
+with a controller that has a direct ``z^0`` tap free of algebraic loops.
+
 Adding one's own: subclass :class:`StableNonlinearity`, set ``kind``, implement
-``n_states``, ``gain_bound`` and the vectorized ``step(x, u)``, and call
+``n_states``, ``gain_bound``, ``output(x)`` and ``update(x, u)`` (vectorized with
+NumPy broadcasting: parameters may be arrays of shape ``(n_agents, 1)``), and call
 :func:`register`; the spec files and the simulator then accept it.
 """
 
@@ -67,9 +72,17 @@ class StableNonlinearity:
         """An upper bound on the l2 gain (finite)."""
         raise NotImplementedError
 
-    def step(self, x: NDArray, u: NDArray) -> tuple[NDArray, NDArray]:
-        """One step: ``(x_next, y)`` from state ``x`` and input ``u``."""
+    def output(self, x: NDArray) -> NDArray:
+        """Output at the current time from the state (strictly causal: no ``u``)."""
         raise NotImplementedError
+
+    def update(self, x: NDArray, u: NDArray) -> NDArray:
+        """Next state from state ``x`` and current input ``u``."""
+        raise NotImplementedError
+
+    def step(self, x: NDArray, u: NDArray) -> tuple[NDArray, NDArray]:
+        """One step: ``(x_next, y)``."""
+        return self.update(x, u), self.output(x)
 
     def params(self) -> dict:
         """Parameters as written in a spec."""
@@ -88,12 +101,12 @@ class StableNonlinearity:
 @register
 @dataclass(frozen=True)
 class Saturation(StableNonlinearity):
-    """``y = gain * clip(u, -limit, limit)``; l2 gain ``<= gain``."""
+    """``y(t) = gain * clip(u(t-1), -limit, limit)``; l2 gain ``<= gain``."""
 
     gain: float = 0.1
     limit: float = 1.0
     kind = "saturation"
-    n_states = 0
+    n_states = 1
 
     def __post_init__(self):
         _positive("gain", self.gain, self.kind, strict=False)
@@ -102,19 +115,22 @@ class Saturation(StableNonlinearity):
     def gain_bound(self) -> float:  # noqa: D102
         return abs(self.gain)
 
-    def step(self, x, u):  # noqa: D102
-        return x, self.gain * np.clip(u, -self.limit, self.limit)
+    def output(self, x):  # noqa: D102
+        return self.gain * np.clip(x[..., 0], -self.limit, self.limit)
+
+    def update(self, x, u):  # noqa: D102
+        return np.asarray(u, dtype=float)[..., None] + 0 * x
 
 
 @register
 @dataclass(frozen=True)
 class DeadZone(StableNonlinearity):
-    """``y = gain * (u - clip(u, -width, width))``; l2 gain ``<= gain``."""
+    """``y(t) = gain * (u - clip(u, -width, width))`` at ``u = u(t-1)``; gain ``<= gain``."""
 
     gain: float = 0.1
     width: float = 0.5
     kind = "dead_zone"
-    n_states = 0
+    n_states = 1
 
     def __post_init__(self):
         _positive("gain", self.gain, self.kind, strict=False)
@@ -123,8 +139,12 @@ class DeadZone(StableNonlinearity):
     def gain_bound(self) -> float:  # noqa: D102
         return abs(self.gain)
 
-    def step(self, x, u):  # noqa: D102
-        return x, self.gain * (u - np.clip(u, -self.width, self.width))
+    def output(self, x):  # noqa: D102
+        z = x[..., 0]
+        return self.gain * (z - np.clip(z, -self.width, self.width))
+
+    def update(self, x, u):  # noqa: D102
+        return np.asarray(u, dtype=float)[..., None] + 0 * x
 
 
 @register
@@ -152,12 +172,15 @@ class Oscillator(StableNonlinearity):
     def gain_bound(self) -> float:  # noqa: D102
         return abs(self.gain) / (1 - self.rho)
 
-    def step(self, x, u):  # noqa: D102
+    def output(self, x):  # noqa: D102
+        return x[..., 0]
+
+    def update(self, x, u):  # noqa: D102
         c, s = np.cos(self.theta), np.sin(self.theta)
         x1, x2 = x[..., 0], x[..., 1]
         n1 = self.rho * (c * x1 - s * x2) + self.gain * np.tanh(u)
         n2 = self.rho * (s * x1 + c * x2)
-        return np.stack([n1, n2], axis=-1), x1
+        return np.stack([n1, n2], axis=-1)
 
 
 @register
@@ -184,10 +207,12 @@ class NonlinearDamping(StableNonlinearity):
     def gain_bound(self) -> float:  # noqa: D102
         return abs(self.gain) / (1 - abs(self.a))
 
-    def step(self, x, u):  # noqa: D102
+    def output(self, x):  # noqa: D102
+        return x[..., 0]
+
+    def update(self, x, u):  # noqa: D102
         z = x[..., 0]
-        nz = self.a * z / (1 + self.c * z * z) + self.gain * u
-        return nz[..., None], z
+        return (self.a * z / (1 + self.c * z * z) + self.gain * u)[..., None]
 
 
 @register
@@ -215,11 +240,12 @@ class LogisticMap(StableNonlinearity):
     def gain_bound(self) -> float:  # noqa: D102
         return abs(self.gain) / (1 - abs(self.r))
 
-    def step(self, x, u):  # noqa: D102
-        z = x[..., 0]
-        s = np.clip(z, -1, 1)
-        nz = self.r * s * (1 - np.abs(s)) + self.gain * u
-        return nz[..., None], z
+    def output(self, x):  # noqa: D102
+        return x[..., 0]
+
+    def update(self, x, u):  # noqa: D102
+        s = np.clip(x[..., 0], -1, 1)
+        return (self.r * s * (1 - np.abs(s)) + self.gain * u)[..., None]
 
 
 def make_nonlinearity(kind: str, **params) -> StableNonlinearity:

@@ -1,0 +1,300 @@
+"""Simulation of the heterogeneous nonlinear network (Sec. III), vectorized.
+
+Loop of one step ``t`` (all agents at once, no Python loop over agents)::
+
+    y_i(t) = C_i x_i(t) + Delta_i-output(t)          persistent part + nonlinear part
+    e(t)   = -(L kron I_m) y(t)                       e_i = sum_j a_ij (y_j - y_i)
+    v_i(t) = eps * C_g(i)(z) e_i                      controller of agent i's group
+    u_i(t) = v_i(t) + w_i(t)                          w_i: bias (default 0)
+    x_i(t+1) = A0 x_i(t) + B0 u_i(t),  Delta_i state update with u_i(t)
+
+Every persistent part is similar to one canonical modal realization ``(A0, B0, C_i)``
+fixed by the common modes (``A0`` and ``B0`` are the same for all agents, ``C_i`` carries
+the residues), so the agents are stepped as ``(n, .)`` arrays; user initial states are
+mapped to these coordinates by the similarity ``T = O_can^+ O_user`` (observability
+matrices). Controllers are realized in state space and stepped per group (one BLAS call
+per group) or, for many groups, as stacked batched products.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from .agents import _realization_from_residues
+from .controllers import as_controller
+from .errors import ControllerError, PhaseSyncError
+from .network import Network
+
+__all__ = ["SimulationResult", "simulate", "canonical_states", "SYNC_TOL"]
+
+SYNC_TOL = 1e-3  # relative disagreement that counts as synchronized
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """Trajectories of one simulation.
+
+    Attributes
+    ----------
+    steps : (T,) int ndarray
+        Stored time indices.
+    y : (T, n, m) ndarray
+        Outputs ``y_i(t)``.
+    disagreement : (T,) ndarray
+        ``||y(t) - 1 kron ybar(t)||_2`` with ``ybar`` the mean output.
+    synchronized_trajectory : (T, m) ndarray
+        ``ybar(t)``, the trajectory the agents agree on (the paper's ``y_0``, set by the
+        root component).
+    synchronized : bool
+        The relative disagreement ``d(t) / max d`` is ``<= sync_tol`` from ``sync_step``
+        to the end.
+    sync_step : int or None
+    """
+
+    steps: NDArray
+    y: NDArray
+    disagreement: NDArray
+    synchronized_trajectory: NDArray
+    synchronized: bool
+    sync_step: int | None
+    sync_tol: float = SYNC_TOL
+
+    def plot_outputs(self, **kw):
+        """Outputs per component (see :func:`phasesync.plots.plot_outputs`)."""
+        from .plots import plot_outputs
+
+        return plot_outputs(self, **kw)
+
+    def plot_disagreement(self, **kw):
+        """Disagreement on a log scale (see :func:`phasesync.plots.plot_disagreement`)."""
+        from .plots import plot_disagreement
+
+        return plot_disagreement(self, **kw)
+
+
+def canonical_states(network: Network, seed: int = 0, scale: float = 1.0):
+    """Canonical realization and initial states of every agent.
+
+    Returns
+    -------
+    A0 : (p, p), B0 : (p, m), C : (n, m, p), x0 : (n, p)
+        ``x0`` from each agent's ``x0`` (mapped by similarity) or, where absent, drawn
+        from ``default_rng(seed)`` (standard normal times ``scale``).
+    """
+    om = network.omegas
+    m = network.m
+    n = network.n
+    rng = np.random.default_rng(seed)
+    res = [np.stack([a.persistent.residue(w) for a in network.agents]) for w in om]
+    A0, B0, _ = _realization_from_residues(om, [r[0] for r in res], m)
+    # C_i of the canonical realization, stacked over agents (same layout as in agents.py)
+    blocks = []
+    for w, R in zip(om, res, strict=True):
+        real_pole = abs(w) <= 1e-6 or abs(w - np.pi) <= 1e-6
+        blocks += [R.real] if real_pole else [2 * R.real, -2 * R.imag]
+    C = np.concatenate(blocks, axis=2)
+    p = A0.shape[0]
+    X0 = scale * rng.standard_normal((n, p))
+    Oc_pows = [np.linalg.matrix_power(A0, k) for k in range(p)]
+    for i, a in enumerate(network.agents):
+        if a.x0 is not None:
+            P = a.persistent
+            Ou = np.vstack([P.C @ np.linalg.matrix_power(P.A, k) for k in range(p)])
+            Oc = np.vstack([C[i] @ Ak for Ak in Oc_pows])
+            X0[i] = np.linalg.lstsq(Oc, Ou @ np.asarray(a.x0, float), rcond=None)[0]
+    return A0, B0, C, X0
+
+
+def _controller_groups(network: Network, controllers, groups):
+    """Unique controllers and the index of each agent's controller."""
+    n, m = network.n, network.m
+    if isinstance(controllers, dict):
+        if groups is None:
+            raise ControllerError("a dict of controllers needs `groups` (a label per agent)")
+        groups = list(groups)
+        if len(groups) != n:
+            raise ControllerError(f"groups has {len(groups)} labels for {n} agents")
+        keys = list(controllers)
+        missing = sorted({g for g in groups if g not in controllers}, key=str)
+        if missing:
+            raise ControllerError(f"no controller for group(s) {missing}")
+        ctrls = [as_controller(controllers[k], m, f"controller {k!r}") for k in keys]
+        index = np.array([keys.index(g) for g in groups])
+    elif isinstance(controllers, (list, tuple)) and len(controllers) == n and all(
+        _is_one_controller(c) for c in controllers
+    ):
+        ctrls = [as_controller(c, m, f"controller of agent {i}") for i, c in
+                 enumerate(controllers)]
+        index = np.arange(n)
+    else:
+        ctrls = [as_controller(controllers, m, "controller")]
+        index = np.zeros(n, dtype=int)
+    return ctrls, index
+
+
+def _is_one_controller(obj) -> bool:
+    """A controller object, a python-control system, or a 3-D array of FIR taps."""
+    if hasattr(obj, "state_space") or hasattr(obj, "ninputs"):
+        return True
+    try:
+        return np.asarray(obj, dtype=float).ndim == 3
+    except (TypeError, ValueError):
+        return False
+
+
+def _stack_controllers(ctrls, index, m, eps):
+    """State-space data per controller, zero-padded to a common state size P."""
+    ss = [c.state_space() for c in ctrls]
+    P = max(s[0].shape[0] for s in ss)
+    mats = []
+    for A, B, C, D in ss:
+        p = A.shape[0]
+        Ap = np.zeros((P, P))
+        Ap[:p, :p] = A
+        Bp = np.zeros((P, m))
+        Bp[:p] = B
+        Cp = np.zeros((m, P))
+        Cp[:, :p] = eps * C
+        mats.append((Ap, Bp, Cp, eps * D))
+    return mats, P
+
+
+def _batched_nonlinear(network: Network):
+    """Group agents by nonlinearity class; build one broadcasting instance per group."""
+    groups: dict[type, list[int]] = {}
+    for i, a in enumerate(network.agents):
+        if a.nonlinear is not None:
+            groups.setdefault(type(a.nonlinear), []).append(i)
+    out = []
+    for cls, idx in groups.items():
+        ops = [network.agents[i].nonlinear for i in idx]
+        batch = object.__new__(cls)
+        for k in ops[0].params():
+            object.__setattr__(batch, k, np.array([[float(getattr(o, k))] for o in ops]))
+        out.append((np.array(idx), batch, ops, cls.n_states))
+    return out
+
+
+def simulate(
+    network: Network,
+    controllers,
+    steps: int,
+    *,
+    groups=None,
+    epsilon: float = 1.0,
+    nonlinear: bool = True,
+    seed: int = 0,
+    x0_scale: float = 1.0,
+    x0: NDArray | None = None,
+    bias: NDArray | None = None,
+    store_every: int = 1,
+    sync_tol: float = SYNC_TOL,
+) -> SimulationResult:
+    """Simulate the closed-loop network for ``steps`` steps.
+
+    Parameters
+    ----------
+    network : Network
+    controllers : controller, list of controllers (one per agent) or dict
+        A controller is an :class:`~phasesync.controllers.FIRController`, a ``(K+1, m, m)``
+        array of taps, or a python-control discrete-time system. A dict maps group labels
+        to controllers; ``groups`` then gives each agent's label.
+    steps : int
+        Number of time steps ``T`` (outputs at ``t = 0 .. T-1``).
+    epsilon : float
+        Gain multiplying every controller (``C_i = eps K_i``).
+    nonlinear : bool
+        Include the nonlinear parts ``Delta_i`` (``False``: the linear network).
+    seed, x0_scale : int, float
+        Initial states of agents without ``x0`` are ``x0_scale * N(0, 1)`` from
+        ``default_rng(seed)``.
+    x0 : (n, p) ndarray, optional
+        Initial states in canonical coordinates (overrides agents and seed).
+    bias : array broadcastable to (steps, n, m), optional
+        The bias ``w_i(t)`` added to the control input.
+    store_every : int
+        Keep every k-th step (memory grows with ``n * steps / k``).
+
+    Returns
+    -------
+    SimulationResult
+
+    Raises
+    ------
+    ControllerError
+        Bad controller shapes, unstable or continuous-time controllers.
+    """
+    if int(steps) < 1:
+        raise PhaseSyncError(f"steps must be >= 1; got {steps}")
+    if int(store_every) < 1:
+        raise PhaseSyncError(f"store_every must be >= 1; got {store_every}")
+    n, m = network.n, network.m
+    A0, B0, Cag, X = canonical_states(network, seed=seed, scale=x0_scale)
+    if x0 is not None:
+        X = np.array(x0, dtype=float)
+        if X.shape != (n, A0.shape[0]):
+            raise PhaseSyncError(f"x0 must have shape {(n, A0.shape[0])}; got {X.shape}")
+    ctrls, index = _controller_groups(network, controllers, groups)
+    mats, P = _stack_controllers(ctrls, index, m, float(epsilon))
+    members = [np.flatnonzero(index == g) for g in range(len(ctrls))]
+    many = len(ctrls) > 64
+    if many:  # stacked per-agent matrices, batched products
+        Ac = np.stack([mats[g][0] for g in index])
+        Bc = np.stack([mats[g][1] for g in index])
+        Cc = np.stack([mats[g][2] for g in index])
+        Dc = np.stack([mats[g][3] for g in index])
+    Xi = np.zeros((n, P))
+    L = sp.csr_matrix(network.L)
+    nl = _batched_nonlinear(network) if nonlinear else []
+    Xd = [np.zeros((idx.size, m, ns)) for idx, _, _, ns in nl]
+    W = None if bias is None else np.broadcast_to(np.asarray(bias, float), (steps, n, m))
+    A0T, B0T = A0.T.copy(), B0.T.copy()
+    Cbig = sp.block_diag(list(Cag), format="csr")  # y = blockdiag(C_i) x: one sparse matvec
+    n_store = (steps - 1) // store_every + 1
+    Ys = np.empty((n_store, n, m))
+    V = np.empty((n, m))
+    k = 0
+    for t in range(steps):
+        Y = (Cbig @ X.ravel()).reshape(n, m)
+        for (idx, batch, _, _), xd in zip(nl, Xd, strict=True):
+            Y[idx] += batch.output(xd)
+        if t % store_every == 0:
+            Ys[k] = Y
+            k += 1
+        E = -(L @ Y)
+        if many:
+            V = np.einsum("nip,np->ni", Cc, Xi) + np.einsum("nij,nj->ni", Dc, E)
+            if P:
+                Xi = np.einsum("npq,nq->np", Ac, Xi) + np.einsum("npj,nj->np", Bc, E)
+        else:
+            for g, idx in enumerate(members):
+                Ag, Bg, Cg, Dg = mats[g]
+                if len(members) == 1:
+                    V = E @ Dg.T
+                    if P:
+                        V += Xi @ Cg.T
+                        Xi = Xi @ Ag.T + E @ Bg.T
+                else:
+                    Eg = E[idx]
+                    V[idx] = Eg @ Dg.T + (Xi[idx] @ Cg.T if P else 0.0)
+                    if P:
+                        Xi[idx] = Xi[idx] @ Ag.T + Eg @ Bg.T
+        U = V if W is None else V + W[t]
+        X = X @ A0T + U @ B0T
+        for j, (idx, batch, _, _) in enumerate(nl):
+            Xd[j] = batch.update(Xd[j], U[idx])
+    stored = np.arange(0, steps, store_every)
+    ybar = Ys.mean(axis=1)
+    d = np.linalg.norm(Ys - ybar[:, None, :], axis=(1, 2))
+    ref = d.max() if d.size and d.max() > 0 else 1.0
+    ok = d / ref <= sync_tol
+    sync_step = None
+    if ok[-1]:
+        bad = np.flatnonzero(~ok)
+        first = 0 if bad.size == 0 else bad[-1] + 1
+        sync_step = int(stored[first])
+    return SimulationResult(stored, Ys, d, ybar, bool(ok[-1]), sync_step, sync_tol)

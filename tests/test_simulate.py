@@ -1,0 +1,103 @@
+import control
+import numpy as np
+import pytest
+
+from phasesync import errors
+from phasesync.agents import Agent, PersistentPart
+from phasesync.controllers import FIRController
+from phasesync.examples import PAPER_CONTROLLER_TAPS, paper_network
+from phasesync.graph import laplacian_matrix
+from phasesync.network import Network
+from phasesync.nonlinear import LogisticMap, Oscillator, Saturation
+from phasesync.simulate import canonical_states, simulate
+
+
+def closed_loop_python_control(net, ctrls, x0, steps):
+    """Independent oracle: python-control append + static positive feedback."""
+    n, m = net.n, net.m
+    plants = [a.persistent.to_control() for a in net.agents]
+    ks = [c.to_control() for c in ctrls]
+    sys = control.append(*plants, *[control.ss(k) for k in ks])
+    Lk = np.kron(net.laplacian(), np.eye(m))
+    F = np.block([[np.zeros((n * m, n * m)), np.eye(n * m)],
+                  [-Lk, np.zeros((n * m, n * m))]])
+    cl = control.feedback(sys, F, sign=1)
+    nc = cl.nstates - sum(p.nstates for p in plants)
+    X0 = np.concatenate([x0.ravel(), np.zeros(nc)])
+    r = control.initial_response(cl, T=np.arange(steps), X0=X0)
+    return np.asarray(r.outputs)[: n * m].T.reshape(steps, n, m)
+
+
+def test_matches_python_control_on_linear_network():
+    net = paper_network()
+    taps = 1e-3 * PAPER_CONTROLLER_TAPS
+    ctrls = [FIRController(taps)] * net.n
+    _, _, _, x0 = canonical_states(net, seed=3)
+    res = simulate(net, ctrls, 60, nonlinear=False, seed=3)
+    ref = closed_loop_python_control(net, ctrls, x0, 60)
+    np.testing.assert_allclose(res.y, ref, rtol=0, atol=1e-9 * max(1, np.abs(ref).max()))
+
+
+def test_identical_integrators_closed_form():
+    n = 6
+    L = laplacian_matrix([(i, (i + 1) % n, 1.0 + i) for i in range(n)] + [(0, 3, 2.0)])
+    agent = PersistentPart.from_residues({0.0: [[1.0]]})
+    net = Network([Agent(f"a{i}", agent) for i in range(n)], L)
+    k = 0.05
+    x0 = np.random.default_rng(0).standard_normal((n, 1))
+    res = simulate(net, [[[k]]], 80, x0=x0)
+    M = np.eye(n) - k * L
+    expected = np.stack([np.linalg.matrix_power(M, t) @ x0 for t in range(80)])
+    np.testing.assert_allclose(res.y, expected, atol=1e-12)
+    assert res.synchronized and res.sync_step is not None
+
+
+def test_nonlinear_effect_bounded_by_gain():
+    # no coupling: y - y_linear is Delta's response to the bias u = w, ||.|| <= gamma ||w||
+    L = laplacian_matrix([(0, 1, 1.0), (1, 0, 1.0), (0, 2, 1.0)])
+    part = PersistentPart.from_residues({0.0: np.eye(2), np.pi / 2: np.eye(2) * (1 - 1j)})
+    ops = [Saturation(gain=0.3, limit=0.2), Oscillator(gain=0.1, rho=0.7), LogisticMap(0.2, 0.5)]
+    net = Network([Agent(f"a{i}", part, ops[i]) for i in range(3)], L)
+    w = np.random.default_rng(1).standard_normal((120, 3, 2))
+    zero = np.zeros((1, 2, 2))
+    y_nl = simulate(net, zero, 120, bias=w, seed=0).y
+    y_lin = simulate(net, zero, 120, bias=w, seed=0, nonlinear=False).y
+    for i, op in enumerate(ops):
+        diff = np.linalg.norm(y_nl[:, i] - y_lin[:, i])
+        assert 0 < diff <= op.gain_bound() * np.linalg.norm(w[:, i]) + 1e-12
+
+
+def test_heterogeneous_nonlinear_orders_and_groups():
+    net = paper_network()  # nonlinear parts with 1 and 2 states
+    taps = 1e-3 * PAPER_CONTROLLER_TAPS
+    r1 = simulate(net, {"a": taps, "b": taps}, 50, groups=["a", "a", "a", "b", "b"])
+    r2 = simulate(net, taps, 50)
+    np.testing.assert_allclose(r1.y, r2.y, atol=1e-12)
+    r3 = simulate(net, taps, 50, store_every=7)
+    np.testing.assert_allclose(r3.y, r2.y[::7], atol=1e-12)
+    assert r3.steps.tolist() == list(range(0, 50, 7))
+
+
+def test_python_control_controller_accepted():
+    net = paper_network()
+    taps = 1e-3 * PAPER_CONTROLLER_TAPS
+    b = simulate(net, taps, 40)
+    for sys in (FIRController(taps).to_control(), FIRController(taps).to_transfer_function()):
+        a = simulate(net, sys, 40)
+        np.testing.assert_allclose(a.y, b.y, atol=1e-9 * np.abs(b.y).max())
+
+
+@pytest.mark.parametrize(
+    "ctrl, match",
+    [
+        (np.ones((2, 3, 3)), "2x2"),
+        (np.array([[[np.nan, 0], [0, 1]]]), "non-finite"),
+        (control.tf([1.0], [1.0, -1.5], dt=True), "2x2"),
+        (control.ss(np.eye(2) * 1.5, np.eye(2), np.eye(2), np.zeros((2, 2)), dt=True),
+         "not stable"),
+        (control.ss(-np.eye(2), np.eye(2), np.eye(2), np.zeros((2, 2))), "discrete-time"),
+    ],
+)
+def test_bad_controllers(ctrl, match):
+    with pytest.raises(errors.ControllerError, match=match):
+        simulate(paper_network(), ctrl, 5)
