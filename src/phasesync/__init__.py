@@ -15,8 +15,13 @@ from .alignment import diversity as diversity
 from .alignment import robust_align as robust_align
 from .analysis import GraphAnalysis as GraphAnalysis
 from .analysis import analyze_graph as analyze_graph
+from .conditions import Conditions as Conditions
+from .conditions import evaluate_conditions as evaluate_conditions
 from .controllers import FIRController as FIRController
 from .controllers import StateSpaceController as StateSpaceController
+from .design import Design as Design
+from .design import design as design
+from .design import interpolate_fir as interpolate_fir
 from .essential import EssentialPhase as EssentialPhase
 from .essential import essential_phase as essential_phase
 from .essential import essential_phase_bound as essential_phase_bound

@@ -37,11 +37,64 @@ def _cmd_analyze(args) -> int:
     return 0
 
 
+def _cmd_design(args) -> int:
+    import time
+
+    from .design import design
+    from .examples import paper_network
+    from .report import other_conditions, paper_comparison, write_outputs
+    from .spec import load_network
+
+    t0 = time.perf_counter()
+
+    def progress(msg: str) -> None:
+        print(f"[{time.perf_counter() - t0:6.1f}s] {msg}", file=sys.stderr, flush=True)
+
+    if args.spec is None:
+        net = paper_network()
+        progress("no SPEC given: designing for the embedded Sec. VI network of the paper")
+    else:
+        net = load_network(args.spec)
+    is_paper = args.spec is None or net.name == "paper-section-vi"
+    d = design(net, architecture=args.architecture, progress=progress,
+               search=not args.no_search)
+    progress("comparing with the other architectures" + (" and the paper" if is_paper else ""))
+    if is_paper:
+        d.comparison = paper_comparison(d)
+    d.comparison["other_conditions"] = other_conditions(d)
+    progress(f"writing design.json, report.md and figures to {args.out}")
+    paths = write_outputs(d, args.out, figures=not args.no_figures)
+    e = d.epsilon
+    print(f"network {net.name!r}: {net.n} agents, components {d.analysis.components}, "
+          f"essential phases {[round(x, 6) for x in d.analysis.essential_phases]}")
+    print(f"architecture: {d.architecture} ({d.conditions.theorem}), {len(d.groups)} "
+          f"controller(s); eps = {e.chosen:.6g} ({e.chosen_reason})")
+    print(f"verification: spectral radius {d.radius:.6f}, synchronized {d.verified_linear}, "
+          f"settling {d.settling:.1f} steps; nonlinear simulation synchronized "
+          f"{d.simulation.synchronized}")
+    if "settling_ratio_printed_over_designed" in d.comparison:
+        print(f"vs the controller printed in the paper: "
+              f"{d.comparison['settling_ratio_printed_over_designed']:.2f}x faster settling")
+    print("wrote " + ", ".join(str(p) for p in paths.values()))
+    print(f"done in {time.perf_counter() - t0:.1f} s")
+    return 0 if d.verified_linear else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="phasesync", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
     a = sub.add_parser("analyze", help="components and essential phases of the paper network")
     a.set_defaults(func=_cmd_analyze)
+    d = sub.add_parser("design", help="design verified synchronizing controllers")
+    d.add_argument("spec", nargs="?", default=None,
+                   help="network spec (TOML); default: the paper's Sec. VI network")
+    d.add_argument("--architecture", choices=["auto", "uniform", "component", "4c"],
+                   default="auto")
+    d.add_argument("--out", default="phasesync-out", help="output folder (default: %(default)s)")
+    d.add_argument("--no-search", action="store_true",
+                   help="skip the aligner search (faster, slower-converging design)")
+    d.add_argument("--no-figures", action="store_true", help="do not draw figures")
+    d.set_defaults(func=_cmd_design)
     return p
 
 
