@@ -22,13 +22,6 @@ def rng():
 
 @pytest.fixture
 def paper_L():
-    return np.array(
-        [
-            [3, -1, -2, 0, 0],
-            [-1, 1, 0, 0, 0],
-            [0, -3, 3, 0, 0],
-            [0, -1, -1, 2, 0],
-            [0, -2, -4, -4, 10],
-        ],
-        dtype=float,
-    )
+    from phasesync.examples import PAPER_LAPLACIAN
+
+    return PAPER_LAPLACIAN.copy()

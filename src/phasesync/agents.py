@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import AgentError, ModeError
@@ -75,13 +76,7 @@ def _realization_from_residues(omegas: NDArray, residues: list[NDArray], m: int)
             blocks_A.append(np.block([[a * eye, -b * eye], [b * eye, a * eye]]))
             blocks_B.append(np.vstack([eye, np.zeros((m, m))]))
             blocks_C.append(np.hstack([2 * N.real, -2 * N.imag]))
-    n = sum(A.shape[0] for A in blocks_A)
-    A = np.zeros((n, n))
-    k = 0
-    for Ab in blocks_A:
-        A[k : k + Ab.shape[0], k : k + Ab.shape[0]] = Ab
-        k += Ab.shape[0]
-    return A, np.vstack(blocks_B), np.hstack(blocks_C)
+    return sla.block_diag(*blocks_A), np.vstack(blocks_B), np.hstack(blocks_C)
 
 
 @dataclass(frozen=True)

@@ -176,12 +176,10 @@ def _tf_to_ss(tf):
             Crow[i] = np.asarray(s.C, float).ravel()
             Bs.append(Bcol)
             Cs.append(Crow)
+    import scipy.linalg as sla
+
     n = sum(A.shape[0] for A in As)
-    A = np.zeros((n, n))
-    o = 0
-    for Ak in As:
-        A[o:o + Ak.shape[0], o:o + Ak.shape[0]] = Ak
-        o += Ak.shape[0]
+    A = sla.block_diag(*As) if n else np.zeros((0, 0))
     B = np.vstack(Bs) if n else np.zeros((0, q))
     C = np.hstack(Cs) if n else np.zeros((p, 0))
     return A, B, C, D

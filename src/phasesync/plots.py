@@ -30,10 +30,17 @@ def _save(fig, path):
     return fig
 
 
-def plot_outputs(result, output: int = 0, components=None, names=None, path=None, title=None):
-    """Output ``output`` of every agent against time, coloured by component."""
+def plot_outputs(result, output: int = 0, components=None, names=None, path=None, title=None,
+                 zoom: int = 80):
+    """Output ``output`` of every agent against time, coloured by component.
+
+    Top: the whole run; bottom: the first and the last ``zoom`` steps (transient and
+    synchronized motion), where the individual oscillations can be seen.
+    """
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(8, 3.6))
+    fig = plt.figure(figsize=(9, 5.6))
+    gs = fig.add_gridspec(2, 2, height_ratios=[1.2, 1])
+    axes = [fig.add_subplot(gs[0, :]), fig.add_subplot(gs[1, 0]), fig.add_subplot(gs[1, 1])]
     n = result.y.shape[1]
     comp_of = np.zeros(n, dtype=int)
     if components is not None:
@@ -41,15 +48,21 @@ def plot_outputs(result, output: int = 0, components=None, names=None, path=None
             comp_of[list(c)] = j
     cmap = plt.get_cmap("tab10")
     styles = ["-", "--", ":", "-."]
-    for i in range(n):
-        label = names[i] if names else f"agent {i}"
-        ax.plot(result.steps, result.y[:, i, output], styles[i % 4], color=cmap(comp_of[i] % 10),
-                lw=1.2, label=f"{label} (component {comp_of[i]})")
-    ax.set_xlabel("t (steps)")
-    ax.set_ylabel(f"y_{output + 1}")
-    ax.set_title(title or f"Trajectories of output {output + 1}")
-    ax.legend(fontsize=7, ncol=2)
-    ax.grid(alpha=0.3)
+    T = result.steps.size
+    windows = [slice(0, T), slice(0, min(zoom, T)), slice(max(0, T - zoom), T)]
+    for ax, win in zip(axes, windows, strict=True):
+        for i in range(n):
+            label = names[i] if names else f"agent {i}"
+            ax.plot(result.steps[win], result.y[win, i, output], styles[i % 4],
+                    color=cmap(i % 10), lw=1.0, label=f"{label} (component {comp_of[i]})")
+        ax.grid(alpha=0.3)
+        ax.set_xlabel("t (steps)")
+    axes[0].set_ylabel(f"y_{output + 1}")
+    axes[0].set_title(title or f"Trajectories of output {output + 1}")
+    axes[0].legend(fontsize=7, ncol=3)
+    axes[1].set_title(f"first {zoom} steps", fontsize=9)
+    axes[2].set_title(f"last {zoom} steps (synchronized)", fontsize=9)
+    fig.tight_layout()
     return _save(fig, path)
 
 
