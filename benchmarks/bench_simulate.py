@@ -5,9 +5,12 @@ agents (m = 2, modes {1, e^{+-j pi/4}}), nonlinear parts of the five kinds, a ra
 digraph with a spanning tree, and the paper's FIR controller at a small gain.
 
 * phasesync.simulate, linear (nonlinear=False) and nonlinear;
-* python-control on the same linear network: the closed loop assembled with
-  ``append`` + ``feedback``, stepped by ``input_output_response`` (its discrete-time
-  loop) and by ``initial_response`` (scipy's dlsim).
+* python-control on the same linear network, two ways: (a) the natural model, one
+  system per agent and per controller plus the Laplacian coupling joined by
+  ``interconnect`` and stepped by ``input_output_response`` (build time reported
+  apart); (b) the closed loop pre-assembled with ``append`` + ``feedback`` (possible only
+  for a linear network), stepped by ``input_output_response`` and ``initial_response``.
+  Trajectories are compared with phasesync's (max difference printed).
 
 Run:  python benchmarks/bench_simulate.py [--quick]
 """
@@ -57,6 +60,26 @@ def python_control_closed_loop(net, ctrl):
     return control.feedback(sysall, F, sign=1)
 
 
+def python_control_interconnect(net, ctrl):
+    n, m = net.n, net.m
+    A, B, C, D = ctrl.state_space()
+    syss = []
+    for i, a in enumerate(net.agents):
+        P = a.persistent
+        syss.append(control.ss(P.A, P.B, P.C, np.zeros((m, m)), dt=True, name=f"P{i}",
+                               inputs=[f"u{i}_{j}" for j in range(m)],
+                               outputs=[f"y{i}_{j}" for j in range(m)]))
+    for i in range(n):
+        syss.append(control.ss(A, B, C, D, dt=True, name=f"C{i}",
+                               inputs=[f"e{i}_{j}" for j in range(m)],
+                               outputs=[f"u{i}_{j}" for j in range(m)]))
+    ys = [f"y{i}_{j}" for i in range(n) for j in range(m)]
+    es = [f"e{i}_{j}" for i in range(n) for j in range(m)]
+    syss.append(control.ss([], [], [], -np.kron(net.laplacian(), np.eye(m)), dt=True,
+                           inputs=ys, outputs=es, name="coupling"))
+    return control.interconnect(syss, inplist=[], outlist=ys)
+
+
 def time_ours(net, taps, steps, nonlinear):
     t0 = time.perf_counter()
     simulate(net, taps, steps, nonlinear=nonlinear, store_every=10)
@@ -71,21 +94,35 @@ if __name__ == "__main__":
         net = random_network(n)
         t_lin = time_ours(net, taps, steps, False)
         t_nl = time_ours(net, taps, steps, True)
-        cl = python_control_closed_loop(net, FIRController(taps))
+        ours = simulate(net, taps, steps, nonlinear=False).y
         _, _, _, x0 = canonical_states(net)
-        X0 = np.concatenate([x0.ravel(), np.zeros(cl.nstates - x0.size)])
         T = np.arange(steps)
+        rate = lambda t, n=n: n * steps / t  # noqa: E731
+        line = (f"n={n:5d}, {steps} steps: phasesync linear {rate(t_lin):9.3g} agent-steps/s,"
+                f" nonlinear {rate(t_nl):9.3g}")
+        if not (quick and n > 100):
+            t0 = time.perf_counter()
+            ic = python_control_interconnect(net, FIRController(taps))
+            t_build = time.perf_counter() - t0
+            X0 = np.concatenate([x0.ravel(), np.zeros(ic.nstates - x0.size)])
+            t0 = time.perf_counter()
+            r = control.input_output_response(ic, T, 0, X0=X0)
+            t_ic = time.perf_counter() - t0
+            diff = np.abs(np.asarray(r.outputs).T.reshape(steps, n, 2) - ours).max()
+            line += (f" | python-control interconnect: stepping {rate(t_ic):9.3g} "
+                     f"(x{t_ic / t_lin:5.0f} slower; build {t_build:.1f} s; "
+                     f"max |dy| {diff:.1e})")
+        cl = python_control_closed_loop(net, FIRController(taps))
+        X0 = np.concatenate([x0.ravel(), np.zeros(cl.nstates - x0.size)])
         t0 = time.perf_counter()
         control.input_output_response(cl, T, 0, X0=X0)
         t_io = time.perf_counter() - t0
         t0 = time.perf_counter()
         control.initial_response(cl, T=T, X0=X0)
         t_ir = time.perf_counter() - t0
-        rate = lambda t, n=n: n * steps / t  # noqa: E731
-        print(f"n={n:5d}, {steps} steps: phasesync linear {rate(t_lin):10.3g} agent-steps/s, "
-              f"nonlinear {rate(t_nl):10.3g} | python-control input_output_response "
-              f"{rate(t_io):9.3g} (x{t_io / t_lin:6.0f} slower), initial_response "
-              f"{rate(t_ir):9.3g} (x{t_ir / t_lin:5.0f})", flush=True)
+        line += (f" | pre-assembled closed loop: input_output_response x{t_io / t_lin:4.0f}, "
+                 f"initial_response x{t_ir / t_lin:4.0f} slower")
+        print(line, flush=True)
     for n in ((10_000,) if quick else (10_000, 100_000)):
         net = random_network(n)
         st = 500

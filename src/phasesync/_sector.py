@@ -374,7 +374,13 @@ def minimize_sector(
         big_step = (out.margin is not None and out.margin > thr and gain >= tol
                     and remaining >= 0.5 * tol)
         if big_step and not probing:
-            alpha = hi  # Dinkelbach step
+            alpha = hi  # Dinkelbach step from the measured level ...
+            if out.margin is not None and out.margin > 0.05:
+                # ... or, far from the optimum, the level the margin predicts (Newton step
+                # on sin(a) Re B - cos(a) Im B >= s R with Re B ~ R); never below `lo`
+                pred = float(np.arctan2(np.sin(out.alpha) - out.margin, np.cos(out.alpha)))
+                if lo < pred < hi:
+                    alpha = max(pred, lo + 0.5 * (hi - lo) * 0.1)
             continue
         if probing and big_step:
             probing = False
