@@ -292,6 +292,29 @@ def measure(prog: SectorProgram, x: NDArray) -> float:
     return worst
 
 
+def _segment_search(prog: SectorProgram, xa: NDArray, xb: NDArray, iters: int = 24):
+    """Golden-section search of ``measure`` on ``[xa, xb]``; returns the best point."""
+    g = (np.sqrt(5) - 1) / 2
+    lo, hi = 0.0, 1.0
+    f = {}
+
+    def val(t):
+        if t not in f:
+            f[t] = measure(prog, xa + t * (xb - xa))
+        return f[t]
+
+    a, b = hi - g * (hi - lo), lo + g * (hi - lo)
+    for _ in range(iters):
+        if val(a) <= val(b):
+            hi, b = b, a
+            a = hi - g * (hi - lo)
+        else:
+            lo, a = a, b
+            b = lo + g * (hi - lo)
+    t = min(f, key=f.get)
+    return xa + t * (xb - xa), f[t]
+
+
 def minimize_sector(
     prog: SectorProgram,
     tol: float = 1e-6,
@@ -339,6 +362,14 @@ def minimize_sector(
     while prog.n_solves - start < max_solves and hi - lo > tol:
         out = prog.solve(alpha)
         u = measure(prog, out.x) if out.x is not None else float("inf")
+        if out.x is not None and x_best is not None and u >= hi:
+            # an inaccurate point that does not improve: the measured phase is quasi-convex
+            # in x, so search the segment to the incumbent (phase evaluations only)
+            xs, us = _segment_search(prog, x_best, out.x)
+            if us < u:
+                out = SolveOutcome(out.alpha, out.status, out.solver, out.margin, xs,
+                                   out.accurate)
+                u = us
         hist.append((alpha, out.status, out.margin, u))
         gain = hi - u
         if u < hi:
@@ -388,12 +419,17 @@ def minimize_sector(
             continue
         if probing and not infeasible:
             failed_probes += 1
-            if failed_probes >= 3:
+            if failed_probes >= 6:
                 break
             if failed_probes == 2:
                 alpha, probing = hi, False  # refine the point once more, then probe again
                 continue
         probing = True
-        alpha = max(lo, hi - 0.9 * tol)
+        # probe just below the upper end; when the solver cannot resolve that gap, step
+        # the probe down (9e-6, 9e-5, ...) so the certified bracket is as tight as it can be
+        depth = 0.9 * tol * (10.0 ** max(0, failed_probes - 2))
+        if hi - depth <= lo:
+            break  # the certified bracket is as tight as the solver can resolve
+        alpha = hi - depth
     return SectorResult(lo, hi, x_best, prog.n_solves - start, tuple(hist),
                         unknown or hi - lo > tol)

@@ -19,6 +19,16 @@ def _cmd_analyze(args) -> int:
     from .analysis import analyze_graph
     from .examples import PAPER_ESSENTIAL_PHASES, PAPER_LAPLACIAN
 
+    if args.spec is not None:
+        from .spec import load_network
+
+        net = load_network(args.spec)
+        a = analyze_graph(net.L)
+        print(f"Graph analysis of {net.name!r} (agents numbered from 0)")
+        for j, (comp, e) in enumerate(zip(a.components, a.essential, strict=True)):
+            print(f"  component {j}: agents {comp} (size {len(comp)}): phi_ess = "
+                  f"{e.value:.6f} [{e.method}; bracket {e.lower:.6f}..{e.upper:.6f}]")
+        return 0
     L = PAPER_LAPLACIAN
     a = analyze_graph(L)
     print("Graph analysis of the paper's Sec. VI network (agents numbered from 0)")
@@ -83,7 +93,8 @@ def _cmd_design(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="phasesync", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
-    a = sub.add_parser("analyze", help="components and essential phases of the paper network")
+    a = sub.add_parser("analyze", help="components and essential phases (default: the paper's)")
+    a.add_argument("spec", nargs="?", default=None, help="network spec (TOML)")
     a.set_defaults(func=_cmd_analyze)
     d = sub.add_parser("design", help="design verified synchronizing controllers")
     d.add_argument("spec", nargs="?", default=None,

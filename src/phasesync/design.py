@@ -271,10 +271,8 @@ def _polish(network, cond, groups_idx, best, maxiter: int = 1500):
 def compare_controller(network: Network, controller, groups=None) -> dict:
     """Best ``eps`` and spectral radius of a given controller (e.g. the paper's one)."""
     cl = closed_loop(network, controller, groups)
-    hint = 1.0 / max(1e-12, max(np.abs(c.state_space()[3]).max() +
-                                (np.abs(c.state_space()[2]).max() if c.state_space()[2].size
-                                 else 0.0) for c in cl.ctrls))
-    rep = epsilon_analysis(cl, None, hint)
+    size = max(max(np.abs(M).max() for M in c.state_space()[2:] if M.size) for c in cl.ctrls)
+    rep = epsilon_analysis(cl, None, 1.0 / max(size, 1e-12))
     return {"linear_max": rep.linear_max, "fastest": rep.fastest, "radius": rep.fastest_radius,
             "settling_steps": settling_steps(rep.fastest_radius)}
 

@@ -44,7 +44,7 @@ def design_json(d: Design) -> dict:
         conds.append({
             "architecture": c.architecture, "theorem": c.theorem, "holds": c.holds,
             "terms": [{"mode": mode_label(it.omega), "omega": it.omega,
-                       "group": d_label(c, it.group), "diversity_lower": it.diversity.lower,
+                       "group": c.groups[it.group].label, "diversity_lower": it.diversity.lower,
                        "diversity_upper": _f(it.diversity.value), "phi_ess": it.phi_ess,
                        "margin": it.margin, "exempt": it.exempt, "holds": it.holds,
                        "solves": it.diversity.n_solves} for it in c.items],
@@ -72,11 +72,6 @@ def design_json(d: Design) -> dict:
                          "simulation_steps": int(d.simulation.steps[-1] + 1)},
         "paper_comparison": {k: v for k, v in d.comparison.items() if k != "other_conditions"},
     }
-
-
-def d_label(c, g):
-    """Label of group ``g`` of a Conditions object."""
-    return c.groups[g].label
 
 
 def paper_comparison(d: Design) -> dict:
