@@ -74,7 +74,8 @@ def plot_disagreement(results, labels=None, path=None, title="Disagreement"):
     fig, ax = plt.subplots(figsize=(7, 3.4))
     for k, r in enumerate(results):
         d = np.maximum(r.disagreement, 1e-300)
-        ax.semilogy(r.steps, d, label=labels[k] if labels else None)
+        ax.semilogy(r.steps, d, ["-", "--", ":", "-."][k % 4], lw=1.2 if k == 0 else 1.0,
+                    label=labels[k] if labels else None)
     ax.set_xlabel("t (steps)")
     ax.set_ylabel("||y - 1 ybar||")
     ax.set_title(title)
