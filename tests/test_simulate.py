@@ -101,3 +101,15 @@ def test_python_control_controller_accepted():
 def test_bad_controllers(ctrl, match):
     with pytest.raises(errors.ControllerError, match=match):
         simulate(paper_network(), ctrl, 5)
+
+
+def test_agent_permutation_invariance():
+    net = paper_network()
+    taps = 1e-3 * PAPER_CONTROLLER_TAPS
+    _, _, _, x0 = canonical_states(net, seed=5)
+    ref = simulate(net, taps, 60, x0=x0)
+    p = np.array([4, 2, 0, 3, 1])
+    L = net.laplacian()[np.ix_(p, p)]
+    perm_net = Network([net.agents[i] for i in p], L)
+    res = simulate(perm_net, taps, 60, x0=x0[p])
+    np.testing.assert_allclose(res.y, ref.y[:, p], atol=1e-12)
