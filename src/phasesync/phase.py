@@ -352,7 +352,7 @@ def max_abs_phase(A: ArrayLike, tol: float = DEFAULT_TOL) -> float:
     """``max(|phi_min(A)|, |phi_max(A)|)``; ``0.0`` for the zero matrix.
 
     The smallest ``alpha`` with ``Phi(A)`` in ``[-alpha, alpha]`` (Definition 1).
-    Returns ``pi/2`` where ``A`` has no phases other than through 0 in the interior.
+    Returns ``pi`` (beyond every admissible half-width) when ``A`` is not semi-sectorial.
     """
     M = as_square_matrix(A)
     if np.linalg.norm(M, 2) == 0:
