@@ -7,9 +7,9 @@ the essential phase is a quasi-convex problem in ``P = D^2``.
 * Root component (strongly connected Laplacian, Lemma 3 / [wd2023]): with ``v > 0``
   the left null vector, ``phi_ess(L) = phi_max(V^{1/2} L V^{-1/2})`` which is congruent
   to the balanced Laplacian ``V L``. Its Hermitian and skew parts both annihilate
-  ``1``, so deleting one index leaves a definite ``Re`` part and the phase is
-  ``arctan`` of the largest eigenvalue of the pencil ``(Im VL, Re VL)`` on the
-  remaining ``n - 1`` coordinates: sparse, no factorization (LOBPCG) for big graphs.
+  ``1``, so the phase is ``arctan`` of the largest eigenvalue of the pencil
+  ``(Im VL, Re VL)`` on ``1^perp``: dense blocks delete one index (exact); large sparse
+  blocks run LOBPCG with iterates kept in ``1^perp`` (no factorization).
 * Follower blocks (nonsingular irreducible M-matrices, Lemma 5): the Perron-vector
   bound with ``D_j = diag(sqrt(x/y))`` and the exact infimum by the compiled sector
   LMI of :mod:`phasesync._sector` (a Dinkelbach-type iteration in ``P``).
