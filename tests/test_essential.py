@@ -108,3 +108,13 @@ def test_paper_blocks(paper_L):
     vals = [essential_phase(F.block(j)).value for j in range(F.n_components)]
     np.testing.assert_allclose(vals[1:], [0.0, 0.0])
     assert 0.42 < vals[0] < 0.421
+
+
+def test_essential_phase_bad_blocks():
+    from phasesync import errors
+
+    with pytest.raises(errors.GraphError, match="square"):
+        essential_phase([[1.0, 2.0]])
+    with pytest.raises(errors.GraphError, match="numeric"):
+        essential_phase([["a"]])
+    assert essential_phase([[2.0]]).value == 0.0  # plain lists are accepted

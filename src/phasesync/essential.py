@@ -265,9 +265,14 @@ def essential_phase(block, tol: float = 1e-6) -> EssentialPhase:
         rs = np.asarray(block.sum(axis=1)).ravel()
         scale = abs(block).max()
     else:
-        B = np.asarray(block, dtype=float)
-        rs = B.sum(axis=1)
-        scale = np.abs(B).max() if B.size else 0.0
+        try:
+            block = np.asarray(block, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise GraphError("block must be a numeric square matrix") from exc
+        if block.ndim != 2 or block.shape[0] != block.shape[1] or block.size == 0:
+            raise GraphError(f"block must be a non-empty square matrix; got {block.shape}")
+        rs = block.sum(axis=1)
+        scale = np.abs(block).max()
     if np.all(np.abs(rs) <= 1e-9 * max(scale, 1.0)):
         return essential_phase_root(block)
     if block.shape[0] <= LMI_LIMIT:
