@@ -38,6 +38,7 @@ from .verify import (
     closed_loop,
     disagreement_radius,
     epsilon_analysis,
+    fastest_gain,
     settling_steps,
 )
 
@@ -165,16 +166,8 @@ def _group_index(network, cond):
 
 
 def _fastest(cl: ClosedLoop, hint: float, points: int = 50) -> tuple[float, float]:
-    grid = np.geomspace(hint * 1e-4, hint * 1e1, points)
-    rs = np.array([disagreement_radius(cl, e)[0] for e in grid])
-    k = int(np.argmin(rs))
-    if points > 20 and 0 < k < points - 1:  # refine around the best grid point
-        fine = np.geomspace(grid[k - 1], grid[k + 1], 15)
-        rf = np.array([disagreement_radius(cl, e)[0] for e in fine])
-        j = int(np.argmin(rf))
-        if rf[j] < rs[k]:
-            return float(fine[j]), float(rf[j])
-    return float(grid[k]), float(rs[k])
+    """Fastest gain around the controller's natural scale ``hint`` (coarse when few points)."""
+    return fastest_gain(cl, hint * 1e-4, hint * 1e1, points, refine=points > 20)
 
 
 def sp_block(mats) -> NDArray:

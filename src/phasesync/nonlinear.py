@@ -98,53 +98,56 @@ class StableNonlinearity:
         return out
 
 
+class _DelayedStatic(StableNonlinearity):
+    """``y(t) = gain * f(u(t-1))`` with ``|f(u)| <= |u|``: the state is the last input."""
+
+    n_states = 1
+
+    def _map(self, u):
+        raise NotImplementedError
+
+    def gain_bound(self) -> float:  # noqa: D102
+        return abs(self.gain)
+
+    def output(self, x):  # noqa: D102
+        return self.gain * self._map(x[..., 0])
+
+    def update(self, x, u):  # noqa: D102
+        return np.asarray(u, dtype=float)[..., None] + 0 * x
+
+
 @register
 @dataclass(frozen=True)
-class Saturation(StableNonlinearity):
+class Saturation(_DelayedStatic):
     """``y(t) = gain * clip(u(t-1), -limit, limit)``; l2 gain ``<= gain``."""
 
     gain: float = 0.1
     limit: float = 1.0
     kind = "saturation"
-    n_states = 1
 
     def __post_init__(self):
         _positive("gain", self.gain, self.kind, strict=False)
         _positive("limit", self.limit, self.kind)
 
-    def gain_bound(self) -> float:  # noqa: D102
-        return abs(self.gain)
-
-    def output(self, x):  # noqa: D102
-        return self.gain * np.clip(x[..., 0], -self.limit, self.limit)
-
-    def update(self, x, u):  # noqa: D102
-        return np.asarray(u, dtype=float)[..., None] + 0 * x
+    def _map(self, u):
+        return np.clip(u, -self.limit, self.limit)
 
 
 @register
 @dataclass(frozen=True)
-class DeadZone(StableNonlinearity):
+class DeadZone(_DelayedStatic):
     """``y(t) = gain * (u - clip(u, -width, width))`` at ``u = u(t-1)``; gain ``<= gain``."""
 
     gain: float = 0.1
     width: float = 0.5
     kind = "dead_zone"
-    n_states = 1
 
     def __post_init__(self):
         _positive("gain", self.gain, self.kind, strict=False)
         _positive("width", self.width, self.kind, strict=False)
 
-    def gain_bound(self) -> float:  # noqa: D102
-        return abs(self.gain)
-
-    def output(self, x):  # noqa: D102
-        z = x[..., 0]
-        return self.gain * (z - np.clip(z, -self.width, self.width))
-
-    def update(self, x, u):  # noqa: D102
-        return np.asarray(u, dtype=float)[..., None] + 0 * x
+    def _map(self, u):
+        return u - np.clip(u, -self.width, self.width)
 
 
 @register

@@ -11,7 +11,6 @@ from .agents import mode_label
 from .conditions import evaluate_conditions
 from .design import Design, compare_controller
 from .phase import max_abs_phase, phase_interval
-from .verify import closed_loop, small_gain_norm
 
 __all__ = ["design_json", "write_outputs", "paper_comparison", "other_conditions",
            "report_markdown"]
@@ -62,7 +61,8 @@ def design_json(d: Design) -> dict:
         "conditions": conds,
         "epsilon": {"chosen": e.chosen, "linear_max": _f(e.linear_max),
                     "small_gain_max": _f(e.small_gain_max), "fastest": e.fastest,
-                    "gamma": _f(e.gamma), "reason": e.chosen_reason},
+                    "gamma": _f(e.gamma), "small_gain_at_chosen": _f(e.small_gain_at_chosen),
+                    "reason": e.chosen_reason},
         "verification": {"spectral_radius": d.radius, "synchronized": bool(d.verified_linear),
                          "settling_steps": _f(d.settling),
                          "persistent_mode_residual": _f(e.mode_residual),
@@ -212,12 +212,9 @@ def report_markdown(d: Design, figures: dict) -> str:
     L.append(f"- **chosen eps = {e.chosen:.6g}**: {e.chosen_reason}")
     L.append(f"- spectral radius of the disagreement dynamics r = {d.radius:.6f}; settling "
              f"steps ln(1e-3)/ln(r) = {d.settling:.1f}")
-    if e.small_gain_max is not None and e.gamma:
-        cl = closed_loop(net, {g: c for g, c in enumerate(d.controllers)},
-                         [next(g for g, grp in enumerate(d.groups) if i in grp.agents)
-                          for i in range(net.n)])
-        L.append(f"- at the chosen eps: gamma ||T||_inf = "
-                 f"{e.gamma * small_gain_norm(cl, e.chosen, 2000):.4f} (< 1 required)")
+    if e.small_gain_at_chosen is not None:
+        L.append(f"- at the chosen eps: gamma ||T||_inf = {e.small_gain_at_chosen:.4f} "
+                 "(< 1 required)")
     L.append(f"- linear network synchronizes: **{d.verified_linear}**; certified for the "
              f"nonlinear parts: **{d.certified_nonlinear}**")
     sim = d.simulation

@@ -146,7 +146,7 @@ def _is_one_controller(obj) -> bool:
         return False
 
 
-def _stack_controllers(ctrls, index, m, eps):
+def _stack_controllers(ctrls, m, eps):
     """State-space data per controller, zero-padded to a common state size P."""
     ss = [c.state_space() for c in ctrls]
     P = max(s[0].shape[0] for s in ss)
@@ -239,7 +239,7 @@ def simulate(
         if X.shape != (n, A0.shape[0]):
             raise PhaseSyncError(f"x0 must have shape {(n, A0.shape[0])}; got {X.shape}")
     ctrls, index = _controller_groups(network, controllers, groups)
-    mats, P = _stack_controllers(ctrls, index, m, float(epsilon))
+    mats, P = _stack_controllers(ctrls, m, float(epsilon))
     members = [np.flatnonzero(index == g) for g in range(len(ctrls))]
     many = len(ctrls) > 64
     if many:  # stacked per-agent matrices, batched products

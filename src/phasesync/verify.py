@@ -35,6 +35,7 @@ __all__ = [
     "EpsilonReport",
     "epsilon_analysis",
     "small_gain_norm",
+    "fastest_gain",
 ]
 
 SETTLE_LEVEL = 1e-3
@@ -63,7 +64,7 @@ def closed_loop(network: Network, controllers, groups=None) -> ClosedLoop:
     n, m = network.n, network.m
     A0, B0, Cag, _ = canonical_states(network)
     ctrls, index = _controller_groups(network, controllers, groups)
-    mats, P = _stack_controllers(ctrls, index, m, 1.0)
+    mats, P = _stack_controllers(ctrls, m, 1.0)
     p = A0.shape[0]
     Cbig = sp.block_diag(list(Cag)).toarray()
     Lk = np.kron(network.laplacian(), np.eye(m))
@@ -154,6 +155,27 @@ def small_gain_norm(cl: ClosedLoop, eps: float, n_grid: int = 1500) -> float:
     return best
 
 
+def fastest_gain(cl: ClosedLoop, lo: float, hi: float, points: int = 50,
+                 refine: bool = True) -> tuple[float, float]:
+    """``(eps, r)`` minimising the disagreement radius ``r(eps)`` on ``[lo, hi]``.
+
+    A log grid of ``points`` gains, then (``refine``) a bounded scalar search between
+    the neighbours of the best grid point.
+    """
+    grid = np.geomspace(lo, hi, points)
+    rs = np.array([disagreement_radius(cl, e)[0] for e in grid])
+    k = int(np.argmin(rs))
+    best = (float(grid[k]), float(rs[k]))
+    if refine and points > 2:
+        a, b = grid[max(k - 1, 0)], grid[min(k + 1, points - 1)]
+        res = minimize_scalar(lambda le: disagreement_radius(cl, np.exp(le))[0],
+                              bounds=(np.log(a), np.log(b)), method="bounded",
+                              options={"xatol": 1e-8})
+        if res.fun < best[1]:
+            best = (float(np.exp(res.x)), float(res.fun))
+    return best
+
+
 @dataclass(frozen=True)
 class EpsilonReport:
     """The gain ``eps`` three ways (see :func:`epsilon_analysis`)."""
@@ -168,6 +190,7 @@ class EpsilonReport:
     chosen_reason: str
     mode_residual: float
     grid: tuple
+    small_gain_at_chosen: float | None = None  # gamma ||T_chosen||_inf (< 1 certifies)
 
 
 def _first_unstable(cl, eps_grid):
@@ -221,15 +244,7 @@ def epsilon_analysis(cl: ClosedLoop, gamma: float | None = None, eps_hint: float
         lin_max = lo
     say(f"linear network synchronizes for eps in (0, {lin_max:.6g})")
     top = lin_max if np.isfinite(lin_max) else grid[-1]
-    fine = np.geomspace(top * 1e-4, top * 0.999, 120)
-    rs = np.array([disagreement_radius(cl, e)[0] for e in fine])
-    k = int(np.argmin(rs))
-    lo, hi = fine[max(k - 1, 0)], fine[min(k + 1, fine.size - 1)]
-    res = minimize_scalar(lambda le: disagreement_radius(cl, np.exp(le))[0],
-                          bounds=(np.log(lo), np.log(hi)), method="bounded",
-                          options={"xatol": 1e-8})
-    fastest = float(np.exp(res.x)) if res.fun < rs[k] else float(fine[k])
-    r_fast = min(float(res.fun), float(rs[k]))
+    fastest, r_fast = fastest_gain(cl, top * 1e-4, top * 0.999, 120)
     say(f"fastest linear convergence at eps = {fastest:.6g} (r = {r_fast:.6f})")
     sg = None
     if gamma is not None and gamma > 0:
@@ -266,5 +281,6 @@ def epsilon_analysis(cl: ClosedLoop, gamma: float | None = None, eps_hint: float
         chosen, reason = fastest, ("fastest linear convergence; NOT certified for the "
                                    "nonlinear parts (small-gain bound fails)")
     r_ch, resid = disagreement_radius(cl, chosen)
+    sg_chosen = gamma * small_gain_norm(cl, chosen, 2000) if sg is not None else None
     return EpsilonReport(lin_max, fastest, r_fast, sg, gamma, chosen, r_ch, reason, resid,
-                         (grid[0], grid[-1]))
+                         (grid[0], grid[-1]), sg_chosen)
