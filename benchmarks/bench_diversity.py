@@ -61,7 +61,7 @@ def bisection_rebuild(mats, tol=1e-6):
 
 
 def run(n, m, reps, baseline, rng):
-    t_ours, s_ours, widths, t_base, gaps = [], [], [], [], []
+    t_ours, s_ours, widths, t_base, over_base, over_ours = [], [], [], [], [], []
     for _ in range(reps):
         mats = alignable_set(n, m, rng.uniform(0.2, 1.2), rng)
         t0 = time.perf_counter()
@@ -72,14 +72,21 @@ def run(n, m, reps, baseline, rng):
         assert max(max_abs_phase(A @ d.K) for A in mats) <= d.upper + 1e-9
         if baseline:
             t0 = time.perf_counter()
-            lo, hi, _, _ = bisection_rebuild(mats)
+            lo, hi, _, K_hi = bisection_rebuild(mats)
             t_base.append(time.perf_counter() - t0)
-            gaps.append(max(abs(lo - d.lower), abs(hi - d.upper)))
-    line = (f"n={n:5d} m={m}: {np.mean(t_ours):7.3f} s/diversity, solves "
-            f"mean {np.mean(s_ours):.1f} max {max(s_ours)}, width max {max(widths):.1e}")
+            measured = max(max_abs_phase(A @ K_hi) for A in mats)
+            # consistency: a certified lower end may not exceed a measured upper end
+            over_base.append(lo - d.upper)  # > 0: the baseline's lower end is wrong
+            over_ours.append(d.lower - measured)  # > 0 would mean ours is wrong
+    line = (f"n={n:5d} m={m}: {np.mean(t_ours):7.3f} s/diversity (max {max(t_ours):.3f}), "
+            f"solves mean {np.mean(s_ours):.1f} max {max(s_ours)}, "
+            f"width max {max(widths):.1e}")
     if baseline:
         line += (f" | rebuild-bisection {np.mean(t_base):7.2f} s -> speed-up "
-                 f"{np.mean(t_base) / np.mean(t_ours):5.1f}x (bracket agreement {max(gaps):.1e})")
+                 f"{np.mean(t_base) / np.mean(t_ours):5.1f}x; our lower - its measured upper "
+                 f"{max(over_ours):+.1e} (<= 0: consistent), its lower - our measured upper "
+                 f"{max(over_base):+.1e} (> 0: the baseline reads solver failures as "
+                 "infeasible)")
     print(line, flush=True)
     return np.mean(t_ours)
 
@@ -89,9 +96,11 @@ if __name__ == "__main__":
     rng = np.random.default_rng(0)
     times = {}
     for n, m, reps, base in [(10, 2, 5, True), (100, 2, 3 if quick else 5, True),
-                             (1000, 2, 1 if quick else 3, False),
-                             (10, 4, 3, False), (100, 4, 2, False),
-                             (10, 8, 3, False), (100, 8, 1 if quick else 2, False)]:
+                             (1000, 2, 2 if quick else 5, False),
+                             (10000, 2, 1 if quick else 2, False),
+                             (10, 4, 3, False), (100, 4, 2 if quick else 3, False),
+                             (10, 8, 2 if quick else 3, False), (100, 8, 1 if quick else 2, False)]:
         times[(n, m)] = run(n, m, reps, base, rng)
-    print(f"time growth n=10 -> 100 -> 1000 (m=2): x{times[(100, 2)] / times[(10, 2)]:.1f}, "
-          f"x{times[(1000, 2)] / times[(100, 2)]:.1f} (linear would be x10, x10)")
+    print("time growth (m=2): n=10 -> 100 -> 1000 -> 10000: "
+          f"x{times[(100, 2)] / times[(10, 2)]:.1f}, x{times[(1000, 2)] / times[(100, 2)]:.1f}, "
+          f"x{times[(10000, 2)] / times[(1000, 2)]:.1f} (linear would be x10 each)")

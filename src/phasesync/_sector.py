@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 
 from .errors import SolverError
 
-__all__ = ["SectorProgram", "SolveOutcome", "embed_real", "solver_chain"]
+__all__ = ["ActiveSetProgram", "SectorProgram", "SolveOutcome", "embed_real", "solver_chain"]
 
 # status strings that count as an answer
 _OK = {cp.OPTIMAL}
@@ -55,6 +55,10 @@ SOLVER_OPTIONS = {"CLARABEL": {"tol_feas": 1e-6}, "SCS": {"max_iters": 5000, "ep
 #: (100x the observed gap); otherwise the solve counts as unknown. An independent
 #: Farkas check from the duals (:meth:`SectorProgram.farkas_bound`) is recorded too.
 INACCURATE_MARGIN = 1e-7
+
+
+#: Margins above this move the next level to the Newton prediction of the optimum.
+PREDICT_MARGIN = 1e-3
 
 
 def solver_chain() -> list[str]:
@@ -262,13 +266,150 @@ class SectorProgram:
         return SolveOutcome(alpha, last, None, None, None)
 
 
+def block_scores(blocks: list[NDArray]) -> NDArray:
+    """Per-block ``max |Phi(B_k)|`` over all groups, flattened in group order.
+
+    A block that is not strictly accretive scores ``pi/2`` plus its normalised
+    accretivity defect ``-lambda_min(Re B_k) / ||B_k||``, so the worst come first.
+    """
+    from .phase import accretive_phases
+
+    out = []
+    for Bk in blocks:
+        ph = accretive_phases(Bk)
+        sc = np.abs(ph).max(axis=1)
+        bad = np.isnan(sc)
+        if bad.any():
+            H = _herm_parts(Bk[bad])[0]
+            defect = -np.linalg.eigvalsh(H)[:, 0] / (np.linalg.norm(Bk[bad], axis=(1, 2))
+                                                     + 1e-300)
+            sc[bad] = np.pi / 2 + np.clip(defect, 0, None)
+        out.append(sc)
+    return np.concatenate(out)
+
+
+class ActiveSetProgram:
+    """The margin program of :class:`SectorProgram` over a growing subset of the blocks.
+
+    Only a few blocks bind at the optimum of a minimax phase problem (generically at most
+    ``d``), so the LMI is posed on an *active set* of blocks and every candidate ``x`` is
+    measured on *all* blocks. Both certificates survive the restriction:
+
+    - an infeasible margin on a subset proves infeasibility of the full set (a subset of
+      the constraints is a relaxation), so lower bounds are certified as before;
+    - upper bounds are the phases of every block at ``x``, recomputed.
+
+    After each solve, blocks outside the set whose phase at the new ``x`` reaches the
+    worst phase inside it are added (the worst ``chunk`` of them) and the program is
+    recompiled; the set only grows. Solve time then depends on the size of the active
+    set, and only the phase measurements (vectorised) grow with the number of blocks.
+
+    Parameters
+    ----------
+    basis, scalings, symmetric, nonneg, equalities
+        As for :class:`SectorProgram`, for the whole family.
+    x0 : (d,) ndarray, optional
+        Point whose worst blocks form the initial active set.
+    initial : int
+        Size of the initial active set.
+    chunk : int, optional
+        Most blocks added per expansion (default: ``initial``).
+    """
+
+    def __init__(self, basis, scalings, symmetric: bool, nonneg=None, equalities=None,
+                 x0=None, initial: int = 48, chunk: int | None = None):
+        self.basis = basis
+        self._scalings = scalings
+        self._kw = dict(symmetric=symmetric, nonneg=nonneg, equalities=equalities)
+        self.d = basis[0].shape[1]
+        sizes = [Bg.shape[0] for Bg in basis]
+        self._offsets = np.concatenate([[0], np.cumsum(sizes)])
+        self.n_blocks = int(self._offsets[-1])
+        self.chunk = initial if chunk is None else chunk
+        if self.n_blocks <= initial:
+            first = np.arange(self.n_blocks)
+        elif x0 is None:
+            first = np.arange(initial)
+        else:
+            first = np.argsort(-block_scores(self.blocks(np.asarray(x0, float))))[:initial]
+        self.active = np.zeros(self.n_blocks, bool)
+        self.active[first] = True
+        self._solves_before = 0
+        self._scaling_x = None
+        self.n_expansions = 0
+        self._build()
+
+    def _build(self) -> None:
+        sub_b, sub_n = [], []
+        for g, (Bg, Ng) in enumerate(zip(self.basis, self._scalings, strict=True)):
+            sel = self.active[self._offsets[g]:self._offsets[g + 1]]
+            if sel.any():
+                sub_b.append(Bg[sel])
+                sub_n.append(Ng[sel])
+        self.inner = SectorProgram(sub_b, sub_n, **self._kw)
+        self.inner.set_scaling(self._scaling_x)
+
+    @property
+    def n_solves(self) -> int:
+        """Solver calls over every compiled active set."""
+        return self._solves_before + self.inner.n_solves
+
+    @property
+    def n_active(self) -> int:
+        """Number of blocks in the active set."""
+        return int(self.active.sum())
+
+    def blocks(self, x: NDArray) -> list[NDArray]:
+        """The matrices ``B_k(x)`` of *all* blocks, one stack per group."""
+        return [np.einsum("p,kpij->kij", x, Bg) for Bg in self.basis]
+
+    def set_scaling(self, x: NDArray | None = None) -> None:
+        """As :meth:`SectorProgram.set_scaling`; kept across recompilations."""
+        self._scaling_x = None if x is None else np.asarray(x, dtype=float)
+        self.inner.set_scaling(self._scaling_x)
+
+    def solve(self, alpha: float) -> SolveOutcome:
+        """Margin solve on the active set (see :meth:`SectorProgram.solve`)."""
+        return self.inner.solve(alpha)
+
+    def farkas_bound(self, alpha: float) -> float | None:
+        """Farkas check of the last solve; a subset's certificate holds for all blocks."""
+        return self.inner.farkas_bound(alpha)
+
+    def expand(self, x: NDArray, level: float | None = None) -> int:
+        """Add the outside blocks whose phase at ``x`` reaches the worst inside one.
+
+        When there are such blocks, those within the last step's reach are added too:
+        with ``level`` the incumbent's measured level, every outside block within
+        ``level - worst_inside`` below the worst inside one (they are likely to bind
+        after the next step). Returns the number of blocks added (the program is
+        recompiled when > 0).
+        """
+        if self.active.all():
+            return 0
+        sc = block_scores(self.blocks(x))
+        worst_in = sc[self.active].max()
+        outside = ~self.active
+        if not np.any(outside & (sc >= worst_in)):
+            return 0
+        band = max(0.0, level - worst_in) if level is not None and np.isfinite(level) else 0.0
+        cand = np.flatnonzero(outside & (sc >= worst_in - band))
+        cand = cand[np.argsort(-sc[cand])][:self.chunk]
+        self.active[cand] = True
+        self._solves_before += self.inner.n_solves
+        self.n_expansions += 1
+        self._build()
+        return int(cand.size)
+
+
 @dataclass(frozen=True)
 class SectorResult:
     """Outcome of :func:`minimize_sector` (all angles in radians).
 
     ``lower`` is certified by an infeasible margin solve (or is 0); ``upper`` by the
     recomputed phases of the blocks at ``x``. ``history`` lists every solve as
-    ``(alpha, status, margin, measured_upper)``.
+    ``(alpha, status, margin, measured_upper, farkas_bound)``, with ``"expanded"``
+    appended when the active set grew after it.
     """
 
     lower: float
@@ -320,9 +461,10 @@ def minimize_sector(
     tol: float = 1e-6,
     alpha_max: float = np.pi / 2 - 1e-6,
     max_solves: int = 30,
-    s_tol: float = 1e-8,
+    s_tol: float = INACCURATE_MARGIN,
     x0: NDArray | None = None,
     alpha_start: float | None = None,
+    certify_first: bool = False,
 ) -> SectorResult:
     """Bracket ``min_x max_k max|Phi(B_k(x))|`` to within ``tol``.
 
@@ -332,10 +474,18 @@ def minimize_sector(
     fractional programs). The margin is maximised at the *measured* level ``u_k`` of
     the current point with scalings ``R_k = Re B_k(x_k)``; to first order the margin is
     ``sin(u_k - alpha*)/cos(alpha*)`` and the next measured level is a Newton step, so
-    convergence is superlinear. *Certify*: when the gain of a step drops below
-    ``30 tol`` (or the margin is ~0), one solve at ``upper - 0.9 tol`` must return a
-    negative margin, which proves the lower end. A status other than optimal never
-    moves ``lower``; its point is still measured (a valid upper bound).
+    convergence is superlinear; a margin above ``PREDICT_MARGIN`` moves the next level
+    to the Newton prediction ``atan2(sin a - s, cos a)`` instead. *Certify*: when the
+    predicted remaining gain drops below ``tol/2`` (or the margin is ~0), one solve at
+    ``upper - 0.9 tol`` must return a negative margin, which proves the lower end
+    (``certify_first`` starts with this probe, for an ``x0`` from a local descent).
+    A status other than optimal never moves ``lower``; its point is still measured (a
+    valid upper bound). A negative margin at a level that a measured point reaches (the
+    incumbent, or the solver's own point) is solver error and proves nothing.
+
+    With an :class:`ActiveSetProgram`, the active set grows after a solve whose point
+    leaves outside blocks worse than the inside ones, and the same kind of step is
+    repeated on the larger set.
     """
     lo, hi = 0.0, float(np.pi / 2)
     x_best = None
@@ -357,10 +507,14 @@ def minimize_sector(
         elif alpha is None:
             alpha = np.pi / 4
     probing = False  # the last solve was a certification probe
+    if certify_first and x_best is not None and hi - 0.9 * tol > lo:
+        # x0 is already (near-)optimal, e.g. from a local descent: probe at once
+        alpha, probing = hi - 0.9 * tol, True
     failed_probes = 0
     last_gain = 0.0
     while prog.n_solves - start < max_solves and hi - lo > tol:
         out = prog.solve(alpha)
+        x_solver, hi_before = out.x, hi
         u = measure(prog, out.x) if out.x is not None else float("inf")
         if out.x is not None and x_best is not None and u >= hi:
             # an inaccurate point that does not improve: the measured phase is quasi-convex
@@ -370,24 +524,35 @@ def minimize_sector(
                 out = SolveOutcome(out.alpha, out.status, out.solver, out.margin, xs,
                                    out.accurate)
                 u = us
-        hist.append((alpha, out.status, out.margin, u))
-        gain = hi - u
-        if u < hi:
-            hi, x_best = u, out.x
-            rescale()
         thr = s_tol if out.accurate else INACCURATE_MARGIN
         infeasible = out.margin is not None and out.margin < -thr
         fb = None
         if out.solver is not None and (out.margin is None or out.margin < 0):
             fb = prog.farkas_bound(alpha)  # independent certificate, any status
             infeasible = infeasible or (fb is not None and fb < 0)
-        hist[-1] = hist[-1] + (fb,)
+        if infeasible and (alpha >= hi or u <= alpha):
+            # contradicted by a measured point (the incumbent, or the solver's own x):
+            # the negative margin is solver error, not a certificate
+            infeasible = False
+        hist.append((alpha, out.status, out.margin, u, fb))
+        gain = hi - u
+        if u < hi:
+            hi, x_best = u, out.x
+            rescale()
         if out.margin is None or (not out.accurate and abs(out.margin) <= thr):
             unknown = True
         if infeasible:
             lo = max(lo, alpha)
         if hi - lo <= tol:
             break
+        if (hasattr(prog, "expand") and x_solver is not None and not infeasible
+                and prog.expand(x_solver, hi_before)):
+            # blocks outside the active set bind at the new point: solve again on the
+            # larger set, at the same kind of level (Dinkelbach step or probe)
+            hist[-1] = hist[-1] + ("expanded",)
+            if x_best is not None:
+                alpha = hi - 0.9 * tol if probing else hi
+            continue
         if out.margin == -np.inf and out.accurate:
             lo = max(lo, alpha_max)  # normalisation infeasible: no alpha works
             break
@@ -404,18 +569,15 @@ def minimize_sector(
             last_gain = gain
         big_step = (out.margin is not None and out.margin > thr and gain >= tol
                     and remaining >= 0.5 * tol)
-        if big_step and not probing:
+        if big_step:
+            probing = False  # (a probe that found a better point is a descent step)
             alpha = hi  # Dinkelbach step from the measured level ...
-            if out.margin is not None and out.margin > 0.05:
-                # ... or, far from the optimum, the level the margin predicts (Newton step
-                # on sin(a) Re B - cos(a) Im B >= s R with Re B ~ R); never below `lo`
+            if out.margin is not None and out.margin > PREDICT_MARGIN:
+                # ... or the level the margin predicts (Newton step on
+                # sin(a) Re B - cos(a) Im B >= s R with Re B ~ R); never below `lo`
                 pred = float(np.arctan2(np.sin(out.alpha) - out.margin, np.cos(out.alpha)))
                 if lo < pred < hi:
-                    alpha = max(pred, lo + 0.5 * (hi - lo) * 0.1)
-            continue
-        if probing and big_step:
-            probing = False
-            alpha = hi
+                    alpha = max(pred, lo + 0.05 * (hi - lo))
             continue
         if probing and not infeasible:
             failed_probes += 1

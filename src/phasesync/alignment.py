@@ -11,9 +11,24 @@ Each ``A_i`` is compressed onto its range: with ``U_i`` an orthonormal basis of
 :mod:`phasesync._sector`. Every answer is re-checked by recomputing the phases of
 ``A_i K`` with :func:`phasesync.phase.phases`.
 
+The diversity is computed in two stages:
+
+1. a solver-free local descent on the measured phases (:mod:`phasesync._descent`):
+   the least-squares aligner is made accretive, then improved by trust-region
+   sequential LP; this gives a near-optimal point (often optimal to 1e-7 for large
+   sets) and tells which matrices bind;
+2. the Dinkelbach-type SDP iteration of :func:`phasesync._sector.minimize_sector`,
+   started with a certification probe at that point and posed on an *active set*
+   of the worst-aligned matrices (:class:`phasesync._sector.ActiveSetProgram`), which
+   grows when a point leaves some other matrix worse. Lower bounds from a subset are
+   valid for the whole set; upper bounds are measured on the whole set. Solve time
+   therefore does not grow with the number of matrices, only the (vectorised) phase
+   measurements do.
+
 Tolerances: ranks are decided with ``svd`` relative tolerance ``RANK_TOL = 1e-9``;
-margins ``|s| <= 1e-8`` (Clarabel's default accuracy) count as *unknown*; the
-diversity bracket has width ``<= tol`` (default 1e-6 rad).
+margins ``|s| <= S_TOL = 1e-7`` decide nothing (the observed error of Clarabel's margin
+on these LMIs is ~1e-7), and a negative margin contradicted by a measured point is not
+taken as a certificate; the diversity bracket has width ``<= tol`` (default 1e-6 rad).
 """
 
 from __future__ import annotations
@@ -23,7 +38,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from ._sector import SectorProgram, measure, minimize_sector
+from ._descent import accretive_point, local_descent
+from ._sector import ActiveSetProgram, SectorProgram, measure, minimize_sector
 from .errors import MatrixError
 from .phase import accretive_phases, phase_interval
 
@@ -37,7 +53,12 @@ __all__ = [
 ]
 
 RANK_TOL = 1e-9
-S_TOL = 1e-8
+S_TOL = 1e-7
+#: Smallest initial active set. A certificate of infeasibility needs at most ``d + 1``
+#: blocks (conic Caratheodory: a point of a sum of convex cones in R^d lies in the sum
+#: of at most d of them, plus the normalisation), so the initial set is
+#: ``max(ACTIVE_INITIAL, d + 1)`` for ``d`` real unknowns in ``K``.
+ACTIVE_INITIAL = 48
 ALPHA_MAX = np.pi / 2 - 1e-6
 
 
@@ -123,7 +144,7 @@ class Diversity:
     unknown : bool
         A solver returned no usable status at some step (bracket still valid).
     history : tuple
-        Every solve as ``(alpha, status, margin, measured)``.
+        Every solve as ``(alpha, status, margin, measured, farkas[, "expanded"])``.
     """
 
     lower: float
@@ -196,8 +217,16 @@ class AlignmentProblem:
         if E is not None:
             E = E[np.linalg.norm(E, axis=1) > 1e-12]
         self._E = E if E is not None and len(E) else None
-        self.program = SectorProgram(self._basis, self._N, symmetric=symmetric,
-                                     equalities=self._E)
+        self._symmetric = symmetric
+        self._program = None
+
+    @property
+    def program(self) -> SectorProgram:
+        """Margin program over every matrix of the set (compiled on first use)."""
+        if self._program is None:
+            self._program = SectorProgram(self._basis, self._N, symmetric=self._symmetric,
+                                          equalities=self._E)
+        return self._program
 
     # -- helpers --------------------------------------------------------------------
     def K_from_x(self, x: NDArray) -> NDArray:
@@ -274,10 +303,26 @@ class AlignmentProblem:
             x = x - np.linalg.pinv(self._E) @ (self._E @ x)
         return x
 
+    def warm_start(self) -> tuple[NDArray, bool]:
+        """Solver-free start: the least-squares point, made accretive and then descended
+        on the measured phases (:mod:`phasesync._descent`). Returns ``(x, descended)``;
+        ``descended`` is ``True`` when an accretive point was found and descended (the
+        SDP iteration then starts with a certification probe)."""
+        x0 = self.initial_point()
+        xa = accretive_point(self._basis, x0, self._E)
+        if xa is None:
+            return x0, False
+        x, _, _, _ = local_descent(self._basis, xa, self._E)
+        return x, True
+
     def diversity(self, tol: float = 1e-6) -> Diversity:
         """Certified bracket of the diversity (see :func:`diversity`)."""
-        res = minimize_sector(self.program, tol=tol, alpha_max=ALPHA_MAX, s_tol=S_TOL,
-                              x0=self.initial_point())
+        x0, warm = self.warm_start()
+        prog = ActiveSetProgram(self._basis, self._N, symmetric=self._symmetric,
+                                equalities=self._E, x0=x0,
+                                initial=max(ACTIVE_INITIAL, self._basis[0].shape[1] + 1))
+        res = minimize_sector(prog, tol=tol, alpha_max=ALPHA_MAX, s_tol=S_TOL, x0=x0,
+                              certify_first=warm)
         if res.x is None or not np.isfinite(res.upper) or res.upper >= np.pi / 2:
             reason = (f"no aligner with Phi(A_i K) in [-a, a] exists for a = {ALPHA_MAX:.7f} "
                       "(certified by a negative LMI margin)") if res.lower >= ALPHA_MAX else (
@@ -286,7 +331,7 @@ class AlignmentProblem:
                              res.unknown, res.history)
         K = self.normalise(self.K_from_x(res.x))
         ph, worst = self.recheck(K)
-        upper = min(max(worst, measure(self.program, res.x)), np.pi / 2)
+        upper = min(max(worst, measure(prog, res.x)), np.pi / 2)
         return Diversity(min(res.lower, upper), upper, K, ph, res.n_solves, True, "",
                          res.unknown, res.history)
 
@@ -337,10 +382,12 @@ def diversity(mats, tol: float = 1e-6, complex_aligner: bool | None = None) -> D
 
     Notes
     -----
-    The margin LMI is compiled once; the level is updated Dinkelbach-style from the
-    *measured* phases of each solution (see :func:`phasesync._sector.minimize_sector`),
-    and the lower end is certified by one infeasible margin solve just below the
-    upper end. Typically 3-5 solves at ``tol = 1e-6``.
+    A local descent on the measured phases gives the start; the margin LMI, over an
+    active set of the worst-aligned matrices, is compiled once per active set; the level
+    is updated Dinkelbach-style from the *measured* phases of each solution (see
+    :func:`phasesync._sector.minimize_sector`), and the lower end is certified by an
+    infeasible margin solve just below the upper end. Typically 1-5 solves at
+    ``tol = 1e-6`` (1 for most large sets, where the descent is already optimal).
 
     Examples
     --------
