@@ -113,6 +113,9 @@ class _LyingProgram:
     def farkas_bound(self, alpha):
         return None
 
+    def expand(self, x, level=None):
+        return 0
+
     def solve(self, alpha):
         out = self.inner.solve(alpha)
         self.n_solves += 1

@@ -23,6 +23,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linprog
 
+from ._sector import blocks_at
+from .phase import accretive_pencil, hermitian_parts
+
 __all__ = ["accretive_point", "branches", "local_descent"]
 
 
@@ -37,22 +40,10 @@ def branches(basis: list[NDArray], x: NDArray) -> tuple[NDArray, NDArray] | None
     bring their own linear piece to the LP.
     """
     vals, grads = [], []
-    for Bg in basis:
-        B = np.einsum("p,kpij->kij", x, Bg)
-        Bh = np.swapaxes(B.conj(), -1, -2)
-        H, S = (B + Bh) / 2, (B - Bh) / 2j
-        try:
-            G = np.linalg.cholesky(H)
-        except np.linalg.LinAlgError:
+    for Bg, B in zip(basis, blocks_at(basis, x), strict=True):
+        mu, V = accretive_pencil(B)  # V: pencil eigenvectors with v* H v = 1
+        if np.isnan(mu).any():
             return None
-        w_min = np.einsum("kii->k", G).real.min() if len(G) else 1.0
-        if not np.isfinite(w_min) or w_min <= 0:
-            return None
-        Gi = np.linalg.inv(G)
-        GiH = np.swapaxes(Gi.conj(), -1, -2)
-        X = Gi @ S @ GiH
-        mu, W = np.linalg.eigh((X + np.swapaxes(X.conj(), -1, -2)) / 2)
-        V = GiH @ W  # columns: pencil eigenvectors with v* H v = 1
         # v* B_p v = v* H_p v + j v* S_p v for every eigenvector v: (K, d, r)
         q = np.einsum("kic,kpij,kjc->kpc", V.conj(), Bg, V)
         g = q.imag - mu[:, None, :] * q.real
@@ -60,6 +51,13 @@ def branches(basis: list[NDArray], x: NDArray) -> tuple[NDArray, NDArray] | None
             vals.append((sign * mu).reshape(-1))
             grads.append((sign * g).transpose(0, 2, 1).reshape(-1, g.shape[1]))
     return np.concatenate(vals), np.concatenate(grads)
+
+
+def _side_constraints(equalities, nonneg):
+    """``(E, nonneg indices)`` with empty ones as ``None``."""
+    E = None if equalities is None or not len(equalities) else np.asarray(equalities, float)
+    nn = None if nonneg is None or not np.any(nonneg) else np.flatnonzero(nonneg)
+    return E, nn
 
 
 def _trust_lp(val, grad, x, delta, plane, E, nn, cap=400):
@@ -94,9 +92,8 @@ def _defects(basis, x, norms):
     """``(-lambda_j(Re B_k(x)) / n_k, gradients)`` for every eigenvalue; the maximum,
     ``max_k -lambda_min(Re B_k(x)) / n_k``, is convex in ``x``."""
     vals, grads = [], []
-    for Bg, nk in zip(basis, norms, strict=True):
-        B = np.einsum("p,kpij->kij", x, Bg)
-        H = (B + np.swapaxes(B.conj(), -1, -2)) / 2
+    for Bg, B, nk in zip(basis, blocks_at(basis, x), norms, strict=True):
+        H = hermitian_parts(B)[0]
         w, U = np.linalg.eigh(H)
         q = np.einsum("kic,kpij,kjc->kcp", U.conj(), Bg, U).real  # u* H_p u, (K, r, d)
         vals.append((-w / nk[:, None]).reshape(-1))
@@ -113,10 +110,8 @@ def accretive_point(basis: list[NDArray], x0: NDArray, equalities: NDArray | Non
     LP, stopping as soon as it is negative with a margin.
     """
     x = np.asarray(x0, dtype=float).copy()
-    norms = [np.linalg.norm(np.einsum("p,kpij->kij", x, Bg), axis=(1, 2)) + 1e-300
-             for Bg in basis]
-    E = None if equalities is None or not len(equalities) else np.asarray(equalities, float)
-    nn = None if nonneg is None or not np.any(nonneg) else np.flatnonzero(nonneg)
+    norms = [np.linalg.norm(B, axis=(1, 2)) + 1e-300 for B in blocks_at(basis, x)]
+    E, nn = _side_constraints(equalities, nonneg)
     val, grad = _defects(basis, x, norms)
     delta = 0.25
     for _ in range(max_iter):
@@ -195,8 +190,7 @@ def local_descent(
     val, grad = br
     f = float(val.max())
     delta = 0.1
-    E = None if equalities is None or not len(equalities) else np.asarray(equalities, float)
-    nn = None if nonneg is None or not np.any(nonneg) else np.flatnonzero(nonneg)
+    E, nn = _side_constraints(equalities, nonneg)
     it = 0
     decreases: list[float] = []
     converged = False

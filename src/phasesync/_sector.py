@@ -38,8 +38,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import SolverError
+from .phase import accretive_phases, hermitian_parts
 
-__all__ = ["ActiveSetProgram", "SectorProgram", "SolveOutcome", "embed_real", "solver_chain"]
+__all__ = [
+    "ActiveSetProgram",
+    "SectorProgram",
+    "SolveOutcome",
+    "blocks_at",
+    "block_scores",
+    "embed_real",
+    "solver_chain",
+]
 
 # status strings that count as an answer
 _OK = {cp.OPTIMAL}
@@ -92,9 +101,9 @@ class SolveOutcome:
     accurate: bool = True
 
 
-def _herm_parts(B: NDArray) -> tuple[NDArray, NDArray]:
-    Bh = np.swapaxes(B.conj(), -1, -2)
-    return (B + Bh) / 2, (B - Bh) / 2j
+def blocks_at(basis: list[NDArray], x: NDArray) -> list[NDArray]:
+    """The matrices ``B_k(x) = sum_p x_p basis[g][k, p]``, one stack per group."""
+    return [np.einsum("p,kpij->kij", x, Bg) for Bg in basis]
 
 
 class SectorProgram:
@@ -139,7 +148,7 @@ class SectorProgram:
         self._Ninit = scalings
         for Bg, Ng in zip(basis, scalings, strict=True):
             N, _, r, _ = Bg.shape
-            Hb, Sb = _herm_parts(Bg)  # (N, d, r, r)
+            Hb, Sb = hermitian_parts(Bg)  # (N, d, r, r)
             Eh = embed_real(Hb)  # (N, d, 2r, 2r)
             Es = embed_real(Sb)
             # coefficient matrices: vec over (N, 2r, 2r) in C order, columns = d
@@ -152,7 +161,7 @@ class SectorProgram:
                 lin = self.sin * (Th @ self.x) + (sg * self.cos) * (Ts @ self.x) - scaled
                 cons.append(cp.reshape(lin, (N, 2 * r, 2 * r), order="C") >> 0)
                 self._coef.append((Th, Ts, sg, N, r, len(cons) - 1))
-        self._herm = [_herm_parts(Bg)[0] for Bg in basis]
+        self._herm = [hermitian_parts(Bg)[0] for Bg in basis]
         self.c = cp.Parameter(d)
         cons.append(self.c @ self.x == 1)
         self._total_rank = sum(Bg.shape[0] * Bg.shape[2] for Bg in basis)
@@ -211,7 +220,12 @@ class SectorProgram:
 
     def blocks(self, x: NDArray) -> list[NDArray]:
         """The matrices ``B_k(x)``, one stack per group."""
-        return [np.einsum("p,kpij->kij", x, Bg) for Bg in self.basis]
+        return blocks_at(self.basis, x)
+
+    def expand(self, x: NDArray, level: float | None = None) -> int:
+        """A program over every block never grows: returns 0 (see
+        :meth:`ActiveSetProgram.expand`)."""
+        return 0
 
     def set_scaling(self, x: NDArray | None = None) -> None:
         """Scale the margin by ``R_k = Re B_k(x)`` (Dinkelbach step; ``x`` must make every
@@ -223,7 +237,7 @@ class SectorProgram:
             R = self._Ninit
         else:
             self.theta.value, self.xs.value = 0.0, np.asarray(x, dtype=float)
-            R = [_herm_parts(B)[0] for B in self.blocks(x)]
+            R = [hermitian_parts(B)[0] for B in self.blocks(x)]
         norm = np.zeros(self.d)
         tau = []
         for Rk, Hb in zip(R, self._herm, strict=True):
@@ -272,15 +286,13 @@ def block_scores(blocks: list[NDArray]) -> NDArray:
     A block that is not strictly accretive scores ``pi/2`` plus its normalised
     accretivity defect ``-lambda_min(Re B_k) / ||B_k||``, so the worst come first.
     """
-    from .phase import accretive_phases
-
     out = []
     for Bk in blocks:
         ph = accretive_phases(Bk)
         sc = np.abs(ph).max(axis=1)
         bad = np.isnan(sc)
         if bad.any():
-            H = _herm_parts(Bk[bad])[0]
+            H = hermitian_parts(Bk[bad])[0]
             defect = -np.linalg.eigvalsh(H)[:, 0] / (np.linalg.norm(Bk[bad], axis=(1, 2))
                                                      + 1e-300)
             sc[bad] = np.pi / 2 + np.clip(defect, 0, None)
@@ -361,7 +373,7 @@ class ActiveSetProgram:
 
     def blocks(self, x: NDArray) -> list[NDArray]:
         """The matrices ``B_k(x)`` of *all* blocks, one stack per group."""
-        return [np.einsum("p,kpij->kij", x, Bg) for Bg in self.basis]
+        return blocks_at(self.basis, x)
 
     def set_scaling(self, x: NDArray | None = None) -> None:
         """As :meth:`SectorProgram.set_scaling`; kept across recompilations."""
@@ -422,15 +434,8 @@ class SectorResult:
 
 def measure(prog: SectorProgram, x: NDArray) -> float:
     """Certified ``max_k max |Phi(B_k(x))|`` (``inf`` when some block is not accretive)."""
-    from .phase import accretive_phases
-
-    worst = 0.0
-    for Bk in prog.blocks(x):
-        ph = accretive_phases(Bk)
-        if np.isnan(ph).any():
-            return float("inf")
-        worst = max(worst, float(np.abs(ph).max()))
-    return worst
+    worst = float(block_scores(prog.blocks(x)).max())
+    return worst if worst < np.pi / 2 else float("inf")
 
 
 def _segment_search(prog: SectorProgram, xa: NDArray, xb: NDArray, iters: int = 24):
@@ -545,8 +550,7 @@ def minimize_sector(
             lo = max(lo, alpha)
         if hi - lo <= tol:
             break
-        if (hasattr(prog, "expand") and x_solver is not None and not infeasible
-                and prog.expand(x_solver, hi_before)):
+        if x_solver is not None and not infeasible and prog.expand(x_solver, hi_before):
             # blocks outside the active set bind at the new point: solve again on the
             # larger set, at the same kind of level (Dinkelbach step or probe)
             hist[-1] = hist[-1] + ("expanded",)

@@ -45,19 +45,27 @@ def _rank(M: NDArray) -> int:
     return int(np.sum(s > RANK_TOL * max(s[0], 1e-300))) if s.size and s[0] > 0 else 0
 
 
-def _real_matrix(x, what: str, shape=None) -> NDArray:
+def _as_array(x, dtype, what: str, wrong_type: str) -> NDArray:
+    """``np.asarray(x, dtype)`` with a scalar read as 1 x 1; ``AgentError`` otherwise."""
     try:
-        M = np.asarray(x, dtype=float)
+        M = np.asarray(x, dtype=dtype)
     except (TypeError, ValueError) as exc:
-        raise AgentError(f"{what} must be a real numeric array") from exc
-    if M.ndim == 0:
-        M = M.reshape(1, 1)
+        raise AgentError(f"{what} {wrong_type}") from exc
+    return M.reshape(1, 1) if M.ndim == 0 else M
+
+
+def _check_finite(M: NDArray, what: str) -> None:
+    if not np.all(np.isfinite(M)):
+        raise AgentError(f"{what} has non-finite entries")
+
+
+def _real_matrix(x, what: str, shape=None) -> NDArray:
+    M = _as_array(x, float, what, "must be a real numeric array")
     if M.ndim == 1:
         M = M.reshape(1, -1) if shape is None else M.reshape(shape)
     if shape is not None and M.shape != shape:
         raise AgentError(f"{what} must have shape {shape}; got {M.shape}")
-    if not np.all(np.isfinite(M)):
-        raise AgentError(f"{what} has non-finite entries")
+    _check_finite(M, what)
     return M
 
 
@@ -217,16 +225,10 @@ class PersistentPart:
                 raise AgentError(f"{name}: mode {k}: omega must be a number; got {w!r}") from exc
             if not (-MODE_TOL <= w <= np.pi + MODE_TOL) or not np.isfinite(w):
                 raise ModeError(f"{name}: mode {k}: omega = {w} must lie in [0, pi]")
-            try:
-                Nm = np.asarray(N, dtype=complex)
-            except (TypeError, ValueError) as exc:
-                raise AgentError(f"{name}: mode {k}: residue must be numeric") from exc
-            if Nm.ndim == 0:
-                Nm = Nm.reshape(1, 1)
+            Nm = _as_array(N, complex, f"{name}: mode {k}: residue", "must be numeric")
             if Nm.ndim != 2 or Nm.shape[0] != Nm.shape[1]:
                 raise AgentError(f"{name}: mode {k}: residue must be square; got {Nm.shape}")
-            if not np.all(np.isfinite(Nm)):
-                raise AgentError(f"{name}: mode {k}: residue has non-finite entries")
+            _check_finite(Nm, f"{name}: mode {k}: residue")
             if m is None:
                 m = Nm.shape[0]
             elif Nm.shape[0] != m:

@@ -318,9 +318,12 @@ class AlignmentProblem:
     def diversity(self, tol: float = 1e-6) -> Diversity:
         """Certified bracket of the diversity (see :func:`diversity`)."""
         x0, warm = self.warm_start()
-        prog = ActiveSetProgram(self._basis, self._N, symmetric=self._symmetric,
-                                equalities=self._E, x0=x0,
-                                initial=max(ACTIVE_INITIAL, self._basis[0].shape[1] + 1))
+        initial = max(ACTIVE_INITIAL, self._basis[0].shape[1] + 1)
+        if len(self.active) <= initial:
+            prog = self.program  # every matrix is active: the one compiled program
+        else:
+            prog = ActiveSetProgram(self._basis, self._N, symmetric=self._symmetric,
+                                    equalities=self._E, x0=x0, initial=initial)
         res = minimize_sector(prog, tol=tol, alpha_max=ALPHA_MAX, s_tol=S_TOL, x0=x0,
                               certify_first=warm)
         if res.x is None or not np.isfinite(res.upper) or res.upper >= np.pi / 2:

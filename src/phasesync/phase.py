@@ -38,6 +38,7 @@ __all__ = [
     "phase_interval",
     "max_abs_phase",
     "phase_lmi_holds",
+    "accretive_pencil",
     "accretive_phases",
 ]
 
@@ -71,11 +72,10 @@ def as_square_matrix(A: ArrayLike, name: str = "A") -> NDArray[np.complex128]:
 
 
 def hermitian_parts(A: ArrayLike) -> tuple[NDArray, NDArray]:
-    """Return ``(Re A, Im A)``, the Hermitian and skew-Hermitian/j parts of ``A``."""
+    """Return ``(Re A, Im A) = ((A + A*)/2, (A - A*)/2j)``, on the last two axes (batched)."""
     M = np.asarray(A, dtype=complex)
-    H = (M + M.conj().T) / 2
-    S = (M - M.conj().T) / 2j
-    return H, S
+    Mh = np.swapaxes(M.conj(), -1, -2)
+    return (M + Mh) / 2, (M - Mh) / 2j
 
 
 def _lambda_min_rot(H: NDArray, S: NDArray, t: float) -> float:
@@ -398,6 +398,46 @@ def phase_lmi_holds(A: ArrayLike, alpha: float, tol: float = DEFAULT_TOL) -> boo
     )
 
 
+def accretive_pencil(B: ArrayLike) -> tuple[NDArray, NDArray]:
+    """Eigen-decomposition of the pencil ``(Im B_k, Re B_k)`` of strictly accretive blocks.
+
+    Parameters
+    ----------
+    B : (N, r, r) array_like
+
+    Returns
+    -------
+    mu : (N, r) ndarray
+        Ascending ``tan`` of the phases; a row is all ``nan`` where ``Re B_k`` is not
+        positive definite (relative tolerance 1e-12).
+    V : (N, r, r) complex ndarray
+        Eigenvectors as columns, normalised by ``v* Re B_k v = 1`` (``nan`` rows too).
+
+    Notes
+    -----
+    With ``Re B = G G*`` (Cholesky), ``mu = eig(G^{-1} Im B G^{-*})`` (Lemma 1's
+    congruence ``B = T* diag(1 + j tan phi) T``) and ``V = G^{-*} W``.
+    """
+    M = np.asarray(B, dtype=complex)
+    if M.ndim == 2:
+        M = M[None]
+    H, S = hermitian_parts(M)
+    mu = np.full(M.shape[:2], np.nan)
+    V = np.full(M.shape, np.nan, dtype=complex)
+    if not M.shape[0]:
+        return mu, V
+    w_min = np.linalg.eigvalsh(H)[:, 0]
+    scale = np.linalg.norm(M, axis=(-2, -1)) + 1e-300
+    ok = w_min > 1e-12 * scale
+    if ok.any():
+        Gi = np.linalg.inv(np.linalg.cholesky(H[ok]))
+        GiH = np.swapaxes(Gi.conj(), -1, -2)
+        X = Gi @ S[ok] @ GiH
+        mu[ok], W = np.linalg.eigh((X + np.swapaxes(X.conj(), -1, -2)) / 2)
+        V[ok] = GiH @ W
+    return mu, V
+
+
 def accretive_phases(B: ArrayLike) -> NDArray[np.float64]:
     """Phases of a stack of strictly accretive matrices (``Re B_k > 0``), batched.
 
@@ -413,23 +453,7 @@ def accretive_phases(B: ArrayLike) -> NDArray[np.float64]:
 
     Notes
     -----
-    With ``Re B = G G*`` (Cholesky), the phases are ``arctan eig(G^{-1} Im B G^{-*})``
-    (Lemma 1's congruence ``B = T* diag(1 + j tan phi) T``). Exact up to rounding; used
-    to re-check every solver answer.
+    ``arctan`` of the pencil eigenvalues of :func:`accretive_pencil` (Lemma 1). Exact up
+    to rounding; used to re-check every solver answer.
     """
-    M = np.asarray(B, dtype=complex)
-    if M.ndim == 2:
-        M = M[None]
-    H = (M + np.swapaxes(M.conj(), -1, -2)) / 2
-    S = (M - np.swapaxes(M.conj(), -1, -2)) / 2j
-    out = np.full(M.shape[:2], np.nan)
-    w_min = np.linalg.eigvalsh(H)[:, 0]
-    scale = np.linalg.norm(M, axis=(-2, -1)) + 1e-300
-    ok = w_min > 1e-12 * scale
-    if ok.any():
-        G = np.linalg.cholesky(H[ok])
-        Gi = np.linalg.inv(G)
-        X = Gi @ S[ok] @ np.swapaxes(Gi.conj(), -1, -2)
-        X = (X + np.swapaxes(X.conj(), -1, -2)) / 2
-        out[ok] = np.arctan(np.linalg.eigvalsh(X))
-    return out
+    return np.arctan(accretive_pencil(B)[0])
