@@ -35,6 +35,7 @@ from .simulate import SimulationResult, simulate
 from .verify import (
     ClosedLoop,
     EpsilonReport,
+    agent_loop,
     closed_loop,
     disagreement_radius,
     epsilon_analysis,
@@ -170,13 +171,6 @@ def _fastest(cl: ClosedLoop, hint: float, points: int = 50) -> tuple[float, floa
     return fastest_gain(cl, hint * 1e-4, hint * 1e1, points, refine=points > 20)
 
 
-def sp_block(mats) -> NDArray:
-    """Dense block-diagonal matrix of ``mats``."""
-    import scipy.linalg as sla
-
-    return sla.block_diag(*mats)
-
-
 def _polish(network, cond, groups_idx, best, maxiter: int = 1500):
     """Local search over the aligner entries at unit gain (eps absorbed into K).
 
@@ -210,32 +204,16 @@ def _polish(network, cond, groups_idx, best, maxiter: int = 1500):
     v0 = np.concatenate([np.concatenate([start[k].real.ravel()] + ([] if real_mode[k] else
                                                                    [start[k].imag.ravel()]))
                          for k in keys])
-    mats = {k: [network.agents[i].persistent.residue(k[0]) for i in cond.groups[k[1]].agents]
-            for k in keys}
+    stacks = {k: np.stack([network.agents[i].persistent.residue(k[0])
+                           for i in cond.groups[k[1]].agents]) for k in keys}
     betas = {k: np.pi / 2 - cond.groups[k[1]].phi_ess - 1e-3 for k in keys}
 
     def build(al):
         return _controllers_for(network, cond, al, 1.0, ex)
 
-    # with the FIR length fixed, A_a does not depend on the taps and A_b is linear in them:
-    # A_b = [[Bx Dc E, Bx Cc], [0, 0]] with Dc, Cc block diagonal in the agents' taps
-    n, p = network.n, cl0.A_a.shape[0] // network.n - (ctrls0[0].taps.shape[0] - 1) * m
-    npx = n * p
-    from .simulate import canonical_states
-
-    A0, B0, Cag, _ = canonical_states(network)
-    Bx = np.kron(np.eye(n), B0)
-    E = -np.kron(network.laplacian(), np.eye(m)) @ sp_block(Cag)
-    stacks = {k: np.stack(mats[k]) for k in keys}
-
     def radius(ctrls):
-        Dc = sp_block([ctrls[g].taps[0] for g in groups_idx])
-        Cc = sp_block([np.hstack(list(ctrls[g].taps[1:])) for g in groups_idx])
-        Ab = np.zeros_like(cl0.A_b)
-        Ab[:npx, :npx] = Bx @ Dc @ E
-        Ab[:npx, npx:] = Bx @ Cc
-        return disagreement_radius(ClosedLoop(cl0.A_a, Ab, cl0.omegas, m, n, network,
-                                              cl0.ctrls, cl0.index), 1.0)[0]
+        cl = closed_loop(network, dict(enumerate(ctrls)), list(groups_idx), agents=cl0.agents)
+        return disagreement_radius(cl, 1.0)[0]
 
     def f(v):
         al = unpack(v)
@@ -257,7 +235,7 @@ def _polish(network, cond, groups_idx, best, maxiter: int = 1500):
         return None
     al = unpack(res.x)
     ctrls = build(al)
-    cl = closed_loop(network, dict(enumerate(ctrls)), list(groups_idx))
+    cl = closed_loop(network, dict(enumerate(ctrls)), list(groups_idx), agents=cl0.agents)
     return (float(res.fun), "polished " + label, 1.0, ctrls, cl, al, ex)
 
 
@@ -321,11 +299,12 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     scales = np.geomspace(0.01, 3.0, 11) if search else np.array([1.0])
     extras = (0, 2, 5) if search else (0,)
     search_log, coarse = [], []
+    agents = agent_loop(network)  # the agents' side, shared by every candidate
     for kind, al in cands.items():
         for ex in extras:
             for s in scales:
                 ctrls = _controllers_for(network, cond, al, s, ex)
-                cl = closed_loop(network, dict(enumerate(ctrls)), list(groups_idx))
+                cl = closed_loop(network, dict(enumerate(ctrls)), list(groups_idx), agents)
                 hint = 1.0 / max(np.abs(c.taps).max() for c in ctrls)
                 e, r = _fastest(cl, hint, points=14)
                 coarse.append((r, kind, float(s), ex))
@@ -337,7 +316,7 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     def evaluate(kind_label, al, s, ex):
         nonlocal best
         ctrls = _controllers_for(network, cond, al, s, ex)
-        cl = closed_loop(network, dict(enumerate(ctrls)), list(groups_idx))
+        cl = closed_loop(network, dict(enumerate(ctrls)), list(groups_idx), agents)
         hint = 1.0 / max(np.abs(c.taps).max() for c in ctrls)
         e, r = _fastest(cl, hint)
         search_log.append({"aligner": kind_label, "scale": float(s), "extra_taps": ex,

@@ -28,6 +28,8 @@ from .network import Network
 from .simulate import _controller_groups, _stack_controllers, canonical_states
 
 __all__ = [
+    "AgentLoop",
+    "agent_loop",
     "ClosedLoop",
     "closed_loop",
     "disagreement_radius",
@@ -42,6 +44,38 @@ SETTLE_LEVEL = 1e-3
 
 
 @dataclass(frozen=True)
+class AgentLoop:
+    """The agents' side of every closed loop, independent of the controllers.
+
+    All agents share the canonical realization ``(A0, B0)`` (``C_i`` carries the
+    residues), so ``x+ = Ax x + Bx u`` with ``Ax = I_n (x) A0``, ``Bx = I_n (x) B0``, and
+    the controllers see ``e = E x`` with ``E = -(L (x) I_m) blockdiag(C_i)``.
+    """
+
+    A0: NDArray
+    B0: NDArray
+    C: NDArray  # (n, m, p)
+    Ax: NDArray
+    Bx: NDArray
+    E: NDArray
+    Lk: NDArray  # L (x) I_m
+
+    def persistent_at(self, z: complex) -> NDArray:
+        """``Pbar_i(z) = C_i (zI - A0)^{-1} B0`` for every agent, shape ``(n, m, m)``."""
+        R = np.linalg.solve(z * np.eye(self.A0.shape[0]) - self.A0, self.B0)
+        return self.C @ R
+
+
+def agent_loop(network: Network) -> AgentLoop:
+    """Assemble :class:`AgentLoop` (once per network; reuse it for many controllers)."""
+    n, m = network.n, network.m
+    A0, B0, Cag, _ = canonical_states(network)
+    Lk = np.kron(network.laplacian(), np.eye(m))
+    E = -Lk @ sp.block_diag(list(Cag)).toarray()
+    return AgentLoop(A0, B0, Cag, np.kron(np.eye(n), A0), np.kron(np.eye(n), B0), E, Lk)
+
+
+@dataclass(frozen=True)
 class ClosedLoop:
     """``z+ = (A_a + eps A_b) z`` and the data to evaluate ``T(z)``."""
 
@@ -53,38 +87,39 @@ class ClosedLoop:
     network: Network
     ctrls: list
     index: NDArray
+    agents: AgentLoop
 
     def matrix(self, eps: float) -> NDArray:
         """Closed-loop state matrix at gain ``eps``."""
         return self.A_a + eps * self.A_b
 
 
-def closed_loop(network: Network, controllers, groups=None) -> ClosedLoop:
-    """Assemble the linear closed loop of ``network`` with unscaled controllers ``K``."""
+def closed_loop(network: Network, controllers, groups=None,
+                agents: AgentLoop | None = None) -> ClosedLoop:
+    """Assemble the linear closed loop of ``network`` with unscaled controllers ``K``.
+
+    ``agents`` (from :func:`agent_loop`) skips rebuilding the agents' side when many
+    controllers are tried on one network.
+    """
     n, m = network.n, network.m
-    A0, B0, Cag, _ = canonical_states(network)
+    ag = agent_loop(network) if agents is None else agents
     ctrls, index = _controller_groups(network, controllers, groups)
     mats, P = _stack_controllers(ctrls, m, 1.0)
-    p = A0.shape[0]
-    Cbig = sp.block_diag(list(Cag)).toarray()
-    Lk = np.kron(network.laplacian(), np.eye(m))
-    Ax = np.kron(np.eye(n), A0)
-    Bx = np.kron(np.eye(n), B0)
+    p = ag.A0.shape[0]
     Ac = sp.block_diag([mats[g][0] for g in index]).toarray() if P else np.zeros((0, 0))
     Bc = sp.block_diag([mats[g][1] for g in index]).toarray() if P else np.zeros((0, n * m))
     Cc = sp.block_diag([mats[g][2] for g in index]).toarray() if P else np.zeros((n * m, 0))
     Dc = sp.block_diag([mats[g][3] for g in index]).toarray()
-    E = -Lk @ Cbig  # e = E x
     N = n * p + n * P
     A_a = np.zeros((N, N))
     A_b = np.zeros((N, N))
-    A_a[: n * p, : n * p] = Ax
-    A_b[: n * p, : n * p] = Bx @ Dc @ E
+    A_a[: n * p, : n * p] = ag.Ax
+    A_b[: n * p, : n * p] = ag.Bx @ Dc @ ag.E
     if P:
-        A_b[: n * p, n * p:] = Bx @ Cc
-        A_a[n * p:, : n * p] = Bc @ E
+        A_b[: n * p, n * p:] = ag.Bx @ Cc
+        A_a[n * p:, : n * p] = Bc @ ag.E
         A_a[n * p:, n * p:] = Ac
-    return ClosedLoop(A_a, A_b, network.omegas, m, n, network, ctrls, index)
+    return ClosedLoop(A_a, A_b, network.omegas, m, n, network, ctrls, index, ag)
 
 
 def _persistent_poles(omegas, m) -> list[complex]:
@@ -126,20 +161,17 @@ def settling_steps(r: float, level: float = SETTLE_LEVEL) -> float:
 def small_gain_norm(cl: ClosedLoop, eps: float, n_grid: int = 1500) -> float:
     """``||T||_inf`` of the loop seen by the nonlinear parts (frequency sweep + refine)."""
     n, m = cl.n, cl.m
-    Lk = np.kron(cl.network.laplacian(), np.eye(m))
-    agents = cl.network.agents
-    I = np.eye(n * m)  # noqa: E741
+    nm = n * m
+    Lk = cl.agents.Lk.reshape(n, m, nm)
+    I = np.eye(nm)  # noqa: E741
 
     def sigma(theta: float) -> float:
         z = np.exp(1j * theta)
-        Pz = np.zeros((n * m, n * m), complex)
-        Kz = np.zeros((n * m, n * m), complex)
-        for i, a in enumerate(agents):
-            s = slice(i * m, (i + 1) * m)
-            Pz[s, s] = a.persistent.evaluate(z)
-            Kz[s, s] = eps * cl.ctrls[cl.index[i]].evaluate(z)
-        KL = Kz @ Lk
-        T = -np.linalg.solve(I + KL @ Pz, KL)
+        Pz = cl.agents.persistent_at(z)  # (n, m, m): every agent at once
+        Kz = eps * np.stack([c.evaluate(z) for c in cl.ctrls])[cl.index]
+        KL = np.einsum("iab,ibc->iac", Kz, Lk).reshape(nm, nm)  # blockdiag(K) (L x I)
+        KLP = np.einsum("xjb,jbc->xjc", KL.reshape(nm, n, m), Pz).reshape(nm, nm)
+        T = -np.linalg.solve(I + KLP, KL)
         return float(np.linalg.svd(T, compute_uv=False)[0])
 
     # avoid the exact mode frequencies (Pbar has poles there; T is finite in the limit)
