@@ -123,7 +123,7 @@ def controller_groups(network: Network, analysis: GraphAnalysis, architecture: s
         cl = clusters if clusters is not None else network.clusters
         if cl is None:
             raise DesignError("the 4C architecture needs cluster labels (give `clusters` in "
-                              "the spec's [network] table or use phasesync.clustering)")
+                              "the spec's [network] table, or the clusters argument)")
         cl = list(cl)
         if len(cl) != network.n:
             raise DesignError(f"{len(cl)} cluster labels for {network.n} agents")
