@@ -130,3 +130,23 @@ def test_negative_margin_contradicted_by_measured_point_is_not_a_certificate():
     # level tried: no lower bound may be claimed from them
     assert res.lower == 0.0
     assert res.upper < 1.2
+
+
+def test_newton_level_and_closing_level():
+    from phasesync._sector import closing_level, newton_error, newton_level
+
+    a = 0.7
+    assert newton_level(a, 0.0) == pytest.approx(a)
+    assert newton_level(a, 1e-3) < a < newton_level(a, -1e-3)
+    # first order: the margin is sin(a - a*)/cos(a*)
+    star = 0.65
+    s = np.sin(a - star) / np.cos(star)
+    assert newton_level(a, s) == pytest.approx(star, abs=1e-12)
+    assert newton_error(a, star, star) == pytest.approx(2.0 * (a - star) ** 2)
+    tol = 1e-6
+    # below the prediction, never above the plain probe
+    lv = closing_level(0.5, 4e-7, 0.0, 0.6, tol)
+    assert lv == pytest.approx(0.5 - 2e-7 - 2.5e-7)
+    assert closing_level(0.5, 0.0, 0.0, 0.5 + 1e-7, tol) == pytest.approx(0.5 + 1e-7 - 9e-7)
+    # a lower end already that close: a feasible solve at lo + 0.9 tol closes instead
+    assert closing_level(0.5, 4e-7, 0.5 - 1e-7, 0.6, tol) == pytest.approx(0.5 - 1e-7 + 9e-7)

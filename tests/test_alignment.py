@@ -183,3 +183,46 @@ def test_singular_set_that_cannot_be_aligned():
     B = np.array([[0.0, 0.0], [1.0, -1.0]])
     d = diversity([A, B, np.diag([2.0, 1.0])])
     assert not d.alignable and d.lower > 1.5
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_two_matrix_family_closed_form(seed):
+    """For nonsingular {A, B} with B A^{-1} diagonalizable, div = max|angle lambda(A^{-1}B)|/2:
+    the product lemma gives '>=' and K = A^{-1} Q diag(lambda)^{-1/2} Q* (B A^{-1} = Q diag Q^{-1})
+    makes A K, B K congruent to diag(lambda)^{-/+1/2} (every phase halved)."""
+    rng = np.random.default_rng(seed)
+    A, B = (rng.standard_normal((3, 3)) + 1j * rng.standard_normal((3, 3)) for _ in range(2))
+    exact = float(np.abs(np.angle(np.linalg.eigvals(np.linalg.solve(A, B)))).max() / 2)
+    if exact >= 1.5:
+        pytest.skip("random pair too diverse for this check")
+    P = AlignmentProblem([A, B])
+    assert P.pair_bound()[0] == pytest.approx(exact, abs=1e-12)
+    d = P.diversity()
+    check_certificate([A, B], d)
+    assert not d.unknown and d.certificate == "pairs"
+    assert d.lower - 1e-9 <= exact <= d.upper + 1e-9
+    # the constructive aligner attains the value
+    lam, Q = np.linalg.eig(B @ np.linalg.inv(A))
+    K = np.linalg.solve(A, Q @ np.diag(lam ** -0.5) @ Q.conj().T)
+    assert max(max_abs_phase(A @ K), max_abs_phase(B @ K)) == pytest.approx(exact, abs=1e-9)
+
+
+def test_pair_bound_is_a_lower_bound(rng):
+    for m, n in [(2, 8), (4, 6), (3, 80)]:
+        mats = alignable(n, m, 0.9, rng)
+        P = AlignmentProblem(mats)
+        d = P.diversity()
+        assert 0 < P.pair_bound(P.initial_point())[0] <= d.lower + 1e-9
+    # singular matrices are left out; fewer than two nonsingular ones give 0
+    assert AlignmentProblem([np.diag([1.0, 0.0]), np.eye(2)]).pair_bound() == (0.0, None)
+
+
+@pytest.mark.parametrize("m, seed", [(4, 3), (4, 4), (8, 5)])
+def test_larger_blocks_need_few_solves(m, seed):
+    """m x m sets where the local descent stalls: the bold first level (pair bound) and
+    the closing Newton step keep the count within the issue's 6 solves."""
+    rng = np.random.default_rng(seed)
+    mats = alignable(10, m, rng.uniform(0.3, 1.1), rng)
+    d = diversity(mats)
+    check_certificate(mats, d)
+    assert not d.unknown and d.n_solves <= 6

@@ -61,13 +61,9 @@ SOLVER_OPTIONS = {"CLARABEL": {"tol_feas": 1e-6}, "SCS": {"max_iters": 5000, "ep
 #: Near the optimum the margin LMI is degenerate and Clarabel may stop with
 #: "AlmostSolved" after its iterates have converged (gap ~1e-9, dual residual jumping
 #: at the last step). Such a margin decides a sign only when |s| exceeds this value
-#: (100x the observed gap); otherwise the solve counts as unknown. An independent
+#: (100x the observed gap); otherwise the solve decides nothing. An independent
 #: Farkas check from the duals (:meth:`SectorProgram.farkas_bound`) is recorded too.
 INACCURATE_MARGIN = 1e-7
-
-
-#: Margins above this move the next level to the Newton prediction of the optimum.
-PREDICT_MARGIN = 1e-3
 
 
 def solver_chain() -> list[str]:
@@ -418,10 +414,11 @@ class ActiveSetProgram:
 class SectorResult:
     """Outcome of :func:`minimize_sector` (all angles in radians).
 
-    ``lower`` is certified by an infeasible margin solve (or is 0); ``upper`` by the
-    recomputed phases of the blocks at ``x``. ``history`` lists every solve as
-    ``(alpha, status, margin, measured_upper, farkas_bound)``, with ``"expanded"``
-    appended when the active set grew after it.
+    ``lower`` is certified by an infeasible margin solve (or is the ``lower`` given);
+    ``upper`` by the recomputed phases of the blocks at ``x``. ``history`` lists every
+    solve as ``(alpha, status, margin, measured_upper, farkas_bound)``, with
+    ``"expanded"`` appended when the active set grew after it. ``unknown``: the bracket
+    is wider than ``tol``.
     """
 
     lower: float
@@ -461,6 +458,50 @@ def _segment_search(prog: SectorProgram, xa: NDArray, xb: NDArray, iters: int = 
     return xa + t * (xb - xa), f[t]
 
 
+#: The first level tried, relative to a lower-bound hint (``minimize_sector``). On
+#: random sets the diversity is 1.0-1.45 times the pairwise eigenvalue bound.
+BOLD_FACTOR = 1.5
+
+#: Constant of the Newton error model ``|e_next| <= C |a - p| max(|a - p|, |u - p|)``
+#: (second order in the level step and in the distance of the scaling point). Fitted
+#: values on random sets are 0.4-1.5; 2 is kept for safety.
+NEWTON_C = 2.0
+
+
+def newton_level(alpha: float, margin: float) -> float:
+    """The level predicted by a margin solve: ``atan2(sin a - s, cos a)``.
+
+    With the margin scaled by ``R_k = Re B_k(x_k)`` and ``Re B_k ~ R_k`` near the
+    scaling point, ``sin a Re B - cos a Im B >= s R`` reads ``tan Phi <= (sin a -
+    s)/cos a``: to first order the margin is ``sin(a - alpha*)/cos(alpha*)``, and this
+    is its Newton root (above ``a`` for a negative margin).
+    """
+    return float(np.arctan2(np.sin(alpha) - margin, np.cos(alpha)))
+
+
+def newton_error(alpha: float, pred: float, scaling_level: float) -> float:
+    """Estimated error of :func:`newton_level`: ``NEWTON_C |a - p| max(|a - p|, |u - p|)``
+    with ``u`` the measured level of the scaling point (the first-order model is exact
+    at ``a = alpha*`` and at a scaling point that is optimal)."""
+    step = abs(alpha - pred)
+    return NEWTON_C * step * max(step, abs(scaling_level - pred))
+
+
+def closing_level(pred: float, err: float, lo: float, hi: float, tol: float) -> float:
+    """A level at which one solve is expected to close the bracket ``[lo, hi]``.
+
+    ``pred - err/2 - tol/4``, just below the predicted optimum ``pred`` (estimated
+    error ``err <= tol``; the Newton prediction from above is rarely below the
+    optimum, and :data:`NEWTON_C` is about twice the fitted constant): an infeasible
+    margin there certifies ``lower`` within ``tol`` of the solver's point, which is
+    then near-optimal; never above the plain probe ``hi - 0.9 tol``. When ``lo`` is
+    already that close, ``lo + 0.9 tol`` instead: a feasible point there closes it.
+    Either way a miss costs no more than the Newton step and probe it replaces.
+    """
+    a = min(pred - 0.5 * err - 0.25 * tol, hi - 0.9 * tol)
+    return a if a > lo else lo + 0.9 * tol
+
+
 def minimize_sector(
     prog: SectorProgram,
     tol: float = 1e-6,
@@ -470,20 +511,33 @@ def minimize_sector(
     x0: NDArray | None = None,
     alpha_start: float | None = None,
     certify_first: bool = False,
+    lower: float = 0.0,
 ) -> SectorResult:
     """Bracket ``min_x max_k max|Phi(B_k(x))|`` to within ``tol``.
 
     Notes
     -----
     *Descend*: a Dinkelbach-type iteration (Crouzeix-Ferland for generalized
-    fractional programs). The margin is maximised at the *measured* level ``u_k`` of
-    the current point with scalings ``R_k = Re B_k(x_k)``; to first order the margin is
-    ``sin(u_k - alpha*)/cos(alpha*)`` and the next measured level is a Newton step, so
-    convergence is superlinear; a margin above ``PREDICT_MARGIN`` moves the next level
-    to the Newton prediction ``atan2(sin a - s, cos a)`` instead. *Certify*: when the
-    predicted remaining gain drops below ``tol/2`` (or the margin is ~0), one solve at
-    ``upper - 0.9 tol`` must return a negative margin, which proves the lower end
-    (``certify_first`` starts with this probe, for an ``x0`` from a local descent).
+    fractional programs), run as Newton's method on the margin. The margin is
+    maximised with scalings ``R_k = Re B_k(x_k)`` at the incumbent ``x_k``; to first
+    order it is ``sin(a - alpha*)/cos(alpha*)``, so every decisive margin (either sign)
+    predicts the optimum, :func:`newton_level`, with an error second order in the step
+    and in the incumbent's distance (:func:`newton_error`). The next solve is at that
+    prediction (never below ``lo``, never above ``upper``). *Close*: once the predicted
+    error is below ``tol``, the next solve is at :func:`closing_level`, just below the
+    prediction: its negative margin certifies the lower end and its point, measured,
+    the upper end, so one solve does the last Newton step and the certificate. When a
+    margin is too small to be decisive (``|s| <= s_tol``), a probe at ``upper - 0.9
+    tol`` must return a negative margin (``certify_first`` starts with this probe, for
+    an ``x0`` from a local descent).
+
+    ``lower`` is a lower bound certified beforehand, such as the pairwise eigenvalue
+    bound of :meth:`phasesync.alignment.AlignmentProblem.pair_bound`; the bracket starts
+    at it (no solve at all when the start point is within ``tol``). When the start is
+    worse than ``BOLD_FACTOR`` times it (or not accretive) and not to be probed, the
+    first solve is at ``BOLD_FACTOR * lower``: feasible there, the point jumps close
+    to the optimum (Newton steps from far converge only linearly); infeasible, it
+    certifies a higher ``lower``. Either way the iteration goes on from the result.
     A status other than optimal never moves ``lower``; its point is still measured (a
     valid upper bound). A negative margin at a level that a measured point reaches (the
     incumbent, or the solver's own point) is solver error and proves nothing.
@@ -492,11 +546,10 @@ def minimize_sector(
     leaves outside blocks worse than the inside ones, and the same kind of step is
     repeated on the larger set.
     """
-    lo, hi = 0.0, float(np.pi / 2)
+    lo, hi = float(lower), float(np.pi / 2)
     x_best = None
     hist = []
     start = prog.n_solves
-    unknown = False
     alpha = alpha_start if alpha_start is not None else (np.pi / 4 if x0 is None else None)
     prog.set_scaling(None)
 
@@ -515,8 +568,9 @@ def minimize_sector(
     if certify_first and x_best is not None and hi - 0.9 * tol > lo:
         # x0 is already (near-)optimal, e.g. from a local descent: probe at once
         alpha, probing = hi - 0.9 * tol, True
+    elif 0 < BOLD_FACTOR * lower < min(hi, alpha_max):
+        alpha = BOLD_FACTOR * lower  # a bold first level (see Notes)
     failed_probes = 0
-    last_gain = 0.0
     while prog.n_solves - start < max_solves and hi - lo > tol:
         out = prog.solve(alpha)
         x_solver, hi_before = out.x, hi
@@ -535,28 +589,29 @@ def minimize_sector(
         if out.solver is not None and (out.margin is None or out.margin < 0):
             fb = prog.farkas_bound(alpha)  # independent certificate, any status
             infeasible = infeasible or (fb is not None and fb < 0)
-        if infeasible and (alpha >= hi or u <= alpha):
+        contradicted = infeasible and (alpha >= hi or u <= alpha)
+        if contradicted:
             # contradicted by a measured point (the incumbent, or the solver's own x):
             # the negative margin is solver error, not a certificate
             infeasible = False
         hist.append((alpha, out.status, out.margin, u, fb))
-        gain = hi - u
         if u < hi:
             hi, x_best = u, out.x
             rescale()
-        if out.margin is None or (not out.accurate and abs(out.margin) <= thr):
-            unknown = True
         if infeasible:
             lo = max(lo, alpha)
         if hi - lo <= tol:
             break
-        if x_solver is not None and not infeasible and prog.expand(x_solver, hi_before):
-            # blocks outside the active set bind at the new point: solve again on the
-            # larger set, at the same kind of level (Dinkelbach step or probe)
+        if x_solver is not None and prog.expand(x_solver, hi_before):
+            # blocks outside the active set bind at the solver's point: after a feasible
+            # solve, solve again on the larger set at the same kind of level (Newton
+            # step or probe); after an infeasible one (its lower bound stands), go on
+            # with the next level as usual, now on the larger set
             hist[-1] = hist[-1] + ("expanded",)
-            if x_best is not None:
-                alpha = hi - 0.9 * tol if probing else hi
-            continue
+            if not infeasible:
+                if x_best is not None:
+                    alpha = hi - 0.9 * tol if probing else min(out.alpha, hi)
+                continue
         if out.margin == -np.inf and out.accurate:
             lo = max(lo, alpha_max)  # normalisation infeasible: no alpha works
             break
@@ -565,23 +620,18 @@ def minimize_sector(
                 break  # certified: not alignable below alpha_max
             alpha = alpha_max if alpha_max - alpha < 1e-3 else (alpha + alpha_max) / 2
             continue
-        # superlinear convergence: the remaining gain is predicted from the last two
-        # quadratic model (e_{k+1} ~ C e_k^2): next gain ~ gain^3 / last_gain^2
-        rho = gain / last_gain if last_gain > 0 else 1.0
-        remaining = gain * rho * rho if rho < 1 else np.inf
-        if gain > 0:
-            last_gain = gain
-        big_step = (out.margin is not None and out.margin > thr and gain >= tol
-                    and remaining >= 0.5 * tol)
-        if big_step:
-            probing = False  # (a probe that found a better point is a descent step)
-            alpha = hi  # Dinkelbach step from the measured level ...
-            if out.margin is not None and out.margin > PREDICT_MARGIN:
-                # ... or the level the margin predicts (Newton step on
-                # sin(a) Re B - cos(a) Im B >= s R with Re B ~ R); never below `lo`
-                pred = float(np.arctan2(np.sin(out.alpha) - out.margin, np.cos(out.alpha)))
-                if lo < pred < hi:
-                    alpha = max(pred, lo + 0.05 * (hi - lo))
+        reliable = (out.margin is not None and out.accurate and np.isfinite(out.margin)
+                    and abs(out.margin) > thr and not contradicted)
+        if reliable:
+            probing = False  # (a probe with a decisive margin is a Newton step too)
+            pred = newton_level(out.alpha, out.margin)
+            err = newton_error(out.alpha, pred, hi_before)
+            if err <= tol:
+                alpha = closing_level(pred, err, lo, hi, tol)
+            else:
+                # Newton step to the predicted level (a Dinkelbach step from the measured
+                # level when the prediction is not below it), never below `lo`
+                alpha = min(max(pred, lo + 0.05 * (hi - lo)), hi)
             continue
         if probing and not infeasible:
             failed_probes += 1
@@ -597,5 +647,4 @@ def minimize_sector(
         if hi - depth <= lo:
             break  # the certified bracket is as tight as the solver can resolve
         alpha = hi - depth
-    return SectorResult(lo, hi, x_best, prog.n_solves - start, tuple(hist),
-                        unknown or hi - lo > tol)
+    return SectorResult(lo, hi, x_best, prog.n_solves - start, tuple(hist), hi - lo > tol)

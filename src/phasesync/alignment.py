@@ -11,19 +11,27 @@ Each ``A_i`` is compressed onto its range: with ``U_i`` an orthonormal basis of
 :mod:`phasesync._sector`. Every answer is re-checked by recomputing the phases of
 ``A_i K`` with :func:`phasesync.phase.phases`.
 
-The diversity is computed in two stages:
+The diversity is computed in three stages:
 
 1. a solver-free local descent on the measured phases (:mod:`phasesync._descent`):
    the least-squares aligner is made accretive, then improved by trust-region
    sequential LP; this gives a near-optimal point (often optimal to 1e-7 for large
-   sets) and tells which matrices bind;
-2. the Dinkelbach-type SDP iteration of :func:`phasesync._sector.minimize_sector`,
-   started with a certification probe at that point and posed on an *active set*
-   of the worst-aligned matrices (:class:`phasesync._sector.ActiveSetProgram`), which
-   grows when a point leaves some other matrix worse. Lower bounds from a subset are
-   valid for the whole set; upper bounds are measured on the whole set. Solve time
-   therefore does not grow with the number of matrices, only the (vectorised) phase
-   measurements do.
+   sets of 2 x 2 matrices) and tells which matrices bind;
+2. a certified lower bound without a solver, from eigenvalues: by the product lemma,
+   ``div >= max_{i,j} max |angle lambda(A_i^{-1} A_j)| / 2``
+   (:meth:`AlignmentProblem.pair_bound`; exact for two matrices). Below the diversity
+   the LMIs of such sets can be only *weakly* infeasible (rank-deficient ``K`` come
+   arbitrarily close, and no margin turns negative), so this bound also certifies
+   lower ends that no margin can;
+3. the Newton-type SDP iteration of :func:`phasesync._sector.minimize_sector`, started
+   with a certification probe at a converged descent point, or else with a bold first
+   level (1.5 times the pair bound), and closed by one solve just below the predicted
+   optimum that certifies the lower end and measures the upper end. It is posed on an
+   *active set* of the worst-aligned matrices
+   (:class:`phasesync._sector.ActiveSetProgram`), which grows when a point leaves some
+   other matrix worse. Lower bounds from a subset are valid for the whole set; upper
+   bounds are measured on the whole set. Solve time therefore does not grow with the
+   number of matrices, only the (vectorised) phase measurements do.
 
 Tolerances: ranks are decided with ``svd`` relative tolerance ``RANK_TOL = 1e-9``;
 margins ``|s| <= S_TOL = 1e-7`` decide nothing (the observed error of Clarabel's margin
@@ -39,7 +47,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._descent import accretive_point, local_descent
-from ._sector import ActiveSetProgram, SectorProgram, measure, minimize_sector
+from ._sector import (
+    ActiveSetProgram,
+    SectorProgram,
+    block_scores,
+    blocks_at,
+    measure,
+    minimize_sector,
+)
 from .errors import MatrixError
 from .phase import accretive_phases, phase_interval
 
@@ -60,6 +75,9 @@ S_TOL = 1e-7
 #: ``max(ACTIVE_INITIAL, d + 1)`` for ``d`` real unknowns in ``K``.
 ACTIVE_INITIAL = 48
 ALPHA_MAX = np.pi / 2 - 1e-6
+#: Most matrices whose pairs enter :meth:`AlignmentProblem.pair_bound` (the worst-aligned
+#: ones at the start point when the set is larger).
+PAIR_SAMPLE = 64
 
 
 def _as_matrix_set(mats) -> tuple[list[NDArray], bool]:
@@ -142,9 +160,14 @@ class Diversity:
     reason : str
         Why the set is not alignable, or ``""``.
     unknown : bool
-        A solver returned no usable status at some step (bracket still valid).
+        The bracket is wider than ``tol`` (it is still valid): the solvers could not
+        resolve the gap. Inaccurate or failed solves along the way are in ``history``.
     history : tuple
         Every solve as ``(alpha, status, margin, measured, farkas[, "expanded"])``.
+    certificate : str
+        What proves ``lower``: ``"lmi"`` (a negative margin or Farkas dual at that level),
+        ``"pairs"`` (the pairwise eigenvalue bound, :meth:`AlignmentProblem.pair_bound`)
+        or ``"none"`` (``lower = 0``).
     """
 
     lower: float
@@ -156,6 +179,7 @@ class Diversity:
     reason: str = ""
     unknown: bool = False
     history: tuple = field(default=(), repr=False)
+    certificate: str = "lmi"
 
     @property
     def value(self) -> float:
@@ -305,15 +329,60 @@ class AlignmentProblem:
 
     def warm_start(self) -> tuple[NDArray, bool]:
         """Solver-free start: the least-squares point, made accretive and then descended
-        on the measured phases (:mod:`phasesync._descent`). Returns ``(x, descended)``;
-        ``descended`` is ``True`` when an accretive point was found and descended (the
-        SDP iteration then starts with a certification probe)."""
+        on the measured phases (:mod:`phasesync._descent`). Returns ``(x, converged)``;
+        ``converged`` is ``True`` when an accretive point was found and the descent
+        stopped at a stationary point (the SDP iteration then starts with a
+        certification probe)."""
         x0 = self.initial_point()
         xa = accretive_point(self._basis, x0, self._E)
         if xa is None:
             return x0, False
-        x, _, _, _ = local_descent(self._basis, xa, self._E)
-        return x, True
+        x, _, _, converged = local_descent(self._basis, xa, self._E)
+        return x, converged
+
+    def pair_bound(self, x: NDArray | None = None) -> tuple[float, tuple[int, int] | None]:
+        """Certified lower bound ``div >= max_{i,j} max |angle lambda(A_i^{-1} A_j)| / 2``.
+
+        If ``Phi(A_i K), Phi(A_j K)`` lie in ``[-a, a]`` with ``a < pi/2``, then
+        ``(A_i K)^{-1}`` has phases in ``[-a, a]`` too (congruence), and by the product
+        lemma (paper Lemma 3, eq. (9)) the eigenvalues of ``(A_i K)^{-1} A_j K``, similar
+        to ``A_i^{-1} A_j``, have angles in ``[-2a, 2a]``. For two matrices the bound is
+        the diversity (``K = A_1^{-1} Q diag(lambda)^{-1/2} Q*`` attains it), and it
+        certifies lower ends that the margin LMI cannot: below the diversity of such
+        sets the LMIs are only *weakly* infeasible (rank-deficient ``K`` come
+        arbitrarily close), so no margin is negative.
+
+        Pairs of nonsingular matrices only; for sets larger than :data:`PAIR_SAMPLE`,
+        the worst-aligned ones at ``x``. Each computed angle is lowered by a first-order
+        bound on its rounding error (``64 eps cond(A_i) kappa_j ||M|| / |lambda_j|``,
+        ``kappa_j`` the eigenvalue's condition number, ``M = A_i^{-1} A_j``). Returns
+        ``(bound, (i, j))``, or ``(0.0, None)`` when fewer than two matrices are
+        nonsingular.
+        """
+        full = [i for i in self.active if np.linalg.matrix_rank(self.mats[i]) == self.m]
+        if len(full) < 2:
+            return 0.0, None
+        if len(full) > PAIR_SAMPLE:
+            if x is None:
+                full = full[:PAIR_SAMPLE]
+            else:
+                order = [j for g in self.group_index for j in g]
+                score = dict(zip(order, block_scores(blocks_at(self._basis, x)), strict=True))
+                full = sorted(full, key=lambda i: -score[i])[:PAIR_SAMPLE]
+        A = np.stack([self.mats[i] for i in full])
+        k = len(full)
+        M = np.einsum("iab,jbc->ijac", np.linalg.inv(A), A).reshape(-1, self.m, self.m)
+        lam, V = np.linalg.eig(M)
+        # first-order error of each computed angle: M itself is off by ~cond(A_i) eps ||M||
+        # (the inverse), and an eigenvalue moves by kappa_j times a perturbation of M
+        kappa = (np.linalg.norm(V, axis=1) * np.linalg.norm(np.linalg.inv(V), axis=2))
+        cond = np.repeat(np.linalg.cond(A), k)[:, None]
+        err = (64 * np.finfo(float).eps * cond * kappa
+               * np.linalg.norm(M, axis=(1, 2))[:, None] / np.maximum(np.abs(lam), 1e-300))
+        ang = np.clip(np.abs(np.angle(lam)) - err, 0.0, None)
+        best = int(np.argmax(ang.max(axis=1)))
+        bound = float(ang.max() / 2)
+        return (bound, (full[best // k], full[best % k])) if bound > 0 else (0.0, None)
 
     def diversity(self, tol: float = 1e-6) -> Diversity:
         """Certified bracket of the diversity (see :func:`diversity`)."""
@@ -324,19 +393,28 @@ class AlignmentProblem:
         else:
             prog = ActiveSetProgram(self._basis, self._N, symmetric=self._symmetric,
                                     equalities=self._E, x0=x0, initial=initial)
+        pair, ij = self.pair_bound(x0)
+        if pair >= ALPHA_MAX:
+            i, j = ij
+            reason = (f"matrices {i} and {j}: A_{i}^-1 A_{j} has an eigenvalue at angle "
+                      f"{2 * pair:.7f} ~ pi, so no K aligns both within (-pi/2, pi/2) "
+                      "(product lemma)")
+            return Diversity(pair, float(np.pi / 2), None, [], 0, False, reason,
+                             certificate="pairs")
         res = minimize_sector(prog, tol=tol, alpha_max=ALPHA_MAX, s_tol=S_TOL, x0=x0,
-                              certify_first=warm)
+                              certify_first=warm, lower=pair)
+        certificate = "lmi" if res.lower > pair else ("pairs" if pair > 0 else "none")
         if res.x is None or not np.isfinite(res.upper) or res.upper >= np.pi / 2:
             reason = (f"no aligner with Phi(A_i K) in [-a, a] exists for a = {ALPHA_MAX:.7f} "
                       "(certified by a negative LMI margin)") if res.lower >= ALPHA_MAX else (
                       "solver returned no usable answer near pi/2")
             return Diversity(res.lower, float(np.pi / 2), None, [], res.n_solves, False, reason,
-                             res.unknown, res.history)
+                             res.unknown, res.history, certificate)
         K = self.normalise(self.K_from_x(res.x))
         ph, worst = self.recheck(K)
         upper = min(max(worst, measure(prog, res.x)), np.pi / 2)
         return Diversity(min(res.lower, upper), upper, K, ph, res.n_solves, True, "",
-                         res.unknown, res.history)
+                         res.unknown, res.history, certificate)
 
 
 def align(mats, alpha: float, complex_aligner: bool | None = None) -> AlignmentResult:
@@ -385,12 +463,15 @@ def diversity(mats, tol: float = 1e-6, complex_aligner: bool | None = None) -> D
 
     Notes
     -----
-    A local descent on the measured phases gives the start; the margin LMI, over an
-    active set of the worst-aligned matrices, is compiled once per active set; the level
-    is updated Dinkelbach-style from the *measured* phases of each solution (see
+    A local descent on the measured phases gives the start and the pairwise eigenvalue
+    bound a certified lower end; the margin LMI, over an active set of the worst-aligned
+    matrices, is compiled once per active set; the level is updated by Newton steps on
+    the margin, measured on each solution (see
     :func:`phasesync._sector.minimize_sector`), and the lower end is certified by an
-    infeasible margin solve just below the upper end. Typically 1-5 solves at
-    ``tol = 1e-6`` (1 for most large sets, where the descent is already optimal).
+    infeasible margin solve just below the predicted optimum (or by the pair bound).
+    Typically 1-6 solves at ``tol = 1e-6`` (1 for most large sets of 2 x 2 matrices,
+    where the descent is already optimal; 0 for two matrices when the descent reaches
+    the pair bound).
 
     Examples
     --------

@@ -46,7 +46,8 @@ def design_json(d: Design) -> dict:
                        "group": c.groups[it.group].label, "diversity_lower": it.diversity.lower,
                        "diversity_upper": _f(it.diversity.value), "phi_ess": it.phi_ess,
                        "margin": it.margin, "exempt": it.exempt, "holds": it.holds,
-                       "solves": it.diversity.n_solves} for it in c.items],
+                       "solves": it.diversity.n_solves,
+                       "lower_certificate": it.diversity.certificate} for it in c.items],
         })
     e = d.epsilon
     return {
@@ -161,8 +162,9 @@ def report_markdown(d: Design, figures: dict) -> str:
         L.append("|---|---|---|---|---|---|")
         for it in c.items:
             dv = it.diversity
-            br = (f"[{dv.lower:.6f}, {dv.upper:.6f}]" if dv.alignable else
-                  f"not alignable (>= {dv.lower:.6f})")
+            by = " (lower: pairwise eigenvalue bound)" if dv.certificate == "pairs" else ""
+            br = (f"[{dv.lower:.6f}, {dv.upper:.6f}]{by}" if dv.alignable else
+                  f"not alignable (>= {dv.lower:.6f}){by}")
             ex = " (single leader: exempt)" if it.exempt else ""
             L.append(f"| {mode_label(it.omega)} | {c.groups[it.group].label}{ex} | {br} | "
                      f"{it.phi_ess:.6f} | {it.margin:+.6f} | {dv.n_solves} |")
