@@ -1,4 +1,4 @@
-"""Benchmark: diversity (Definition 2) with the compiled Dinkelbach-type solver.
+"""Benchmark: diversity (Definition 2) with the compiled Newton-type margin iteration.
 
 For n random complex m x m matrices, alignable by construction (A_i = T_i* D_i T_i K0^{-1}
 with |phases(D_i)| <= a0), prints time per diversity, solves per diversity and the
@@ -62,6 +62,7 @@ def bisection_rebuild(mats, tol=1e-6):
 
 def run(n, m, reps, baseline, rng):
     t_ours, s_ours, widths, t_base, over_base, over_ours = [], [], [], [], [], []
+    by_pairs = 0
     for _ in range(reps):
         mats = alignable_set(n, m, rng.uniform(0.2, 1.2), rng)
         t0 = time.perf_counter()
@@ -69,6 +70,7 @@ def run(n, m, reps, baseline, rng):
         t_ours.append(time.perf_counter() - t0)
         s_ours.append(d.n_solves)
         widths.append(d.upper - d.lower)
+        by_pairs += d.certificate == "pairs"
         assert max(max_abs_phase(A @ d.K) for A in mats) <= d.upper + 1e-9
         if baseline:
             t0 = time.perf_counter()
@@ -80,7 +82,7 @@ def run(n, m, reps, baseline, rng):
             over_ours.append(d.lower - measured)  # > 0 would mean ours is wrong
     line = (f"n={n:5d} m={m}: {np.mean(t_ours):7.3f} s/diversity (max {max(t_ours):.3f}), "
             f"solves mean {np.mean(s_ours):.1f} max {max(s_ours)}, "
-            f"width max {max(widths):.1e}")
+            f"width max {max(widths):.1e}, lower ends by pair bound {by_pairs}/{reps}")
     if baseline:
         line += (f" | rebuild-bisection {np.mean(t_base):7.2f} s -> speed-up "
                  f"{np.mean(t_base) / np.mean(t_ours):5.1f}x; our lower - its measured upper "

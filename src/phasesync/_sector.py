@@ -458,9 +458,15 @@ def _segment_search(prog: SectorProgram, xa: NDArray, xb: NDArray, iters: int = 
     return xa + t * (xb - xa), f[t]
 
 
-#: The first level tried, relative to a lower-bound hint (``minimize_sector``). On
-#: random sets the diversity is 1.0-1.45 times the pairwise eigenvalue bound.
+#: The first level tried, relative to a lower bound, in tangents (``minimize_sector``):
+#: on random sets ``tan(div)`` is mostly 1.0-1.5 times the tangent of the pairwise
+#: eigenvalue bound.
 BOLD_FACTOR = 1.5
+
+
+def bold_level(lower: float) -> float:
+    """``atan(BOLD_FACTOR tan(lower))``: ``~1.5 lower`` for small angles, below ``pi/2``."""
+    return float(np.arctan(BOLD_FACTOR * np.tan(min(lower, np.pi / 2 - 1e-12))))
 
 #: Constant of the Newton error model ``|e_next| <= C |a - p| max(|a - p|, |u - p|)``
 #: (second order in the level step and in the distance of the scaling point). Fitted
@@ -534,8 +540,8 @@ def minimize_sector(
     ``lower`` is a lower bound certified beforehand, such as the pairwise eigenvalue
     bound of :meth:`phasesync.alignment.AlignmentProblem.pair_bound`; the bracket starts
     at it (no solve at all when the start point is within ``tol``). When the start is
-    worse than ``BOLD_FACTOR`` times it (or not accretive) and not to be probed, the
-    first solve is at ``BOLD_FACTOR * lower``: feasible there, the point jumps close
+    worse than :func:`bold_level` of it (or not accretive) and not to be probed, the
+    first solve is at that level: feasible there, the point jumps close
     to the optimum (Newton steps from far converge only linearly); infeasible, it
     certifies a higher ``lower``. Either way the iteration goes on from the result.
     A status other than optimal never moves ``lower``; its point is still measured (a
@@ -568,8 +574,8 @@ def minimize_sector(
     if certify_first and x_best is not None and hi - 0.9 * tol > lo:
         # x0 is already (near-)optimal, e.g. from a local descent: probe at once
         alpha, probing = hi - 0.9 * tol, True
-    elif 0 < BOLD_FACTOR * lower < min(hi, alpha_max):
-        alpha = BOLD_FACTOR * lower  # a bold first level (see Notes)
+    elif 0 < bold_level(lower) < min(hi, alpha_max):
+        alpha = bold_level(lower)  # a bold first level (see Notes)
     failed_probes = 0
     while prog.n_solves - start < max_solves and hi - lo > tol:
         out = prog.solve(alpha)
@@ -620,7 +626,9 @@ def minimize_sector(
                 break  # certified: not alignable below alpha_max
             alpha = alpha_max if alpha_max - alpha < 1e-3 else (alpha + alpha_max) / 2
             continue
-        reliable = (out.margin is not None and out.accurate and np.isfinite(out.margin)
+        # a decisive margin predicts the optimum even from an inaccurate solve (its sign
+        # is what certification needs, and that is checked above)
+        reliable = (out.margin is not None and np.isfinite(out.margin)
                     and abs(out.margin) > thr and not contradicted)
         if reliable:
             probing = False  # (a probe with a decisive margin is a Newton step too)

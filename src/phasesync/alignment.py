@@ -25,8 +25,9 @@ The diversity is computed in three stages:
    lower ends that no margin can;
 3. the Newton-type SDP iteration of :func:`phasesync._sector.minimize_sector`, started
    with a certification probe at a converged descent point, or else with a bold first
-   level (1.5 times the pair bound), and closed by one solve just below the predicted
-   optimum that certifies the lower end and measures the upper end. It is posed on an
+   level (tangent 1.5 times that of the pair bound), and closed by one solve just
+   below the predicted optimum that certifies the lower end and measures the upper
+   end. It is posed on an
    *active set* of the worst-aligned matrices
    (:class:`phasesync._sector.ActiveSetProgram`), which grows when a point leaves some
    other matrix worse. Lower bounds from a subset are valid for the whole set; upper
