@@ -133,7 +133,11 @@ def test_negative_margin_contradicted_by_measured_point_is_not_a_certificate():
 
 
 def test_newton_level_and_closing_level():
-    from phasesync._sector import closing_level, newton_error, newton_level
+    from phasesync._sector import bold_level, closing_level, newton_error, newton_level
+
+    assert bold_level(1e-3) == pytest.approx(1.5e-3, rel=1e-6)
+    assert bold_level(1.2) < np.pi / 2 and np.tan(bold_level(1.2)) == pytest.approx(
+        1.5 * np.tan(1.2))
 
     a = 0.7
     assert newton_level(a, 0.0) == pytest.approx(a)
