@@ -113,7 +113,7 @@ class _LyingProgram:
     def farkas_bound(self, alpha):
         return None
 
-    def expand(self, x, level=None):
+    def expand(self, x, level=None, scores=None):
         return 0
 
     def solve(self, alpha):

@@ -193,8 +193,7 @@ def test_two_matrix_family_closed_form(seed):
     rng = np.random.default_rng(seed)
     A, B = (rng.standard_normal((3, 3)) + 1j * rng.standard_normal((3, 3)) for _ in range(2))
     exact = float(np.abs(np.angle(np.linalg.eigvals(np.linalg.solve(A, B)))).max() / 2)
-    if exact >= 1.5:
-        pytest.skip("random pair too diverse for this check")
+    assert exact < 1.5  # (the seeds give 0.54, 1.12, 1.01: alignable pairs)
     P = AlignmentProblem([A, B])
     assert P.pair_bound()[0] == pytest.approx(exact, abs=1e-12)
     d = P.diversity()

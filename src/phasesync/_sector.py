@@ -218,7 +218,7 @@ class SectorProgram:
         """The matrices ``B_k(x)``, one stack per group."""
         return blocks_at(self.basis, x)
 
-    def expand(self, x: NDArray, level: float | None = None) -> int:
+    def expand(self, x: NDArray, level: float | None = None, scores=None) -> int:
         """A program over every block never grows: returns 0 (see
         :meth:`ActiveSetProgram.expand`)."""
         return 0
@@ -384,18 +384,20 @@ class ActiveSetProgram:
         """Farkas check of the last solve; a subset's certificate holds for all blocks."""
         return self.inner.farkas_bound(alpha)
 
-    def expand(self, x: NDArray, level: float | None = None) -> int:
+    def expand(self, x: NDArray, level: float | None = None,
+               scores: NDArray | None = None) -> int:
         """Add the outside blocks whose phase at ``x`` reaches the worst inside one.
 
         When there are such blocks, those within the last step's reach are added too:
         with ``level`` the incumbent's measured level, every outside block within
         ``level - worst_inside`` below the worst inside one (they are likely to bind
-        after the next step). Returns the number of blocks added (the program is
+        after the next step). ``scores``: :func:`block_scores` at ``x`` when the caller
+        has them already. Returns the number of blocks added (the program is
         recompiled when > 0).
         """
         if self.active.all():
             return 0
-        sc = block_scores(self.blocks(x))
+        sc = block_scores(self.blocks(x)) if scores is None else scores
         worst_in = sc[self.active].max()
         outside = ~self.active
         if not np.any(outside & (sc >= worst_in)):
@@ -431,7 +433,12 @@ class SectorResult:
 
 def measure(prog: SectorProgram, x: NDArray) -> float:
     """Certified ``max_k max |Phi(B_k(x))|`` (``inf`` when some block is not accretive)."""
-    worst = float(block_scores(prog.blocks(x)).max())
+    return _level(block_scores(prog.blocks(x)))
+
+
+def _level(scores: NDArray) -> float:
+    """The measured level from :func:`block_scores` (``inf`` past ``pi/2``)."""
+    worst = float(scores.max())
     return worst if worst < np.pi / 2 else float("inf")
 
 
@@ -467,6 +474,7 @@ BOLD_FACTOR = 1.5
 def bold_level(lower: float) -> float:
     """``atan(BOLD_FACTOR tan(lower))``: ``~1.5 lower`` for small angles, below ``pi/2``."""
     return float(np.arctan(BOLD_FACTOR * np.tan(min(lower, np.pi / 2 - 1e-12))))
+
 
 #: Constant of the Newton error model ``|e_next| <= C |a - p| max(|a - p|, |u - p|)``
 #: (second order in the level step and in the distance of the scaling point). Fitted
@@ -580,7 +588,9 @@ def minimize_sector(
     while prog.n_solves - start < max_solves and hi - lo > tol:
         out = prog.solve(alpha)
         x_solver, hi_before = out.x, hi
-        u = measure(prog, out.x) if out.x is not None else float("inf")
+        # scores of every block at the solver's point: its level, and the expansion test
+        sc = None if out.x is None else block_scores(prog.blocks(out.x))
+        u = float("inf") if sc is None else _level(sc)
         if out.x is not None and x_best is not None and u >= hi:
             # an inaccurate point that does not improve: the measured phase is quasi-convex
             # in x, so search the segment to the incumbent (phase evaluations only)
@@ -608,7 +618,7 @@ def minimize_sector(
             lo = max(lo, alpha)
         if hi - lo <= tol:
             break
-        if x_solver is not None and prog.expand(x_solver, hi_before):
+        if x_solver is not None and prog.expand(x_solver, hi_before, scores=sc):
             # blocks outside the active set bind at the solver's point: after a feasible
             # solve, solve again on the larger set at the same kind of level (Newton
             # step or probe); after an infeasible one (its lower bound stands), go on

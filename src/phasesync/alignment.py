@@ -360,16 +360,18 @@ class AlignmentProblem:
         ``(bound, (i, j))``, or ``(0.0, None)`` when fewer than two matrices are
         nonsingular.
         """
-        full = [i for i in self.active if np.linalg.matrix_rank(self.mats[i]) == self.m]
-        if len(full) < 2:
+        # the nonsingular matrices are the group of full rank (ranks as decided in
+        # __init__ with RANK_TOL), last in the groups sorted by rank
+        g = len(self._basis) - 1
+        if self._basis[g].shape[2] != self.m or len(self.group_index[g]) < 2:
             return 0.0, None
+        full = self.group_index[g]
         if len(full) > PAIR_SAMPLE:
             if x is None:
                 full = full[:PAIR_SAMPLE]
             else:
-                order = [j for g in self.group_index for j in g]
-                score = dict(zip(order, block_scores(blocks_at(self._basis, x)), strict=True))
-                full = sorted(full, key=lambda i: -score[i])[:PAIR_SAMPLE]
+                worst = np.argsort(-block_scores(blocks_at([self._basis[g]], x)))
+                full = [full[t] for t in worst[:PAIR_SAMPLE]]
         A = np.stack([self.mats[i] for i in full])
         k = len(full)
         M = np.einsum("iab,jbc->ijac", np.linalg.inv(A), A).reshape(-1, self.m, self.m)
