@@ -1,4 +1,4 @@
-"""Local descent, active sets and the trust rules of the diversity solver."""
+"""Local descent, active sets, solver statuses and the trust rules of the sector solver."""
 
 import numpy as np
 import pytest
@@ -6,7 +6,8 @@ import pytest
 from phasesync._descent import accretive_point, branches, local_descent
 from phasesync._sector import (
     ActiveSetProgram,
-    SectorProgram,
+    BarrierProgram,
+    ConicProgram,
     SolveOutcome,
     block_scores,
     minimize_sector,
@@ -23,10 +24,11 @@ def _problem(n, seed, a0=0.8):
 
 def test_branches_are_tangents_of_phases_with_exact_gradients():
     P = AlignmentProblem(_problem(6, 1))
-    xa = accretive_point(P._basis, P.initial_point(), P._E)
+    op = P.operator
+    xa = accretive_point(op, P.initial_point(), P._E)
     assert xa is not None
-    val, grad = branches(P._basis, xa)
-    ph = accretive_phases(P.program.blocks(xa)[0])
+    val, grad = branches(op, xa)
+    ph = accretive_phases(op.blocks(xa)[0])
     n = ph.size  # every eigenvalue, then its negative
     assert np.allclose(val[:n].reshape(ph.shape), np.tan(ph), atol=1e-10)
     assert np.allclose(val[n:].reshape(ph.shape), -np.tan(ph), atol=1e-10)
@@ -35,40 +37,38 @@ def test_branches_are_tangents_of_phases_with_exact_gradients():
     for p in range(len(xa)):
         e = np.zeros_like(xa)
         e[p] = h
-        fd = (branches(P._basis, xa + e)[0] - branches(P._basis, xa - e)[0]) / (2 * h)
+        fd = (branches(op, xa + e)[0] - branches(op, xa - e)[0]) / (2 * h)
         assert np.allclose(grad[:, p], fd, rtol=1e-4, atol=1e-5)
 
 
 def test_branches_reject_non_accretive_points():
     P = AlignmentProblem([np.eye(2), -np.eye(2) + 0.1j * np.ones((2, 2))])
-    x = np.zeros(P.program.d)
-    x[0] = x[3] = 1.0  # K = I: the second block is not accretive
-    assert branches(P._basis, x) is None
+    x = P.operator.vector(np.eye(2, dtype=complex))  # K = I: the second block is not accretive
+    assert branches(P.operator, x) is None
 
 
 def test_accretive_point_from_non_accretive_start():
     P = AlignmentProblem(_problem(200, 2, a0=1.2))
     x0 = P.initial_point()
-    assert branches(P._basis, x0) is None  # the least-squares point is not accretive
-    xa = accretive_point(P._basis, x0, P._E)
+    assert branches(P.operator, x0) is None  # the least-squares point is not accretive
+    xa = accretive_point(P.operator, x0, P._E)
     assert xa is not None
-    assert np.isfinite(block_scores(P.program.blocks(xa))).all()
-    assert block_scores(P.program.blocks(xa)).max() < np.pi / 2
+    assert block_scores(P.operator.blocks(xa)).max() < np.pi / 2
 
 
 def test_accretive_point_none_when_impossible():
     A = np.array([[1.0, 0.3], [0.1, 2.0]])
     P = AlignmentProblem([A, -A])
-    assert accretive_point(P._basis, P.initial_point(), P._E) is None
+    assert accretive_point(P.operator, P.initial_point(), P._E) is None
 
 
 def test_local_descent_is_monotone_and_measured():
     P = AlignmentProblem(_problem(300, 3))
-    xa = accretive_point(P._basis, P.initial_point(), P._E)
-    f0 = block_scores(P.program.blocks(xa)).max()
-    x, f, n_iter, _ = local_descent(P._basis, xa, P._E)
+    xa = accretive_point(P.operator, P.initial_point(), P._E)
+    f0 = block_scores(P.operator.blocks(xa)).max()
+    x, f, n_iter, _ = local_descent(P.operator, xa, P._E)
     assert n_iter > 0 and f <= f0
-    assert f == pytest.approx(block_scores(P.program.blocks(x)).max(), abs=1e-12)
+    assert f == pytest.approx(block_scores(P.operator.blocks(x)).max(), abs=1e-12)
     d = diversity(P.mats)
     assert f >= d.lower - 1e-9  # never below the certified lower bound
 
@@ -83,11 +83,10 @@ def test_large_set_needs_few_solves_and_is_certified():
 def test_active_set_expands_and_agrees_with_full_program():
     P = AlignmentProblem(_problem(120, 5, a0=1.0))
     x0 = P.initial_point()
-    kw = dict(symmetric=False, equalities=P._E)
-    small = ActiveSetProgram(P._basis, P._N, x0=x0, initial=3, chunk=4, **kw)
+    small = ActiveSetProgram(P.operator, P._N, P._E, x0=x0, initial=3, chunk=4)
     r_act = minimize_sector(small, tol=1e-6, x0=x0)
     assert small.n_expansions > 0 and small.n_active < 120
-    r_full = minimize_sector(SectorProgram(P._basis, P._N, **kw), tol=1e-6, x0=x0)
+    r_full = minimize_sector(BarrierProgram(P.operator, P._N, P._E), tol=1e-6, x0=x0)
     assert r_act.upper - r_act.lower <= 1e-6 and r_full.upper - r_full.lower <= 1e-6
     # two certified brackets of the same number must overlap
     assert r_act.lower <= r_full.upper + 1e-12 and r_full.lower <= r_act.upper + 1e-12
@@ -96,13 +95,30 @@ def test_active_set_expands_and_agrees_with_full_program():
     assert max(max_abs_phase(A @ K) for A in P.mats) <= r_act.upper + 1e-9
 
 
-class _LyingProgram:
-    """A program whose solver claims infeasibility while returning a feasible point."""
+@pytest.mark.parametrize("seed", range(3))
+def test_barrier_and_clarabel_brackets_overlap(seed):
+    """Two independent margin solvers, one certification: the brackets must overlap."""
+    rng = np.random.default_rng(100 + seed)
+    mats = alignable(8, 3, rng.uniform(0.4, 1.1), rng)
+    a = AlignmentProblem(mats).diversity()
+    b = AlignmentProblem(mats, backend="clarabel").diversity()
+    assert a.lower <= b.upper + 1e-12 and b.lower <= a.upper + 1e-12
+    assert not a.unknown
 
-    def __init__(self, inner):
-        self.inner = inner
+
+# -- fake solvers: every status branch, and no lower end claimed from any of them ---------
+class _FakeProgram:
+    """A program that wraps a real one and rewrites what its solver says.
+
+    ``mode``: ``"error"`` (no answer), ``"infeasible"`` (claims infeasibility with junk
+    duals), ``"inaccurate"`` (``optimal_inaccurate``, a lying negative margin and duals of
+    another level), ``"liar"`` (claims a negative margin while returning a feasible
+    point, with the real duals of a *feasible* level).
+    """
+
+    def __init__(self, inner, mode, rng):
+        self.inner, self.mode, self.rng = inner, mode, rng
         self.n_solves = 0
-        self.basis = inner.basis
 
     def blocks(self, x):
         return self.inner.blocks(x)
@@ -110,26 +126,66 @@ class _LyingProgram:
     def set_scaling(self, x=None):
         self.inner.set_scaling(x)
 
-    def farkas_bound(self, alpha):
-        return None
-
     def expand(self, x, level=None, scores=None):
         return 0
 
-    def solve(self, alpha):
-        out = self.inner.solve(alpha)
+    def certify(self, out, tol):
+        return self.inner.certify(out, tol)
+
+    def _junk_duals(self):
+        out = []
+        for n, r in zip(self.inner.op.counts, self.inner.op.sizes, strict=True):
+            Z = self.rng.standard_normal((2, n, r, r)) + 1j * self.rng.standard_normal((2, n, r, r))
+            out.append(Z @ np.swapaxes(Z.conj(), -1, -2))
+        return out
+
+    def solve(self, alpha, start=None):
         self.n_solves += 1
-        return SolveOutcome(alpha, "optimal", "FAKE", -1e-3, out.x)
+        if self.mode == "error":
+            return SolveOutcome(alpha, "error: solver crashed", "FAKE", None, None, False)
+        if self.mode == "infeasible":
+            return SolveOutcome(alpha, "infeasible", "FAKE", -np.inf, None, False,
+                                self._junk_duals())
+        real = self.inner.solve(min(alpha + 0.3, 1.5), start)  # a feasible level
+        if self.mode == "inaccurate":
+            return SolveOutcome(alpha, "optimal_inaccurate", "FAKE", -1e-3, real.x, False,
+                                real.duals)
+        return SolveOutcome(alpha, "optimal", "FAKE", -1e-3, real.x, True, real.duals)
 
 
-def test_negative_margin_contradicted_by_measured_point_is_not_a_certificate():
-    mats = [np.diag([1.0, 2.0]), np.diag([2.0, 1.0 + 0.5j])]
+@pytest.mark.parametrize("mode", ["error", "infeasible", "inaccurate", "liar"])
+def test_no_lower_bound_from_failed_or_lying_solvers(mode):
+    rng = np.random.default_rng(7)
+    mats = alignable(6, 2, 0.9, rng)
     P = AlignmentProblem(mats)
-    res = minimize_sector(_LyingProgram(P.program), tol=1e-6, max_solves=4, alpha_start=1.2)
-    # every solve "fails" with margin -1e-3, but the points it returns measure below the
-    # level tried: no lower bound may be claimed from them
+    truth = P.diversity()
+    fake = _FakeProgram(BarrierProgram(P.operator, P._N, P._E), mode, rng)
+    res = minimize_sector(fake, tol=1e-6, max_solves=6, x0=P.initial_point())
+    assert fake.n_solves > 0
+    # nothing these solvers say is a certificate: the lower end never moves
     assert res.lower == 0.0
-    assert res.upper < 1.2
+    assert res.lower <= truth.upper
+    if res.x is not None:  # upper ends are measured, whoever proposed the point
+        assert res.upper == pytest.approx(block_scores(P.operator.blocks(res.x)).max(),
+                                          abs=1e-12)
+        assert res.upper >= truth.lower - 1e-12
+
+
+def test_clarabel_statuses_are_data():
+    """The CVXPY backend's outcome carries its status; its duals are checked like any."""
+    rng = np.random.default_rng(3)
+    mats = alignable(5, 2, 0.6, rng)
+    P = AlignmentProblem(mats, backend="clarabel")
+    prog = P.program
+    assert isinstance(prog, ConicProgram)
+    prog.set_scaling(None)
+    d = P.diversity()
+    below = prog.solve(max(d.lower - 0.05, 0.01), P.initial_point())
+    above = prog.solve(min(d.upper + 0.05, 1.5), P.initial_point())
+    assert below.status == "optimal" and above.status == "optimal"
+    assert below.margin < 0 < above.margin
+    assert prog.certify(below, 1e-6) is not None
+    assert prog.certify(above, 1e-6) is None  # a feasible level is never certified
 
 
 def test_newton_level_and_closing_level():

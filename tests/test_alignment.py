@@ -212,7 +212,7 @@ def test_pair_bound_is_a_lower_bound(rng):
         P = AlignmentProblem(mats)
         d = P.diversity()
         assert 0 < P.pair_bound(P.initial_point())[0] <= d.lower + 1e-9
-    # singular matrices are left out; fewer than two nonsingular ones give 0
+    # a singular and a nonsingular matrix form no pair
     assert AlignmentProblem([np.diag([1.0, 0.0]), np.eye(2)]).pair_bound() == (0.0, None)
 
 
@@ -225,3 +225,93 @@ def test_larger_blocks_need_few_solves(m, seed):
     d = diversity(mats)
     check_certificate(mats, d)
     assert not d.unknown and d.n_solves <= 6
+
+
+# -- planted families: the exact diversity is known (issue: certified means certified) --
+from phasesync.generate import planted_phase_set  # noqa: E402
+
+
+def check_contains(P, d):
+    """The bracket contains the planted value, whatever the solver said; the aligner's
+    phases, recomputed independently, reach no further than the upper end."""
+    assert d.lower <= P.diversity + 1e-12, (d.lower, P.diversity)
+    assert d.upper >= P.diversity - 1e-12, (d.upper, P.diversity)
+    if d.K is not None:
+        worst = 0.0
+        for A in P.matrices:
+            U, sv, _ = np.linalg.svd(A)
+            r = int(np.sum(sv > 1e-9 * sv[0]))
+            # compression lemma: the nonzero phases of A K are those of U* A K U
+            C = U[:, :r].conj().T @ A @ d.K @ U[:, :r]
+            worst = max(worst, max_abs_phase(C))
+        assert worst <= d.upper + 1e-8
+
+
+@pytest.mark.parametrize(
+    "n, m, alpha, real",
+    [(2, 2, 0.4, False), (5, 3, 1.2, False), (30, 2, 1.55, False), (12, 4, 0.9, True),
+     (6, 8, 0.7, False), (1000, 2, 1.2, False), (40, 3, 1.4, True), (3, 5, 1.5, True)],
+)
+def test_planted_brackets_contain_the_diversity(n, m, alpha, real):
+    P = planted_phase_set(n, m, alpha, seed=n * 7 + m, real=real)
+    d = diversity(P.matrices)
+    check_contains(P, d)
+    assert not d.unknown and d.upper - d.lower <= TOL
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_planted_near_boundary_many_seeds(seed):
+    """Instances near alpha = 1.2 where lower ends used to exceed the true value."""
+    P = planted_phase_set(8, 3, 1.2, seed=seed)
+    d = diversity(P.matrices)
+    check_contains(P, d)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(60))
+def test_planted_property_many_seeds(seed):
+    rng = np.random.default_rng(seed)
+    m = int(rng.integers(2, 7))
+    n = int(rng.choice([2, 3, 7, 40, 200]))
+    alpha = float(rng.uniform(0.05, 1.55))
+    real = bool(rng.integers(0, 2))
+    singular = int(rng.choice([0, 0, 1, n])) if m > 2 else 0
+    P = planted_phase_set(n, m, alpha, seed=seed, real=real, singular=singular)
+    check_contains(P, diversity(P.matrices))
+
+
+@pytest.mark.parametrize(
+    "B",
+    [np.array([[0.0, 1.0], [1.0, 0.0]]), np.array([[1.0, 2.0], [1.0, 0.0]])],
+)
+def test_singular_member_forces_pi_half(B):
+    """Re(diag(1, 0) K) >= 0 forces K_12 = 0 (Proposition 1's kernel condition), and then
+    Re(B K) has a zero diagonal entry with a nonzero off-diagonal part: not alignable.
+    The old compressed formulation returned 0.19 and 1.55 with |K| ~ 1e12."""
+    d = diversity([np.diag([1.0, 0.0]), B])
+    assert not d.alignable and d.value == pytest.approx(np.pi / 2)
+    assert d.lower == pytest.approx(np.pi / 2) and d.certificate == "facial"
+
+
+@pytest.mark.parametrize("real, singular", [(False, 2), (True, 2), (False, 6), (True, 6)])
+def test_planted_with_singular_members(real, singular):
+    P = planted_phase_set(6, 4, 0.8, seed=11, real=real, singular=singular)
+    assert sum(np.linalg.matrix_rank(A) < 4 for A in P.matrices) == singular
+    Q = AlignmentProblem(P.matrices)
+    d = Q.diversity()
+    check_contains(P, d)
+    assert Q.ranks_kept(d.K)
+    assert Q.kernel_residual(d.K) < 1e-9  # A_i K vanishes on the complement of R(A_i)
+    assert not d.unknown
+
+
+@pytest.mark.parametrize("m, n", [(10, 2), (10, 10), (12, 30)])
+def test_larger_matrices(m, n):
+    """m x m sets with the structured solver (memory and time no longer m^4 / m^6)."""
+    P = planted_phase_set(n, m, 0.9, seed=m + n)
+    d = diversity(P.matrices)
+    check_contains(P, d)
+    rng = np.random.default_rng(m * n)
+    mats = alignable(n, m, 0.8, rng)
+    d2 = diversity(mats)
+    check_certificate(mats, d2)

@@ -118,3 +118,56 @@ def test_essential_phase_bad_blocks():
     with pytest.raises(errors.GraphError, match="numeric"):
         essential_phase([["a"]])
     assert essential_phase([[2.0]]).value == 0.0  # plain lists are accepted
+
+
+def _follower(r, rng):
+    A = (rng.random((r, r)) < min(0.4, 4.0 / r)) * rng.uniform(0.2, 2.0, (r, r))
+    np.fill_diagonal(A, 0)
+    A += 0.5 * np.roll(np.eye(r), 1, axis=1)  # irreducible
+    return np.diag(A.sum(1) + (rng.random(r) < 0.3) * rng.uniform(0.1, 1, r) + 1e-3) - A
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_follower_bracket_within_tol_or_flagged(seed):
+    """Brackets wider than the tolerance are flagged (they were 2.3e-6 and 3.4e-6 for
+    tol = 1e-6, unflagged), and the upper end is attained by the returned scaling."""
+    rng = np.random.default_rng(seed)
+    M = _follower(8, rng)
+    e = essential_phase_exact(M)
+    assert e.upper - e.lower <= 1e-6 or e.unknown
+    assert not e.unknown
+    d = e.scaling
+    assert max_abs_phase(np.diag(1 / d) @ M @ np.diag(d)) == pytest.approx(e.upper, abs=1e-10)
+    # eigenvalue angles are a certified lower bound of every scaling's phase
+    assert e.lower >= np.abs(np.angle(np.linalg.eigvals(M))).max() - 1e-9
+
+
+def test_follower_tighter_tolerance():
+    rng = np.random.default_rng(3)
+    M = _follower(8, rng)
+    coarse = essential_phase_exact(M, tol=1e-6)
+    fine = essential_phase_exact(M, tol=1e-8)
+    assert fine.upper - fine.lower <= 1e-8 or fine.unknown
+    # the two certified brackets overlap, and a tighter tolerance never widens it
+    assert fine.lower <= coarse.upper + 1e-12 and coarse.lower <= fine.upper + 1e-12
+    assert fine.upper - fine.lower <= coarse.upper - coarse.lower + 1e-12
+
+
+@pytest.mark.parametrize("r", [30, 120])
+def test_follower_exact_larger_blocks(r):
+    """The exact follower phase beyond the old 150-agent LMI limit's slow regime."""
+    rng = np.random.default_rng(r)
+    M = _follower(r, rng)
+    e = essential_phase(M)
+    b = essential_phase_bound(M)
+    assert e.method == "lmi" and not e.unknown
+    assert e.lower <= e.upper <= b.value + 1e-12
+
+
+def test_follower_clarabel_oracle():
+    """The barrier solver and Clarabel bracket the same number."""
+    rng = np.random.default_rng(9)
+    M = _follower(6, rng)
+    a = essential_phase_exact(M)
+    b = essential_phase_exact(M, backend="clarabel")
+    assert a.lower <= b.upper + 1e-12 and b.lower <= a.upper + 1e-12

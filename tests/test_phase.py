@@ -162,3 +162,59 @@ def test_accretive_batch_matches_phases(rng):
         np.testing.assert_allclose(batch[k], phases(mats[k]), atol=1e-9)
     bad = accretive_phases(np.diag([1.0, -1.0])[None])
     assert np.isnan(bad).all()
+
+
+@pytest.mark.parametrize("a", [0.0, 0.7, 1.3, np.pi / 2, 2.5, -2.0, np.pi])
+def test_rotated_indefinite_hermitian_phases_are_exact(a, rng):
+    """e^{ja} H with H indefinite Hermitian: W is a segment through 0, phases a and a+-pi."""
+    U = random_unitary(rng, 3)
+    H = U @ np.diag([2.0, 0.5, -1.0]) @ U.conj().T
+    A = np.exp(1j * a) * H
+    ph = phases(A)
+    assert len(ph) == 3
+    pos = np.angle(np.exp(1j * a))  # angle of the positive part
+    for p in ph:
+        assert min(abs(np.angle(np.exp(1j * (p - pos)))),
+                   abs(np.angle(np.exp(1j * (p - pos - np.pi))))) < 1e-12
+    assert ph[-1] - ph[0] == pytest.approx(np.pi, abs=1e-12)
+    lo, hi = phase_interval(A)
+    assert max_abs_phase(A) == pytest.approx(max(abs(lo), abs(hi)))
+    c = classify(A)
+    assert c.kind == "rotationally-indefinite-hermitian"
+    assert c.theta == pytest.approx(ph[0] + np.pi / 2, abs=1e-12)
+
+
+def test_hermitian_indefinite_middle_phase_is_exact():
+    np.testing.assert_allclose(phases(np.diag([2.0, 1.0, -1.0])), [0.0, 0.0, np.pi], atol=0)
+    np.testing.assert_allclose(phases(np.exp(0.7j) * np.diag([1.0, -1.0])),
+                               [0.7 - np.pi, 0.7], atol=1e-15)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_zero_on_the_boundary(seed):
+    """Semi-sectorial matrices with 0 on the boundary of W (singular, or the smooth
+    boundary): phases of the nonzero part; no crash, no phase outside the half plane."""
+    rng = np.random.default_rng(seed)
+    A = with_phases(rng, [0.4, -0.9, 0.0], rank=2)  # singular: 0 a corner of W
+    np.testing.assert_allclose(phases(A), [-0.9, 0.4], atol=1e-8)
+    t = rng.uniform(-np.pi, np.pi)
+    J = np.exp(1j * t) * np.array([[1.0, 2.0], [0.0, 1.0]])  # W a disk touching 0
+    lo, hi = phase_interval(J)
+    assert hi - lo == pytest.approx(np.pi, abs=1e-9)
+
+
+def test_phases_memory_is_bounded():
+    """No 256 m^2 stack of rotations (the old support-angle search): a 600 x 600 sectorial
+    matrix needs O(m^2) memory and one eigenproblem."""
+    import tracemalloc
+
+    rng = np.random.default_rng(0)
+    m = 600
+    T = rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m)) + 3 * m ** 0.5 * np.eye(m)
+    A = T.conj().T @ np.diag(np.exp(1j * rng.uniform(-1, 1, m))) @ T
+    tracemalloc.start()
+    lo, hi = phase_interval(A)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert -1 <= lo < hi <= 1
+    assert peak < 40 * m * m * 16  # a few dozen m x m complex arrays, not 256

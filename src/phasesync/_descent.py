@@ -23,13 +23,13 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linprog
 
-from ._sector import blocks_at
-from .phase import accretive_pencil, hermitian_parts
+from ._operators import BlockOperator
+from .phase import accretive_pencil
 
 __all__ = ["accretive_point", "branches", "local_descent"]
 
 
-def branches(basis: list[NDArray], x: NDArray) -> tuple[NDArray, NDArray] | None:
+def branches(op: BlockOperator, x: NDArray) -> tuple[NDArray, NDArray] | None:
     """Tangent branches ``(values, gradients)`` of every block at ``x``.
 
     Returns ``values`` of shape ``(2 sum_k r_k,)``: every pencil eigenvalue
@@ -37,19 +37,22 @@ def branches(basis: list[NDArray], x: NDArray) -> tuple[NDArray, NDArray] | None
     ``gradients`` of shape ``(2 sum_k r_k, d)``; or ``None`` when some block is not
     strictly accretive at ``x``. All eigenvalues are kept, not only the extreme ones,
     so that eigenvalues that coalesce at the optimum (blocks larger than 2 x 2) each
-    bring their own linear piece to the LP.
+    bring their own linear piece to the LP. The gradient of ``lambda`` with eigenvector
+    ``v`` (``v* Re B v = 1``) is ``Re tr(W B(e_p))`` with ``W = (-j - lambda) v v*``:
+    one batched operator adjoint (:meth:`BlockOperator.adjoint_each`).
     """
     vals, grads = [], []
-    for Bg, B in zip(basis, blocks_at(basis, x), strict=True):
+    for g, B in enumerate(op.blocks(x)):
         mu, V = accretive_pencil(B)  # V: pencil eigenvectors with v* H v = 1
         if np.isnan(mu).any():
             return None
-        # v* B_p v = v* H_p v + j v* S_p v for every eigenvector v: (K, d, r)
-        q = np.einsum("kic,kpij,kjc->kpc", V.conj(), Bg, V)
-        g = q.imag - mu[:, None, :] * q.real
-        for sign in (1.0, -1.0):
-            vals.append((sign * mu).reshape(-1))
-            grads.append((sign * g).transpose(0, 2, 1).reshape(-1, g.shape[1]))
+        N, r = mu.shape
+        v = np.swapaxes(V, 1, 2).reshape(N * r, -1)  # one eigenvector per row
+        lam = mu.reshape(-1)
+        W = (-1j - lam)[:, None, None] * (v[:, :, None] * v.conj()[:, None, :])
+        G = op.adjoint_each(g, W, np.repeat(np.arange(N), r))
+        vals += [lam, -lam]
+        grads += [G, -G]
     return np.concatenate(vals), np.concatenate(grads)
 
 
@@ -88,20 +91,24 @@ def _trust_lp(val, grad, x, delta, plane, E, nn, cap=400):
     return lp.x[:d], float(lp.x[-1])
 
 
-def _defects(basis, x, norms):
+def _defects(op, x, norms):
     """``(-lambda_j(Re B_k(x)) / n_k, gradients)`` for every eigenvalue; the maximum,
     ``max_k -lambda_min(Re B_k(x)) / n_k``, is convex in ``x``."""
     vals, grads = [], []
-    for Bg, B, nk in zip(basis, blocks_at(basis, x), norms, strict=True):
-        H = hermitian_parts(B)[0]
+    for g, (B, nk) in enumerate(zip(op.blocks(x), norms, strict=True)):
+        H = (B + np.swapaxes(B.conj(), -1, -2)) / 2
         w, U = np.linalg.eigh(H)
-        q = np.einsum("kic,kpij,kjc->kcp", U.conj(), Bg, U).real  # u* H_p u, (K, r, d)
-        vals.append((-w / nk[:, None]).reshape(-1))
-        grads.append((-q / nk[:, None, None]).reshape(-1, q.shape[2]))
+        N, r = w.shape
+        u = np.swapaxes(U, 1, 2).reshape(N * r, -1)
+        W = u[:, :, None] * u.conj()[:, None, :]  # d lambda = u* Re(dB) u = Re tr(u u* dB)
+        G = op.adjoint_each(g, W, np.repeat(np.arange(N), r))
+        scale = np.repeat(nk, r)
+        vals.append(-w.reshape(-1) / scale)
+        grads.append(-G / scale[:, None])
     return np.concatenate(vals), np.concatenate(grads)
 
 
-def accretive_point(basis: list[NDArray], x0: NDArray, equalities: NDArray | None = None,
+def accretive_point(op: BlockOperator, x0: NDArray, equalities: NDArray | None = None,
                     nonneg: NDArray | None = None, max_iter: int = 40) -> NDArray | None:
     """A point where every block is strictly accretive, or ``None`` if none was found.
 
@@ -110,13 +117,13 @@ def accretive_point(basis: list[NDArray], x0: NDArray, equalities: NDArray | Non
     LP, stopping as soon as it is negative with a margin.
     """
     x = np.asarray(x0, dtype=float).copy()
-    norms = [np.linalg.norm(B, axis=(1, 2)) + 1e-300 for B in blocks_at(basis, x)]
+    norms = [np.linalg.norm(B, axis=(1, 2)) + 1e-300 for B in op.blocks(x)]
     E, nn = _side_constraints(equalities, nonneg)
-    val, grad = _defects(basis, x, norms)
+    val, grad = _defects(op, x, norms)
     delta = 0.25
     for _ in range(max_iter):
         f = float(val.max())
-        if f < -1e-6 and branches(basis, x) is not None:
+        if f < -1e-6 and branches(op, x) is not None:
             return x
         if delta < 1e-9:
             break
@@ -125,18 +132,18 @@ def accretive_point(basis: list[NDArray], x0: NDArray, equalities: NDArray | Non
             delta /= 4
             continue
         dx, model = step
-        tv, tg = _defects(basis, x + dx, norms)
+        tv, tg = _defects(op, x + dx, norms)
         actual, predicted = f - float(tv.max()), f - model
         if actual <= 0 or predicted <= 0:
             delta /= 4
             continue
         x, val, grad = x + dx, tv, tg
         delta = min(2 * delta, 1.0) if actual > 0.5 * predicted else delta / 2
-    return x if branches(basis, x) is not None else None
+    return x if branches(op, x) is not None else None
 
 
 def local_descent(
-    basis: list[NDArray],
+    op: BlockOperator,
     x0: NDArray,
     equalities: NDArray | None = None,
     nonneg: NDArray | None = None,
@@ -147,8 +154,8 @@ def local_descent(
 
     Parameters
     ----------
-    basis : list of (N_g, d, r_g, r_g) complex ndarrays
-        As for :class:`phasesync._sector.SectorProgram`.
+    op : BlockOperator
+        The blocks ``B_k(x)`` (:mod:`phasesync._operators`).
     x0 : (d,) ndarray
         Start; every block must be strictly accretive there.
     equalities : (q, d) ndarray, optional
@@ -184,7 +191,7 @@ def local_descent(
     predicted decrease), so the iteration is monotone.
     """
     x = np.asarray(x0, dtype=float).copy()
-    br = branches(basis, x)
+    br = branches(op, x)
     if br is None:
         return x, float("inf"), 0, False
     val, grad = br
@@ -211,7 +218,7 @@ def local_descent(
         if predicted <= rtol * max(f, 1.0):
             converged = True  # stationary for the linear model
             break
-        trial = branches(basis, x + dx)
+        trial = branches(op, x + dx)
         if trial is None or trial[0].max() >= f:
             delta /= 4
             continue

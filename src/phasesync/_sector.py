@@ -1,4 +1,4 @@
-"""Compiled-once sector LMI programs shared by alignment and essential phases.
+"""Sector programs shared by alignment and essential phases, and their bracketing.
 
 Both the diversity of Definition 2 and the essential phase of a follower block are
 quasi-convex problems of one shape::
@@ -7,67 +7,83 @@ quasi-convex problems of one shape::
     over      x in R^d
     s.t.      Phi(B_k(x)) in [-alpha, alpha]   for k = 1..N,
 
-with ``B_k`` linear in ``x`` (``B_k = U_k* A_k K U_k`` or ``B = M diag(p)``). By Lemma 1
-the constraint at fixed ``alpha`` is the pair of LMIs
+with ``B_k`` linear in ``x`` (:mod:`phasesync._operators`). By Lemma 2 the constraint
+at fixed ``alpha`` is the pair of LMIs ``Re(c B_k) >= 0`` with
+``c = sin(alpha) -+ j cos(alpha)`` (``W(B_k)`` stays accretive after a rotation by
+``+-(pi/2 - alpha)``). A *program* adds a margin ``s`` and a linear normalisation,
 
-    sin(alpha) Re B_k - cos(alpha) Im B_k >= 0,   sin(alpha) Re B_k + cos(alpha) Im B_k >= 0
+    maximize s   s.t.   Re(c B_k(x)) >= s R_k,   <c_norm, x> = 1,   s <= 1,
 
-(``W(B_k)`` stays accretive after a rotation by ``+-(pi/2 - alpha)``). The program here
-adds a margin ``s`` and a linear normalisation,
+with ``R_k = Re B_k(x_s)`` at a scaling point (or given scalings), and returns a
+:class:`SolveOutcome`: a point (measured afterwards) and dual matrices.
 
-    maximize s   s.t.   sin a Re B_k -+ cos a Im B_k >= s R_k,
-                        sum_k tr(W_k Re B_k(x)) = 1,   s <= 1,
+Certificates (never the solver's word):
 
-with ``a``, ``sin a``, ``cos a`` and the scalings ``R_k`` as CVXPY parameters, so the
-problem is compiled once and re-solved many times. Complex Hermitian blocks are
-embedded by hand as real symmetric ``[[Re Z, -Im Z], [Im Z, Re Z]]`` and batched by block
-size into ``(N, 2r, 2r)`` PSD constraints (few constraint objects: fast compilation).
+* upper ends are the measured phases of every ``B_k(x)`` (:func:`measure`);
+* lower ends come only from :func:`farkas_bound`, an independent check of the duals
+  that accounts for the residual of their dual feasibility with a bound on feasible
+  ``x`` and for rounding, evaluated at levels just below the solve's level
+  (:func:`certified_level`): the solver's feasibility tolerance moves the level a
+  dual certifies, and the check finds the level it does certify.
 
-Certificates. ``s* < 0`` proves infeasibility at ``a`` (any feasible point can be
-normalised and then has ``s >= 0``); a feasible ``x`` is always re-checked by computing
-the phases of every ``B_k(x)``, which gives a certified upper bound.
+Backends: :class:`BarrierProgram` (structured barrier method of
+:mod:`phasesync._barrier`, the default) and :class:`ConicProgram` (CVXPY with
+Clarabel, then SCS; MOSEK first when installed), compiled once per active set.
+:class:`ActiveSetProgram` poses either on a growing subset of the blocks.
+:func:`minimize_sector` is the bracketing policy; it only talks to the
+:class:`SectorProgram` protocol.
 """
 
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Protocol
 
-import cvxpy as cp
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import SolverError
+from ._barrier import solve_margin
+from ._operators import BlockOperator
 from .phase import accretive_phases, hermitian_parts
 
 __all__ = [
-    "ActiveSetProgram",
     "SectorProgram",
     "SolveOutcome",
-    "blocks_at",
+    "SolveRecord",
+    "SectorResult",
+    "Normalization",
+    "BarrierProgram",
+    "ConicProgram",
+    "ActiveSetProgram",
     "block_scores",
+    "measure",
+    "farkas_bound",
+    "certified_level",
+    "minimize_sector",
     "embed_real",
     "solver_chain",
 ]
 
-# status strings that count as an answer
-_OK = {cp.OPTIMAL}
+#: Margins ``|s| <= MARGIN_TOL`` decide nothing about the sign of the optimum (they
+#: only steer the iteration; certificates are :func:`farkas_bound`'s).
+MARGIN_TOL = 1e-7
 
-#: Solver settings. Clarabel's dual residual on these embedded LMIs stalls near 1e-7
-#: while gap and primal residual reach 1e-9, so its feasibility tolerance is 1e-6
-#: (gap tolerances stay at the default 1e-8). Every primal answer is re-measured anyway.
+#: Relative rounding allowance of :func:`farkas_bound` (a few hundred ulps of the
+#: normalised functional, times the bound on ``x``).
+FARKAS_ROUNDING = 1e-12
+
+#: CVXPY solver settings (Clarabel's dual residual on these embedded LMIs stalls near
+#: 1e-7, so its feasibility tolerance is 1e-6; duals are checked independently anyway).
 SOLVER_OPTIONS = {"CLARABEL": {"tol_feas": 1e-6}, "SCS": {"max_iters": 5000, "eps": 1e-7}}
-
-#: Near the optimum the margin LMI is degenerate and Clarabel may stop with
-#: "AlmostSolved" after its iterates have converged (gap ~1e-9, dual residual jumping
-#: at the last step). Such a margin decides a sign only when |s| exceeds this value
-#: (100x the observed gap); otherwise the solve decides nothing. An independent
-#: Farkas check from the duals (:meth:`SectorProgram.farkas_bound`) is recorded too.
-INACCURATE_MARGIN = 1e-7
 
 
 def solver_chain() -> list[str]:
-    """Solvers tried in order: MOSEK when installed, then Clarabel, then SCS."""
+    """CVXPY solvers tried in order: MOSEK when installed, then Clarabel, then SCS."""
+    import cvxpy as cp
+
+    from .errors import SolverError
+
     inst = set(cp.installed_solvers())
     chain = [s for s in ("MOSEK", "CLARABEL", "SCS") if s in inst]
     if not chain:
@@ -85,9 +101,33 @@ def embed_real(Z: NDArray) -> NDArray:
     return np.concatenate([top, bot], axis=-2)
 
 
+def lmi_sides(alpha: float, real: bool) -> NDArray:
+    """``c`` of each side of Lemma 2's LMI pair, ``Re(c B) = sin a Re B -+ cos a Im B``
+    (one side when every block is real: its phase interval is symmetric)."""
+    c = np.sin(alpha) + 1j * np.cos(alpha)
+    return np.array([c]) if real else np.array([c, np.conj(c)])
+
+
 @dataclass(frozen=True)
 class SolveOutcome:
-    """One margin solve: status is data, never a verdict by itself."""
+    """One margin solve: status is data, never a verdict by itself.
+
+    Attributes
+    ----------
+    alpha : float
+    status : str
+        The backend's own word (``"optimal"``, ``"decided"``, ``"infeasible"``,
+        ``"optimal_inaccurate"``, ``"error: ..."``).
+    solver : str or None
+    margin : float or None
+        Estimate of the optimal margin (steers the iteration only).
+    x : (d,) ndarray or None
+        A point, measured by the caller.
+    accurate : bool
+        The backend claims ``margin`` to its stated accuracy.
+    duals : list of (sides, N_g, r_g, r_g) ndarrays or None
+        Dual matrices (checked by :func:`farkas_bound`).
+    """
 
     alpha: float
     status: str
@@ -95,185 +135,175 @@ class SolveOutcome:
     margin: float | None
     x: NDArray | None
     accurate: bool = True
+    duals: list | None = field(default=None, repr=False)
 
 
-def blocks_at(basis: list[NDArray], x: NDArray) -> list[NDArray]:
-    """The matrices ``B_k(x) = sum_p x_p basis[g][k, p]``, one stack per group."""
-    return [np.einsum("p,kpij->kij", x, Bg) for Bg in basis]
+@dataclass(frozen=True)
+class Normalization:
+    """The normalisation ``<c, x> = sum_k tr(W_k Re B_k(x)) = 1`` of a program.
+
+    ``W_k = R_k^{-1} / total`` with ``R_k = L_k L_k*`` the margin scalings and ``total``
+    the sum of the block sizes; ``tau[k] = 1 / lambda_min(W_k)`` bounds ``tr(Re B_k(x))``
+    on the normalised feasible set (flat over the groups, like ``sizes``).
+    """
+
+    c: NDArray
+    tau: NDArray
+    sizes: NDArray
+    L: list = field(default_factory=list, repr=False)
+    Rinv: list = field(default_factory=list, repr=False)
+    total: int = 1
 
 
-class SectorProgram:
-    """Margin program for ``Phi(B_k(x)) in [-alpha, alpha]``, compiled once.
+def normalization(op: BlockOperator, R: list[NDArray]) -> Normalization:
+    """``W_k = R_k^{-1} / sum(ranks)``: blocks near the scaling point all look like ``I``."""
+    total = int(sum(n * r for n, r in zip(op.counts, op.sizes, strict=True)))
+    Rc = [np.asarray(Rg, dtype=complex) for Rg in R]
+    L = [np.linalg.cholesky((Rg + np.swapaxes(Rg.conj(), -1, -2)) / 2) for Rg in Rc]
+    Rinv = []
+    for Lg in L:
+        Li = np.linalg.inv(Lg)
+        Rinv.append(np.swapaxes(Li.conj(), -1, -2) @ Li)
+    W = [Ri / total for Ri in Rinv]
+    c = op.adjoint(W)
+    tau = np.concatenate([1.0 / np.linalg.eigvalsh(Wg)[:, 0] for Wg in W])
+    sizes = np.concatenate([np.full(n, r) for n, r in zip(op.counts, op.sizes, strict=True)])
+    return Normalization(c, tau, sizes, L, Rinv, total)
+
+
+def farkas_bound(op: BlockOperator, duals: list[NDArray], norm: Normalization, alpha: float,
+                 equalities: NDArray | None = None, x_max: float | None = None,
+                 gram_solve=None) -> float | None:
+    """Independent infeasibility check at ``alpha``: negative proves no feasible ``x``.
 
     Parameters
     ----------
-    basis : list of (N_g, d, r_g, r_g) complex ndarrays
-        For each group ``g`` of blocks of equal size ``r_g``: the images of the ``d``
-        unit vectors of ``x``; ``B_k(x) = sum_p x_p basis[g][k, p]``.
-    scalings : list of (N_g, r_g, r_g) ndarrays
-        Initial margin scalings ``N_k`` (Hermitian positive definite).
-    symmetric : bool
-        ``True`` when every ``B_k(x)`` is real for real ``x`` (then one LMI side
-        suffices: a real matrix has a symmetric phase interval).
-    nonneg : (d,) bool ndarray, optional
-        Coordinates of ``x`` constrained to be ``>= 0``.
+    op : BlockOperator
+    duals : list of (sides, N_g, r_g, r_g) ndarrays
+        Candidate dual matrices (projected onto the PSD cone here, whatever they are).
+    norm : Normalization
+    alpha : float
+        The level to check (may differ from the level of the solve).
     equalities : (q, d) ndarray, optional
-        Linear constraints ``E x = 0`` (kernel conditions of singular matrices).
+    x_max : float, optional
+        A bound on ``||x||`` for feasible normalised ``x``.
+    gram_solve : callable, optional
+        ``r -> y`` with ``G_W y = r`` on the solutions of the equalities, ``G_W`` the Gram
+        matrix of the operator weighted by ``R_k^{-1}`` (:meth:`BlockOperator.gram`).
+
+    Returns
+    -------
+    float or None
+        ``nu + bound(|r.x|) + rounding`` where ``g = sum <Z, Re(c B(.))> = nu c_norm + E^T mu
+        + r``: for feasible normalised ``x``, ``0 <= g.x = nu + r.x``, so a negative value
+        proves infeasibility. ``None`` without usable duals.
+
+    Notes
+    -----
+    On the sector (``-t Re <= Im <= t Re``, ``t = tan(alpha)``) a matrix satisfies
+    ``||X||_F <= ||Re X||_F + t sqrt(lambda_max(Re X) tr(Re X)) <= (1 + t) tr(Re X)``, and
+    congruence keeps the sector. With ``G_W y = r``,
+    ``r.x = sum_k Re <L_k^{-1} B_k(y) L_k^{-*}, L_k^{-1} B_k(x) L_k^{-*}>``, and
+    ``sum_k tr(R_k^{-1} Re B_k(x)) = total`` on the normalised set, so
+    ``|r.x| <= total (1 + t) max_k ||L_k^{-1} B_k(y) L_k^{-*}||_F``: no conditioning of the
+    operator enters. Without ``gram_solve``, ``|r.x| <= ||r|| x_max``. Rounding:
+    :data:`FARKAS_ROUNDING` times ``(1 + bound)`` in units of the normalised ``g``.
     """
-
-    def __init__(self, basis, scalings, symmetric: bool, nonneg=None, equalities=None):
-        self.basis = basis
-        self.symmetric = symmetric
-        d = basis[0].shape[1]
-        self.d = d
-        self.x = cp.Variable(d)
-        self.s = cp.Variable()
-        self.sin = cp.Parameter(nonneg=True)
-        self.cos = cp.Parameter(nonneg=True)
-        # margin scaling R_k = theta N_k + Re B_k(xs): d + 1 parameters only (a vector
-        # parameter per matrix entry would make compilation quadratic in N)
-        self.theta = cp.Parameter(nonneg=True)
-        self.xs = cp.Parameter(d)
-        cons = [self.s <= 1]
-        self._coef = []  # per PSD constraint: (Th, Ts, side, N, r)
-        self._ranks = [Bg.shape[2] for Bg in basis]
-        big = np.concatenate([Bg.reshape(Bg.shape[0], d, -1).transpose(0, 2, 1).reshape(-1, d)
-                              for Bg in basis])
-        self._sigma_min = float(np.linalg.svd(np.vstack([big.real, big.imag]),
-                                              compute_uv=False)[-1])
-        self._Ninit = scalings
-        for Bg, Ng in zip(basis, scalings, strict=True):
-            N, _, r, _ = Bg.shape
-            Hb, Sb = hermitian_parts(Bg)  # (N, d, r, r)
-            Eh = embed_real(Hb)  # (N, d, 2r, 2r)
-            Es = embed_real(Sb)
-            # coefficient matrices: vec over (N, 2r, 2r) in C order, columns = d
-            Th = np.moveaxis(Eh, 1, -1).reshape(N * 4 * r * r, d)
-            Ts = np.moveaxis(Es, 1, -1).reshape(N * 4 * r * r, d)
-            N0 = embed_real(Ng).reshape(-1)
-            scaled = (self.s * self.theta) * N0 + Th @ (self.s * self.xs)
-            sides = (-1.0,) if symmetric else (-1.0, 1.0)
-            for sg in sides:
-                lin = self.sin * (Th @ self.x) + (sg * self.cos) * (Ts @ self.x) - scaled
-                cons.append(cp.reshape(lin, (N, 2 * r, 2 * r), order="C") >> 0)
-                self._coef.append((Th, Ts, sg, N, r, len(cons) - 1))
-        self._herm = [hermitian_parts(Bg)[0] for Bg in basis]
-        self.c = cp.Parameter(d)
-        cons.append(self.c @ self.x == 1)
-        self._total_rank = sum(Bg.shape[0] * Bg.shape[2] for Bg in basis)
-        self._E = None
-        if equalities is not None and len(equalities):
-            self._E = np.asarray(equalities, dtype=float)
-            cons.append(self._E @ self.x == 0)
-        self._nonneg = None
-        if nonneg is not None and np.any(nonneg):
-            self._nonneg = np.flatnonzero(nonneg)
-            cons.append(self.x[self._nonneg] >= 0)
-            self._nonneg_con = len(cons) - 1
-        self.problem = cp.Problem(cp.Maximize(self.s), cons)
-        self.n_solves = 0
-
-    def farkas_bound(self, alpha: float) -> float | None:
-        """Independent check of infeasibility at ``alpha`` from the last solve's duals.
-
-        With ``Z_k >= 0`` (the duals, projected onto the PSD cone) and the multipliers of
-        ``x >= 0``, every ``x`` feasible at ``alpha`` (margin 0) and normalised satisfies
-        ``0 <= g(Z)^T x = nu + r^T x <= nu + ||r|| X_max``, where ``g`` is the adjoint image,
-        ``nu`` its component along the normalisation and ``X_max`` a bound on feasible
-        ``x`` implied by the normalisation. Returns ``nu + ||r|| X_max`` (negative proves
-        infeasibility), or ``None`` when no duals are available.
-        """
-        g = np.zeros(self.d)
-        sa, ca = np.sin(alpha), np.cos(alpha)
-        for Th, Ts, sg, N, r, idx in self._coef:
-            Z = self.problem.constraints[idx].dual_value
-            if Z is None:
-                return None
-            Z = np.asarray(Z, dtype=float).reshape(N, 2 * r, 2 * r)
-            Z = (Z + np.swapaxes(Z, -1, -2)) / 2
-            w, V = np.linalg.eigh(Z)
-            Z = np.einsum("kij,kj,klj->kil", V, np.clip(w, 0, None), V)
-            g += sa * (Th.T @ Z.reshape(-1)) + sg * ca * (Ts.T @ Z.reshape(-1))
-        if self._nonneg is not None:
-            lam = self.problem.constraints[self._nonneg_con].dual_value
-            if lam is not None:
-                g[self._nonneg] += np.clip(np.asarray(lam, dtype=float), 0, None)
-        scale = np.abs(g).max()
-        if scale == 0:
+    if duals is None:
+        return None
+    cs = lmi_sides(alpha, op.real)
+    W = []
+    for Zg in duals:
+        Zg = np.asarray(Zg, dtype=complex)
+        if Zg.shape[0] != cs.size:
             return None
-        g = g / scale
-        c = self._norm
-        # g = nu c + E^T mu + r : equality multipliers are free, so project them out
-        basis = c[:, None] if self._E is None else np.column_stack([c, self._E.T])
-        coef = np.linalg.lstsq(basis, g, rcond=None)[0]
-        nu = float(coef[0])
-        res = g - basis @ coef
-        t = np.tan(min(alpha, np.pi / 2 - 1e-12))
-        bnorm = np.sqrt(sum(float(np.sum((tau * (1 + np.sqrt(r) * t)) ** 2))
-                            for tau, r in zip(self._tau, self._ranks, strict=True)))
-        x_max = bnorm / self._sigma_min if self._sigma_min > 0 else np.inf
-        return nu + float(np.linalg.norm(res)) * x_max
+        Zg = (Zg + np.swapaxes(Zg.conj(), -1, -2)) / 2
+        w, V = np.linalg.eigh(Zg)
+        Zg = (V * np.clip(w, 0, None)[..., None, :]) @ np.swapaxes(V.conj(), -1, -2)
+        W.append(np.einsum("a,akij->kij", cs, Zg))
+    g = op.adjoint(W)
+    scale = float(np.abs(g).max())
+    if not np.isfinite(scale) or scale == 0:
+        return None
+    g = g / scale
+    c = norm.c
+    basis = c[:, None] if equalities is None else np.column_stack([c, equalities.T])
+    coef = np.linalg.lstsq(basis, g, rcond=None)[0]
+    nu = float(coef[0])
+    res = g - basis @ coef
+    t = np.tan(min(alpha, np.pi / 2 - 1e-12))
+    bound = float(np.linalg.norm(res)) * (np.inf if x_max is None else x_max)
+    if gram_solve is not None and norm.L:
+        y = gram_solve(res)
+        if y is not None:
+            worst = 0.0
+            for Bg, Lg in zip(op.blocks(y), norm.L, strict=True):
+                if not len(Bg):
+                    continue
+                P = np.linalg.solve(Lg, np.swapaxes(np.linalg.solve(Lg, Bg).conj(), -1, -2))
+                worst = max(worst, float(np.linalg.norm(P, axis=(1, 2)).max()))
+            bound = min(bound, norm.total * (1 + t) * worst)
+    if not np.isfinite(bound):
+        return None
+    rounding = FARKAS_ROUNDING * (1.0 + bound) * np.sqrt(op.d)
+    return nu + bound + rounding
 
-    def blocks(self, x: NDArray) -> list[NDArray]:
-        """The matrices ``B_k(x)``, one stack per group."""
-        return blocks_at(self.basis, x)
 
-    def expand(self, x: NDArray, level: float | None = None, scores=None) -> int:
-        """A program over every block never grows: returns 0 (see
-        :meth:`ActiveSetProgram.expand`)."""
-        return 0
+def refine_duals(op: BlockOperator, duals: list[NDArray], c_norm: NDArray, alpha: float,
+                 equalities: NDArray | None = None, steps: int = 3) -> list[NDArray] | None:
+    """Move candidate duals onto the dual-feasible affine space, staying PSD.
 
-    def set_scaling(self, x: NDArray | None = None) -> None:
-        """Scale the margin by ``R_k = Re B_k(x)`` (Dinkelbach step; ``x`` must make every
-        block strictly accretive) or, with ``x=None``, by the initial ``N_k``. The
-        normalisation becomes ``sum tr(W_k Re B_k) = 1`` with ``W_k = R_k^{-1}/(sum of
-        ranks)``, so blocks near the scaling point all look like the identity."""
-        if x is None:
-            self.theta.value, self.xs.value = 1.0, np.zeros(self.d)
-            R = self._Ninit
-        else:
-            self.theta.value, self.xs.value = 0.0, np.asarray(x, dtype=float)
-            R = [hermitian_parts(B)[0] for B in self.blocks(x)]
-        norm = np.zeros(self.d)
-        tau = []
-        for Rk, Hb in zip(R, self._herm, strict=True):
-            Wk = np.linalg.inv(np.asarray(Rk, dtype=complex)) / self._total_rank
-            norm += np.einsum("kij,kpji->p", Wk, Hb).real
-            tau.append(1.0 / np.linalg.eigvalsh((Wk + np.swapaxes(Wk.conj(), -1, -2)) / 2)[:, 0])
-        self.c.value = norm
-        self._norm = norm
-        self._tau = tau
+    The residual ``r`` of ``g = sum <Z, Re(c B(.))>`` off ``span(c_norm, E^T)`` is removed
+    by ``Z <- Z + Z Re(c B(y)) Z`` (each side with its ``c``), ``H_Z y = -r`` with ``H_Z``
+    the operator's Hessian at ``Y = Z`` (a ``Z``-weighted least-change correction, which
+    keeps ``Z`` positive semidefinite while ``||Z^{1/2} Re(c B(y)) Z^{1/2}|| < 1``),
+    repeated ``steps`` times (iterative refinement: each pass computes the residual
+    afresh). Whatever comes out is checked by :func:`farkas_bound`; this only makes a
+    good candidate exact enough to pass.
+    """
+    import scipy.linalg as sla
 
-    def solve(self, alpha: float) -> SolveOutcome:
-        """Maximise the margin at ``alpha``; try the solver chain until one is optimal."""
-        self.sin.value = float(np.sin(alpha))
-        self.cos.value = float(np.cos(alpha))
-        last = "not solved"
-        for name in solver_chain():
-            self.n_solves += 1
-            opts = SOLVER_OPTIONS.get(name, {})
-            try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    self.problem.solve(solver=name, enforce_dpp=True, **opts)
-            except cp.error.SolverError as exc:
-                last = f"{name} failed: {exc}"
-                continue
-            status = self.problem.status
-            x = None if self.x.value is None else np.asarray(self.x.value, dtype=float)
-            if status in _OK and self.s.value is not None:
-                return SolveOutcome(alpha, status, name, float(self.s.value), x)
-            last = f"{name}: {status}"
-            if status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE) and name != "SCS":
-                # the margin is free, so only the normalisation can be infeasible: no x
-                # makes every block accretive, at any alpha (a certificate)
-                return SolveOutcome(alpha, last, name, -np.inf, None,
-                                    accurate=status == cp.INFEASIBLE)
-            if status == cp.OPTIMAL_INACCURATE and x is not None and self.s.value is not None:
-                # x is still a candidate whose phases can be measured; the margin is kept
-                # with accurate=False (see INACCURATE_MARGIN)
-                return SolveOutcome(alpha, last, name, float(self.s.value), x, accurate=False)
-        return SolveOutcome(alpha, last, None, None, None)
+    cs = lmi_sides(alpha, op.real)
+    Z = []
+    for Zg in duals:
+        Zg = np.asarray(Zg, dtype=complex)
+        if Zg.shape[0] != cs.size:
+            return None
+        Z.append((Zg + np.swapaxes(Zg.conj(), -1, -2)) / 2)
+    basis = c_norm[:, None] if equalities is None else np.column_stack([c_norm, equalities.T])
+    Q = np.linalg.qr(basis)[0]
+    for _ in range(steps):
+        g = op.adjoint([np.einsum("a,akij->kij", cs, Zg) for Zg in Z])
+        r = g - Q @ (Q.T @ g)
+        if np.linalg.norm(r) <= 1e-15 * max(np.linalg.norm(g), 1e-300):
+            break
+        H = op.hessian(Z, cs)
+        dH = np.diag(H)
+        dg = np.where(dH > 0, np.sqrt(np.abs(dH)), 1.0)
+        Hs = H / dg[:, None] / dg[None, :]
+        try:
+            y = sla.lstsq(Hs, -r / dg, cond=1e-14)[0] / dg
+        except (np.linalg.LinAlgError, ValueError):
+            return None
+        B = op.blocks(y)
+        new = []
+        for Zg, Bg in zip(Z, B, strict=True):
+            F = np.stack([(c * Bg + np.conj(c) * np.swapaxes(Bg.conj(), -1, -2)) / 2 for c in cs])
+            D = Zg @ F @ Zg
+            new.append(Zg + (D + np.swapaxes(D.conj(), -1, -2)) / 2)
+        Z = new
+    return Z
+
+
+def certified_level(bound, alpha: float, tol: float) -> float | None:
+    """The highest of ``alpha, alpha - tol/16, ..., alpha - tol/2`` at which
+    ``bound(level)`` (a :func:`farkas_bound`) is negative, or ``None``."""
+    for depth in (0.0, 1 / 16, 1 / 8, 1 / 4, 1 / 2):
+        a = alpha - depth * tol
+        fb = bound(a)
+        if fb is not None and fb < 0:
+            return float(a)
+    return None
 
 
 def block_scores(blocks: list[NDArray]) -> NDArray:
@@ -285,7 +315,7 @@ def block_scores(blocks: list[NDArray]) -> NDArray:
     out = []
     for Bk in blocks:
         ph = accretive_phases(Bk)
-        sc = np.abs(ph).max(axis=1)
+        sc = np.abs(ph).max(axis=1) if Bk.shape[0] else np.zeros(0)
         bad = np.isnan(sc)
         if bad.any():
             H = hermitian_parts(Bk[bad])[0]
@@ -296,26 +326,296 @@ def block_scores(blocks: list[NDArray]) -> NDArray:
     return np.concatenate(out)
 
 
-class ActiveSetProgram:
-    """The margin program of :class:`SectorProgram` over a growing subset of the blocks.
+def _level(scores: NDArray) -> float:
+    """The measured level from :func:`block_scores` (``inf`` past ``pi/2``)."""
+    worst = float(scores.max()) if scores.size else 0.0
+    return worst if worst < np.pi / 2 else float("inf")
 
-    Only a few blocks bind at the optimum of a minimax phase problem (generically at most
-    ``d``), so the LMI is posed on an *active set* of blocks and every candidate ``x`` is
-    measured on *all* blocks. Both certificates survive the restriction:
 
-    - an infeasible margin on a subset proves infeasibility of the full set (a subset of
-      the constraints is a relaxation), so lower bounds are certified as before;
-    - upper bounds are the phases of every block at ``x``, recomputed.
+def measure(prog: SectorProgram, x: NDArray) -> float:
+    """Certified ``max_k max |Phi(B_k(x))|`` (``inf`` when some block is not accretive)."""
+    return _level(block_scores(prog.blocks(x)))
 
-    After each solve, blocks outside the set whose phase at the new ``x`` reaches the
-    worst phase inside it are added (the worst ``chunk`` of them) and the program is
-    recompiled; the set only grows. Solve time then depends on the size of the active
-    set, and only the phase measurements (vectorised) grow with the number of blocks.
+
+class SectorProgram(Protocol):
+    """What :func:`minimize_sector` needs of a margin program."""
+
+    n_solves: int
+
+    def blocks(self, x: NDArray) -> list[NDArray]:
+        """``B_k(x)`` of *all* blocks (measured on every one)."""
+
+    def set_scaling(self, x: NDArray | None) -> None:
+        """Margin scalings ``R_k = Re B_k(x)`` (``None``: the initial ones)."""
+
+    def solve(self, alpha: float, start: NDArray | None = None) -> SolveOutcome:
+        """Maximise the margin at ``alpha``."""
+
+    def certify(self, out: SolveOutcome, tol: float) -> float | None:
+        """The level certified as infeasible by ``out``'s duals (or ``None``)."""
+
+    def expand(self, x: NDArray, level: float | None, scores: NDArray | None) -> int:
+        """Grow the posed set of blocks; the number added."""
+
+
+class _ProgramBase:
+    """Scaling and certification shared by the backends (on one operator)."""
+
+    def __init__(self, op: BlockOperator, scalings: list[NDArray],
+                 equalities: NDArray | None = None):
+        self.op = op
+        self.d = op.d
+        self._Ninit = [np.asarray(Ng, dtype=complex) for Ng in scalings]
+        self.E = None if equalities is None or not len(equalities) else np.asarray(
+            equalities, dtype=float)
+        self.n_solves = 0
+        self._x_max_cache: dict = {}
+        self._gram_key = None
+        self.set_scaling(None)
+
+    def blocks(self, x: NDArray) -> list[NDArray]:
+        """The matrices ``B_k(x)``, one stack per group."""
+        return self.op.blocks(x)
+
+    def set_scaling(self, x: NDArray | None = None) -> None:
+        """Scale the margin by ``R_k = Re B_k(x)`` (Dinkelbach step; ``x`` must make every
+        block strictly accretive) or, with ``x=None``, by the initial scalings."""
+        if x is None:
+            R = self._Ninit
+            self._xs = None
+        else:
+            R = [hermitian_parts(B)[0] for B in self.blocks(x)]
+            self._xs = np.asarray(x, dtype=float)
+        self._R = R
+        self.norm = normalization(self.op, R)
+
+    def _x_max(self, alpha: float) -> float:
+        t = np.tan(min(alpha, np.pi / 2 - 1e-12))
+        bounds = (1 + t) * self.norm.tau
+        xm = self.op.x_bound(bounds)
+        if np.isfinite(xm):
+            return xm
+        # no single injective block: the stacked map's smallest singular value on null(E)
+        if "sigma" not in self._x_max_cache:
+            G = self.op.gram()
+            if self.E is not None:
+                import scipy.linalg as sla
+
+                NE = sla.null_space(self.E)
+                G = NE.T @ G @ NE
+            w = np.linalg.eigvalsh(G)
+            self._x_max_cache["sigma"] = float(np.sqrt(max(w[0], 0.0))) if w.size else 0.0
+        sig = self._x_max_cache["sigma"]
+        return float(np.sqrt(np.sum(bounds ** 2)) / sig) if sig > 0 else float("inf")
+
+    def _gram_solve(self, r: NDArray) -> NDArray | None:
+        """``y`` with ``G_W y = r`` on ``null(E)``, ``G_W`` the operator's Gram matrix weighted
+        by the current scalings' inverses (Cholesky, cached per scaling)."""
+        import scipy.linalg as sla
+
+        key = id(self.norm)
+        if self._gram_key != key:
+            G = self.op.gram(self.norm.Rinv)
+            NE = self._null_E()
+            Gr = G if NE is None else NE.T @ G @ NE
+            dg = np.sqrt(np.maximum(np.diag(Gr), 1e-300))
+            try:
+                cf = sla.cho_factor(Gr / dg[:, None] / dg[None, :], check_finite=False)
+            except (np.linalg.LinAlgError, ValueError):
+                cf = None
+            self._gram = (cf, NE, Gr, dg)
+            self._gram_key = key
+        cf, NE, Gr, dg = self._gram
+        if cf is None:
+            return None
+        rr = r if NE is None else NE.T @ r
+        y = sla.cho_solve(cf, rr / dg, check_finite=False) / dg
+        if np.linalg.norm(Gr @ y - rr) > 1e-8 * max(np.linalg.norm(rr), 1e-300):
+            return None
+        return y if NE is None else NE @ y
+
+    def _null_E(self):
+        if self.E is None:
+            return None
+        if "NE" not in self._x_max_cache:
+            import scipy.linalg as sla
+
+            self._x_max_cache["NE"] = sla.null_space(self.E)
+        return self._x_max_cache["NE"]
+
+    def farkas(self, duals, alpha: float) -> float | None:
+        """:func:`farkas_bound` of ``duals`` at ``alpha`` for this program."""
+        return farkas_bound(self.op, duals, self.norm, alpha, self.E, self._x_max(alpha),
+                            self._gram_solve)
+
+    def certify(self, out: SolveOutcome, tol: float) -> float | None:
+        """Highest level near ``out.alpha`` certified infeasible by ``out.duals`` (refined
+        onto the dual-feasible space first, :func:`refine_duals`)."""
+        if out.duals is None:
+            return None
+        duals = out.duals
+        if self.farkas(duals, out.alpha) is None or self.farkas(duals, out.alpha) >= 0:
+            refined = refine_duals(self.op, duals, self.norm.c, out.alpha, self.E)
+            if refined is not None:
+                duals = refined
+        return certified_level(lambda a: self.farkas(duals, a), out.alpha, tol)
+
+    def expand(self, x, level=None, scores=None) -> int:
+        """A program over every block never grows."""
+        return 0
+
+    def _start(self, start: NDArray | None) -> NDArray:
+        if self._xs is not None:
+            return self._xs
+        if start is not None:
+            return np.asarray(start, dtype=float)
+        return self.norm.c / max(float(self.norm.c @ self.norm.c), 1e-300)
+
+
+class BarrierProgram(_ProgramBase):
+    """Margin program solved by the structured barrier method (:mod:`phasesync._barrier`).
 
     Parameters
     ----------
-    basis, scalings, symmetric, nonneg, equalities
-        As for :class:`SectorProgram`, for the whole family.
+    op : BlockOperator
+    scalings : list of (N_g, r_g, r_g) ndarrays
+        Initial margin scalings (Hermitian positive definite).
+    equalities : (q, d) ndarray, optional
+        ``E x = 0``.
+    """
+
+    solver_name = "barrier"
+
+    def solve(self, alpha: float, start: NDArray | None = None) -> SolveOutcome:
+        """Maximise the margin at ``alpha`` from the scaling point (or ``start``)."""
+        self.n_solves += 1
+        res = solve_margin(self.op, self._R, self.norm.c, alpha, self._start(start), self.E,
+                           s_decide=MARGIN_TOL)
+        if res.status == "error" or res.x is None:
+            return SolveOutcome(alpha, "error: barrier method failed", self.solver_name, None,
+                                None, False, None)
+        margin = res.s if res.s > 0 else res.s + 0.5 * min(res.gap, abs(res.s))
+        return SolveOutcome(alpha, res.status, self.solver_name, float(margin), res.x,
+                            res.status in ("optimal", "decided"), res.duals)
+
+
+class ConicProgram(_ProgramBase):
+    """The same margin program in CVXPY, compiled once (Clarabel, then SCS).
+
+    The blocks come from the operator's dense basis (memory ``d r^2`` per block, so
+    this backend is for small problems); complex Hermitian blocks are embedded as real
+    ``[[Re Z, -Im Z], [Im Z, Re Z]]`` and batched by block size into ``(N, 2r, 2r)``
+    PSD constraints. Duals ``Z_real`` map back to ``T* Z_real T``, ``T = [I; -jI]``.
+    """
+
+    def __init__(self, op, scalings, equalities=None):
+        import cvxpy as cp
+
+        self._cp = cp
+        basis = op.dense_basis()
+        d = op.d
+        self.x = cp.Variable(d)
+        self.s = cp.Variable()
+        self.sin = cp.Parameter(nonneg=True)
+        self.cos = cp.Parameter(nonneg=True)
+        self._Rp = []
+        cons = [self.s <= 1]
+        self._coef = []
+        sides = (-1.0,) if op.real else (-1.0, 1.0)
+        for Bg in basis:
+            N, _, r, _ = Bg.shape
+            Hb, Sb = hermitian_parts(Bg)
+            Th = np.moveaxis(embed_real(Hb), 1, -1).reshape(N * 4 * r * r, d)
+            Ts = np.moveaxis(embed_real(Sb), 1, -1).reshape(N * 4 * r * r, d)
+            Rp = cp.Parameter(N * 4 * r * r)  # embedded scalings, one vector per group
+            self._Rp.append(Rp)
+            idx = []
+            for sg in sides:
+                lin = (self.sin * (Th @ self.x) + (sg * self.cos) * (Ts @ self.x)
+                       - cp.multiply(self.s, Rp))
+                cons.append(cp.reshape(lin, (N, 2 * r, 2 * r), order="C") >> 0)
+                idx.append(len(cons) - 1)
+            self._coef.append((N, r, idx))
+        self.c = cp.Parameter(d)
+        cons.append(self.c @ self.x == 1)
+        if equalities is not None and len(equalities):
+            cons.append(np.asarray(equalities, float) @ self.x == 0)
+        self.problem = cp.Problem(cp.Maximize(self.s), cons)
+        super().__init__(op, scalings, equalities)
+
+    def set_scaling(self, x=None):  # noqa: D102
+        super().set_scaling(x)
+        for Rp, Rg in zip(self._Rp, self._R, strict=True):
+            Rp.value = embed_real(np.asarray(Rg, dtype=complex)).reshape(-1)
+        self.c.value = self.norm.c
+
+    def _duals(self):
+        out = []
+        for N, r, idx in self._coef:
+            sides = []
+            for i in idx:
+                Z = self.problem.constraints[i].dual_value
+                if Z is None:
+                    return None
+                Z = np.asarray(Z, dtype=float).reshape(N, 2 * r, 2 * r)
+                P, Q, S = Z[:, :r, :r], Z[:, r:, :r], Z[:, r:, r:]
+                sides.append((P + S) + 1j * (Q - np.swapaxes(Q, -1, -2)))
+            out.append(np.stack(sides))
+        return out
+
+    def solve(self, alpha: float, start: NDArray | None = None) -> SolveOutcome:
+        """Maximise the margin at ``alpha``; try the solver chain until one answers."""
+        cp = self._cp
+        self.sin.value = float(np.sin(alpha))
+        self.cos.value = float(np.cos(alpha))
+        last = "not solved"
+        for name in solver_chain():
+            self.n_solves += 1
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    self.problem.solve(solver=name, enforce_dpp=True,
+                                       **SOLVER_OPTIONS.get(name, {}))
+            except cp.error.SolverError as exc:
+                last = f"error: {name} failed: {exc}"
+                continue
+            status = self.problem.status
+            x = None if self.x.value is None else np.asarray(self.x.value, dtype=float)
+            s = None if self.s.value is None else float(self.s.value)
+            if status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and s is not None:
+                return SolveOutcome(alpha, status, name, s, x, status == cp.OPTIMAL,
+                                    self._duals())
+            last = f"{name}: {status}"
+            if status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
+                # the margin is free: only the normalisation can be infeasible (no x makes
+                # every block accretive); the duals are checked like any others
+                return SolveOutcome(alpha, status, name, -np.inf, None, False, self._duals())
+        return SolveOutcome(alpha, last, None, None, None, False, None)
+
+
+class ActiveSetProgram:
+    """A margin program over a growing subset of the blocks.
+
+    Only a few blocks bind at the optimum of a minimax phase problem (generically at most
+    ``d``), so the program is posed on an *active set* of blocks and every candidate ``x``
+    is measured on *all* blocks. Both certificates survive the restriction:
+
+    - an infeasible subset proves infeasibility of the full set (a subset of the
+      constraints is a relaxation), so lower ends are certified as before;
+    - upper ends are the phases of every block at ``x``, recomputed.
+
+    After each solve, blocks outside the set whose phase at the new ``x`` reaches the
+    worst phase inside it are added (the worst ``chunk`` of them) and the program is
+    rebuilt; the set only grows.
+
+    Parameters
+    ----------
+    op : BlockOperator
+        The whole family.
+    scalings : list of (N_g, r_g, r_g) ndarrays
+    equalities : (q, d) ndarray, optional
+    backend : type
+        :class:`BarrierProgram` or :class:`ConicProgram`.
     x0 : (d,) ndarray, optional
         Point whose worst blocks form the initial active set.
     initial : int
@@ -324,14 +624,14 @@ class ActiveSetProgram:
         Most blocks added per expansion (default: ``initial``).
     """
 
-    def __init__(self, basis, scalings, symmetric: bool, nonneg=None, equalities=None,
+    def __init__(self, op: BlockOperator, scalings, equalities=None, backend=None,
                  x0=None, initial: int = 48, chunk: int | None = None):
-        self.basis = basis
+        self.op = op
         self._scalings = scalings
-        self._kw = dict(symmetric=symmetric, nonneg=nonneg, equalities=equalities)
-        self.d = basis[0].shape[1]
-        sizes = [Bg.shape[0] for Bg in basis]
-        self._offsets = np.concatenate([[0], np.cumsum(sizes)])
+        self._E = equalities
+        self._backend = BarrierProgram if backend is None else backend
+        self.d = op.d
+        self._offsets = np.concatenate([[0], np.cumsum(op.counts)])
         self.n_blocks = int(self._offsets[-1])
         self.chunk = initial if chunk is None else chunk
         if self.n_blocks <= initial:
@@ -339,7 +639,7 @@ class ActiveSetProgram:
         elif x0 is None:
             first = np.arange(initial)
         else:
-            first = np.argsort(-block_scores(self.blocks(np.asarray(x0, float))))[:initial]
+            first = np.argsort(-block_scores(op.blocks(np.asarray(x0, float))))[:initial]
         self.active = np.zeros(self.n_blocks, bool)
         self.active[first] = True
         self._solves_before = 0
@@ -347,19 +647,20 @@ class ActiveSetProgram:
         self.n_expansions = 0
         self._build()
 
+    def _masks(self):
+        return [self.active[self._offsets[g]:self._offsets[g + 1]]
+                for g in range(len(self.op.counts))]
+
     def _build(self) -> None:
-        sub_b, sub_n = [], []
-        for g, (Bg, Ng) in enumerate(zip(self.basis, self._scalings, strict=True)):
-            sel = self.active[self._offsets[g]:self._offsets[g + 1]]
-            if sel.any():
-                sub_b.append(Bg[sel])
-                sub_n.append(Ng[sel])
-        self.inner = SectorProgram(sub_b, sub_n, **self._kw)
+        masks = self._masks()
+        sub = self.op.subset(masks)
+        scal = [Ng[mk] for Ng, mk in zip(self._scalings, masks, strict=True) if mk.any()]
+        self.inner = self._backend(sub, scal, self._E)
         self.inner.set_scaling(self._scaling_x)
 
     @property
     def n_solves(self) -> int:
-        """Solver calls over every compiled active set."""
+        """Solver calls over every active set."""
         return self._solves_before + self.inner.n_solves
 
     @property
@@ -369,20 +670,20 @@ class ActiveSetProgram:
 
     def blocks(self, x: NDArray) -> list[NDArray]:
         """The matrices ``B_k(x)`` of *all* blocks, one stack per group."""
-        return blocks_at(self.basis, x)
+        return self.op.blocks(x)
 
     def set_scaling(self, x: NDArray | None = None) -> None:
-        """As :meth:`SectorProgram.set_scaling`; kept across recompilations."""
+        """As :meth:`BarrierProgram.set_scaling`; kept across rebuilds."""
         self._scaling_x = None if x is None else np.asarray(x, dtype=float)
         self.inner.set_scaling(self._scaling_x)
 
-    def solve(self, alpha: float) -> SolveOutcome:
-        """Margin solve on the active set (see :meth:`SectorProgram.solve`)."""
-        return self.inner.solve(alpha)
+    def solve(self, alpha: float, start: NDArray | None = None) -> SolveOutcome:
+        """Margin solve on the active set."""
+        return self.inner.solve(alpha, start)
 
-    def farkas_bound(self, alpha: float) -> float | None:
-        """Farkas check of the last solve; a subset's certificate holds for all blocks."""
-        return self.inner.farkas_bound(alpha)
+    def certify(self, out: SolveOutcome, tol: float) -> float | None:
+        """A subset's certificate holds for all blocks."""
+        return self.inner.certify(out, tol)
 
     def expand(self, x: NDArray, level: float | None = None,
                scores: NDArray | None = None) -> int:
@@ -390,10 +691,9 @@ class ActiveSetProgram:
 
         When there are such blocks, those within the last step's reach are added too:
         with ``level`` the incumbent's measured level, every outside block within
-        ``level - worst_inside`` below the worst inside one (they are likely to bind
-        after the next step). ``scores``: :func:`block_scores` at ``x`` when the caller
-        has them already. Returns the number of blocks added (the program is
-        recompiled when > 0).
+        ``level - worst_inside`` below the worst inside one. ``scores``:
+        :func:`block_scores` at ``x`` when the caller has them. Returns the number of
+        blocks added (the program is rebuilt when > 0).
         """
         if self.active.all():
             return 0
@@ -413,13 +713,38 @@ class ActiveSetProgram:
 
 
 @dataclass(frozen=True)
+class SolveRecord:
+    """One step of :func:`minimize_sector`.
+
+    Attributes
+    ----------
+    alpha : float
+        Level of the solve.
+    status : str
+        The backend's status.
+    margin : float or None
+    measured : float
+        Measured level of the solver's point (``inf``: none, or not accretive).
+    certified : float or None
+        Level certified infeasible by the duals (:func:`certified_level`), if any.
+    expanded : bool
+        The active set grew after this solve.
+    """
+
+    alpha: float
+    status: str
+    margin: float | None
+    measured: float
+    certified: float | None
+    expanded: bool = False
+
+
+@dataclass(frozen=True)
 class SectorResult:
     """Outcome of :func:`minimize_sector` (all angles in radians).
 
-    ``lower`` is certified by an infeasible margin solve (or is the ``lower`` given);
-    ``upper`` by the recomputed phases of the blocks at ``x``. ``history`` lists every
-    solve as ``(alpha, status, margin, measured_upper, farkas_bound)``, with
-    ``"expanded"`` appended when the active set grew after it. ``unknown``: the bracket
+    ``lower`` is certified by :func:`farkas_bound` (or is the ``lower`` given);
+    ``upper`` by the recomputed phases of the blocks at ``x``. ``unknown``: the bracket
     is wider than ``tol``.
     """
 
@@ -431,18 +756,7 @@ class SectorResult:
     unknown: bool
 
 
-def measure(prog: SectorProgram, x: NDArray) -> float:
-    """Certified ``max_k max |Phi(B_k(x))|`` (``inf`` when some block is not accretive)."""
-    return _level(block_scores(prog.blocks(x)))
-
-
-def _level(scores: NDArray) -> float:
-    """The measured level from :func:`block_scores` (``inf`` past ``pi/2``)."""
-    worst = float(scores.max())
-    return worst if worst < np.pi / 2 else float("inf")
-
-
-def _segment_search(prog: SectorProgram, xa: NDArray, xb: NDArray, iters: int = 24):
+def _segment_search(prog, xa: NDArray, xb: NDArray, iters: int = 24):
     """Golden-section search of ``measure`` on ``[xa, xb]``; returns the best point."""
     g = (np.sqrt(5) - 1) / 2
     lo, hi = 0.0, 1.0
@@ -465,9 +779,8 @@ def _segment_search(prog: SectorProgram, xa: NDArray, xb: NDArray, iters: int = 
     return xa + t * (xb - xa), f[t]
 
 
-#: The first level tried, relative to a lower bound, in tangents (``minimize_sector``):
-#: on random sets ``tan(div)`` is mostly 1.0-1.5 times the tangent of the pairwise
-#: eigenvalue bound.
+#: The first level tried, relative to a lower bound, in tangents: on random sets
+#: ``tan(div)`` is mostly 1.0-1.5 times the tangent of the pairwise eigenvalue bound.
 BOLD_FACTOR = 1.5
 
 
@@ -477,8 +790,7 @@ def bold_level(lower: float) -> float:
 
 
 #: Constant of the Newton error model ``|e_next| <= C |a - p| max(|a - p|, |u - p|)``
-#: (second order in the level step and in the distance of the scaling point). Fitted
-#: values on random sets are 0.4-1.5; 2 is kept for safety.
+#: (fitted values on random sets are 0.4-1.5; 2 is kept for safety).
 NEWTON_C = 2.0
 
 
@@ -495,8 +807,7 @@ def newton_level(alpha: float, margin: float) -> float:
 
 def newton_error(alpha: float, pred: float, scaling_level: float) -> float:
     """Estimated error of :func:`newton_level`: ``NEWTON_C |a - p| max(|a - p|, |u - p|)``
-    with ``u`` the measured level of the scaling point (the first-order model is exact
-    at ``a = alpha*`` and at a scaling point that is optimal)."""
+    with ``u`` the measured level of the scaling point."""
     step = abs(alpha - pred)
     return NEWTON_C * step * max(step, abs(scaling_level - pred))
 
@@ -504,13 +815,10 @@ def newton_error(alpha: float, pred: float, scaling_level: float) -> float:
 def closing_level(pred: float, err: float, lo: float, hi: float, tol: float) -> float:
     """A level at which one solve is expected to close the bracket ``[lo, hi]``.
 
-    ``pred - err/2 - tol/4``, just below the predicted optimum ``pred`` (estimated
-    error ``err <= tol``; the Newton prediction from above is rarely below the
-    optimum, and :data:`NEWTON_C` is about twice the fitted constant): an infeasible
-    margin there certifies ``lower`` within ``tol`` of the solver's point, which is
-    then near-optimal; never above the plain probe ``hi - 0.9 tol``. When ``lo`` is
+    ``pred - err/2 - tol/4``, just below the predicted optimum ``pred``: a certified
+    infeasible dual there gives ``lower`` within ``tol`` of the solver's point, which
+    is then near-optimal; never above the plain probe ``hi - 0.9 tol``. When ``lo`` is
     already that close, ``lo + 0.9 tol`` instead: a feasible point there closes it.
-    Either way a miss costs no more than the Newton step and probe it replaces.
     """
     a = min(pred - 0.5 * err - 0.25 * tol, hi - 0.9 * tol)
     return a if a > lo else lo + 0.9 * tol
@@ -521,9 +829,7 @@ def minimize_sector(
     tol: float = 1e-6,
     alpha_max: float = np.pi / 2 - 1e-6,
     max_solves: int = 30,
-    s_tol: float = INACCURATE_MARGIN,
     x0: NDArray | None = None,
-    alpha_start: float | None = None,
     certify_first: bool = False,
     lower: float = 0.0,
 ) -> SectorResult:
@@ -539,119 +845,114 @@ def minimize_sector(
     and in the incumbent's distance (:func:`newton_error`). The next solve is at that
     prediction (never below ``lo``, never above ``upper``). *Close*: once the predicted
     error is below ``tol``, the next solve is at :func:`closing_level`, just below the
-    prediction: its negative margin certifies the lower end and its point, measured,
-    the upper end, so one solve does the last Newton step and the certificate. When a
-    margin is too small to be decisive (``|s| <= s_tol``), a probe at ``upper - 0.9
-    tol`` must return a negative margin (``certify_first`` starts with this probe, for
-    an ``x0`` from a local descent).
+    prediction: its certified dual gives the lower end and its point, measured, the
+    upper end. When a margin is too small to be decisive (``|s| <= MARGIN_TOL``), a
+    probe at ``upper - 0.9 tol`` must produce a certificate (``certify_first`` starts
+    with this probe, for an ``x0`` from a local descent).
 
-    ``lower`` is a lower bound certified beforehand, such as the pairwise eigenvalue
-    bound of :meth:`phasesync.alignment.AlignmentProblem.pair_bound`; the bracket starts
-    at it (no solve at all when the start point is within ``tol``). When the start is
-    worse than :func:`bold_level` of it (or not accretive) and not to be probed, the
-    first solve is at that level: feasible there, the point jumps close
-    to the optimum (Newton steps from far converge only linearly); infeasible, it
-    certifies a higher ``lower``. Either way the iteration goes on from the result.
-    A status other than optimal never moves ``lower``; its point is still measured (a
-    valid upper bound). A negative margin at a level that a measured point reaches (the
-    incumbent, or the solver's own point) is solver error and proves nothing.
+    ``lower`` is a lower bound certified beforehand (the pairwise eigenvalue bound of
+    :meth:`phasesync.alignment.AlignmentProblem.pair_bound`). When the start is worse
+    than :func:`bold_level` of it, the first solve is at that level. A lower end moves
+    only by :meth:`SectorProgram.certify` (an independent Farkas check of the duals);
+    an upper end only by a measured point. A certified level that a measured point
+    reaches is a contradiction (a bug or a rounding failure): it is discarded.
 
     With an :class:`ActiveSetProgram`, the active set grows after a solve whose point
-    leaves outside blocks worse than the inside ones, and the same kind of step is
-    repeated on the larger set.
+    leaves outside blocks worse than the inside ones.
     """
     lo, hi = float(lower), float(np.pi / 2)
     x_best = None
-    hist = []
+    hist: list[SolveRecord] = []
     start = prog.n_solves
-    alpha = alpha_start if alpha_start is not None else (np.pi / 4 if x0 is None else None)
+    alpha = np.pi / 4 if x0 is None else None
     prog.set_scaling(None)
-
-    def rescale():
-        prog.set_scaling(x_best)
-
     if x0 is not None:
         u0 = measure(prog, x0)
         if np.isfinite(u0):
             hi, x_best = u0, np.asarray(x0, float)
-            rescale()
+            prog.set_scaling(x_best)
             alpha = hi
-        elif alpha is None:
+        else:
             alpha = np.pi / 4
     probing = False  # the last solve was a certification probe
     if certify_first and x_best is not None and hi - 0.9 * tol > lo:
-        # x0 is already (near-)optimal, e.g. from a local descent: probe at once
         alpha, probing = hi - 0.9 * tol, True
     elif 0 < bold_level(lower) < min(hi, alpha_max):
-        alpha = bold_level(lower)  # a bold first level (see Notes)
+        alpha = bold_level(lower)
     failed_probes = 0
+    uncertified = 0
+    ceiling = None  # the lowest level whose negative margin was not certified
     while prog.n_solves - start < max_solves and hi - lo > tol:
-        out = prog.solve(alpha)
+        out = prog.solve(alpha, None if x_best is not None else x0)
         x_solver, hi_before = out.x, hi
-        # scores of every block at the solver's point: its level, and the expansion test
         sc = None if out.x is None else block_scores(prog.blocks(out.x))
         u = float("inf") if sc is None else _level(sc)
         if out.x is not None and x_best is not None and u >= hi:
-            # an inaccurate point that does not improve: the measured phase is quasi-convex
-            # in x, so search the segment to the incumbent (phase evaluations only)
+            # a point that does not improve: the measured phase is quasi-convex in x,
+            # so search the segment to the incumbent (phase evaluations only)
             xs, us = _segment_search(prog, x_best, out.x)
             if us < u:
                 out = SolveOutcome(out.alpha, out.status, out.solver, out.margin, xs,
-                                   out.accurate)
+                                   out.accurate, out.duals)
                 u = us
-        thr = s_tol if out.accurate else INACCURATE_MARGIN
-        infeasible = out.margin is not None and out.margin < -thr
-        fb = None
-        if out.solver is not None and (out.margin is None or out.margin < 0):
-            fb = prog.farkas_bound(alpha)  # independent certificate, any status
-            infeasible = infeasible or (fb is not None and fb < 0)
-        contradicted = infeasible and (alpha >= hi or u <= alpha)
-        if contradicted:
-            # contradicted by a measured point (the incumbent, or the solver's own x):
-            # the negative margin is solver error, not a certificate
-            infeasible = False
-        hist.append((alpha, out.status, out.margin, u, fb))
+        cert = prog.certify(out, tol) if (out.margin is None or out.margin < 0) else None
+        if cert is not None and (cert >= hi or u <= cert):
+            cert = None  # contradicted by a measured point: not a certificate
         if u < hi:
             hi, x_best = u, out.x
-            rescale()
-        if infeasible:
-            lo = max(lo, alpha)
+            prog.set_scaling(x_best)
+        if cert is not None:
+            lo = max(lo, cert)
+        expanded = False
+        if hi - lo > tol and x_solver is not None:
+            expanded = bool(prog.expand(x_solver, hi_before, sc))
+        hist.append(SolveRecord(out.alpha, out.status, out.margin, u, cert, expanded))
         if hi - lo <= tol:
             break
-        if x_solver is not None and prog.expand(x_solver, hi_before, scores=sc):
-            # blocks outside the active set bind at the solver's point: after a feasible
-            # solve, solve again on the larger set at the same kind of level (Newton
-            # step or probe); after an infeasible one (its lower bound stands), go on
-            # with the next level as usual, now on the larger set
-            hist[-1] = hist[-1] + ("expanded",)
-            if not infeasible:
+        if expanded:
+            # blocks outside the active set bind at the solver's point: after a solve
+            # without certificate, solve again on the larger set at the same kind of
+            # level; after a certified one (its lower bound stands), go on as usual
+            if cert is None:
                 if x_best is not None:
                     alpha = hi - 0.9 * tol if probing else min(out.alpha, hi)
                 continue
-        if out.margin == -np.inf and out.accurate:
-            lo = max(lo, alpha_max)  # normalisation infeasible: no alpha works
+        if out.margin == -np.inf and cert is not None and cert >= alpha_max - tol:
             break
         if x_best is None:  # nothing measured yet: look higher, up to alpha_max
-            if infeasible and alpha >= alpha_max:
+            if cert is not None and alpha >= alpha_max:
+                lo = max(lo, alpha_max)
                 break  # certified: not alignable below alpha_max
+            if alpha >= alpha_max:
+                break
             alpha = alpha_max if alpha_max - alpha < 1e-3 else (alpha + alpha_max) / 2
             continue
-        # a decisive margin predicts the optimum even from an inaccurate solve (its sign
-        # is what certification needs, and that is checked above)
         reliable = (out.margin is not None and np.isfinite(out.margin)
-                    and abs(out.margin) > thr and not contradicted)
+                    and abs(out.margin) > MARGIN_TOL)
+        if reliable and out.margin < 0 and cert is None:
+            # a negative margin that the duals do not certify: stay below that level
+            # from now on and go deeper (a larger margin is certifiable): halfway to the
+            # deepest level that still closes the bracket, then doubling the depth
+            uncertified += 1
+            ceiling = out.alpha if ceiling is None else min(ceiling, out.alpha)
+            target = max(lo, hi - tol)
+            if ceiling - target > 0.05 * tol:
+                alpha = 0.5 * (ceiling + target)
+            else:
+                alpha = max(0.5 * (ceiling + lo), ceiling - tol * 2.0 ** (uncertified - 1))
+            continue
         if reliable:
-            probing = False  # (a probe with a decisive margin is a Newton step too)
+            probing = False
             pred = newton_level(out.alpha, out.margin)
             err = newton_error(out.alpha, pred, hi_before)
             if err <= tol:
                 alpha = closing_level(pred, err, lo, hi, tol)
             else:
-                # Newton step to the predicted level (a Dinkelbach step from the measured
-                # level when the prediction is not below it), never below `lo`
                 alpha = min(max(pred, lo + 0.05 * (hi - lo)), hi)
+            if ceiling is not None and alpha >= ceiling:
+                alpha = 0.5 * (ceiling + max(lo, hi - tol))
             continue
-        if probing and not infeasible:
+        if probing and cert is None:
             failed_probes += 1
             if failed_probes >= 6:
                 break
@@ -659,10 +960,10 @@ def minimize_sector(
                 alpha, probing = hi, False  # refine the point once more, then probe again
                 continue
         probing = True
-        # probe just below the upper end; when the solver cannot resolve that gap, step
-        # the probe down (9e-6, 9e-5, ...) so the certified bracket is as tight as it can be
+        # probe just below the upper end; when that gap cannot be resolved, step the
+        # probe down (9e-6, 9e-5, ...) so the certified bracket is as tight as it can be
         depth = 0.9 * tol * (10.0 ** max(0, failed_probes - 2))
         if hi - depth <= lo:
-            break  # the certified bracket is as tight as the solver can resolve
+            break
         alpha = hi - depth
     return SectorResult(lo, hi, x_best, prog.n_solves - start, tuple(hist), hi - lo > tol)

@@ -3,41 +3,35 @@
 Definition 2: ``div(A) = inf { alpha : exists K, rank(A_i K) = rank(A_i),
 Phi(A_i K) in [-alpha, alpha] for all i }`` (``pi/2`` when the set is empty).
 
-Each ``A_i`` is compressed onto its range: with ``U_i`` an orthonormal basis of
-``R(A_i)`` and ``C_i = U_i* A_i``, the nonzero phases of ``A_i K`` are those of the
-``r_i x r_i`` matrix ``B_i(K) = C_i K U_i`` and ``rank(A_i K) = rank(A_i)`` iff
-``B_i(K)`` is nonsingular. Proposition 1's LMIs then become strictly feasible
-(``Re B_i(K) > 0``) and are solved by the compiled margin program of
-:mod:`phasesync._sector`. Every answer is re-checked by recomputing the phases of
-``A_i K`` with :func:`phasesync.phase.phases`.
+Each ``A_i`` is compressed onto its range (:class:`AlignmentProblem`): with ``U_i`` an
+orthonormal basis of ``R(A_i)`` and ``C_i = U_i* A_i``, Proposition 1 forces
+``C_i K Z_i = 0`` on the complement ``Z_i`` (linear equalities), the nonzero phases of
+``A_i K`` are then exactly those of ``B_i(K) = C_i K U_i``, and ``rank(A_i K) =
+rank(A_i)`` iff ``B_i(K)`` is nonsingular. The blocks form a Kronecker-structured
+operator (:mod:`phasesync._operators`).
 
 The diversity is computed in three stages:
 
 1. a solver-free local descent on the measured phases (:mod:`phasesync._descent`):
    the least-squares aligner is made accretive, then improved by trust-region
-   sequential LP; this gives a near-optimal point (often optimal to 1e-7 for large
-   sets of 2 x 2 matrices) and tells which matrices bind;
+   sequential LP; this gives a near-optimal point and tells which matrices bind;
 2. a certified lower bound without a solver, from eigenvalues: by the product lemma,
    ``div >= max_{i,j} max |angle lambda(A_i^{-1} A_j)| / 2``
    (:meth:`AlignmentProblem.pair_bound`; exact for two matrices). Below the diversity
    the LMIs of such sets can be only *weakly* infeasible (rank-deficient ``K`` come
-   arbitrarily close, and no margin turns negative), so this bound also certifies
-   lower ends that no margin can;
-3. the Newton-type SDP iteration of :func:`phasesync._sector.minimize_sector`, started
-   with a certification probe at a converged descent point, or else with a bold first
-   level (tangent 1.5 times that of the pair bound), and closed by one solve just
-   below the predicted optimum that certifies the lower end and measures the upper
-   end. It is posed on an
-   *active set* of the worst-aligned matrices
-   (:class:`phasesync._sector.ActiveSetProgram`), which grows when a point leaves some
-   other matrix worse. Lower bounds from a subset are valid for the whole set; upper
-   bounds are measured on the whole set. Solve time therefore does not grow with the
-   number of matrices, only the (vectorised) phase measurements do.
+   arbitrarily close), so this bound also certifies lower ends that no dual can;
+3. the Newton-type iteration of :func:`phasesync._sector.minimize_sector` on the margin
+   LMI, solved by a structured barrier method (or Clarabel), on an *active set* of the
+   worst-aligned matrices (:class:`phasesync._sector.ActiveSetProgram`). Lower ends come
+   only from an independent Farkas check of the duals at a level just below the solve
+   (:func:`phasesync._sector.farkas_bound`), upper ends only from measured phases.
+
+A set whose rank-deficient members make every aligner lose rank is recognised by
+facial reduction (:meth:`AlignmentProblem.facial_obstruction`): diversity ``pi/2``.
 
 Tolerances: ranks are decided with ``svd`` relative tolerance ``RANK_TOL = 1e-9``;
-margins ``|s| <= S_TOL = 1e-7`` decide nothing (the observed error of Clarabel's margin
-on these LMIs is ~1e-7), and a negative margin contradicted by a measured point is not
-taken as a certificate; the diversity bracket has width ``<= tol`` (default 1e-6 rad).
+the diversity bracket has width ``<= tol`` (default 1e-6 rad) unless ``unknown``, and is
+valid either way.
 """
 
 from __future__ import annotations
@@ -48,15 +42,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._descent import accretive_point, local_descent
+from ._operators import KroneckerOperator
 from ._sector import (
     ActiveSetProgram,
-    SectorProgram,
+    BarrierProgram,
+    ConicProgram,
     block_scores,
-    blocks_at,
     measure,
     minimize_sector,
 )
-from .errors import MatrixError
+from ._threads import single_threaded
+from .errors import MatrixError, PhaseSyncError
 from .phase import accretive_phases, phase_interval
 
 __all__ = [
@@ -69,16 +65,18 @@ __all__ = [
 ]
 
 RANK_TOL = 1e-9
-S_TOL = 1e-7
 #: Smallest initial active set. A certificate of infeasibility needs at most ``d + 1``
 #: blocks (conic Caratheodory: a point of a sum of convex cones in R^d lies in the sum
 #: of at most d of them, plus the normalisation), so the initial set is
 #: ``max(ACTIVE_INITIAL, d + 1)`` for ``d`` real unknowns in ``K``.
 ACTIVE_INITIAL = 48
 ALPHA_MAX = np.pi / 2 - 1e-6
-#: Most matrices whose pairs enter :meth:`AlignmentProblem.pair_bound` (the worst-aligned
-#: ones at the start point when the set is larger).
-PAIR_SAMPLE = 64
+#: Entries (complex) of one batch of pair products in :meth:`AlignmentProblem.pair_bound`:
+#: a family of ``k`` matrices of size ``m`` costs ``k^2 m^2``, so the ``k`` worst-aligned
+#: members at the start point are used with ``k = sqrt(PAIR_ENTRIES) / m`` (181 for 2 x 2).
+PAIR_ENTRIES = 1 << 17
+#: Pairs whose eigenvalues are recomputed by QZ in :meth:`AlignmentProblem.pair_bound`.
+PAIR_REFINE = 16
 
 
 def _as_matrix_set(mats) -> tuple[list[NDArray], bool]:
@@ -163,12 +161,12 @@ class Diversity:
     unknown : bool
         The bracket is wider than ``tol`` (it is still valid): the solvers could not
         resolve the gap. Inaccurate or failed solves along the way are in ``history``.
-    history : tuple
-        Every solve as ``(alpha, status, margin, measured, farkas[, "expanded"])``.
+    history : tuple of SolveRecord
+        Every solve (:class:`phasesync._sector.SolveRecord`).
     certificate : str
-        What proves ``lower``: ``"lmi"`` (a negative margin or Farkas dual at that level),
-        ``"pairs"`` (the pairwise eigenvalue bound, :meth:`AlignmentProblem.pair_bound`)
-        or ``"none"`` (``lower = 0``).
+        What proves ``lower``: ``"lmi"`` (a Farkas-checked dual at that level),
+        ``"pairs"`` (the pairwise eigenvalue bound, :meth:`AlignmentProblem.pair_bound`),
+        ``"facial"`` (facial reduction: not alignable) or ``"none"`` (``lower = 0``).
     """
 
     lower: float
@@ -188,8 +186,73 @@ class Diversity:
         return self.upper if self.alignable else float(np.pi / 2)
 
 
+def _pencil_angle(Ai: NDArray, Aj: NDArray) -> NDArray | None:
+    """``|angle lambda|`` of the eigenvalues of ``Ai^{-1} Aj`` from the QZ decomposition of
+    the pencil ``(Aj, Ai)``, each lowered by a first-order rounding allowance
+    ``64 eps (||Aj|| + |lambda| ||Ai||) ||x|| ||y|| / (|y* Ai x| |lambda|)`` (``x``, ``y``
+    right and left eigenvectors)."""
+    import scipy.linalg as sla
+
+    try:
+        lam, yl, xr = sla.eig(Aj, Ai, left=True, right=True)
+    except (np.linalg.LinAlgError, ValueError):
+        return None
+    if not np.all(np.isfinite(lam)):
+        return None
+    den = np.abs(np.einsum("ij,ik,kj->j", yl.conj(), Ai, xr))
+    kap = np.linalg.norm(xr, axis=0) * np.linalg.norm(yl, axis=0) / np.maximum(den, 1e-300)
+    err = (64 * np.finfo(float).eps * (np.linalg.norm(Aj, 2) + np.abs(lam) * np.linalg.norm(Ai, 2))
+           * kap / np.maximum(np.abs(lam), 1e-300))
+    return np.clip(np.abs(np.angle(lam)) - err, 0.0, None)
+
+
+def _pair_sample(A: NDArray, scores: NDArray | None, k: int) -> NDArray:
+    """Members of a large family likely to form the extreme pair: half the sample the
+    worst aligned at the start point (``scores``), the rest those whose eigenvalues
+    relative to a reference member (``A_ref^{-1} A_i``, reference the best conditioned)
+    have the largest and the smallest angles."""
+    n = A.shape[0]
+    ref = int(np.argmin(np.linalg.cond(A)))
+    ang = np.angle(np.linalg.eigvals(np.linalg.solve(A[ref][None], A)))
+    picks = [np.argsort(-ang.max(axis=1)), np.argsort(ang.min(axis=1))]
+    if scores is not None:
+        picks.insert(0, np.argsort(-scores))
+    chosen: list[int] = []
+    seen = np.zeros(n, bool)
+    pos = [0] * len(picks)
+    while len(chosen) < k:
+        for q, order in enumerate(picks):
+            while pos[q] < n and seen[order[pos[q]]]:
+                pos[q] += 1
+            if pos[q] < n and len(chosen) < k:
+                chosen.append(int(order[pos[q]]))
+                seen[order[pos[q]]] = True
+        if all(p >= n for p in pos):
+            break
+    return np.array(chosen)
+
+
+def _family_pair_bound(A: NDArray) -> tuple[float, tuple[int, int]]:
+    """``max_{i,j} max |angle lambda(A_i^{-1} A_j)| / 2`` over a stack of nonsingular
+    matrices, with the rounding allowances of :meth:`AlignmentProblem.pair_bound`."""
+    k, m = A.shape[0], A.shape[1]
+    M = np.einsum("iab,jbc->ijac", np.linalg.inv(A), A).reshape(-1, m, m)
+    lam, V = np.linalg.eig(M)
+    kappa = (np.linalg.norm(V, axis=1) * np.linalg.norm(np.linalg.inv(V), axis=2))
+    cond = np.repeat(np.linalg.cond(A), k)[:, None]
+    err = (64 * np.finfo(float).eps * cond * kappa
+           * np.linalg.norm(M, axis=(1, 2))[:, None] / np.maximum(np.abs(lam), 1e-300))
+    ang = np.clip(np.abs(np.angle(lam)) - err, 0.0, None)
+    for t in np.argsort(-(np.abs(np.angle(lam)).max(axis=1)))[:PAIR_REFINE]:
+        qz = _pencil_angle(A[t // k], A[t % k])
+        if qz is not None:
+            ang[t] = np.maximum(ang[t], qz)
+    t = int(np.argmax(ang.max(axis=1)))
+    return float(ang.max() / 2), (t // k, t % k)
+
+
 class AlignmentProblem:
-    """A matrix set with its compiled sector LMI, reusable across many ``alpha``.
+    """A matrix set with its sector operator, reusable across many ``alpha``.
 
     Parameters
     ----------
@@ -198,147 +261,262 @@ class AlignmentProblem:
         Search complex ``K``. Default: only when some matrix is complex (for a real
         set a real aligner exists whenever a complex one does: average ``K`` and
         ``conj(K)``).
+    backend : {"barrier", "clarabel"}
+        The margin solver: the structured barrier method (default) or CVXPY with
+        Clarabel (small sets; an independent oracle).
+
+    Notes
+    -----
+    Rank-deficient members are handled exactly. With ``U_i`` an orthonormal basis of
+    ``R(A_i)``, ``Z_i`` of its complement and ``C_i = U_i* A_i``:
+
+    * Proposition 1's full LMI forces ``A_i K Z_i = 0`` (``Re(A_i K) >= A_i A_i^*`` has
+      a zero block on ``R(A_i)^perp``), i.e. ``C_i K Z_i = 0``: linear equalities kept by
+      every solver step and every descent step;
+    * then ``A_i K = U_i (C_i K U_i) U_i*``: the nonzero phases of ``A_i K`` are those of
+      the ``r_i x r_i`` block ``B_i = C_i K U_i`` and ``rank(A_i K) = rank(A_i)`` iff
+      ``B_i`` is nonsingular (strictly accretive on the sector);
+    * directions of ``K`` in the common kernel ``N_0 = cap_i ker(A_i)`` change no
+      ``A_i K``: ``K = Q_0 X`` with ``Q_0`` an orthonormal basis of ``N_0^perp`` (so ``K``
+      cannot grow along them, and the barrier Hessian is nonsingular).
+
+    The blocks are a :class:`phasesync._operators.KroneckerOperator` in ``X``.
     """
 
-    def __init__(self, mats, complex_aligner: bool | None = None):
+    def __init__(self, mats, complex_aligner: bool | None = None, backend: str = "barrier"):
         self.mats, self.real = _as_matrix_set(mats)
-        self.m = self.mats[0].shape[0]
+        m = self.m = self.mats[0].shape[0]
         self.complex_aligner = (not self.real) if complex_aligner is None else complex_aligner
-        m = self.m
-        groups: dict[int, list] = {}
-        eq_rows: list[NDArray] = []
-        self.active = []
-        for i, A in enumerate(self.mats):
-            U, sv, _ = np.linalg.svd(A)
-            r = int(np.sum(sv > RANK_TOL * sv[0])) if sv[0] > 0 else 0
-            if r == 0:
-                continue  # zero matrix: rank(0 K) = 0 and no phases, no constraint
-            self.active.append(i)
-            Ui = U[:, :r]
-            Ci = Ui.conj().T @ A  # (r, m)
-            # B(K) = C K U, basis over the entries K_ab (and j K_ab when complex)
-            real_basis = np.einsum("ia,bj->abij", Ci, Ui).reshape(m * m, r, r)
-            basis = (np.concatenate([real_basis, 1j * real_basis]) if self.complex_aligner
-                     else real_basis)
-            Ni = Ci @ Ci.conj().T
-            groups.setdefault(r, []).append((i, basis, Ni))
-            if r < m:
-                # Prop. 1's full LMI forces A_i K z = 0 for z orthogonal to R(A_i):
-                # C_i K Z_i = 0, linear in K (real and imaginary parts)
-                Zi = U[:, r:]
-                rows = np.einsum("ia,bj->ijab", Ci, Zi).reshape(-1, m * m)
-                if self.complex_aligner:
-                    rows = np.concatenate([rows, 1j * rows], axis=1)
-                eq_rows.append(rows.real)
-                if self.complex_aligner or not self.real:
-                    eq_rows.append(rows.imag)
-        if not self.active:
+        if backend not in ("barrier", "clarabel"):
+            raise MatrixError(f"backend must be 'barrier' or 'clarabel'; got {backend!r}")
+        self.backend = backend
+        stack = np.stack(self.mats)
+        U, sv, _ = np.linalg.svd(stack)  # batched
+        top = sv[:, :1]
+        ranks = np.where(top[:, 0] > 0, np.sum(sv > RANK_TOL * top, axis=1), 0)
+        self.members = [int(i) for i in np.flatnonzero(ranks)]  # zero matrices impose nothing
+        if not self.members:
             raise MatrixError("every matrix in the set is zero: nothing to align")
-        self.group_index = [[g[0] for g in groups[r]] for r in sorted(groups)]
-        self._basis = [np.stack([g[1] for g in groups[r]]) for r in sorted(groups)]
-        self._N = [np.stack([g[2] for g in groups[r]]) for r in sorted(groups)]
-        symmetric = self.real and not self.complex_aligner
+        self.ranks = {i: int(ranks[i]) for i in self.members}
+        self.nonsingular = [i for i in self.members if ranks[i] == m]
+        # common kernel of the nonzero matrices: K = Q0 X
+        if self.nonsingular:
+            Q0 = np.eye(m, dtype=complex)
+        else:
+            _, s0, Vh = np.linalg.svd(np.vstack([self.mats[i] for i in self.members]))
+            k = int(np.sum(s0 > RANK_TOL * s0[0]))
+            Q0 = Vh[:k].conj().T
+        self.Q0 = Q0.real.astype(complex) if np.allclose(Q0.imag, 0) else Q0
+        keys = sorted({self.ranks[i] for i in self.members})
+        self.group_index = [[i for i in self.members if ranks[i] == r] for r in keys]
+        Cs, Us, Ns, gains, Zs = [], [], [], [], []
+        eq_rows: list[NDArray] = []
+        for r, idx in zip(keys, self.group_index, strict=True):
+            A = stack[idx]
+            if r == m:
+                Ug = np.broadcast_to(np.eye(m, dtype=complex), (len(idx), m, m)).copy()
+                Zg = np.zeros((len(idx), m, 0), dtype=complex)
+            else:
+                Ug, Zg = U[idx, :, :r], U[idx, :, r:]
+            Cg = np.swapaxes(Ug.conj(), -1, -2) @ A @ self.Q0  # (N, r, m0)
+            Cs.append(Cg)
+            Us.append(Ug)
+            Zs.append(Zg)
+            Ns.append(Cg @ np.swapaxes(Cg.conj(), -1, -2))
+            gains.append(sv[idx, -1] if (r == m and self.nonsingular) else np.zeros(len(idx)))
+            for Ci, Zi in zip(Cg, Zg, strict=True):
+                if Zi.shape[1]:
+                    # C_i X Z_i = 0 in the row-major vec of X: kron(C_i, Z_i^T)
+                    M = np.kron(Ci, Zi.T)
+                    if self.complex_aligner:
+                        eq_rows += [np.hstack([M.real, -M.imag]), np.hstack([M.imag, M.real])]
+                    else:
+                        eq_rows += [M.real, M.imag]
+        self._N = Ns
+        self._Z = Zs
+        self.operator = KroneckerOperator(Cs, Us, self.complex_aligner, real_blocks=self.real,
+                                          gains=gains)
         E = np.vstack(eq_rows) if eq_rows else None
         if E is not None:
             E = E[np.linalg.norm(E, axis=1) > 1e-12]
+            if len(E):  # an orthonormal basis of the row space: well-conditioned equalities
+                _, sE, VE = np.linalg.svd(E, full_matrices=False)
+                E = VE[sE > RANK_TOL * sE[0]]
         self._E = E if E is not None and len(E) else None
-        self._symmetric = symmetric
         self._program = None
 
     @property
-    def program(self) -> SectorProgram:
-        """Margin program over every matrix of the set (compiled on first use)."""
+    def program(self):
+        """Margin program over every matrix of the set (built on first use)."""
         if self._program is None:
-            self._program = SectorProgram(self._basis, self._N, symmetric=self._symmetric,
-                                          equalities=self._E)
+            self._program = self._backend_class()(self.operator, self._N, self._E)
         return self._program
+
+    def _backend_class(self):
+        return ConicProgram if self.backend == "clarabel" else BarrierProgram
 
     # -- helpers --------------------------------------------------------------------
     def K_from_x(self, x: NDArray) -> NDArray:
-        """The aligner ``K`` for the program variable ``x`` (before normalisation)."""
-        m2 = self.m * self.m
-        K = x[:m2].reshape(self.m, self.m).astype(complex)
-        if self.complex_aligner:
-            K = K + 1j * x[m2:].reshape(self.m, self.m)
-        return K
+        """The aligner ``K = Q_0 X`` for the program variable ``x`` (before normalisation)."""
+        return self.Q0 @ self.operator.X(x)
+
+    def _grouped(self, K: NDArray) -> list[NDArray]:
+        """``U_i* A_i K U_i`` for every nonzero member, one stack per rank group (the order
+        of :attr:`group_index`), computed from ``K`` itself (no kernel condition assumed)."""
+        out = []
+        for idx, Ug in zip(self.group_index, self.operator.U, strict=True):
+            A = np.stack([self.mats[i] for i in idx])
+            out.append(np.swapaxes(Ug.conj(), -1, -2) @ A @ K @ Ug)
+        return out
+
+    def blocks_of(self, K: NDArray) -> list[NDArray]:
+        """The compressed blocks ``U_i* A_i K U_i`` of every nonzero member (set order)."""
+        flat = {i: B for idx, Bg in zip(self.group_index, self._grouped(K), strict=True)
+                for i, B in zip(idx, Bg, strict=True)}
+        return [flat[i] for i in self.members]
+
+    def kernel_residual(self, K: NDArray) -> float:
+        """``max_i ||A_i K Z_i|| / ||A_i K||``: how far ``K`` is from the kernel conditions
+        (rounding only, for the ``K`` this class returns)."""
+        worst = 0.0
+        for idx, Zg in zip(self.group_index, self._Z, strict=True):
+            if not Zg.shape[2]:
+                continue
+            AK = np.stack([self.mats[i] for i in idx]) @ K
+            num = np.linalg.norm(AK @ Zg, axis=(1, 2))
+            den = np.maximum(np.linalg.norm(AK, axis=(1, 2)), 1e-300)
+            worst = max(worst, float((num / den).max()))
+        return worst
 
     def normalise(self, K: NDArray) -> NDArray:
-        """Scale ``K`` by the least ``mu > 0`` with ``Re(A_i mu K) >= A_i A_i^*`` (Prop. 1)."""
+        """Scale ``K`` by the least ``mu > 0`` with ``Re(A_i mu K) >= A_i A_i^*`` (Prop. 1),
+        computed on the compressed blocks: ``mu = max_i lambda_max(Re(B_i)^{-1} N_i)``."""
         mu = 0.0
-        for A in (self.mats[i] for i in self.active):
-            M = A @ K
-            H = (M + M.conj().T) / 2
-            w = np.linalg.eigvals(np.linalg.pinv(H) @ (A @ A.conj().T))
-            mu = max(mu, float(np.max(w.real)))
+        for Bg, Ng in zip(self._grouped(K), self._N, strict=True):
+            H = (Bg + np.swapaxes(Bg.conj(), -1, -2)) / 2
+            ok = ~np.isnan(accretive_phases(Bg)).any(axis=1)  # Re B_i > 0: solvable
+            if ok.any():
+                w = np.linalg.eigvals(np.linalg.solve(H[ok], Ng[ok]))
+                mu = max(mu, float(np.max(w.real)))
         Kn = mu * K if mu > 0 else K
         return Kn.real if not self.complex_aligner else Kn
 
     def recheck(self, K: NDArray) -> tuple[list, float]:
-        """Recompute ``Phi(A_i K)`` for every matrix with :func:`phase_interval`."""
-        prods = np.stack([A @ K for A in self.mats])
-        fast = accretive_phases(prods)  # exact when Re(A_i K) > 0 (nonsingular A_i)
-        out, worst = [], 0.0
-        for i, A in enumerate(self.mats):
-            if np.linalg.norm(A) == 0:
-                out.append((0.0, 0.0))
-                continue
-            if np.isnan(fast[i]).any():
-                lo, hi = phase_interval(prods[i])  # singular or degenerate: general path
-            else:
-                lo, hi = float(fast[i, 0]), float(fast[i, -1])
-            out.append((lo, hi))
-            worst = max(worst, abs(lo), abs(hi))
-        return out, worst
+        """Recompute ``Phi(A_i K)`` for every matrix: the phases of the compressed blocks
+        (exact when ``A_i K`` vanishes on ``R(A_i)^perp``, checked: otherwise 0 is interior to
+        ``W(A_i K)`` and the phases are reported as ``(-pi, pi)``), :func:`phase_interval`
+        where a block is not strictly accretive, ``(0, 0)`` for zero matrices, and
+        ``(-pi/2, pi/2)`` where a block is singular (the rank is not kept)."""
+        out: dict[int, tuple[float, float]] = {}
+        for idx, Bg, Zg in zip(self.group_index, self._grouped(K), self._Z, strict=True):
+            ph = accretive_phases(Bg)
+            leak = np.zeros(len(idx), bool)
+            if Zg.shape[2]:
+                AK = np.stack([self.mats[i] for i in idx]) @ K
+                leak = (np.linalg.norm(AK @ Zg, axis=(1, 2))
+                        > 1e-9 * np.maximum(np.linalg.norm(AK, axis=(1, 2)), 1e-300))
+            for t, i in enumerate(idx):
+                if leak[t]:
+                    out[i] = (-np.pi, np.pi)
+                elif not np.isnan(ph[t]).any():
+                    out[i] = (float(ph[t, 0]), float(ph[t, -1]))
+                else:  # not strictly accretive: singular, or not in the sector
+                    B = Bg[t]
+                    sv = np.linalg.svd(B, compute_uv=False)
+                    if sv[-1] <= RANK_TOL * sv[0]:
+                        out[i] = (-np.pi / 2, np.pi / 2)  # rank lost
+                    else:
+                        try:
+                            out[i] = phase_interval(B)
+                        except PhaseSyncError:
+                            out[i] = (-np.pi, np.pi)
+        res = [out.get(i, (0.0, 0.0)) for i in range(len(self.mats))]
+        worst = max((max(abs(lo), abs(hi)) for lo, hi in res), default=0.0)
+        return res, float(worst)
 
     def ranks_kept(self, K: NDArray) -> bool:
-        """``rank(A_i K) == rank(A_i)`` for every ``i``."""
-        def rk(M):
-            s = np.linalg.svd(M, compute_uv=False)
-            return int(np.sum(s > RANK_TOL * max(s[0], 1e-300))) if s[0] > 0 else 0
-        return all(rk(A @ K) == rk(A) for A in self.mats)
+        """``rank(A_i K) == rank(A_i)`` for every ``i``: each compressed block is strictly
+        accretive (``Re B_i > 0``, then ``B_i`` is nonsingular whatever its condition
+        number) or, failing that, has no singular value below ``RANK_TOL`` relative."""
+        for Bg in self._grouped(K):
+            bad = np.isnan(accretive_phases(Bg)).any(axis=1)
+            if bad.any():
+                sv = np.linalg.svd(Bg[bad], compute_uv=False)
+                if np.any(sv[:, -1] <= RANK_TOL * np.maximum(sv[:, 0], 1e-300)):
+                    return False
+        return True
 
     # -- solves ---------------------------------------------------------------------
+    @single_threaded
     def align(self, alpha: float) -> AlignmentResult:
         """Proposition 1 at ``alpha`` with the largest LMI margin."""
         if not 0 <= alpha < np.pi / 2:
             raise MatrixError(f"alpha must lie in [0, pi/2); got {alpha}")
-        self.program.set_scaling(None)
-        out = self.program.solve(alpha)
-        if out.margin is None:
-            return AlignmentResult("unknown", None, [], float("nan"), alpha, None)
-        if out.margin < -S_TOL:
-            return AlignmentResult("infeasible", None, [], float("nan"), alpha, out.margin,
+        prog = self.program
+        prog.set_scaling(None)
+        out = prog.solve(alpha, self.initial_point())
+        if out.x is None or out.margin is None:
+            cert = prog.certify(out, 0.0) if out.duals is not None else None
+            status = "infeasible" if cert is not None and cert >= alpha else "unknown"
+            return AlignmentResult(status, None, [], float("nan"), alpha, out.margin,
                                    out.solver)
         K = self.normalise(self.K_from_x(out.x))
         ph, worst = self.recheck(K)
-        ok = worst <= alpha + 1e-9 and self.ranks_kept(K) and out.margin > S_TOL
-        return AlignmentResult("aligned" if ok else "unknown", K if ok else None, ph, worst,
-                               alpha, out.margin, out.solver)
+        if worst <= alpha + 1e-9 and self.ranks_kept(K):
+            return AlignmentResult("aligned", K, ph, worst, alpha, out.margin, out.solver)
+        cert = prog.certify(out, 0.0) if out.margin is not None and out.margin < 0 else None
+        status = "infeasible" if cert is not None and cert >= alpha else "unknown"
+        return AlignmentResult(status, None, [], worst, alpha, out.margin, out.solver)
 
     def initial_point(self) -> NDArray:
         """Least-squares aligner ``K0 = (sum A_i* A_i)^+ sum A_i*`` (``A_i`` scaled to unit
-        norm), i.e. ``A_i K0 ~ I``, as a program variable: a free warm start."""
-        As = [self.mats[i] / np.linalg.norm(self.mats[i], 2) for i in self.active]
+        norm), i.e. ``A_i K0 ~ I``, as a program variable (``X = Q_0* K0``, projected onto
+        the kernel conditions): a free warm start."""
+        As = [self.mats[i] / np.linalg.norm(self.mats[i], 2) for i in self.members]
         G = sum(A.conj().T @ A for A in As)
         K0 = np.linalg.pinv(G) @ sum(A.conj().T for A in As)
-        x = K0.real.reshape(-1)
-        if self.complex_aligner:
-            x = np.concatenate([x, K0.imag.reshape(-1)])
-        if self._E is not None:  # project onto the kernel conditions E x = 0
-            x = x - np.linalg.pinv(self._E) @ (self._E @ x)
+        x = self.operator.vector(self.Q0.conj().T @ K0 if self.complex_aligner
+                                 else (self.Q0.conj().T @ K0).real)
+        if self._E is not None:  # rows of E are orthonormal
+            x = x - self._E.T @ (self._E @ x)
         return x
+
+    def pair_aligner(self) -> NDArray | None:
+        """The optimal aligner of a set of two nonsingular matrices ``{A, B}`` (else ``None``).
+
+        With ``B A^{-1} = Q diag(lambda) Q^{-1}``, ``K = A^{-1} Q diag(lambda)^{-1/2} Q*``
+        gives ``A K = Q diag(lambda^{-1/2}) Q*`` and ``B K = Q diag(lambda^{1/2}) Q*``
+        (congruent to diagonals): phases ``-+ angle(lambda) / 2``, the pair bound. For a
+        real set the aligner is averaged with its conjugate (the sector is convex).
+        """
+        if len(self.members) != 2 or len(self.nonsingular) != 2:
+            return None
+        A, B = (self.mats[i] for i in self.nonsingular)
+        try:
+            lam, Q = np.linalg.eig(B @ np.linalg.inv(A))
+            K = np.linalg.solve(A, Q * (lam ** -0.5)[None, :] @ Q.conj().T)
+        except np.linalg.LinAlgError:
+            return None
+        if not np.all(np.isfinite(K)):
+            return None
+        if not self.complex_aligner:
+            K = K.real  # (K + conj K) / 2 for a real set
+        return K
 
     def warm_start(self) -> tuple[NDArray, bool]:
         """Solver-free start: the least-squares point, made accretive and then descended
-        on the measured phases (:mod:`phasesync._descent`). Returns ``(x, converged)``;
-        ``converged`` is ``True`` when an accretive point was found and the descent
-        stopped at a stationary point (the SDP iteration then starts with a
-        certification probe)."""
+        on the measured phases (:mod:`phasesync._descent`); for two matrices, the closed
+        form (:meth:`pair_aligner`). Returns ``(x, converged)``."""
+        K2 = self.pair_aligner()
+        if K2 is not None:
+            x2 = self.operator.vector(self.Q0.conj().T @ K2)
+            if np.isfinite(measure(self.program, x2)):
+                return x2, True
         x0 = self.initial_point()
-        xa = accretive_point(self._basis, x0, self._E)
+        xa = accretive_point(self.operator, x0, self._E)
         if xa is None:
             return x0, False
-        x, _, _, converged = local_descent(self._basis, xa, self._E)
+        x, _, _, converged = local_descent(self.operator, xa, self._E)
         return x, converged
 
     def pair_bound(self, x: NDArray | None = None) -> tuple[float, tuple[int, int] | None]:
@@ -346,56 +524,135 @@ class AlignmentProblem:
 
         If ``Phi(A_i K), Phi(A_j K)`` lie in ``[-a, a]`` with ``a < pi/2``, then
         ``(A_i K)^{-1}`` has phases in ``[-a, a]`` too (congruence), and by the product
-        lemma (paper Lemma 3, eq. (9)) the eigenvalues of ``(A_i K)^{-1} A_j K``, similar
-        to ``A_i^{-1} A_j``, have angles in ``[-2a, 2a]``. For two matrices the bound is
-        the diversity (``K = A_1^{-1} Q diag(lambda)^{-1/2} Q*`` attains it), and it
-        certifies lower ends that the margin LMI cannot: below the diversity of such
-        sets the LMIs are only *weakly* infeasible (rank-deficient ``K`` come
-        arbitrarily close), so no margin is negative.
+        lemma (Lemma 4, eq. (8)) the eigenvalues of ``(A_i K)^{-1} A_j K``, similar to
+        ``A_i^{-1} A_j``, have angles in ``[-2a, 2a]``. For two matrices the bound is the
+        diversity (:meth:`pair_aligner` attains it), and it certifies lower ends that the
+        margin LMI cannot: below the diversity of such sets the LMIs are only *weakly*
+        infeasible (rank-deficient ``K`` come arbitrarily close), so no dual certifies.
 
-        Pairs of nonsingular matrices only; for sets larger than :data:`PAIR_SAMPLE`,
-        the worst-aligned ones at ``x``. Each computed angle is lowered by a first-order
-        bound on its rounding error (``64 eps cond(A_i) kappa_j ||M|| / |lambda_j|``,
-        ``kappa_j`` the eigenvalue's condition number, ``M = A_i^{-1} A_j``). Returns
-        ``(bound, (i, j))``, or ``(0.0, None)`` when fewer than two matrices are
-        nonsingular.
+        Families of pairs: the nonsingular members; and every group of rank-deficient
+        members with the same range ``U`` and kernel, in compressed coordinates: then
+        ``U* A_j = G U* A_i`` and the compressed blocks satisfy ``B_j = G B_i`` for every
+        ``K``, so the same bound holds with ``C_i = U* A_i V`` (``V`` the row space). In a
+        family larger than the sample (:data:`PAIR_ENTRIES`), the members worst aligned at
+        ``x``. Each
+        angle is lowered by a first-order rounding allowance (``64 eps cond(A_i) kappa_j
+        ||M|| / |lambda_j|``, ``M = A_i^{-1} A_j``); the :data:`PAIR_REFINE` largest are
+        recomputed by QZ on the pencil (no ``cond(A_i)`` factor). Returns
+        ``(bound, (i, j))``, or ``(0.0, None)`` when no pair qualifies.
         """
-        # the nonsingular matrices are the group of full rank (ranks as decided in
-        # __init__ with RANK_TOL), last in the groups sorted by rank
-        g = len(self._basis) - 1
-        if self._basis[g].shape[2] != self.m or len(self.group_index[g]) < 2:
-            return 0.0, None
-        full = self.group_index[g]
-        if len(full) > PAIR_SAMPLE:
-            if x is None:
-                full = full[:PAIR_SAMPLE]
-            else:
-                worst = np.argsort(-block_scores(blocks_at([self._basis[g]], x)))
-                full = [full[t] for t in worst[:PAIR_SAMPLE]]
-        A = np.stack([self.mats[i] for i in full])
-        k = len(full)
-        M = np.einsum("iab,jbc->ijac", np.linalg.inv(A), A).reshape(-1, self.m, self.m)
-        lam, V = np.linalg.eig(M)
-        # first-order error of each computed angle: M itself is off by ~cond(A_i) eps ||M||
-        # (the inverse), and an eigenvalue moves by kappa_j times a perturbation of M
-        kappa = (np.linalg.norm(V, axis=1) * np.linalg.norm(np.linalg.inv(V), axis=2))
-        cond = np.repeat(np.linalg.cond(A), k)[:, None]
-        err = (64 * np.finfo(float).eps * cond * kappa
-               * np.linalg.norm(M, axis=(1, 2))[:, None] / np.maximum(np.abs(lam), 1e-300))
-        ang = np.clip(np.abs(np.angle(lam)) - err, 0.0, None)
-        best = int(np.argmax(ang.max(axis=1)))
-        bound = float(ang.max() / 2)
-        return (bound, (full[best // k], full[best % k])) if bound > 0 else (0.0, None)
+        scores = None
+        if x is not None:
+            sc = block_scores(self.operator.blocks(x))
+            scores = dict(zip([i for idx in self.group_index for i in idx], sc.tolist(),
+                              strict=True))
+        best: tuple[float, tuple[int, int] | None] = (0.0, None)
+        for idx, mats in self._pair_families():
+            sample = max(2, int(np.sqrt(PAIR_ENTRIES) / mats.shape[1]))
+            if len(idx) > sample:
+                order = _pair_sample(mats, None if scores is None else
+                                     np.array([scores[i] for i in idx]), sample)
+                idx = [idx[t] for t in order]
+                mats = mats[order]
+            val, (i, j) = _family_pair_bound(mats)
+            if val > best[0]:
+                best = (val, (idx[i], idx[j]))
+        return best
 
+    def _pair_families(self):
+        """``(indices, (k, r, r) matrices)`` of each family of :meth:`pair_bound`."""
+        fams = []
+        if len(self.nonsingular) >= 2:
+            fams.append((list(self.nonsingular),
+                         np.stack([self.mats[i] for i in self.nonsingular])))
+        groups: list[list] = []  # [U, V, r, [indices]]
+        for i in self.members:
+            r = self.ranks[i]
+            if r == self.m:
+                continue
+            U, _, Vh = np.linalg.svd(self.mats[i])
+            Ui, Vi = U[:, :r], Vh[:r].conj().T
+            for grp in groups:
+                Ug, Vg, rg, members = grp
+                if rg == r and np.linalg.norm(Ui - Ug @ (Ug.conj().T @ Ui)) <= 1e-9 and \
+                        np.linalg.norm(Vi - Vg @ (Vg.conj().T @ Vi)) <= 1e-9:
+                    members.append(i)
+                    break
+            else:
+                groups.append([Ui, Vi, r, [i]])
+        for Ug, Vg, _, members in groups:
+            if len(members) >= 2:
+                fams.append((members, np.stack([Ug.conj().T @ self.mats[i] @ Vg
+                                                for i in members])))
+        return fams
+
+    def facial_obstruction(self) -> int | None:
+        """A member whose block cannot be strictly accretive under the kernel conditions.
+
+        With ``N_E`` a basis of the solutions of the kernel conditions, the Hermitian
+        parts ``Re B_i(N_E y)`` span a subspace ``L_i``; a nonzero ``Y >= 0`` orthogonal
+        to ``L_i`` forces ``Re B_i Y = 0`` whenever ``Re B_i >= 0`` (facial reduction),
+        hence ``B_i Y = 0`` on the sector (``|Im| <= t Re``): ``B_i`` is singular, the rank
+        of ``A_i K`` is lost, and the set is not alignable (diversity ``pi/2``). Returns the
+        index of such a member (``Y`` found by a small SDP, to rounding), or ``None``.
+        Only sets with rank-deficient members can have one.
+        """
+        if self._E is None:
+            return None
+        import cvxpy as cp
+        import scipy.linalg as sla
+
+        NE = sla.null_space(self._E)
+        op = self.operator
+        for g, Cg in enumerate(op.C):
+            r = Cg.shape[1]
+            # Hermitian parts of every block at every basis direction: (N, dE, r, r)
+            H = np.empty((Cg.shape[0], NE.shape[1], r, r), dtype=complex)
+            for p in range(NE.shape[1]):
+                Bp = op.blocks(NE[:, p])[g]
+                H[:, p] = (Bp + np.swapaxes(Bp.conj(), -1, -2)) / 2
+            for k in range(Cg.shape[0]):
+                vecs = np.concatenate([H[k].real.reshape(NE.shape[1], -1),
+                                       H[k].imag.reshape(NE.shape[1], -1)], axis=1)
+                s = np.linalg.svd(vecs, compute_uv=False) if vecs.size else np.zeros(0)
+                if s.size and np.sum(s > 1e-9 * s[0]) >= r * r:
+                    continue  # L_k is all of the Hermitian matrices
+                Y = cp.Variable((r, r), hermitian=True)
+                cons = [Y >> 0, cp.real(cp.trace(Y)) == 1]
+                cons += [cp.real(cp.trace(Y @ H[k, p])) == 0 for p in range(NE.shape[1])]
+                prob = cp.Problem(cp.Minimize(0), cons)
+                try:
+                    prob.solve(solver="CLARABEL")
+                except cp.error.SolverError:
+                    continue
+                if prob.status == cp.OPTIMAL and Y.value is not None:
+                    Yv = np.asarray(Y.value)
+                    viol = max(abs(float(np.real(np.trace(Yv @ H[k, p]))))
+                               for p in range(NE.shape[1]))
+                    scale = max(np.abs(H[k]).max(), 1e-300)
+                    if np.linalg.eigvalsh((Yv + Yv.conj().T) / 2)[0] >= -1e-9 and \
+                            viol <= 1e-9 * scale:
+                        return self.group_index[g][k]
+        return None
+
+    @single_threaded
     def diversity(self, tol: float = 1e-6) -> Diversity:
         """Certified bracket of the diversity (see :func:`diversity`)."""
+        blocked = self.facial_obstruction()
+        if blocked is not None:
+            reason = (f"matrix {blocked}: under the kernel conditions that Proposition 1 "
+                      "forces (rank-deficient members), no aligner keeps its rank: a "
+                      "positive semidefinite matrix is orthogonal to every Re(U* A K U) "
+                      "(facial reduction)")
+            return Diversity(float(np.pi / 2), float(np.pi / 2), None, [], 0, False, reason,
+                             certificate="facial")
         x0, warm = self.warm_start()
-        initial = max(ACTIVE_INITIAL, self._basis[0].shape[1] + 1)
-        if len(self.active) <= initial:
-            prog = self.program  # every matrix is active: the one compiled program
+        initial = max(ACTIVE_INITIAL, self.operator.d + 1)
+        if len(self.members) <= initial:
+            prog = self.program
         else:
-            prog = ActiveSetProgram(self._basis, self._N, symmetric=self._symmetric,
-                                    equalities=self._E, x0=x0, initial=initial)
+            prog = ActiveSetProgram(self.operator, self._N, self._E,
+                                    backend=self._backend_class(), x0=x0, initial=initial)
         pair, ij = self.pair_bound(x0)
         if pair >= ALPHA_MAX:
             i, j = ij
@@ -404,20 +661,23 @@ class AlignmentProblem:
                       "(product lemma)")
             return Diversity(pair, float(np.pi / 2), None, [], 0, False, reason,
                              certificate="pairs")
-        res = minimize_sector(prog, tol=tol, alpha_max=ALPHA_MAX, s_tol=S_TOL, x0=x0,
+        res = minimize_sector(prog, tol=tol, alpha_max=ALPHA_MAX, x0=x0,
                               certify_first=warm, lower=pair)
         certificate = "lmi" if res.lower > pair else ("pairs" if pair > 0 else "none")
         if res.x is None or not np.isfinite(res.upper) or res.upper >= np.pi / 2:
             reason = (f"no aligner with Phi(A_i K) in [-a, a] exists for a = {ALPHA_MAX:.7f} "
-                      "(certified by a negative LMI margin)") if res.lower >= ALPHA_MAX else (
-                      "solver returned no usable answer near pi/2")
+                      "(certified by an infeasible LMI dual)") if res.lower >= ALPHA_MAX - \
+                tol else "no strictly accretive aligner found; the bracket is unresolved"
             return Diversity(res.lower, float(np.pi / 2), None, [], res.n_solves, False, reason,
-                             res.unknown, res.history, certificate)
+                             res.lower < ALPHA_MAX - tol, res.history, certificate)
         K = self.normalise(self.K_from_x(res.x))
         ph, worst = self.recheck(K)
         upper = min(max(worst, measure(prog, res.x)), np.pi / 2)
-        return Diversity(min(res.lower, upper), upper, K, ph, res.n_solves, True, "",
-                         res.unknown, res.history, certificate)
+        if not self.ranks_kept(K):
+            upper = float(np.pi / 2)
+        lower = min(res.lower, upper)
+        return Diversity(lower, upper, K, ph, res.n_solves, True, "",
+                         upper - lower > tol, res.history, certificate)
 
 
 def align(mats, alpha: float, complex_aligner: bool | None = None) -> AlignmentResult:

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._threads import single_threaded
 from .essential import EssentialPhase, essential_phase
 from .graph import FrobeniusForm, decompose
 
@@ -51,6 +52,7 @@ def _eigen_angle(B) -> float:
     return float(np.abs(np.angle(w)).max()) if w.size else 0.0
 
 
+@single_threaded
 def analyze_graph(L, tol: float = 1e-6) -> GraphAnalysis:
     """Decompose ``L`` (eq. (9)) and compute ``phi_ess(L_jj)`` for every block.
 

@@ -26,7 +26,9 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
-from ._sector import SectorProgram, measure, minimize_sector
+from ._operators import ScalingOperator
+from ._sector import measure, minimize_sector
+from ._threads import single_threaded
 from .errors import GraphError, SolverError
 from .graph import validate_laplacian
 from .phase import phase_interval
@@ -41,7 +43,7 @@ __all__ = [
 ]
 
 DENSE_LIMIT = 1500  # dense eigensolvers up to this size, LOBPCG above
-LMI_LIMIT = 150  # exact LMI essential phase for follower blocks up to this size
+LMI_LIMIT = 2000  # exact (certified) essential phase for follower blocks up to this size
 
 
 @dataclass(frozen=True)
@@ -60,8 +62,10 @@ class EssentialPhase:
         ``"single-leader"``, ``"closed-form"`` (Lemma 3), ``"symmetric"`` (essentially
         undirected), ``"scalar"``, ``"lmi"``, ``"perron-bound"``.
     bound : float or None
-        The Perron-vector upper bound of Lemma 5 (follower blocks).
+        The Perron-vector upper bound of Lemma 9 (follower blocks).
     n_solves : int
+    unknown : bool
+        The bracket is wider than the tolerance asked for (it is still valid).
     """
 
     value: float
@@ -71,6 +75,7 @@ class EssentialPhase:
     method: str
     bound: float | None = None
     n_solves: int = 0
+    unknown: bool = False
 
 
 def left_null_vector(L) -> NDArray:
@@ -136,6 +141,7 @@ def _max_pencil_sparse(Hm: sp.csr_matrix, Km: sp.csr_matrix, tol: float = 1e-7) 
     return float(np.max(w.real))
 
 
+@single_threaded
 def essential_phase_root(L, tol: float = 1e-9) -> EssentialPhase:
     """Essential phase of a strongly connected Laplacian (Lemma 3, closed form).
 
@@ -181,6 +187,22 @@ def essential_phase_root(L, tol: float = 1e-9) -> EssentialPhase:
 
 
 def _perron(M: NDArray) -> tuple[float, NDArray, NDArray]:
+    """Smallest real eigenvalue of the M-matrix ``M = sI - A`` and its positive right and
+    left eigenvectors (Perron vectors of ``A``; ARPACK above 200 x 200)."""
+    r = M.shape[0]
+    if r > 200:
+        s = float(np.max(np.diag(M)))
+        A = s * np.eye(r) - M
+        v0 = np.ones(r)
+        try:
+            wr, vr = spla.eigs(A, k=1, which="LR", v0=v0, tol=1e-13, maxiter=20000)
+            wl, vl = spla.eigs(A.T, k=1, which="LR", v0=v0, tol=1e-13, maxiter=20000)
+            x = np.abs(np.real(vr[:, 0]))
+            y = np.abs(np.real(vl[:, 0]))
+            if np.all(x > 0) and np.all(y > 0):
+                return float(s - wr[0].real), x, y
+        except spla.ArpackError:
+            pass
     w, vl, vr = sla.eig(M, left=True, right=True)
     real = np.abs(w.imag) <= 1e-9 * max(1.0, np.abs(w).max())
     k = np.flatnonzero(real)[np.argmin(w.real[real])]
@@ -193,6 +215,8 @@ def _check_follower(M) -> NDArray:
     A = np.asarray(M.toarray() if sp.issparse(M) else M, dtype=float)
     if A.ndim != 2 or A.shape[0] != A.shape[1]:
         raise GraphError(f"block must be square; got shape {A.shape}")
+    if not np.all(np.isfinite(A)):
+        raise GraphError("block has non-finite entries")
     off = A - np.diag(np.diag(A))
     if (off > 0).any():
         raise GraphError("follower block has a positive off-diagonal entry: not an M-matrix")
@@ -201,11 +225,46 @@ def _check_follower(M) -> NDArray:
     return A
 
 
+def eigen_angle(M) -> float:
+    """``max |angle lambda|`` over the nonzero eigenvalues of ``M``: a lower bound of every
+    phase bound of ``D^{-1} M D`` (the spectrum lies in every numerical range), lowered by
+    a first-order rounding allowance ``64 eps kappa ||M|| / |lambda|`` (``kappa`` the
+    eigenvalue's condition number, from one step of inverse iteration on each side)."""
+    A = np.asarray(M.toarray() if sp.issparse(M) else M, dtype=float)
+    r = A.shape[0]
+    if r == 1:
+        return 0.0
+    w = np.linalg.eigvals(A)
+    big = np.abs(w) > 1e-9 * max(1.0, np.abs(w).max())
+    if not big.any():
+        return 0.0
+    ang = np.where(big, np.abs(np.angle(w)), 0.0)
+    k = int(np.argmax(ang))
+    lam = w[k]
+    # right and left eigenvectors of lam by inverse iteration (A - mu I, mu next to lam)
+    mu = lam * (1 + 1e-10) + 1e-14 * np.linalg.norm(A, 1)
+    try:
+        lu = sla.lu_factor(A - mu * np.eye(r))
+        rng = np.random.default_rng(0)
+        x = sla.lu_solve(lu, rng.standard_normal(r) + 0j)
+        x = sla.lu_solve(lu, x / np.linalg.norm(x))
+        y = sla.lu_solve(lu, rng.standard_normal(r) + 0j, trans=2)
+        y = sla.lu_solve(lu, y / np.linalg.norm(y), trans=2)
+    except (np.linalg.LinAlgError, ValueError):
+        return 0.0
+    x, y = x / np.linalg.norm(x), y / np.linalg.norm(y)
+    kappa = 1.0 / max(abs(np.vdot(y, x)), 1e-300)
+    err = 64 * np.finfo(float).eps * kappa * np.linalg.norm(A, 1) * np.sqrt(r) / abs(lam)
+    return float(max(ang[k] - err, 0.0))
+
+
+@single_threaded
 def essential_phase_bound(M) -> EssentialPhase:
-    """Lemma 5: ``phi_ess(L_jj) <= phi_max(D_j^{-1} L_jj D_j)``, ``D_j = diag(sqrt(x/y))``.
+    """Lemma 9: ``phi_ess(L_jj) <= phi_max(D_j^{-1} L_jj D_j)``, ``D_j = diag(sqrt(x/y))``.
 
     ``x``, ``y``: right and left eigenvectors of the smallest real eigenvalue of the
-    nonsingular irreducible M-matrix ``L_jj``.
+    nonsingular irreducible M-matrix ``L_jj``. ``lower`` is the eigenvalue-angle bound
+    (:func:`eigen_angle`).
     """
     A = _check_follower(M)
     r = A.shape[0]
@@ -215,40 +274,138 @@ def essential_phase_bound(M) -> EssentialPhase:
     d = np.sqrt(x / y)
     lo, hi = phase_interval((A * d[None, :]) / d[:, None])
     b = max(abs(lo), abs(hi))
-    return EssentialPhase(b, 0.0, b, d, "perron-bound", bound=b)
+    return EssentialPhase(b, min(eigen_angle(A), b), b, d, "perron-bound", bound=b,
+                          unknown=True)
 
 
-def essential_phase_exact(M, tol: float = 1e-6) -> EssentialPhase:
+def _top_pencil(X: NDArray, v0: NDArray | None = None):
+    """Largest eigenvalue ``lambda`` of the pencil ``(Im X, Re X)`` of a real ``X`` with
+    ``Re X > 0``, and its eigenvector ``u`` (``u* Re X u = 1``); ``None`` if ``Re X`` is
+    not definite.
+
+    ``Im X = -j K`` with ``K = (X - X^T)/2`` real antisymmetric, so with ``Re X = L L^T``
+    the pencil is ``-j C``, ``C = L^{-1} K L^{-T}``: its eigenvalues are ``+-sigma_k(C)``
+    and for the top singular pair (``C v = sigma w``, ``C w = -sigma v``) the eigenvector
+    is ``L^{-T}(v - j w)``. Real arithmetic, a Lanczos SVD above 200 x 200.
+    """
+    r = X.shape[0]
+    H = (X + X.T) / 2
+    K = (X - X.T) / 2
+    try:
+        Lc = np.linalg.cholesky(H)
+    except np.linalg.LinAlgError:
+        return None
+    C = sla.solve_triangular(Lc, sla.solve_triangular(Lc, K, lower=True).T, lower=True).T
+    C = (C - C.T) / 2
+    if r > 200:
+        try:
+            U, sv, Vt = spla.svds(C, k=1, v0=v0, tol=1e-12)
+            w, sig, v = U[:, 0], float(sv[0]), Vt[0]
+        except (spla.ArpackError, ValueError):
+            U, sv, Vt = np.linalg.svd(C)
+            w, sig, v = U[:, 0], float(sv[0]), Vt[0]
+    else:
+        U, sv, Vt = np.linalg.svd(C)
+        w, sig, v = U[:, 0], float(sv[0]), Vt[0]
+    z = (v - 1j * w) / np.sqrt(2.0)
+    u = sla.solve_triangular(Lc.T, z, lower=False)
+    return sig, u, v
+
+
+def _scaling_descent(A: NDArray, p0: NDArray, max_iter: int | None = None) -> NDArray:
+    """Quasi-Newton descent of ``phi_max(D^{-1} A D)`` over ``log D^2`` (a start for the
+    certified iteration; no certificate itself).
+
+    ``X = D^{-1} A D`` is better conditioned than ``A D^2`` (same phases, congruence);
+    with ``u`` the top eigenvector of the pencil ``(Im X, Re X)`` (:func:`_top_pencil`),
+    ``d lambda / d q_k = (Im w_k - lambda Re w_k) / 2`` with
+    ``w_k = (u* X)_k u_k - conj(u_k) (X u)_k`` (first-order perturbation of a definite
+    pencil; ``dX / dq_k = (X E_k - E_k X) / 2``). Stops where the eigenvalue is not simple
+    or the step stalls; the SDP iteration takes over from the best point.
+    """
+    from scipy.optimize import minimize
+
+    state = {"v": None}
+
+    def f(q):
+        d = np.exp(q / 2)
+        X = (A * d[None, :]) / d[:, None]
+        top = _top_pencil(X, state["v"])
+        if top is None:
+            return 1e6, np.zeros_like(q)
+        lam, u, state["v"] = top
+        wk = (u.conj() @ X) * u - u.conj() * (X @ u)
+        return lam, 0.5 * (wk.imag - lam * wk.real)
+
+    if max_iter is None:  # the descent only starts the certified iteration
+        max_iter = 80 if A.shape[0] <= 300 else 30
+    q0 = np.log(p0 / np.exp(np.mean(np.log(p0))))
+    res = minimize(f, q0, jac=True, method="L-BFGS-B",
+                   options={"maxiter": max_iter, "ftol": 1e-15, "gtol": 1e-12})
+    q = res.x if res.fun <= f(q0)[0] else q0
+    return np.exp(q - q.max())
+
+
+@single_threaded
+def essential_phase_exact(M, tol: float = 1e-6, backend: str = "barrier") -> EssentialPhase:
     """Exact essential phase of a follower block: ``inf_{P > 0 diag} phi_max(L_jj P)``.
+
+    Parameters
+    ----------
+    M : (r, r) array_like or sparse
+        A follower block (nonsingular irreducible M-matrix).
+    tol : float
+        Width of the certified bracket.
+    backend : {"barrier", "clarabel"}
+        Margin solver (see :class:`phasesync._sector.BarrierProgram`).
+
+    Returns
+    -------
+    EssentialPhase
+        ``lower <= phi_ess <= upper``; ``unknown`` when the bracket is wider than ``tol``
+        (it is still valid).
 
     Notes
     -----
-    Quasi-convex in ``P = D^2``; solved with the compiled sector LMI and the
-    Dinkelbach-type iteration of :func:`phasesync._sector.minimize_sector`, started at
-    the Perron-vector scaling of Lemma 5. The bracket is certified: ``upper`` is the
-    recomputed phase of ``D^{-1} L_jj D`` at the returned ``D``; ``lower`` comes from
-    an infeasible margin LMI.
+    Quasi-convex in ``P = D^2`` (``phi(D^{-1} M D) = phi(M D^2)``, sublevel sets are
+    LMIs in ``P``): a quasi-Newton descent over ``log P`` from the Perron-vector scaling
+    of Lemma 9 reaches the optimum's neighbourhood (local minima of quasi-convex
+    functions on a convex domain are global where strict), and the margin iteration of
+    :func:`phasesync._sector.minimize_sector` on the structured operator ``P -> M P``
+    (:class:`phasesync._operators.ScalingOperator`, ``O(r^3)`` per barrier step)
+    brackets it: ``upper`` is the recomputed phase of ``D^{-1} L_jj D`` at the returned
+    ``D``; ``lower`` comes from a Farkas-checked dual or the eigenvalue angles.
     """
+    from ._sector import BarrierProgram, ConicProgram
+
     A = _check_follower(M)
     r = A.shape[0]
     b = essential_phase_bound(A)
     if r == 1 or b.value == 0.0:
         return EssentialPhase(b.value, b.value, b.value, b.scaling, b.method, b.value)
-    basis = np.zeros((1, r, r, r), dtype=complex)
-    for p in range(r):
-        basis[0, p, :, p] = A[:, p]
-    prog = SectorProgram([basis], [np.eye(r)[None]], symmetric=True, nonneg=np.ones(r, bool))
-    p0 = b.scaling**2
-    p0 = p0 / float(np.trace(A * p0[None, :]) / r)
-    res = minimize_sector(prog, tol=tol, x0=p0)
+    low0 = b.lower
+    if b.value - low0 <= tol:
+        return EssentialPhase(b.value, low0, b.value, b.scaling, "perron-bound", b.value)
+    p0 = _scaling_descent(A, b.scaling ** 2)
+    op = ScalingOperator(A)
+    R0 = op.blocks(p0)[0]
+    R0 = (R0 + np.swapaxes(R0.conj(), -1, -2)) / 2
+    cls = ConicProgram if backend == "clarabel" else BarrierProgram
+    prog = cls(op, [R0.astype(complex)])
+    res = minimize_sector(prog, tol=tol, x0=p0, certify_first=True, lower=low0)
     if res.x is None or not np.all(res.x > 0):
-        return EssentialPhase(b.value, res.lower, b.value, b.scaling, "perron-bound", b.value,
-                              res.n_solves)
+        return EssentialPhase(b.value, max(res.lower, low0), b.value, b.scaling,
+                              "perron-bound", b.value, res.n_solves, unknown=True)
     d = np.sqrt(res.x)
     up = measure(prog, res.x)
-    return EssentialPhase(up, min(res.lower, up), up, d / d.max(), "lmi", b.value, res.n_solves)
+    if up > b.value:  # the Perron scaling is better (never worse than the bound)
+        up, d = b.value, b.scaling
+    lo = min(max(res.lower, low0), up)
+    return EssentialPhase(up, lo, up, d / d.max(), "lmi", b.value, res.n_solves,
+                          unknown=up - lo > tol)
 
 
+@single_threaded
 def essential_phase(block, tol: float = 1e-6) -> EssentialPhase:
     """Essential phase of a diagonal block of the Frobenius normal form.
 

@@ -18,6 +18,7 @@ and are accurate to roughly machine precision times the condition number of
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,6 +32,7 @@ __all__ = [
     "DEFAULT_TOL",
     "MatrixClass",
     "as_square_matrix",
+    "matrix_scale",
     "hermitian_parts",
     "numerical_range",
     "classify",
@@ -71,6 +73,14 @@ def as_square_matrix(A: ArrayLike, name: str = "A") -> NDArray[np.complex128]:
     return M
 
 
+def matrix_scale(M: NDArray) -> float:
+    """``||M||_2`` for small matrices; the Frobenius norm (an upper bound within
+    ``sqrt(m)``, no SVD) above 64 x 64. Tolerances are relative to this scale."""
+    if M.shape[-1] <= 64:
+        return float(np.linalg.norm(M, 2))
+    return float(np.linalg.norm(M))
+
+
 def hermitian_parts(A: ArrayLike) -> tuple[NDArray, NDArray]:
     """Return ``(Re A, Im A) = ((A + A*)/2, (A - A*)/2j)``, on the last two axes (batched)."""
     M = np.asarray(A, dtype=complex)
@@ -83,15 +93,26 @@ def _lambda_min_rot(H: NDArray, S: NDArray, t: float) -> float:
     return float(np.linalg.eigvalsh(np.cos(t) * H + np.sin(t) * S)[0])
 
 
+#: Most complex entries of one stack of rotated matrices in :func:`_support_angle`
+#: (the rotations are processed in chunks: memory ``O(m^2)``, not ``O(_GRID m^2)``).
+_CHUNK_ENTRIES = 1 << 21
+
+
 def _support_angle(H: NDArray, S: NDArray) -> tuple[float, float]:
     """Rotation ``theta`` maximising ``lambda_min(Re(e^{-j theta} A))``, and that maximum.
 
     The maximum is positive iff ``A`` is sectorial and nonnegative (to tolerance)
-    iff ``A`` is semi-sectorial; ``theta`` is then the centre of the sector.
+    iff ``A`` is semi-sectorial; ``theta`` is then the centre of the sector. The
+    ``_GRID`` rotations are evaluated in chunks of at most ``_CHUNK_ENTRIES`` entries.
     """
     ts = np.linspace(-np.pi, np.pi, _GRID, endpoint=False)
-    stack = np.cos(ts)[:, None, None] * H + np.sin(ts)[:, None, None] * S
-    vals = np.linalg.eigvalsh(stack)[:, 0]
+    m = H.shape[0]
+    per = max(1, _CHUNK_ENTRIES // max(m * m, 1))
+    vals = np.empty(_GRID)
+    for a in range(0, _GRID, per):
+        t = ts[a:a + per]
+        stack = np.cos(t)[:, None, None] * H + np.sin(t)[:, None, None] * S
+        vals[a:a + per] = np.linalg.eigvalsh(stack)[:, 0]
     # deterministic tie-break (e.g. rotated Hermitian matrices): theta nearest 0, then > 0
     near = np.flatnonzero(vals >= vals.max() - 1e-12)
     k = int(near[np.lexsort((-ts[near], np.abs(ts[near])))[0]])
@@ -104,6 +125,56 @@ def _support_angle(H: NDArray, S: NDArray) -> tuple[float, float]:
     )
     t_best, v_best = (float(res.x), -float(res.fun)) if -res.fun >= vals[k] else (ts[k], vals[k])
     return float(np.angle(np.exp(1j * t_best))), float(v_best)
+
+
+def _cosquare_center(C: NDArray, tol: float = DEFAULT_TOL) -> float | None:
+    """A rotation ``theta`` with ``Re(e^{-j theta} C)`` positive definite, if ``C`` is
+    sectorial; ``None`` when no candidate passes (then ``C`` is not sectorial, or only
+    to rounding).
+
+    For ``C = T* diag(e^{j phi_k}) T`` the cosquare ``C^{-*} C`` is similar to
+    ``diag(e^{2 j phi_k})`` and ``2 theta + pi`` with ``theta = (phi_min + phi_max)/2``
+    is the midpoint of one gap between its eigenvalue angles. Each gap, widest first,
+    gives two candidates (``theta`` is fixed modulo ``pi``); a Cholesky factorization
+    decides. ``O(r^3)`` per candidate, where the rotation search costs ``_GRID r^3``.
+    """
+    def accretive_at(t: float) -> bool:
+        # Re(e^{-jt} C) positive definite with a margin above the tolerance (relative to
+        # ||C|| ~ 1): a nearly singular Re part is the degenerate case, 0 on the boundary
+        R = np.exp(-1j * t) * C
+        H = (R + R.conj().T) / 2
+        try:
+            Lc = np.linalg.cholesky(H)
+        except np.linalg.LinAlgError:
+            return False
+        if H.shape[0] <= 200:
+            return bool(np.linalg.eigvalsh(H)[0] > tol)
+        return bool(np.min(np.abs(np.diag(Lc))) ** 2 > tol)
+
+    # cheap first guess: the diagonal entries lie in W(C); the middle of their angles
+    d = np.diag(C)
+    if np.all(np.abs(d) > 0):
+        ang = np.sort(np.angle(d))
+        gaps = np.diff(np.concatenate([ang, [ang[0] + 2 * np.pi]]))
+        k = int(np.argmax(gaps))
+        if gaps[k] > np.pi:  # the diagonal spans less than pi: its middle
+            t = float(ang[(k + 1) % ang.size] + (2 * np.pi - gaps[k]) / 2)
+            if accretive_at(t):
+                return t
+    try:
+        X = np.linalg.solve(C.conj().T, C)
+    except np.linalg.LinAlgError:
+        return None
+    if not np.all(np.isfinite(X)):
+        return None
+    ang = np.sort(np.angle(np.linalg.eigvals(X)))
+    gaps = np.diff(np.concatenate([ang, [ang[0] + 2 * np.pi]]))
+    for k in np.argsort(-gaps):
+        t0 = (ang[k] + gaps[k] / 2 - np.pi) / 2
+        for t in (t0, t0 + np.pi):
+            if accretive_at(t):
+                return float(t)
+    return None
 
 
 def numerical_range(A: ArrayLike, n_angles: int = 361, tol: float = DEFAULT_TOL) -> NDArray:
@@ -134,7 +205,7 @@ def numerical_range(A: ArrayLike, n_angles: int = 361, tol: float = DEFAULT_TOL)
     True
     """
     M = as_square_matrix(A)
-    scale = max(np.linalg.norm(M, 2), 1e-300)
+    scale = max(matrix_scale(M), 1e-300)
     pts: list[complex] = []
     for t in np.linspace(0.0, 2 * np.pi, n_angles, endpoint=False):
         R = np.exp(-1j * t) * M
@@ -182,22 +253,92 @@ class MatrixClass:
     rank: int
 
 
-def _rotated_hermitian(M: NDArray, tol: float) -> NDArray | None:
-    """Return the real eigenvalues of ``e^{j a} M`` if it is Hermitian for some ``a``."""
+def _rotated_hermitian(M: NDArray, tol: float) -> tuple[float, NDArray] | None:
+    """``(a, w)`` with ``e^{j a} M`` Hermitian with eigenvalues ``w``, or ``None``."""
     nrm2 = np.vdot(M, M).real
     c = np.vdot(M, M.conj().T) / nrm2  # best c with M* ~ c M
     if abs(abs(c) - 1) > 1e-6 or np.linalg.norm(M.conj().T - c * M) > tol * np.sqrt(nrm2):
         return None
-    a = np.angle(c) / 2
+    a = float(np.angle(c) / 2)
     Hm = np.exp(1j * a) * M
-    return np.linalg.eigvalsh((Hm + Hm.conj().T) / 2)
+    return a, np.linalg.eigvalsh((Hm + Hm.conj().T) / 2)
+
+
+def _wrap(x: float) -> float:
+    """``x`` modulo ``2 pi`` in ``(-pi, pi]``."""
+    y = float(np.angle(np.exp(1j * x)))
+    return np.pi if y == -np.pi else y
+
+
+def _hermitian_phases(a: float, w: NDArray, tol: float) -> tuple[NDArray, float] | None:
+    """Phases and centre of ``e^{-j a} H`` (``H`` Hermitian with eigenvalues ``w``), exact.
+
+    ``x* A x = e^{-j a} x* H x``: every nonzero value has angle ``-a`` (``x* H x > 0``) or
+    ``-a + pi``. With both signs (rotationally indefinite Hermitian) ``W(A)`` is a
+    segment through 0 and the phases are ``{b, b + pi}`` with ``b`` in ``(-pi, 0]``
+    (centre ``b + pi/2``, the one nearest 0; ``pi/2`` for an indefinite Hermitian ``A``).
+    Returns ``None`` for a definite ``H`` (then ``A`` is sectorial: general path).
+    """
+    big = np.abs(w) > tol * max(np.abs(w).max(), 1e-300)
+    pos, neg = int(np.sum(big & (w > 0))), int(np.sum(big & (w < 0)))
+    if not (pos and neg):
+        return None
+    b = _wrap(-a)
+    if b > 0:
+        b -= np.pi  # the angle of the negative part, -a + pi (mod 2 pi), is in (-pi, 0]
+        lo_count, hi_count = neg, pos
+    else:
+        lo_count, hi_count = pos, neg
+    ph = np.concatenate([np.full(lo_count, b), np.full(hi_count, b + np.pi)])
+    return ph, b + np.pi / 2
+
+
+def _range_split(M: NDArray, tol: float) -> tuple[NDArray, NDArray]:
+    """Orthonormal bases ``(U, Z)`` of ``ker(M)^perp`` and ``ker(M)``, rank relative to
+    ``||M||``; no SVD when a condition estimate shows ``M`` is far from singular."""
+    m = M.shape[0]
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", sla.LinAlgWarning)
+            lu, _ = sla.lu_factor(M, check_finite=False)
+        rcond = sla.lapack.zgecon(lu.astype(complex), np.linalg.norm(M, 1), norm="1")[0]
+    except (ValueError, sla.LinAlgError):
+        rcond = 0.0
+    if rcond > 10 * m * tol:  # cond_2 <= m cond_1 < 1 / tol: full rank
+        return np.eye(m, dtype=complex), np.zeros((m, 0), dtype=complex)
+    _, s, Vh = np.linalg.svd(M)
+    r = int(np.sum(s > tol * s[0])) if s[0] > 0 else 0
+    return Vh[:r].conj().T, Vh[r:].conj().T
 
 
 def _range_basis(M: NDArray, tol: float) -> NDArray:
     """Orthonormal basis of ``ker(M)^perp`` (row space), rank decided relative to ``||M||``."""
-    _, s, Vh = np.linalg.svd(M)
-    r = int(np.sum(s > tol * s[0])) if s[0] > 0 else 0
-    return Vh[:r].conj().T
+    return _range_split(M, tol)[0]
+
+
+def _nonsingular_phases(C: NDArray, tol: float) -> NDArray:
+    """Phases of a nonsingular ``C`` (already scaled to ``||C|| ~ 1``); see :func:`phases`."""
+    t = _cosquare_center(C, tol)
+    degenerate = False
+    if t is None:
+        H, S = hermitian_parts(C)
+        t, margin = _support_angle(H, S)
+        if margin < -tol:
+            raise NoPhaseError(
+                "matrix is not semi-sectorial: 0 is an interior point of its numerical "
+                f"range (largest rotated Re-part minimum eigenvalue {margin:.3e} < 0)"
+            )
+        degenerate = margin <= tol
+    Hr, Sr = hermitian_parts(np.exp(-1j * t) * C)
+    if degenerate:
+        Hr = Hr + tol * np.eye(Hr.shape[0])
+    w = sla.eigh(Sr, Hr, eigvals_only=True)
+    ph = t + np.arctan(w)
+    if degenerate:
+        ph[0], ph[-1] = t - np.pi / 2, t + np.pi / 2
+        ph = np.clip(ph, t - np.pi / 2, t + np.pi / 2)
+    mid = (ph.min() + ph.max()) / 2
+    return np.sort(ph + (_wrap(mid) - mid))
 
 
 def classify(A: ArrayLike, tol: float = DEFAULT_TOL) -> MatrixClass:
@@ -219,7 +360,8 @@ def classify(A: ArrayLike, tol: float = DEFAULT_TOL) -> MatrixClass:
     * semi-sectorial: 0 not interior to ``W(A)`` <=> that maximum is ``>= 0``;
     * quasi-sectorial: semi-sectorial and the compression of ``A`` onto
       ``ker(A)^perp`` is sectorial (``A = T* diag(0, D) T``, D sectorial diagonal);
-    * rotationally indefinite Hermitian: ``e^{ja} A`` indefinite Hermitian for some a.
+    * rotationally indefinite Hermitian: ``e^{ja} A`` indefinite Hermitian for some a
+      (decided exactly from its eigenvalues; ``theta`` is the exact centre).
 
     Examples
     --------
@@ -229,24 +371,25 @@ def classify(A: ArrayLike, tol: float = DEFAULT_TOL) -> MatrixClass:
     'sectorial'
     """
     M = as_square_matrix(A)
-    scale = np.linalg.norm(M, 2)
+    scale = matrix_scale(M)
     if scale == 0:
         return MatrixClass("zero", False, False, True, False, None, 0.0, 0)
-    H, S = hermitian_parts(M / scale)
-    theta, margin = _support_angle(H, S)
+    M = M / scale
     U = _range_basis(M, tol)
     rank = U.shape[1]
+    rot = _rotated_hermitian(M, tol)
+    herm = None if rot is None else _hermitian_phases(rot[0], rot[1], tol)
+    if herm is not None:
+        return MatrixClass("rotationally-indefinite-hermitian", False, False, True, True,
+                           herm[1], 0.0, rank)
+    H, S = hermitian_parts(M)
+    theta, margin = _support_angle(H, S)
     semi = margin >= -tol
     sect = margin > tol
-    rih = False
-    ev = _rotated_hermitian(M / scale, tol)
-    if ev is not None and ev[0] < -tol and ev[-1] > tol:
-        rih = True
-        semi = True
     quasi = sect
-    if semi and not sect and not rih:
+    if semi and not sect:
         C = U.conj().T @ M @ U
-        Hc, Sc = hermitian_parts(C / np.linalg.norm(C, 2))
+        Hc, Sc = hermitian_parts(C / matrix_scale(C))
         theta_c, margin_c = _support_angle(Hc, Sc)
         quasi = margin_c > tol
         if quasi:
@@ -255,13 +398,11 @@ def classify(A: ArrayLike, tol: float = DEFAULT_TOL) -> MatrixClass:
         kind = "sectorial"
     elif quasi:
         kind = "quasi-sectorial"
-    elif rih:
-        kind = "rotationally-indefinite-hermitian"
     elif semi:
         kind = "semi-sectorial"
     else:
         kind = "none"
-    return MatrixClass(kind, sect, quasi, semi, rih, theta if semi else None, margin, rank)
+    return MatrixClass(kind, sect, quasi, semi, False, theta if semi else None, margin, rank)
 
 
 def phases(A: ArrayLike, tol: float = DEFAULT_TOL) -> NDArray[np.float64]:
@@ -278,7 +419,8 @@ def phases(A: ArrayLike, tol: float = DEFAULT_TOL) -> NDArray[np.float64]:
     -------
     (r,) ndarray
         The ``r = rank(A)`` phases of the nonzero part of ``A`` in
-        ``[theta(A) - pi/2, theta(A) + pi/2]``.
+        ``[theta(A) - pi/2, theta(A) + pi/2]``, on the branch whose midpoint
+        ``(phi_min + phi_max)/2`` lies in ``(-pi, pi]``.
 
     Raises
     ------
@@ -287,50 +429,50 @@ def phases(A: ArrayLike, tol: float = DEFAULT_TOL) -> NDArray[np.float64]:
 
     Notes
     -----
-    ``A`` is first compressed onto ``ker(A)^perp`` (for semi-sectorial A,
-    ``ker A = ker A*``, so this keeps every nonzero value of ``x* A x``; compression
-    lemma, Lemma 2). For the compressed, nonsingular ``C`` rotated into the right half
-    plane, ``H = Re C > 0`` and the phases are ``theta + arctan(eig(H^{-1/2} S H^{-1/2}))``
-    with ``S = Im C`` (``C = T* diag(e^{j phi_k}) T``, Lemma 1's proof). When ``Re C`` is
-    only semidefinite (0 on the smooth boundary of ``W(A)``), the extreme phases are
-    ``theta +- pi/2`` exactly and the others are the limits of the phases of
-    ``C + delta I`` as ``delta -> 0`` (computed with ``delta = tol``).
+    * Rotationally indefinite Hermitian ``A = e^{-ja} H`` (``W(A)`` a segment through
+      0): exact, from the signs of the eigenvalues of ``H``: ``{b, b + pi}``.
+    * Otherwise ``A`` is first compressed onto ``ker(A)^perp``. For semi-sectorial
+      ``A``, ``ker A = ker A*`` (checked to ``sqrt(tol)``: a cross term of that size
+      moves ``lambda_min(Re)`` by about ``tol``), so the compression keeps every nonzero
+      value of ``x* A x`` (compression lemma, Lemma 3). For the compressed,
+      nonsingular ``C`` rotated into the right half plane (the rotation from the
+      cosquare ``C^{-*} C``, whose eigenvalues are ``e^{2 j phi_k}``), ``H = Re C > 0``
+      and the phases are ``theta + arctan(eig(H^{-1/2} S H^{-1/2}))`` with ``S = Im C``
+      (``C = T* diag(e^{j phi_k}) T``, the proof of Lemma 2). When ``Re C`` is only
+      semidefinite at the best rotation (0 on the smooth boundary of ``W(A)``), the
+      extreme phases are ``theta +- pi/2`` exactly and the others are the limits of
+      the phases of ``C + delta I`` as ``delta -> 0`` (computed with ``delta = tol``).
+    * Memory is ``O(m^2)``; time ``O(m^3)`` (the rotation search, ``O(256 m^3)``, runs
+      only for matrices that are not sectorial).
 
     Examples
     --------
     >>> import numpy as np
     >>> np.round(phases(np.diag([1, 1j])), 6).tolist()
     [0.0, 1.570796]
+    >>> np.round(phases(np.exp(0.7j) * np.diag([1.0, -1.0])), 6).tolist()
+    [-2.441593, 0.7]
     """
     M = as_square_matrix(A)
-    scale = np.linalg.norm(M, 2)
+    scale = matrix_scale(M)
     if scale == 0:
         raise NoPhaseError("the zero matrix has no phases")
     M = M / scale
-    H0, S0 = hermitian_parts(M)
-    _, margin0 = _support_angle(H0, S0)
-    if margin0 < -tol:
-        ev = _rotated_hermitian(M, tol)
-        if ev is None or not (ev[0] < -tol and ev[-1] > tol):
+    rot = _rotated_hermitian(M, tol)
+    if rot is not None:
+        herm = _hermitian_phases(rot[0], rot[1], tol)
+        if herm is not None:
+            return herm[0]
+    U, Z = _range_split(M, tol)
+    if Z.shape[1]:
+        cross = float(np.linalg.norm(Z.conj().T @ M, 2))
+        if cross > np.sqrt(tol):
             raise NoPhaseError(
-                "matrix is not semi-sectorial: 0 is an interior point of its numerical "
-                f"range (largest rotated Re-part minimum eigenvalue {margin0:.3e} < 0)"
+                "matrix is not semi-sectorial: its kernel is not a kernel of its adjoint "
+                f"(||Z* A|| = {cross:.3e} relative to ||A||), so 0 is interior to W(A)"
             )
-    U = _range_basis(M, tol)
     C = U.conj().T @ M @ U
-    H, S = hermitian_parts(C)
-    theta, margin = _support_angle(H, S)
-    rot = np.exp(-1j * theta)
-    Hr, Sr = hermitian_parts(rot * C)
-    degenerate = margin <= tol
-    if degenerate:
-        Hr = Hr + tol * np.eye(Hr.shape[0])
-    w = sla.eigh(Sr, Hr, eigvals_only=True)
-    ph = theta + np.arctan(w)
-    if degenerate:
-        ph[0], ph[-1] = theta - np.pi / 2, theta + np.pi / 2
-        ph = np.clip(ph, theta - np.pi / 2, theta + np.pi / 2)
-    return np.sort(ph)
+    return _nonsingular_phases(C, tol)
 
 
 def phase_interval(A: ArrayLike, tol: float = DEFAULT_TOL) -> tuple[float, float]:
@@ -355,7 +497,7 @@ def max_abs_phase(A: ArrayLike, tol: float = DEFAULT_TOL) -> float:
     Returns ``pi`` (beyond every admissible half-width) when ``A`` is not semi-sectorial.
     """
     M = as_square_matrix(A)
-    if np.linalg.norm(M, 2) == 0:
+    if matrix_scale(M) == 0:
         return 0.0
     try:
         lo, hi = phase_interval(M, tol)
@@ -388,7 +530,7 @@ def phase_lmi_holds(A: ArrayLike, alpha: float, tol: float = DEFAULT_TOL) -> boo
     if not 0 <= alpha < np.pi / 2:
         raise MatrixError(f"alpha must lie in [0, pi/2); got {alpha}")
     M = as_square_matrix(A)
-    thr = -tol * max(np.linalg.norm(M, 2), 1e-300)
+    thr = -tol * max(matrix_scale(M), 1e-300)
     H, S = hermitian_parts(M)
     t = np.tan(alpha)
     return bool(

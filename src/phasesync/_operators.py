@@ -1,0 +1,376 @@
+"""Linear block operators ``x -> B_k(x)`` of the sector problems (alignment, essential phase).
+
+Both quasi-convex problems of the paper, the diversity (Definition 2, Proposition 1)
+and the essential phase of a follower block (Sec. IV-C), ask for
+
+    min_x  max_k  max |Phi(B_k(x))|,
+
+with matrices ``B_k(x)`` linear in a real vector ``x``. The solvers need four things of
+the map, and each operator here computes them from the structure of the map instead of
+a dense basis tensor of ``d x r^2`` entries per block:
+
+* ``blocks(x)``: the matrices, one ``(N_g, r_g, r_g)`` stack per group of equal size;
+* ``adjoint(W)``: ``g_p = Re sum_k tr(W_k B_k(e_p))`` (the gradient of
+  ``sum_k <Z_k, Re(c B_k(x))>`` is ``adjoint(c Z)``);
+* ``adjoint_each(W)``: the same, one row per block (branch gradients of the descent);
+* ``hessian(Y, c)``: ``H_pq = sum_{a,k} tr(Y_ak Re(c_a B_k(e_p)) Y_ak Re(c_a B_k(e_q)))``,
+  the Hessian of the log-det barrier of the LMI sides ``a`` (Hermitian ``Y_ak``,
+  ``|c_a| = 1``; ``Y``: one ``(sides, N_g, r_g, r_g)`` stack per group, ``c``: the
+  ``(sides,)`` values).
+
+:class:`KroneckerOperator` is the alignment map ``B_i(X) = C_i X U_i`` (``X`` complex or
+real): its Hessian is a sum of Kronecker products, assembled as one matrix product, so a
+barrier step costs ``O(N m^4 + m^6)`` instead of the ``O(N m^6)`` entries of a generic
+conic solver's dense cone blocks. :class:`ScalingOperator` is ``B(p) = M diag(p)`` (the
+essential phase, ``phi(D^{-1} M D) = phi(M D^2)``), ``O(r^3)`` per step.
+:class:`DenseOperator` takes an explicit basis (small problems, tests).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["BlockOperator", "KroneckerOperator", "ScalingOperator", "DenseOperator"]
+
+
+def _herm(X: NDArray) -> NDArray:
+    return (X + np.swapaxes(X.conj(), -1, -2)) / 2
+
+
+class BlockOperator:
+    """Interface shared by the operators (see the module notes).
+
+    Attributes
+    ----------
+    d : int
+        Number of real unknowns.
+    sizes : list of int
+        Block size ``r_g`` of each group.
+    counts : list of int
+        Number of blocks ``N_g`` of each group.
+    real : bool
+        Every ``B_k(x)`` is real for real ``x`` (then its phase interval is symmetric and
+        one side of the sector LMI suffices).
+    """
+
+    d: int
+    sizes: list[int]
+    counts: list[int]
+    real: bool
+
+    @property
+    def n_blocks(self) -> int:
+        """Total number of blocks."""
+        return int(sum(self.counts))
+
+    def blocks(self, x: NDArray) -> list[NDArray]:  # pragma: no cover - interface
+        """``B_k(x)``, one stack per group."""
+        raise NotImplementedError
+
+    def adjoint(self, W: list[NDArray]) -> NDArray:  # pragma: no cover - interface
+        """``g_p = Re sum_k tr(W_k B_k(e_p))`` (``W``: one stack per group)."""
+        raise NotImplementedError
+
+    def adjoint_each(self, g: int, W: NDArray, index: NDArray) -> NDArray:  # pragma: no cover
+        """Rows ``Re tr(W_t B_{index_t}(e_p))`` for blocks ``index`` of group ``g``."""
+        raise NotImplementedError
+
+    def hessian(self, Y: list[NDArray], c: NDArray) -> NDArray:  # pragma: no cover
+        """``sum_{a,k} tr(Y_ak Re(c_a B_k(e_p)) Y_ak Re(c_a B_k(e_q)))`` as ``(d, d)``."""
+        raise NotImplementedError
+
+    def subset(self, masks: list[NDArray]) -> BlockOperator:  # pragma: no cover
+        """The operator restricted to the blocks selected by ``masks`` (one per group)."""
+        raise NotImplementedError
+
+    def dense_basis(self) -> list[NDArray]:
+        """The explicit basis ``(N_g, d, r_g, r_g)`` per group (for small problems: memory
+        ``d r^2`` per block)."""
+        eye = np.eye(self.d)
+        out = [np.empty((n, self.d, r, r), dtype=complex) for n, r in
+               zip(self.counts, self.sizes, strict=True)]
+        for p in range(self.d):
+            for g, Bg in enumerate(self.blocks(eye[p])):
+                out[g][:, p] = Bg
+        return out
+
+    def gram(self, W: list[NDArray] | None = None) -> NDArray:
+        """``G`` with ``x^T G x = sum_k tr(W_k B_k(x) W_k B_k(x)*)`` (``W_k = I`` by default:
+        ``sum_k ||B_k(x)||_F^2``); ``(d, d)``, for the residual bounds of the Farkas check."""
+        G = np.zeros((self.d, self.d))
+        for g, b in enumerate(self.dense_basis()):
+            WbW = b if W is None else W[g][:, None] @ b @ W[g][:, None]
+            # tr(W B_p W B_q*) = sum_ij (W B_p W)_ij conj(B_q)_ij
+            G += np.einsum("kpij,kqij->pq", WbW, b.conj()).real
+        return (G + G.T) / 2
+
+    def x_bound(self, block_bounds: NDArray) -> float:
+        """A bound on ``||x||_2`` given bounds ``||B_k(x)||_F <= block_bounds[k]`` (flat over
+        the groups); ``inf`` when the map is not known to be injective."""
+        return float("inf")
+
+
+def _real_form(HA: NDArray, HB: NDArray, complex_x: bool) -> NDArray:
+    """Real Hessian of ``(1/2)[delta* HA delta + Re(delta^T HB delta)]`` in ``(u, w)``,
+    ``delta = u + j w`` (``HA`` Hermitian, ``HB`` complex symmetric)."""
+    HB = (HB + HB.T) / 2
+    if not complex_x:
+        H = 0.5 * (HA.real + HB.real)
+        return (H + H.T) / 2
+    n = HA.shape[0]
+    H = np.empty((2 * n, 2 * n))
+    H[:n, :n] = HA.real + HB.real
+    H[:n, n:] = -HA.imag - HB.imag
+    H[n:, :n] = HA.imag - HB.imag
+    H[n:, n:] = HA.real - HB.real
+    H *= 0.5
+    return (H + H.T) / 2
+
+
+class KroneckerOperator(BlockOperator):
+    """``B_i(X) = C_i X U_i`` with ``X`` of shape ``(p, q)``, complex or real.
+
+    Parameters
+    ----------
+    C : list of (N_g, r_g, p) complex ndarrays
+    U : list of (N_g, q, r_g) complex ndarrays
+    complex_x : bool
+        ``X`` complex (``d = 2 p q``: real parts then imaginary parts, row-major) or
+        real (``d = p q``).
+    real_blocks : bool
+        Every ``C_i``, ``U_i`` is real (with a real ``X`` the blocks are real).
+    gains : (N,) ndarray, optional
+        Lower bounds of ``||C_i X U_i||_F / ||X||_F`` (``sigma_min`` of injective maps).
+
+    Notes
+    -----
+    For the alignment problem ``C_i = U_i* A_i`` and ``U_i`` an orthonormal basis of the
+    range of ``A_i`` (``A_i K`` compressed onto its range), or ``C_i = A_i``, ``U_i = I``
+    for nonsingular ``A_i``. With ``G1 = C* Y C``, ``G2 = U Y U*`` and ``T = U Y C``, the
+    barrier Hessian of one block is ``(1/2)[kron(G1, G2^T) + c^2 perm(T^T (x) T)]`` in the
+    row-major ``vec`` of ``X``; the sum over blocks is one matrix product.
+    """
+
+    def __init__(self, C: list[NDArray], U: list[NDArray], complex_x: bool,
+                 real_blocks: bool = False, gains: list[NDArray] | None = None):
+        self.C = [np.asarray(c, dtype=complex) for c in C]
+        self.U = [np.asarray(u, dtype=complex) for u in U]
+        self.p = self.C[0].shape[2]
+        self.q = self.U[0].shape[1]
+        self.complex_x = bool(complex_x)
+        self.d = (2 if complex_x else 1) * self.p * self.q
+        self.sizes = [c.shape[1] for c in self.C]
+        self.counts = [c.shape[0] for c in self.C]
+        self.real = bool(real_blocks and not complex_x)
+        self.gains = gains
+
+    def X(self, x: NDArray) -> NDArray:
+        """The matrix ``X`` of the real vector ``x``."""
+        pq = self.p * self.q
+        X = np.asarray(x[:pq], dtype=complex).reshape(self.p, self.q)
+        if self.complex_x:
+            X = X + 1j * np.asarray(x[pq:]).reshape(self.p, self.q)
+        return X
+
+    def vector(self, X: NDArray) -> NDArray:
+        """Inverse of :meth:`X`."""
+        X = np.asarray(X)
+        v = X.real.reshape(-1)
+        return np.concatenate([v, X.imag.reshape(-1)]) if self.complex_x else v.copy()
+
+    def blocks(self, x):  # noqa: D102
+        X = self.X(x)
+        return [Cg @ X @ Ug for Cg, Ug in zip(self.C, self.U, strict=True)]
+
+    def _grad(self, G: NDArray) -> NDArray:
+        """Real gradient of ``Re tr(G^T X)``-type functionals: ``(Re G, -Im G)``."""
+        if self.complex_x:
+            return np.concatenate([G.real.reshape(G.shape[:-2] + (-1,)),
+                                   -G.imag.reshape(G.shape[:-2] + (-1,))], axis=-1)
+        return G.real.reshape(G.shape[:-2] + (-1,))
+
+    def adjoint(self, W):  # noqa: D102
+        G = np.zeros((self.p, self.q), dtype=complex)
+        for Cg, Ug, Wg in zip(self.C, self.U, W, strict=True):
+            if len(Wg):
+                G += np.einsum("kir,krs,ksj->ji", Ug, Wg, Cg, optimize=True)
+        return self._grad(G)
+
+    def adjoint_each(self, g, W, index):  # noqa: D102
+        # tr(W C E U) = sum_ab (U W C)_ba E_ab
+        G = np.swapaxes(self.U[g][index] @ W @ self.C[g][index], -1, -2)
+        return self._grad(G)
+
+    def hessian(self, Y, c):  # noqa: D102
+        p, q = self.p, self.q
+        c = np.asarray(c, dtype=complex)
+        acc_a = np.zeros((p * p, q * q), dtype=complex)
+        acc_b = np.zeros((p * q, q * p), dtype=complex)
+        for Cg, Ug, Yg in zip(self.C, self.U, Y, strict=True):
+            if not Yg.shape[1]:
+                continue
+            S, N = Yg.shape[:2]
+            G1 = np.swapaxes(Cg.conj(), -1, -2)[None] @ Yg @ Cg[None]  # (S, N, p, p)
+            G2 = Ug[None] @ Yg @ np.swapaxes(Ug.conj(), -1, -2)[None]  # (S, N, q, q)
+            T = Ug[None] @ Yg @ Cg[None]  # (S, N, q, p)
+            w = np.repeat(np.abs(c) ** 2, N)
+            w2 = np.repeat(c ** 2, N)
+            # sum G1[c, a] G2[b, e] -> (c, a, b, e);  sum c^2 T[b, c] T[i, a] -> (b, c, i, a)
+            acc_a += (G1.reshape(S * N, -1).T * w) @ G2.reshape(S * N, -1)
+            acc_b += (T.reshape(S * N, -1).T * w2) @ T.reshape(S * N, -1)
+        # HA[(c, e), (a, b)] = sum G1[c, a] G2^T[e, b] = sum G1[c, a] G2[b, e]
+        HA = acc_a.reshape(p, p, q, q).transpose(0, 3, 1, 2).reshape(p * q, p * q)
+        # HB[(c, i), (a, b)] = sum T[i, a] T[b, c]
+        HB = acc_b.reshape(q, p, q, p).transpose(1, 2, 3, 0).reshape(p * q, p * q)
+        return _real_form(HA, HB, self.complex_x)
+
+    def gram(self, W=None):  # noqa: D102
+        # tr(W C X U W U* X* C*) = vec(X)* kron(C* W C, (U W U*)^T) vec(X) (row-major vec)
+        p, q = self.p, self.q
+        acc = np.zeros((p * p, q * q), dtype=complex)
+        for g, (Cg, Ug) in enumerate(zip(self.C, self.U, strict=True)):
+            if W is None:
+                G1 = np.swapaxes(Cg.conj(), -1, -2) @ Cg
+                G2 = Ug @ np.swapaxes(Ug.conj(), -1, -2)
+            else:
+                G1 = np.swapaxes(Cg.conj(), -1, -2) @ W[g] @ Cg
+                G2 = Ug @ W[g] @ np.swapaxes(Ug.conj(), -1, -2)
+            acc += G1.reshape(len(Cg), -1).T @ G2.reshape(len(Cg), -1)
+        HA = acc.reshape(p, p, q, q).transpose(0, 3, 1, 2).reshape(p * q, p * q)
+        return _real_form(2 * HA, np.zeros_like(HA), self.complex_x)
+
+    def subset(self, masks):  # noqa: D102
+        C = [Cg[mk] for Cg, mk in zip(self.C, masks, strict=True)]
+        U = [Ug[mk] for Ug, mk in zip(self.U, masks, strict=True)]
+        keep = [i for i, c in enumerate(C) if len(c)]
+        gains = None
+        if self.gains is not None:
+            gains = [self.gains[i][masks[i]] for i in keep]
+        op = KroneckerOperator([C[i] for i in keep], [U[i] for i in keep], self.complex_x,
+                               gains=gains)
+        op.real = self.real
+        return op
+
+    def x_bound(self, block_bounds):  # noqa: D102
+        # ||X||_F <= ||C_k X U_k||_F / gain_k for every block whose map is injective
+        if self.gains is None:
+            return float("inf")
+        g = np.concatenate(self.gains)
+        ok = g > 0
+        return float(np.min(block_bounds[ok] / g[ok])) if ok.any() else float("inf")
+
+
+class ScalingOperator(BlockOperator):
+    """``B(p) = M diag(p)`` for a real square ``M`` (one block): the essential phase.
+
+    ``phi(D^{-1} M D) = phi(M D^2)`` (congruence by ``D``), so ``p = diag(D^2)``.
+    Hessian ``H = (1/2) Re(c^2 T o T^T + G1 o Y^T)`` with ``T = Y M``, ``G1 = M^T Y M``
+    (``o``: entrywise product), ``O(r^3)``.
+    """
+
+    def __init__(self, M: NDArray):
+        self.M = np.asarray(M, dtype=float)
+        r = self.M.shape[0]
+        self.d = r
+        self.sizes = [r]
+        self.counts = [1]
+        self.real = True
+
+    def blocks(self, x):  # noqa: D102
+        return [(self.M * np.asarray(x, float)[None, :])[None].astype(complex)]
+
+    def adjoint(self, W):  # noqa: D102
+        Wg = W[0]
+        if not len(Wg):
+            return np.zeros(self.d)
+        return np.einsum("kij,ji->i", Wg, self.M).real  # Re (W M)_pp
+
+    def adjoint_each(self, g, W, index):  # noqa: D102
+        return np.einsum("kij,ji->ki", W, self.M).real
+
+    def hessian(self, Y, c):  # noqa: D102
+        H = np.zeros((self.d, self.d))
+        M = self.M
+        for Ya, ca in zip(Y[0], np.asarray(c, dtype=complex), strict=True):
+            for Yk in Ya:
+                # complex x real products as two real ones (half the flops of upcasting M)
+                T = (Yk.real @ M) + 1j * (Yk.imag @ M)
+                G1 = (M.T @ T.real) + 1j * (M.T @ T.imag)
+                H += 0.5 * (ca ** 2 * T * T.T + abs(ca) ** 2 * G1 * Yk.T).real
+        return (H + H.T) / 2
+
+    def subset(self, masks):  # noqa: D102
+        return self
+
+    def gram(self, W=None):  # noqa: D102
+        if W is None:
+            return np.diag(np.linalg.norm(self.M, axis=0) ** 2)
+        # tr(W M P W P M^T) = sum_pq x_p x_q (M^T W M)_qp W_pq
+        Wk = W[0][0]
+        G = ((self.M.T @ Wk @ self.M).T * Wk).real
+        return (G + G.T) / 2
+
+    def x_bound(self, block_bounds):  # noqa: D102
+        # ||M diag(p)||_F^2 = sum_p p_p^2 ||M e_p||^2 >= min_p ||M e_p||^2 ||p||^2
+        g = float(np.linalg.norm(self.M, axis=0).min())
+        return float(block_bounds[0] / g) if g > 0 else float("inf")
+
+
+class DenseOperator(BlockOperator):
+    """``B_k(x) = sum_p x_p basis[g][k, p]`` from an explicit basis (small problems).
+
+    Parameters
+    ----------
+    basis : list of (N_g, d, r_g, r_g) complex ndarrays
+    real : bool
+    """
+
+    def __init__(self, basis: list[NDArray], real: bool = False):
+        self.basis = [np.asarray(b, dtype=complex) for b in basis]
+        self.d = self.basis[0].shape[1]
+        self.sizes = [b.shape[2] for b in self.basis]
+        self.counts = [b.shape[0] for b in self.basis]
+        self.real = bool(real)
+        big = np.concatenate([b.reshape(b.shape[0], self.d, -1).transpose(0, 2, 1)
+                              .reshape(-1, self.d) for b in self.basis])
+        self._sigma = float(np.linalg.svd(np.vstack([big.real, big.imag]),
+                                          compute_uv=False)[-1]) if big.shape[0] >= self.d \
+            else 0.0
+
+    def blocks(self, x):  # noqa: D102
+        return [np.einsum("p,kpij->kij", x, b) for b in self.basis]
+
+    def adjoint(self, W):  # noqa: D102
+        g = np.zeros(self.d)
+        for b, Wg in zip(self.basis, W, strict=True):
+            if len(Wg):
+                g += np.einsum("kij,kpji->p", Wg, b).real
+        return g
+
+    def adjoint_each(self, g, W, index):  # noqa: D102
+        return np.einsum("kij,kpji->kp", W, self.basis[g][index]).real
+
+    def hessian(self, Y, c):  # noqa: D102
+        H = np.zeros((self.d, self.d))
+        for b, Yg in zip(self.basis, Y, strict=True):
+            if not Yg.shape[1]:
+                continue
+            for Ya, ca in zip(Yg, np.asarray(c, dtype=complex), strict=True):
+                F = _herm(ca * b)  # Re(c B_p): (N, d, r, r)
+                YF = Ya[:, None] @ F
+                H += np.einsum("kpij,kqji->pq", YF, YF).real
+        return (H + H.T) / 2
+
+    def subset(self, masks):  # noqa: D102
+        sub = [b[mk] for b, mk in zip(self.basis, masks, strict=True)]
+        return DenseOperator([b for b in sub if len(b)], self.real)
+
+    def dense_basis(self):  # noqa: D102
+        return self.basis
+
+    def x_bound(self, block_bounds):  # noqa: D102
+        # sigma_min of the stacked map: ||x|| <= sqrt(sum_k ||B_k(x)||^2) / sigma
+        if self._sigma <= 0:
+            return float("inf")
+        return float(np.sqrt(np.sum(np.asarray(block_bounds) ** 2)) / self._sigma)
