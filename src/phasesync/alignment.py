@@ -71,6 +71,9 @@ RANK_TOL = 1e-9
 #: ``max(ACTIVE_INITIAL, d + 1)`` for ``d`` real unknowns in ``K``.
 ACTIVE_INITIAL = 48
 ALPHA_MAX = np.pi / 2 - 1e-6
+#: Largest number of real unknowns for the solver-free SLP descent; above, the start is
+#: made accretive by one barrier solve and the margin iteration descends.
+DESCENT_MAX_D = 200
 #: Entries (complex) of one batch of pair products in :meth:`AlignmentProblem.pair_bound`:
 #: a family of ``k`` matrices of size ``m`` costs ``k^2 m^2``, so the ``k`` worst-aligned
 #: members at the start point are used with ``k = sqrt(PAIR_ENTRIES) / m`` (181 for 2 x 2).
@@ -513,11 +516,32 @@ class AlignmentProblem:
             if np.isfinite(measure(self.program, x2)):
                 return x2, True
         x0 = self.initial_point()
+        if self.operator.d > DESCENT_MAX_D:
+            # large K: one barrier solve near pi/2 (Re(c B) ~ Re B >= s N maximises the
+            # normalised accretivity) gives an accretive start; the margin iteration
+            # does the descent (SLP steps cost an LP of d columns each)
+            prog = self.program if len(self.members) <= ACTIVE_INITIAL else BarrierProgram(
+                self.operator.subset(self._start_masks(x0)),
+                [Ng[mk] for Ng, mk in zip(self._N, self._start_masks(x0), strict=True)
+                 if mk.any()], self._E)
+            prog.set_scaling(None)
+            out = prog.solve(ALPHA_MAX, x0)
+            if out.x is not None and np.isfinite(measure(self.program, out.x)):
+                return out.x, False
+            return x0, False
         xa = accretive_point(self.operator, x0, self._E)
         if xa is None:
             return x0, False
         x, _, _, converged = local_descent(self.operator, xa, self._E)
         return x, converged
+
+    def _start_masks(self, x0: NDArray) -> list[NDArray]:
+        """The ``ACTIVE_INITIAL`` worst blocks at ``x0``, as masks per group."""
+        sc = block_scores(self.operator.blocks(x0))
+        keep = np.zeros(sc.size, bool)
+        keep[np.argsort(-sc)[:ACTIVE_INITIAL]] = True
+        offsets = np.concatenate([[0], np.cumsum(self.operator.counts)])
+        return [keep[offsets[g]:offsets[g + 1]] for g in range(len(self.operator.counts))]
 
     def pair_bound(self, x: NDArray | None = None) -> tuple[float, tuple[int, int] | None]:
         """Certified lower bound ``div >= max_{i,j} max |angle lambda(A_i^{-1} A_j)| / 2``.
