@@ -1,3 +1,4 @@
+import dataclasses
 import json
 
 import control
@@ -5,21 +6,23 @@ import numpy as np
 import pytest
 
 from phasesync import errors
+from phasesync._hinf import hinf_norm
+from phasesync._loop import agent_side, component_loops, disagreement_radius, small_gain_system
+from phasesync._outcome import Outcome
 from phasesync.agents import Agent, PersistentPart
 from phasesync.cli import main
+from phasesync.controllers import FIRController
 from phasesync.design import design, interpolate_fir
-from phasesync.examples import paper_network
+from phasesync.examples import paper_network, paper_reference
+from phasesync.generate import random_network
 from phasesync.graph import laplacian_matrix
 from phasesync.network import Network
 from phasesync.phase import max_abs_phase
-from phasesync.report import paper_comparison
 
 
 @pytest.fixture(scope="module")
 def paper_design():
-    d = design(paper_network())
-    d.comparison = paper_comparison(d)
-    return d
+    return design(paper_network(), reference=paper_reference)
 
 
 @pytest.mark.parametrize("seed", range(3))
@@ -41,20 +44,23 @@ def test_interpolation_conditions(seed):
 
 def test_paper_design_certificates(paper_design):
     d = paper_design
-    assert d.architecture == "uniform" and d.conditions.holds
+    assert d.outcome is Outcome.CERTIFIED and d.architecture == "uniform"
+    assert dataclasses.is_dataclass(d) and d.__dataclass_params__.frozen
     # aligned phases inside [-(pi/2 - phi_ess), pi/2 - phi_ess], recomputed
     beta = np.pi / 2 - max(d.analysis.essential_phases)
-    for (w, g), K in d.aligners.items():
-        for i in d.groups[g].agents:
-            assert max_abs_phase(d.network.agents[i].persistent.residue(w) @ K) < beta
-    # the FIR interpolates e^{jw} K_l at the modes
-    for (w, g), K in d.aligners.items():
-        p = np.exp(1j * w)
-        np.testing.assert_allclose(d.controllers[g].evaluate(p), p * K, atol=1e-9)
-    e = d.epsilon
-    assert 0 < e.chosen <= e.linear_max
-    assert e.small_gain_max is not None and e.chosen <= e.small_gain_max
-    assert d.verified_linear and d.radius < 1 and d.certified_nonlinear
+    for g, grp in enumerate(d.groups):
+        for w in d.network.omegas:
+            K = d.aligner_as_applied(w, g)
+            for i in grp.agents:
+                assert max_abs_phase(d.network.agents[i].persistent.residue(w) @ K) < beta
+            # the FIR interpolates e^{jw} K_l at the modes
+            p = np.exp(1j * w)
+            np.testing.assert_allclose(d.controllers[g].evaluate(p), p * K, atol=1e-9)
+    cert = d.certificate
+    assert 0 < cert.eps <= d.gain.linear_max
+    assert d.verified_linear and d.radius < 1 and cert.radius.mode_residual < 1e-9
+    sg = cert.small_gain
+    assert sg.holds and sg.gamma * sg.hinf.upper < 1 and sg.hinf.lower <= sg.hinf.upper
     assert d.simulation.synchronized and d.simulation_linear.synchronized
 
 
@@ -64,12 +70,7 @@ def test_independent_closed_loop_check(paper_design):
     net = d.network
     n, m = net.n, net.m
     taps = d.taps_as_applied(0)
-    K = len(taps) - 1
-    A = np.zeros((K * m, K * m))
-    A[m:, :-m] = np.eye((K - 1) * m)
-    B = np.zeros((K * m, m))
-    B[:m] = np.eye(m)
-    ctrl = control.ss(A, B, np.hstack(list(taps[1:])), taps[0], dt=True)
+    ctrl = FIRController(taps).to_control()
     sysall = control.append(*[a.persistent.to_control() for a in net.agents], *([ctrl] * n))
     Lk = np.kron(net.laplacian(), np.eye(m))
     F = np.block([[np.zeros((n * m, n * m)), np.eye(n * m)], [-Lk, np.zeros((n * m, n * m))]])
@@ -79,10 +80,40 @@ def test_independent_closed_loop_check(paper_design):
     np.testing.assert_allclose(np.abs(lam[~on_circle]).max(), d.radius, atol=1e-8)
 
 
-def test_quality_target_against_printed_controller(paper_design):
-    c = paper_design.comparison
-    assert c["printed_controller_spectral_radius"] < 1  # the printed one works too
-    assert c["settling_ratio_printed_over_designed"] >= 5
+def test_quality_against_printed_controller(paper_design):
+    """Same radius code and gain search for both: the design is much faster."""
+    ref = paper_design.reference
+    assert ref["printed_controller_spectral_radius"] < 1  # the printed one works too
+    assert ref["settling_ratio_printed_over_designed"] >= 8
+
+
+def test_small_gain_bound_is_never_below_the_norm(paper_design):
+    d = paper_design
+    net = d.network
+    side = agent_side(net, d.analysis.form.components)
+    res = [np.stack(net.residues(w)) for w in net.omegas]
+    A, B, C, D, leak = small_gain_system(side, [FIRController(d.taps_as_applied(0))],
+                                         d.group_index(), res)
+    assert leak < 1e-12 and np.abs(np.linalg.eigvals(A)).max() < 1
+    b = hinf_norm(A, B, C, D)
+    th = np.linspace(0, np.pi, 4001)
+    n = A.shape[0]
+    grid = max(np.linalg.svd(C @ np.linalg.solve(np.exp(1j * t) * np.eye(n) - A, B) + D,
+                             compute_uv=False)[0] for t in th)
+    assert b.upper >= grid * (1 - 1e-12) and b.upper <= b.lower * (1 + 3e-6)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_hinf_bracket_against_python_control(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 9))
+    A = rng.standard_normal((n, n))
+    A = 0.97 * A / np.abs(np.linalg.eigvals(A)).max()
+    B, C = rng.standard_normal((n, 2)), rng.standard_normal((2, n))
+    D = 0.2 * rng.standard_normal((2, 2))
+    b = hinf_norm(A, B, C, D)
+    ref = control.system_norm(control.ss(A, B, C, D, dt=True), "inf")
+    assert b.lower <= ref * (1 + 1e-5) and ref <= b.upper * (1 + 1e-5)
 
 
 def _consensus_agent(N):
@@ -95,41 +126,88 @@ def test_auto_falls_back_to_component_wise():
     net = Network([Agent("a", _consensus_agent(A)), Agent("b", _consensus_agent(-A)),
                    Agent("c", _consensus_agent(-2 * A))], L)
     d = design(net, search=False)
-    assert d.tried[0].architecture == "uniform" and not d.tried[0].holds
+    assert d.conditions.tried[0].architecture == "uniform"
+    assert not d.conditions.tried[0].holds
     assert d.architecture == "component" and d.verified_linear
     assert d.analysis.form.single_leader and d.groups[0].exempt
 
 
-def test_4c_with_clusters_and_clear_failure():
+def test_4c_with_clusters_and_failures():
     A = np.array([[1.0, 0.3], [0.2, 1.0]])
     L = laplacian_matrix([(0, 1, 1.0), (1, 0, 1.0), (1, 2, 1.0), (2, 1, 1.0)])
     agents = [Agent("a", _consensus_agent(A)), Agent("b", _consensus_agent(-A)),
               Agent("c", _consensus_agent(A))]
-    with pytest.raises(errors.DesignError, match=r"margin = .*what would help"):
+    with pytest.raises(errors.DesignError, match=r"margin .*what would help"):
         design(Network(agents, L), search=False)
+    failed = design(Network(agents, L), search=False, throw=False)
+    assert failed.outcome is Outcome.INFEASIBLE and failed.gain is None
+    assert "'b'" in failed.message and "\n" in failed.message  # agents by name, lines
     net = Network(agents, L, clusters=[0, 1, 0])
     d = design(net, architecture="4c", search=False)
     assert d.architecture == "4c" and len(d.groups) == 2 and d.verified_linear
 
 
-def test_cli_design_outputs(tmp_path, capsys):
+@pytest.mark.parametrize("n, seed", [(12, 1), (24, 2)])
+def test_finer_architectures_never_slower(n, seed):
+    """uniform is a candidate of the component-wise search: its radius is never worse."""
+    net = random_network(n, components=3, seed=seed, nonlinear=None)
+    u = design(net, architecture="uniform", search=False)
+    c = design(net, architecture="component", search=False)
+    assert u.verified_linear and c.verified_linear
+    assert c.radius <= u.radius + 1e-12
+
+
+def test_sparse_radius_agrees_with_dense():
+    """ARPACK per component (forced) against dense eigenvalues of the same blocks, and the
+    whole closed loop rebuilt with python-control on one case."""
+    net = random_network(30, components=3, seed=4, nonlinear=None)
+    d = design(net, search=False)
+    side = agent_side(net, d.analysis.form.components)
+    loops = component_loops(side, list(d.controllers_as_applied().values()), d.group_index())
+    dense = disagreement_radius(loops, net.omegas, net.m, 1.0, dense_limit=10 ** 6)
+    sparse = disagreement_radius(loops, net.omegas, net.m, 1.0, dense_limit=10)
+    assert sparse.method == "arpack" and sparse.converged
+    np.testing.assert_allclose(sparse.radius, dense.radius, rtol=0, atol=1e-9)
+    n, m = net.n, net.m
+    ctrls = [FIRController(d.taps_as_applied(g)).to_control() for g in d.group_index()]
+    sysall = control.append(*[a.persistent.to_control() for a in net.agents], *ctrls)
+    Lk = np.kron(net.laplacian(), np.eye(m))
+    F = np.block([[np.zeros((n * m, n * m)), np.eye(n * m)], [-Lk, np.zeros((n * m, n * m))]])
+    lam = np.linalg.eigvals(control.feedback(sysall, F, sign=1).A)
+    lam = lam[np.argsort(-np.abs(lam))]
+    np.testing.assert_allclose(np.abs(lam[3 * m]), dense.radius, atol=1e-8)
+
+
+def test_generators_are_reproducible_and_planted():
+    from phasesync import diversity
+
+    a = random_network(20, components=2, seed=7, diversity=0.25)
+    b = random_network(20, components=2, seed=7, diversity=0.25)
+    assert np.array_equal(a.laplacian(), b.laplacian())
+    for w in a.omegas:
+        for x, y in zip(a.residues(w), b.residues(w), strict=True):
+            assert np.array_equal(x, y)
+        d = diversity(a.residues(w))
+        assert d.lower <= 0.25 + 1e-9  # the family's aligner reaches 0.25
+    assert not np.array_equal(random_network(20, seed=8).laplacian(), a.laplacian())
+
+
+def test_cli_design_outputs(tmp_path):
     out = tmp_path / "out"
     assert main(["design", "--out", str(out)]) == 0
     data = json.loads((out / "design.json").read_text())
     for key in ("components", "essential_phases", "modes", "architecture", "groups",
-                "epsilon", "verification"):
+                "epsilon", "verification", "outcome"):
         assert key in data
     assert data["components"] == [[0, 1, 2], [3], [4]]
     g = data["groups"][0]
     assert {"agents", "component", "cluster", "taps"} <= set(g)
     assert np.asarray(g["taps"]).shape[1:] == (2, 2)
-    assert {"chosen", "linear_max", "small_gain_max", "fastest"} <= set(data["epsilon"])
-    assert {"spectral_radius", "synchronized", "settling_steps"} <= set(data["verification"])
     assert data["verification"]["synchronized"] is True
+    assert data["verification"]["small_gain"]["holds"] is True
     for f in ("report.md", "graph.png", "aligned_ranges.png", "trajectories_output1.png",
               "trajectories_output2.png", "disagreement.png"):
         assert (out / f).stat().st_size > 0
-    assert "0.3614" in (out / "report.md").read_text()
 
 
 def test_cli_bad_spec_one_line_error(tmp_path, capsys):

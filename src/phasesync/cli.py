@@ -48,43 +48,51 @@ def _cmd_analyze(args) -> int:
 
 
 def _cmd_design(args) -> int:
+    import logging
     import time
 
     from .design import design
-    from .examples import paper_network
-    from .report import other_conditions, paper_comparison, write_outputs
+    from .examples import paper_network, paper_reference
+    from .report import write_outputs
     from .spec import load_network
 
     t0 = time.perf_counter()
 
-    def progress(msg: str) -> None:
-        print(f"[{time.perf_counter() - t0:6.1f}s] {msg}", file=sys.stderr, flush=True)
+    class _Elapsed(logging.Formatter):
+        def format(self, record):  # noqa: D102
+            return f"[{time.perf_counter() - t0:6.1f}s] {record.getMessage()}"
 
-    if args.spec is None:
-        net = paper_network()
-        progress("no SPEC given: designing for the embedded Sec. VI network of the paper")
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_Elapsed())
+    log = logging.getLogger("phasesync")
+    log.addHandler(handler)
+    log.setLevel(logging.INFO)
+    try:
+        if args.spec is None:
+            net = paper_network()
+            log.info("no SPEC given: designing for the embedded Sec. VI network of the paper")
+        else:
+            net = load_network(args.spec)
+        embedded = args.spec is None
+        d = design(net, architecture=args.architecture, search=not args.no_search,
+                   throw=False, reference=paper_reference if embedded else None)
+        log.info("writing design.json, report.md and figures to %s", args.out)
+        paths = write_outputs(d, args.out, figures=not args.no_figures)
+    finally:
+        log.removeHandler(handler)
+    print(f"network {net.name!r}: {net.n} agents, components "
+          f"{[len(c) for c in d.analysis.components]} agents each, essential phases "
+          f"{[round(x, 6) for x in d.analysis.essential_phases]}")
+    if d.gain is None:
+        print(f"outcome: {d.outcome.label}: no architecture's condition holds")
+        print(d.message)
     else:
-        net = load_network(args.spec)
-    is_paper = args.spec is None or net.name == "paper-section-vi"
-    d = design(net, architecture=args.architecture, progress=progress,
-               search=not args.no_search)
-    progress("comparing with the other architectures" + (" and the paper" if is_paper else ""))
-    if is_paper:
-        d.comparison = paper_comparison(d)
-    d.comparison["other_conditions"] = other_conditions(d)
-    progress(f"writing design.json, report.md and figures to {args.out}")
-    paths = write_outputs(d, args.out, figures=not args.no_figures)
-    e = d.epsilon
-    print(f"network {net.name!r}: {net.n} agents, components {d.analysis.components}, "
-          f"essential phases {[round(x, 6) for x in d.analysis.essential_phases]}")
-    print(f"architecture: {d.architecture} ({d.conditions.theorem}), {len(d.groups)} "
-          f"controller(s); eps = {e.chosen:.6g} ({e.chosen_reason})")
-    print(f"verification: spectral radius {d.radius:.6f}, synchronized {d.verified_linear}, "
-          f"settling {d.settling:.1f} steps; nonlinear simulation synchronized "
-          f"{d.simulation.synchronized}")
-    if "settling_ratio_printed_over_designed" in d.comparison:
-        print(f"vs the controller printed in the paper: "
-              f"{d.comparison['settling_ratio_printed_over_designed']:.2f}x faster settling")
+        print(f"architecture: {d.architecture} ({d.conditions.chosen.theorem}), "
+              f"{len(d.groups)} controller(s); eps = {d.eps:.6g}")
+        print(f"outcome: {d.outcome.label}: {d.message}")
+        if d.reference and "settling_ratio_printed_over_designed" in d.reference:
+            print(f"vs the controller printed in the paper: "
+                  f"{d.reference['settling_ratio_printed_over_designed']:.2f}x faster settling")
     print("wrote " + ", ".join(str(p) for p in paths.values()))
     print(f"done in {time.perf_counter() - t0:.1f} s")
     return 0 if d.verified_linear else 1

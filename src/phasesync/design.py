@@ -1,49 +1,88 @@
-"""Synthesis (Sec. V): aligners, interpolated low-gain controllers, the gain eps.
+"""Synthesis (Sec. V) as a pipeline of stages, each a function from one record to the next.
 
-For each controller group and mode an aligner ``K_l`` is chosen with
-``Phi(N_li K_l)`` inside ``[-pi/2 + phi_ess, pi/2 - phi_ess]`` (proof of Theorem 1,
-eq. (10)); then a real FIR ``K(z) = sum_k C_k z^{-k}`` interpolates
+    analyze_graph -> check_conditions -> select_aligners -> tune (controllers and gain)
+                  -> certify -> simulate                      => Design
 
-    K(e^{j w_l}) = e^{j w_l} K_l,  K(e^{-j w_l}) = conj(.),  K(1) = K_0,  K(-1) = -K_pi
-
-(the Lagrange form of Sec. V solved on the unit-circle nodes: ``N`` nodes, ``N`` taps),
-and the controllers ``C_j = eps K_j`` are certified by :mod:`phasesync.verify`.
-
-Speed. The theorem allows any aligner in the LMI set and any positive scaling of each
-mode's aligner (phases are scale invariant). :func:`design` searches a small family:
-the diversity-optimal aligner and the largest-margin aligner at the allowed half-width,
-times a common relative scaling of the non-zero modes, and keeps the candidate whose
-linear network converges fastest at its best ``eps`` (spectral radius of the disagreement
-dynamics). Every candidate satisfies the theorem's phase condition (re-checked).
+* :func:`check_conditions` evaluates Theorems 1-3 term by term (certified diversity
+  brackets) and picks the architecture (``auto``: the first of uniform, component-wise,
+  4C whose condition is certified: the fewest controllers);
+* :func:`select_aligners` picks, per mode and controller group, an aligner ``K_l`` whose
+  recomputed phases lie in ``[-beta + margin, beta - margin]``, ``beta = pi/2 - phi_ess``
+  (the proof of Theorem 1, eq. (10));
+* :func:`tune` interpolates real FIR controllers ``K_g(e^{j w_l}) = e^{j w_l} K_{l,g}``
+  (Sec. V), scales the modes by their mode matrices and searches the gain on the exact
+  spectral radius of the disagreement dynamics, block by block (:mod:`phasesync._search`,
+  :mod:`phasesync._loop`): its cost grows with the number of controllers and a dozen
+  evaluations, not with a dense closed loop per candidate;
+* :func:`certify` proves the result: the spectral radius of the disagreement dynamics
+  (with the residual of the removed persistent modes and of the Ritz pairs) and, with
+  nonlinear parts, the small-gain bound ``max_i gamma_i ||T||_inf < 1`` with a proven
+  upper bound of ``||T||_inf`` (:mod:`phasesync._hinf`), reducing the gain until it holds;
+* :func:`design` runs the stages and returns a frozen :class:`Design` with an
+  :class:`~phasesync._outcome.Outcome` (``throw=False``: a failed design is returned, not
+  raised).
 """
 
 from __future__ import annotations
 
+import logging
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .agents import mode_label
+from ._hinf import HinfBracket, hinf_norm
+from ._loop import (
+    DENSE_STATES,
+    AgentSide,
+    RadiusResult,
+    agent_side,
+    component_loops,
+    disagreement_radius,
+    small_gain_system,
+)
+from ._outcome import Outcome
+from ._search import balanced_aligner, best_gain, max_phase, mode_spectrum_max
+from ._threads import single_threaded
+from .agents import MODE_TOL, mode_label
 from .analysis import GraphAnalysis, analyze_graph
 from .conditions import Conditions, evaluate_conditions
 from .controllers import FIRController
 from .errors import DesignError
 from .network import Network
-from .phase import accretive_phases, max_abs_phase
 from .simulate import SimulationResult, simulate
-from .verify import (
-    ClosedLoop,
-    EpsilonReport,
-    agent_loop,
-    closed_loop,
-    disagreement_radius,
-    epsilon_analysis,
-    fastest_gain,
-    settling_steps,
-)
 
-__all__ = ["interpolate_fir", "Design", "design", "compare_controller"]
+__all__ = ["interpolate_fir", "ConditionReport", "AlignerChoice", "GainChoice",
+           "SmallGain", "Certificate", "Design", "design", "check_conditions",
+           "select_aligners", "tune", "polish", "certify", "settling_steps",
+           "controller_radius"]
+
+logger = logging.getLogger("phasesync")
+
+SETTLE_LEVEL = 1e-3
+#: Phase margin kept inside the allowed sector by the chosen aligners (radians).
+PHASE_MARGIN = 0.05
+#: Closed loops up to this many states get the wider search and the linear interval.
+SMALL_LOOP = 400
+#: Wall-clock budget of the polish of a small design (seconds).
+POLISH_BUDGET = 4.0
+#: The small-gain certificate is computed for reduced loops up to this many states.
+HINF_STATES = 1200
+
+
+def settling_steps(r: float, level: float = SETTLE_LEVEL) -> float:
+    """``ln(level) / ln(r)``: steps for the disagreement to decay by ``level`` (``inf`` when
+    ``r >= 1``)."""
+    if not np.isfinite(r) or r >= 1:
+        return float("inf")
+    if r <= 0:
+        return 0.0
+    return float(np.log(level) / np.log(r))
+
+
+def _real_mode(w: float) -> bool:
+    return abs(w) <= MODE_TOL or abs(w - np.pi) <= MODE_TOL
 
 
 def interpolate_fir(omegas, aligners: dict, n_taps: int | None = None) -> FIRController:
@@ -99,285 +138,819 @@ def interpolate_fir(omegas, aligners: dict, n_taps: int | None = None) -> FIRCon
     return fir
 
 
-@dataclass
+# -- records ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ConditionReport:
+    """Stage 1: the solvability conditions.
+
+    Attributes
+    ----------
+    tried : tuple of Conditions
+        Architectures evaluated in the order of the choice.
+    chosen : Conditions or None
+        The architecture designed for (``None``: none holds).
+    reason : str
+        Why it was chosen (or why none was).
+    others : tuple of Conditions
+        Architectures evaluated only for comparison.
+    """
+
+    tried: tuple
+    chosen: Conditions | None
+    reason: str
+    others: tuple = ()
+
+    @property
+    def all(self) -> tuple:
+        """Every evaluated architecture."""
+        return self.tried + self.others
+
+
+@dataclass(frozen=True)
+class AlignerChoice:
+    """Stage 2: an aligner per ``(omega, group)``, with its recomputed phase.
+
+    ``aligners[(w, g)]`` is the unit-scale aligner (before the mode scales of
+    :class:`GainChoice`); ``max_phase[(w, g)] < allowed[(w, g)] = pi/2 - phi_ess``.
+    """
+
+    aligners: dict
+    kind: str
+    max_phase: dict
+    allowed: dict
+
+
+@dataclass(frozen=True)
+class GainChoice:
+    """Stage 3: controllers ``C_g = eps K_g`` and how the gain was chosen.
+
+    Attributes
+    ----------
+    eps : float
+        Common gain (group scales are inside ``controllers``).
+    controllers : tuple of FIRController
+        ``K_g(z)`` per group, unscaled by ``eps``.
+    radius : float
+        Spectral radius of the disagreement dynamics at ``eps`` (the search's value).
+    kind : str
+        Aligner kind and FIR length of the chosen candidate.
+    mode_scales : dict
+        ``(omega, group) -> scale`` applied to the aligner before interpolation.
+    linear_max : float or None
+        ``sup {e : r(e') < 1 for all e' in (0, e]}`` of the common gain (small loops).
+    search : tuple
+        Every candidate: ``(label, eps, radius)``.
+    reason : str
+    """
+
+    eps: float
+    controllers: tuple
+    radius: float
+    kind: str
+    mode_scales: dict
+    linear_max: float | None
+    search: tuple
+    reason: str
+
+
+@dataclass(frozen=True)
+class SmallGain:
+    """The small-gain certificate for the nonlinear parts (Lemma 1).
+
+    ``holds`` is ``True`` when ``gamma * hinf.upper < 1`` (a proven upper bound),
+    ``False`` when ``gamma * hinf.lower >= 1``, ``None`` when not computed (``reason``).
+    """
+
+    gamma: float
+    hinf: HinfBracket | None
+    holds: bool | None
+    eps: float
+    reason: str = ""
+    method: str = "hamiltonian bisection on the reduced loop (persistent modes removed)"
+    tolerance: float = 1e-6
+
+    @property
+    def bound(self) -> float | None:
+        """``gamma ||T||_inf`` upper bound (``< 1`` certifies)."""
+        return None if self.hinf is None else self.gamma * self.hinf.upper
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """Stage 4: what is proven about the designed controllers."""
+
+    radius: RadiusResult
+    small_gain: SmallGain | None
+    eps: float
+
+    @property
+    def synchronizes(self) -> bool:
+        """The linear network synchronizes: ``r < 1`` and the persistent modes are where
+        they must be (residual ``< 1e-6``)."""
+        return bool(self.radius.radius < 1 and self.radius.mode_residual < 1e-6
+                    and self.radius.converged)
+
+    @property
+    def settling(self) -> float:
+        """``ln(1e-3) / ln(r)``."""
+        return settling_steps(self.radius.radius)
+
+    @property
+    def outcome(self) -> Outcome:
+        """``CERTIFIED`` (linear and, with nonlinear parts, small gain), ``NOT_CERTIFIED``
+        (linear only), ``FAILED`` (the linear network does not synchronize)."""
+        if not self.synchronizes:
+            return Outcome.FAILED
+        if self.small_gain is None or self.small_gain.holds:
+            return Outcome.CERTIFIED
+        return Outcome.NOT_CERTIFIED
+
+
+@dataclass(frozen=True)
 class Design:
-    """Result of :func:`design` (everything the report and design.json need)."""
+    """The result of :func:`design`: every stage's record (frozen).
+
+    ``outcome`` / ``message`` say how far it got; with ``throw=False`` a design whose
+    conditions fail is returned with ``outcome = INFEASIBLE`` and only the first stages.
+    """
 
     network: Network
     analysis: GraphAnalysis
-    architecture: str
-    conditions: Conditions
-    tried: list
-    aligners: dict
-    controllers: list
-    epsilon: EpsilonReport
-    radius: float
-    settling: float
-    verified_linear: bool
-    certified_nonlinear: bool | None
+    conditions: ConditionReport
+    aligners: AlignerChoice | None
+    gain: GainChoice | None
+    certificate: Certificate | None
     simulation: SimulationResult | None
     simulation_linear: SimulationResult | None
-    search: list = field(default_factory=list)
-    comparison: dict = field(default_factory=dict)
-    notes: list = field(default_factory=list)
+    outcome: Outcome
+    message: str
+    timings: dict = field(default_factory=dict)
+    reference: dict | None = None
+    seed: int = 0
+
+    # -- conveniences (read-only views of the records) --------------------------------
+    @property
+    def architecture(self) -> str | None:
+        """The chosen architecture."""
+        c = self.conditions.chosen
+        return None if c is None else c.architecture
 
     @property
-    def groups(self):
+    def groups(self) -> tuple:
         """Controller groups of the chosen architecture."""
-        return self.conditions.groups
+        c = self.conditions.chosen
+        return () if c is None else c.groups
+
+    @property
+    def controllers(self) -> tuple:
+        """``K_g(z)`` per group (unscaled)."""
+        return () if self.gain is None else self.gain.controllers
+
+    @property
+    def eps(self) -> float | None:
+        """The certified common gain."""
+        return None if self.certificate is None else self.certificate.eps
+
+    @property
+    def radius(self) -> float:
+        """Certified spectral radius of the disagreement dynamics."""
+        return float("nan") if self.certificate is None else self.certificate.radius.radius
+
+    @property
+    def settling(self) -> float:
+        """Settling steps of the certified radius."""
+        return float("inf") if self.certificate is None else self.certificate.settling
+
+    @property
+    def verified_linear(self) -> bool:
+        """The linear network synchronizes (certified)."""
+        return bool(self.certificate is not None and self.certificate.synchronizes)
+
+    @property
+    def certified_nonlinear(self) -> bool | None:
+        """Small-gain certificate: ``True``/``False``, ``None`` without nonlinear parts or
+        when it was not computed."""
+        if self.certificate is None or self.certificate.small_gain is None:
+            return None
+        return self.certificate.small_gain.holds
 
     def taps_as_applied(self, g: int) -> NDArray:
-        """Taps of group ``g`` with ``eps`` included (``u_i = sum_k C_k z^{-k} e_i``)."""
-        return self.epsilon.chosen * self.controllers[g].taps
+        """Taps of group ``g`` with ``eps`` included (``u_i = sum_k C_k z^-k e_i``)."""
+        return self.eps * self.controllers[g].taps
+
+    def controllers_as_applied(self) -> dict:
+        """``{group: FIRController}`` with ``eps`` included."""
+        return {g: FIRController(self.taps_as_applied(g)) for g in range(len(self.groups))}
+
+    def group_index(self) -> NDArray:
+        """Controller group of every agent."""
+        idx = np.zeros(self.network.n, dtype=int)
+        for g, grp in enumerate(self.groups):
+            idx[list(grp.agents)] = g
+        return idx
+
+    def aligner_as_applied(self, w: float, g: int) -> NDArray:
+        """The aligner the controller of group ``g`` interpolates at mode ``w``."""
+        return self.gain.mode_scales[(w, g)] * self.aligners.aligners[(w, g)]
 
 
-def _aligner_candidates(cond: Conditions):
-    """Per group, per mode: the diversity-optimal and the max-margin aligners."""
-    levels = {"max-margin": 1.0, "max-margin-mid": 0.5}
-    cands = {"diversity-optimal": {}, **{k: {} for k in levels}}
-    for (w, g), prob in cond.problems.items():
-        item = next(c for c in cond.items if c.omega == w and c.group == g)
-        beta = min(np.pi / 2 - item.phi_ess, np.pi / 2 - 1e-6)
-        cands["diversity-optimal"][(w, g)] = item.diversity.K
-        for k, f in levels.items():
-            a = item.diversity.upper + f * (beta - item.diversity.upper)
-            r = prob.align(a) if item.diversity.alignable and a < beta + 1e-12 else None
-            cands[k][(w, g)] = r.K if r is not None and r.success else None
-    return {k: v for k, v in cands.items() if all(K is not None for K in v.values())}
+# -- stage 1 ----------------------------------------------------------------------------
+def check_conditions(network: Network, analysis: GraphAnalysis, architecture: str = "auto",
+                     clusters=None, tol: float = 1e-6, compare: bool = True) -> ConditionReport:
+    """Evaluate the conditions and choose the architecture (see the module notes).
 
-
-def _controllers_for(network, cond, aligners, scale, extra_taps=0):
-    ctrls = []
-    n_nodes = sum(1 if (abs(w) <= 1e-9 or abs(w - np.pi) <= 1e-9) else 2
-                  for w in network.omegas)
-    for g in range(len(cond.groups)):
-        al = {}
-        for w in network.omegas:
-            K = np.asarray(aligners[(w, g)], dtype=complex)
-            al[w] = K if abs(w) <= 1e-9 else scale * K
-        ctrls.append(interpolate_fir(network.omegas, al, n_nodes + extra_taps))
-    return ctrls
-
-
-def _group_index(network, cond):
-    idx = np.zeros(network.n, dtype=int)
-    for g, grp in enumerate(cond.groups):
-        idx[list(grp.agents)] = g
-    return idx
-
-
-def _fastest(cl: ClosedLoop, hint: float, points: int = 50) -> tuple[float, float]:
-    """Fastest gain around the controller's natural scale ``hint`` (coarse when few points)."""
-    return fastest_gain(cl, hint * 1e-4, hint * 1e1, points, refine=points > 20)
-
-
-def _polish(network, cond, groups_idx, best, maxiter: int = 1500):
-    """Local search over the aligner entries at unit gain (eps absorbed into K).
-
-    Minimises the disagreement spectral radius at ``eps = 1`` over the real and
-    imaginary parts of every aligner, with a penalty keeping each group's phases at
-    least 1e-3 rad inside ``[-beta, beta]``; the result is re-checked by the caller.
+    ``auto`` tries uniform (Theorem 2), component-wise (Theorem 1), then 4C (Theorem 3,
+    when clusters are given) and takes the first that holds; with ``compare`` the others
+    are evaluated too, for the report.
     """
-    from scipy.optimize import minimize
+    have_clusters = clusters is not None or network.clusters is not None
+    order = ["uniform", "component", "4c"] if architecture == "auto" else [architecture]
+    if architecture == "auto" and not have_clusters:
+        order = order[:2]
+    tried, chosen = [], None
+    for arch in order:
+        logger.info("checking the %s condition", arch)
+        c = evaluate_conditions(network, analysis, arch, clusters, tol)
+        tried.append(c)
+        if c.holds:
+            chosen = c
+            break
+    others = []
+    if compare:
+        done = {c.architecture for c in tried}
+        for arch in ("uniform", "component", "4c"):
+            if arch in done or (arch == "4c" and not have_clusters):
+                continue
+            others.append(evaluate_conditions(network, analysis, arch, clusters, tol))
+    if chosen is None:
+        reason = "no architecture tried has a certified condition"
+    elif architecture != "auto":
+        reason = f"{chosen.architecture} was requested and its condition holds"
+    else:
+        before = [c.architecture for c in tried[:-1]]
+        reason = (f"{chosen.architecture} is the first architecture (fewest controllers) "
+                  "whose condition is certified" +
+                  (f"; {', '.join(before)} failed" if before else ""))
+    return ConditionReport(tuple(tried), chosen, reason, tuple(others))
 
-    r0, label, s0, ctrls0, cl0, al0, ex = best
-    hint = 1.0 / max(np.abs(c.taps).max() for c in ctrls0)
-    e0, _ = _fastest(cl0, hint)
-    keys = list(al0)
-    real_mode = {k: abs(k[0]) <= 1e-9 or abs(k[0] - np.pi) <= 1e-9 for k in keys}
-    start = {k: e0 * np.asarray(al0[k], complex) * (1.0 if abs(k[0]) <= 1e-9 else s0)
-             for k in keys}
+
+# -- stage 2 ----------------------------------------------------------------------------
+def select_aligners(network: Network, cond: Conditions, kind: str = "balanced",
+                    margin: float = PHASE_MARGIN) -> AlignerChoice:
+    """An aligner per ``(omega, group)`` with recomputed phases inside the sector.
+
+    ``kind``: ``"diversity"`` (the diversity-optimal aligner, phases deepest inside) or
+    ``"balanced"`` (:func:`phasesync._search.balanced_aligner`: towards least squares,
+    better-conditioned mode matrices, keeping ``margin`` inside
+    ``beta = pi/2 - phi_ess``; never less inside than the diversity-optimal one).
+    """
+    al, ph, allowed = {}, {}, {}
+    for item in cond.items:
+        w, g = item.omega, item.group
+        grp = cond.groups[g]
+        beta = float(np.pi / 2 - grp.phi_ess)
+        K = item.diversity.K
+        if K is None:
+            raise DesignError(f"no aligner for mode {mode_label(w)}, {grp.label}")
+        N = np.stack([network.agents[i].persistent.residue(w) for i in grp.agents])
+        if kind == "balanced":
+            target = max(item.diversity.upper, beta - margin) if not grp.exempt else \
+                max(item.diversity.upper, np.pi / 2 - margin)
+            K, _ = balanced_aligner(N, K, min(target, np.pi / 2 - 1e-6), _real_mode(w))
+        K = K.real.astype(complex) if _real_mode(w) else K
+        al[(w, g)] = K
+        ph[(w, g)] = max_phase(N, K)
+        allowed[(w, g)] = beta
+        if not grp.exempt and ph[(w, g)] >= beta:
+            raise DesignError(f"aligner for mode {mode_label(w)}, {grp.label} has phase "
+                              f"{ph[(w, g)]:.6f} >= allowed {beta:.6f}")
+    return AlignerChoice(al, kind, ph, allowed)
+
+
+# -- stage 3 ----------------------------------------------------------------------------
+def _blocks_of_groups(side: AgentSide, cond: Conditions) -> list[list[int]]:
+    """The groups present in each component block."""
+    gi = np.zeros(side.n, dtype=int)
+    for g, grp in enumerate(cond.groups):
+        gi[list(grp.agents)] = g
+    return [sorted(set(gi[J].tolist())) for J in side.components]
+
+
+def _controllers(network, cond, aligners, scales, extra_taps=0):
+    n_nodes = sum(1 if _real_mode(w) else 2 for w in network.omegas)
+    out = []
+    for g in range(len(cond.groups)):
+        al = {w: scales[(w, g)] * aligners[(w, g)] for w in network.omegas}
+        out.append(interpolate_fir(network.omegas, al, n_nodes + extra_taps))
+    return tuple(out)
+
+
+def _mode_scales(network, side, cond, aligners) -> dict:
+    """``1 / max |mu|`` over the mode matrices of the components a group acts in."""
+    scales = {}
+    L = side.L
+    for (w, g), K in aligners.items():
+        agents = np.asarray(cond.groups[g].agents)
+        worst = 0.0
+        for J in side.components:
+            mine = np.intersect1d(J, agents)
+            if not mine.size:
+                continue
+            # the group's rows of the mode matrix (other rows belong to other groups)
+            N = np.stack([network.agents[i].persistent.residue(w) for i in J])
+            mask = np.isin(J, mine)
+            Kblk = np.stack([K if mk else np.zeros_like(K) for mk in mask])
+            NK = N @ Kblk if N.shape[0] else N
+            worst = max(worst, _spectrum_max(NK, L[J][:, J], network.m))
+        scales[(w, g)] = 1.0 / worst if worst > 0 else 1.0
+    return scales
+
+
+def _spectrum_max(NK, L_block, m):
+    return mode_spectrum_max(NK, np.eye(m), L_block, m)
+
+
+def controller_radius(side: AgentSide, ctrls, index, eps: float,
+                      dense_limit: int = DENSE_STATES) -> RadiusResult:
+    """Spectral radius of the disagreement dynamics with controllers ``eps K_g``."""
+    loops = component_loops(side, ctrls, index)
+    return disagreement_radius(loops, side.omegas, side.m, eps, dense_limit)
+
+
+def _linear_max(radius, eps: float) -> float | None:
+    """The first gain above ``eps`` where ``r = 1``, bracketed x2 and bisected (or ``None``
+    when still stable at 1e4 eps)."""
+    lo, hi = eps, eps
+    for _ in range(14):
+        hi *= 2
+        if radius(hi) >= 1:
+            break
+        lo = hi
+    else:
+        return None
+    for _ in range(40):
+        mid = np.sqrt(lo * hi)
+        if radius(mid) < 1:
+            lo = mid
+        else:
+            hi = mid
+        if hi / lo < 1 + 1e-10:
+            break
+    return float(lo)
+
+
+def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[AlignerChoice],
+         search: bool = True, baseline: GainChoice | None = None,
+         keep: int = 1) -> GainChoice | list[GainChoice]:
+    """Controllers and gain: the fastest candidate on the exact radius (module notes).
+
+    Parameters
+    ----------
+    choices : list of AlignerChoice
+        Aligner candidates (e.g. balanced and diversity-optimal).
+    search : bool
+        Also try longer FIRs (+2 taps) and keep every candidate's gain search; without
+        it one candidate and a coarse gain search.
+    baseline : GainChoice, optional
+        A coarser architecture's design (uniform for component-wise): its controllers,
+        replicated per group, are a candidate too, so the result is never slower.
+    keep : int
+        With ``keep > 1``, the ``keep`` fastest candidates (a list, fastest first; the
+        starts of :func:`polish`).
+    """
     m = network.m
+    index = np.zeros(network.n, dtype=int)
+    for g, grp in enumerate(cond.groups):
+        index[list(grp.agents)] = g
+    blocks = _blocks_of_groups(side, cond)
+    per_block = all(len(b) == 1 for b in blocks) and len(cond.groups) == len(blocks)
+    # longer FIRs for small loops: their free taps are what :func:`polish` tunes
+    extras = (0, 2) if search and side.n * 10 <= SMALL_LOOP else (0,)
+    kinds = choices if search else choices[:1]
+    log = []
+    cands = []
+    small = side.n * 10 <= SMALL_LOOP
+    rel_grid = np.geomspace(0.1, 10.0, 9) if (search and small) else np.array([1.0])
+    nonfirst = [w for w in network.omegas[1:]]
+    for ch, ex, rel in ((c, e, f) for c in kinds for e in extras for f in rel_grid):
+        scales = dict(_mode_scales(network, side, cond, ch.aligners))
+        for (w, g) in scales:
+            if w in nonfirst:
+                scales[(w, g)] *= rel
+        if True:
+            ctrls = _controllers(network, cond, ch.aligners, scales, ex)
+            label = f"{ch.kind} aligners, {ctrls[0].taps.shape[0]}-tap FIR" + (
+                f", modes != 1 scaled x{rel:.3g}" if rel != 1.0 else "")
+            if per_block and len(cond.groups) > 1:
+                # each group acts on its own block: a gain per block, folded into K_g
+                gains, radii = [], []
+                for g in range(len(cond.groups)):
+                    loops = [lp for lp in component_loops(side, ctrls, index)
+                             if index[lp.agents[0]] == g]
+                    e, r, lg = best_gain(
+                        lambda x, loops=loops: disagreement_radius(
+                            loops, side.omegas, m, x).radius, 0.01, 2.0,
+                        coarse=7 if search else 5, refine=8 if search else 4)
+                    gains.append(e)
+                    radii.append(r)
+                    log += [(f"{label}, group {g}", a, b) for a, b in lg]
+                eps0 = gains[0]
+                ctrls = tuple(FIRController(ctrls[g].taps * gains[g] / eps0)
+                              for g in range(len(ctrls)))
+                scales = {k: v * gains[k[1]] / eps0 for k, v in scales.items()}
+                cand = (max(radii), eps0, ctrls, label, scales, ch)
+            else:
+                loops = component_loops(side, ctrls, index)
+                e, r, lg = best_gain(
+                    lambda x, loops=loops: disagreement_radius(loops, side.omegas, m,
+                                                               x).radius,
+                    0.01, 2.0, coarse=7 if search else 5, refine=8 if search else 4)
+                log += [(label, a, b) for a, b in lg]
+                cand = (r, e, ctrls, label, scales, ch)
+            cands.append(cand)
+    if baseline is not None and len(baseline.controllers) == 1:
+        # the coarser design, one copy per group
+        ctrls = tuple(baseline.controllers[0] for _ in cond.groups)
+        r = controller_radius(side, ctrls, index, baseline.eps).radius
+        log.append(("coarser design (one controller)", baseline.eps, r))
+        scales = {(w, g): baseline.mode_scales[(w, 0)] for w in network.omegas
+                  for g in range(len(cond.groups))}
+        cands.append((r, baseline.eps, ctrls, "coarser design (one controller per group)",
+                      scales, None))
+    cands.sort(key=lambda c: c[0])
+    out = []
+    for r, eps, ctrls, label, scales, _ in cands[:max(1, keep)]:
+        lin = None
+        if side.n * (side.p + ctrls[0].taps.shape[0] * m) <= SMALL_LOOP:
+            lin = _linear_max(lambda x, c=ctrls: controller_radius(side, c, index, x).radius,
+                              eps)
+        reason = "fastest convergence of the linear network among the candidates"
+        out.append(GainChoice(float(eps), ctrls, float(r), label, scales, lin, tuple(log),
+                              reason))
+    return out if keep > 1 else out[0]
 
-    def unpack(v):
+
+def _interp_null(omegas, n_taps: int) -> NDArray:
+    """Real basis ``(n_taps, k)`` of the taps that vanish at every interpolation node."""
+    z = []
+    for w in omegas:
+        p = np.exp(1j * w)
+        z += [p.real] if _real_mode(w) else [p, np.conj(p)]
+    V = np.asarray(z)[:, None] ** (-np.arange(n_taps))[None, :]
+    Vr = np.vstack([V.real, V.imag])
+    _, sv, Vh = np.linalg.svd(Vr)
+    rank = int(np.sum(sv > 1e-10 * sv[0]))
+    return Vh[rank:].T
+
+
+def polish(network: Network, side: AgentSide, cond: Conditions, gain: GainChoice,
+           aligners: AlignerChoice, budget_s: float = 2.0, extra_taps: int = 0,
+           margin: float = 1e-3) -> tuple[GainChoice, AlignerChoice]:
+    """Refine a small design on the exact spectral radius: aligners and free taps.
+
+    Parameters: the aligner entries of every ``(mode, group)`` and, per group, the FIR
+    taps in the null space of the interpolation conditions (they change ``K_g(z)`` away
+    from the modes only; ``extra_taps`` lengthens the FIR, starting from the given taps
+    padded with zeros, so the start is the given design). The closed loop is affine in
+    all of them (the taps are linear in the interpolation targets, the loop linear in the
+    taps), so :func:`phasesync._polish.minimize_radius` runs SLP on the near-active
+    eigenvalues with exact gradients, with the theorem's phase condition linearised in
+    each LP and recomputed at every accepted step (``margin`` inside
+    ``pi/2 - phi_ess``). Returns the improved records (or the given ones).
+    """
+    from scipy.linalg import block_diag
+
+    from ._descent import branches
+    from ._loop import persistent_poles
+    from ._operators import KroneckerOperator
+    from ._polish import minimize_radius
+
+    keys = [(w, g) for g in range(len(cond.groups)) for w in network.omegas]
+    real = {k: _real_mode(k[0]) for k in keys}
+    G = len(cond.groups)
+    n_taps = gain.controllers[0].taps.shape[0] + extra_taps
+    Nul = _interp_null(network.omegas, n_taps)
+    nf = Nul.shape[1]
+    index = np.zeros(network.n, dtype=int)
+    for g, grp in enumerate(cond.groups):
+        index[list(grp.agents)] = g
+    m = network.m
+    sizes = {k: m * m * (1 if real[k] else 2) for k in keys}
+    n_al = sum(sizes.values())
+
+    def unpack(theta):
         out, o = {}, 0
         for k in keys:
-            re = v[o:o + m * m].reshape(m, m)
-            o += m * m
-            if real_mode[k]:
-                out[k] = re.astype(complex)
-            else:
-                out[k] = re + 1j * v[o:o + m * m].reshape(m, m)
-                o += m * m
+            re = theta[o:o + m * m].reshape(m, m)
+            out[k] = re.astype(complex) if real[k] else re + 1j * theta[
+                o + m * m:o + 2 * m * m].reshape(m, m)
+            o += sizes[k]
+        F = theta[n_al:].reshape(G, nf, m, m) if nf else np.zeros((G, 0, m, m))
+        return out, F
+
+    def taps_of(theta):
+        al, F = unpack(theta)
+        out = []
+        for g in range(G):
+            t = interpolate_fir(network.omegas, {w: al[(w, g)] for w in network.omegas},
+                                n_taps).taps
+            if nf:
+                t = t + np.einsum("tk,kij->tij", Nul, F[g])
+            out.append(FIRController(t))
         return out
 
-    v0 = np.concatenate([np.concatenate([start[k].real.ravel()] + ([] if real_mode[k] else
-                                                                   [start[k].imag.ravel()]))
-                         for k in keys])
+    def dense_loop(theta):
+        loops = component_loops(side, taps_of(theta), index)
+        return (block_diag(*[lp.A_a.toarray() for lp in loops]),
+                block_diag(*[lp.A_b.toarray() for lp in loops]))
+
+    start = {k: gain.eps * gain.mode_scales[k] * aligners.aligners[k] for k in keys}
+    parts = []
+    for k in keys:
+        parts.append(start[k].real.ravel())
+        if not real[k]:
+            parts.append(start[k].imag.ravel())
+    F0 = []
+    for g in range(G):
+        padded = np.zeros((n_taps, m, m))
+        given = gain.eps * gain.controllers[g].taps
+        padded[:given.shape[0]] = given
+        base = interpolate_fir(network.omegas, {w: start[(w, g)] for w in network.omegas},
+                               n_taps).taps
+        F0.append(np.einsum("tk,tij->kij", Nul, padded - base))
+    theta0 = np.concatenate(parts + [np.stack(F0).ravel()])
+    A_a, _ = dense_loop(theta0)
+    zero = np.zeros_like(theta0)
+    basis = []
+    for p in range(theta0.size):
+        e = zero.copy()
+        e[p] = 1.0
+        basis.append(dense_loop(e)[1])
     stacks = {k: np.stack([network.agents[i].persistent.residue(k[0])
                            for i in cond.groups[k[1]].agents]) for k in keys}
-    betas = {k: np.pi / 2 - cond.groups[k[1]].phi_ess - 1e-3 for k in keys}
+    beta = {k: np.pi / 2 - cond.groups[k[1]].phi_ess - margin for k in keys}
+    exempt = {k: cond.groups[k[1]].exempt for k in keys}
 
-    def build(al):
-        return _controllers_for(network, cond, al, 1.0, ex)
+    def feasible(theta):
+        al, _ = unpack(theta)
+        return all(exempt[k] or max_phase(stacks[k], al[k]) <= beta[k] for k in keys)
 
-    def radius(ctrls):
-        cl = closed_loop(network, dict(enumerate(ctrls)), list(groups_idx), agents=cl0.agents)
-        return disagreement_radius(cl, 1.0)[0]
+    if not feasible(theta0):
+        return gain, aligners
+    ops, offsets, o = {}, {}, 0
+    for k in keys:
+        offsets[k] = (o, o + sizes[k])
+        o += sizes[k]
+        if not exempt[k]:
+            eye = np.broadcast_to(np.eye(m, dtype=complex), stacks[k].shape).copy()
+            ops[k] = KroneckerOperator([stacks[k]], [eye], not real[k])
 
-    def f(v):
-        al = unpack(v)
-        viol = 0.0
-        for k in keys:
-            if cond.groups[k[1]].exempt:
+    def constraints(theta):
+        vals, rows, ubs = [], [], []
+        for k, op in ops.items():
+            a, b = offsets[k]
+            br = branches(op, theta[a:b])
+            if br is None:
                 continue
-            ph = accretive_phases(stacks[k] @ al[k])  # exact, batched
-            if np.isnan(ph).any():
-                return 2.0
-            viol = max(viol, float(np.abs(ph).max()) - betas[k])
-        if viol > 0:
-            return 1.0 + viol
-        return radius(build(al))
+            v, Gr = br
+            near = v >= np.tan(beta[k]) - 0.5
+            Gf = np.zeros((int(near.sum()), theta.size))
+            Gf[:, a:b] = Gr[near]
+            vals.append(v[near])
+            rows.append(Gf)
+            # half the margin inside: the linearisation of tan(phase) overshoots
+            ubs.append(np.full(int(near.sum()), np.tan(beta[k] - margin / 2)))
+        if not vals:
+            return np.zeros(0), np.zeros((0, theta.size)), np.zeros(0)
+        return np.concatenate(vals), np.vstack(rows), np.concatenate(ubs)
 
-    res = minimize(f, v0, method="Nelder-Mead",
-                   options={"maxiter": maxiter, "xatol": 1e-10, "fatol": 1e-12, "adaptive": True})
-    if res.fun >= 1:
-        return None
-    al = unpack(res.x)
-    ctrls = build(al)
-    cl = closed_loop(network, dict(enumerate(ctrls)), list(groups_idx), agents=cl0.agents)
-    return (float(res.fun), "polished " + label, 1.0, ctrls, cl, al, ex)
+    poles = persistent_poles(network.omegas, m)
+    theta, r, it = minimize_radius(A_a, basis, theta0, poles, feasible, budget_s=budget_s,
+                                   max_iter=100000, constraints=constraints)
+    if not r < gain.radius:
+        return gain, aligners
+    al, _ = unpack(theta)
+    ctrls = tuple(FIRController(c.taps / gain.eps) for c in taps_of(theta))
+    unit = {k: al[k] / gain.eps for k in keys}
+    new_al = AlignerChoice(unit, f"polished {aligners.kind}",
+                           {k: max_phase(stacks[k], unit[k]) for k in keys},
+                           dict(aligners.allowed))
+    lin = None
+    if gain.linear_max is not None:
+        lin = _linear_max(lambda x: controller_radius(side, ctrls, index, x).radius, gain.eps)
+    label = f"{gain.kind}, polished ({it} SLP steps, {n_taps} taps)"
+    log = gain.search + ((label, gain.eps, r),)
+    return (GainChoice(gain.eps, ctrls, float(r), label, {k: 1.0 for k in keys}, lin, log,
+                       gain.reason), new_al)
 
 
-def compare_controller(network: Network, controller, groups=None) -> dict:
-    """Best ``eps`` and spectral radius of a given controller (e.g. the paper's one)."""
-    cl = closed_loop(network, controller, groups)
-    size = max(max(np.abs(M).max() for M in c.state_space()[2:] if M.size) for c in cl.ctrls)
-    rep = epsilon_analysis(cl, None, 1.0 / max(size, 1e-12))
-    return {"linear_max": rep.linear_max, "fastest": rep.fastest, "radius": rep.fastest_radius,
-            "settling_steps": settling_steps(rep.fastest_radius)}
+# -- stage 4 ----------------------------------------------------------------------------
+def _gamma(network: Network) -> float | None:
+    g = [a.nonlinear.gain_bound() for a in network.agents if a.nonlinear is not None]
+    return max(g) if g else None
 
 
+def _small_gain(network, side, ctrls, index, eps, gamma) -> SmallGain:
+    n_states = side.n * (side.p + (ctrls[0].taps.shape[0] - 1) * side.m)
+    if n_states > HINF_STATES:
+        return SmallGain(gamma, None, None, eps,
+                         f"not computed: the loop has {n_states} states (limit "
+                         f"{HINF_STATES}; the dense Hamiltonian test costs O(states^3))")
+    residues = [np.stack(network.residues(w)) for w in network.omegas]
+    applied = [FIRController(eps * c.taps) for c in ctrls]
+    A, B, C, D, leak = small_gain_system(side, applied, index, residues)
+    if leak > 1e-8:
+        return SmallGain(gamma, None, None, eps,
+                         f"synchronized subspace not unobservable (residual {leak:.1e})")
+    try:
+        hb = hinf_norm(A, B, C, D)
+    except Exception as exc:  # noqa: BLE001 - a failed norm is a missing certificate
+        return SmallGain(gamma, None, None, eps, f"H-infinity bound failed: {exc}")
+    if gamma * hb.upper < 1:
+        return SmallGain(gamma, hb, True, eps)
+    if gamma * hb.lower >= 1:
+        return SmallGain(gamma, hb, False, eps, "gamma ||T||_inf >= 1 at this gain")
+    return SmallGain(gamma, hb, None, eps, "the bracket of ||T||_inf straddles 1 / gamma")
+
+
+def certify(network: Network, side: AgentSide, groups, gain: GainChoice) -> Certificate:
+    """Prove the design: exact radius, and the small-gain bound (lowering the gain by
+    halves, at most 12 times, until it holds; the radius is recomputed at the gain used).
+    """
+    index = np.zeros(network.n, dtype=int)
+    for g, grp in enumerate(groups):
+        index[list(grp.agents)] = g
+    ctrls = gain.controllers
+    eps = gain.eps
+    rad = controller_radius(side, ctrls, index, eps)
+    gamma = _gamma(network)
+    if gamma is None or not rad.radius < 1:
+        return Certificate(rad, None, eps)
+    sg = _small_gain(network, side, ctrls, index, eps, gamma)
+    tries = 0
+    while sg.holds is False and tries < 12:
+        eps *= 0.5
+        tries += 1
+        sg = _small_gain(network, side, ctrls, index, eps, gamma)
+    if tries:
+        rad = controller_radius(side, ctrls, index, eps)
+        if not sg.holds:
+            logger.info("small-gain certificate not reached after %d halvings", tries)
+    return Certificate(rad, sg, eps)
+
+
+# -- the pipeline -------------------------------------------------------------------------
+@single_threaded
 def design(network: Network, architecture: str = "auto", clusters=None, tol: float = 1e-6,
-           search: bool = True, simulate_steps: int | None = None, progress=None,
-           seed: int = 0) -> Design:
-    """From a network to verified synchronizing controllers.
+           search: bool = True, simulate_steps: int | None = None, seed: int = 0,
+           throw: bool = True, reference=None) -> Design:
+    """From a network to certified synchronizing controllers (see the module notes).
 
     Parameters
     ----------
     network : Network
     architecture : {"auto", "uniform", "component", "4c"}
-        ``auto`` tries uniform, then component-wise, then 4C (with the clusters given),
-        and takes the first whose condition is certified.
+        ``auto`` takes the first of uniform, component-wise and 4C (with clusters) whose
+        condition is certified.
     clusters : sequence of int, optional
         Cluster labels for 4C (default: the network's).
+    tol : float
+        Width of the certified diversity brackets.
     search : bool
-        Search the aligner family for the fastest convergence (see module notes).
+        Try several aligner kinds and FIR lengths (``False``: one balanced candidate and a
+        coarse gain search, faster).
+    simulate_steps : int, optional
+        Length of the simulations (default ``min(20000, max(200, 3 * settling))``).
+    seed : int
+        Seed of the simulations' initial states.
+    throw : bool
+        Raise :class:`~phasesync.errors.DesignError` when no condition holds (default);
+        ``False`` returns a :class:`Design` with ``outcome = INFEASIBLE``.
+    reference : callable, optional
+        ``reference(design) -> dict``: a comparison stored in ``Design.reference`` (the
+        embedded example compares with the paper's printed controller).
 
-    Raises
-    ------
-    DesignError
-        When no requested architecture's condition holds; the message lists the
-        failing terms (mode, group, margin) and what would help.
+    Returns
+    -------
+    Design
     """
-    say = progress or (lambda s: None)
-    say("analysing the graph (Frobenius form, essential phases)")
+    if architecture not in ("auto", "uniform", "component", "4c"):
+        raise DesignError(f"unknown architecture {architecture!r}; use auto, uniform, "
+                          "component or 4c")
+    times = {}
+    t0 = time.perf_counter()
+    logger.info("analysing the graph (Frobenius form, essential phases)")
     analysis = analyze_graph(network.L)
-    order = ["uniform", "component", "4c"] if architecture == "auto" else [architecture]
-    if architecture == "auto" and clusters is None and network.clusters is None:
-        order = order[:2]
-    tried, cond = [], None
-    for arch in order:
-        say(f"checking the {arch} condition")
-        c = evaluate_conditions(network, analysis, arch, clusters, tol, progress=say)
-        tried.append(c)
-        if c.holds:
-            cond = c
-            break
-    if cond is None:
-        lines = []
-        for c in tried:
-            lines.append(f"{c.architecture} ({c.theorem}) fails: " + "; ".join(c.failures()))
-        hint = ("what would help: cluster the agents (4C architecture) so that each "
-                "component-cluster set has a smaller diversity, or improve the interaction "
-                "quality (a smaller essential phase) of the failing components")
-        raise DesignError(" | ".join(lines) + " | " + hint)
-    say(f"architecture: {cond.architecture} ({cond.theorem})")
-    cands = _aligner_candidates(cond)
-    groups_idx = _group_index(network, cond)
-    # stage 1: coarse grid over (aligner, relative scale, FIR length); stage 2: refine
-    scales = np.geomspace(0.01, 3.0, 11) if search else np.array([1.0])
-    extras = (0, 2, 5) if search else (0,)
-    search_log, coarse = [], []
-    agents = agent_loop(network)  # the agents' side, shared by every candidate
-    for kind, al in cands.items():
-        for ex in extras:
-            for s in scales:
-                ctrls = _controllers_for(network, cond, al, s, ex)
-                cl = closed_loop(network, dict(enumerate(ctrls)), list(groups_idx), agents)
-                hint = 1.0 / max(np.abs(c.taps).max() for c in ctrls)
-                e, r = _fastest(cl, hint, points=14)
-                coarse.append((r, kind, float(s), ex))
-        if not search:
-            break
-    coarse.sort()
-    best = None
-
-    def evaluate(kind_label, al, s, ex):
-        nonlocal best
-        ctrls = _controllers_for(network, cond, al, s, ex)
-        cl = closed_loop(network, dict(enumerate(ctrls)), list(groups_idx), agents)
-        hint = 1.0 / max(np.abs(c.taps).max() for c in ctrls)
-        e, r = _fastest(cl, hint)
-        search_log.append({"aligner": kind_label, "scale": float(s), "extra_taps": ex,
-                           "eps": e, "radius": r})
-        if best is None or r < best[0]:
-            best = (r, kind_label, s, ctrls, cl, al, ex)
-
-    for _r0, kind, s0, ex in coarse[:3]:
-        for s in (s0 * np.geomspace(0.6, 1.6, 5) if search else [s0]):
-            evaluate(kind, cands[kind], s, ex)
-    if search and len(cands) > 1:
-        # coordinate descent: pick each mode's aligner kind independently
-        _, label, s0, _, _, al0, ex = best
-        kinds = {w: label for w in network.omegas}
-        for w in network.omegas:
-            for k in cands:
-                if k == kinds[w]:
-                    continue
-                trial = {**kinds, w: k}
-                al = {(ww, g): cands[trial[ww]][(ww, g)] for (ww, g) in al0}
-                before = best[0]
-                lab = ", ".join(f"{mode_label(x)}: {trial[x]}" for x in network.omegas)
-                for s in s0 * np.geomspace(0.5, 2.0, 7):
-                    evaluate(lab, al, s, ex)
-                if best[0] < before:
-                    kinds = trial
-                    s0 = best[2]
-    if search:
-        say("polishing the aligners (Nelder-Mead on the spectral radius, phases kept inside)")
-        polished = _polish(network, cond, groups_idx, best)
-        if polished is not None and polished[0] < best[0]:
-            search_log.append({"aligner": "polished " + best[1], "scale": 1.0,
-                               "extra_taps": best[6], "eps": 1.0, "radius": polished[0]})
-            best = polished
-    _, kind, s, ctrls, cl, al, extra = best
-    say(f"aligners: {kind}; relative scale of the non-zero modes {s:.3g}; FIR with "
-        f"{ctrls[0].taps.shape[0]} taps")
-    aligners = {}
-    for (w, g), K in al.items():
-        aligners[(w, g)] = np.asarray(K, dtype=complex) * (1.0 if abs(w) <= 1e-9 else s)
-        beta = np.pi / 2 - cond.groups[g].phi_ess
-        ph = max(max_abs_phase(network.agents[i].persistent.residue(w) @ aligners[(w, g)])
-                 for i in cond.groups[g].agents)
-        if not cond.groups[g].exempt and ph >= beta:
-            raise DesignError(f"aligner for mode {mode_label(w)}, group {g} has phase {ph:.6f} "
-                              f">= allowed {beta:.6f}")
-    gammas = [a.nonlinear.gain_bound() for a in network.agents if a.nonlinear is not None]
-    gamma = max(gammas) if gammas else None
-    hint = 1.0 / max(np.abs(c.taps).max() for c in ctrls)
-    say("gain eps: exact linear interval, small-gain certificate, fastest convergence")
-    eps = epsilon_analysis(cl, gamma, hint, progress=say)
-    r = eps.chosen_radius
-    settle = settling_steps(r)
-    certified_nl = None if gamma is None else bool(eps.small_gain_max and
-                                                    eps.chosen <= eps.small_gain_max)
+    times["analysis"] = time.perf_counter() - t0
+    t = time.perf_counter()
+    cond = check_conditions(network, analysis, architecture, clusters, tol)
+    times["conditions"] = time.perf_counter() - t
+    if cond.chosen is None:
+        msg = _failure_message(network, cond)
+        if throw:
+            raise DesignError(msg.replace("\n", " | "))
+        return Design(network, analysis, cond, None, None, None, None, None,
+                      Outcome.INFEASIBLE, msg, times, None, seed)
+    chosen = cond.chosen
+    logger.info("architecture: %s (%s)", chosen.architecture, chosen.theorem)
+    t = time.perf_counter()
+    side = agent_side(network, analysis.form.components)
+    # both aligner kinds for loops too large to polish; small ones are polished from the
+    # best balanced candidate (the kinds polish to the same optimum on the paper's network)
+    small = side.n * (side.p + 3 * side.m) <= SMALL_LOOP
+    kinds = ["balanced", "diversity"] if (search and not small) else ["balanced"]
+    choices = [select_aligners(network, chosen, k) for k in kinds]
+    times["aligners"] = time.perf_counter() - t
+    t = time.perf_counter()
+    baseline = None
+    uniform = next((c for c in cond.all if c.architecture == "uniform" and c.holds), None)
+    if chosen.architecture != "uniform" and uniform is not None:
+        logger.info("tuning the uniform design as a baseline")
+        base_choice = select_aligners(network, uniform, "balanced")
+        baseline = tune(network, side, uniform, [base_choice], search=False)
+    logger.info("tuning the controllers and the gain")
+    gain = tune(network, side, chosen, choices, search, baseline)
+    aligners = _choice_of(gain, choices)
+    loop_states = side.n * (side.p + (gain.controllers[0].taps.shape[0] - 1) * side.m)
+    if search and loop_states <= SMALL_LOOP and not gain.kind.startswith("coarser"):
+        logger.info("polishing the aligners and free taps on the exact spectral radius "
+                    "(SLP)")
+        pg, pa = polish(network, side, chosen, gain, aligners, budget_s=POLISH_BUDGET)
+        if pg.radius < gain.radius:
+            gain, aligners = pg, pa
+    times["tune"] = time.perf_counter() - t
+    t = time.perf_counter()
+    logger.info("certifying (spectral radius, small-gain bound)")
+    cert = certify(network, side, chosen.groups, gain)
+    times["certify"] = time.perf_counter() - t
+    settle = cert.settling
     steps = simulate_steps or int(min(20000, max(200, 3 * settle if np.isfinite(settle)
                                                  else 2000)))
-    say(f"simulating the nonlinear network for {steps} steps")
-    taps = {g: eps.chosen * ctrls[g].taps for g in range(len(ctrls))}
-    sim = simulate(network, taps, steps, groups=list(groups_idx), seed=seed, store_every=1)
-    sim_lin = simulate(network, taps, steps, groups=list(groups_idx), seed=seed,
-                       nonlinear=False)
-    return Design(network, analysis, cond.architecture, cond, tried, aligners, ctrls, eps, r,
-                  settle, r < 1, certified_nl, sim, sim_lin, search_log)
+    t = time.perf_counter()
+    logger.info("simulating the network for %d steps", steps)
+    index = np.zeros(network.n, dtype=int)
+    for g, grp in enumerate(chosen.groups):
+        index[list(grp.agents)] = g
+    taps = {g: cert.eps * c.taps for g, c in enumerate(gain.controllers)}
+    sim = simulate(network, taps, steps, groups=list(index), seed=seed, store_every=1)
+    sim_lin = simulate(network, taps, steps, groups=list(index), seed=seed, nonlinear=False)
+    times["simulation"] = time.perf_counter() - t
+    outcome = cert.outcome
+    msg = _outcome_message(cert, sim)
+    d = Design(network, analysis, cond, aligners, gain, cert, sim, sim_lin, outcome, msg,
+               times, None, seed)
+    if reference is not None:
+        t = time.perf_counter()
+        ref = reference(d)
+        times["reference"] = time.perf_counter() - t
+        d = Design(network, analysis, cond, aligners, gain, cert, sim, sim_lin, outcome, msg,
+                   times, ref, seed)
+    return d
+
+
+def _choice_of(gain: GainChoice, choices: list[AlignerChoice]) -> AlignerChoice:
+    return next((c for c in choices if gain.kind.startswith(c.kind)), choices[0])
+
+
+def _outcome_message(cert: Certificate, sim: SimulationResult) -> str:
+    r = cert.radius.radius
+    if not cert.synchronizes:
+        return (f"the linear network does not synchronize with the designed controllers "
+                f"(spectral radius {r:.6g})")
+    parts = [f"the linear network synchronizes: spectral radius {r:.6f}, settling "
+             f"{cert.settling:.0f} steps"]
+    sg = cert.small_gain
+    if sg is None:
+        parts.append("no nonlinear parts")
+    elif sg.holds:
+        parts.append(f"small-gain certificate holds (gamma ||T||_inf <= {sg.bound:.4g} < 1)")
+    else:
+        parts.append("small-gain certificate " + ("fails" if sg.holds is False else
+                                                  "not established") +
+                     (f" ({sg.reason})" if sg.reason else ""))
+    if not sim.synchronized:
+        parts.append("the nonlinear simulation did not synchronize within its length")
+    return "; ".join(parts)
+
+
+def _failure_message(network: Network, cond: ConditionReport) -> str:
+    """A short multi-line explanation of failing conditions (agents by name)."""
+    lines = []
+    for c in cond.tried:
+        lines.append(f"{c.architecture} ({c.theorem}) does not hold:")
+        for item in c.items:
+            if item.holds:
+                continue
+            g = c.groups[item.group]
+            names = ", ".join(repr(network.agents[i].name)[:40] for i in g.agents[:8])
+            more = f" and {len(g.agents) - 8} more" if len(g.agents) > 8 else ""
+            d = item.diversity
+            what = (f"diversity >= {d.lower:.4f} (not alignable)" if not d.alignable
+                    else f"diversity {d.value:.4f}")
+            lines.append(f"  mode {mode_label(item.omega)}, {g.label} [{names}{more}]: "
+                         f"{what} + phi_ess {item.phi_ess:.4f} leaves margin "
+                         f"{item.margin:+.4f} rad")
+    lines.append("what would help: clusters with smaller diversity (4C architecture: give "
+                 "`clusters` in the spec's [network] table), or components with a smaller "
+                 "essential phase (more symmetric interaction)")
+    return "\n".join(lines)

@@ -17,6 +17,7 @@ __all__ = [
     "PAPER_CONTROLLER_TAPS",
     "paper_network",
     "paper_spec_path",
+    "paper_reference",
 ]
 
 #: Laplacian of Sec. VI (agents 1..5 of the paper are indices 0..4 here).
@@ -61,3 +62,48 @@ def paper_network():
 
     text = paper_spec_path().read_text(encoding="utf-8")
     return loads_network(text, source="paper_network.toml")
+
+
+def paper_reference(d) -> dict:
+    """Compare a design of the embedded network with the numbers printed in Sec. VI.
+
+    A stage of :func:`phasesync.design` (``reference=paper_reference``), run only for the
+    embedded example: the printed essential phases against the computed ones; the
+    printed aligners' phases against the allowed sector; and the printed controller at
+    its own best gain (the same exact radius and gain search as the design).
+    """
+    from ._loop import agent_side
+    from ._search import best_gain, max_phase
+    from .controllers import FIRController
+    from .design import controller_radius, settling_steps
+
+    net = d.network
+    out = {"printed_essential_phases": list(PAPER_ESSENTIAL_PHASES),
+           "computed_essential_phases": d.analysis.essential_phases,
+           "eigenvalue_angle_lower_bounds": d.analysis.eigen_angles}
+    beta = float(np.pi / 2 - max(d.analysis.essential_phases))
+    out["allowed_half_width_uniform"] = beta
+    for name, K, w in (("K0", PAPER_K0, 0.0), ("K1", PAPER_K1, np.pi / 4)):
+        ph = max_phase(np.stack(net.residues(w)), K)
+        out[f"printed_{name}_max_phase"] = ph
+        out[f"printed_{name}_within_uniform_sector"] = bool(ph < beta)
+    pk = FIRController(PAPER_CONTROLLER_TAPS)
+    k0 = pk.evaluate(1.0).real
+    k1 = np.exp(-1j * np.pi / 4) * pk.evaluate(np.exp(1j * np.pi / 4))
+    out["printed_controller_K(1)"] = k0.tolist()
+    out["printed_controller_implied_K1"] = {"re": k1.real.tolist(), "im": k1.imag.tolist()}
+    out["printed_controller_matches_printed_K0"] = bool(np.allclose(k0, PAPER_K0, atol=0.06))
+    out["printed_controller_implied_K0_max_phase"] = max_phase(np.stack(net.residues(0.0)), k0)
+    out["printed_controller_implied_K1_max_phase"] = max_phase(
+        np.stack(net.residues(np.pi / 4)), k1)
+    side = agent_side(net, d.analysis.form.components)
+    index = np.zeros(net.n, dtype=int)
+    hint = 1.0 / float(np.abs(PAPER_CONTROLLER_TAPS).max())
+    e, r, _ = best_gain(lambda x: controller_radius(side, [pk], index, x).radius,
+                        hint * 1e-5, hint * 10, coarse=15, refine=20)
+    out["printed_controller_best_epsilon"] = e
+    out["printed_controller_spectral_radius"] = r
+    out["printed_controller_settling_steps"] = settling_steps(r)
+    out["designed_settling_steps"] = d.settling
+    out["settling_ratio_printed_over_designed"] = settling_steps(r) / d.settling
+    return out

@@ -13,7 +13,15 @@ from numpy.typing import NDArray
 
 from .errors import PhaseSyncError
 
-__all__ = ["PlantedSet", "planted_phase_set", "as_rng"]
+__all__ = [
+    "PlantedSet",
+    "planted_phase_set",
+    "as_rng",
+    "GRAPH_FAMILIES",
+    "random_graph",
+    "random_agents",
+    "random_network",
+]
 
 
 def as_rng(seed) -> np.random.Generator:
@@ -119,3 +127,198 @@ def planted_phase_set(n: int, m: int, alpha: float, seed=0, real: bool = False,
         mats.append(T.conj().T @ D @ T @ Ki)
     perm = rng.permutation(n)
     return PlantedSet([mats[p] for p in perm], float(alpha), K0)
+
+
+# -- random networks -------------------------------------------------------------------
+GRAPH_FAMILIES = ("ring_chords", "erdos_renyi", "small_world", "tree")
+
+
+def _component_sizes(n: int, components: int) -> list[int]:
+    if components < 1 or components > n:
+        raise PhaseSyncError(f"components must lie in [1, n = {n}]; got {components}")
+    base, extra = divmod(n, components)
+    return [base + (1 if j < extra else 0) for j in range(components)]
+
+
+def _strong_component(size: int, family: str, rng: np.random.Generator, chords: int,
+                      p: float | None, k: int) -> list[tuple[int, int]]:
+    """Edges ``(u, v)`` (``u -> v``: v receives from u) of a strongly connected digraph."""
+    if size == 1:
+        return []
+    ring = [((i - 1) % size, i) for i in range(size)]  # every node receives from its predecessor
+    edges = set(ring)
+    if family == "ring_chords":
+        for v in range(size):
+            for u in rng.choice(size, size=min(chords, size - 1), replace=False):
+                if u != v:
+                    edges.add((int(u), v))
+    elif family == "erdos_renyi":
+        prob = (2.0 / size) if p is None else p
+        mask = rng.random((size, size)) < prob
+        np.fill_diagonal(mask, False)
+        edges.update((int(u), int(v)) for u, v in zip(*np.nonzero(mask), strict=True))
+    elif family == "small_world":
+        # directed Watts-Strogatz: receive from the k predecessors, each rewired w.p. 1/4
+        for v in range(size):
+            for step in range(2, k + 1):
+                u = (v - step) % size
+                if rng.random() < 0.25:
+                    u = int(rng.integers(size))
+                if u != v:
+                    edges.add((u, v))
+    else:
+        raise PhaseSyncError(f"unknown graph family {family!r}; use one of {GRAPH_FAMILIES}")
+    return sorted(edges)
+
+
+def random_graph(n: int, family: str = "ring_chords", components: int = 1, seed=0,
+                 weights: tuple[float, float] = (0.5, 2.0), chords: int = 2,
+                 p: float | None = None, k: int = 3, upstream: float = 0.25):
+    """A weighted digraph with a spanning tree, its components in Frobenius order.
+
+    Parameters
+    ----------
+    n : int
+        Number of agents.
+    family : {"ring_chords", "erdos_renyi", "small_world", "tree"}
+        Each component is strongly connected: a directed ring plus ``chords`` random
+        in-edges per node, an Erdős–Rényi digraph (edge probability ``p``, default
+        ``2 / size``) over a ring, or a directed small world (each node receives from its
+        ``k`` predecessors, a quarter rewired). ``"tree"``: a random leader-follower tree
+        (edges parent -> child; every agent its own component, ``components`` ignored).
+    components : int
+        Strongly connected components, root (component 0, agents ``0..``) first.
+    seed : int or Generator
+    weights : (low, high)
+        Edge weights uniform in this range.
+    upstream : float
+        Fraction of the agents of each later component that receive from an earlier
+        component (at least one: the spanning tree). A fraction, not a count, keeps the
+        grounding of the follower blocks (their smallest eigenvalue) as ``n`` grows.
+
+    Returns
+    -------
+    edges : list of (u, v, w)
+        ``u -> v`` with weight ``w`` (``v`` receives from ``u``), 0-based agents.
+    """
+    rng = as_rng(seed)
+    lo, hi = weights
+    if not (0 < lo <= hi) or not np.isfinite(hi):
+        raise PhaseSyncError(f"weights must satisfy 0 < low <= high < inf; got {weights}")
+    if family == "tree":
+        parents = [int(rng.integers(v)) for v in range(1, n)]
+        return [(u, v + 1, float(rng.uniform(lo, hi))) for v, u in enumerate(parents)]
+    sizes = _component_sizes(n, components)
+    offsets = np.concatenate([[0], np.cumsum(sizes)])
+    edges = []
+    for j, size in enumerate(sizes):
+        off = int(offsets[j])
+        for u, v in _strong_component(size, family, rng, chords, p, k):
+            edges.append((u + off, v + off))
+        if j:
+            count = min(size, max(1, int(round(upstream * size))))
+            targets = rng.choice(size, size=count, replace=False)
+            for v in targets:
+                u = int(rng.integers(offsets[j]))
+                edges.append((u, int(v) + off))
+    return [(u, v, float(rng.uniform(lo, hi))) for u, v in edges]
+
+
+def _unitary_perturbation(m: int, delta: float, rng, real: bool) -> NDArray:
+    """A normal matrix with eigenvalue angles in ``[-delta, delta]`` (phases of a normal
+    matrix are its eigenvalue angles): ``exp(delta H)``, ``H`` skew with spectrum in
+    ``[-j, j]``."""
+    if real:
+        S = rng.standard_normal((m, m))
+        S = S - S.T
+    else:
+        S = rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m))
+        S = (S - S.conj().T) / 2
+    w = np.abs(np.linalg.eigvals(S)).max()
+    import scipy.linalg as sla
+
+    return sla.expm(delta * S / max(w, 1e-300))
+
+
+def random_agents(n: int, m: int = 2, omegas=(0.0, np.pi / 4), diversity=0.3, seed=0,
+                  scale: tuple[float, float] = (0.5, 2.0), nonlinear=("saturation", 0.01),
+                  names: str = "P{}", family_cond: float = 2.0):
+    """Agents sharing the modes ``omegas`` with residues near a family matrix per mode.
+
+    ``N_li = s_i F_l E_li`` with ``F_l`` a random family matrix (singular values in
+    ``[1, family_cond]`` times 5), ``s_i`` a magnitude in ``scale`` and ``E_li`` a normal perturbation whose phases lie in
+    ``[-delta_l, delta_l]`` (``delta_l = diversity``, or ``diversity[l]``): then
+    ``K = F_l^{-1}`` aligns mode ``l`` within ``delta_l``, so ``div(N_l) <= delta_l``
+    (Definition 2; real perturbations at the real modes 1 and -1).
+
+    Parameters
+    ----------
+    nonlinear : (kind, gain) or None
+        A stable nonlinear part on every agent, kinds cycling through the registered ones
+        when ``kind == "mixed"``, gain ``gain``.
+
+    Returns
+    -------
+    list of Agent
+    """
+    from .agents import Agent, PersistentPart
+    from .nonlinear import make_nonlinearity
+
+    rng = as_rng(seed)
+    om = [float(w) for w in omegas]
+    deltas = list(diversity) if np.ndim(diversity) else [float(diversity)] * len(om)
+    if len(deltas) != len(om):
+        raise PhaseSyncError(f"diversity has {len(deltas)} values for {len(om)} modes")
+    real_mode = [abs(w) < 1e-12 or abs(w - np.pi) < 1e-12 for w in om]
+    fam = []
+    for real in real_mode:
+        # Q1 diag(sigma) Q2 with singular values in [1, family_cond]: a controlled shape
+        Z1 = rng.standard_normal((m, m)) + (0 if real else 1j) * rng.standard_normal((m, m))
+        Z2 = rng.standard_normal((m, m)) + (0 if real else 1j) * rng.standard_normal((m, m))
+        Q1, Q2 = np.linalg.qr(Z1)[0], np.linalg.qr(Z2)[0]
+        sig = np.exp(rng.uniform(0.0, np.log(family_cond), m))
+        fam.append(5.0 * (Q1 * sig[None, :]) @ Q2)
+    kinds = ["saturation", "dead_zone", "oscillator", "nonlinear_damping", "logistic"]
+    agents = []
+    for i in range(n):
+        modes = []
+        for F, delta, real in zip(fam, deltas, real_mode, strict=True):
+            Ei = _unitary_perturbation(m, delta, rng, real)
+            Nl = rng.uniform(*scale) * F @ Ei
+            modes.append(Nl.real if real else Nl)
+        pers = PersistentPart.from_residues(list(zip(om, modes, strict=True)),
+                                            name=names.format(i + 1))
+        nl = None
+        if nonlinear is not None:
+            kind, gain = nonlinear
+            kind = kinds[i % len(kinds)] if kind == "mixed" else kind
+            nl = make_nonlinearity(kind, gain=float(gain))
+        agents.append(Agent(names.format(i + 1), pers, nl))
+    return agents
+
+
+def random_network(n: int, m: int = 2, omegas=(0.0, np.pi / 4), components: int = 3,
+                   graph: str = "ring_chords", diversity=0.3, seed=0,
+                   weights: tuple[float, float] = (0.5, 2.0), chords: int = 2,
+                   nonlinear=("saturation", 0.01), name: str | None = None):
+    """A seeded random network like the paper's (see :func:`random_graph` and
+    :func:`random_agents`; the graph and the agents draw from one generator).
+
+    Examples
+    --------
+    >>> net = random_network(12, components=3, seed=1)
+    >>> net.n, net.m, len(net.omegas)
+    (12, 2, 2)
+    """
+    from .graph import adjacency_from_edges, laplacian_matrix
+    from .network import Network
+
+    rng = as_rng(seed)
+    edges = random_graph(n, graph, components, rng, weights, chords)
+    agents = random_agents(n, m, omegas, diversity, rng, nonlinear=nonlinear)
+    L = laplacian_matrix(adjacency_from_edges([(u, v, w) for u, v, w in edges], n=n),
+                         sparse=n > 2000)
+    label = name or f"random-{graph}-n{n}-c{components}-s{seed if isinstance(seed, int) else 0}"
+    return Network(agents, L, name=label,
+                   meta={"graph": {"edges": [[u, v, w] for u, v, w in edges]},
+                         "source": "generated"})

@@ -26,7 +26,8 @@ def _plt():
 
 def _save(fig, path):
     if path is not None:
-        fig.savefig(path, dpi=120, bbox_inches="tight")
+        fig.tight_layout()
+        fig.savefig(path, dpi=100)
     return fig
 
 
@@ -50,11 +51,22 @@ def plot_outputs(result, output: int = 0, components=None, names=None, path=None
     styles = ["-", "--", ":", "-."]
     T = result.steps.size
     windows = [slice(0, T), slice(0, min(zoom, T)), slice(max(0, T - zoom), T)]
-    for ax, win in zip(axes, windows, strict=True):
+    for pane, (ax, win) in enumerate(zip(axes, windows, strict=True)):
+        t_all, y_all = result.steps[win], result.y[win, :, output]
+        stride = max(1, t_all.size // 1500) if pane == 0 else 1
         for i in range(n):
             label = names[i] if names else f"agent {i}"
-            ax.plot(result.steps[win], result.y[win, i, output], styles[i % 4],
-                    color=cmap(i % 10), lw=1.0, label=f"{label} (component {comp_of[i]})")
+            if stride > 1:  # the whole run: a min/max envelope per stride of steps
+                k = (t_all.size // stride) * stride
+                yy = y_all[:k, i].reshape(-1, stride)
+                tt = t_all[:k:stride]
+                ax.fill_between(tt, yy.min(axis=1), yy.max(axis=1), color=cmap(i % 10),
+                                alpha=0.35, lw=0)
+                ax.plot(tt, yy.mean(axis=1), styles[i % 4], color=cmap(i % 10), lw=0.8,
+                        label=f"{label} (component {comp_of[i]})")
+            else:
+                ax.plot(t_all, y_all[:, i], styles[i % 4], color=cmap(i % 10), lw=1.0,
+                        label=f"{label} (component {comp_of[i]})")
         ax.grid(alpha=0.3)
         ax.set_xlabel("t (steps)")
     axes[0].set_ylabel(f"y_{output + 1}")

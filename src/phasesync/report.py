@@ -1,4 +1,7 @@
-"""Reports of a design: ``design.json``, ``report.md`` and figures (PNG)."""
+"""Reports of a design: ``design.json``, ``report.md`` and figures (PNG).
+
+Formatting only: every number comes from the :class:`~phasesync.design.Design` records.
+"""
 
 from __future__ import annotations
 
@@ -8,12 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from .agents import mode_label
-from .conditions import evaluate_conditions
-from .design import Design, compare_controller
-from .phase import max_abs_phase, phase_interval
+from .design import Design
 
-__all__ = ["design_json", "write_outputs", "paper_comparison", "other_conditions",
-           "report_markdown"]
+__all__ = ["design_json", "write_outputs", "report_markdown"]
 
 
 def _f(x):
@@ -23,92 +23,85 @@ def _f(x):
     return x if np.isfinite(x) else None
 
 
+def _terms(c, net):
+    return [{"mode": mode_label(it.omega), "omega": it.omega,
+             "group": c.groups[it.group].label,
+             "agents": [net.agents[i].name for i in c.groups[it.group].agents],
+             "diversity_lower": it.diversity.lower,
+             "diversity_upper": _f(it.diversity.value), "phi_ess": it.phi_ess,
+             "margin": it.margin, "exempt": it.exempt, "holds": it.holds,
+             "solves": it.diversity.n_solves,
+             "lower_certificate": it.diversity.certificate} for it in c.items]
+
+
 def design_json(d: Design) -> dict:
     """The machine-readable result (keys documented in the README)."""
+    net = d.network
+    out = {
+        "network": net.name,
+        "agents": [a.name for a in net.agents],
+        "outcome": d.outcome.label,
+        "message": d.message,
+        "components": d.analysis.components,
+        "essential_phases": d.analysis.essential_phases,
+        "essential_phase_methods": [x.method for x in d.analysis.essential],
+        "essential_phase_brackets": [[x.lower, x.upper] for x in d.analysis.essential],
+        "modes": [float(w) for w in net.omegas],
+        "architecture": d.architecture,
+        "architecture_reason": d.conditions.reason,
+        "theorem": None if d.conditions.chosen is None else d.conditions.chosen.theorem,
+        "conditions": [{"architecture": c.architecture, "theorem": c.theorem,
+                        "holds": c.holds, "terms": _terms(c, net)}
+                       for c in d.conditions.all],
+        "timings_s": {k: round(v, 4) for k, v in d.timings.items()},
+        "seed": d.seed,
+    }
+    if d.gain is None:
+        return out
     groups = []
     for g, grp in enumerate(d.groups):
         groups.append({
             "agents": list(map(int, grp.agents)),
+            "agent_names": [net.agents[i].name for i in grp.agents],
             "component": grp.component,
             "cluster": grp.cluster,
             "label": grp.label,
             "phi_ess": grp.phi_ess,
             "taps": d.taps_as_applied(g).tolist(),
             "taps_unscaled": d.controllers[g].taps.tolist(),
-            "aligners": {mode_label(w): {"re": np.real(K).tolist(), "im": np.imag(K).tolist()}
-                         for (w, gg), K in d.aligners.items() if gg == g},
+            "aligners": {mode_label(w): {"re": np.real(d.aligner_as_applied(w, g)).tolist(),
+                                         "im": np.imag(d.aligner_as_applied(w, g)).tolist()}
+                         for w in net.omegas},
         })
-    conds = []
-    for c in d.tried + d.comparison.get("other_conditions", []):
-        conds.append({
-            "architecture": c.architecture, "theorem": c.theorem, "holds": c.holds,
-            "terms": [{"mode": mode_label(it.omega), "omega": it.omega,
-                       "group": c.groups[it.group].label, "diversity_lower": it.diversity.lower,
-                       "diversity_upper": _f(it.diversity.value), "phi_ess": it.phi_ess,
-                       "margin": it.margin, "exempt": it.exempt, "holds": it.holds,
-                       "solves": it.diversity.n_solves,
-                       "lower_certificate": it.diversity.certificate} for it in c.items],
-        })
-    e = d.epsilon
-    return {
-        "network": d.network.name,
-        "components": d.analysis.components,
-        "essential_phases": d.analysis.essential_phases,
-        "essential_phase_methods": [x.method for x in d.analysis.essential],
-        "modes": [float(w) for w in d.network.omegas],
-        "architecture": d.architecture,
-        "theorem": d.conditions.theorem,
-        "groups": groups,
-        "conditions": conds,
-        "epsilon": {"chosen": e.chosen, "linear_max": _f(e.linear_max),
-                    "small_gain_max": _f(e.small_gain_max), "fastest": e.fastest,
-                    "gamma": _f(e.gamma), "small_gain_at_chosen": _f(e.small_gain_at_chosen),
-                    "reason": e.chosen_reason},
-        "verification": {"spectral_radius": d.radius, "synchronized": bool(d.verified_linear),
-                         "settling_steps": _f(d.settling),
-                         "persistent_mode_residual": _f(e.mode_residual),
-                         "certified_for_nonlinear_parts": d.certified_nonlinear,
-                         "nonlinear_simulation_synchronized": bool(d.simulation.synchronized),
-                         "nonlinear_simulation_sync_step": d.simulation.sync_step,
-                         "simulation_steps": int(d.simulation.steps[-1] + 1)},
-        "paper_comparison": {k: v for k, v in d.comparison.items() if k != "other_conditions"},
+    out["groups"] = groups
+    cert = d.certificate
+    sg = cert.small_gain
+    out["epsilon"] = {"chosen": cert.eps, "searched": d.gain.eps,
+                      "linear_max": _f(d.gain.linear_max), "fastest": d.gain.eps,
+                      "small_gain_max": _f(cert.eps) if sg is not None and sg.holds else None,
+                      "gamma": None if sg is None else sg.gamma,
+                      "small_gain_at_chosen": None if sg is None else _f(sg.bound),
+                      "reason": d.gain.reason}
+    out["verification"] = {
+        "spectral_radius": cert.radius.radius,
+        "spectral_radius_method": cert.radius.method,
+        "spectral_radius_per_component": list(cert.radius.per_component),
+        "persistent_mode_residual": _f(cert.radius.mode_residual),
+        "ritz_residual": _f(cert.radius.ritz_residual),
+        "synchronized": bool(d.verified_linear),
+        "settling_steps": _f(d.settling),
+        "certified_for_nonlinear_parts": d.certified_nonlinear,
+        "small_gain": None if sg is None else {
+            "gamma": sg.gamma, "hinf_lower": None if sg.hinf is None else sg.hinf.lower,
+            "hinf_upper": None if sg.hinf is None else sg.hinf.upper,
+            "bound": _f(sg.bound), "holds": sg.holds, "method": sg.method,
+            "tolerance": sg.tolerance, "reason": sg.reason},
+        "nonlinear_simulation_synchronized": bool(d.simulation.synchronized),
+        "nonlinear_simulation_sync_step": d.simulation.sync_step,
+        "simulation_steps": int(d.simulation.steps[-1] + 1),
     }
-
-
-def paper_comparison(d: Design) -> dict:
-    """Compare with the numbers printed in Sec. VI (only for the embedded network)."""
-    from .examples import PAPER_CONTROLLER_TAPS, PAPER_ESSENTIAL_PHASES, PAPER_K0, PAPER_K1
-
-    net = d.network
-    out = {"printed_essential_phases": list(PAPER_ESSENTIAL_PHASES),
-           "computed_essential_phases": d.analysis.essential_phases,
-           "eigenvalue_angle_lower_bounds": d.analysis.eigen_angles}
-    beta = np.pi / 2 - max(d.analysis.essential_phases)
-    out["allowed_half_width_uniform"] = beta
-    for name, K, w in (("K0", PAPER_K0, 0.0), ("K1", PAPER_K1, np.pi / 4)):
-        phs = [max_abs_phase(N @ K) for N in net.residues(w)]
-        out[f"printed_{name}_max_phase"] = max(phs)
-        out[f"printed_{name}_within_uniform_sector"] = bool(max(phs) < beta)
-    from .controllers import FIRController
-
-    pk = FIRController(PAPER_CONTROLLER_TAPS)
-    out["printed_controller_K(1)"] = pk.evaluate(1.0).real.tolist()
-    p = np.exp(1j * np.pi / 4)
-    k1 = np.exp(-1j * np.pi / 4) * pk.evaluate(p)
-    out["printed_controller_implied_K1"] = {"re": k1.real.tolist(), "im": k1.imag.tolist()}
-    out["printed_controller_matches_printed_K0"] = bool(np.allclose(pk.evaluate(1.0).real,
-                                                                    PAPER_K0, atol=0.06))
-    out["printed_controller_implied_K1_max_phase"] = max(max_abs_phase(N @ k1)
-                                                         for N in net.residues(np.pi / 4))
-    out["printed_controller_implied_K0_max_phase"] = max(
-        max_abs_phase(N @ pk.evaluate(1.0).real) for N in net.residues(0.0))
-    cmp = compare_controller(net, PAPER_CONTROLLER_TAPS)
-    out["printed_controller_best_epsilon"] = cmp["fastest"]
-    out["printed_controller_linear_max"] = _f(cmp["linear_max"])
-    out["printed_controller_spectral_radius"] = cmp["radius"]
-    out["printed_controller_settling_steps"] = _f(cmp["settling_steps"])
-    out["designed_settling_steps"] = _f(d.settling)
-    out["settling_ratio_printed_over_designed"] = _f(cmp["settling_steps"] / d.settling)
+    if d.reference is not None:
+        out["paper_comparison"] = d.reference
     return out
 
 
@@ -124,29 +117,31 @@ def _mat(M, digits=4) -> str:
 
 def report_markdown(d: Design, figures: dict) -> str:
     """The human-readable report."""
-    net, an, e = d.network, d.analysis, d.epsilon
-    L = []
-    L.append(f"# phasesync design report: {net.name}\n")
+    net, an = d.network, d.analysis
+    L = [f"# phasesync design report: {net.name}\n"]
+    L.append(f"Outcome: **{d.outcome.label}** ({d.outcome.message}). {d.message}.\n")
     L.append(f"{net.n} agents, m = {net.m}, modes "
              + ", ".join(f"{mode_label(w)} (omega = {w:.6f})" for w in net.omegas) + ".\n")
     L.append("| agent | order | nonlinear part | l2-gain bound |\n|---|---|---|---|")
-    for a in net.agents:
+    for a in net.agents[:50]:
         nl = a.nonlinear
         L.append(f"| {a.name} | {a.order} | {nl.kind if nl else '-'} | "
                  f"{nl.gain_bound():.4g} |" if nl else f"| {a.name} | {a.order} | - | - |")
+    if net.n > 50:
+        L.append(f"| ... {net.n - 50} more | | | |")
     L.append("\n## Interaction quality (Sec. IV-C)\n")
     L.append("| component | agents | phi_ess | method | bracket | eigenvalue-angle lower bound |")
     L.append("|---|---|---|---|---|---|")
     for j, (c, es, lb) in enumerate(zip(an.components, an.essential, an.eigen_angles,
                                         strict=True)):
-        L.append(f"| {j}{' (root)' if j == 0 else ''} | {c} | {es.value:.6f} | {es.method} | "
-                 f"[{es.lower:.6f}, {es.upper:.6f}] | {lb:.6f} |")
-    L.append(f"\nSingle leader: {'yes' if an.form.single_leader else 'no'}.")
-    pc = d.comparison
-    if "printed_essential_phases" in pc:
+        names = ", ".join(net.agents[i].name for i in c[:8]) + (" ..." if len(c) > 8 else "")
+        L.append(f"| {j}{' (root)' if j == 0 else ''} | {names} | {es.value:.6f} | "
+                 f"{es.method} | [{es.lower:.6f}, {es.upper:.6f}] | {lb:.6f} |")
+    ref = d.reference or {}
+    if "printed_essential_phases" in ref:
         L.append("\n**Comparison with the paper.** The paper prints phi_ess(L11) = "
-                 f"{pc['printed_essential_phases'][0]}; phasesync computes "
-                 f"{an.essential_phases[0]:.6f} (Lemma 3's closed form). The printed value "
+                 f"{ref['printed_essential_phases'][0]}; phasesync computes "
+                 f"{an.essential_phases[0]:.6f} (the closed form of Lemma 6). The printed value "
                  f"equals the angle of the nonzero eigenvalues of L11 "
                  f"({an.eigen_angles[0]:.6f}), a lower bound of every phase of D^-1 L D. The "
                  "computed value is cross-checked against the boundary of the numerical range "
@@ -154,7 +149,8 @@ def report_markdown(d: Design, figures: dict) -> str:
                  "scaling that makes D^-1 L D semi-sectorial, so no smaller value exists. "
                  "This report uses the computed value.")
     L.append("\n## Solvability conditions\n")
-    for c in d.tried + pc.get("other_conditions", []):
+    L.append(f"Architecture: {d.conditions.reason}.\n")
+    for c in d.conditions.all:
         L.append(f"### {c.architecture} ({c.theorem}): "
                  f"{'holds (certified)' if c.holds else 'does not hold'}\n")
         L.append("| mode | group | diversity bracket | phi_ess | margin pi/2 - div - phi_ess |"
@@ -168,94 +164,70 @@ def report_markdown(d: Design, figures: dict) -> str:
             ex = " (single leader: exempt)" if it.exempt else ""
             L.append(f"| {mode_label(it.omega)} | {c.groups[it.group].label}{ex} | {br} | "
                      f"{it.phi_ess:.6f} | {it.margin:+.6f} | {dv.n_solves} |")
-        if not c.holds:
-            L.append("\nFailing terms: " + "; ".join(c.failures()))
         L.append("")
-    notes = []
-    if len(an.components) == 1:
-        notes.append("the graph is strongly connected: Corollary 1 (uniform controller)")
-    if np.allclose(net.laplacian(), net.laplacian().T):
-        notes.append("the graph is undirected: Corollary 2 (phi_ess = 0)")
-    if len(net.omegas) == 1 and abs(net.omegas[0]) < 1e-9:
-        notes.append("only the mode 1: the consensus Corollaries 3-4 apply")
-    if notes:
-        L.append("Corollaries: " + "; ".join(notes) + ".\n")
+    if d.gain is None:
+        L.append("No design: " + d.message.replace("\n", "\n\n"))
+        return "\n".join(L) + "\n"
+    cert = d.certificate
     L.append(f"## Design: {d.architecture} architecture ({len(d.groups)} controller(s))\n")
     for g, grp in enumerate(d.groups):
         beta = np.pi / 2 - grp.phi_ess
-        L.append(f"### Group {g}: {grp.label}, agents {list(grp.agents)}\n")
+        L.append(f"### Group {g}: {grp.label}\n")
         L.append(f"Allowed phase interval [-{beta:.6f}, {beta:.6f}] (pi/2 - phi_ess).\n")
-        for (w, gg), K in d.aligners.items():
-            if gg != g:
-                continue
-            ph = [phase_interval(net.agents[i].persistent.residue(w) @ K) for i in grp.agents]
-            worst = max(max(abs(a), abs(b)) for a, b in ph)
+        for w in net.omegas:
+            K = d.aligner_as_applied(w, g)
             L.append(f"- mode {mode_label(w)}: K = {_mat(K)}; recomputed max |phase(N_i K)| = "
-                     f"{worst:.6f} < {beta:.6f}")
-        taps = d.taps_as_applied(g)
-        L.append(f"\nController as applied (eps = {e.chosen:.6g} included), "
+                     f"{d.aligners.max_phase[(w, g)]:.6f} < {beta:.6f}")
+        L.append(f"\nController as applied (eps = {cert.eps:.6g} included), "
                  f"u_i = sum_k C_k z^-k sum_j a_ij (y_j - y_i):\n")
-        for k, C in enumerate(taps):
+        for k, C in enumerate(d.taps_as_applied(g)):
             L.append(f"- C_{k} = {_mat(C, 6)}")
         L.append("")
     L.append("## Gain and certificates\n")
-    L.append(f"- (i) exact interval for the linear network: eps in (0, {e.linear_max:.6g}) "
-             "(closed-loop eigenvalues other than the m copies of each persistent mode inside "
-             "the unit disk; persistent-mode residual "
-             f"{e.mode_residual:.1e})")
-    if e.small_gain_max is not None:
-        L.append(f"- (ii) small-gain certificate for the nonlinear parts (gamma = max gain bound "
-                 f"= {e.gamma:.4g}): gamma ||T_eps||_inf < 1 for eps <= {e.small_gain_max:.6g} "
-                 "(||T||_inf by a refined frequency sweep)")
+    if d.gain.linear_max is not None:
+        L.append(f"- exact interval for the linear network: eps in (0, {d.gain.linear_max:.6g})")
+    L.append(f"- fastest linear convergence at eps = {d.gain.eps:.6g} "
+             f"(r = {d.gain.radius:.6f}); candidate: {d.gain.kind}")
+    L.append(f"- **eps = {cert.eps:.6g}**: spectral radius of the disagreement dynamics "
+             f"r = {cert.radius.radius:.6f} ({cert.radius.method}; persistent-mode residual "
+             f"{cert.radius.mode_residual:.1e}, Ritz residual {cert.radius.ritz_residual:.1e});"
+             f" settling ln(1e-3)/ln(r) = {cert.settling:.1f} steps")
+    sg = cert.small_gain
+    if sg is None:
+        L.append("- no nonlinear parts: no small-gain certificate needed")
+    elif sg.hinf is not None:
+        L.append(f"- small-gain certificate (gamma = max gain bound = {sg.gamma:.4g}): "
+                 f"||T||_inf in [{sg.hinf.lower:.6g}, {sg.hinf.upper:.6g}] ({sg.method}, "
+                 f"relative tolerance {sg.tolerance:g}); gamma ||T||_inf <= {sg.bound:.4g}: "
+                 f"**{'holds' if sg.holds else 'does not hold'}**")
     else:
-        L.append("- (ii) no nonlinear parts: no small-gain certificate needed")
-    L.append(f"- (iii) fastest linear convergence at eps = {e.fastest:.6g} "
-             f"(r = {e.fastest_radius:.6f})")
-    L.append(f"- **chosen eps = {e.chosen:.6g}**: {e.chosen_reason}")
-    L.append(f"- spectral radius of the disagreement dynamics r = {d.radius:.6f}; settling "
-             f"steps ln(1e-3)/ln(r) = {d.settling:.1f}")
-    if e.small_gain_at_chosen is not None:
-        L.append(f"- at the chosen eps: gamma ||T||_inf = {e.small_gain_at_chosen:.4f} "
-                 "(< 1 required)")
-    L.append(f"- linear network synchronizes: **{d.verified_linear}**; certified for the "
-             f"nonlinear parts: **{d.certified_nonlinear}**")
+        L.append(f"- small-gain certificate: {sg.reason}")
     sim = d.simulation
-    L.append(f"- nonlinear simulation ({int(sim.steps[-1]) + 1} steps, seeded initial states): "
-             f"synchronized = {sim.synchronized}, relative disagreement <= {sim.sync_tol:g} "
-             f"from step {sim.sync_step}")
-    if "printed_controller_spectral_radius" in pc:
+    L.append(f"- nonlinear simulation ({int(sim.steps[-1]) + 1} steps, initial states from "
+             f"seed {d.seed}): synchronized = {sim.synchronized}"
+             + (f", relative disagreement <= {sim.sync_tol:g} from step {sim.sync_step}"
+                if sim.sync_step is not None else ""))
+    if "printed_controller_spectral_radius" in ref:
         L.append("\n## Comparison with the controller printed in Sec. VI\n")
-        L.append(f"- printed K0 max |phase(N_i0 K0)| = {pc['printed_K0_max_phase']:.4f}, printed "
-                 f"K1 max |phase(N_i1 K1)| = {pc['printed_K1_max_phase']:.4f} (uniform sector "
-                 f"half-width {pc['allowed_half_width_uniform']:.4f})")
-        L.append(f"- the printed controller gives K(1) = {_mat(pc['printed_controller_K(1)'])} "
-                 f"(printed K0 = [[-1.8, 7.0], [5.3, -3.4]]; match: "
-                 f"{pc['printed_controller_matches_printed_K0']}); its implied aligners reach "
-                 f"max phase {pc['printed_controller_implied_K0_max_phase']:.4f} (mode 1) and "
-                 f"{pc['printed_controller_implied_K1_max_phase']:.4f} (mode e^{{j pi/4}}). "
-                 "Entry (2,2) is printed as (-22.2 z^2 + 42.2 z - 22.1 z)/z^2 and is read with "
+        L.append(f"- printed K0 max |phase(N_i0 K0)| = {ref['printed_K0_max_phase']:.4f}, printed "
+                 f"K1 max |phase(N_i1 K1)| = {ref['printed_K1_max_phase']:.4f} (uniform sector "
+                 f"half-width {ref['allowed_half_width_uniform']:.4f})")
+        L.append(f"- the printed controller gives K(1) = {_mat(ref['printed_controller_K(1)'])} "
+                 "(printed K0 = [[-1.8, 7.0], [5.3, -3.4]]; "
+                 f"{'matches' if ref['printed_controller_matches_printed_K0'] else 'differs'});"
+                 " entry (2,2) is printed as (-22.2 z^2 + 42.2 z - 22.1 z)/z^2 and is read with "
                  "a constant last term.")
         L.append(f"- printed controller at its best eps = "
-                 f"{pc['printed_controller_best_epsilon']:.6g}: r = "
-                 f"{pc['printed_controller_spectral_radius']:.6f}, settling "
-                 f"{pc['printed_controller_settling_steps']:.1f} steps (linear interval (0, "
-                 f"{pc['printed_controller_linear_max']:.6g}))")
+                 f"{ref['printed_controller_best_epsilon']:.6g}: r = "
+                 f"{ref['printed_controller_spectral_radius']:.6f}, settling "
+                 f"{ref['printed_controller_settling_steps']:.1f} steps")
         L.append(f"- designed controller: settling {d.settling:.1f} steps: **"
-                 f"{pc['settling_ratio_printed_over_designed']:.2f}x faster**, measured with "
-                 "the same code (spectral radius of the disagreement dynamics)")
-    L.append("\n## How the aligners were chosen\n")
-    L.append("Candidates that satisfy the theorem's phase condition: the diversity-optimal "
-             "aligner and largest-LMI-margin aligners at two levels, times a relative scaling "
-             "of the non-zero modes, interpolated by FIRs of the Lagrange length N and N + 2, "
-             "N + 5 taps (minimum-norm taps); the best were refined, then polished by a "
-             "Nelder-Mead search on the aligner entries with the phases kept 1e-3 rad inside "
-             "the allowed sector. Best candidates:\n")
-    for row in sorted(d.search, key=lambda r: r["radius"])[:5]:
-        L.append(f"- {row['aligner']}, scale {row['scale']:.3g}, +{row['extra_taps']} taps: "
-                 f"r = {row['radius']:.6f} at eps = {row['eps']:.4g}")
-    L.append("\n## Figures\n")
-    for k, v in figures.items():
-        L.append(f"- {k}: `{Path(v).name}`")
+                 f"{ref['settling_ratio_printed_over_designed']:.2f}x faster** (same radius "
+                 "code, same gain search)")
+    if figures:
+        L.append("\n## Figures\n")
+        for k, v in figures.items():
+            L.append(f"- {k}: `{Path(v).name}`")
     return "\n".join(L) + "\n"
 
 
@@ -264,19 +236,21 @@ def write_outputs(d: Design, out_dir, figures: bool = True) -> dict:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     figs = {}
-    if figures:
+    if figures and d.gain is not None:
         from . import plots
 
         names = [a.name for a in d.network.agents]
         figs["graph"] = out / "graph.png"
         plots.plot_graph(d.network.laplacian(), d.analysis.components, figs["graph"], names)
         panels = []
-        for (w, g), K in d.aligners.items():
-            grp = d.groups[g]
-            panels.append({"title": f"mode {mode_label(w)}, {grp.label}",
-                           "matrices": [(names[i], d.network.agents[i].persistent.residue(w) @ K)
-                                        for i in grp.agents],
-                           "beta": np.pi / 2 - grp.phi_ess})
+        for g, grp in enumerate(d.groups):
+            for w in d.network.omegas:
+                K = d.aligner_as_applied(w, g)
+                panels.append({"title": f"mode {mode_label(w)}, {grp.label}",
+                               "matrices": [(names[i],
+                                             d.network.agents[i].persistent.residue(w) @ K)
+                                            for i in grp.agents[:20]],
+                               "beta": np.pi / 2 - grp.phi_ess})
         figs["aligned numerical ranges"] = out / "aligned_ranges.png"
         plots.plot_aligned_ranges(panels, figs["aligned numerical ranges"])
         for k in range(d.network.m):
@@ -294,15 +268,3 @@ def write_outputs(d: Design, out_dir, figures: bool = True) -> dict:
     (out / "design.json").write_text(json.dumps(data, indent=2, default=float) + "\n")
     (out / "report.md").write_text(report_markdown(d, figs))
     return {"design.json": out / "design.json", "report.md": out / "report.md", **figs}
-
-
-def other_conditions(d: Design):
-    """Evaluate the architectures ``design`` did not need, for the report."""
-    done = {c.architecture for c in d.tried}
-    extra = []
-    for arch in ("uniform", "component", "4c"):
-        if arch in done or (arch == "4c" and d.network.clusters is None):
-            continue
-        extra.append(evaluate_conditions(d.network, d.analysis, arch))
-    return extra
-

@@ -1,0 +1,164 @@
+"""A bracket of the H-infinity norm of a stable discrete-time system (for small-gain).
+
+``||G||_inf = max_theta sigma_max(G(e^{j theta}))`` for ``G(z) = C (zI - A)^{-1} B + D``
+with ``rho(A) < 1``. The bilinear map ``z = (1 + s) / (1 - s)`` sends the unit circle to
+the imaginary axis and keeps the norm:
+
+    A_s = (A + I)^{-1}(A - I),   B_s = sqrt(2) (A + I)^{-1} B,
+    C_s = sqrt(2) C (A + I)^{-1},  D_s = D - C (A + I)^{-1} B.
+
+For ``gamma > sigma_max(D_s)`` (``R = gamma^2 I - D_s^T D_s``, ``S = gamma^2 I - D_s D_s^T``)
+``gamma`` is a singular value of ``G_s(j omega)`` iff ``j omega`` is an eigenvalue of the
+Hamiltonian matrix
+
+    H(gamma) = [[ A_s + B_s R^{-1} D_s^T C_s,        gamma B_s R^{-1} B_s^T     ],
+                [ -gamma C_s^T S^{-1} C_s,   -(A_s + B_s R^{-1} D_s^T C_s)^T ]]
+
+(Boyd, Balakrishnan, Kabamba 1989; Bruinsma, Steinbuch 1990). The iteration keeps a
+lower bound (measured singular values at the midpoints of the imaginary eigenvalues)
+and stops at the first ``gamma = (1 + 2 tol) lower`` whose ``H(gamma)`` has no
+eigenvalue on the imaginary axis (candidates within a tolerance of the axis are
+confirmed by evaluating ``sigma_max`` there): then ``||G||_inf < gamma``, an upper bound
+up to the backward stability of the eigenvalue computation, which the axis tolerance
+covers. Dense: ``O((2n)^3)`` per iteration, a few iterations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+from numpy.typing import NDArray
+
+from .errors import PhaseSyncError
+
+__all__ = ["HinfBracket", "hinf_norm"]
+
+#: An eigenvalue ``lambda`` of ``H`` is a candidate for the imaginary axis when
+#: ``|Re lambda| <= max(IMAG_TOL |lambda|, 1000 eps ||H||)``; a candidate counts only if
+#: ``sigma_max(G(j Im lambda)) >= gamma`` (an axis eigenvalue forces it), so lightly
+#: damped poles do not stall the iteration and real crossings are never dismissed.
+IMAG_TOL = 1e-8
+
+
+@dataclass(frozen=True)
+class HinfBracket:
+    """``lower <= ||G||_inf <= upper`` (``upper / lower <= 1 + 2 tol`` when converged).
+
+    Attributes
+    ----------
+    lower, upper : float
+    frequency : float
+        Angle ``theta`` in ``[0, pi]`` where ``lower`` was measured.
+    iterations : int
+    method : str
+    """
+
+    lower: float
+    upper: float
+    frequency: float
+    iterations: int
+    method: str = "hamiltonian bisection (bilinear transform)"
+
+
+def _sigma(As, Bs, Cs, Ds, w) -> float:
+    n = As.shape[0]
+    G = Cs @ np.linalg.solve(1j * w * np.eye(n) - As, Bs) + Ds
+    return float(np.linalg.svd(G, compute_uv=False)[0])
+
+
+def _omega_to_theta(w: float) -> float:
+    """Angle of ``z = (1 + j w) / (1 - j w)`` (``w = tan(theta / 2)``)."""
+    return float(2 * np.arctan(w))
+
+
+def hinf_norm(A: NDArray, B: NDArray, C: NDArray, D: NDArray, tol: float = 1e-6,
+              max_iter: int = 40) -> HinfBracket:
+    """Bracket ``||C (zI - A)^{-1} B + D||_inf`` for a stable discrete-time system.
+
+    Parameters
+    ----------
+    A, B, C, D : ndarray
+        ``(n, n)``, ``(n, p)``, ``(q, n)``, ``(q, p)``; ``rho(A) < 1``.
+    tol : float
+        Relative width of the bracket (doubled when rounding makes the axis test
+        inconclusive: the bracket is then wider, never wrong).
+
+    Returns
+    -------
+    HinfBracket
+
+    Raises
+    ------
+    PhaseSyncError
+        If ``A`` is not stable, or the iteration does not close the bracket.
+
+    Examples
+    --------
+    >>> b = hinf_norm(np.array([[0.5]]), np.array([[1.0]]), np.array([[1.0]]),
+    ...               np.array([[0.0]]))
+    >>> round(b.upper, 4)   # the peak 1 / (1 - 0.5) at z = 1
+    2.0
+    """
+    A, B, C, D = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (A, B, C, D))
+    n = A.shape[0]
+    if n == 0:
+        s = float(np.linalg.svd(D, compute_uv=False)[0]) if D.size else 0.0
+        return HinfBracket(s, s, 0.0, 0)
+    rho = float(np.abs(np.linalg.eigvals(A)).max())
+    if rho >= 1:
+        raise PhaseSyncError(f"hinf_norm needs a stable A (spectral radius {rho:.6g} >= 1)")
+    Ai = np.linalg.inv(A + np.eye(n))
+    As = Ai @ (A - np.eye(n))
+    Bs = np.sqrt(2.0) * Ai @ B
+    Cs = np.sqrt(2.0) * C @ Ai
+    Ds = D - C @ Ai @ B
+    # lower bound: D_s (theta = pi), theta = 0, and the frequencies of A's eigenvalues
+    cands = [0.0]
+    lam = np.linalg.eigvals(As)
+    cands += [abs(float(x.imag)) for x in lam]
+    lower, w_best = float(np.linalg.svd(Ds, compute_uv=False)[0]), np.inf
+    for w in cands:
+        s = _sigma(As, Bs, Cs, Ds, w)
+        if s > lower:
+            lower, w_best = s, w
+    if lower == 0.0:
+        return HinfBracket(0.0, 0.0, 0.0, 0)
+    sd = float(np.linalg.svd(Ds, compute_uv=False)[0])
+    rel = tol
+    for it in range(1, max_iter + 1):
+        gamma = (1 + 2 * rel) * lower
+        if gamma <= sd:
+            gamma = sd * (1 + 2 * tol)
+        R = gamma ** 2 * np.eye(Ds.shape[1]) - Ds.T @ Ds
+        S = gamma ** 2 * np.eye(Ds.shape[0]) - Ds @ Ds.T
+        Ri = np.linalg.inv(R)
+        F = As + Bs @ Ri @ Ds.T @ Cs
+        H = np.block([[F, gamma * Bs @ Ri @ Bs.T],
+                      [-gamma * Cs.T @ np.linalg.solve(S, Cs), -F.T]])
+        ev = sla.eigvals(H)
+        floor = 1e3 * np.finfo(float).eps * max(np.abs(H).sum(axis=1).max(), 1e-300)
+        near = np.abs(ev.real) <= np.maximum(IMAG_TOL * np.abs(ev), floor)
+        ws = np.unique(np.round(np.abs(ev[near].imag), 14))
+        # an eigenvalue j w of H(gamma) makes gamma a singular value of G(j w): a flagged
+        # frequency where sigma_max stays below gamma is not on the axis (rounding)
+        sig = {float(w): _sigma(As, Bs, Cs, Ds, float(w)) for w in ws}
+        real_axis = [w for w in ws if sig[float(w)] >= gamma * (1 - 1e-9)]
+        for w, sv in sig.items():
+            if sv > lower:
+                lower, w_best = sv, w
+        if not real_axis:
+            theta = _omega_to_theta(w_best) if np.isfinite(w_best) else np.pi
+            return HinfBracket(lower, max(gamma, lower), abs(theta), it)
+        pts = (np.asarray(real_axis) if len(real_axis) == 1 else
+               (np.asarray(real_axis)[1:] + np.asarray(real_axis)[:-1]) / 2)
+        improved = False
+        for w in pts:
+            sv = _sigma(As, Bs, Cs, Ds, float(w))
+            if sv > lower:
+                lower, w_best, improved = sv, float(w), True
+        if not improved:
+            rel *= 2  # keep the lower bound a measured one; test a larger gamma
+    raise PhaseSyncError(f"hinf_norm did not converge in {max_iter} iterations "
+                         f"(bracket [{lower:.6g}, {(1 + 2 * tol) * lower:.6g}])")

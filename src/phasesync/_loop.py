@@ -1,0 +1,335 @@
+"""The linear closed loop of a network with its controllers, per strongly connected block.
+
+Agents share one canonical modal realization ``(A0, B0, C_i)`` fixed by the common modes
+(:func:`phasesync.simulate.canonical_states`): ``x_i+ = A0 x_i + B0 u_i``, ``y_i = C_i x_i``.
+Controllers in state space ``(A_g, B_g, C_g, D_g)`` (gain included) act on
+``e = -(L kron I_m) y`` and give ``u``. In the Frobenius order of the Laplacian (eq. (9))
+the closed loop is block lower triangular, one diagonal block per strongly connected
+component ``j`` (agents of ``P_j``, Laplacian ``L_jj``), so its spectrum is the union of the
+blocks' spectra:
+
+* the root block keeps ``m`` copies of every persistent mode on the unit circle for every
+  gain (``L_11 1 = 0``: the synchronized trajectory); its other eigenvalues and those of
+  every follower block (``L_jj`` nonsingular) must lie strictly inside the unit disk. Their
+  largest modulus is the spectral radius of the disagreement dynamics;
+* each block is sparse (block-diagonal agents and controllers, sparse ``L_jj``): dense
+  eigenvalues for small blocks, ARPACK (largest modulus, the persistent ones identified
+  by matching) with Ritz residuals for large ones.
+
+The loop seen by the nonlinear parts (injection at ``y``, output ``u``) has the persistent
+modes as unobservable modes (on the synchronized subspace ``e = 0`` and the controller
+states vanish): :func:`small_gain_system` removes them exactly (the subspace is known in
+closed form, ``x_{i,l} = N_{l,i}^{-1} w``) and returns a stable realization.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from numpy.typing import NDArray
+
+from .agents import MODE_TOL
+from .network import Network
+
+__all__ = ["AgentSide", "agent_side", "ComponentLoop", "component_loops", "RadiusResult",
+           "disagreement_radius", "persistent_poles", "small_gain_system", "DENSE_STATES"]
+
+#: Blocks up to this many states use dense eigenvalues (single-threaded, ~1 s at 1500).
+DENSE_STATES = 1500
+
+
+def _real_mode(w: float) -> bool:
+    return abs(w) <= MODE_TOL or abs(w - np.pi) <= MODE_TOL
+
+
+def persistent_poles(omegas, m: int) -> list[complex]:
+    """The ``m`` copies of every persistent pole (and of its conjugate)."""
+    poles: list[complex] = []
+    for w in omegas:
+        p = complex(np.exp(1j * w))
+        poles += [p] * m
+        if not _real_mode(w):
+            poles += [np.conj(p)] * m
+    return poles
+
+
+@dataclass(frozen=True)
+class AgentSide:
+    """The agents' side of every closed loop of one network (no controllers).
+
+    Attributes
+    ----------
+    A0, B0 : ndarray
+        Canonical realization shared by all agents, ``(p, p)`` and ``(p, m)``.
+    C : (n, m, p) ndarray
+        Output matrices (the residues).
+    L : (n, n) csr_matrix
+    components : list of int ndarrays
+        Agents of each strongly connected component, root first.
+    omegas : ndarray
+    """
+
+    A0: NDArray
+    B0: NDArray
+    C: NDArray
+    L: sp.csr_matrix
+    components: list
+    omegas: NDArray
+
+    @property
+    def n(self) -> int:
+        """Number of agents."""
+        return self.C.shape[0]
+
+    @property
+    def m(self) -> int:
+        """Inputs = outputs per agent."""
+        return self.B0.shape[1]
+
+    @property
+    def p(self) -> int:
+        """States per agent."""
+        return self.A0.shape[0]
+
+    def persistent_at(self, z: complex) -> NDArray:
+        """``Pbar_i(z) = C_i (zI - A0)^{-1} B0`` for every agent, ``(n, m, m)``."""
+        R = np.linalg.solve(z * np.eye(self.p) - self.A0, self.B0)
+        return self.C @ R
+
+
+def agent_side(network: Network, components=None) -> AgentSide:
+    """Assemble :class:`AgentSide` (``components`` from the Frobenius form by default)."""
+    from .graph import decompose
+    from .simulate import canonical_states
+
+    A0, B0, C, _ = canonical_states(network)
+    L = sp.csr_matrix(network.laplacian(dense=False))
+    if components is None:
+        components = decompose(L).components
+    return AgentSide(A0, B0, C, L, [np.asarray(c, dtype=np.intp) for c in components],
+                     np.asarray(network.omegas, dtype=float))
+
+
+def _controller_blocks(ctrls, index):
+    """Block-diagonal ``(A_c, B_c, C_c, D_c)`` over the agents ``index`` (sparse)."""
+    mats = [c.state_space() for c in ctrls]
+    Ac = sp.block_diag([mats[g][0] for g in index], format="csr") if mats[0][0].size else None
+    Bc = sp.block_diag([mats[g][1] for g in index], format="csr") if mats[0][0].size else None
+    Cc = sp.block_diag([mats[g][2] for g in index], format="csr") if mats[0][0].size else None
+    Dc = sp.block_diag([mats[g][3] for g in index], format="csr")
+    return Ac, Bc, Cc, Dc
+
+
+@dataclass(frozen=True)
+class ComponentLoop:
+    """Closed loop of one component: ``z+ = (A_a + eps A_b) z``, ``z = [x_J; xi_J]``.
+
+    ``A_b`` carries the controllers' output (``C_c``, ``D_c``), so a common gain ``eps``
+    scales it; with controllers given as applied, ``eps = 1``.
+    """
+
+    agents: NDArray
+    A_a: sp.csr_matrix
+    A_b: sp.csr_matrix
+    root: bool
+    n_persistent: int
+
+    def matrix(self, eps: float = 1.0) -> sp.csr_matrix:
+        """The block's state matrix at gain ``eps``."""
+        return (self.A_a + eps * self.A_b).tocsr()
+
+    @property
+    def size(self) -> int:
+        """Number of states."""
+        return self.A_a.shape[0]
+
+
+def component_loops(side: AgentSide, ctrls, index) -> list[ComponentLoop]:
+    """The diagonal blocks of the closed loop (see the module notes).
+
+    Parameters
+    ----------
+    side : AgentSide
+    ctrls : list of controllers
+        Objects with ``state_space()`` (:mod:`phasesync.controllers`), one per group.
+    index : (n,) int array_like
+        Controller group of every agent.
+    """
+    m = side.m
+    index = np.asarray(index)
+    out = []
+    for j, J in enumerate(side.components):
+        nj = len(J)
+        Ljj = side.L[J][:, J]
+        Cy = sp.block_diag(list(side.C[J]), format="csr")
+        E = -(sp.kron(Ljj, sp.eye(m), format="csr") @ Cy)
+        I = sp.eye(nj, format="csr")  # noqa: E741
+        Ax = sp.kron(I, side.A0, format="csr")
+        Bx = sp.kron(I, side.B0, format="csr")
+        Ac, Bc, Cc, Dc = _controller_blocks(ctrls, index[J])
+        if Ac is None:
+            A_a, A_b = Ax, Bx @ Dc @ E
+        else:
+            P = Ac.shape[0]
+            zero_xp = sp.csr_matrix((Ax.shape[0], P))
+            A_a = sp.bmat([[Ax, zero_xp], [Bc @ E, Ac]], format="csr")
+            A_b = sp.bmat([[Bx @ Dc @ E, Bx @ Cc],
+                           [sp.csr_matrix((P, Ax.shape[0])), sp.csr_matrix((P, P))]],
+                          format="csr")
+        npers = len(persistent_poles(side.omegas, m)) if j == 0 else 0
+        out.append(ComponentLoop(np.asarray(J), A_a, A_b, j == 0, npers))
+    return out
+
+
+@dataclass(frozen=True)
+class RadiusResult:
+    """Spectral radius of the disagreement dynamics.
+
+    Attributes
+    ----------
+    radius : float
+        Largest modulus over every block, the persistent eigenvalues of the root block
+        removed.
+    mode_residual : float
+        Largest distance of a removed eigenvalue from its persistent mode.
+    ritz_residual : float
+        Largest ``||A v - lambda v|| / ||v||`` of the eigenpairs that decide (0 for dense).
+    per_component : tuple of float
+    method : str
+        ``"dense"``, ``"arpack"`` or ``"mixed"``.
+    converged : bool
+        Every iterative solve converged (a dense solve always does).
+    """
+
+    radius: float
+    mode_residual: float
+    ritz_residual: float
+    per_component: tuple
+    method: str
+    converged: bool = True
+
+
+def _match_persistent(lam: NDArray, poles: list[complex]) -> tuple[NDArray, float]:
+    keep = np.ones(lam.size, bool)
+    worst = 0.0
+    for p in poles:
+        d = np.abs(lam - p)
+        d[~keep] = np.inf
+        k = int(np.argmin(d))
+        worst = max(worst, float(d[k]))
+        keep[k] = False
+    return keep, worst
+
+
+def _block_radius(loop: ComponentLoop, eps: float, poles, dense_limit: int):
+    A = loop.matrix(eps)
+    npers = loop.n_persistent
+    if A.shape[0] <= dense_limit:
+        lam = np.linalg.eigvals(A.toarray())
+        keep, worst = _match_persistent(lam, poles if loop.root else [])
+        rest = lam[keep]
+        return (float(np.abs(rest).max()) if rest.size else 0.0), worst, 0.0, "dense", True
+    k = min(A.shape[0] - 2, npers + 6)
+    ncv = min(A.shape[0] - 1, max(2 * k + 1, 60))
+    converged = True
+    try:
+        lam, V = spla.eigs(A, k=k, which="LM", tol=1e-12, ncv=ncv, maxiter=50000,
+                           v0=np.ones(A.shape[0]))
+    except spla.ArpackNoConvergence as exc:
+        lam, V, converged = exc.eigenvalues, exc.eigenvectors, False
+        if lam.size <= npers:
+            return float("nan"), float("nan"), float("inf"), "arpack", False
+    keep, worst = _match_persistent(lam, poles if loop.root else [])
+    res = np.linalg.norm(A @ V - V * lam[None, :], axis=0) / np.linalg.norm(V, axis=0)
+    rest = np.flatnonzero(keep)
+    top = rest[int(np.argmax(np.abs(lam[rest])))]
+    return float(np.abs(lam[top])), worst, float(res[top]), "arpack", converged
+
+
+def disagreement_radius(loops: list[ComponentLoop], omegas, m: int, eps: float = 1.0,
+                        dense_limit: int = DENSE_STATES) -> RadiusResult:
+    """Spectral radius of the disagreement dynamics at gain ``eps`` (module notes)."""
+    poles = persistent_poles(omegas, m)
+    radii, worst, ritz, methods, conv = [], 0.0, 0.0, set(), True
+    for loop in loops:
+        r, w, res, meth, ok = _block_radius(loop, eps, poles, dense_limit)
+        radii.append(r)
+        worst = max(worst, w)
+        ritz = max(ritz, res)
+        methods.add(meth)
+        conv = conv and ok
+    method = methods.pop() if len(methods) == 1 else "mixed"
+    return RadiusResult(float(max(radii)), worst, ritz, tuple(radii), method, conv)
+
+
+def synchronized_basis(side: AgentSide, residues: list[NDArray], P: int) -> NDArray:
+    """Orthonormal basis of the synchronized subspace of the whole closed loop.
+
+    In the canonical coordinates each mode ``l`` occupies an ``m`` (real mode) or ``2m``
+    (``(Re, Im)`` of ``zeta``) block of every agent's state and ``y_i = N_{l,i} x_{i,l}``
+    (resp. ``2 Re(N_{l,i} zeta_i)``). Synchronized motion ``e = 0`` with controller
+    states 0 is ``x_{i,l} = N_{l,i}^{-1} w`` for a common ``w`` (complex for complex
+    modes): dimension ``m`` per real mode, ``2m`` per complex one. ``residues``:
+    ``(n, m, m)`` stacks, one per mode; ``P``: controller states per agent.
+    """
+    n, m, p = side.n, side.m, side.p
+    cols = []
+    off = 0
+    for w, Nl in zip(side.omegas, residues, strict=True):
+        Ninv = np.linalg.inv(Nl)  # (n, m, m)
+        width = m if _real_mode(w) else 2 * m
+        for k in range(m):
+            for part in ((1.0,) if _real_mode(w) else (1.0, 1j)):
+                v = np.zeros((n, p + P))
+                zeta = Ninv[:, :, k] * part  # N_i^{-1} (part e_k)
+                v[:, off:off + m] = zeta.real
+                if not _real_mode(w):
+                    v[:, off + m:off + 2 * m] = zeta.imag
+                cols.append(_agent_major_to_loop(v, n, p, P))
+        off += width
+    Q, _ = np.linalg.qr(np.column_stack(cols))
+    return Q
+
+
+def _agent_major_to_loop(v: NDArray, n: int, p: int, P: int) -> NDArray:
+    """``(n, p + P)`` per-agent states -> the loop's ``[x_1..x_n, xi_1..xi_n]`` order."""
+    return np.concatenate([v[:, :p].reshape(-1), v[:, p:].reshape(-1)])
+
+
+def small_gain_system(side: AgentSide, ctrls, index, residues: list[NDArray]):
+    """Stable realization ``(A, B, C, D)`` of the loop seen by the nonlinear parts.
+
+    Injection ``delta`` at ``y`` (``e = -(L kron I)(y + delta)``), output ``u``:
+    ``A`` the whole closed loop, ``B = [-B_x D_c L_k; -B_c L_k]``, ``C = [D_c E, C_c]``,
+    ``D = -D_c L_k`` (``L_k = L kron I_m``, ``E = -L_k blockdiag(C_i)``), dense. The
+    synchronized subspace ``S`` is invariant and unobservable (``C S = 0``); with ``Q``
+    an orthonormal basis of ``S^perp`` the realization ``(Q^T A Q, Q^T B, C Q, D)`` has the
+    same transfer function and no persistent mode (checked).
+    """
+    n, m = side.n, side.m
+    index = np.asarray(index)
+    Lk = sp.kron(side.L, sp.eye(m), format="csr")
+    Cy = sp.block_diag(list(side.C), format="csr")
+    E = -(Lk @ Cy)
+    I = sp.eye(n, format="csr")  # noqa: E741
+    Ax = sp.kron(I, side.A0, format="csr")
+    Bx = sp.kron(I, side.B0, format="csr")
+    Ac, Bc, Cc, Dc = _controller_blocks(ctrls, index)
+    if Ac is None:
+        A = (Ax + Bx @ Dc @ E).toarray()
+        B = (-(Bx @ Dc @ Lk)).toarray()
+        C = (Dc @ E).toarray()
+        P = 0
+    else:
+        P = Ac.shape[0] // n
+        A = sp.bmat([[Ax + Bx @ Dc @ E, Bx @ Cc], [Bc @ E, Ac]]).toarray()
+        B = sp.vstack([-(Bx @ Dc @ Lk), -(Bc @ Lk)]).toarray()
+        C = sp.hstack([Dc @ E, Cc]).toarray()
+    D = (-(Dc @ Lk)).toarray()
+    S = synchronized_basis(side, residues, P)
+    Qfull, _ = np.linalg.qr(np.column_stack([S, np.eye(A.shape[0])]))
+    Q = Qfull[:, S.shape[1]:A.shape[0]]
+    return Q.T @ A @ Q, Q.T @ B, C @ Q, D, float(np.abs(C @ S).max() if S.size else 0.0)

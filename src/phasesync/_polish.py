@@ -1,0 +1,136 @@
+"""Local minimisation of a spectral radius over an affine family (small closed loops).
+
+``A(theta) = A_0 + sum_p theta_p A_p``; the objective is the largest modulus of the
+eigenvalues of ``A(theta)`` other than a fixed set (the persistent modes, which no
+parameter moves). It is nonsmooth where eigenvalues tie, which is where its minimisers
+are (seven ties at the optimum of the paper's network), so quasi-Newton and simplex
+methods stall there. :func:`minimize_radius` runs sequential linear programming on the
+near-active eigenvalues (the same scheme as :func:`phasesync._descent.local_descent`):
+
+* the modulus of a simple eigenvalue ``lambda`` with right and left eigenvectors ``x``,
+  ``y`` has gradient ``d|lambda|/d theta_p = Re(conj(lambda) y* A_p x / (|lambda| y* x))``;
+* the LP minimises ``t`` subject to ``|lambda_k| + g_k . dtheta <= t`` for the eigenvalues
+  within reach of the maximum and a trust region ``|dtheta|_inf <= delta``;
+* a step is accepted only when the recomputed radius decreases and ``feasible(theta)``
+  (the theorem's phase condition, recomputed) holds, so every iterate is a valid design.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import linprog
+
+__all__ = ["minimize_radius"]
+
+
+def _spectrum(A: NDArray, poles: list[complex]):
+    """Eigenvalues, right and left eigenvectors, with the persistent ones removed."""
+    import scipy.linalg as sla
+
+    lam, vl, vr = sla.eig(A, left=True, right=True)
+    keep = np.ones(lam.size, bool)
+    for p in poles:
+        d = np.abs(lam - p)
+        d[~keep] = np.inf
+        keep[int(np.argmin(d))] = False
+    return lam[keep], vl[:, keep], vr[:, keep]
+
+
+def _radius_only(A: NDArray, poles: list[complex]) -> float:
+    """The objective without eigenvectors (a trial step's test)."""
+    lam = np.linalg.eigvals(A)
+    keep = np.ones(lam.size, bool)
+    for p in poles:
+        d = np.abs(lam - p)
+        d[~keep] = np.inf
+        keep[int(np.argmin(d))] = False
+    return float(np.abs(lam[keep]).max()) if keep.any() else 0.0
+
+
+def minimize_radius(A0: NDArray, basis: list[NDArray], theta0: NDArray, poles: list[complex],
+                    feasible, max_iter: int = 200, budget_s: float = 3.0, cap: int = 40,
+                    constraints=None):
+    """SLP on the spectral radius of ``A0 + sum theta_p basis[p]`` (module notes).
+
+    Parameters
+    ----------
+    A0 : (N, N) ndarray
+    basis : list of (N, N) ndarrays
+    theta0 : (d,) ndarray
+        A feasible start.
+    poles : list of complex
+        Eigenvalues to leave out (each removed once, nearest first).
+    feasible : callable
+        ``theta -> bool``; only feasible steps are accepted.
+    constraints : callable, optional
+        ``theta -> (values, gradients, bounds)``: linearised constraints
+        ``values + gradients @ dtheta <= bounds`` added to each LP (the phase condition,
+        so that steps along the boundary of the feasible set are proposed).
+    budget_s : float
+        Wall-clock budget.
+
+    Returns
+    -------
+    theta : (d,) ndarray
+    radius : float
+    iterations : int
+    """
+    t_start = time.perf_counter()
+    Ap = np.stack(basis)  # (d, N, N)
+    theta = np.asarray(theta0, dtype=float).copy()
+    scale = max(float(np.abs(theta).max()), 1e-300)
+
+    def evaluate(th):
+        A = A0 + np.tensordot(th, Ap, axes=1)
+        lam, vl, vr = _spectrum(A, poles)
+        return lam, vl, vr
+
+    lam, vl, vr = evaluate(theta)
+    r = float(np.abs(lam).max()) if lam.size else 0.0
+    delta = 0.05
+    it = 0
+    while it < max_iter and time.perf_counter() - t_start < budget_s and delta > 1e-10:
+        it += 1
+        mod = np.abs(lam)
+        near = np.flatnonzero(mod >= r - 0.2 * max(1 - r, 1e-6) - 1e-12)
+        near = near[np.argsort(-mod[near])][:cap]
+        den = np.einsum("ik,ik->k", vl[:, near].conj(), vr[:, near])
+        # y* A_p x for every near eigenvalue and parameter: (d, k)
+        Ax = np.tensordot(Ap, vr[:, near], axes=([2], [0]))  # (d, N, k)
+        yAx = np.einsum("ik,pik->pk", vl[:, near].conj(), Ax)
+        g = (np.conj(lam[near])[None, :] * yAx / (den[None, :] * mod[near][None, :])).real.T
+        d = theta.size
+        c = np.zeros(d + 1)
+        c[-1] = 1.0
+        A_ub = np.hstack([g, -np.ones((near.size, 1))])
+        b_ub = -mod[near]
+        if constraints is not None:
+            cv, cg, cb = constraints(theta)
+            if cv.size:
+                A_ub = np.vstack([A_ub, np.hstack([cg, np.zeros((cv.size, 1))])])
+                b_ub = np.concatenate([b_ub, cb - cv])
+        bounds = [(-delta * scale, delta * scale)] * d + [(None, None)]
+        lp = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs",
+                     options={"presolve": False})
+        if lp.status != 0:
+            delta /= 4
+            continue
+        step = lp.x[:d]
+        predicted = r - float(lp.x[-1])
+        trial = theta + step
+        if predicted <= 1e-14 or not feasible(trial):
+            delta /= 4
+            continue
+        rt = _radius_only(A0 + np.tensordot(trial, Ap, axes=1), poles)
+        if rt >= r:
+            delta /= 4
+            continue
+        lt, vlt, vrt = evaluate(trial)
+        rt = float(np.abs(lt).max()) if lt.size else 0.0
+        actual = r - rt
+        theta, lam, vl, vr, r = trial, lt, vlt, vrt, rt
+        delta = min(2 * delta, 0.5) if actual > 0.5 * predicted else delta / 2
+    return theta, r, it
