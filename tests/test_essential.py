@@ -100,7 +100,8 @@ def test_sparse_root_matches_dense():
     assert F.n_components == 1
     sparse_val = essential_phase_root(L).value
     dense_val = essential_phase_root(L.toarray()).value
-    np.testing.assert_allclose(sparse_val, dense_val, atol=1e-7)
+    # LOBPCG's value carries its residual bound: never below, and within 1e-6
+    assert dense_val - 1e-12 <= sparse_val <= dense_val + 1e-6
 
 
 def test_paper_blocks(paper_L):

@@ -24,7 +24,7 @@ closed form, ``x_{i,l} = N_{l,i}^{-1} w``) and returns a stable realization.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -136,6 +136,8 @@ class ComponentLoop:
     A_b: sp.csr_matrix
     root: bool
     n_persistent: int
+    #: the last top Ritz vector (warm start of the next ARPACK solve at a nearby gain)
+    warm: dict = field(default_factory=dict, compare=False, repr=False)
 
     def matrix(self, eps: float = 1.0) -> sp.csr_matrix:
         """The block's state matrix at gain ``eps``."""
@@ -235,9 +237,11 @@ def _block_radius(loop: ComponentLoop, eps: float, poles, dense_limit: int):
     k = min(A.shape[0] - 2, npers + 6)
     ncv = min(A.shape[0] - 1, max(2 * k + 1, 60))
     converged = True
+    v0 = loop.warm.get("v")
+    if v0 is None:
+        v0 = np.ones(A.shape[0])
     try:
-        lam, V = spla.eigs(A, k=k, which="LM", tol=1e-12, ncv=ncv, maxiter=50000,
-                           v0=np.ones(A.shape[0]))
+        lam, V = spla.eigs(A, k=k, which="LM", tol=1e-12, ncv=ncv, maxiter=50000, v0=v0)
     except spla.ArpackNoConvergence as exc:
         lam, V, converged = exc.eigenvalues, exc.eigenvectors, False
         if lam.size <= npers:
@@ -246,6 +250,8 @@ def _block_radius(loop: ComponentLoop, eps: float, poles, dense_limit: int):
     res = np.linalg.norm(A @ V - V * lam[None, :], axis=0) / np.linalg.norm(V, axis=0)
     rest = np.flatnonzero(keep)
     top = rest[int(np.argmax(np.abs(lam[rest])))]
+    # warm start: the decisive vector and the persistent ones (real combination)
+    loop.warm["v"] = np.real(V[:, top]) + np.imag(V[:, top]) + 1e-3 * np.real(V).sum(axis=1)
     return float(np.abs(lam[top])), worst, float(res[top]), "arpack", converged
 
 

@@ -67,8 +67,12 @@ PHASE_MARGIN = 0.05
 SMALL_LOOP = 400
 #: Wall-clock budget of the polish of a small design (seconds).
 POLISH_BUDGET = 4.0
-#: The small-gain certificate is computed for reduced loops up to this many states.
-HINF_STATES = 1200
+#: The small-gain certificate is computed for loops up to this many states (the dense
+#: Hamiltonian eigenproblem has twice as many: ~1 s per bisection step at 500).
+HINF_STATES = 500
+#: Blocks up to this many states use dense eigenvalues in the search (ARPACK above);
+#: the certificate uses dense ones up to ``phasesync._loop.DENSE_STATES``.
+SEARCH_DENSE = 300
 
 
 def settling_steps(r: float, level: float = SETTLE_LEVEL) -> float:
@@ -549,7 +553,7 @@ def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[Alig
                              if index[lp.agents[0]] == g]
                     e, r, lg = best_gain(
                         lambda x, loops=loops: disagreement_radius(
-                            loops, side.omegas, m, x).radius, 0.01, 2.0,
+                            loops, side.omegas, m, x, SEARCH_DENSE).radius, 0.01, 2.0,
                         coarse=7 if search else 5, refine=8 if search else 4)
                     gains.append(e)
                     radii.append(r)
@@ -563,7 +567,7 @@ def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[Alig
                 loops = component_loops(side, ctrls, index)
                 e, r, lg = best_gain(
                     lambda x, loops=loops: disagreement_radius(loops, side.omegas, m,
-                                                               x).radius,
+                                                               x, SEARCH_DENSE).radius,
                     0.01, 2.0, coarse=7 if search else 5, refine=8 if search else 4)
                 log += [(label, a, b) for a, b in lg]
                 cand = (r, e, ctrls, label, scales, ch)
@@ -571,7 +575,7 @@ def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[Alig
     if baseline is not None and len(baseline.controllers) == 1:
         # the coarser design, one copy per group
         ctrls = tuple(baseline.controllers[0] for _ in cond.groups)
-        r = controller_radius(side, ctrls, index, baseline.eps).radius
+        r = controller_radius(side, ctrls, index, baseline.eps, SEARCH_DENSE).radius
         log.append(("coarser design (one controller)", baseline.eps, r))
         scales = {(w, g): baseline.mode_scales[(w, 0)] for w in network.omegas
                   for g in range(len(cond.groups))}

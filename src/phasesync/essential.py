@@ -42,8 +42,8 @@ __all__ = [
     "essential_phase_exact",
 ]
 
-DENSE_LIMIT = 1500  # dense eigensolvers up to this size, LOBPCG above
-LMI_LIMIT = 2000  # exact (certified) essential phase for follower blocks up to this size
+DENSE_LIMIT = 1000  # dense eigensolvers up to this size, LOBPCG above
+LMI_LIMIT = 500  # exact (certified) follower phase in essential_phase up to this size
 
 
 @dataclass(frozen=True)
@@ -78,12 +78,22 @@ class EssentialPhase:
     unknown: bool = False
 
 
-def left_null_vector(L) -> NDArray:
+def left_null_vector(L, tol: float = 1e-14, max_iter: int = 100000) -> NDArray:
     """Positive left null vector ``v`` (``v^T L = 0``, ``sum v = 1``) of a strongly
     connected Laplacian.
 
-    Dense SVD for small ``L``; for sparse ``L`` the stationary vector of the lazy
-    random walk ``P = I - L / (2 max_i L_ii)`` by ARPACK (matrix-vector products only).
+    Dense SVD for small ``L``. For sparse ``L = D - A``: ``v^T L = 0`` iff ``pi = D v`` is
+    the stationary distribution of the random walk ``P = D^{-1} A``, found by power
+    iteration on the lazy walk ``(I + P)/2`` (matrix-vector products only; expanders
+    mix in a few hundred steps), stopped when an iterate moves by less than ``tol``
+    relative; the residual ``||L^T v|| / ||v||`` is checked.
+
+    Raises
+    ------
+    GraphError
+        Not strongly connected (kernel of dimension > 1, or no positive vector).
+    SolverError
+        The power iteration did not reach the tolerance.
     """
     n = L.shape[0]
     if n == 1:
@@ -97,13 +107,30 @@ def left_null_vector(L) -> NDArray:
             )
         v = v[:, 0]
     else:
-        dmax = float(L.diagonal().max())
-        P = sp.eye(n, format="csr") - L / (2 * dmax)
-        _, V = spla.eigs(P.T.tocsr(), k=1, which="LM", v0=np.ones(n), tol=1e-12, maxiter=10000)
-        v = np.real(V[:, 0])
+        L = sp.csr_matrix(L, dtype=float)
+        d = L.diagonal()
+        if np.any(d <= 0):
+            raise GraphError("a node receives from no one: the block is not strongly connected")
+        PT = (sp.diags(1.0 / d) @ (sp.diags(d) - L)).T.tocsr()
+        pi = np.full(n, 1.0 / n)
+        for _ in range(max_iter):
+            new = 0.5 * (pi + PT @ pi)
+            new /= new.sum()
+            if np.abs(new - pi).max() <= tol * np.abs(new).max():
+                pi = new
+                break
+            pi = new
+        else:
+            raise SolverError("left null vector: the power iteration did not converge "
+                              f"in {max_iter} steps (a slowly mixing graph)")
+        v = pi / d
     v = v / v.sum()
     if np.any(v <= 0):
         raise GraphError("left null vector is not positive: block is not strongly connected")
+    if sp.issparse(L):
+        res = float(np.abs(L.T @ v).max() / np.abs(v).max())
+        if res > 1e-8 * float(np.abs(L.diagonal()).max()):
+            raise SolverError(f"left null vector residual {res:.2e} too large")
     return v
 
 
@@ -112,13 +139,17 @@ def _max_pencil_dense(Hm: NDArray, Km: NDArray) -> float:
     return float(sla.eigh(-1j * Km, Hm, eigvals_only=True)[-1])
 
 
-def _max_pencil_sparse(Hm: sp.csr_matrix, Km: sp.csr_matrix, tol: float = 1e-7) -> float:
-    """Largest eigenvalue of ``(-j K, H)`` on ``1^perp`` with LOBPCG (no factorization).
+def _max_pencil_sparse(Hm: sp.csr_matrix, Km: sp.csr_matrix, tol: float = 1e-8,
+                       on_ones_perp: bool = True) -> float:
+    """Largest eigenvalue of ``(-j K, H)`` with LOBPCG (no factorization), plus its error.
 
-    ``H = Re(VL)`` and ``K`` both annihilate ``1``; iterates are kept in ``1^perp`` by
-    projecting the (Jacobi) preconditioned residuals, where ``H`` is definite and, on
-    expander-like graphs, well conditioned. The returned Rayleigh quotient is a lower
-    bound of the true eigenvalue; the residual tolerance ``tol`` bounds its error.
+    ``on_ones_perp``: ``H = Re(VL)`` and ``K`` both annihilate ``1`` (root blocks):
+    iterates are kept in ``1^perp`` by projecting the (Jacobi) preconditioned residuals,
+    where ``H`` is definite and, on expander-like graphs, well conditioned. Otherwise
+    ``H`` is definite (follower blocks). Block size 2 from a seeded start. Returns the
+    Ritz value plus the ``H^{-1}``-norm bound of its residual (``||r|| / sqrt(lambda_min
+    (H))`` estimated from the diagonal), so that a converged run does not fall below the
+    eigenvalue it approximates.
     """
     n = Hm.shape[0]
     S = (-1j * Km).tocsr()
@@ -126,19 +157,25 @@ def _max_pencil_sparse(Hm: sp.csr_matrix, Km: sp.csr_matrix, tol: float = 1e-7) 
 
     def prec(R):
         R = R.reshape(n, -1) * dinv[:, None]
-        return R - R.mean(axis=0, keepdims=True)
+        return R - R.mean(axis=0, keepdims=True) if on_ones_perp else R
 
     P = spla.LinearOperator((n, n), matvec=prec, matmat=prec, dtype=complex)
     rng = np.random.default_rng(0)
-    X = rng.standard_normal((n, 1)) + 1j * rng.standard_normal((n, 1))
-    X -= X.mean(axis=0)
+    X = rng.standard_normal((n, 2)) + 1j * rng.standard_normal((n, 2))
+    if on_ones_perp:
+        X -= X.mean(axis=0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
-        w, _, res = spla.lobpcg(S, X, B=Hm, M=P, largest=True, tol=tol, maxiter=1000,
+        w, V, res = spla.lobpcg(S, X, B=Hm, M=P, largest=True, tol=tol, maxiter=1000,
                                 retResidualNormsHistory=True)
+    k = int(np.argmax(w.real))
+    v = V[:, k]
+    r = S @ v - w[k].real * (Hm @ v)
+    err = float(np.linalg.norm(r) / np.sqrt(max(np.real(np.vdot(v, Hm @ v)), 1e-300))
+                * np.sqrt(dinv.max()))
     if abs(res[-1]).max() > 100 * tol * max(1.0, abs(w).max()):
         raise SolverError(f"LOBPCG did not converge (residual {abs(res[-1]).max():.2e})")
-    return float(np.max(w.real))
+    return float(w[k].real) + err
 
 
 @single_threaded
@@ -258,14 +295,44 @@ def eigen_angle(M) -> float:
     return float(max(ang[k] - err, 0.0))
 
 
+def _sparse_perron_bound(M: sp.csr_matrix) -> EssentialPhase:
+    """Lemma 9's bound for a large sparse follower block (no dense step).
+
+    Perron vectors of ``A = sI - M`` by ARPACK (matrix-vector products), ``X = D^{-1} M D``
+    sparse, and ``arctan`` of the largest eigenvalue of the definite pencil
+    ``(Im X, Re X)`` by LOBPCG (:func:`_max_pencil_sparse`). ``lower = 0`` (no dense
+    eigenvalue-angle bound at this size): the result is flagged ``unknown``.
+    """
+    M = sp.csr_matrix(M, dtype=float)
+    r = M.shape[0]
+    s = float(M.diagonal().max())
+    A = (s * sp.eye(r, format="csr") - M).tocsr()
+    v0 = np.ones(r)
+    _, vr = spla.eigs(A, k=1, which="LR", v0=v0, tol=1e-10, maxiter=20000)
+    _, vl = spla.eigs(A.T.tocsr(), k=1, which="LR", v0=v0, tol=1e-10, maxiter=20000)
+    x, y = np.abs(np.real(vr[:, 0])), np.abs(np.real(vl[:, 0]))
+    if not (np.all(x > 0) and np.all(y > 0)):
+        raise GraphError("follower block: Perron vectors not positive (not irreducible)")
+    d = np.sqrt(x / y)
+    X = (sp.diags(1 / d) @ M @ sp.diags(d)).tocsr()
+    H = ((X + X.T) / 2).tocsr()
+    K = ((X - X.T) / 2).tocsr()
+    lam = _max_pencil_sparse(H, K, on_ones_perp=False)
+    b = float(np.arctan(max(lam, 0.0)))
+    return EssentialPhase(b, 0.0, b, d, "perron-bound", bound=b, unknown=True)
+
+
 @single_threaded
 def essential_phase_bound(M) -> EssentialPhase:
     """Lemma 9: ``phi_ess(L_jj) <= phi_max(D_j^{-1} L_jj D_j)``, ``D_j = diag(sqrt(x/y))``.
 
     ``x``, ``y``: right and left eigenvectors of the smallest real eigenvalue of the
     nonsingular irreducible M-matrix ``L_jj``. ``lower`` is the eigenvalue-angle bound
-    (:func:`eigen_angle`).
+    (:func:`eigen_angle`). Sparse blocks above ``DENSE_LIMIT`` use ARPACK and LOBPCG
+    (:func:`_sparse_perron_bound`).
     """
+    if sp.issparse(M) and M.shape[0] > DENSE_LIMIT:
+        return _sparse_perron_bound(M)
     A = _check_follower(M)
     r = A.shape[0]
     if r == 1:
@@ -410,8 +477,10 @@ def essential_phase(block, tol: float = 1e-6) -> EssentialPhase:
     """Essential phase of a diagonal block of the Frobenius normal form.
 
     Dispatches on the block: zero row sums -> root component (Lemma 3); otherwise a
-    follower block -> exact LMI infimum (up to ``LMI_LIMIT`` agents) or the Lemma 5
-    Perron bound (larger blocks; then ``lower = 0``).
+    follower block -> exact LMI infimum (up to ``LMI_LIMIT`` agents, ~25 s at 500) or the
+    Lemma 9 Perron bound (larger blocks; ``lower`` the eigenvalue angles, or 0 for sparse
+    blocks above ``DENSE_LIMIT``, flagged ``unknown``). :func:`essential_phase_exact`
+    itself has no size limit.
 
     Examples
     --------
