@@ -248,8 +248,8 @@ def random_agents(n: int, m: int = 2, omegas=(0.0, np.pi / 4), diversity=0.3, se
     ``N_li = s_i F_l E_li`` with ``F_l`` a random family matrix (singular values in
     ``[1, family_cond]`` times 5), ``s_i`` a magnitude in ``scale`` and ``E_li`` a normal
     perturbation whose phases lie in ``[-delta_l, delta_l]`` (``delta_l = diversity``, or
-    ``diversity[l]``): then ``K = F_l^{-1}`` aligns mode ``l`` within ``delta_l``, so ``div(N_l) <= delta_l``
-    (Definition 2; real perturbations at the real modes 1 and -1).
+    ``diversity[l]``): then ``K = F_l^{-1}`` aligns mode ``l`` within ``delta_l``, so
+    ``div(N_l) <= delta_l`` (Definition 2; real perturbations at the real modes 1, -1).
 
     Parameters
     ----------
