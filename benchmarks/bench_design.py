@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from phasesync import design
-from phasesync.generate import random_network
-from phasesync.spec import dumps_network
+from phasesync._generate import random_network
+from phasesync._spec import dumps_network
 
 BASELINE_COMMIT = "c7aa844"
 

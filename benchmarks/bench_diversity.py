@@ -17,8 +17,8 @@ import warnings
 import cvxpy as cp
 import numpy as np
 
-from phasesync.alignment import AlignmentProblem
-from phasesync.phase import max_abs_phase
+from phasesync._alignment import AlignmentProblem
+from phasesync._phase import max_abs_phase
 
 warnings.simplefilter("ignore")
 

@@ -14,8 +14,8 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
-from phasesync.essential import essential_phase_root, left_null_vector
-from phasesync.graph import decompose, laplacian_matrix
+from phasesync._essential import essential_phase_root, left_null_vector
+from phasesync._graph import decompose, laplacian_matrix
 
 
 def random_strongly_connected(n: int, m_per_node: int, seed: int = 0) -> sp.csr_matrix:
@@ -55,7 +55,7 @@ def run(n: int, k: int) -> None:
 
 
 def compare_dense(n: int = 1500, k: int = 5) -> None:
-    import phasesync.essential as E
+    import phasesync._essential as E
 
     A = random_strongly_connected(n, k, seed=1)
     L = laplacian_matrix(A, sparse=True)

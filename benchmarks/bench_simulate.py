@@ -4,7 +4,7 @@ Networks of n agents whose persistent parts are random perturbations of the pape
 agents (m = 2, modes {1, e^{+-j pi/4}}), nonlinear parts of the five kinds, a random
 digraph with a spanning tree, and the paper's FIR controller at a small gain.
 
-* phasesync.simulate, linear (nonlinear=False) and nonlinear;
+* phasesync._simulate, linear (nonlinear=False) and nonlinear;
 * python-control on the same linear network, two ways: (a) the natural model, one
   system per agent and per controller plus the Laplacian coupling joined by
   ``interconnect`` and stepped by ``input_output_response`` (build time reported
@@ -24,11 +24,11 @@ import control
 import numpy as np
 import scipy.sparse as sp
 
-from phasesync.agents import Agent, PersistentPart
-from phasesync.controllers import FIRController
-from phasesync.examples import PAPER_CONTROLLER_TAPS, paper_network
-from phasesync.network import Network
-from phasesync.simulate import canonical_states, simulate
+from phasesync._agents import Agent, PersistentPart
+from phasesync._controllers import FIRController
+from phasesync._examples import PAPER_CONTROLLER_TAPS, paper_network
+from phasesync._network import Network
+from phasesync._simulate import canonical_states, simulate
 
 
 def random_network(n: int, seed: int = 0) -> Network:

@@ -22,6 +22,6 @@ def rng():
 
 @pytest.fixture
 def paper_L():
-    from phasesync.examples import PAPER_LAPLACIAN
+    from phasesync._examples import PAPER_LAPLACIAN
 
     return PAPER_LAPLACIAN.copy()

@@ -12,8 +12,8 @@ from phasesync._sector import (
     block_scores,
     minimize_sector,
 )
-from phasesync.alignment import AlignmentProblem, diversity
-from phasesync.phase import accretive_phases, max_abs_phase
+from phasesync._alignment import AlignmentProblem, diversity
+from phasesync._phase import accretive_phases, max_abs_phase
 from test_alignment import alignable, check_certificate
 
 

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from phasesync import errors
-from phasesync.agents import PersistentPart
-from phasesync.examples import paper_network, paper_spec_path
-from phasesync.graph import decompose
-from phasesync.nonlinear import (
+from phasesync._agents import PersistentPart
+from phasesync._examples import paper_network, paper_spec_path
+from phasesync._graph import decompose
+from phasesync._nonlinear import (
     NONLINEARITIES,
     DeadZone,
     LogisticMap,
@@ -17,7 +17,7 @@ from phasesync.nonlinear import (
     Saturation,
     make_nonlinearity,
 )
-from phasesync.spec import dumps_network, load_network, loads_network
+from phasesync._spec import dumps_network, load_network, loads_network
 
 SPECS = Path(__file__).parent / "specs"
 BAD = sorted((SPECS / "bad").glob("*.toml"))

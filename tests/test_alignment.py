@@ -3,8 +3,8 @@ import pytest
 from scipy.optimize import minimize
 
 from phasesync import errors
-from phasesync.alignment import AlignmentProblem, align, diversity, robust_align
-from phasesync.phase import max_abs_phase
+from phasesync._alignment import AlignmentProblem, align, diversity, robust_align
+from phasesync._phase import max_abs_phase
 
 TOL = 1e-6
 
@@ -228,7 +228,7 @@ def test_larger_blocks_need_few_solves(m, seed):
 
 
 # -- planted families: the exact diversity is known (issue: certified means certified) --
-from phasesync.generate import planted_phase_set  # noqa: E402
+from phasesync._generate import planted_phase_set  # noqa: E402
 
 
 def check_contains(P, d):

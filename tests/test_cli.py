@@ -1,4 +1,4 @@
-from phasesync.cli import main
+from phasesync._cli import main
 
 
 def test_analyze_prints_components_and_discrepancy(capsys):

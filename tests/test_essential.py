@@ -3,15 +3,15 @@ import pytest
 import scipy.sparse as sp
 from scipy.optimize import minimize
 
-from phasesync.essential import (
+from phasesync._essential import (
     essential_phase,
     essential_phase_bound,
     essential_phase_exact,
     essential_phase_root,
     left_null_vector,
 )
-from phasesync.graph import decompose, laplacian_matrix
-from phasesync.phase import max_abs_phase, numerical_range
+from phasesync._graph import decompose, laplacian_matrix
+from phasesync._phase import max_abs_phase, numerical_range
 
 
 def test_paper_root_closed_form_vs_numerical_range(paper_L):

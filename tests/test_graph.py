@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from phasesync import errors
-from phasesync.graph import decompose, laplacian_matrix, validate_laplacian
+from phasesync._graph import decompose, laplacian_matrix, validate_laplacian
 
 
 def test_paper_components(paper_L):

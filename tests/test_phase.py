@@ -4,7 +4,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from phasesync import errors
-from phasesync.phase import (
+from phasesync._phase import (
     accretive_phases,
     classify,
     max_abs_phase,

@@ -3,13 +3,13 @@ import numpy as np
 import pytest
 
 from phasesync import errors
-from phasesync.agents import Agent, PersistentPart
-from phasesync.controllers import FIRController
-from phasesync.examples import PAPER_CONTROLLER_TAPS, paper_network
-from phasesync.graph import laplacian_matrix
-from phasesync.network import Network
-from phasesync.nonlinear import LogisticMap, Oscillator, Saturation
-from phasesync.simulate import canonical_states, simulate
+from phasesync._agents import Agent, PersistentPart
+from phasesync._controllers import FIRController
+from phasesync._examples import PAPER_CONTROLLER_TAPS, paper_network
+from phasesync._graph import laplacian_matrix
+from phasesync._network import Network
+from phasesync._nonlinear import LogisticMap, Oscillator, Saturation
+from phasesync._simulate import canonical_states, simulate
 
 
 def closed_loop_python_control(net, ctrls, x0, steps):

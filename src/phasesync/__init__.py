@@ -2,50 +2,60 @@
 
 Implements Mao, Wang, Chen, Qiu, *Diversity and Interaction Quality of a Heterogeneous
 Multi-Agent System Applied to a Synchronization Problem*.
+
+Everything public lives in this namespace (the modules ``phasesync._*`` are the
+implementation); exceptions are in :mod:`phasesync.errors`.
 """
 
 from . import errors as errors
-from .agents import Agent as Agent
-from .agents import PersistentPart as PersistentPart
-from .alignment import AlignmentProblem as AlignmentProblem
-from .alignment import AlignmentResult as AlignmentResult
-from .alignment import Diversity as Diversity
-from .alignment import align as align
-from .alignment import diversity as diversity
-from .alignment import robust_align as robust_align
-from .analysis import GraphAnalysis as GraphAnalysis
-from .analysis import analyze_graph as analyze_graph
-from .conditions import Conditions as Conditions
-from .conditions import evaluate_conditions as evaluate_conditions
-from .controllers import FIRController as FIRController
-from .controllers import StateSpaceController as StateSpaceController
-from .design import Design as Design
-from .design import design as design
-from .design import interpolate_fir as interpolate_fir
-from .essential import EssentialPhase as EssentialPhase
-from .essential import essential_phase as essential_phase
-from .essential import essential_phase_bound as essential_phase_bound
-from .essential import essential_phase_exact as essential_phase_exact
-from .essential import essential_phase_root as essential_phase_root
-from .examples import paper_network as paper_network
-from .graph import FrobeniusForm as FrobeniusForm
-from .graph import decompose as decompose
-from .graph import laplacian_matrix as laplacian_matrix
-from .graph import validate_laplacian as validate_laplacian
-from .network import Network as Network
-from .nonlinear import StableNonlinearity as StableNonlinearity
-from .nonlinear import make_nonlinearity as make_nonlinearity
-from .nonlinear import register_nonlinearity as register_nonlinearity
-from .phase import MatrixClass as MatrixClass
-from .phase import classify as classify
-from .phase import max_abs_phase as max_abs_phase
-from .phase import numerical_range as numerical_range
-from .phase import phase_interval as phase_interval
-from .phase import phase_lmi_holds as phase_lmi_holds
-from .phase import phases as phases
-from .simulate import SimulationResult as SimulationResult
-from .simulate import simulate as simulate
-from .spec import dump_network as dump_network
-from .spec import load_network as load_network
+from ._agents import Agent as Agent
+from ._agents import PersistentPart as PersistentPart
+from ._alignment import AlignmentProblem as AlignmentProblem
+from ._alignment import AlignmentResult as AlignmentResult
+from ._alignment import Diversity as Diversity
+from ._alignment import align as align
+from ._alignment import diversity as diversity
+from ._alignment import robust_align as robust_align
+from ._analysis import GraphAnalysis as GraphAnalysis
+from ._analysis import analyze_graph as analyze_graph
+from ._conditions import Conditions as Conditions
+from ._conditions import evaluate_conditions as evaluate_conditions
+from ._controllers import FIRController as FIRController
+from ._controllers import StateSpaceController as StateSpaceController
+from ._design import Design as Design
+from ._design import design as design
+from ._design import interpolate_fir as interpolate_fir
+from ._essential import EssentialPhase as EssentialPhase
+from ._essential import essential_phase as essential_phase
+from ._essential import essential_phase_bound as essential_phase_bound
+from ._essential import essential_phase_exact as essential_phase_exact
+from ._essential import essential_phase_root as essential_phase_root
+from ._examples import paper_network as paper_network
+from ._graph import FrobeniusForm as FrobeniusForm
+from ._graph import decompose as decompose
+from ._graph import laplacian_matrix as laplacian_matrix
+from ._graph import validate_laplacian as validate_laplacian
+from ._network import Network as Network
+from ._nonlinear import StableNonlinearity as StableNonlinearity
+from ._nonlinear import make_nonlinearity as make_nonlinearity
+from ._nonlinear import register_nonlinearity as register_nonlinearity
+from ._phase import MatrixClass as MatrixClass
+from ._phase import classify as classify
+from ._phase import max_abs_phase as max_abs_phase
+from ._phase import numerical_range as numerical_range
+from ._phase import phase_interval as phase_interval
+from ._phase import phase_lmi_holds as phase_lmi_holds
+from ._phase import phases as phases
+from ._simulate import SimulationResult as SimulationResult
+from ._simulate import simulate as simulate
+from ._spec import dump_network as dump_network
+from ._spec import dumps_network as dumps_network
+from ._spec import load_network as load_network
+from ._spec import loads_network as loads_network
+from ._generate import planted_phase_set as planted_phase_set
+from ._generate import random_agents as random_agents
+from ._generate import random_graph as random_graph
+from ._generate import random_network as random_network
+from ._outcome import Outcome as Outcome
 
 __version__ = "0.1.0"

@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 from scipy.optimize import linprog
 
 from ._operators import BlockOperator
-from .phase import accretive_pencil
+from ._phase import accretive_pencil
 
 __all__ = ["accretive_point", "branches", "local_descent"]
 

@@ -1,7 +1,7 @@
 """The linear closed loop of a network with its controllers, per strongly connected block.
 
 Agents share one canonical modal realization ``(A0, B0, C_i)`` fixed by the common modes
-(:func:`phasesync.simulate.canonical_states`): ``x_i+ = A0 x_i + B0 u_i``, ``y_i = C_i x_i``.
+(:func:`phasesync._simulate.canonical_states`): ``x_i+ = A0 x_i + B0 u_i``, ``y_i = C_i x_i``.
 Controllers in state space ``(A_g, B_g, C_g, D_g)`` (gain included) act on
 ``e = -(L kron I_m) y`` and give ``u``. In the Frobenius order of the Laplacian (eq. (9))
 the closed loop is block lower triangular, one diagonal block per strongly connected
@@ -31,8 +31,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
-from .agents import MODE_TOL
-from .network import Network
+from ._agents import MODE_TOL
+from ._network import Network
 
 __all__ = ["AgentSide", "agent_side", "ComponentLoop", "component_loops", "RadiusResult",
            "disagreement_radius", "persistent_poles", "small_gain_system", "DENSE_STATES"]
@@ -102,8 +102,8 @@ class AgentSide:
 
 def agent_side(network: Network, components=None) -> AgentSide:
     """Assemble :class:`AgentSide` (``components`` from the Frobenius form by default)."""
-    from .graph import decompose
-    from .simulate import canonical_states
+    from ._graph import decompose
+    from ._simulate import canonical_states
 
     A0, B0, C, _ = canonical_states(network)
     L = sp.csr_matrix(network.laplacian(dense=False))
@@ -156,7 +156,7 @@ def component_loops(side: AgentSide, ctrls, index) -> list[ComponentLoop]:
     ----------
     side : AgentSide
     ctrls : list of controllers
-        Objects with ``state_space()`` (:mod:`phasesync.controllers`), one per group.
+        Objects with ``state_space()`` (:mod:`phasesync._controllers`), one per group.
     index : (n,) int array_like
         Controller group of every agent.
     """

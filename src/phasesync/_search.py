@@ -30,7 +30,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
-from .phase import accretive_phases
+from ._phase import accretive_phases
 
 __all__ = ["balanced_aligner", "mode_spectrum_max", "best_gain", "max_phase"]
 

@@ -45,7 +45,7 @@ from numpy.typing import NDArray
 
 from ._barrier import solve_margin
 from ._operators import BlockOperator
-from .phase import accretive_phases, hermitian_parts
+from ._phase import accretive_phases, hermitian_parts
 
 __all__ = [
     "SectorProgram",
@@ -851,7 +851,7 @@ def minimize_sector(
     with this probe, for an ``x0`` from a local descent).
 
     ``lower`` is a lower bound certified beforehand (the pairwise eigenvalue bound of
-    :meth:`phasesync.alignment.AlignmentProblem.pair_bound`). When the start is worse
+    :meth:`phasesync._alignment.AlignmentProblem.pair_bound`). When the start is worse
     than :func:`bold_level` of it, the first solve is at that level. A lower end moves
     only by :meth:`SectorProgram.certify` (an independent Farkas check of the duals);
     an upper end only by a measured point. A certified level that a measured point

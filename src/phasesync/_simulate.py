@@ -24,10 +24,10 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from .agents import _realization_from_residues
-from .controllers import as_controller
+from ._agents import _realization_from_residues
+from ._controllers import as_controller
 from .errors import ControllerError, PhaseSyncError
-from .network import Network
+from ._network import Network
 
 __all__ = ["SimulationResult", "simulate", "canonical_states", "SYNC_TOL"]
 
@@ -64,14 +64,14 @@ class SimulationResult:
     sync_tol: float = SYNC_TOL
 
     def plot_outputs(self, **kw):
-        """Outputs per component (see :func:`phasesync.plots.plot_outputs`)."""
-        from .plots import plot_outputs
+        """Outputs per component (see :func:`phasesync._plots.plot_outputs`)."""
+        from ._plots import plot_outputs
 
         return plot_outputs(self, **kw)
 
     def plot_disagreement(self, **kw):
-        """Disagreement on a log scale (see :func:`phasesync.plots.plot_disagreement`)."""
-        from .plots import plot_disagreement
+        """Disagreement on a log scale (see :func:`phasesync._plots.plot_disagreement`)."""
+        from ._plots import plot_disagreement
 
         return plot_disagreement(self, **kw)
 
@@ -200,7 +200,7 @@ def simulate(
     ----------
     network : Network
     controllers : controller, list of controllers (one per agent) or dict
-        A controller is an :class:`~phasesync.controllers.FIRController`, a ``(K+1, m, m)``
+        A controller is an :class:`~phasesync._controllers.FIRController`, a ``(K+1, m, m)``
         array of taps, or a python-control discrete-time system. A dict maps group labels
         to controllers; ``groups`` then gives each agent's label.
     steps : int

@@ -11,9 +11,9 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from .agents import MODE_TOL, mode_label
+from ._agents import MODE_TOL, mode_label
 from .errors import GraphError, ModeError, PhaseSyncError
-from .graph import validate_laplacian
+from ._graph import validate_laplacian
 
 __all__ = ["Network"]
 

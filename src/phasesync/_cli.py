@@ -16,11 +16,11 @@ __all__ = ["main", "entry_point"]
 
 
 def _cmd_analyze(args) -> int:
-    from .analysis import analyze_graph
-    from .examples import PAPER_ESSENTIAL_PHASES, PAPER_LAPLACIAN
+    from ._analysis import analyze_graph
+    from ._examples import PAPER_ESSENTIAL_PHASES, PAPER_LAPLACIAN
 
     if args.spec is not None:
-        from .spec import load_network
+        from ._spec import load_network
 
         net = load_network(args.spec)
         a = analyze_graph(net.L)
@@ -51,10 +51,10 @@ def _cmd_design(args) -> int:
     import logging
     import time
 
-    from .design import design
-    from .examples import paper_network, paper_reference
-    from .report import write_outputs
-    from .spec import load_network
+    from ._design import design
+    from ._examples import paper_network, paper_reference
+    from ._report import write_outputs
+    from ._spec import load_network
 
     t0 = time.perf_counter()
 

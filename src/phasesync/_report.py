@@ -1,6 +1,6 @@
 """Reports of a design: ``design.json``, ``report.md`` and figures (PNG).
 
-Formatting only: every number comes from the :class:`~phasesync.design.Design` records.
+Formatting only: every number comes from the :class:`~phasesync._design.Design` records.
 """
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .agents import mode_label
-from .design import Design
+from ._agents import mode_label
+from ._design import Design
 
 __all__ = ["design_json", "write_outputs", "report_markdown"]
 
@@ -237,7 +237,7 @@ def write_outputs(d: Design, out_dir, figures: bool = True) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     figs = {}
     if figures and d.gain is not None:
-        from . import plots
+        from . import _plots as plots
 
         names = [a.name for a in d.network.agents]
         figs["graph"] = out / "graph.png"

@@ -20,11 +20,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .agents import mode_label
-from .alignment import AlignmentProblem, Diversity
-from .analysis import GraphAnalysis
+from ._agents import mode_label
+from ._alignment import AlignmentProblem, Diversity
+from ._analysis import GraphAnalysis
 from .errors import DesignError
-from .network import Network
+from ._network import Network
 
 __all__ = ["ControllerGroup", "ModeCondition", "Conditions", "controller_groups",
            "evaluate_conditions", "ARCHITECTURES"]

@@ -261,8 +261,8 @@ def random_agents(n: int, m: int = 2, omegas=(0.0, np.pi / 4), diversity=0.3, se
     -------
     list of Agent
     """
-    from .agents import Agent, PersistentPart
-    from .nonlinear import make_nonlinearity
+    from ._agents import Agent, PersistentPart
+    from ._nonlinear import make_nonlinearity
 
     rng = as_rng(seed)
     om = [float(w) for w in omegas]
@@ -310,8 +310,8 @@ def random_network(n: int, m: int = 2, omegas=(0.0, np.pi / 4), components: int 
     >>> net.n, net.m, len(net.omegas)
     (12, 2, 2)
     """
-    from .graph import adjacency_from_edges, laplacian_matrix
-    from .network import Network
+    from ._graph import adjacency_from_edges, laplacian_matrix
+    from ._network import Network
 
     rng = as_rng(seed)
     edges = random_graph(n, graph, components, rng, weights, chords)

@@ -1,6 +1,6 @@
 """Network-level analysis: components and the interaction quality of each block.
 
-Combines :mod:`phasesync.graph` and :mod:`phasesync.essential` into one result that the
+Combines :mod:`phasesync._graph` and :mod:`phasesync._essential` into one result that the
 CLI, reports and design read (Sec. IV-C and the start of Sec. V).
 """
 
@@ -11,8 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._threads import single_threaded
-from .essential import EssentialPhase, essential_phase
-from .graph import FrobeniusForm, decompose
+from ._essential import EssentialPhase, essential_phase
+from ._graph import FrobeniusForm, decompose
 
 __all__ = ["GraphAnalysis", "analyze_graph"]
 

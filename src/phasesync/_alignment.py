@@ -53,7 +53,7 @@ from ._sector import (
 )
 from ._threads import single_threaded
 from .errors import MatrixError, PhaseSyncError
-from .phase import accretive_phases, phase_interval
+from ._phase import accretive_phases, phase_interval
 
 __all__ = [
     "AlignmentResult",

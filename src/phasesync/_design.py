@@ -45,13 +45,13 @@ from ._loop import (
 from ._outcome import Outcome
 from ._search import balanced_aligner, best_gain, max_phase, mode_spectrum_max
 from ._threads import single_threaded
-from .agents import MODE_TOL, mode_label
-from .analysis import GraphAnalysis, analyze_graph
-from .conditions import Conditions, evaluate_conditions
-from .controllers import FIRController
+from ._agents import MODE_TOL, mode_label
+from ._analysis import GraphAnalysis, analyze_graph
+from ._conditions import Conditions, evaluate_conditions
+from ._controllers import FIRController
 from .errors import DesignError
-from .network import Network
-from .simulate import SimulationResult, simulate
+from ._network import Network
+from ._simulate import SimulationResult, simulate
 
 __all__ = ["interpolate_fir", "ConditionReport", "AlignerChoice", "GainChoice",
            "SmallGain", "Certificate", "Design", "design", "check_conditions",

@@ -31,11 +31,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .agents import Agent, PersistentPart
+from ._agents import Agent, PersistentPart
 from .errors import PhaseSyncError, SpecError
-from .graph import laplacian_matrix
-from .network import Network
-from .nonlinear import NONLINEARITIES, make_nonlinearity
+from ._graph import laplacian_matrix
+from ._network import Network
+from ._nonlinear import NONLINEARITIES, make_nonlinearity
 
 __all__ = ["load_network", "loads_network", "dump_network", "dumps_network"]
 
@@ -137,7 +137,7 @@ def _graph(tbl: dict, n: int, where: str):
                     raise SpecError(f"{where}.edges[{k}]: expected [from, to] or "
                                     f"[from, to, weight] with integer agent indices; got {e}")
                 edges.append(tuple(e))
-            from .graph import adjacency_from_edges
+            from ._graph import adjacency_from_edges
             A = adjacency_from_edges(edges, n=n)
             return laplacian_matrix(A, sparse=False), {"edges": val}
         if key == "adjacency":

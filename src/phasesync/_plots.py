@@ -136,7 +136,7 @@ def plot_aligned_ranges(panels, path=None):
         Each with ``title``, ``matrices`` (list of (label, matrix)) and ``beta`` (the
         allowed half-angle ``pi/2 - phi_ess``).
     """
-    from .phase import numerical_range
+    from ._phase import numerical_range
 
     plt = _plt()
     k = len(panels)

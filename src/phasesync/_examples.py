@@ -58,7 +58,7 @@ def paper_spec_path():
 
 def paper_network():
     """The Sec. VI network (5 agents, m = 2, modes {1, e^{+-j pi/4}}) as a Network."""
-    from .spec import loads_network
+    from ._spec import loads_network
 
     text = paper_spec_path().read_text(encoding="utf-8")
     return loads_network(text, source="paper_network.toml")
@@ -67,15 +67,15 @@ def paper_network():
 def paper_reference(d) -> dict:
     """Compare a design of the embedded network with the numbers printed in Sec. VI.
 
-    A stage of :func:`phasesync.design` (``reference=paper_reference``), run only for the
+    A stage of :func:`phasesync._design` (``reference=paper_reference``), run only for the
     embedded example: the printed essential phases against the computed ones; the
     printed aligners' phases against the allowed sector; and the printed controller at
     its own best gain (the same exact radius and gain search as the design).
     """
     from ._loop import agent_side
     from ._search import best_gain, max_phase
-    from .controllers import FIRController
-    from .design import controller_radius, settling_steps
+    from ._controllers import FIRController
+    from ._design import controller_radius, settling_steps
 
     net = d.network
     out = {"printed_essential_phases": list(PAPER_ESSENTIAL_PHASES),

@@ -30,8 +30,8 @@ from ._operators import ScalingOperator
 from ._sector import measure, minimize_sector
 from ._threads import single_threaded
 from .errors import GraphError, SolverError
-from .graph import validate_laplacian
-from .phase import phase_interval
+from ._graph import validate_laplacian
+from ._phase import phase_interval
 
 __all__ = [
     "EssentialPhase",
