@@ -10,9 +10,20 @@ import sys
 
 import numpy as np
 
+from ._outcome import Outcome
 from .errors import PhaseSyncError
 
-__all__ = ["main", "entry_point"]
+__all__ = ["main", "entry_point", "EXIT_OK", "EXIT_NOT_CERTIFIED", "EXIT_BAD_INPUT",
+           "EXIT_INTERNAL"]
+
+#: Designed and certified (or, for ``analyze``, analysed).
+EXIT_OK = 0
+#: The conditions fail or no certified design exists (the report is still written).
+EXIT_NOT_CERTIFIED = 1
+#: Bad input or usage (one ``phasesync: error:`` line).
+EXIT_BAD_INPUT = 2
+#: A defect of phasesync itself (one ``phasesync: internal error:`` line).
+EXIT_INTERNAL = 3
 
 
 def _cmd_analyze(args) -> int:
@@ -53,10 +64,13 @@ def _cmd_design(args) -> int:
 
     from ._design import design
     from ._examples import paper_network, paper_reference
+    from ._outputs import check_out_dir
     from ._report import write_outputs
     from ._spec import load_network
 
     t0 = time.perf_counter()
+    inputs = () if args.spec is None else (args.spec,)
+    check_out_dir(args.out, inputs)
 
     class _Elapsed(logging.Formatter):
         def format(self, record):  # noqa: D102
@@ -77,7 +91,7 @@ def _cmd_design(args) -> int:
         d = design(net, architecture=args.architecture, search=not args.no_search,
                    throw=False, reference=paper_reference if embedded else None)
         log.info("writing design.json, report.md and figures to %s", args.out)
-        paths = write_outputs(d, args.out, figures=not args.no_figures)
+        paths = write_outputs(d, args.out, figures=not args.no_figures, inputs=inputs)
     finally:
         log.removeHandler(handler)
     print(f"network {net.name!r}: {net.n} agents, components "
@@ -95,41 +109,85 @@ def _cmd_design(args) -> int:
                   f"{d.reference['settling_ratio_printed_over_designed']:.2f}x faster settling")
     print("wrote " + ", ".join(str(p) for p in paths.values()))
     print(f"done in {time.perf_counter() - t0:.1f} s")
-    return 0 if d.verified_linear else 1
+    return EXIT_OK if d.outcome is Outcome.CERTIFIED else EXIT_NOT_CERTIFIED
+
+
+_EPILOG = """exit status: 0 designed and certified; 1 the conditions fail or no certified
+design exists (the report is still written); 2 bad input or usage; 3 internal error."""
+
+_ARCH_HELP = """controller architecture: 'uniform' one controller for all agents (Theorem 1/2);
+'component' one per strongly connected component (Theorem 2); '4c' one per component
+and cluster (Theorem 3, component-cluster combined; clusters from the spec's
+network.clusters, or found automatically); 'auto' (default) takes the first of uniform,
+component and 4c whose condition is certified"""
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="phasesync", description=__doc__.splitlines()[0])
+    """The argument parser of the ``phasesync`` command."""
+    from . import __version__
+
+    fmt = argparse.RawDescriptionHelpFormatter
+    p = argparse.ArgumentParser(prog="phasesync", description=__doc__.splitlines()[0],
+                                epilog=_EPILOG, formatter_class=fmt)
+    p.add_argument("--version", action="version", version=f"phasesync {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
-    a = sub.add_parser("analyze", help="components and essential phases (default: the paper's)")
+    a = sub.add_parser("analyze", help="components and essential phases (default: the paper's)",
+                       epilog=_EPILOG, formatter_class=fmt)
     a.add_argument("spec", nargs="?", default=None, help="network spec (TOML)")
-    a.set_defaults(func=_cmd_analyze)
-    d = sub.add_parser("design", help="design verified synchronizing controllers")
+    a.set_defaults(func=_cmd_analyze, parser=a)
+    d = sub.add_parser("design", help="design certified synchronizing controllers",
+                       epilog=_EPILOG, formatter_class=fmt)
     d.add_argument("spec", nargs="?", default=None,
                    help="network spec (TOML); default: the paper's Sec. VI network")
     d.add_argument("--architecture", choices=["auto", "uniform", "component", "4c"],
-                   default="auto")
-    d.add_argument("--out", default="phasesync-out", help="output folder (default: %(default)s)")
+                   default="auto", help=_ARCH_HELP)
+    d.add_argument("--out", default="phasesync-out",
+                   help="output folder (default: %(default)s); a later run replaces a folder "
+                        "that phasesync wrote, and refuses any other non-empty folder")
     d.add_argument("--no-search", action="store_true",
-                   help="skip the aligner search (faster, slower-converging design)")
+                   help="one aligner candidate and a coarse gain search: faster, but the "
+                        "design can converge much more slowly")
     d.add_argument("--no-figures", action="store_true", help="do not draw figures")
-    d.set_defaults(func=_cmd_design)
+    d.set_defaults(func=_cmd_design, parser=d)
+    p.set_defaults(parser=p)
     return p
 
 
+def _line(msg) -> str:
+    """One line, whatever the message holds (a newline cannot forge a second line)."""
+    return " ".join(str(msg).split()) or type(msg).__name__
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run the CLI; return the exit status (errors print one line, exit 2)."""
+    """Run the CLI; return the exit status (see the ``EXIT_*`` constants).
+
+    Every failure prints one line on stderr: ``phasesync: error: ...`` for bad input
+    (exit 2), ``phasesync: internal error: ...`` for a defect of phasesync (exit 3).
+    """
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        args.parser.error(f"unrecognized arguments: {' '.join(extra)}")
     np.set_printoptions(precision=6, suppress=True)
     try:
         return int(args.func(args))
     except PhaseSyncError as exc:
-        print(f"phasesync: error: {exc}", file=sys.stderr)
-        return 2
+        print(f"phasesync: error: {_line(exc)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except OSError as exc:
-        print(f"phasesync: error: {exc}", file=sys.stderr)
-        return 2
+        print(f"phasesync: error: {_line(exc)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("phasesync: interrupted", file=sys.stderr)
+        return 130
+    except MemoryError:
+        print("phasesync: error: out of memory (the problem is too large for this machine)",
+              file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except Exception as exc:  # noqa: BLE001 - the last-resort boundary of the CLI
+        print(f"phasesync: internal error: {type(exc).__name__}: {_line(exc)[:300]}, please "
+              "report it with the spec that caused it", file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 def entry_point() -> None:

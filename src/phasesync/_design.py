@@ -27,11 +27,15 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ._agents import MODE_TOL, mode_label
+from ._analysis import GraphAnalysis, analyze_graph
+from ._conditions import Conditions, evaluate_conditions
+from ._controllers import FIRController
 from ._hinf import HinfBracket, hinf_norm
 from ._loop import (
     DENSE_STATES,
@@ -42,16 +46,13 @@ from ._loop import (
     disagreement_radius,
     small_gain_system,
 )
+from ._network import Network
 from ._outcome import Outcome
 from ._search import balanced_aligner, best_gain, max_phase, mode_spectrum_max
-from ._threads import single_threaded
-from ._agents import MODE_TOL, mode_label
-from ._analysis import GraphAnalysis, analyze_graph
-from ._conditions import Conditions, evaluate_conditions
-from ._controllers import FIRController
-from .errors import DesignError
-from ._network import Network
 from ._simulate import SimulationResult, simulate
+from ._threads import single_threaded
+from ._units import UnitScaling, unit_scaling
+from .errors import DesignError
 
 __all__ = ["interpolate_fir", "ConditionReport", "AlignerChoice", "GainChoice",
            "SmallGain", "Certificate", "Design", "design", "check_conditions",
@@ -291,6 +292,7 @@ class Design:
     timings: dict = field(default_factory=dict)
     reference: dict | None = None
     seed: int = 0
+    scaling: UnitScaling | None = None
 
     # -- conveniences (read-only views of the records) --------------------------------
     @property
@@ -843,6 +845,9 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
                           "component or 4c")
     times = {}
     t0 = time.perf_counter()
+    given = network
+    scaling = unit_scaling(network)
+    network = scaling.normalize(network)
     logger.info("analysing the graph (Frobenius form, essential phases)")
     analysis = analyze_graph(network.L)
     times["analysis"] = time.perf_counter() - t0
@@ -853,8 +858,8 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
         msg = _failure_message(network, cond)
         if throw:
             raise DesignError(msg.replace("\n", " | "))
-        return Design(network, analysis, cond, None, None, None, None, None,
-                      Outcome.INFEASIBLE, msg, times, None, seed)
+        return Design(given, analysis, cond, None, None, None, None, None,
+                      Outcome.INFEASIBLE, msg, times, None, seed, scaling)
     chosen = cond.chosen
     logger.info("architecture: %s (%s)", chosen.architecture, chosen.theorem)
     t = time.perf_counter()
@@ -887,6 +892,8 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     logger.info("certifying (spectral radius, small-gain bound)")
     cert = certify(network, side, chosen.groups, gain)
     times["certify"] = time.perf_counter() - t
+    gain, cert, aligners = _in_given_units(scaling, gain, cert, aligners)
+    network = given
     settle = cert.settling
     steps = simulate_steps or int(min(20000, max(200, 3 * settle if np.isfinite(settle)
                                                  else 2000)))
@@ -902,14 +909,35 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     outcome = cert.outcome
     msg = _outcome_message(cert, sim)
     d = Design(network, analysis, cond, aligners, gain, cert, sim, sim_lin, outcome, msg,
-               times, None, seed)
+               times, None, seed, scaling)
     if reference is not None:
         t = time.perf_counter()
         ref = reference(d)
         times["reference"] = time.perf_counter() - t
-        d = Design(network, analysis, cond, aligners, gain, cert, sim, sim_lin, outcome, msg,
-                   times, ref, seed)
+        d = replace(d, reference=ref)
     return d
+
+
+def _in_given_units(scaling: UnitScaling, gain: GainChoice, cert: Certificate,
+                    aligners: AlignerChoice):
+    """The records of a design on the normalized network, in the units as given."""
+    if scaling.laplacian == 1.0 and scaling.plant == 1.0:
+        return gain, cert, aligners
+    e = scaling.eps
+    ctrls = tuple(FIRController(scaling.taps(c.taps)) for c in gain.controllers)
+    gain = replace(gain, eps=e(gain.eps), controllers=ctrls,
+                   linear_max=None if gain.linear_max is None else e(gain.linear_max),
+                   search=tuple((lab, e(ep), r) for lab, ep, r in gain.search))
+    sg = cert.small_gain
+    if sg is not None:
+        hinf = sg.hinf
+        if hinf is not None:
+            hinf = replace(hinf, lower=hinf.lower / scaling.plant, upper=hinf.upper / scaling.plant)
+        sg = replace(sg, gamma=sg.gamma * scaling.plant, hinf=hinf, eps=e(sg.eps))
+    cert = replace(cert, eps=e(cert.eps), small_gain=sg)
+    aligners = replace(aligners, aligners={k: scaling.taps(K)
+                                           for k, K in aligners.aligners.items()})
+    return gain, cert, aligners
 
 
 def _choice_of(gain: GainChoice, choices: list[AlignerChoice]) -> AlignerChoice:

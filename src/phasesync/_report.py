@@ -12,6 +12,7 @@ import numpy as np
 
 from ._agents import mode_label
 from ._design import Design
+from ._outputs import output_folder
 
 __all__ = ["design_json", "write_outputs", "report_markdown"]
 
@@ -231,10 +232,20 @@ def report_markdown(d: Design, figures: dict) -> str:
     return "\n".join(L) + "\n"
 
 
-def write_outputs(d: Design, out_dir, figures: bool = True) -> dict:
-    """Write design.json, report.md and the figures to ``out_dir``; return the paths."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+def write_outputs(d: Design, out_dir, figures: bool = True, inputs=()) -> dict:
+    """Write design.json, report.md and the figures to ``out_dir``; return the paths.
+
+    The folder is written whole or not at all (see :func:`phasesync._outputs.output_folder`):
+    ``out_dir`` must be new, empty, or a folder an earlier run wrote; ``inputs`` (the spec)
+    may not lie inside it.
+    """
+    with output_folder(out_dir, inputs) as tmp:
+        paths = _write_all(d, tmp, figures)
+    final = Path(out_dir).absolute()
+    return {k: final / Path(v).name for k, v in paths.items()}
+
+
+def _write_all(d: Design, out: Path, figures: bool) -> dict:
     figs = {}
     if figures and d.gain is not None:
         from . import _plots as plots

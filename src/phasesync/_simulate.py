@@ -26,8 +26,8 @@ from numpy.typing import NDArray
 
 from ._agents import _realization_from_residues
 from ._controllers import as_controller
-from .errors import ControllerError, PhaseSyncError
 from ._network import Network
+from .errors import ControllerError, PhaseSyncError
 
 __all__ = ["SimulationResult", "simulate", "canonical_states", "SYNC_TOL"]
 
@@ -164,19 +164,36 @@ def _stack_controllers(ctrls, m, eps):
 
 
 def _batched_nonlinear(network: Network):
-    """Group agents by nonlinearity class; build one broadcasting instance per group."""
+    """Group agents by nonlinearity class; build one broadcasting instance per group.
+
+    A :class:`~phasesync._units.ScaledNonlinearity` (an output in other units) is batched
+    with its base class and keeps its factor per agent.
+    """
+    from ._units import ScaledNonlinearity
+
     groups: dict[type, list[int]] = {}
     for i, a in enumerate(network.agents):
         if a.nonlinear is not None:
-            groups.setdefault(type(a.nonlinear), []).append(i)
+            groups.setdefault(type(_base(a.nonlinear)), []).append(i)
     out = []
     for cls, idx in groups.items():
         ops = [network.agents[i].nonlinear for i in idx]
+        bases = [_base(o) for o in ops]
         batch = object.__new__(cls)
-        for k in ops[0].params():
-            object.__setattr__(batch, k, np.array([[float(getattr(o, k))] for o in ops]))
+        for k in bases[0].params():
+            object.__setattr__(batch, k, np.array([[float(getattr(o, k))] for o in bases]))
+        factors = np.array([[o.factor if isinstance(o, ScaledNonlinearity) else 1.0]
+                            for o in ops])
+        if np.any(factors != 1.0):
+            batch = ScaledNonlinearity(batch, factors)
         out.append((np.array(idx), batch, ops, cls.n_states))
     return out
+
+
+def _base(op):
+    from ._units import ScaledNonlinearity
+
+    return op.base if isinstance(op, ScaledNonlinearity) else op
 
 
 def simulate(

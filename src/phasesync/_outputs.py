@@ -1,0 +1,96 @@
+"""Safe output folders: checked before any work, written whole or not at all.
+
+A run writes into a fresh temporary folder beside the target and renames it into place
+when every file is written, so a crash leaves the previous folder intact and never a half
+output. A target that exists must be a folder that phasesync wrote (it holds the marker
+file :data:`MARKER`), or empty; it is then replaced as a whole. Nothing else is ever
+overwritten: a target that is a file, a symlink, a folder with other files, or one that
+holds (or is) an input of the run is refused.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+from .errors import PhaseSyncError
+
+__all__ = ["OutputError", "MARKER", "check_out_dir", "output_folder"]
+
+#: File that marks a folder written by phasesync (safe to replace by a later run).
+MARKER = ".phasesync-output"
+
+
+class OutputError(PhaseSyncError):
+    """The output folder cannot be used (the message says why and what to do)."""
+
+
+def check_out_dir(out, inputs=()) -> Path:
+    """Check that ``out`` can receive a run's outputs; return it as an absolute path.
+
+    Raises
+    ------
+    OutputError
+        ``out`` is empty, a file, a symlink, a folder with files phasesync did not write,
+        an input of the run, or a folder that holds an input; or its parent is missing or
+        not writable.
+    """
+    if out is None or str(out).strip() == "":
+        raise OutputError("--out is empty: give a folder name")
+    p = Path(out)
+    if p.is_symlink():
+        raise OutputError(f"--out {str(p)!r} is a symlink; give a real folder")
+    p = p.absolute()
+    if p.exists() and not p.is_dir():
+        raise OutputError(f"--out {str(p)!r} is an existing file, not a folder")
+    for inp in inputs:
+        q = Path(inp).resolve()
+        r = p.resolve()
+        if q == r or r in q.parents:
+            raise OutputError(f"--out {str(p)!r} holds the input {str(inp)!r}; a run replaces "
+                              "the folder: choose another one")
+    if p.is_dir():
+        entries = [e.name for e in p.iterdir()]
+        if entries and MARKER not in entries:
+            raise OutputError(f"--out {str(p)!r} already holds files that phasesync did not "
+                              f"write ({entries[0]!r}, ...): choose an empty or new folder")
+    parent = p.parent
+    if not parent.is_dir():
+        raise OutputError(f"--out {str(p)!r}: the folder {str(parent)!r} does not exist")
+    if not os.access(parent, os.W_OK):
+        raise OutputError(f"--out {str(p)!r}: cannot write in {str(parent)!r}")
+    return p
+
+
+@contextlib.contextmanager
+def output_folder(out, inputs=()) -> Iterator[Path]:
+    """Context manager: a temporary folder that replaces ``out`` on success.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> base = pathlib.Path(tempfile.mkdtemp())
+    >>> with output_folder(base / "run") as tmp:
+    ...     _ = (tmp / "a.txt").write_text("x")
+    >>> sorted(p.name for p in (base / "run").iterdir())
+    ['.phasesync-output', 'a.txt']
+    """
+    target = check_out_dir(out, inputs)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+    try:
+        (tmp / MARKER).write_text("written by phasesync; a later run replaces this folder\n")
+        yield tmp
+        old = None
+        if target.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
+            os.rename(target, old / target.name)
+        os.rename(tmp, target)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise

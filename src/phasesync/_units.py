@@ -1,0 +1,136 @@
+"""Unit independence: the design runs on a normalized network and maps the gains back.
+
+Multiplying every weight of the graph by ``c`` (``L -> c L``) or every agent's output by
+``c`` (residues ``N_li -> c N_li`` and nonlinear parts ``Delta_i -> c Delta_i``) changes
+the units, not the network: with the gain ``eps / c`` or the controller ``K / c`` the closed
+loop ``eps K(z) (L (x) I) P(z)`` of the synchronization dynamics (Sec. III) is the same.
+The conditions of Theorems 1-3 are unit-free (phases and essential phases are invariant
+under positive scaling). :func:`unit_scaling` picks ``s_L = max_i L_ii`` and
+``s_P = max_{i,l} max |N_li|``; the design works on ``L / s_L`` and ``P / s_P`` and its
+gains are mapped back with :meth:`UnitScaling.eps` and :meth:`UnitScaling.taps`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import scipy.sparse as sp
+
+from ._agents import Agent
+from ._network import Network
+from .errors import PhaseSyncError
+
+__all__ = ["UnitScaling", "ScaledNonlinearity", "unit_scaling", "MAX_SPREAD"]
+
+#: Largest ratio between the largest and the smallest nonzero weight (or residue norm)
+#: that a double-precision design can represent.
+MAX_SPREAD = 1e14
+
+
+@dataclass(frozen=True)
+class ScaledNonlinearity:
+    """``c * Delta``: a nonlinear part with its output in other units (gain ``c gamma``)."""
+
+    base: object
+    factor: float
+
+    @property
+    def kind(self) -> str:  # noqa: D102
+        return self.base.kind
+
+    @property
+    def n_states(self) -> int:  # noqa: D102
+        return self.base.n_states
+
+    def gain_bound(self) -> float:
+        """``c`` times the bound of the base."""
+        return self.factor * self.base.gain_bound()
+
+    def output(self, x):  # noqa: D102
+        return self.factor * self.base.output(x)
+
+    def update(self, x, u):  # noqa: D102
+        return self.base.update(x, u)
+
+    def step(self, x, u):  # noqa: D102
+        return self.update(x, u), self.output(x)
+
+    def params(self) -> dict:  # noqa: D102
+        return self.base.params()
+
+
+@dataclass(frozen=True)
+class UnitScaling:
+    """The scales of a network: ``L = s_L L_n``, ``P = s_P P_n``.
+
+    Attributes
+    ----------
+    laplacian : float
+        ``s_L``, the largest in-degree ``max_i L_ii`` (1 without edges).
+    plant : float
+        ``s_P``, the largest residue entry in modulus over agents and modes.
+    """
+
+    laplacian: float
+    plant: float
+
+    def normalize(self, net: Network) -> Network:
+        """The network in its own units (``L / s_L``, outputs ``/ s_P``)."""
+        if self.laplacian == 1.0 and self.plant == 1.0:
+            return net
+        c = 1.0 / self.plant
+        agents = []
+        for a in net.agents:
+            p = a.persistent
+            pn = replace(p, C=p.C * c, residues=[N * c for N in p.residues])
+            nl = None if a.nonlinear is None else ScaledNonlinearity(a.nonlinear, c)
+            agents.append(Agent(a.name, pn, nl, a.x0))
+        return Network(agents, net.L / self.laplacian, net.clusters, name=net.name,
+                       meta=net.meta)
+
+    def eps(self, eps_normalized: float) -> float:
+        """The gain for the network as given: ``eps_n / s_L``."""
+        return eps_normalized / self.laplacian
+
+    def taps(self, taps_normalized):
+        """Controller taps for the plant as given: ``K_n / s_P``."""
+        return np.asarray(taps_normalized) / self.plant
+
+
+def _spread(values: np.ndarray, what: str, name: str) -> float:
+    nz = values[values > 0]
+    if nz.size == 0:
+        return 1.0
+    hi, lo = float(nz.max()), float(nz.min())
+    if hi / lo > MAX_SPREAD:
+        raise PhaseSyncError(f"network {name!r}: the {what} span {hi / lo:.1e} (from {lo:.3g} "
+                             f"to {hi:.3g}); beyond {MAX_SPREAD:.0e} no double-precision "
+                             "design can represent them: rescale or drop the smallest")
+    return hi
+
+
+def unit_scaling(net: Network) -> UnitScaling:
+    """Scales of ``net`` (see the module notes).
+
+    Raises
+    ------
+    PhaseSyncError
+        The nonzero weights, or the residue sizes of the agents, span more than
+        :data:`MAX_SPREAD`.
+
+    Examples
+    --------
+    >>> import phasesync as ps
+    >>> s = unit_scaling(ps.paper_network())
+    >>> s.laplacian, round(s.plant, 4)
+    (10.0, 33.5595)
+    """
+    L = net.L
+    weights = np.abs(L.data if sp.issparse(L) else np.asarray(L)[~np.eye(net.n, dtype=bool)])
+    _spread(weights, "edge weights", net.name)
+    diag = np.asarray(L.diagonal(), dtype=float)
+    s_L = float(diag.max()) if diag.size and diag.max() > 0 else 1.0
+    sizes = np.array([float(np.max(np.abs(N))) for a in net.agents for N in a.persistent.residues])
+    s_P = _spread(sizes, "residue sizes", net.name)
+    return UnitScaling(s_L, s_P)
