@@ -31,6 +31,10 @@ from ._essential import essential_phase_bound as essential_phase_bound
 from ._essential import essential_phase_exact as essential_phase_exact
 from ._essential import essential_phase_root as essential_phase_root
 from ._examples import paper_network as paper_network
+from ._generate import planted_phase_set as planted_phase_set
+from ._generate import random_agents as random_agents
+from ._generate import random_graph as random_graph
+from ._generate import random_network as random_network
 from ._graph import FrobeniusForm as FrobeniusForm
 from ._graph import decompose as decompose
 from ._graph import laplacian_matrix as laplacian_matrix
@@ -39,6 +43,7 @@ from ._network import Network as Network
 from ._nonlinear import StableNonlinearity as StableNonlinearity
 from ._nonlinear import make_nonlinearity as make_nonlinearity
 from ._nonlinear import register_nonlinearity as register_nonlinearity
+from ._outcome import Outcome as Outcome
 from ._phase import MatrixClass as MatrixClass
 from ._phase import classify as classify
 from ._phase import max_abs_phase as max_abs_phase
@@ -52,10 +57,5 @@ from ._spec import dump_network as dump_network
 from ._spec import dumps_network as dumps_network
 from ._spec import load_network as load_network
 from ._spec import loads_network as loads_network
-from ._generate import planted_phase_set as planted_phase_set
-from ._generate import random_agents as random_agents
-from ._generate import random_graph as random_graph
-from ._generate import random_network as random_network
-from ._outcome import Outcome as Outcome
 
 __version__ = "0.1.0"

@@ -22,6 +22,7 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 
+from ._validate import as_matrix
 from .errors import AgentError, ModeError
 
 __all__ = ["PersistentPart", "Agent", "mode_label", "MODE_TOL", "UNIT_TOL"]
@@ -45,27 +46,18 @@ def _rank(M: NDArray) -> int:
     return int(np.sum(s > RANK_TOL * max(s[0], 1e-300))) if s.size and s[0] > 0 else 0
 
 
-def _as_array(x, dtype, what: str, wrong_type: str) -> NDArray:
-    """``np.asarray(x, dtype)`` with a scalar read as 1 x 1; ``AgentError`` otherwise."""
-    try:
-        M = np.asarray(x, dtype=dtype)
-    except (TypeError, ValueError) as exc:
-        raise AgentError(f"{what} {wrong_type}") from exc
+def _as_array(x, real: bool, what: str) -> NDArray:
+    """:func:`~phasesync._validate.as_matrix` (any dimension), a scalar read as 1 x 1."""
+    M = as_matrix(x, what, real=real, ndim=None, nonempty=False, error=AgentError)
     return M.reshape(1, 1) if M.ndim == 0 else M
 
 
-def _check_finite(M: NDArray, what: str) -> None:
-    if not np.all(np.isfinite(M)):
-        raise AgentError(f"{what} has non-finite entries")
-
-
 def _real_matrix(x, what: str, shape=None) -> NDArray:
-    M = _as_array(x, float, what, "must be a real numeric array")
+    M = _as_array(x, True, what)
     if M.ndim == 1:
         M = M.reshape(1, -1) if shape is None else M.reshape(shape)
     if shape is not None and M.shape != shape:
         raise AgentError(f"{what} must have shape {shape}; got {M.shape}")
-    _check_finite(M, what)
     return M
 
 
@@ -225,10 +217,9 @@ class PersistentPart:
                 raise AgentError(f"{name}: mode {k}: omega must be a number; got {w!r}") from exc
             if not (-MODE_TOL <= w <= np.pi + MODE_TOL) or not np.isfinite(w):
                 raise ModeError(f"{name}: mode {k}: omega = {w} must lie in [0, pi]")
-            Nm = _as_array(N, complex, f"{name}: mode {k}: residue", "must be numeric")
+            Nm = _as_array(N, False, f"{name}: mode {k}: residue")
             if Nm.ndim != 2 or Nm.shape[0] != Nm.shape[1]:
                 raise AgentError(f"{name}: mode {k}: residue must be square; got {Nm.shape}")
-            _check_finite(Nm, f"{name}: mode {k}: residue")
             if m is None:
                 m = Nm.shape[0]
             elif Nm.shape[0] != m:

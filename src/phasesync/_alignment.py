@@ -43,6 +43,7 @@ from numpy.typing import NDArray
 
 from ._descent import accretive_point, local_descent
 from ._operators import KroneckerOperator
+from ._phase import accretive_phases, phase_interval
 from ._sector import (
     ActiveSetProgram,
     BarrierProgram,
@@ -52,8 +53,8 @@ from ._sector import (
     minimize_sector,
 )
 from ._threads import single_threaded
+from ._validate import as_matrix
 from .errors import MatrixError, PhaseSyncError
-from ._phase import accretive_phases, phase_interval
 
 __all__ = [
     "AlignmentResult",
@@ -86,7 +87,7 @@ def _as_matrix_set(mats) -> tuple[list[NDArray], bool]:
     if isinstance(mats, np.ndarray) and mats.ndim == 2:
         mats = [mats]
     try:
-        arrs = [np.asarray(A) for A in mats]
+        arrs = list(mats)
     except TypeError as exc:
         raise MatrixError("matrices must be a sequence of square arrays") from exc
     if not arrs:
@@ -94,17 +95,12 @@ def _as_matrix_set(mats) -> tuple[list[NDArray], bool]:
     m = None
     out = []
     for i, A in enumerate(arrs):
-        if not np.issubdtype(A.dtype, np.number):
-            raise MatrixError(f"matrix {i} is not numeric (dtype {A.dtype})")
-        if A.ndim != 2 or A.shape[0] != A.shape[1]:
-            raise MatrixError(f"matrix {i} must be square; got shape {A.shape}")
+        A = as_matrix(A, f"matrix {i}", square=True)
         if m is None:
             m = A.shape[0]
         elif A.shape[0] != m:
             raise MatrixError(f"matrix {i} has shape {A.shape}; expected ({m}, {m}) like matrix 0")
-        if not np.all(np.isfinite(A)):
-            raise MatrixError(f"matrix {i} has non-finite entries")
-        out.append(A.astype(complex))
+        out.append(A)
     real = all(np.allclose(A.imag, 0, atol=0) for A in out)
     return out, real
 

@@ -10,9 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._threads import single_threaded
 from ._essential import EssentialPhase, essential_phase
 from ._graph import FrobeniusForm, decompose
+from ._threads import single_threaded
 
 __all__ = ["GraphAnalysis", "analyze_graph"]
 

@@ -23,8 +23,8 @@ import numpy as np
 from ._agents import mode_label
 from ._alignment import AlignmentProblem, Diversity
 from ._analysis import GraphAnalysis
-from .errors import DesignError
 from ._network import Network
+from .errors import DesignError
 
 __all__ = ["ControllerGroup", "ModeCondition", "Conditions", "controller_groups",
            "evaluate_conditions", "ARCHITECTURES"]

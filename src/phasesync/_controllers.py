@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ._validate import as_matrix
 from .errors import ControllerError
 
 __all__ = ["FIRController", "StateSpaceController", "as_controller"]
@@ -34,16 +35,11 @@ class FIRController:
     taps: NDArray
 
     def __post_init__(self):
-        try:
-            T = np.asarray(self.taps, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise ControllerError("FIR taps must be a real numeric array") from exc
+        T = as_matrix(self.taps, "FIR taps", real=True, ndim=None, error=ControllerError)
         if T.ndim == 2:
             T = T[None]
         if T.ndim != 3 or T.shape[1] != T.shape[2] or T.shape[0] == 0:
             raise ControllerError(f"FIR taps must have shape (K+1, m, m); got {T.shape}")
-        if not np.all(np.isfinite(T)):
-            raise ControllerError("FIR taps have non-finite entries")
         object.__setattr__(self, "taps", T)
 
     @property

@@ -26,12 +26,13 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
+from ._graph import validate_laplacian
 from ._operators import ScalingOperator
+from ._phase import phase_interval
 from ._sector import measure, minimize_sector
 from ._threads import single_threaded
+from ._validate import as_matrix
 from .errors import GraphError, SolverError
-from ._graph import validate_laplacian
-from ._phase import phase_interval
 
 __all__ = [
     "EssentialPhase",
@@ -249,11 +250,7 @@ def _perron(M: NDArray) -> tuple[float, NDArray, NDArray]:
 
 
 def _check_follower(M) -> NDArray:
-    A = np.asarray(M.toarray() if sp.issparse(M) else M, dtype=float)
-    if A.ndim != 2 or A.shape[0] != A.shape[1]:
-        raise GraphError(f"block must be square; got shape {A.shape}")
-    if not np.all(np.isfinite(A)):
-        raise GraphError("block has non-finite entries")
+    A = as_matrix(M, "block", real=True, square=True, error=GraphError)
     off = A - np.diag(np.diag(A))
     if (off > 0).any():
         raise GraphError("follower block has a positive off-diagonal entry: not an M-matrix")
@@ -487,18 +484,9 @@ def essential_phase(block, tol: float = 1e-6) -> EssentialPhase:
     >>> essential_phase([[2.0]]).value
     0.0
     """
-    if sp.issparse(block):
-        rs = np.asarray(block.sum(axis=1)).ravel()
-        scale = abs(block).max()
-    else:
-        try:
-            block = np.asarray(block, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise GraphError("block must be a numeric square matrix") from exc
-        if block.ndim != 2 or block.shape[0] != block.shape[1] or block.size == 0:
-            raise GraphError(f"block must be a non-empty square matrix; got {block.shape}")
-        rs = block.sum(axis=1)
-        scale = np.abs(block).max()
+    block = as_matrix(block, "block", real=True, square=True, sparse=True, error=GraphError)
+    rs = np.asarray(block.sum(axis=1)).ravel()
+    scale = abs(block).max()
     if np.all(np.abs(rs) <= 1e-9 * max(scale, 1.0)):
         return essential_phase_root(block)
     if block.shape[0] <= LMI_LIMIT:

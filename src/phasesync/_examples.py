@@ -72,10 +72,10 @@ def paper_reference(d) -> dict:
     printed aligners' phases against the allowed sector; and the printed controller at
     its own best gain (the same exact radius and gain search as the design).
     """
-    from ._loop import agent_side
-    from ._search import best_gain, max_phase
     from ._controllers import FIRController
     from ._design import controller_radius, settling_steps
+    from ._loop import agent_side
+    from ._search import best_gain, max_phase
 
     net = d.network
     out = {"printed_essential_phases": list(PAPER_ESSENTIAL_PHASES),

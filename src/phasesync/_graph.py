@@ -16,6 +16,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 from scipy.sparse.csgraph import breadth_first_order, connected_components
 
+from ._validate import as_matrix
 from .errors import GraphError, NoSpanningTreeError
 
 __all__ = [
@@ -28,6 +29,9 @@ __all__ = [
 
 _ZERO_ROW_TOL = 1e-9
 
+
+#: Most agents of a graph built from an edge list.
+MAX_NODES = 10_000_000
 
 def adjacency_from_edges(
     edges: Iterable[tuple], n: int | None = None
@@ -68,6 +72,9 @@ def adjacency_from_edges(
         cols.append(u)
         vals.append(w)
     size = n if n is not None else (max(rows + cols) + 1 if rows else 0)
+    if size > MAX_NODES:
+        raise GraphError(f"{size} agents (largest index {size - 1}) exceed the limit of "
+                         f"{MAX_NODES}; number the agents from 0 without gaps")
     if rows and max(rows + cols) >= size:
         raise GraphError(f"edge index {max(rows + cols)} out of range for n = {size} agents")
     return sp.csr_matrix((vals, (rows, cols)), shape=(size, size))
@@ -81,19 +88,10 @@ def _adjacency(source) -> sp.csr_matrix:
         G = source.to_directed() if not source.is_directed() else source
         edges = [(u, v, d.get("weight", 1.0)) for u, v, d in G.edges(data=True)]
         return adjacency_from_edges(edges, n=G.number_of_nodes())
-    if sp.issparse(source):
-        A = sp.csr_matrix(source, dtype=float)
-    elif isinstance(source, (list, tuple)) and source and all(isinstance(e, tuple) for e in source):
+    if isinstance(source, (list, tuple)) and source and all(isinstance(e, tuple) for e in source):
         return adjacency_from_edges(source)
-    else:
-        try:
-            A = sp.csr_matrix(np.asarray(source, dtype=float))
-        except (TypeError, ValueError) as exc:
-            raise GraphError(f"adjacency must be numeric; got {type(source).__name__}") from exc
-    if A.shape[0] != A.shape[1]:
-        raise GraphError(f"adjacency must be square; got shape {A.shape}")
-    if not np.all(np.isfinite(A.data)):
-        raise GraphError("adjacency has non-finite entries")
+    A = sp.csr_matrix(as_matrix(source, "adjacency", real=True, square=True, sparse=True,
+                                error=GraphError))
     if (A.data < 0).any():
         i, j = (x[0] for x in (A < 0).nonzero())
         raise GraphError(f"negative weight a[{i},{j}] = {A[i, j]} (weights must be >= 0)")
@@ -147,19 +145,7 @@ def validate_laplacian(L, name: str = "L"):
     ------
     GraphError
     """
-    if sp.issparse(L):
-        M = sp.csr_matrix(L, dtype=float)
-        data = M.data
-    else:
-        try:
-            M = np.asarray(L, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise GraphError(f"{name} must be a numeric matrix") from exc
-        data = M
-    if M.ndim != 2 or M.shape[0] != M.shape[1] or M.shape[0] == 0:
-        raise GraphError(f"{name} must be a non-empty square matrix; got shape {M.shape}")
-    if not np.all(np.isfinite(data)):
-        raise GraphError(f"{name} has non-finite entries")
+    M = as_matrix(L, name, real=True, square=True, sparse=True, error=GraphError)
     off = M - sp.diags(M.diagonal()) if sp.issparse(M) else M - np.diag(np.diag(M))
     if (off > 0).sum() if sp.issparse(off) else (off > 0).any():
         i, j = _first_positive(off)
@@ -285,7 +271,7 @@ def decompose(L) -> FrobeniusForm:
     >>> [c.tolist() for c in F.components]
     [[0, 1], [2]]
     """
-    Ls = validate_laplacian(L if sp.issparse(L) else np.asarray(L, dtype=float))
+    Ls = validate_laplacian(L)
     Ls = sp.csr_matrix(Ls)
     n = Ls.shape[0]
     G = _flow_graph(Ls)

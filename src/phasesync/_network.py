@@ -12,8 +12,9 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from ._agents import MODE_TOL, mode_label
-from .errors import GraphError, ModeError, PhaseSyncError
 from ._graph import validate_laplacian
+from ._validate import as_labels
+from .errors import GraphError, ModeError, PhaseSyncError
 
 __all__ = ["Network"]
 
@@ -69,9 +70,7 @@ class Network:
                     raise ModeError(f"agent {a.name!r} has the mode {mode_label(w)} that agent "
                                     f"{agents[0].name!r} lacks: the agents must share modes")
         if self.clusters is not None:
-            cl = tuple(int(c) for c in self.clusters)
-            if len(cl) != len(agents):
-                raise PhaseSyncError(f"clusters has {len(cl)} labels for {len(agents)} agents")
+            cl = tuple(int(c) for c in as_labels(self.clusters, "clusters", len(agents)))
             object.__setattr__(self, "clusters", cl)
 
     @property

@@ -26,6 +26,7 @@ import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize_scalar
 
+from ._validate import as_matrix
 from .errors import MatrixError, NoPhaseError
 
 __all__ = [
@@ -62,15 +63,7 @@ def as_square_matrix(A: ArrayLike, name: str = "A") -> NDArray[np.complex128]:
     MatrixError
         If ``A`` is not a non-empty finite square numeric 2-D array.
     """
-    try:
-        M = np.asarray(A, dtype=complex)
-    except (TypeError, ValueError) as exc:
-        raise MatrixError(f"{name} must be a numeric matrix; got {type(A).__name__}") from exc
-    if M.ndim != 2 or M.shape[0] != M.shape[1] or M.shape[0] == 0:
-        raise MatrixError(f"{name} must be a non-empty square matrix; got shape {M.shape}")
-    if not np.all(np.isfinite(M)):
-        raise MatrixError(f"{name} has non-finite entries (nan or inf)")
-    return M
+    return as_matrix(A, name, square=True)
 
 
 def matrix_scale(M: NDArray) -> float:

@@ -27,10 +27,13 @@ from numpy.typing import NDArray
 from ._agents import _realization_from_residues
 from ._controllers import as_controller
 from ._network import Network
+from ._validate import as_count
 from .errors import ControllerError, PhaseSyncError
 
 __all__ = ["SimulationResult", "simulate", "canonical_states", "SYNC_TOL"]
 
+MAX_STEPS = 10_000_000  # longest simulation
+MAX_STORE_BYTES = 4 * 2**30  # largest stored trajectory
 SYNC_TOL = 1e-3  # relative disagreement that counts as synchronized
 
 
@@ -245,11 +248,14 @@ def simulate(
     ControllerError
         Bad controller shapes, unstable or continuous-time controllers.
     """
-    if int(steps) < 1:
-        raise PhaseSyncError(f"steps must be >= 1; got {steps}")
-    if int(store_every) < 1:
-        raise PhaseSyncError(f"store_every must be >= 1; got {store_every}")
+    steps = as_count(steps, "steps", low=1, high=MAX_STEPS)
+    store_every = as_count(store_every, "store_every", low=1)
     n, m = network.n, network.m
+    need = ((steps - 1) // store_every + 1) * n * m * 8 * 2
+    if need > MAX_STORE_BYTES:
+        raise PhaseSyncError(f"storing {steps} steps of {n} agents x {m} outputs needs "
+                             f"{need / 2**30:.1f} GiB (limit {MAX_STORE_BYTES / 2**30:.0f} GiB): "
+                             "raise store_every or shorten the simulation")
     A0, B0, Cag, X = canonical_states(network, seed=seed, scale=x0_scale)
     if x0 is not None:
         X = np.array(x0, dtype=float)
