@@ -3,7 +3,9 @@
 import numpy as np
 import pytest
 
+from phasesync._alignment import AlignmentProblem, diversity
 from phasesync._descent import accretive_point, branches, local_descent
+from phasesync._phase import accretive_phases, max_abs_phase
 from phasesync._sector import (
     ActiveSetProgram,
     BarrierProgram,
@@ -12,8 +14,6 @@ from phasesync._sector import (
     block_scores,
     minimize_sector,
 )
-from phasesync._alignment import AlignmentProblem, diversity
-from phasesync._phase import accretive_phases, max_abs_phase
 from test_alignment import alignable, check_certificate
 
 

@@ -6,9 +6,6 @@ import numpy as np
 import pytest
 
 from phasesync import errors
-from phasesync._hinf import hinf_norm
-from phasesync._loop import agent_side, component_loops, disagreement_radius, small_gain_system
-from phasesync._outcome import Outcome
 from phasesync._agents import Agent, PersistentPart
 from phasesync._cli import main
 from phasesync._controllers import FIRController
@@ -16,7 +13,10 @@ from phasesync._design import design, interpolate_fir
 from phasesync._examples import paper_network, paper_reference
 from phasesync._generate import random_network
 from phasesync._graph import laplacian_matrix
+from phasesync._hinf import hinf_norm
+from phasesync._loop import agent_side, component_loops, disagreement_radius, small_gain_system
 from phasesync._network import Network
+from phasesync._outcome import Outcome
 from phasesync._phase import max_abs_phase
 
 

@@ -7,8 +7,8 @@ import pytest
 
 import phasesync as ps
 from phasesync import _cli, _report
-from phasesync._outputs import MARKER, OutputError, check_out_dir, output_folder
 from phasesync._examples import paper_spec_path
+from phasesync._outputs import MARKER, OutputError, check_out_dir, output_folder
 
 
 @pytest.fixture()
