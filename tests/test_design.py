@@ -138,13 +138,23 @@ def test_4c_with_clusters_and_failures():
     agents = [Agent("a", _consensus_agent(A)), Agent("b", _consensus_agent(-A)),
               Agent("c", _consensus_agent(A))]
     with pytest.raises(errors.DesignError, match=r"margin .*what would help"):
-        design(Network(agents, L), search=False)
-    failed = design(Network(agents, L), search=False, throw=False)
+        design(Network(agents, L), architecture="component", search=False)
+    failed = design(Network(agents, L), architecture="component", search=False, throw=False)
     assert failed.outcome is Outcome.INFEASIBLE and failed.gain is None
     assert "'b'" in failed.message and "\n" in failed.message  # agents by name, lines
+    # user clusters that fail are explained with names, and the clustering is offered
+    bad = design(Network(agents, L, clusters=[0, 0, 0]), architecture="4c", search=False,
+                 throw=False)
+    assert bad.outcome is Outcome.INFEASIBLE and "agents a, b, c" in bad.message
+    assert "clusters=[1, 0, 1]" in bad.message  # the automatic clustering is offered
     net = Network(agents, L, clusters=[0, 1, 0])
     d = design(net, architecture="4c", search=False)
     assert d.architecture == "4c" and len(d.groups) == 2 and d.verified_linear
+    # without labels, auto clusters the agents itself: a and c share, b does not
+    auto = design(Network(agents, L), search=False)
+    assert auto.architecture == "4c" and auto.conditions.clustering.minimal
+    labels = auto.conditions.clustering.labels
+    assert labels[0] == labels[2] != labels[1] and auto.verified_linear
 
 
 @pytest.mark.parametrize("n, seed", [(12, 1), (24, 2)])

@@ -18,6 +18,12 @@ from ._alignment import diversity as diversity
 from ._alignment import robust_align as robust_align
 from ._analysis import GraphAnalysis as GraphAnalysis
 from ._analysis import analyze_graph as analyze_graph
+from ._clustering import ClusterCheck as ClusterCheck
+from ._clustering import Clustering as Clustering
+from ._clustering import check_clusters as check_clusters
+from ._clustering import cluster_agents as cluster_agents
+from ._clustering import planted_family_network as planted_family_network
+from ._clustering import plot_clusters as plot_clusters
 from ._conditions import Conditions as Conditions
 from ._conditions import evaluate_conditions as evaluate_conditions
 from ._controllers import FIRController as FIRController

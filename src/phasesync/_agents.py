@@ -33,11 +33,25 @@ RANK_TOL = 1e-9
 
 
 def mode_label(omega: float) -> str:
-    """Readable name of a mode angle: ``"1"``, ``"-1"`` or ``"e^{j0.785398}"``."""
+    """Readable name of a mode angle: ``"1"``, ``"-1"``, ``"e^{j pi/4}"`` (a multiple of
+    pi with a denominator up to 12) or ``"e^{j0.523599}"``.
+
+    Examples
+    --------
+    >>> mode_label(0.0), mode_label(np.pi), mode_label(np.pi / 4), mode_label(2 * np.pi / 3)
+    ('1', '-1', 'e^{j pi/4}', 'e^{j 2pi/3}')
+    >>> mode_label(0.5)
+    'e^{j0.500000}'
+    """
     if abs(omega) <= MODE_TOL:
         return "1"
     if abs(omega - np.pi) <= MODE_TOL:
         return "-1"
+    frac = omega / np.pi
+    for den in range(2, 13):
+        num = round(frac * den)
+        if num and abs(frac * den - num) <= 1e-9 * den and np.gcd(num, den) == 1:
+            return f"e^{{j {'' if num == 1 else num}pi/{den}}}"
     return f"e^{{j{omega:.6f}}}"
 
 
@@ -144,19 +158,22 @@ class PersistentPart:
         A = _real_matrix(A, f"{name}: A")
         n = A.shape[0]
         if A.shape != (n, n) or n == 0:
-            raise AgentError(f"{name}: A must be square; got shape {A.shape}")
+            raise AgentError(f"{name}: A: must be square; got shape {A.shape}")
         B = _real_matrix(B, f"{name}: B")
         if B.shape[0] != n:
-            raise AgentError(f"{name}: B must have {n} rows (the order of A); got {B.shape}")
+            raise AgentError(f"{name}: B: must have {n} rows (the order of A); got {B.shape}")
         m = B.shape[1]
         C = _real_matrix(C, f"{name}: C")
         if C.shape != (m, n):
-            raise AgentError(f"{name}: C must have shape ({m}, {n}) (m outputs = m inputs); "
+            raise AgentError(f"{name}: C: must have shape ({m}, {n}) (m outputs = m inputs); "
                              f"got {C.shape}")
         if D is not None:
             Dm = _real_matrix(D, f"{name}: D")
+            if Dm.shape != (m, m):
+                raise AgentError(f"{name}: D: must have shape ({m}, {m}); got {Dm.shape}")
             if np.any(Dm != 0):
-                raise AgentError(f"{name}: the persistent part must be strictly proper (D = 0)")
+                raise AgentError(f"{name}: D: the persistent part must be strictly proper "
+                                 "(D = 0)")
         lam, V = np.linalg.eig(A)
         off = np.abs(np.abs(lam) - 1) > UNIT_TOL
         if off.any():
@@ -214,21 +231,22 @@ class PersistentPart:
             try:
                 w = float(w)
             except (TypeError, ValueError) as exc:
-                raise AgentError(f"{name}: mode {k}: omega must be a number; got {w!r}") from exc
+                raise AgentError(f"{name}: modes[{k}].omega: must be a number; got {w!r}") from exc
             if not (-MODE_TOL <= w <= np.pi + MODE_TOL) or not np.isfinite(w):
-                raise ModeError(f"{name}: mode {k}: omega = {w} must lie in [0, pi]")
-            Nm = _as_array(N, False, f"{name}: mode {k}: residue")
+                raise ModeError(f"{name}: modes[{k}].omega: {w} must lie in [0, pi]")
+            Nm = _as_array(N, False, f"{name}: modes[{k}].residue")
             if Nm.ndim != 2 or Nm.shape[0] != Nm.shape[1]:
-                raise AgentError(f"{name}: mode {k}: residue must be square; got {Nm.shape}")
+                raise AgentError(f"{name}: modes[{k}].residue: must be square; got {Nm.shape}")
             if m is None:
                 m = Nm.shape[0]
             elif Nm.shape[0] != m:
-                raise AgentError(f"{name}: mode {k}: residue is {Nm.shape}, expected ({m}, {m})")
+                raise AgentError(f"{name}: modes[{k}].residue: is {Nm.shape}, expected ({m}, {m})")
             real_pole = abs(w) <= MODE_TOL or abs(w - np.pi) <= MODE_TOL
             if real_pole and np.any(np.abs(Nm.imag) > 0):
-                raise AgentError(f"{name}: residue at {mode_label(w)} must be real")
+                raise AgentError(f"{name}: modes[{k}].residue: the residue at "
+                                 f"{mode_label(w)} must be real")
             if _rank(Nm) < m:
-                raise ModeError(f"{name}: residue at {mode_label(w)} has rank {_rank(Nm)} < m = "
+                raise ModeError(f"{name}: modes[{k}].residue: rank {_rank(Nm)} < m = "
                                 f"{m}: the mode would not have multiplicity m")
             omegas.append(0.0 if abs(w) <= MODE_TOL else (np.pi if abs(w - np.pi) <= MODE_TOL
                                                           else w))
@@ -236,7 +254,7 @@ class PersistentPart:
         order = np.argsort(omegas)
         omegas = np.array(omegas)[order]
         if np.any(np.diff(omegas) <= MODE_TOL):
-            raise ModeError(f"{name}: the same mode is listed twice")
+            raise ModeError(f"{name}: modes: the same mode is listed twice")
         res = [res[i] for i in order]
         A, B, C = _realization_from_residues(omegas, res, m)
         src = {"form": "residues",
@@ -267,32 +285,37 @@ class PersistentPart:
             try:
                 num, den = term
             except (TypeError, ValueError) as exc:
-                raise AgentError(f"{name}: term {t} must be a (num, den) pair") from exc
-            num_arr = _poly_matrix(num, f"{name}: term {t}: num")
+                raise AgentError(f"{name}: terms[{t}]: must be a (num, den) pair") from exc
+            num_arr = _poly_matrix(num, f"{name}: terms[{t}].num")
             if m is None:
                 m = num_arr.shape[0]
             if num_arr.shape[:2] != (m, m):
-                raise AgentError(f"{name}: term {t}: num must be {m}x{m}; got "
+                raise AgentError(f"{name}: terms[{t}].num: must be {m}x{m}; got "
                                  f"{num_arr.shape[0]}x{num_arr.shape[1]}")
-            den_list = _den_matrix(den, m, f"{name}: term {t}: den")
+            den_list = _den_matrix(den, m, f"{name}: terms[{t}].den")
             for i in range(m):
                 for j in range(m):
                     n_ij = np.trim_zeros(np.asarray(num_arr[i, j], float), "f")
                     d_ij = np.trim_zeros(np.asarray(den_list[i][j], float), "f")
                     if d_ij.size == 0:
-                        raise AgentError(f"{name}: term {t}: den[{i}][{j}] is zero")
+                        raise AgentError(f"{name}: terms[{t}].den: entry ({i},{j}) is zero")
+                    if abs(d_ij[0]) < 1e-12 * np.abs(d_ij).max():
+                        raise AgentError(f"{name}: terms[{t}].den: leading coefficient "
+                                         f"{d_ij[0]:.3g} of entry ({i},{j}) is negligible "
+                                         f"against {np.abs(d_ij).max():.3g}: its degree is "
+                                         "ill-defined")
                     if n_ij.size == 0:
                         continue
                     if n_ij.size >= d_ij.size:
-                        raise AgentError(f"{name}: term {t}: entry ({i},{j}) is not strictly "
+                        raise AgentError(f"{name}: terms[{t}]: entry ({i},{j}) is not strictly "
                                          "proper (deg num >= deg den)")
                     for p in np.roots(d_ij):
                         if abs(abs(p) - 1) > 1e-7:
-                            raise ModeError(f"{name}: term {t}: pole {p:.6g} of entry ({i},{j})"
+                            raise ModeError(f"{name}: terms[{t}]: pole {p:.6g} of entry ({i},{j})"
                                             " is not on the unit circle")
                         dd = np.polyval(np.polyder(d_ij), p)
                         if abs(dd) < 1e-9 * max(1, np.abs(d_ij).max()):
-                            raise ModeError(f"{name}: term {t}: repeated pole {p:.6g} in entry "
+                            raise ModeError(f"{name}: terms[{t}]: repeated pole {p:.6g} in entry "
                                             f"({i},{j}): the mode would not be semisimple")
                         if np.angle(p) < -MODE_TOL:
                             continue  # the conjugate term is implied
@@ -342,23 +365,23 @@ def _tolist(x):
 
 def _poly_matrix(x, what: str) -> NDArray:
     if not isinstance(x, (list, tuple, np.ndarray)) or not len(x):
-        raise AgentError(f"{what} must be a nested list (m x m of coefficient lists)")
+        raise AgentError(f"{what}: must be a nested list (m x m of coefficient lists)")
     rows = []
     for i, row in enumerate(x):
         if not isinstance(row, (list, tuple, np.ndarray)):
-            raise AgentError(f"{what}[{i}] must be a list of coefficient lists")
+            raise AgentError(f"{what}[{i}]: must be a list of coefficient lists")
         r = []
         for j, c in enumerate(row):
             try:
                 arr = np.atleast_1d(np.asarray(c, dtype=float))
             except (TypeError, ValueError) as exc:
-                raise AgentError(f"{what}[{i}][{j}] must be a list of numbers; got {c!r}") from exc
+                raise AgentError(f"{what}[{i}][{j}]: must be a list of numbers; got {c!r}") from exc
             if arr.ndim != 1 or not np.all(np.isfinite(arr)):
-                raise AgentError(f"{what}[{i}][{j}] must be a finite coefficient list")
+                raise AgentError(f"{what}[{i}][{j}]: must be a finite coefficient list")
             r.append(arr)
         rows.append(r)
     if any(len(r) != len(rows) for r in rows):
-        raise AgentError(f"{what} must be square (m x m)")
+        raise AgentError(f"{what}: must be square (m x m)")
     out = np.empty((len(rows), len(rows)), dtype=object)
     for i, r in enumerate(rows):
         for j, c in enumerate(r):
@@ -377,7 +400,7 @@ def _den_matrix(den, m: int, what: str):
         pass
     arr = _poly_matrix(den, what)
     if arr.shape != (m, m):
-        raise AgentError(f"{what} must be a coefficient list or {m}x{m} of them")
+        raise AgentError(f"{what}: must be a coefficient list or {m}x{m} of them")
     return [[arr[i, j] for j in range(m)] for i in range(m)]
 
 

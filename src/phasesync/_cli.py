@@ -65,7 +65,7 @@ def _cmd_design(args) -> int:
     from ._design import design
     from ._examples import paper_network, paper_reference
     from ._outputs import check_out_dir
-    from ._report import write_outputs
+    from ._report import usefulness_warning, write_outputs
     from ._spec import load_network
 
     t0 = time.perf_counter()
@@ -97,6 +97,10 @@ def _cmd_design(args) -> int:
     print(f"network {net.name!r}: {net.n} agents, components "
           f"{[len(c) for c in d.analysis.components]} agents each, essential phases "
           f"{[round(x, 6) for x in d.analysis.essential_phases]}")
+    if d.conditions.clustering is not None:
+        cl = d.conditions.clustering
+        print(f"4C clusters found automatically: {cl.n_controllers} controller(s), at least "
+              f"{cl.lower_bound} needed" + (" (minimal)" if cl.minimal else ""))
     if d.gain is None:
         print(f"outcome: {d.outcome.label}: no architecture's condition holds")
         print(d.message)
@@ -107,6 +111,9 @@ def _cmd_design(args) -> int:
         if d.reference and "settling_ratio_printed_over_designed" in d.reference:
             print(f"vs the controller printed in the paper: "
                   f"{d.reference['settling_ratio_printed_over_designed']:.2f}x faster settling")
+    warn = usefulness_warning(d)
+    if warn:
+        print(f"phasesync: warning: {warn}", file=sys.stderr)
     print("wrote " + ", ".join(str(p) for p in paths.values()))
     print(f"done in {time.perf_counter() - t0:.1f} s")
     return EXIT_OK if d.outcome is Outcome.CERTIFIED else EXIT_NOT_CERTIFIED

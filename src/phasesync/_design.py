@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 
 from ._agents import MODE_TOL, mode_label
 from ._analysis import GraphAnalysis, analyze_graph
+from ._clustering import ClusterCheck, Clustering
 from ._conditions import Conditions, evaluate_conditions
 from ._controllers import FIRController
 from ._hinf import HinfBracket, hinf_norm
@@ -66,8 +67,11 @@ SETTLE_LEVEL = 1e-3
 PHASE_MARGIN = 0.05
 #: Closed loops up to this many states get the wider search and the linear interval.
 SMALL_LOOP = 400
-#: Wall-clock budget of the polish of a small design (seconds).
-POLISH_BUDGET = 4.0
+#: Iterations of the polish of a small design (it stops earlier when its trust region
+#: closes; the result does not depend on the machine's speed or load).
+POLISH_ITERATIONS = 1000
+#: A safety limit on the polish's wall-clock time (seconds), far above its usual few.
+POLISH_SAFETY_S = 120.0
 #: The small-gain certificate is computed for loops up to this many states (the dense
 #: Hamiltonian eigenproblem has twice as many: ~1 s per bisection step at 500).
 HINF_STATES = 500
@@ -158,12 +162,18 @@ class ConditionReport:
         Why it was chosen (or why none was).
     others : tuple of Conditions
         Architectures evaluated only for comparison.
+    clustering : Clustering or None
+        The automatic clusters of 4C (when no labels were given and 4C was needed).
+    cluster_check : ClusterCheck or None
+        Why user-given clusters fail (with the automatic clustering offered).
     """
 
     tried: tuple
     chosen: Conditions | None
     reason: str
     others: tuple = ()
+    clustering: Clustering | None = None
+    cluster_check: ClusterCheck | None = None
 
     @property
     def all(self) -> tuple:
@@ -293,6 +303,7 @@ class Design:
     reference: dict | None = None
     seed: int = 0
     scaling: UnitScaling | None = None
+    search: bool = True
 
     # -- conveniences (read-only views of the records) --------------------------------
     @property
@@ -365,22 +376,33 @@ def check_conditions(network: Network, analysis: GraphAnalysis, architecture: st
                      clusters=None, tol: float = 1e-6, compare: bool = True) -> ConditionReport:
     """Evaluate the conditions and choose the architecture (see the module notes).
 
-    ``auto`` tries uniform (Theorem 2), component-wise (Theorem 1), then 4C (Theorem 3,
-    when clusters are given) and takes the first that holds; with ``compare`` the others
-    are evaluated too, for the report.
+    ``auto`` tries uniform (Theorem 2), component-wise (Theorem 1), then 4C (Theorem 3)
+    and takes the first that holds; with ``compare`` the others are evaluated too, for
+    the report. 4C without cluster labels (neither ``clusters`` nor the network's) uses
+    the clusters of :func:`~phasesync._clustering.cluster_agents` (fewest controllers
+    found, with a certified lower bound on the minimum); failing user clusters are
+    explained by :func:`~phasesync._clustering.check_clusters`.
     """
     have_clusters = clusters is not None or network.clusters is not None
     order = ["uniform", "component", "4c"] if architecture == "auto" else [architecture]
-    if architecture == "auto" and not have_clusters:
-        order = order[:2]
-    tried, chosen = [], None
+    tried, chosen, clustering, check = [], None, None, None
     for arch in order:
+        if arch == "4c" and not have_clusters:
+            from ._clustering import cluster_agents
+
+            logger.info("clustering the agents (4C without cluster labels)")
+            clustering = cluster_agents(network, analysis)
+            clusters, have_clusters = [int(c) for c in clustering.labels], True
         logger.info("checking the %s condition", arch)
         c = evaluate_conditions(network, analysis, arch, clusters, tol)
         tried.append(c)
         if c.holds:
             chosen = c
             break
+        if arch == "4c" and clustering is None:
+            from ._clustering import check_clusters
+
+            check = check_clusters(network, clusters, analysis, tol=max(tol, 1e-3))
     others = []
     if compare:
         done = {c.architecture for c in tried}
@@ -390,6 +412,8 @@ def check_conditions(network: Network, analysis: GraphAnalysis, architecture: st
             others.append(evaluate_conditions(network, analysis, arch, clusters, tol))
     if chosen is None:
         reason = "no architecture tried has a certified condition"
+        if check is not None and check.failures:
+            reason += "; " + " ".join(check.message.split())
     elif architecture != "auto":
         reason = f"{chosen.architecture} was requested and its condition holds"
     else:
@@ -397,7 +421,7 @@ def check_conditions(network: Network, analysis: GraphAnalysis, architecture: st
         reason = (f"{chosen.architecture} is the first architecture (fewest controllers) "
                   "whose condition is certified" +
                   (f"; {', '.join(before)} failed" if before else ""))
-    return ConditionReport(tuple(tried), chosen, reason, tuple(others))
+    return ConditionReport(tuple(tried), chosen, reason, tuple(others), clustering, check)
 
 
 # -- stage 2 ----------------------------------------------------------------------------
@@ -610,7 +634,7 @@ def _interp_null(omegas, n_taps: int) -> NDArray:
 
 
 def polish(network: Network, side: AgentSide, cond: Conditions, gain: GainChoice,
-           aligners: AlignerChoice, budget_s: float = 2.0, extra_taps: int = 0,
+           aligners: AlignerChoice, max_iter: int = POLISH_ITERATIONS, extra_taps: int = 0,
            margin: float = 1e-3) -> tuple[GainChoice, AlignerChoice]:
     """Refine a small design on the exact spectral radius: aligners and free taps.
 
@@ -731,8 +755,9 @@ def polish(network: Network, side: AgentSide, cond: Conditions, gain: GainChoice
         return np.concatenate(vals), np.vstack(rows), np.concatenate(ubs)
 
     poles = persistent_poles(network.omegas, m)
-    theta, r, it = minimize_radius(A_a, basis, theta0, poles, feasible, budget_s=budget_s,
-                                   max_iter=100000, constraints=constraints)
+    theta, r, it = minimize_radius(A_a, basis, theta0, poles, feasible,
+                                   budget_s=POLISH_SAFETY_S, max_iter=max_iter,
+                                   constraints=constraints)
     if not r < gain.radius:
         return gain, aligners
     al, _ = unpack(theta)
@@ -859,7 +884,7 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
         if throw:
             raise DesignError(msg.replace("\n", " | "))
         return Design(given, analysis, cond, None, None, None, None, None,
-                      Outcome.INFEASIBLE, msg, times, None, seed, scaling)
+                      Outcome.INFEASIBLE, msg, times, None, seed, scaling, search)
     chosen = cond.chosen
     logger.info("architecture: %s (%s)", chosen.architecture, chosen.theorem)
     t = time.perf_counter()
@@ -884,7 +909,7 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     if search and loop_states <= SMALL_LOOP and not gain.kind.startswith("coarser"):
         logger.info("polishing the aligners and free taps on the exact spectral radius "
                     "(SLP)")
-        pg, pa = polish(network, side, chosen, gain, aligners, budget_s=POLISH_BUDGET)
+        pg, pa = polish(network, side, chosen, gain, aligners)
         if pg.radius < gain.radius:
             gain, aligners = pg, pa
     times["tune"] = time.perf_counter() - t
@@ -909,7 +934,7 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     outcome = cert.outcome
     msg = _outcome_message(cert, sim)
     d = Design(network, analysis, cond, aligners, gain, cert, sim, sim_lin, outcome, msg,
-               times, None, seed, scaling)
+               times, None, seed, scaling, search)
     if reference is not None:
         t = time.perf_counter()
         ref = reference(d)
@@ -982,7 +1007,16 @@ def _failure_message(network: Network, cond: ConditionReport) -> str:
             lines.append(f"  mode {mode_label(item.omega)}, {g.label} [{names}{more}]: "
                          f"{what} + phi_ess {item.phi_ess:.4f} leaves margin "
                          f"{item.margin:+.4f} rad")
-    lines.append("what would help: clusters with smaller diversity (4C architecture: give "
-                 "`clusters` in the spec's [network] table), or components with a smaller "
-                 "essential phase (more symmetric interaction)")
+    if cond.cluster_check is not None and cond.cluster_check.failures:
+        lines.append("the given clusters: " + " ".join(cond.cluster_check.message.split()))
+    cl = cond.clustering
+    if cl is not None:
+        lines.append(f"the automatic 4C clustering found {cl.n_controllers} controller(s) "
+                     f"(at least {cl.lower_bound} needed) but could not certify every "
+                     "intersection: some agents cannot be aligned even alone at the margin "
+                     "asked for")
+    lines.append("what would help: clusters with smaller diversity (4C architecture: "
+                 "--architecture 4c finds them, or give `clusters` in the spec's [network] "
+                 "table), or components with a smaller essential phase (more symmetric "
+                 "interaction)")
     return "\n".join(lines)

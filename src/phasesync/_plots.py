@@ -1,18 +1,26 @@
 """Figures (matplotlib, imported lazily; the numerical modules never import this).
 
 Every function returns the matplotlib ``Figure`` and, with ``path``, saves it (PNG/SVG).
+User strings (agent names) are shown literally: ``$`` never starts mathtext. A figure
+never claims what is not true: subtitles follow the results they show.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ._agents import mode_label
+
 __all__ = [
+    "literal",
+    "mode_text",
     "plot_outputs",
     "plot_disagreement",
     "plot_graph",
     "plot_aligned_ranges",
 ]
+
+MAX_LABEL = 24  # characters of a user name shown in a figure
 
 
 def _plt():
@@ -24,22 +32,51 @@ def _plt():
     return plt
 
 
+def literal(name, limit: int = MAX_LABEL) -> str:
+    """A user string as literal figure text: cut, one line, ``$`` escaped (no mathtext)."""
+    s = " ".join(str(name).split())
+    if len(s) > limit:
+        s = s[: limit - 1] + "\u2026"
+    return s.replace("$", r"\$")
+
+
+def mode_text(omega: float) -> str:
+    """A mode for figure text: ``1``, ``-1``, ``e^{jπ/4}`` (unicode, no mathtext)."""
+    return mode_label(omega).replace(" pi", "π").replace("pi", "π").replace("{j ", "{j")
+
+
 def _save(fig, path):
     if path is not None:
-        fig.tight_layout()
         fig.savefig(path, dpi=100)
     return fig
 
 
+def _ticks(ax):
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(nbins=6, integer=True))
+
+
 def plot_outputs(result, output: int = 0, components=None, names=None, path=None, title=None,
                  zoom: int = 80):
-    """Output ``output`` of every agent against time, coloured by component.
+    """Output ``output`` of every agent: deviation from the mean, and the raw outputs.
 
-    Top: the whole run; bottom: the first and the last ``zoom`` steps (transient and
-    synchronized motion), where the individual oscillations can be seen.
+    Top: ``y_i(t) - ybar(t)`` over the whole run (the synchronization error, which
+    decays; the outputs themselves keep oscillating at the persistent modes); bottom: the
+    raw outputs in the first and the last ``zoom`` steps. The last panel says
+    "synchronized" only when the run is.
+
+    Parameters
+    ----------
+    result : SimulationResult
+    output : int
+        Output index (0-based).
+    components : list of lists of int, optional
+        The strongly connected components (for the legend); not controller groups.
+    names : list of str, optional
     """
     plt = _plt()
-    fig = plt.figure(figsize=(9, 5.6))
+    fig = plt.figure(figsize=(9, 5.8), layout="constrained")
     gs = fig.add_gridspec(2, 2, height_ratios=[1.2, 1])
     axes = [fig.add_subplot(gs[0, :]), fig.add_subplot(gs[1, 0]), fig.add_subplot(gs[1, 1])]
     n = result.y.shape[1]
@@ -50,79 +87,110 @@ def plot_outputs(result, output: int = 0, components=None, names=None, path=None
     cmap = plt.get_cmap("tab10")
     styles = ["-", "--", ":", "-."]
     T = result.steps.size
-    windows = [slice(0, T), slice(0, min(zoom, T)), slice(max(0, T - zoom), T)]
-    for pane, (ax, win) in enumerate(zip(axes, windows, strict=True)):
-        t_all, y_all = result.steps[win], result.y[win, :, output]
-        stride = max(1, t_all.size // 1500) if pane == 0 else 1
-        for i in range(n):
-            label = names[i] if names else f"agent {i}"
-            if stride > 1:  # the whole run: a min/max envelope per stride of steps
-                k = (t_all.size // stride) * stride
-                yy = y_all[:k, i].reshape(-1, stride)
-                tt = t_all[:k:stride]
-                ax.fill_between(tt, yy.min(axis=1), yy.max(axis=1), color=cmap(i % 10),
-                                alpha=0.35, lw=0)
-                ax.plot(tt, yy.mean(axis=1), styles[i % 4], color=cmap(i % 10), lw=0.8,
-                        label=f"{label} (component {comp_of[i]})")
-            else:
-                ax.plot(t_all, y_all[:, i], styles[i % 4], color=cmap(i % 10), lw=1.0,
-                        label=f"{label} (component {comp_of[i]})")
+    shown = range(min(n, 20))
+    dev = result.y[:, :, output] - result.synchronized_trajectory[:, None, output]
+    stride = max(1, T // 2000)
+    for i in shown:
+        label = literal(names[i]) if names else f"agent {i}"
+        if components is not None:
+            label += f" (component {comp_of[i]})"
+        axes[0].plot(result.steps[::stride], dev[::stride, i], styles[i % 4],
+                     color=cmap(i % 10), lw=0.9, label=label)
+        for ax, win in ((axes[1], slice(0, min(zoom, T))), (axes[2], slice(max(0, T - zoom), T))):
+            ax.plot(result.steps[win], result.y[win, i, output], styles[i % 4],
+                    color=cmap(i % 10), lw=1.0)
+    axes[0].set_ylabel(f"y_{output + 1},i - mean")
+    more = f" (first 20 of {n} agents)" if n > 20 else ""
+    axes[0].set_title(title or f"Output {output + 1}: deviation from the mean of all agents"
+                      + more, fontsize=10)
+    axes[0].legend(fontsize=7, ncol=3)
+    axes[1].set_title(f"outputs y_{output + 1}: first {min(zoom, T)} steps", fontsize=9)
+    state = "synchronized" if result.synchronized else "not synchronized"
+    axes[2].set_title(f"outputs y_{output + 1}: last {min(zoom, T)} steps ({state})", fontsize=9)
+    for ax in axes:
         ax.grid(alpha=0.3)
         ax.set_xlabel("t (steps)")
-    axes[0].set_ylabel(f"y_{output + 1}")
-    axes[0].set_title(title or f"Trajectories of output {output + 1}")
-    axes[0].legend(fontsize=7, ncol=3)
-    axes[1].set_title(f"first {zoom} steps", fontsize=9)
-    axes[2].set_title(f"last {zoom} steps (synchronized)", fontsize=9)
-    fig.tight_layout()
+        _ticks(ax)
     return _save(fig, path)
 
 
-def plot_disagreement(results, labels=None, path=None, title="Disagreement"):
-    """``||y - 1 ybar||`` on a log scale, for one or several results."""
+def plot_disagreement(results, labels=None, path=None, title="Disagreement",
+                      radius: float | None = None, level: float | None = None):
+    """Relative disagreement ``d(t) / max d`` on a log scale, ``d = ||y - 1 kron ybar||_2``.
+
+    With ``radius`` the predicted decay ``r^t`` (scaled to the first result at its
+    peak) is drawn; with ``level`` the threshold and the first result's settling step.
+    """
     plt = _plt()
     if not isinstance(results, (list, tuple)):
         results = [results]
-    fig, ax = plt.subplots(figsize=(7, 3.4))
+    fig, ax = plt.subplots(figsize=(7.5, 3.8), layout="constrained")
     for k, r in enumerate(results):
-        d = np.maximum(r.disagreement, 1e-300)
+        d = np.maximum(r.disagreement / max(float(np.max(r.disagreement)), 1e-300), 1e-300)
         ax.semilogy(r.steps, d, ["-", "--", ":", "-."][k % 4], lw=1.2 if k == 0 else 1.0,
                     label=labels[k] if labels else None)
+    first = results[0]
+    if radius is not None and 0 < radius < 1:
+        d0 = first.disagreement / max(float(np.max(first.disagreement)), 1e-300)
+        t0 = int(np.argmax(d0))
+        t = first.steps[first.steps >= first.steps[t0]]
+        ax.semilogy(t, radius ** (t - t[0]).astype(float), "k:", lw=1.2,
+                    label=f"predicted r^t, r = {radius:.6f}")
+    if level is not None:
+        ax.axhline(level, color="0.4", lw=0.8, ls="--", label=f"threshold {level:g}")
+        if first.sync_step is not None:
+            ax.axvline(first.sync_step, color="tab:red", lw=0.8,
+                       label=f"settled at step {first.sync_step}")
     ax.set_xlabel("t (steps)")
-    ax.set_ylabel("||y - 1 ybar||")
-    ax.set_title(title)
-    if labels:
-        ax.legend(fontsize=8)
+    ax.set_ylabel("d(t) / max d")
+    ax.set_ylim(bottom=max(1e-16, ax.get_ylim()[0]))
+    ax.set_title(title + ": d(t) = ||y(t) - 1 ybar(t)||, relative to its peak", fontsize=10)
+    ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
+    _ticks(ax)
     return _save(fig, path)
 
 
-def plot_graph(L, components, path=None, names=None):
-    """The digraph (edge ``j -> i`` when ``a_ij > 0``) coloured by component."""
+def plot_graph(L, components, path=None, names=None, max_labels: int = 30):
+    """The digraph coloured by component: an arrow ``j -> i`` when ``a_ij > 0`` (agent
+    ``i`` receives from ``j``); weights labelled on graphs with at most ``max_labels``
+    edges."""
     import networkx as nx
+    from matplotlib.patches import Patch
 
     plt = _plt()
-    A = -(np.asarray(L) - np.diag(np.diag(L)))
-    G = nx.DiGraph()
+    Ld = L.toarray() if hasattr(L, "toarray") else np.asarray(L)
+    A = -(Ld - np.diag(np.diag(Ld)))
     n = A.shape[0]
+    G = nx.DiGraph()
     G.add_nodes_from(range(n))
-    for i in range(n):
-        for j in range(n):
-            if A[i, j] > 0:
-                G.add_edge(j, i, weight=A[i, j])
+    rows, cols = np.nonzero(A > 0)
+    G.add_weighted_edges_from((int(j), int(i), float(A[i, j])) for i, j in zip(rows, cols,
+                                                                                strict=True))
     comp_of = np.zeros(n, dtype=int)
     for j, c in enumerate(components):
         comp_of[list(c)] = j
-    fig, ax = plt.subplots(figsize=(5, 4))
+    fig, ax = plt.subplots(figsize=(6, 4.8), layout="constrained")
     pos = nx.spring_layout(G, seed=1) if n > 8 else nx.circular_layout(G)
     cmap = plt.get_cmap("tab10")
-    nx.draw_networkx_nodes(G, pos, node_color=[cmap(c % 10) for c in comp_of], ax=ax)
-    nx.draw_networkx_labels(G, pos, labels={i: (names[i] if names else str(i)) for i in G},
-                            ax=ax, font_size=8)
-    nx.draw_networkx_edges(G, pos, ax=ax, arrows=True, connectionstyle="arc3,rad=0.1")
-    nx.draw_networkx_edge_labels(G, pos, edge_labels={(u, v): f"{d['weight']:g}" for u, v, d in
-                                                      G.edges(data=True)}, ax=ax, font_size=7)
-    ax.set_title("Graph; colours = strongly connected components (0 = root)")
+    nx.draw_networkx_nodes(G, pos, node_color=[cmap(c % 10) for c in comp_of], ax=ax,
+                           node_size=300 if n <= 50 else 60)
+    if n <= 60:
+        nx.draw_networkx_labels(G, pos, labels={i: literal(names[i]) if names else str(i)
+                                                for i in G}, ax=ax, font_size=8)
+    style = "arc3,rad=0.15"
+    nx.draw_networkx_edges(G, pos, ax=ax, arrows=True, connectionstyle=style,
+                           node_size=300 if n <= 50 else 60)
+    if G.number_of_edges() <= max_labels:
+        nx.draw_networkx_edge_labels(G, pos, edge_labels={(u, v): f"{d['weight']:g}" for u, v, d
+                                                          in G.edges(data=True)},
+                                     ax=ax, font_size=7, label_pos=0.35,
+                                     connectionstyle=style)
+    handles = [Patch(color=cmap(j % 10), label=f"component {j}" + (" (root)" if j == 0 else ""))
+               for j in range(len(components))][:10]
+    ax.legend(handles=handles, fontsize=7, loc="best")
+    ax.set_title("Graph: arrow j \u2192 i when agent i receives from agent j (a_ij > 0)",
+                 fontsize=9)
     ax.axis("off")
     return _save(fig, path)
 
@@ -130,11 +198,15 @@ def plot_graph(L, components, path=None, names=None):
 def plot_aligned_ranges(panels, path=None):
     """Numerical ranges of aligned residues ``N_li K_l`` against the allowed sector.
 
+    Segments and points (Hermitian-like or scalar residues) are drawn as lines and
+    markers, so that no range is invisible; each panel marks the decisive comparison:
+    the largest recomputed phase against the allowed half-angle.
+
     Parameters
     ----------
     panels : list of dict
-        Each with ``title``, ``matrices`` (list of (label, matrix)) and ``beta`` (the
-        allowed half-angle ``pi/2 - phi_ess``).
+        Each with ``title``, ``matrices`` (list of (label, matrix)), ``beta`` (the
+        allowed half-angle ``pi/2 - phi_ess``) and optionally ``max_phase``.
     """
     from ._phase import numerical_range
 
@@ -142,22 +214,43 @@ def plot_aligned_ranges(panels, path=None):
     k = len(panels)
     cols = min(k, 3)
     rows = int(np.ceil(k / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.8 * rows), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 4.0 * rows), squeeze=False,
+                             layout="constrained")
+    cmap = plt.get_cmap("tab10")
     for ax, pan in zip(axes.ravel(), panels, strict=False):
         rmax = 0.0
-        for label, M in pan["matrices"]:
+        for idx, (label, M) in enumerate(pan["matrices"]):
             pts = numerical_range(M, n_angles=181)
-            ax.fill(pts.real, pts.imag, alpha=0.35, label=label)
-            rmax = max(rmax, np.abs(pts).max())
+            c = cmap(idx % 10)
+            ax.fill(pts.real, pts.imag, alpha=0.25, color=c)
+            ax.plot(np.append(pts.real, pts.real[0]), np.append(pts.imag, pts.imag[0]), "-",
+                    color=c, lw=1.4, label=literal(label))
+            ev = np.linalg.eigvals(M)
+            ax.plot(ev.real, ev.imag, "o", color=c, ms=3)
+            rmax = max(rmax, float(np.abs(pts).max()))
+        rmax = rmax or 1.0
         b = pan["beta"]
         for sgn in (1, -1):
-            ax.plot([0, 1.1 * rmax * np.cos(b)], [0, sgn * 1.1 * rmax * np.sin(b)], "k--", lw=1)
+            ax.plot([0, 1.1 * rmax * np.cos(b)], [0, sgn * 1.1 * rmax * np.sin(b)], "k--",
+                    lw=1)
+        note = f"allowed |phase| < {b:.4f}"
+        if pan.get("max_phase") is not None:
+            mp = pan["max_phase"]
+            for sgn in (1, -1):
+                ax.plot([0, rmax * np.cos(mp)], [0, sgn * rmax * np.sin(mp)], ":",
+                        color="tab:red", lw=1.2)
+            note = f"max |phase| {mp:.4f} {'<' if mp < b else '>='} allowed {b:.4f}"
+        ax.text(0.02, 0.02, note, transform=ax.transAxes, fontsize=8,
+                bbox={"facecolor": "white", "alpha": 0.8, "lw": 0})
         ax.axhline(0, color="0.7", lw=0.5)
         ax.axvline(0, color="0.7", lw=0.5)
+        ax.set_xlabel("Re")
+        ax.set_ylabel("Im")
         ax.set_title(pan["title"], fontsize=9)
         ax.set_aspect("equal", adjustable="datalim")
-        ax.legend(fontsize=6)
+        ax.legend(fontsize=6, loc="upper left")
     for ax in axes.ravel()[k:]:
         ax.axis("off")
-    fig.suptitle("Numerical ranges of aligned residues N K (dashed: allowed sector)", fontsize=10)
+    fig.suptitle("Numerical ranges of aligned residues N K; dashed: allowed sector, dotted: "
+                 "largest phase, dots: eigenvalues", fontsize=9)
     return _save(fig, path)

@@ -56,7 +56,22 @@ def design_json(d: Design) -> dict:
                        for c in d.conditions.all],
         "timings_s": {k: round(v, 4) for k, v in d.timings.items()},
         "seed": d.seed,
+        "search": d.search,
+        "units": None if d.scaling is None else {"laplacian_scale": d.scaling.laplacian,
+                                                 "plant_scale": d.scaling.plant},
+        "warning": usefulness_warning(d),
     }
+    cl = d.conditions.clustering
+    if cl is not None:
+        out["clustering"] = {
+            "labels": [int(c) for c in cl.labels], "n_controllers": cl.n_controllers,
+            "lower_bound": cl.lower_bound, "minimal": cl.minimal,
+            "clique": [int(i) for i in cl.clique], "lmi_solves": cl.lmi_solves,
+            "intersections": [{"component": s.component, "cluster": s.cluster,
+                               "agents": [net.agents[i].name for i in s.agents],
+                               "margin": s.margin,
+                               "diversity": [[dv.lower, _f(dv.value)] for dv in s.diversities]}
+                              for s in cl.intersections]}
     if d.gain is None:
         return out
     groups = []
@@ -106,6 +121,64 @@ def design_json(d: Design) -> dict:
     return out
 
 
+_MD_SPECIAL = str.maketrans({c: "\\" + c for c in "\\`*_{}[]<>#|!~$"})
+
+
+def md(text, limit: int = 60) -> str:
+    """A user string (a name) as literal Markdown: one line, cut, special characters
+    escaped, so that no name can break a table or inject markup.
+
+    Examples
+    --------
+    >>> md("a|b\\nc*")
+    'a\\\\|b c\\\\*'
+    """
+    s = " ".join(str(text).split())
+    if len(s) > limit:
+        s = s[: limit - 3] + "..."
+    return s.translate(_MD_SPECIAL)
+
+
+def _names(net, idx, limit: int = 8) -> str:
+    idx = list(idx)
+    s = ", ".join(md(net.agents[i].name, 30) for i in idx[:limit])
+    return s + (f" and {len(idx) - limit} more" if len(idx) > limit else "")
+
+
+def _yes(flag) -> str:
+    return {True: "yes", False: "no", None: "not computed"}[None if flag is None else bool(flag)]
+
+
+def _poly(coeffs, digits: int = 4) -> str:
+    """``c0 + c1 z^-1 + ...`` with the zero terms left out."""
+    terms = []
+    for k, c in enumerate(coeffs):
+        if c == 0:
+            continue
+        z = "" if k == 0 else (" z^-1" if k == 1 else f" z^-{k}")
+        terms.append(f"{c:+.{digits}g}{z}")
+    return " ".join(terms).lstrip("+") or "0"
+
+
+def usefulness_warning(d: Design) -> str | None:
+    """A warning when a design that "works" is of little use (or ``None``)."""
+    if d.certificate is None:
+        return None
+    why = []
+    if d.radius > 0.9999 or d.settling > 1e5:
+        why.append(f"it converges very slowly (r = {d.radius:.7f}, about {d.settling:.3g} steps "
+                   "to reduce the disagreement 1000-fold)")
+    if d.simulation is not None and not d.simulation.synchronized:
+        why.append("the nonlinear simulation did not synchronize within its "
+                   f"{int(d.simulation.steps[-1]) + 1} steps")
+    if not why:
+        return None
+    hint = (" The design ran without the aligner search (--no-search), which can cost orders "
+            "of magnitude in convergence speed: run it without --no-search." if not d.search
+            else "")
+    return "; ".join(why).capitalize() + "." + hint
+
+
 def _mat(M, digits=4) -> str:
     M = np.asarray(M)
     if np.iscomplexobj(M) and np.abs(M.imag).max() > 0:
@@ -119,23 +192,27 @@ def _mat(M, digits=4) -> str:
 def report_markdown(d: Design, figures: dict) -> str:
     """The human-readable report."""
     net, an = d.network, d.analysis
-    L = [f"# phasesync design report: {net.name}\n"]
-    L.append(f"Outcome: **{d.outcome.label}** ({d.outcome.message}). {d.message}.\n")
+    L = [f"# phasesync design report: {md(net.name)}\n"]
+    summary = d.message.splitlines()[0] if d.message else ""
+    L.append(f"Outcome: **{d.outcome.label}** ({d.outcome.message}). {summary}\n")
+    warn = usefulness_warning(d)
+    if warn:
+        L.append(f"**Warning: this design is of little practical use.** {warn}\n")
     L.append(f"{net.n} agents, m = {net.m}, modes "
              + ", ".join(f"{mode_label(w)} (omega = {w:.6f})" for w in net.omegas) + ".\n")
-    L.append("| agent | order | nonlinear part | l2-gain bound |\n|---|---|---|---|")
-    for a in net.agents[:50]:
+    L.append("| # | agent | order | nonlinear part | l2-gain bound |\n|---|---|---|---|---|")
+    for i, a in enumerate(net.agents[:50]):
         nl = a.nonlinear
-        L.append(f"| {a.name} | {a.order} | {nl.kind if nl else '-'} | "
-                 f"{nl.gain_bound():.4g} |" if nl else f"| {a.name} | {a.order} | - | - |")
+        L.append(f"| {i} | {md(a.name)} | {a.order} | {nl.kind if nl else '-'} | "
+                 + (f"{nl.gain_bound():.4g} |" if nl else "- |"))
     if net.n > 50:
-        L.append(f"| ... {net.n - 50} more | | | |")
+        L.append(f"| | ... {net.n - 50} more | | | |")
     L.append("\n## Interaction quality (Sec. IV-C)\n")
     L.append("| component | agents | phi_ess | method | bracket | eigenvalue-angle lower bound |")
     L.append("|---|---|---|---|---|---|")
     for j, (c, es, lb) in enumerate(zip(an.components, an.essential, an.eigen_angles,
                                         strict=True)):
-        names = ", ".join(net.agents[i].name for i in c[:8]) + (" ..." if len(c) > 8 else "")
+        names = _names(net, c)
         L.append(f"| {j}{' (root)' if j == 0 else ''} | {names} | {es.value:.6f} | "
                  f"{es.method} | [{es.lower:.6f}, {es.upper:.6f}] | {lb:.6f} |")
     ref = d.reference or {}
@@ -149,31 +226,37 @@ def report_markdown(d: Design, figures: dict) -> str:
                  "of V^{1/2} L V^{-1/2}; for a singular Laplacian V^{-1/2} is the only diagonal "
                  "scaling that makes D^-1 L D semi-sectorial, so no smaller value exists. "
                  "This report uses the computed value.")
+    cl = d.conditions.clustering
+    if cl is not None:
+        L.append("\n## Clusters (4C, found automatically)\n")
+        L.extend(f"- {md(line, 400)}" for line in cl.describe([a.name for a in net.agents])[:60])
     L.append("\n## Solvability conditions\n")
     L.append(f"Architecture: {d.conditions.reason}.\n")
     for c in d.conditions.all:
         L.append(f"### {c.architecture} ({c.theorem}): "
                  f"{'holds (certified)' if c.holds else 'does not hold'}\n")
-        L.append("| mode | group | diversity bracket | phi_ess | margin pi/2 - div - phi_ess |"
-                 " solves |")
-        L.append("|---|---|---|---|---|---|")
+        L.append("| mode | group | agents | diversity bracket | phi_ess | "
+                 "margin pi/2 - div - phi_ess | solves |")
+        L.append("|---|---|---|---|---|---|---|")
         for it in c.items:
             dv = it.diversity
             by = " (lower: pairwise eigenvalue bound)" if dv.certificate == "pairs" else ""
             br = (f"[{dv.lower:.6f}, {dv.upper:.6f}]{by}" if dv.alignable else
                   f"not alignable (>= {dv.lower:.6f}){by}")
-            ex = " (single leader: exempt)" if it.exempt else ""
-            L.append(f"| {mode_label(it.omega)} | {c.groups[it.group].label}{ex} | {br} | "
-                     f"{it.phi_ess:.6f} | {it.margin:+.6f} | {dv.n_solves} |")
+            ex = (" (exempt: a single-agent root needs no condition)" if it.exempt else "")
+            grp = c.groups[it.group]
+            L.append(f"| {mode_label(it.omega)} | {grp.label}{ex} | {_names(net, grp.agents)} | "
+                     f"{br} | {it.phi_ess:.6f} | {it.margin:+.6f} | {dv.n_solves} |")
         L.append("")
     if d.gain is None:
-        L.append("No design: " + d.message.replace("\n", "\n\n"))
+        L.append("## No design\n")
+        L.append("\n".join(f"    {line}" for line in d.message.splitlines()))
         return "\n".join(L) + "\n"
     cert = d.certificate
     L.append(f"## Design: {d.architecture} architecture ({len(d.groups)} controller(s))\n")
     for g, grp in enumerate(d.groups):
         beta = np.pi / 2 - grp.phi_ess
-        L.append(f"### Group {g}: {grp.label}\n")
+        L.append(f"### Group {g}: {grp.label} ({_names(net, grp.agents)})\n")
         L.append(f"Allowed phase interval [-{beta:.6f}, {beta:.6f}] (pi/2 - phi_ess).\n")
         for w in net.omegas:
             K = d.aligner_as_applied(w, g)
@@ -181,8 +264,13 @@ def report_markdown(d: Design, figures: dict) -> str:
                      f"{d.aligners.max_phase[(w, g)]:.6f} < {beta:.6f}")
         L.append(f"\nController as applied (eps = {cert.eps:.6g} included), "
                  f"u_i = sum_k C_k z^-k sum_j a_ij (y_j - y_i):\n")
-        for k, C in enumerate(d.taps_as_applied(g)):
+        taps = d.taps_as_applied(g)
+        for k, C in enumerate(taps):
             L.append(f"- C_{k} = {_mat(C, 6)}")
+        L.append("\nas a transfer matrix, K(z) = sum_k C_k z^-k:\n")
+        for i in range(taps.shape[1]):
+            for j in range(taps.shape[2]):
+                L.append(f"- K_{i + 1}{j + 1}(z) = {_poly(taps[:, i, j])}")
         L.append("")
     L.append("## Gain and certificates\n")
     if d.gain.linear_max is not None:
@@ -205,9 +293,10 @@ def report_markdown(d: Design, figures: dict) -> str:
         L.append(f"- small-gain certificate: {sg.reason}")
     sim = d.simulation
     L.append(f"- nonlinear simulation ({int(sim.steps[-1]) + 1} steps, initial states from "
-             f"seed {d.seed}): synchronized = {sim.synchronized}"
-             + (f", relative disagreement <= {sim.sync_tol:g} from step {sim.sync_step}"
-                if sim.sync_step is not None else ""))
+             f"seed {d.seed}): synchronized: {_yes(sim.synchronized)}"
+             + (f"; relative disagreement <= {sim.sync_tol:g} from step {sim.sync_step} on"
+                if sim.sync_step is not None else "; the relative disagreement never stayed "
+                f"below {sim.sync_tol:g}"))
     if "printed_controller_spectral_radius" in ref:
         L.append("\n## Comparison with the controller printed in Sec. VI\n")
         L.append(f"- printed K0 max |phase(N_i0 K0)| = {ref['printed_K0_max_phase']:.4f}, printed "
@@ -257,21 +346,28 @@ def _write_all(d: Design, out: Path, figures: bool) -> dict:
         for g, grp in enumerate(d.groups):
             for w in d.network.omegas:
                 K = d.aligner_as_applied(w, g)
-                panels.append({"title": f"mode {mode_label(w)}, {grp.label}",
+                panels.append({"title": f"mode {plots.mode_text(w)}, {grp.label}",
                                "matrices": [(names[i],
                                              d.network.agents[i].persistent.residue(w) @ K)
                                             for i in grp.agents[:20]],
-                               "beta": np.pi / 2 - grp.phi_ess})
+                               "beta": np.pi / 2 - grp.phi_ess,
+                               "max_phase": d.aligners.max_phase[(w, g)]})
         figs["aligned numerical ranges"] = out / "aligned_ranges.png"
         plots.plot_aligned_ranges(panels, figs["aligned numerical ranges"])
         for k in range(d.network.m):
             key = f"trajectories of output {k + 1} (nonlinear network)"
             figs[key] = out / f"trajectories_output{k + 1}.png"
             plots.plot_outputs(d.simulation, k, d.analysis.components, names, figs[key])
+        if d.conditions.clustering is not None:
+            from ._clustering import plot_clusters
+
+            figs["clusters"] = out / "clusters.png"
+            plot_clusters(d.network, d.conditions.clustering, path=figs["clusters"], names=names)
         figs["disagreement decay"] = out / "disagreement.png"
         plots.plot_disagreement([d.simulation, d.simulation_linear],
                                 ["nonlinear network", "linear network"],
-                                figs["disagreement decay"])
+                                figs["disagreement decay"], radius=d.radius,
+                                level=d.simulation.sync_tol)
         import matplotlib.pyplot as plt
 
         plt.close("all")

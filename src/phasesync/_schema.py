@@ -193,6 +193,9 @@ class Table(Node):
         if self.variant is not None:
             variants = self.variants() if callable(self.variants) else self.variants
             if self.variant not in x:
+                for key in x:  # a misspelt discriminator is an unknown key, not a missing one
+                    if key not in allowed and difflib.get_close_matches(key, [self.variant]):
+                        _unknown(key, {**allowed, self.variant: None}, path, None)
                 _fail(path, f"missing field {self.variant!r}")
             allowed[self.variant] = String(choices=tuple(variants))
             allowed[self.variant].check(x[self.variant], f"{path}.{self.variant}")
@@ -209,7 +212,8 @@ class Table(Node):
 
 
 def _unknown(key: str, allowed, path: str, variant) -> None:
-    where = f"{path}.{key}" if path else key
+    shown = key if len(key) <= 40 else key[:37] + "..."
+    where = f"{path}.{shown}" if path else shown
     lower = {k.lower(): k for k in allowed}
     near = ([lower[key.lower()]] if key.lower() in lower else
             difflib.get_close_matches(key, list(allowed), n=1, cutoff=0.6))

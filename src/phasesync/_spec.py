@@ -26,6 +26,7 @@ modifies a spec. Errors name the file, the table and the field.
 
 from __future__ import annotations
 
+import re
 import stat
 import tomllib
 from pathlib import Path
@@ -33,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from ._agents import Agent, PersistentPart
-from ._graph import adjacency_from_edges, laplacian_matrix
+from ._graph import adjacency_from_edges, laplacian_matrix, validate_laplacian
 from ._network import Network
 from ._nonlinear import make_nonlinearity
 from ._schema import MAX_NAME, SPEC, check, quote
@@ -76,6 +77,19 @@ def _persistent(tbl: dict, name: str) -> PersistentPart:
                                                  name=name)
 
 
+#: Fields named at the start of a constructor's message (``"modes[1].omega: ..."``).
+_FIELD = re.compile(r"^((?:modes|terms)(?:\[\d+\])?(?:\.\w+)?(?:\[\d+\])*|[ABCD]): ")
+
+
+def _located(where: str, msg: str, field: re.Pattern) -> str:
+    """``where.FIELD: rest`` when ``msg`` starts with a field of ``where``, else
+    ``where: msg``."""
+    m = field.match(msg)
+    if m is None:
+        return f"{where}: {msg}"
+    return f"{where}.{m.group(1)}: {msg[m.end():] if field is _FIELD else msg}"
+
+
 def _graph(tbl: dict, n: int):
     keys = [k for k in ("edges", "adjacency", "laplacian") if k in tbl]
     if len(keys) != 1:
@@ -105,7 +119,7 @@ def _graph(tbl: dict, n: int):
                             f"{M.shape[0]} x {M.shape[1]}")
         if key == "adjacency":
             return laplacian_matrix(M), {"adjacency": val}
-        return M, {"laplacian": val}
+        return validate_laplacian(M, name="L"), {"laplacian": val}
     except SpecError:
         raise
     except PhaseSyncError as exc:
@@ -158,14 +172,17 @@ def _build(doc: dict, src: str) -> Network:
         try:
             pers = _persistent(at["persistent"], name="")
         except PhaseSyncError as exc:
-            raise SpecError(f"{where}.persistent: {str(exc).lstrip(': ')}{who}") from None
+            raise SpecError(_located(f"{where}.persistent", str(exc).lstrip(": "), _FIELD)
+                            + who) from None
         nl = None
         if "nonlinear" in at:
             params = {k: float(v) for k, v in at["nonlinear"].items() if k != "kind"}
+            kind = at["nonlinear"]["kind"]
             try:
-                nl = make_nonlinearity(at["nonlinear"]["kind"], **params)
+                nl = make_nonlinearity(kind, **params)
             except PhaseSyncError as exc:
-                raise SpecError(f"{where}.nonlinear: {exc}{who}") from None
+                param = re.compile(rf"^{re.escape(kind)}: \|?(\w+)\|? ")
+                raise SpecError(_located(f"{where}.nonlinear", str(exc), param) + who) from None
         x0 = None
         if "x0" in at:
             x0 = np.asarray(at["x0"], dtype=float)

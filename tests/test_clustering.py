@@ -1,0 +1,175 @@
+"""Clusters for the 4C architecture (Theorem 3): recovery, certificates, bounds, checks."""
+
+import numpy as np
+import pytest
+
+import phasesync as ps
+from phasesync._clustering import (
+    check_clusters,
+    cluster_agents,
+    conflict_clique,
+    pair_bounds,
+    planted_family_network,
+    plot_clusters,
+)
+from phasesync._conditions import evaluate_conditions
+
+
+def _same_partition(a, b) -> bool:
+    """Two labelings define the same partition."""
+    a, b = np.asarray(a), np.asarray(b)
+    return bool(np.array_equal(a[:, None] == a[None, :], b[:, None] == b[None, :]))
+
+
+def _recheck(net, clustering, margin):
+    """Theorem 3 recomputed independently: phases of N_i K with the returned aligners,
+    essential phases from a fresh analysis; and the library's own 4C evaluation."""
+    analysis = ps.analyze_graph(net.L)
+    phis = analysis.essential_phases
+    leader = analysis.form.single_leader
+    for s in clustering.intersections:
+        assert set(s.agents) <= set(analysis.components[s.component])
+        if leader and s.component == 0:
+            continue
+        for w, K in zip(net.omegas, s.aligners, strict=True):
+            assert K is not None
+            for i in s.agents:
+                NK = net.agents[i].persistent.residue(w) @ K
+                assert np.linalg.matrix_rank(NK) == net.m  # rank kept (nonsingular N_i)
+                assert ps.max_abs_phase(NK) + phis[s.component] < np.pi / 2 - margin
+    cond = evaluate_conditions(net, analysis, "4c", clusters=list(clustering.labels), tol=1e-3)
+    assert cond.holds
+    assert len(cond.groups) == clustering.n_controllers
+
+
+@pytest.mark.parametrize(("n", "families", "components", "seed"),
+                         [(24, 3, 1, 0), (60, 4, 2, 1), (90, 5, 3, 2)])
+def test_planted_families_recovered_and_minimal(n, families, components, seed):
+    net, planted = planted_family_network(n, families, components, seed=seed)
+    c = cluster_agents(net)
+    assert c.n_controllers == families * components
+    assert c.lower_bound == c.n_controllers and c.minimal and c.holds
+    analysis = ps.analyze_graph(net.L)
+    for comp in analysis.components:
+        assert _same_partition(np.asarray(c.labels)[comp], planted[comp])
+    _recheck(net, c, c.margin)
+    assert c.diversity_calls >= c.n_controllers * len(net.omegas)
+
+
+def test_clique_is_certified_evidence():
+    net, _ = planted_family_network(40, 4, 2, seed=4)
+    c = cluster_agents(net)
+    analysis = ps.analyze_graph(net.L)
+    for j, clq in enumerate(c.cliques):
+        assert len(clq) == c.component_bounds[j] == 4
+        target = np.pi / 2 - analysis.essential[j].lower - c.margin
+        for a in range(len(clq)):
+            for b in range(a + 1, len(clq)):
+                i, k = clq[a], clq[b]
+                best = 0.0
+                for w in net.omegas:
+                    Ni = net.agents[i].persistent.residue(w)
+                    Nk = net.agents[k].persistent.residue(w)
+                    lam = np.linalg.eigvals(np.linalg.solve(Ni, Nk))
+                    best = max(best, np.abs(np.angle(lam)).max() / 2)
+                assert best >= target
+        # agents of a clique cannot share a controller
+        assert len({c.labels[i] for i in clq}) == len(clq)
+
+
+@pytest.mark.parametrize(("diversity", "seed"), [(0.4, 0), (0.9, 1), (1.2, 2)])
+def test_random_networks_certified_and_bound_below_count(diversity, seed):
+    net = ps.random_network(36, components=2, diversity=diversity, seed=seed, nonlinear=None)
+    c = cluster_agents(net, margin=0.02)
+    assert c.lower_bound <= c.n_controllers
+    assert c.minimal == (c.lower_bound == c.n_controllers)
+    assert c.holds
+    _recheck(net, c, 0.02)
+    lines = c.describe([a.name for a in net.agents])
+    assert str(c.n_controllers) in lines[0] and "component-wise" in lines[1]
+
+
+def test_paper_network_single_leader_exempt():
+    net = ps.paper_network()
+    c = cluster_agents(net)
+    analysis = ps.analyze_graph(net.L)
+    assert c.n_controllers >= analysis.form.n_components
+    assert c.lower_bound <= c.n_controllers and c.holds
+    if analysis.form.single_leader:
+        assert c.intersections[0].exempt
+
+
+def test_user_clusters_violating_are_reported_with_names():
+    net, planted = planted_family_network(20, 3, 1, seed=6)
+    bad = check_clusters(net, [0] * net.n)  # one cluster: families conflict
+    assert not bad.holds
+    f = bad.failures[0]
+    assert set(f.names) == {a.name for a in net.agents}
+    assert f.margin <= 0 and f.certain
+    msg = bad.message
+    assert "P1" in msg and "margin" in msg and "cluster_agents" in msg
+    assert bad.suggestion is not None and bad.suggestion.minimal
+    with pytest.raises(ps.errors.DesignError, match="fail Theorem 3"):
+        bad.raise_if_failed()
+    good = check_clusters(net, planted)
+    assert good.holds and not good.failures
+    good.raise_if_failed()
+
+
+def test_check_clusters_input_errors():
+    net, _ = planted_family_network(8, 2, 1, seed=7)
+    with pytest.raises(ps.errors.DesignError, match="no cluster labels"):
+        check_clusters(net)
+    with pytest.raises(ps.errors.DesignError, match="3 cluster labels for 8"):
+        check_clusters(net, [0, 1, 2])
+    with pytest.raises(ps.errors.DesignError, match="margin"):
+        cluster_agents(net, margin=-1.0)
+
+
+def test_pair_bounds_closed_forms(rng):
+    eye = np.eye(2)
+    # (-I)^-1 diag(1, j) = diag(-1, -j): angles pi and pi/2
+    b = pair_bounds(np.array([eye, -eye, np.diag([1.0, 1j])]))
+    np.testing.assert_allclose(b, [[0, np.pi / 2, np.pi / 4], [np.pi / 2, 0, np.pi / 2],
+                                   [np.pi / 4, np.pi / 2, 0]], atol=1e-12)
+    A = rng.standard_normal((2, 2, 2)) + 1j * rng.standard_normal((2, 2, 2))
+    d = ps.diversity(A, tol=1e-6)
+    if d.alignable:  # two matrices: the pair bound is the diversity
+        assert d.lower - 1e-6 <= pair_bounds(A)[0, 1] <= d.upper + 1e-6
+    sing = np.array([eye, np.diag([1.0, 0.0])])
+    assert pair_bounds(sing)[0, 1] == 0.0  # no claim for singular members
+
+
+def test_conflict_clique_multipartite():
+    lab = np.repeat(np.arange(5), 30)
+    C = lab[:, None] != lab[None, :]
+    clq = conflict_clique(C)
+    assert len(clq) == 5 and len(set(lab[clq])) == 5
+    assert conflict_clique(np.zeros((3, 3), bool)) == [0]
+
+
+def test_plot_clusters_literal_names(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from dataclasses import replace
+
+    net, _ = planted_family_network(12, 2, 1, seed=8)
+    agents = [replace(a, name=f"$x_{k}$ 50%") for k, a in enumerate(net.agents)]
+    net2 = ps.Network(agents, net.L, name="dollars")
+    c = cluster_agents(net2)
+    fig = plot_clusters(net2, c, path=tmp_path / "clusters.png")
+    assert (tmp_path / "clusters.png").stat().st_size > 0
+    labels = [t.get_text() for t in fig.axes[0].get_yticklabels()]
+    assert "$x_0$ 50%" in labels
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("n", "families", "components"), [(500, 6, 2), (1000, 8, 4)])
+def test_planted_large(n, families, components):
+    net, planted = planted_family_network(n, families, components, seed=11)
+    c = cluster_agents(net)
+    assert c.minimal and c.n_controllers == families * components
+    analysis = ps.analyze_graph(net.L)
+    for comp in analysis.components:
+        assert _same_partition(np.asarray(c.labels)[comp], planted[comp])
