@@ -45,6 +45,8 @@ from ._graph import FrobeniusForm as FrobeniusForm
 from ._graph import decompose as decompose
 from ._graph import laplacian_matrix as laplacian_matrix
 from ._graph import validate_laplacian as validate_laplacian
+from ._interop import closed_loop as closed_loop
+from ._interop import controllers_to_control as controllers_to_control
 from ._network import Network as Network
 from ._nonlinear import StableNonlinearity as StableNonlinearity
 from ._nonlinear import make_nonlinearity as make_nonlinearity
@@ -63,5 +65,6 @@ from ._spec import dump_network as dump_network
 from ._spec import dumps_network as dumps_network
 from ._spec import load_network as load_network
 from ._spec import loads_network as loads_network
+from ._spec import network_from_dict as network_from_dict
 
 __version__ = "0.1.0"

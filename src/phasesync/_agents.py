@@ -55,9 +55,14 @@ def mode_label(omega: float) -> str:
     return f"e^{{j{omega:.6f}}}"
 
 
-def _rank(M: NDArray) -> int:
+def _rank(M: NDArray, scale: float = 0.0) -> int:
+    """Numerical rank: singular values above ``RANK_TOL * max(s_max, scale)`` (``scale``,
+    the size of the matrix the difference came from, keeps ``A - p I ~ 0`` at rank 0)."""
     s = np.linalg.svd(M, compute_uv=False)
-    return int(np.sum(s > RANK_TOL * max(s[0], 1e-300))) if s.size and s[0] > 0 else 0
+    if not s.size:
+        return 0
+    ref = max(float(s[0]), scale)
+    return int(np.sum(s > RANK_TOL * ref)) if ref > 0 else 0
 
 
 def _as_array(x, real: bool, what: str) -> NDArray:
@@ -185,23 +190,24 @@ class PersistentPart:
         omegas = []
         for w in np.sort(ang):
             if not omegas or abs(w - omegas[-1]) > MODE_TOL:
-                omegas.append(float(w))
+                omegas.append(0.0 if w <= MODE_TOL else (np.pi if abs(w - np.pi) <= MODE_TOL
+                                                         else float(w)))
         omegas = np.array(omegas)
         residues = []
         scale = max(1.0, np.abs(A).max())
         for w in omegas:
-            p = np.exp(1j * w)
+            p = 1.0 if w == 0.0 else (-1.0 if w == np.pi else np.exp(1j * w))
             alg = int(np.sum(np.abs(lam - p) <= 1e-6))
-            geo = n - _rank(A - p * np.eye(n))
+            geo = n - _rank(A - p * np.eye(n), scale)
             if geo != alg:
                 raise ModeError(f"{name}: mode {mode_label(w)} is not semisimple "
                                 f"(algebraic multiplicity {alg}, geometric {geo})")
             if alg != m:
                 raise ModeError(f"{name}: mode {mode_label(w)} has multiplicity {alg}; every "
                                 f"mode must have multiplicity m = {m}")
-            if _rank(np.hstack([A - p * np.eye(n), B])) < n:
+            if _rank(np.hstack([A - p * np.eye(n), B]), scale) < n:
                 raise AgentError(f"{name}: (A, B) is not controllable at mode {mode_label(w)}")
-            if _rank(np.vstack([A - p * np.eye(n), C])) < n:
+            if _rank(np.vstack([A - p * np.eye(n), C]), scale) < n:
                 raise AgentError(f"{name}: (C, A) is not observable at mode {mode_label(w)}")
             # residue C P B with the spectral projector P of the semisimple eigenvalue p
             idx = np.abs(lam - p) <= 1e-6 * scale
@@ -423,6 +429,11 @@ class Agent:
     persistent: PersistentPart
     nonlinear: object | None = None
     x0: NDArray | None = None
+
+    @classmethod
+    def from_control(cls, sys, name: str = "agent", nonlinear=None, x0=None) -> Agent:
+        """An agent whose persistent part is a python-control discrete-time system."""
+        return cls(name, PersistentPart.from_control(sys, name=name), nonlinear, x0)
 
     @property
     def m(self) -> int:

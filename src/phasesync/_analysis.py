@@ -56,12 +56,21 @@ def _eigen_angle(B) -> float:
 def analyze_graph(L, tol: float = 1e-6) -> GraphAnalysis:
     """Decompose ``L`` (eq. (9)) and compute ``phi_ess(L_jj)`` for every block.
 
+    ``L`` is a Laplacian (dense or sparse) or a networkx graph (edge ``j -> i`` when
+    ``i`` receives from ``j``; nodes in sorted order).
+
     Examples
     --------
     >>> a = analyze_graph([[1.0, -1.0], [0.0, 0.0]])
     >>> a.components, a.essential_phases
     ([[1], [0]], [0.0, 0.0])
     """
+    import networkx as nx
+
+    if isinstance(L, nx.Graph):
+        from ._interop import laplacian_from_networkx
+
+        L = laplacian_from_networkx(L)[0]
     F = decompose(L)
     ess, eig = [], []
     for j in range(F.n_components):

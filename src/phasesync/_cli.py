@@ -156,6 +156,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "design can converge much more slowly")
     d.add_argument("--no-figures", action="store_true", help="do not draw figures")
     d.set_defaults(func=_cmd_design, parser=d)
+    from ._sweep import add_parser as add_sweep_parser
+
+    add_sweep_parser(sub)
     p.set_defaults(parser=p)
     return p
 

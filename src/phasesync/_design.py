@@ -359,6 +359,19 @@ class Design:
         """``{group: FIRController}`` with ``eps`` included."""
         return {g: FIRController(self.taps_as_applied(g)) for g in range(len(self.groups))}
 
+    def controllers_to_control(self, dt=True, form: str = "tf") -> dict:
+        """``{group: system}``: the controllers as applied, as python-control systems
+        (see :func:`phasesync._interop.controllers_to_control`)."""
+        from ._interop import controllers_to_control
+
+        return controllers_to_control(self, dt, form)
+
+    def closed_loop(self, dt=True):
+        """The linear closed-loop network as a python-control ``StateSpace``."""
+        from ._interop import closed_loop
+
+        return closed_loop(self, dt)
+
     def group_index(self) -> NDArray:
         """Controller group of every agent."""
         idx = np.zeros(self.network.n, dtype=int)

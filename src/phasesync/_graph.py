@@ -80,13 +80,13 @@ def adjacency_from_edges(
     return sp.csr_matrix((vals, (rows, cols)), shape=(size, size))
 
 
-def _adjacency(source) -> sp.csr_matrix:
+def _adjacency(source, weight: str = "weight") -> sp.csr_matrix:
     if isinstance(source, nx.Graph):
         nodes = list(source.nodes)
         if nodes != list(range(len(nodes))):
             source = nx.convert_node_labels_to_integers(source, ordering="sorted")
         G = source.to_directed() if not source.is_directed() else source
-        edges = [(u, v, d.get("weight", 1.0)) for u, v, d in G.edges(data=True)]
+        edges = [(u, v, d.get(weight, 1.0)) for u, v, d in G.edges(data=True)]
         return adjacency_from_edges(edges, n=G.number_of_nodes())
     if isinstance(source, (list, tuple)) and source and all(isinstance(e, tuple) for e in source):
         return adjacency_from_edges(source)
@@ -101,15 +101,21 @@ def _adjacency(source) -> sp.csr_matrix:
     return A
 
 
-def laplacian_matrix(source, *, sparse: bool | None = None):
+def laplacian_matrix(source, *, sparse: bool | None = None, weight: str = "weight"):
     """Laplacian ``L = D - A`` in the paper's convention.
+
+    Row ``i`` holds what agent ``i`` receives: ``L_ij = -a_ij`` (``a_ij > 0`` when ``i``
+    receives from ``j``, an edge ``j -> i``), ``L_ii = sum_j a_ij`` (in-degree). networkx's
+    ``nx.laplacian_matrix`` uses out-degrees on a digraph; for the same graph ``G``,
+    ``laplacian_matrix(G)`` equals ``nx.laplacian_matrix(G.reverse())``.
 
     Parameters
     ----------
     source : array_like, scipy sparse matrix, networkx graph or list of edges
         * (n, n) array or sparse matrix: the adjacency, ``A[i, j] = a_ij`` (i receives
           from j);
-        * networkx ``DiGraph``/``Graph``: edge ``u -> v`` with attribute ``weight``;
+        * networkx ``DiGraph``/``Graph``: edge ``u -> v`` with attribute ``weight``
+          (the name is the ``weight`` argument; default 1);
         * list of ``(u, v[, w])`` *tuples*: edges ``u -> v`` (a list of lists or an
           ndarray is read as a matrix).
     sparse : bool, optional
@@ -130,7 +136,7 @@ def laplacian_matrix(source, *, sparse: bool | None = None):
     >>> laplacian_matrix([(0, 1, 2.0)]).tolist()
     [[0.0, 0.0], [-2.0, 2.0]]
     """
-    A = _adjacency(source)
+    A = _adjacency(source, weight)
     L = sp.diags(np.asarray(A.sum(axis=1)).ravel()) - A
     if sparse is None:
         sparse = sp.issparse(source) or isinstance(source, nx.Graph) or A.shape[0] > 2000

@@ -19,15 +19,18 @@ from .errors import GraphError, ModeError, PhaseSyncError
 __all__ = ["Network"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Network:
     """Heterogeneous network of Sec. III.
 
     Parameters
     ----------
     agents : sequence of Agent
-    L : (n, n) array_like or sparse
-        Laplacian in the paper's convention (``a_ij > 0``: i receives from j).
+    L : (n, n) array_like, sparse, or a networkx graph
+        Laplacian in the paper's convention (``a_ij > 0``: i receives from j), or a
+        networkx graph with an edge ``j -> i`` when ``i`` receives from ``j`` (attribute
+        ``weight``, default 1); its nodes, sorted, become agents ``0 .. n-1`` and the
+        order is kept in ``meta["nodes"]``.
     clusters : sequence of int, optional
         Cluster label per agent (for the 4C architecture, Theorem 3).
     name : str
@@ -49,6 +52,14 @@ class Network:
         object.__setattr__(self, "agents", agents)
         if not agents:
             raise PhaseSyncError("a network needs at least one agent")
+        import networkx as nx
+
+        if isinstance(self.L, nx.Graph):
+            from ._interop import laplacian_from_networkx
+
+            Lg, nodes = laplacian_from_networkx(self.L)
+            object.__setattr__(self, "meta", {**self.meta, "nodes": nodes})
+            object.__setattr__(self, "L", Lg)
         L = validate_laplacian(self.L)
         if L.shape[0] != len(agents):
             raise GraphError(f"Laplacian is {L.shape[0]}x{L.shape[0]} but there are "
@@ -92,8 +103,37 @@ class Network:
         """``N_{l i}`` of every agent at mode ``e^{j omega}``."""
         return [a.persistent.residue(omega) for a in self.agents]
 
+    def __eq__(self, other) -> bool:
+        """Same agents (names, realizations, nonlinear parts, initial states), same
+        Laplacian, clusters and name."""
+        if not isinstance(other, Network):
+            return NotImplemented
+        if (self.name, self.n, self.clusters) != (other.name, other.n, other.clusters):
+            return False
+        if (self.laplacian(dense=False) != other.laplacian(dense=False)).nnz:
+            return False
+        return all(_same_agent(a, b) for a, b in zip(self.agents, other.agents, strict=True))
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def to_networkx(self):
+        """The digraph (see :func:`phasesync._interop.network_to_networkx`)."""
+        from ._interop import network_to_networkx
+
+        return network_to_networkx(self)
+
     def laplacian(self, dense: bool = True):
         """The Laplacian (dense ndarray or CSR)."""
         if dense:
             return self.L.toarray() if sp.issparse(self.L) else np.asarray(self.L)
         return sp.csr_matrix(self.L)
+
+
+def _same_agent(a, b) -> bool:
+    pa, pb = a.persistent, b.persistent
+    same = (a.name == b.name and pa.A.shape == pb.A.shape and np.array_equal(pa.A, pb.A)
+            and np.array_equal(pa.B, pb.B) and np.array_equal(pa.C, pb.C)
+            and a.nonlinear == b.nonlinear)
+    if (a.x0 is None) != (b.x0 is None):
+        return False
+    return bool(same and (a.x0 is None or np.array_equal(a.x0, b.x0)))

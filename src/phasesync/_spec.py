@@ -40,7 +40,8 @@ from ._nonlinear import make_nonlinearity
 from ._schema import MAX_NAME, SPEC, check, quote
 from .errors import PhaseSyncError, SpecError
 
-__all__ = ["load_network", "loads_network", "dump_network", "dumps_network"]
+__all__ = ["load_network", "loads_network", "network_from_dict", "dump_network",
+           "dumps_network"]
 
 
 #: Largest spec file read (bytes); a larger one is refused before it is read.
@@ -144,12 +145,31 @@ def loads_network(text: str, source: str = "<string>") -> Network:
         raise SpecError(f"{source}: not valid TOML: {_one_line(str(exc))}") from None
     except RecursionError:
         raise SpecError(f"{source}: not valid TOML: nested too deeply") from None
+    return network_from_dict(doc, source)
+
+
+def network_from_dict(doc: dict, source: str = "<dict>") -> Network:
+    """A network from a parsed spec document (the dict ``tomllib`` gives), checked as a
+    spec file is.
+
+    Examples
+    --------
+    >>> net = network_from_dict({"graph": {"edges": [[0, 1, 1.0]]}, "agents": [
+    ...     {"name": "a", "persistent": {"form": "residues",
+    ...                                  "modes": [{"omega": 0.0, "residue": [[1.0]]}]}},
+    ...     {"name": "b", "persistent": {"form": "residues",
+    ...                                  "modes": [{"omega": 0.0, "residue": [[2.0]]}]}}]})
+    >>> net.n, net.m
+    (2, 1)
+    """
     try:
         check(doc, SPEC)
         return _build(doc, source)
+    except RecursionError:
+        raise SpecError(f"{source}: nested too deeply") from None
     except SpecError as exc:
         raise SpecError(f"{source}: {_one_line(str(exc))}") from None
-    except PhaseSyncError as exc:  # raised by a constructor after the schema check
+    except PhaseSyncError as exc:
         raise SpecError(f"{source}: {_one_line(str(exc))}") from None
 
 

@@ -101,8 +101,10 @@ class SweepSpec:
         return math.prod(len(v) for v in self.axes.values()) * len(self.seeds)
 
     def points(self) -> list[dict]:
-        """Every point, grid order (last axis fastest, seeds innermost), each with its
-        ``key``."""
+        """Every point with its ``key``, in grid order.
+
+        The last axis varies fastest, seeds innermost.
+        """
         names = list(self.axes)
         out = []
         for combo in itertools.product(*(self.axes[k] for k in names)):
@@ -176,7 +178,7 @@ def _show(v) -> str:
 
 
 def _axis(ck: _Checker, key: str, v, where: str) -> tuple:
-    """The values of one ``[network]`` key (see the module docs for the forms)."""
+    """Parse the values of one ``[network]`` key (forms: see ``docs/sweep.md``)."""
     from ._nonlinear import NONLINEARITIES
 
     if key in _INT:
@@ -344,9 +346,11 @@ def load_sweep(path) -> SweepSpec:
 
 # -- one point -------------------------------------------------------------------------
 def make_network(point: dict):
-    """The network of a point: :func:`phasesync.random_graph` then
-    :func:`phasesync.random_agents`, both drawing from ``default_rng(seed)`` (as
-    :func:`phasesync.random_network`)."""
+    """Build the network of a point.
+
+    :func:`phasesync.random_graph` then :func:`phasesync.random_agents`, both drawing
+    from ``default_rng(seed)``: the same draws as :func:`phasesync.random_network`.
+    """
     from ._generate import random_agents, random_graph
     from ._graph import adjacency_from_edges, laplacian_matrix
     from ._network import Network
@@ -396,8 +400,9 @@ def run_point(point: dict) -> dict:
     The design is :func:`phasesync.design` with ``search=False`` (one balanced
     candidate, coarse gain search) and ``throw=False``; the tightness search is
     :func:`phasesync._tightness.search_controllers`. Errors of the library are recorded in
-    the ``error`` column (they are deterministic: retrying cannot help); anything else
-    propagates, so the cluster retries it.
+    the ``error`` column (they are deterministic: retrying cannot help), as are
+    linear-algebra failures (``LinAlgError``); anything else propagates, so the cluster
+    retries it.
 
     Notes
     -----
@@ -420,7 +425,7 @@ def run_point(point: dict) -> dict:
            "seed": int(point["seed"]),
            "n_components": 0, "phi_ess": "[]", "phi_ess_max": math.nan, "conditions": "{}",
            "margin_uniform": math.nan, "margin_component": math.nan,
-           "holds_uniform": False, "holds_component": False,
+           "holds_uniform": False, "holds_component": False, "holds_4c": False,
            "worst_div": math.nan, "worst_phi": math.nan, "architecture": "",
            "eps": math.nan, "radius": math.nan, "settling": math.nan, "outcome": "",
            "verified_linear": False, "certified_nonlinear": "", "simulated_sync": False,
@@ -444,7 +449,7 @@ def run_point(point: dict) -> dict:
                 t1 = time.perf_counter()
                 _search_columns(row, net, d, ti, search_controllers)
                 row["wall_search_s"] = time.perf_counter() - t1
-    except PhaseSyncError as exc:
+    except (PhaseSyncError, np.linalg.LinAlgError) as exc:
         row["error"] = f"{type(exc).__name__}: {exc}"[:500]
     row["conservative"] = bool(not row["error"] and not row["holds_component"]
                                and row["search_component_sync"])
@@ -466,7 +471,10 @@ def _design_columns(row: dict, d) -> None:
                margin_component=_min_margin(comp),
                holds_uniform=any(c.holds for c in d.conditions.all
                                  if c.architecture == "uniform"),
-               holds_component=any(c.holds for c in d.conditions.all),
+               # Theorem 1 (uniform => component-wise: smaller groups, smaller phi_ess)
+               holds_component=any(c.holds for c in d.conditions.all
+                                   if c.architecture in ("uniform", "component")),
+               holds_4c=any(c.holds for c in d.conditions.all if c.architecture == "4c"),
                worst_div=worst["div"] if worst else 0.0,
                worst_phi=worst["phi_ess"] if worst else 0.0,
                architecture=d.architecture or "", outcome=d.outcome.label,
@@ -492,15 +500,16 @@ def _search_columns(row: dict, net, d, ti: dict, search) -> None:
     side = agent_side(net, d.analysis.form.components)
     kw = {"starts": ti["starts"], "iterations": ti["iterations"], "method": ti["method"],
           "seed": int(row["seed"]), "side": side}
-    warm = None
-    if "component" in ti["structures"] or "agent" in ti["structures"]:
-        warm = search(net, "component", aligners=aligners, **kw)
-        evals = warm.evaluations
+    # the component search always runs: it is the agent search's warm start
+    comp_res = search(net, "component", aligners=aligners, **kw)
+    evals = comp_res.evaluations
     if "component" in ti["structures"]:
-        row.update(search_component_radius=warm.radius, search_component_start=warm.start_radius,
-                   search_component_sync=warm.synchronizes)
+        row.update(search_component_radius=comp_res.radius,
+                   search_component_start=comp_res.start_radius,
+                   search_component_sync=comp_res.synchronizes)
     if "agent" in ti["structures"]:
-        res = search(net, "agent", warm=warm if np.isfinite(warm.radius) else None, **kw)
+        warm = comp_res if np.isfinite(comp_res.radius) else None
+        res = search(net, "agent", warm=warm, **kw)
         evals += res.evaluations
         row.update(search_agent_radius=res.radius, search_agent_start=res.start_radius,
                    search_agent_sync=res.synchronizes)
@@ -535,8 +544,10 @@ def write_point(out, row: dict) -> Path:
 
 
 def read_store(out, keys=None):
-    """Every finished point of ``out`` as one ``pandas.DataFrame`` (sorted by key; in the
-    order of ``keys`` when given, skipping the missing ones)."""
+    """Read every finished point of ``out`` into one ``pandas.DataFrame``.
+
+    Sorted by key; in the order of ``keys`` when given, skipping the missing ones.
+    """
     import pandas as pd
 
     files = sorted(_store(out).glob("point-*.parquet"))
@@ -663,8 +674,10 @@ _BINS = (0.0, -0.05, -0.15, -0.3, -0.6, -np.inf)
 
 
 def conservatism_table(df):
-    """Failing points by condition margin: how often, and by how much, the condition of
-    Theorem 1 (``div + phi_ess < pi/2``) is conservative.
+    """Tabulate the failing points by condition margin.
+
+    How often, and by how much, the condition of Theorem 1 (``div + phi_ess < pi/2``) is
+    conservative.
 
     Returns
     -------
@@ -709,10 +722,12 @@ def _plain(s: str) -> str:
 
 
 def plot_tradeoff(df, ax=None):
-    """Diversity against essential phase, one point per network (its worst term),
-    coloured by outcome, with the line ``div + phi_ess = pi/2`` of Theorem 1; failing
-    conservative points (a synchronizing controller found anyway) are ringed and the
-    region the condition excludes is shaded."""
+    """Draw diversity against essential phase, one point per network (its worst term).
+
+    Coloured by outcome, with the line ``div + phi_ess = pi/2`` of Theorem 1; failing
+    conservative points (a synchronizing controller found anyway) are ringed, the region
+    the condition excludes is shaded and the conservative band hatched.
+    """
     import matplotlib.pyplot as plt
 
     if ax is None:
@@ -729,6 +744,10 @@ def plot_tradeoff(df, ax=None):
                        label=f"{cat} ({len(sel)})", zorder=2)
     cons = ok[ok["conservative"]]
     if len(cons):
+        top = float(min((cons["worst_phi"] + cons["worst_div"]).max(), np.pi))
+        ax.fill_between(x, np.pi / 2 - x, np.clip(top - x, 0, np.pi / 2), color="tab:orange",
+                        alpha=0.15, hatch="//", lw=0, zorder=1,
+                        label=f"conservative region (up to div + phi_ess = {top:.2f})")
         ax.scatter(cons["worst_phi"], cons["worst_div"], s=60, facecolors="none",
                    edgecolors="tab:orange", lw=1, zorder=3,
                    label="conservative: fails, yet a component FIR synchronizes")
@@ -814,6 +833,9 @@ def sweep_report(out) -> dict:
              f"mode and component) holds for {int(ok['holds_component'].sum())}, fails for "
              f"{len(fail)}; errors: {int((df['error'] != '').sum())}.", "",
              "Outcomes: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())) + ".", "",
+             "Designs by architecture: " + ", ".join(
+                 f"{k or 'none'} {v}" for k, v in sorted(
+                     ok["architecture"].value_counts().items())) + ".", "",
              f"Conservatism: of {int(allrow['searched'])} failing networks searched, "
              f"{int(allrow['conservative'])} synchronize with one FIR per component anyway "
              f"(fraction {allrow['fraction']:.3g}); {int(allrow['agent-specific'])} with "
@@ -866,5 +888,5 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--report", metavar="DIR", default=None,
                    help="redraw the figures and report from the store in DIR; run nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=_cmd_sweep)
+    p.set_defaults(func=_cmd_sweep, parser=p)
     return p

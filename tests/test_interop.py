@@ -1,0 +1,115 @@
+"""python-control and networkx in and out."""
+
+import control
+import networkx as nx
+import numpy as np
+import pytest
+
+import phasesync as ps
+
+
+@pytest.fixture(scope="module")
+def paper_design():
+    return ps.design(ps.paper_network(), search=False, throw=False)
+
+
+def _disagreement_radius(A, m_modes):
+    lam = np.linalg.eigvals(A)
+    on = np.abs(np.abs(lam) - 1) < 1e-7
+    assert on.sum() == m_modes
+    return float(np.abs(lam[~on]).max())
+
+
+def test_controllers_as_applied_close_the_loop_in_python_control(paper_design):
+    d = paper_design
+    net = d.network
+    ks = d.controllers_to_control(dt=0.1, form="tf")
+    assert all(k.dt == 0.1 for k in ks.values())
+    # the FIR at z = 1 is sum_k C_k, eps included
+    np.testing.assert_allclose(np.real(ks[0](1.0)), d.taps_as_applied(0).sum(axis=0),
+                               atol=1e-12)
+    # u = -C(z) (L kron I) y around the agents: python-control's own feedback
+    P = control.append(*[control.ss(*(a.persistent.A, a.persistent.B, a.persistent.C,
+                                       np.zeros((2, 2))), 0.1) for a in net.agents])
+    Kss = d.controllers_to_control(dt=0.1, form="ss")
+    idx = d.group_index()
+    Kd = control.append(*[Kss[int(idx[i])] for i in range(net.n)])
+    H = Kd * control.ss([], [], [], np.kron(net.laplacian(), np.eye(2)), 0.1)
+    cl = control.feedback(P, H, sign=-1)
+    r = _disagreement_radius(cl.A, 2 * len(net.omegas) + 2)
+    assert r == pytest.approx(d.radius, rel=1e-8)
+    # and phasesync's own export agrees
+    r2 = _disagreement_radius(d.closed_loop().A, 2 * len(net.omegas) + 2)
+    assert r2 == pytest.approx(d.radius, rel=1e-8)
+
+
+def test_fir_state_space_and_transfer_function_agree(paper_design):
+    tf = paper_design.controllers_to_control(form="tf")[0]
+    ss = paper_design.controllers_to_control(form="ss")[0]
+    for z in (1.0, np.exp(0.3j), -0.5 + 0.2j):
+        np.testing.assert_allclose(tf(z), ss(z), atol=1e-12)
+    with pytest.raises(ps.errors.PhaseSyncError, match="dt"):
+        paper_design.controllers_to_control(dt=-1)
+
+
+def test_networkx_in_and_out():
+    net = ps.paper_network()
+    G = net.to_networkx()
+    assert G.number_of_nodes() == 5 and G.nodes[0]["name"] == "P1"
+    for j, i, w in G.edges(data="weight"):
+        assert net.laplacian()[i, j] == -w        # j -> i: i receives from j
+    again = ps.Network(net.agents, G, name=net.name)
+    assert again == net
+    np.testing.assert_array_equal(ps.laplacian_matrix(G, sparse=False), net.laplacian())
+    np.testing.assert_allclose(ps.laplacian_matrix(G, sparse=False),
+                               nx.laplacian_matrix(G.reverse(), nodelist=range(5)).toarray())
+    a = ps.analyze_graph(G)
+    assert a.components == [[0, 1, 2], [3], [4]]
+
+
+def test_networkx_labels_are_mapped_and_kept():
+    net = ps.paper_network()
+    G = nx.DiGraph()
+    names = ["e", "a", "c", "b", "d"]  # sorted: a b c d e
+    L = net.laplacian()
+    for i in range(5):
+        for j in range(5):
+            if i != j and L[i, j] < 0:
+                G.add_edge(sorted(names)[j], sorted(names)[i], w=-L[i, j])
+    for v in names:
+        G.add_node(v)
+    np.testing.assert_array_equal(ps.laplacian_matrix(G, weight="w", sparse=False), L)
+    for u, v in G.edges:
+        G.edges[u, v]["weight"] = G.edges[u, v]["w"]
+    n2 = ps.Network(net.agents, G)
+    assert n2.meta["nodes"] == sorted(names)
+    np.testing.assert_array_equal(n2.laplacian(), L)
+
+
+def test_network_equality_and_round_trips():
+    net = ps.paper_network()
+    assert ps.loads_network(ps.dumps_network(net)) == net
+    other = ps.random_network(5, seed=1)
+    assert other != net and (net == 3) is False
+
+
+def test_agent_from_control():
+    C = np.array([[1.0, 0.5], [0.0, 2.0]])
+    sys = control.ss(-np.eye(2), np.eye(2), C, np.zeros((2, 2)), True)
+    a = ps.Agent.from_control(sys, name="ctl")
+    assert a.name == "ctl" and a.persistent.omegas.tolist() == [np.pi]
+    np.testing.assert_allclose(a.persistent.residue(np.pi), C)
+    with pytest.raises(ps.errors.AgentError, match="discrete-time"):
+        ps.Agent.from_control(control.ss(-1.0, 1.0, 1.0, 0.0), name="ct")
+
+
+def test_network_from_dict_checks_like_a_file():
+    doc = {"graph": {"edges": [[0, 1, 1.0]]}, "agents": [
+        {"name": "a", "persistent": {"form": "residues",
+                                     "modes": [{"omega": 0.0, "residue": [[1.0]]}]}},
+        {"name": "b", "persistent": {"form": "residues",
+                                     "modes": [{"omega": 0.0, "residue": [[2.0]]}]}}]}
+    assert ps.network_from_dict(doc).n == 2
+    doc["agents"][0]["nonlinaer"] = {}
+    with pytest.raises(ps.errors.SpecError, match="did you mean 'nonlinear'"):
+        ps.network_from_dict(doc, source="mine")

@@ -1,0 +1,222 @@
+"""Sweeps on Dask: the sweep file's schema, one point, the store, resume, worker loss."""
+
+import argparse
+import os
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import phasesync as ps
+
+distributed = pytest.importorskip("distributed")
+pd = pytest.importorskip("pandas")
+pytest.importorskip("pyarrow")
+
+from phasesync import _sweep as sw  # noqa: E402
+from phasesync._tightness import search_controllers  # noqa: E402
+
+TINY = """
+[sweep]
+name = "tiny"
+seeds = {seeds}
+[network]
+n = 5
+components = [1, 2]
+diversity = [0.3, 1.3]
+[design]
+simulate_steps = 50
+[tightness]
+starts = 2
+iterations = 5
+"""
+
+
+def tiny(tmp_path, seeds=1, name="tiny.toml"):
+    p = tmp_path / name
+    p.write_text(TINY.format(seeds=seeds))
+    return p
+
+
+def same_store(a, b):
+    pd.testing.assert_frame_equal(a.drop(columns=list(sw.WALL_COLUMNS)),
+                                  b.drop(columns=list(sw.WALL_COLUMNS)))
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as c:
+        yield c
+
+
+# -- the sweep file ------------------------------------------------------------------------
+def test_example_sweep_file_loads():
+    spec = sw.load_sweep(os.path.join(os.path.dirname(__file__), "..", "examples",
+                                      "sweep.toml"))
+    assert spec.size == 2 * 2 * 2 * 2 * 4 * 4
+    keys = [p["key"] for p in spec.points()]
+    assert len(set(keys)) == spec.size
+    assert keys == [p["key"] for p in spec.points()]  # stable
+
+
+@pytest.mark.parametrize("text, match", [
+    ("[network]\nfamilly = 'tree'\n", r"x\.toml: network\.familly: unknown key \(did you "
+                                      r"mean 'family'\?\)"),
+    ("[netwrk]\nn = 5\n", r"netwrk: unknown key \(did you mean 'network'\?\)"),
+    ("[network]\nn = 1\n", r"network\.n: expected an integer in \[2, 500\]; got 1"),
+    ("[network]\nn = true\n", r"network\.n: expected an integer; got True"),
+    ("[network]\nn = [5, 'a']\n", r"network\.n\[1\]: expected an integer"),
+    ("[network]\ndiversity = 1.6\n", r"network\.diversity: expected a finite number"),
+    ("[network]\nweights = [2.0, 1.0]\n", r"network\.weights: expected low <= high"),
+    ("[network]\nfamily = 'ring_chord'\n", r"did you mean 'ring_chords'\?"),
+    ("[network]\nn = 4\ncomponents = 5\n", r"5 components exceed n = 4"),
+    ("[network]\ndiversity = [[0.1, 0.2, 0.3]]\n", r"3 per-mode values for 2 modes"),
+    ("[sweep]\nseeds = 600000\n[network]\nn = [5, 6]\n", r"1200000 points .* limit is 1000000"),
+    ("[sweep]\nseeds = 10000000000\n", r"sweep\.seeds: expected an integer in"),
+    ("[tightness]\nmethod = 'bfgs'\n", r"tightness\.method: expected one of slp, nelder-mead"),
+    ("[network\n", r"x\.toml: not valid TOML"),
+])
+def test_bad_sweep_files_are_refused_in_one_line(text, match):
+    with pytest.raises(ps.errors.SpecError, match=match) as info:
+        sw.loads_sweep(text, "x.toml")
+    assert "\n" not in str(info.value)
+    assert isinstance(info.value, ps.errors.PhaseSyncError)
+
+
+def test_ranges_and_per_mode_diversity():
+    spec = sw.loads_sweep("[network]\ndiversity = [[0.1, 0.2], 0.5]\n"
+                          "gain = {start = 0.0, stop = 0.02, num = 3}\n")
+    assert spec.axes["diversity"] == ((0.1, 0.2), 0.5)
+    np.testing.assert_allclose(spec.axes["gain"], [0.0, 0.01, 0.02])
+    assert spec.size == 6
+
+
+# -- one point and the tightness search ------------------------------------------------------
+def test_search_result_is_a_checked_closed_loop():
+    """A failing network: the radius of the controllers found, recomputed on the whole
+    reduced loop (persistent modes removed in closed form), is the one reported."""
+    from phasesync._loop import agent_side, small_gain_system
+
+    net = ps.random_network(5, components=2, diversity=1.4, seed=2, nonlinear=None)
+    d = ps.design(net, search=False, throw=False, simulate_steps=20)
+    # Theorems 1 and 2 fail (a 4C design with automatic clusters may still exist)
+    assert not any(c.holds for c in d.conditions.all
+                   if c.architecture in ("uniform", "component"))
+    side = agent_side(net)
+    res = search_controllers(net, "component", starts=2, iterations=10, side=side)
+    index = np.zeros(net.n, dtype=int)
+    for j, J in enumerate(side.components):
+        index[J] = j
+    residues = [np.stack(net.residues(w)) for w in net.omegas]
+    A, *_ , leak = small_gain_system(side, [ps.FIRController(t) for t in res.taps], index,
+                                     residues)
+    assert leak < 1e-8
+    np.testing.assert_allclose(np.abs(np.linalg.eigvals(A)).max(), res.radius, atol=1e-8)
+    assert res.radius <= res.start_radius + 1e-12
+    agent = search_controllers(net, "agent", starts=1, iterations=5, side=side, warm=res)
+    assert agent.radius <= res.radius + 1e-9  # component FIRs are agent FIRs too
+
+
+def test_point_is_deterministic(tmp_path):
+    p = next(q for q in sw.load_sweep(tiny(tmp_path)).points() if q["diversity"] == 1.3)
+    a, b = sw.run_point(p), sw.run_point(p)
+    same_store(pd.DataFrame([a]), pd.DataFrame([b]))
+    assert a["error"] == "" and a["searched"] == "agent,component"
+    assert a["holds_component"] == (a["margin_component"] > 0)
+
+
+def test_point_network_is_random_network():
+    """A point can be rebuilt outside the sweep with phasesync.random_network."""
+    p = sw.loads_sweep("[sweep]\nseeds = [7]\n[network]\nn = 6\ncomponents = 2\n"
+                       "diversity = 0.4\n").points()[0]
+    a = sw.make_network(p)
+    b = ps.random_network(6, components=2, diversity=0.4, seed=7)
+    np.testing.assert_array_equal(a.laplacian(), b.laplacian())
+    for w in a.omegas:
+        np.testing.assert_array_equal(np.stack(a.residues(w)), np.stack(b.residues(w)))
+
+
+# -- the cluster -----------------------------------------------------------------------------
+def test_sweep_on_local_cluster_same_seed_same_store(tmp_path):
+    """scheduler=None: a LocalCluster of its own; the same file gives the same store."""
+    spec = tiny(tmp_path)
+    df = sw.run_sweep(spec, tmp_path / "a", workers=1, progress=False)
+    assert len(df) == 4 and df.attrs["computed"] == 4 and not df.attrs["failed"]
+    assert (df["error"] == "").all()
+    assert set(df["category"]) <= {"certified", "not certified", "conservative",
+                                   "agent-specific only", "none found"}
+    assert (~df["holds_component"]).any()  # some condition fails: the search ran
+    df.to_pickle(tmp_path / "a.pkl")
+    paths = sw.sweep_report(tmp_path / "a")
+    assert all(p.stat().st_size > 0 for p in paths.values())
+    assert "Conservatism by condition margin" in paths["report"].read_text()
+
+
+def test_resume_does_not_recompute_and_same_store(tmp_path, cluster):
+    spec = tiny(tmp_path)
+    addr = cluster.scheduler_address
+    first = sw.run_sweep(spec, tmp_path / "out", scheduler=addr, progress=False)
+    assert len(first) == 4
+    files = sorted((tmp_path / "out" / "store").glob("point-*.parquet"))
+    files[0].unlink()
+    stamps = {f: f.stat().st_mtime_ns for f in files[1:]}
+    again = sw.run_sweep(spec, tmp_path / "out", scheduler=addr, progress=False)
+    assert again.attrs["computed"] == 1 and again.attrs["skipped"] == 3
+    assert {f: f.stat().st_mtime_ns for f in files[1:]} == stamps
+    same_store(first, again)
+    # a second store from the same file on the other code path (two workers, shared
+    # cluster) is identical
+    other = sw.run_sweep(spec, tmp_path / "other", scheduler=addr, progress=False)
+    same_store(first, other)
+
+
+def test_killing_a_worker_loses_nothing(tmp_path, cluster):
+    spec = tiny(tmp_path, seeds=3)  # 12 points
+    out = tmp_path / "out"
+    store = out / "store"
+    result = {}
+    t = threading.Thread(target=lambda: result.update(
+        df=sw.run_sweep(spec, out, scheduler=cluster.scheduler_address, progress=False)))
+    t.start()
+    with distributed.Client(cluster.scheduler_address) as client:
+        deadline = time.time() + 60
+        while time.time() < deadline and len(list(store.glob("point-*.parquet"))) < 2:
+            time.sleep(0.05)
+        before = {f.name: f.read_bytes() for f in store.glob("point-*.parquet")}
+        assert 2 <= len(before) < 12
+        busy = [w for w, keys in client.processing().items() if keys] or \
+            list(client.scheduler_info()["workers"])
+        pids = client.run(os.getpid, workers=busy[:1])
+        os.kill(next(iter(pids.values())), signal.SIGKILL)
+    t.join(180)
+    assert not t.is_alive()
+    df = result["df"]
+    assert len(df) == 12 and not df.attrs["failed"]
+    assert sw.finished_keys(out) == {p["key"] for p in sw.load_sweep(spec).points()}
+    for name, data in before.items():
+        assert (store / name).read_bytes() == data
+
+
+# -- the command line ------------------------------------------------------------------------
+def test_cli_sweep_and_report(tmp_path, cluster, capsys):
+    parser = argparse.ArgumentParser(prog="phasesync")
+    sub = parser.add_subparsers(dest="command", required=True)
+    sw.add_parser(sub)
+    spec = tiny(tmp_path)
+    out = tmp_path / "cli"
+    args = parser.parse_args(["sweep", str(spec), "--out", str(out), "--scheduler",
+                              cluster.scheduler_address, "--no-progress"])
+    assert args.func(args) == 0
+    assert "4 of 4 points in the store" in capsys.readouterr().out
+    (out / "tradeoff.png").unlink()
+    args = parser.parse_args(["sweep", "--report", str(out)])
+    assert args.func(args) == 0
+    assert (out / "tradeoff.png").exists()
+    with pytest.raises(ps.errors.PhaseSyncError, match="one of them"):
+        args = parser.parse_args(["sweep"])
+        args.func(args)
+    with pytest.raises(ps.errors.PhaseSyncError, match="no finished points"):
+        sw.sweep_report(tmp_path / "empty")
