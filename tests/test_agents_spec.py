@@ -91,8 +91,39 @@ def test_nonlinear_parts_are_finite_gain(cls):
 
 
 def test_registry_and_custom_nonlinearity():
-    assert set(NONLINEARITIES) >= {"saturation", "dead_zone", "oscillator",
-                                   "nonlinear_damping", "logistic"}
+    """A registered kind (the docs' example) loads from a spec and simulates."""
+    from dataclasses import dataclass
+
+    from phasesync import StableNonlinearity, register_nonlinearity
+
+    @register_nonlinearity
+    @dataclass(frozen=True)
+    class CubicSat(StableNonlinearity):
+        gain: float = 0.1
+        kind = "test_cubic_sat"
+        n_states = 1
+
+        def gain_bound(self):
+            return self.gain
+
+        def output(self, x):
+            u = x[..., 0]
+            return self.gain * u / (1 + u * u)
+
+        def update(self, x, u):
+            return u[..., None] + 0 * x
+
+    try:
+        text = (SPECS / "good_two_forms.toml").read_text().replace(
+            'kind = "saturation"', 'kind = "test_cubic_sat"').replace("limit = 1.0\n", "")
+        net = loads_network(text)
+        nl = net.agents[0].nonlinear
+        assert isinstance(nl, CubicSat) and nl.gain_bound() == nl.gain
+        assert abs(nl.response(np.full((3, 2), 1.0))[1, 0]) == pytest.approx(nl.gain / 2)
+        with pytest.raises(errors.SpecError, match="limit"):
+            loads_network(text.replace("gain = ", "limit = 2.0\ngain = ", 1))
+    finally:
+        NONLINEARITIES.pop("test_cubic_sat", None)
     with pytest.raises(errors.NonlinearityError, match="unknown nonlinearity"):
         make_nonlinearity("nope")
     with pytest.raises(errors.NonlinearityError, match="rho must be < 1"):
@@ -119,10 +150,6 @@ def test_good_spec_with_two_forms():
     net = load_network(SPECS / "good_two_forms.toml")
     assert net.n == 2 and net.agents[0].nonlinear.kind == "saturation"
     np.testing.assert_allclose(net.residues(np.pi / 4)[0], np.eye(2) * (1 + 0.5j))
-
-
-def test_at_least_twenty_kinds_of_bad_specs():
-    assert len(BAD) >= 20
 
 
 @pytest.mark.parametrize("path", BAD, ids=[p.stem for p in BAD])

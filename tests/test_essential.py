@@ -172,3 +172,22 @@ def test_follower_clarabel_oracle():
     a = essential_phase_exact(M)
     b = essential_phase_exact(M, backend="clarabel")
     assert a.lower <= b.upper + 1e-12 and b.lower <= a.upper + 1e-12
+
+
+def test_sparse_root_bracket_contains_the_dense_value():
+    """LOBPCG's Ritz value is a lower end and Ritz + residual bound an upper end: the
+    exact dense closed form lies between them (it once sat 2e-7 below a claimed lower)."""
+    import scipy.sparse as sp
+
+    import phasesync as ps
+    from phasesync._essential import DENSE_LIMIT, essential_phase_root
+    from phasesync._graph import adjacency_from_edges
+
+    n = DENSE_LIMIT + 300
+    L = ps.laplacian_matrix(adjacency_from_edges(ps.random_graph(n, "ring_chords", 1, seed=1),
+                                                 n=n), sparse=True)
+    sparse = essential_phase_root(sp.csr_matrix(L))
+    dense = essential_phase_root(L.toarray())
+    assert dense.lower == dense.upper
+    assert sparse.lower - 1e-12 <= dense.value <= sparse.upper + 1e-12
+    assert sparse.upper - sparse.lower <= 1e-6 and not sparse.unknown

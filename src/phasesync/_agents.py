@@ -22,14 +22,14 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 
+from . import _tolerances as _tol
+from ._tolerances import MODE_TOL, UNIT_TOL, is_real_mode, numerical_rank, snap_mode
 from ._validate import as_matrix
 from .errors import AgentError, ModeError
 
 __all__ = ["PersistentPart", "Agent", "mode_label", "MODE_TOL", "UNIT_TOL"]
 
-UNIT_TOL = 1e-8
-MODE_TOL = 1e-6
-RANK_TOL = 1e-9
+RANK_TOL = _tol.RANK_TOL
 
 
 def mode_label(omega: float) -> str:
@@ -55,14 +55,7 @@ def mode_label(omega: float) -> str:
     return f"e^{{j{omega:.6f}}}"
 
 
-def _rank(M: NDArray, scale: float = 0.0) -> int:
-    """Numerical rank: singular values above ``RANK_TOL * max(s_max, scale)`` (``scale``,
-    the size of the matrix the difference came from, keeps ``A - p I ~ 0`` at rank 0)."""
-    s = np.linalg.svd(M, compute_uv=False)
-    if not s.size:
-        return 0
-    ref = max(float(s[0]), scale)
-    return int(np.sum(s > RANK_TOL * ref)) if ref > 0 else 0
+_rank = numerical_rank
 
 
 def _as_array(x, real: bool, what: str) -> NDArray:
@@ -84,7 +77,7 @@ def _realization_from_residues(omegas: NDArray, residues: list[NDArray], m: int)
     """Minimal real realization of ``sum`` of the eq. (2) terms (each residue rank m)."""
     blocks_A, blocks_B, blocks_C = [], [], []
     for w, N in zip(omegas, residues, strict=True):
-        if abs(w) <= MODE_TOL or abs(w - np.pi) <= MODE_TOL:
+        if is_real_mode(w):
             lam = 1.0 if abs(w) <= MODE_TOL else -1.0
             blocks_A.append(lam * np.eye(m))
             blocks_B.append(np.eye(m))
@@ -190,8 +183,7 @@ class PersistentPart:
         omegas = []
         for w in np.sort(ang):
             if not omegas or abs(w - omegas[-1]) > MODE_TOL:
-                omegas.append(0.0 if w <= MODE_TOL else (np.pi if abs(w - np.pi) <= MODE_TOL
-                                                         else float(w)))
+                omegas.append(snap_mode(float(w)))
         omegas = np.array(omegas)
         residues = []
         scale = max(1.0, np.abs(A).max())
@@ -247,15 +239,14 @@ class PersistentPart:
                 m = Nm.shape[0]
             elif Nm.shape[0] != m:
                 raise AgentError(f"{name}: modes[{k}].residue: is {Nm.shape}, expected ({m}, {m})")
-            real_pole = abs(w) <= MODE_TOL or abs(w - np.pi) <= MODE_TOL
+            real_pole = is_real_mode(w)
             if real_pole and np.any(np.abs(Nm.imag) > 0):
                 raise AgentError(f"{name}: modes[{k}].residue: the residue at "
                                  f"{mode_label(w)} must be real")
             if _rank(Nm) < m:
                 raise ModeError(f"{name}: modes[{k}].residue: rank {_rank(Nm)} < m = "
                                 f"{m}: the mode would not have multiplicity m")
-            omegas.append(0.0 if abs(w) <= MODE_TOL else (np.pi if abs(w - np.pi) <= MODE_TOL
-                                                          else w))
+            omegas.append(snap_mode(w))
             res.append(Nm)
         order = np.argsort(omegas)
         omegas = np.array(omegas)[order]
@@ -360,7 +351,7 @@ class PersistentPart:
 
 
 def _snap_real(w: float, N: NDArray) -> NDArray:
-    if abs(w) <= MODE_TOL or abs(w - np.pi) <= MODE_TOL:
+    if is_real_mode(w):
         return N.real.astype(complex)
     return N
 

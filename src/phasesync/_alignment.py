@@ -43,6 +43,7 @@ from numpy.typing import NDArray
 
 from ._descent import accretive_point, local_descent
 from ._operators import KroneckerOperator
+from ._outcome import Outcome
 from ._phase import accretive_phases, phase_interval
 from ._sector import (
     ActiveSetProgram,
@@ -140,6 +141,13 @@ class AlignmentResult:
         """``True`` iff an aligner was found and re-checked."""
         return self.status == "aligned"
 
+    @property
+    def outcome(self) -> Outcome:
+        """``CERTIFIED`` (aligned, phases re-checked), ``INFEASIBLE`` (a certified negative
+        margin) or ``FAILED`` (the solvers gave no usable answer)."""
+        return {"aligned": Outcome.CERTIFIED, "infeasible": Outcome.INFEASIBLE}.get(
+            self.status, Outcome.FAILED)
+
 
 @dataclass(frozen=True)
 class Diversity:
@@ -183,6 +191,14 @@ class Diversity:
     def value(self) -> float:
         """The reported diversity: the certified upper end (``pi/2`` if not alignable)."""
         return self.upper if self.alignable else float(np.pi / 2)
+
+    @property
+    def outcome(self) -> Outcome:
+        """``CERTIFIED`` (a bracket within the tolerance), ``UNRESOLVED`` (a valid, wider
+        bracket), ``INFEASIBLE`` (proven not alignable)."""
+        if not self.alignable and not self.unknown:
+            return Outcome.INFEASIBLE
+        return Outcome.UNRESOLVED if self.unknown else Outcome.CERTIFIED
 
 
 def _pencil_angle(Ai: NDArray, Aj: NDArray) -> NDArray | None:

@@ -13,6 +13,7 @@ import numpy as np
 from ._essential import EssentialPhase, essential_phase
 from ._graph import FrobeniusForm, decompose
 from ._threads import single_threaded
+from ._tolerances import SPARSE_ABOVE
 
 __all__ = ["GraphAnalysis", "analyze_graph"]
 
@@ -76,5 +77,5 @@ def analyze_graph(L, tol: float = 1e-6) -> GraphAnalysis:
     for j in range(F.n_components):
         B = F.block(j)
         ess.append(essential_phase(B, tol=tol))
-        eig.append(_eigen_angle(B) if F.sizes[j] <= 2000 else float("nan"))
+        eig.append(_eigen_angle(B) if F.sizes[j] <= SPARSE_ABOVE else float("nan"))
     return GraphAnalysis(F, ess, eig)

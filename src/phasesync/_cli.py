@@ -53,7 +53,7 @@ def _cmd_analyze(args) -> int:
         if abs(ours - theirs) > 5e-5:
             print(f"  note: component {j}: computed {ours:.6f} differs from printed {theirs:.4f}; "
                   f"the printed value equals the largest eigenvalue angle "
-                  f"{a.eigen_angles[j]:.6f} of L_jj, a lower bound. Lemma 3's closed form "
+                  f"{a.eigen_angles[j]:.6f} of L_jj, a lower bound. Lemma 6's closed form "
                   "(cross-checked against the numerical range boundary) gives the computed one.")
     return 0
 

@@ -48,6 +48,7 @@ from ._analysis import GraphAnalysis, analyze_graph
 from ._generate import as_rng
 from ._network import Network
 from ._phase import accretive_phases
+from ._tolerances import SPARSE_ABOVE, is_real_mode
 from .errors import DesignError, PhaseSyncError
 
 __all__ = [
@@ -993,7 +994,7 @@ def planted_family_network(n: int, families: int = 3, components: int = 1, m: in
 
     rng = as_rng(seed)
     om = [float(w) for w in omegas]
-    real = [abs(w) < 1e-12 or abs(w - np.pi) < 1e-12 for w in om]
+    real = [is_real_mode(w) for w in om]
     classes = 2 ** (m * len(om))
     if not 1 <= families <= classes:
         raise PhaseSyncError(f"families must lie in [1, {classes}] for m = {m} and "
@@ -1041,6 +1042,6 @@ def planted_family_network(n: int, families: int = 3, components: int = 1, m: in
                                                 name=f"P{idx + 1}")
             nl = make_nonlinearity(nonlinear[0], gain=float(nonlinear[1])) if nonlinear else None
             agents.append(Agent(f"P{idx + 1}", pers, nl))
-    L = laplacian_matrix(adjacency_from_edges(edges, n=n), sparse=n > 2000)
+    L = laplacian_matrix(adjacency_from_edges(edges, n=n), sparse=n > SPARSE_ABOVE)
     net = Network(agents, L, name=f"planted-{families}f-n{n}-c{components}")
     return net, planted

@@ -1,7 +1,7 @@
 """Solver-free local descent on the measured phases: a warm start for the sector LMIs.
 
 For strictly accretive ``B = H + jS`` the phases are ``arctan`` of the eigenvalues of
-the pencil ``(S, H)`` (Lemma 1's congruence), so the minimax phase problem of
+the pencil ``(S, H)`` (Lemma 2's congruence), so the minimax phase problem of
 :mod:`phasesync._sector` reads, in tangents,
 
     minimize  f(x) = max_k max( lambda_max(S_k(x), H_k(x)), -lambda_min(S_k(x), H_k(x)) ).

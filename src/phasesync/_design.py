@@ -32,7 +32,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from ._agents import MODE_TOL, mode_label
+from ._agents import mode_label
 from ._analysis import GraphAnalysis, analyze_graph
 from ._clustering import ClusterCheck, Clustering
 from ._conditions import Conditions, evaluate_conditions
@@ -52,6 +52,7 @@ from ._outcome import Outcome
 from ._search import balanced_aligner, best_gain, max_phase, mode_spectrum_max
 from ._simulate import SimulationResult, simulate
 from ._threads import single_threaded
+from ._tolerances import is_real_mode
 from ._units import UnitScaling, unit_scaling
 from .errors import DesignError
 
@@ -90,8 +91,7 @@ def settling_steps(r: float, level: float = SETTLE_LEVEL) -> float:
     return float(np.log(level) / np.log(r))
 
 
-def _real_mode(w: float) -> bool:
-    return abs(w) <= MODE_TOL or abs(w - np.pi) <= MODE_TOL
+_real_mode = is_real_mode
 
 
 def interpolate_fir(omegas, aligners: dict, n_taps: int | None = None) -> FIRController:
@@ -124,7 +124,7 @@ def interpolate_fir(omegas, aligners: dict, n_taps: int | None = None) -> FIRCon
     for w in omegas:
         K = np.asarray(aligners[w], dtype=complex)
         p = np.exp(1j * w)
-        if abs(w) <= 1e-9 or abs(w - np.pi) <= 1e-9:
+        if is_real_mode(w):
             nodes.append(p.real)
             targets.append(p.real * K.real)
         else:

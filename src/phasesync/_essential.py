@@ -4,13 +4,13 @@
 ``D`` keeps the angular numerical range, so ``phi_max(D^{-1} A D) = phi_max(A D^2)``:
 the essential phase is a quasi-convex problem in ``P = D^2``.
 
-* Root component (strongly connected Laplacian, Lemma 3 / [wd2023]): with ``v > 0``
+* Root component (strongly connected Laplacian, Lemma 6 / [wd2023]): with ``v > 0``
   the left null vector, ``phi_ess(L) = phi_max(V^{1/2} L V^{-1/2})`` which is congruent
   to the balanced Laplacian ``V L``. Its Hermitian and skew parts both annihilate
   ``1``, so the phase is ``arctan`` of the largest eigenvalue of the pencil
   ``(Im VL, Re VL)`` on ``1^perp``: dense blocks delete one index (exact); large sparse
   blocks run LOBPCG with iterates kept in ``1^perp`` (no factorization).
-* Follower blocks (nonsingular irreducible M-matrices, Lemma 5): the Perron-vector
+* Follower blocks (nonsingular irreducible M-matrices, Lemma 9): the Perron-vector
   bound with ``D_j = diag(sqrt(x/y))`` and the exact infimum by the compiled sector
   LMI of :mod:`phasesync._sector` (a Dinkelbach-type iteration in ``P``).
 """
@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 
 from ._graph import validate_laplacian
 from ._operators import ScalingOperator
+from ._outcome import Outcome
 from ._phase import phase_interval
 from ._sector import measure, minimize_sector
 from ._threads import single_threaded
@@ -43,7 +44,7 @@ __all__ = [
     "essential_phase_exact",
 ]
 
-DENSE_LIMIT = 1000  # dense eigensolvers up to this size, LOBPCG above
+DENSE_LIMIT = 500  # dense eigensolvers up to this size (sparse input), LOBPCG above
 LMI_LIMIT = 500  # exact (certified) follower phase in essential_phase up to this size
 
 
@@ -60,7 +61,7 @@ class EssentialPhase:
     scaling : (r,) ndarray
         Diagonal ``d`` of a ``D`` attaining ``upper`` (``phi_max(D^{-1} L D)``).
     method : str
-        ``"single-leader"``, ``"closed-form"`` (Lemma 3), ``"symmetric"`` (essentially
+        ``"single-leader"``, ``"closed-form"`` (Lemma 6), ``"symmetric"`` (essentially
         undirected), ``"scalar"``, ``"lmi"``, ``"perron-bound"``.
     bound : float or None
         The Perron-vector upper bound of Lemma 9 (follower blocks).
@@ -77,6 +78,12 @@ class EssentialPhase:
     bound: float | None = None
     n_solves: int = 0
     unknown: bool = False
+
+    @property
+    def outcome(self) -> Outcome:
+        """``CERTIFIED`` (closed form, or a bracket within the tolerance) or
+        ``UNRESOLVED`` (a valid, wider bracket)."""
+        return Outcome.UNRESOLVED if self.unknown else Outcome.CERTIFIED
 
 
 def left_null_vector(L, tol: float = 1e-14, max_iter: int = 100000) -> NDArray:
@@ -141,16 +148,17 @@ def _max_pencil_dense(Hm: NDArray, Km: NDArray) -> float:
 
 
 def _max_pencil_sparse(Hm: sp.csr_matrix, Km: sp.csr_matrix, tol: float = 1e-8,
-                       on_ones_perp: bool = True) -> float:
-    """Largest eigenvalue of ``(-j K, H)`` with LOBPCG (no factorization), plus its error.
+                       on_ones_perp: bool = True) -> tuple[float, float]:
+    """Largest eigenvalue of ``(-j K, H)`` with LOBPCG (no factorization): ``(ritz, err)``.
 
     ``on_ones_perp``: ``H = Re(VL)`` and ``K`` both annihilate ``1`` (root blocks):
     iterates are kept in ``1^perp`` by projecting the (Jacobi) preconditioned residuals,
     where ``H`` is definite and, on expander-like graphs, well conditioned. Otherwise
     ``H`` is definite (follower blocks). Block size 2 from a seeded start. Returns the
-    Ritz value plus the ``H^{-1}``-norm bound of its residual (``||r|| / sqrt(lambda_min
-    (H))`` estimated from the diagonal), so that a converged run does not fall below the
-    eigenvalue it approximates.
+    Ritz value, a Rayleigh quotient of the Hermitian-definite pencil and so never above
+    its largest eigenvalue (a lower end), and the ``H^{-1}``-norm bound of its residual
+    (``||r|| / sqrt(lambda_min(H))`` estimated from the diagonal): ``ritz + err`` is the
+    upper end.
     """
     n = Hm.shape[0]
     S = (-1j * Km).tocsr()
@@ -176,12 +184,12 @@ def _max_pencil_sparse(Hm: sp.csr_matrix, Km: sp.csr_matrix, tol: float = 1e-8,
                 * np.sqrt(dinv.max()))
     if abs(res[-1]).max() > 100 * tol * max(1.0, abs(w).max()):
         raise SolverError(f"LOBPCG did not converge (residual {abs(res[-1]).max():.2e})")
-    return float(w[k].real) + err
+    return float(w[k].real), err
 
 
 @single_threaded
 def essential_phase_root(L, tol: float = 1e-9) -> EssentialPhase:
-    """Essential phase of a strongly connected Laplacian (Lemma 3, closed form).
+    """Essential phase of a strongly connected Laplacian (Lemma 6, closed form).
 
     Parameters
     ----------
@@ -191,7 +199,7 @@ def essential_phase_root(L, tol: float = 1e-9) -> EssentialPhase:
     Returns
     -------
     EssentialPhase
-        ``scaling = v^{-1/2}`` (the ``D_0 = V^{-1/2}`` of Lemma 3).
+        ``scaling = v^{-1/2}`` (the ``D_0 = V^{-1/2}`` of Lemma 6).
 
     Examples
     --------
@@ -217,9 +225,12 @@ def essential_phase_root(L, tol: float = 1e-9) -> EssentialPhase:
     if abs(Km).max() <= tol * abs(M).max():
         return EssentialPhase(0.0, 0.0, 0.0, d0, "symmetric")
     if big:
-        lam = _max_pencil_sparse(sp.csr_matrix(Hm), sp.csr_matrix(Km))
-    else:
-        lam = _max_pencil_dense(Hm, Km)
+        ritz, err = _max_pencil_sparse(sp.csr_matrix(Hm), sp.csr_matrix(Km))
+        lo = float(np.arctan(max(ritz, 0.0)))
+        val = float(np.arctan(max(ritz + err, 0.0)))
+        return EssentialPhase(val, lo, val, d0, "closed-form (LOBPCG bracket)",
+                              unknown=val - lo > 1e-6)
+    lam = _max_pencil_dense(Hm, Km)
     val = float(np.arctan(max(lam, 0.0)))
     return EssentialPhase(val, val, val, d0, "closed-form")
 
@@ -314,8 +325,8 @@ def _sparse_perron_bound(M: sp.csr_matrix) -> EssentialPhase:
     X = (sp.diags(1 / d) @ M @ sp.diags(d)).tocsr()
     H = ((X + X.T) / 2).tocsr()
     K = ((X - X.T) / 2).tocsr()
-    lam = _max_pencil_sparse(H, K, on_ones_perp=False)
-    b = float(np.arctan(max(lam, 0.0)))
+    ritz, err = _max_pencil_sparse(H, K, on_ones_perp=False)
+    b = float(np.arctan(max(ritz + err, 0.0)))
     return EssentialPhase(b, 0.0, b, d, "perron-bound", bound=b, unknown=True)
 
 
@@ -473,7 +484,7 @@ def essential_phase_exact(M, tol: float = 1e-6, backend: str = "barrier") -> Ess
 def essential_phase(block, tol: float = 1e-6) -> EssentialPhase:
     """Essential phase of a diagonal block of the Frobenius normal form.
 
-    Dispatches on the block: zero row sums -> root component (Lemma 3); otherwise a
+    Dispatches on the block: zero row sums -> root component (Lemma 6); otherwise a
     follower block -> exact LMI infimum (up to ``LMI_LIMIT`` agents, ~25 s at 500) or the
     Lemma 9 Perron bound (larger blocks; ``lower`` the eigenvalue angles, or 0 for sparse
     blocks above ``DENSE_LIMIT``, flagged ``unknown``). :func:`essential_phase_exact`

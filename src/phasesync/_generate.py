@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ._tolerances import SPARSE_ABOVE, is_real_mode
 from .errors import PhaseSyncError
 
 __all__ = [
@@ -269,7 +270,7 @@ def random_agents(n: int, m: int = 2, omegas=(0.0, np.pi / 4), diversity=0.3, se
     deltas = list(diversity) if np.ndim(diversity) else [float(diversity)] * len(om)
     if len(deltas) != len(om):
         raise PhaseSyncError(f"diversity has {len(deltas)} values for {len(om)} modes")
-    real_mode = [abs(w) < 1e-12 or abs(w - np.pi) < 1e-12 for w in om]
+    real_mode = [is_real_mode(w) for w in om]
     fam = []
     for real in real_mode:
         # Q1 diag(sigma) Q2 with singular values in [1, family_cond]: a controlled shape
@@ -317,7 +318,7 @@ def random_network(n: int, m: int = 2, omegas=(0.0, np.pi / 4), components: int 
     edges = random_graph(n, graph, components, rng, weights, chords)
     agents = random_agents(n, m, omegas, diversity, rng, nonlinear=nonlinear)
     L = laplacian_matrix(adjacency_from_edges([(u, v, w) for u, v, w in edges], n=n),
-                         sparse=n > 2000)
+                         sparse=n > SPARSE_ABOVE)
     label = name or f"random-{graph}-n{n}-c{components}-s{seed if isinstance(seed, int) else 0}"
     return Network(agents, L, name=label,
                    meta={"graph": {"edges": [[u, v, w] for u, v, w in edges]},

@@ -1,4 +1,4 @@
-"""Digraph Laplacians and their Frobenius normal form (paper Sec. II-A, eq. (9)).
+"""Digraph Laplacians and their Frobenius normal form (paper Sec. II-A, Lemma 8, eq. (9)).
 
 Convention (the paper's): ``a_ij > 0`` when agent ``i`` *receives* from agent ``j``;
 ``L = D - A`` with ``D = diag(sum_j a_ij)``, so ``L 1 = 0``. A directed edge ``(u, v)``
@@ -16,6 +16,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 from scipy.sparse.csgraph import breadth_first_order, connected_components
 
+from ._tolerances import SPARSE_ABOVE
 from ._validate import as_matrix
 from .errors import GraphError, NoSpanningTreeError
 
@@ -120,7 +121,7 @@ def laplacian_matrix(source, *, sparse: bool | None = None, weight: str = "weigh
           ndarray is read as a matrix).
     sparse : bool, optional
         Return a ``scipy.sparse.csr_matrix`` (default: sparse iff the input is sparse,
-        a graph, or has more than 2000 nodes).
+        a graph, or has more than ``SPARSE_ABOVE`` = 2000 nodes).
 
     Returns
     -------
@@ -139,7 +140,7 @@ def laplacian_matrix(source, *, sparse: bool | None = None, weight: str = "weigh
     A = _adjacency(source, weight)
     L = sp.diags(np.asarray(A.sum(axis=1)).ravel()) - A
     if sparse is None:
-        sparse = sp.issparse(source) or isinstance(source, nx.Graph) or A.shape[0] > 2000
+        sparse = sp.issparse(source) or isinstance(source, nx.Graph) or A.shape[0] > SPARSE_ABOVE
     return sp.csr_matrix(L) if sparse else L.toarray()
 
 
@@ -226,7 +227,7 @@ class FrobeniusForm:
         idx = self.component(j)
         B = self.L[idx][:, idx]
         if dense is None:
-            dense = idx.size <= 2000
+            dense = idx.size <= SPARSE_ABOVE
         return B.toarray() if dense else sp.csr_matrix(B)
 
     @property

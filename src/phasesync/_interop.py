@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as sla
 
+from ._tolerances import SPARSE_ABOVE
 from .errors import PhaseSyncError
 
 __all__ = ["controllers_to_control", "closed_loop", "network_to_networkx",
@@ -149,7 +150,7 @@ def laplacian_from_networkx(G, weight: str = "weight"):
                                  f"got {w!r}")
         edges.append((index[u], index[v], float(w)))
     A = adjacency_from_edges(edges, n=len(nodes))
-    return laplacian_matrix(A, sparse=len(nodes) > 2000), nodes
+    return laplacian_matrix(A, sparse=len(nodes) > SPARSE_ABOVE), nodes
 
 
 def network_to_networkx(net):

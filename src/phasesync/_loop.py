@@ -31,8 +31,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
-from ._agents import MODE_TOL
 from ._network import Network
+from ._tolerances import is_real_mode
 
 __all__ = ["AgentSide", "agent_side", "ComponentLoop", "component_loops", "RadiusResult",
            "disagreement_radius", "persistent_poles", "small_gain_system", "DENSE_STATES"]
@@ -41,8 +41,7 @@ __all__ = ["AgentSide", "agent_side", "ComponentLoop", "component_loops", "Radiu
 DENSE_STATES = 1500
 
 
-def _real_mode(w: float) -> bool:
-    return abs(w) <= MODE_TOL or abs(w - np.pi) <= MODE_TOL
+_real_mode = is_real_mode
 
 
 def persistent_poles(omegas, m: int) -> list[complex]:

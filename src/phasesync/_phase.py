@@ -500,7 +500,7 @@ def max_abs_phase(A: ArrayLike, tol: float = DEFAULT_TOL) -> float:
 
 
 def phase_lmi_holds(A: ArrayLike, alpha: float, tol: float = DEFAULT_TOL) -> bool:
-    """Lemma 1: ``Phi(A) in [-alpha, alpha]`` iff the phase LMIs hold.
+    """Lemma 2: ``Phi(A) in [-alpha, alpha]`` iff the phase LMIs hold.
 
     Tests ``Re A >= 0`` and ``-tan(alpha) Re A <= Im A <= tan(alpha) Re A`` (all
     Hermitian semidefinite orders), with eigenvalues ``>= -tol * ||A||_2`` counted as
@@ -550,7 +550,7 @@ def accretive_pencil(B: ArrayLike) -> tuple[NDArray, NDArray]:
 
     Notes
     -----
-    With ``Re B = G G*`` (Cholesky), ``mu = eig(G^{-1} Im B G^{-*})`` (Lemma 1's
+    With ``Re B = G G*`` (Cholesky), ``mu = eig(G^{-1} Im B G^{-*})`` (Lemma 2's
     congruence ``B = T* diag(1 + j tan phi) T``) and ``V = G^{-*} W``.
     """
     M = np.asarray(B, dtype=complex)
@@ -588,7 +588,7 @@ def accretive_phases(B: ArrayLike) -> NDArray[np.float64]:
 
     Notes
     -----
-    ``arctan`` of the pencil eigenvalues of :func:`accretive_pencil` (Lemma 1). Exact up
+    ``arctan`` of the pencil eigenvalues of :func:`accretive_pencil` (Lemma 2). Exact up
     to rounding; used to re-check every solver answer.
     """
     return np.arctan(accretive_pencil(B)[0])

@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 from ._agents import _realization_from_residues
 from ._controllers import as_controller
 from ._network import Network
+from ._tolerances import is_real_mode
 from ._validate import as_count
 from .errors import ControllerError, PhaseSyncError
 
@@ -97,7 +98,7 @@ def canonical_states(network: Network, seed: int = 0, scale: float = 1.0):
     # C_i of the canonical realization, stacked over agents (same layout as in agents.py)
     blocks = []
     for w, R in zip(om, res, strict=True):
-        real_pole = abs(w) <= 1e-6 or abs(w - np.pi) <= 1e-6
+        real_pole = is_real_mode(w)
         blocks += [R.real] if real_pole else [2 * R.real, -2 * R.imag]
     C = np.concatenate(blocks, axis=2)
     p = A0.shape[0]

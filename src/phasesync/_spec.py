@@ -38,6 +38,7 @@ from ._graph import adjacency_from_edges, laplacian_matrix, validate_laplacian
 from ._network import Network
 from ._nonlinear import make_nonlinearity
 from ._schema import MAX_NAME, SPEC, check, quote
+from ._tolerances import SPARSE_ABOVE
 from .errors import PhaseSyncError, SpecError
 
 __all__ = ["load_network", "loads_network", "network_from_dict", "dump_network",
@@ -113,7 +114,7 @@ def _graph(tbl: dict, n: int):
                     raise SpecError(f"{where}[{k}]: edge {e[0]} -> {e[1]} is listed twice")
                 seen.add((e[0], e[1]))
             A = adjacency_from_edges([tuple(e) for e in val], n=n)
-            return laplacian_matrix(A, sparse=n > 2000), {"edges": val}
+            return laplacian_matrix(A, sparse=n > SPARSE_ABOVE), {"edges": val}
         M = np.asarray(val, dtype=float)
         if M.shape != (n, n):
             raise SpecError(f"{where}: expected {n} x {n} (one row per agent); got "

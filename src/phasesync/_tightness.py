@@ -43,6 +43,7 @@ from ._network import Network
 from ._polish import _radius_only, minimize_radius
 from ._search import best_gain, mode_spectrum_max
 from ._threads import blas_single_thread
+from ._tolerances import is_real_mode
 from .errors import PhaseSyncError
 
 __all__ = ["TightnessResult", "search_controllers", "STRUCTURES", "MAX_BASIS_ENTRIES"]
@@ -89,8 +90,7 @@ class TightnessResult:
     reason: str = ""
 
 
-def _real(w: float) -> bool:
-    return abs(w) <= 1e-9 or abs(w - np.pi) <= 1e-9
+_real = is_real_mode
 
 
 def _n_taps(omegas) -> int:

@@ -1,0 +1,61 @@
+"""The tolerances of phasesync, in one place.
+
+Every "is this the same mode", "is this on the unit circle", "what is the rank" and
+"which solver for this size" decision reads its threshold from here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["UNIT_TOL", "MODE_TOL", "RANK_TOL", "SPARSE_ABOVE", "is_real_mode", "snap_mode",
+           "numerical_rank"]
+
+#: An eigenvalue is on the unit circle when ``| |lambda| - 1 | <= UNIT_TOL``.
+UNIT_TOL = 1e-8
+#: Two mode angles are the same mode when they differ by at most ``MODE_TOL`` rad.
+MODE_TOL = 1e-6
+#: Singular values below ``RANK_TOL`` times the scale do not count to the rank.
+RANK_TOL = 1e-9
+#: Graphs with more agents than this are held as sparse matrices (and their blocks are not
+#: densified for diagnostics). The dense/iterative limits of the solvers, which depend on
+#: their own costs, are ``_essential.DENSE_LIMIT``, ``_essential.LMI_LIMIT`` and
+#: ``_loop.DENSE_STATES``.
+SPARSE_ABOVE = 2000
+
+
+def is_real_mode(omega: float) -> bool:
+    """The mode ``e^{j omega}`` is ``1`` or ``-1`` (its residue is real).
+
+    Examples
+    --------
+    >>> is_real_mode(0.0), is_real_mode(np.pi - 1e-9), is_real_mode(np.pi / 4)
+    (True, True, False)
+    """
+    return bool(abs(omega) <= MODE_TOL or abs(omega - np.pi) <= MODE_TOL)
+
+
+def snap_mode(omega: float) -> float:
+    """``0`` or ``pi`` exactly for a real mode, ``omega`` otherwise."""
+    if abs(omega) <= MODE_TOL:
+        return 0.0
+    if abs(omega - np.pi) <= MODE_TOL:
+        return float(np.pi)
+    return float(omega)
+
+
+def numerical_rank(M: NDArray, scale: float = 0.0) -> int:
+    """Singular values above ``RANK_TOL * max(s_max, scale)``; ``scale`` (the size of the
+    matrix a difference came from) keeps ``A - p I ~ 0`` at rank 0.
+
+    Examples
+    --------
+    >>> numerical_rank(np.diag([1.0, 1e-12])), numerical_rank(np.eye(2) * 1e-17, scale=1.0)
+    (1, 0)
+    """
+    s = np.linalg.svd(M, compute_uv=False)
+    if not s.size:
+        return 0
+    ref = max(float(s[0]), scale)
+    return int(np.sum(s > RANK_TOL * ref)) if ref > 0 else 0
