@@ -132,3 +132,27 @@ def test_useless_design_is_warned(tmp_path):
     w = _report.usefulness_warning(fake)
     assert "very slowly" in w and "--no-search" in w
     assert "little practical use" in _report.report_markdown(fake, {})
+
+
+def test_generate_writes_a_loadable_reproducible_spec(tmp_path, capsys):
+    a, b = tmp_path / "a.toml", tmp_path / "b.toml"
+    assert main(["generate", "12", "--out", str(a), "--components", "2", "--seed", "5"]) == 0
+    assert main(["generate", "12", "--out", str(b), "--components", "2", "--seed", "5"]) == 0
+    assert a.read_text() == b.read_text()
+    net = ps.load_network(a)
+    assert net.n == 12 and len(ps.analyze_graph(net.L).components) == 2
+    before = a.read_text()
+    assert main(["generate", "12", "--out", str(a)]) == 2          # never overwrites
+    assert a.read_text() == before
+    assert main(["generate", "12", "--out", str(tmp_path / "c.toml"), "--family", "x"]) == 2
+    assert main(["generate", "12", "--out", str(tmp_path / "d.toml"),
+                 "--nonlinear", "saturation:abc"]) == 2
+
+
+def test_design_progress_logs_stages(capsys):
+    d = ps.design(ps.paper_network(), search=False, throw=False, progress=True)
+    err = capsys.readouterr().err
+    assert d.outcome is ps.Outcome.CERTIFIED
+    assert "analysing the graph" in err and "certifying" in err and "s]" in err
+    ps.design(ps.paper_network(), search=False, throw=False)
+    assert capsys.readouterr().err == ""            # silent unless asked

@@ -58,6 +58,42 @@ def _cmd_analyze(args) -> int:
     return 0
 
 
+def _cmd_generate(args) -> int:
+    from pathlib import Path
+
+    from ._generate import GRAPH_FAMILIES, random_network
+    from ._spec import dump_network
+    from ._validate import as_count
+
+    out = Path(args.out)
+    if out.exists() or out.is_symlink():
+        raise PhaseSyncError(f"--out {str(out)!r} exists; a generated spec never overwrites a "
+                             "file: choose a new name")
+    if not out.parent.is_dir():
+        raise PhaseSyncError(f"--out {str(out)!r}: the folder {str(out.parent)!r} does not exist")
+    n = as_count(args.agents, "agents", low=1, high=100_000)
+    comps = as_count(args.components, "--components", low=1, high=n)
+    if args.family not in GRAPH_FAMILIES:
+        raise PhaseSyncError(f"--family {args.family!r}: use one of {', '.join(GRAPH_FAMILIES)}")
+    nonlinear = None
+    if args.nonlinear != "none":
+        kind, _, gain = args.nonlinear.partition(":")
+        try:
+            nonlinear = (kind, float(gain or 0.01))
+        except ValueError as exc:
+            raise PhaseSyncError(f"--nonlinear {args.nonlinear!r}: use KIND[:GAIN], e.g. "
+                                 "saturation:0.01, mixed:0.02 or none") from exc
+    div = [float(x) for x in args.diversity.split(",")]
+    omegas = [0.0, float(np.pi / 4)]
+    net = random_network(n, m=args.m, omegas=omegas, components=comps, graph=args.family,
+                         diversity=div if len(div) > 1 else div[0], seed=args.seed,
+                         nonlinear=nonlinear)
+    dump_network(net, out)
+    print(f"wrote {out}: {net.name!r}, {net.n} agents, {comps} component(s), m = {net.m}, "
+          f"modes 1 and e^{{j pi/4}}, graph {args.family}, seed {args.seed}")
+    return EXIT_OK
+
+
 def _cmd_design(args) -> int:
     import logging
     import time
@@ -65,6 +101,7 @@ def _cmd_design(args) -> int:
     from ._design import design
     from ._examples import paper_network, paper_reference
     from ._outputs import check_out_dir
+    from ._progress import report_progress
     from ._report import usefulness_warning, write_outputs
     from ._spec import load_network
 
@@ -72,16 +109,8 @@ def _cmd_design(args) -> int:
     inputs = () if args.spec is None else (args.spec,)
     check_out_dir(args.out, inputs)
 
-    class _Elapsed(logging.Formatter):
-        def format(self, record):  # noqa: D102
-            return f"[{time.perf_counter() - t0:6.1f}s] {record.getMessage()}"
-
-    handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(_Elapsed())
     log = logging.getLogger("phasesync")
-    log.addHandler(handler)
-    log.setLevel(logging.INFO)
-    try:
+    with report_progress():
         if args.spec is None:
             net = paper_network()
             log.info("no SPEC given: designing for the embedded Sec. VI network of the paper")
@@ -92,8 +121,6 @@ def _cmd_design(args) -> int:
                    throw=False, reference=paper_reference if embedded else None)
         log.info("writing design.json, report.md and figures to %s", args.out)
         paths = write_outputs(d, args.out, figures=not args.no_figures, inputs=inputs)
-    finally:
-        log.removeHandler(handler)
     print(f"network {net.name!r}: {net.n} agents, components "
           f"{[len(c) for c in d.analysis.components]} agents each, essential phases "
           f"{[round(x, 6) for x in d.analysis.essential_phases]}")
@@ -156,6 +183,21 @@ def build_parser() -> argparse.ArgumentParser:
                         "design can converge much more slowly")
     d.add_argument("--no-figures", action="store_true", help="do not draw figures")
     d.set_defaults(func=_cmd_design, parser=d)
+    g = sub.add_parser("generate", help="write a seeded random network spec (TOML)",
+                       epilog=_EPILOG, formatter_class=fmt)
+    g.add_argument("agents", type=int, help="number of agents")
+    g.add_argument("--out", required=True, help="spec file to write (must not exist)")
+    g.add_argument("--components", type=int, default=3,
+                   help="strongly connected components (default: %(default)s)")
+    g.add_argument("--family", default="ring_chords",
+                   help="graph family: ring_chords, erdos_renyi, small_world or tree")
+    g.add_argument("--m", type=int, default=2, help="inputs = outputs per agent")
+    g.add_argument("--diversity", default="0.3",
+                   help="phase spread of the residues per mode (one value or 'a,b')")
+    g.add_argument("--nonlinear", default="saturation:0.01",
+                   help="KIND[:GAIN] of every agent's nonlinear part, 'mixed:GAIN', or none")
+    g.add_argument("--seed", type=int, default=0)
+    g.set_defaults(func=_cmd_generate, parser=g)
     from ._sweep import add_parser as add_sweep_parser
 
     add_sweep_parser(sub)

@@ -49,6 +49,8 @@ from ._loop import (
 )
 from ._network import Network
 from ._outcome import Outcome
+from ._progress import bar as progress_bar
+from ._progress import report_progress
 from ._search import balanced_aligner, best_gain, max_phase, mode_spectrum_max
 from ._simulate import SimulationResult, simulate
 from ._threads import single_threaded
@@ -575,12 +577,13 @@ def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[Alig
     small = side.n * 10 <= SMALL_LOOP
     rel_grid = np.geomspace(0.1, 10.0, 9) if (search and small) else np.array([1.0])
     nonfirst = [w for w in network.omegas[1:]]
-    for ch, ex, rel in ((c, e, f) for c in kinds for e in extras for f in rel_grid):
+    grid = [(c, e, f) for c in kinds for e in extras for f in rel_grid]
+    for ch, ex, rel in progress_bar(grid, "gain search (candidates)"):
         scales = dict(_mode_scales(network, side, cond, ch.aligners))
         for (w, g) in scales:
             if w in nonfirst:
                 scales[(w, g)] *= rel
-        if True:
+        if True:  # noqa: SIM108 - one candidate
             ctrls = _controllers(network, cond, ch.aligners, scales, ex)
             label = f"{ch.kind} aligners, {ctrls[0].taps.shape[0]}-tap FIR" + (
                 f", modes != 1 scaled x{rel:.3g}" if rel != 1.0 else "")
@@ -847,7 +850,7 @@ def certify(network: Network, side: AgentSide, groups, gain: GainChoice) -> Cert
 @single_threaded
 def design(network: Network, architecture: str = "auto", clusters=None, tol: float = 1e-6,
            search: bool = True, simulate_steps: int | None = None, seed: int = 0,
-           throw: bool = True, reference=None) -> Design:
+           throw: bool = True, reference=None, progress: bool = False) -> Design:
     """From a network to certified synchronizing controllers (see the module notes).
 
     Parameters
@@ -873,11 +876,18 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     reference : callable, optional
         ``reference(design) -> dict``: a comparison stored in ``Design.reference`` (the
         embedded example compares with the paper's printed controller).
+    progress : bool
+        Log the stages to stderr with the elapsed time and show progress bars (see
+        :func:`phasesync._progress.report_progress`; the logger is ``"phasesync"``).
 
     Returns
     -------
     Design
     """
+    if progress:
+        with report_progress():
+            return design(network, architecture, clusters, tol, search, simulate_steps, seed,
+                          throw, reference, progress=False)
     if architecture not in ("auto", "uniform", "component", "4c"):
         raise DesignError(f"unknown architecture {architecture!r}; use auto, uniform, "
                           "component or 4c")
