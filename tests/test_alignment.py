@@ -315,3 +315,19 @@ def test_larger_matrices(m, n):
     mats = alignable(n, m, 0.8, rng)
     d2 = diversity(mats)
     check_certificate(mats, d2)
+
+
+def test_batched_eig_survives_lapack_nonconvergence():
+    """zgeev fails on this nearly scalar matrix (met as A_i^-1 A_j of two almost
+    proportional residues at 1000 agents); the robust batch shifts and retries."""
+    from phasesync import _linalg
+
+    a, e = 2.2211228474061513, -2.220446049250313e-16
+    M = np.array([[a, e], [e, a]], dtype=complex)
+    stack = np.stack([np.eye(2, dtype=complex), M, 2 * np.eye(2, dtype=complex)])
+    lam, V = _linalg.eig(stack)
+    np.testing.assert_allclose(lam[1], [a, a], rtol=1e-14)
+    for t in range(3):
+        np.testing.assert_allclose(stack[t] @ V[t], V[t] * lam[t][None, :], atol=1e-14)
+    np.testing.assert_allclose(np.sort(_linalg.eigvals(stack).real, axis=1),
+                               np.sort(lam.real, axis=1))

@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from . import _linalg
 from ._descent import accretive_point, local_descent
 from ._operators import KroneckerOperator
 from ._outcome import Outcome
@@ -228,7 +229,7 @@ def _pair_sample(A: NDArray, scores: NDArray | None, k: int) -> NDArray:
     have the largest and the smallest angles."""
     n = A.shape[0]
     ref = int(np.argmin(np.linalg.cond(A)))
-    ang = np.angle(np.linalg.eigvals(np.linalg.solve(A[ref][None], A)))
+    ang = np.angle(_linalg.eigvals(np.linalg.solve(A[ref][None], A)))
     picks = [np.argsort(-ang.max(axis=1)), np.argsort(ang.min(axis=1))]
     if scores is not None:
         picks.insert(0, np.argsort(-scores))
@@ -252,7 +253,7 @@ def _family_pair_bound(A: NDArray) -> tuple[float, tuple[int, int]]:
     matrices, with the rounding allowances of :meth:`AlignmentProblem.pair_bound`."""
     k, m = A.shape[0], A.shape[1]
     M = np.einsum("iab,jbc->ijac", np.linalg.inv(A), A).reshape(-1, m, m)
-    lam, V = np.linalg.eig(M)
+    lam, V = _linalg.eig(M)
     kappa = (np.linalg.norm(V, axis=1) * np.linalg.norm(np.linalg.inv(V), axis=2))
     cond = np.repeat(np.linalg.cond(A), k)[:, None]
     err = (64 * np.finfo(float).eps * cond * kappa
@@ -411,7 +412,7 @@ class AlignmentProblem:
             H = (Bg + np.swapaxes(Bg.conj(), -1, -2)) / 2
             ok = ~np.isnan(accretive_phases(Bg)).any(axis=1)  # Re B_i > 0: solvable
             if ok.any():
-                w = np.linalg.eigvals(np.linalg.solve(H[ok], Ng[ok]))
+                w = _linalg.eigvals(np.linalg.solve(H[ok], Ng[ok]))
                 mu = max(mu, float(np.max(w.real)))
         Kn = mu * K if mu > 0 else K
         return Kn.real if not self.complex_aligner else Kn

@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from . import _linalg
 from ._agents import mode_label
 from ._alignment import AlignmentProblem, Diversity, _pencil_angle
 from ._analysis import GraphAnalysis, analyze_graph
@@ -358,7 +359,7 @@ def pair_bounds(A, B=None) -> NDArray:
     rows = max(1, PAIR_CHUNK // max(q, 1))
     for s in range(0, p, rows):
         M = np.einsum("iab,jbc->ijac", inv[s:s + rows], B).reshape(-1, m, m)
-        lam = np.linalg.eigvals(M)
+        lam = _linalg.eigvals(M)
         out[s:s + rows] = (np.abs(np.angle(lam)).max(axis=-1) / 2).reshape(-1, q)
     out[~ok_a] = 0.0
     out[:, ~ok_b] = 0.0

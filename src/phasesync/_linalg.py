@@ -1,0 +1,64 @@
+"""Batched eigen-decompositions of many small matrices that never fail on a good input.
+
+LAPACK's ``zgeev`` can fail to converge on nearly scalar matrices (for example
+``[[a, -eps], [-eps, a]]`` with ``eps ~ 1e-16``, met when ``A_i^{-1} A_j`` is taken for two
+almost proportional residues). :func:`eig` and :func:`eigvals` retry the failing members
+shifted by their mean eigenvalue (``M - (tr M / m) I``: the same eigenvectors, the
+eigenvalues moved back exactly up to one rounding).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["eig", "eigvals"]
+
+
+def _shifted(M: NDArray, vectors: bool):
+    m = M.shape[-1]
+    s = np.trace(M) / m
+    out = np.linalg.eig(M - s * np.eye(m)) if vectors else np.linalg.eigvals(M - s * np.eye(m))
+    if vectors:
+        return out[0] + s, out[1]
+    return out + s
+
+
+def _batched(M: NDArray, vectors: bool):
+    fn = np.linalg.eig if vectors else np.linalg.eigvals
+    try:
+        return fn(M)
+    except np.linalg.LinAlgError:
+        if M.ndim == 2:
+            return _shifted(M, vectors)
+    flat = M.reshape(-1, *M.shape[-2:])
+    lam = np.empty(flat.shape[:-1], dtype=complex)
+    V = np.empty(flat.shape, dtype=complex) if vectors else None
+    for t in range(flat.shape[0]):
+        try:
+            r = fn(flat[t])
+        except np.linalg.LinAlgError:
+            r = _shifted(flat[t], vectors)
+        if vectors:
+            lam[t], V[t] = r
+        else:
+            lam[t] = r
+    lam = lam.reshape(M.shape[:-1])
+    return (lam, V.reshape(M.shape)) if vectors else lam
+
+
+def eig(M: NDArray):
+    """``np.linalg.eig`` over a stack ``(..., m, m)``, robust to LAPACK non-convergence.
+
+    Examples
+    --------
+    >>> lam, V = eig(np.array([[2.0, -2.2e-16], [-2.2e-16, 2.0]], dtype=complex))
+    >>> np.allclose(lam, 2.0)
+    True
+    """
+    return _batched(np.asarray(M), True)
+
+
+def eigvals(M: NDArray):
+    """``np.linalg.eigvals`` over a stack, robust to LAPACK non-convergence."""
+    return _batched(np.asarray(M), False)
