@@ -17,6 +17,7 @@ two eigenvalues are the same mode when their angles differ by ``<= 1e-6`` rad; r
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
@@ -180,11 +181,11 @@ class PersistentPart:
                             f"(|lambda| = {abs(bad):.6g}); the persistent part has only "
                             "modes on the unit circle")
         ang = np.abs(np.angle(lam))
-        omegas = []
+        found: list[float] = []
         for w in np.sort(ang):
-            if not omegas or abs(w - omegas[-1]) > MODE_TOL:
-                omegas.append(snap_mode(float(w)))
-        omegas = np.array(omegas)
+            if not found or abs(w - found[-1]) > MODE_TOL:
+                found.append(snap_mode(float(w)))
+        omegas = np.array(found)
         residues = []
         scale = max(1.0, np.abs(A).max())
         for w in omegas:
@@ -223,7 +224,8 @@ class PersistentPart:
         items = list(modes.items()) if isinstance(modes, dict) else list(modes)
         if not items:
             raise AgentError(f"{name}: at least one mode is required")
-        omegas, res = [], []
+        angles: list[float] = []
+        res = []
         m = None
         for k, (w, N) in enumerate(items):
             try:
@@ -246,13 +248,14 @@ class PersistentPart:
             if _rank(Nm) < m:
                 raise ModeError(f"{name}: modes[{k}].residue: rank {_rank(Nm)} < m = "
                                 f"{m}: the mode would not have multiplicity m")
-            omegas.append(snap_mode(w))
+            angles.append(snap_mode(w))
             res.append(Nm)
-        order = np.argsort(omegas)
-        omegas = np.array(omegas)[order]
+        order = np.argsort(angles)
+        omegas = np.array(angles)[order]
         if np.any(np.diff(omegas) <= MODE_TOL):
             raise ModeError(f"{name}: modes: the same mode is listed twice")
         res = [res[i] for i in order]
+        assert m is not None
         A, B, C = _realization_from_residues(omegas, res, m)
         src = {"form": "residues",
                "modes": [{"omega": float(w), "residue": np.asarray(N).tolist()} for w, N in items]}
@@ -418,7 +421,7 @@ class Agent:
 
     name: str
     persistent: PersistentPart
-    nonlinear: object | None = None
+    nonlinear: Any = None  # a StableNonlinearity (phasesync._nonlinear) or None
     x0: NDArray | None = None
 
     @classmethod

@@ -691,7 +691,7 @@ class AlignmentProblem:
             prog = ActiveSetProgram(self.operator, self._N, self._E,
                                     backend=self._backend_class(), x0=x0, initial=initial)
         pair, ij = self.pair_bound(x0)
-        if pair >= ALPHA_MAX:
+        if pair >= ALPHA_MAX and ij is not None:
             i, j = ij
             reason = (f"matrices {i} and {j}: A_{i}^-1 A_{j} has an eigenvalue at angle "
                       f"{2 * pair:.7f} ~ pi, so no K aligns both within (-pi/2, pi/2) "

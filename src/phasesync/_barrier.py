@@ -153,7 +153,7 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
     if E is not None:
         NE = sla.null_space(E)
     x = np.asarray(x0, dtype=float).copy()
-    if E is not None:
+    if NE is not None:
         x = NE @ (NE.T @ x)
     cx = float(c_norm @ x)
     if not np.isfinite(cx) or cx <= 1e-12 * np.linalg.norm(c_norm) * np.linalg.norm(x):

@@ -1015,7 +1015,7 @@ def planted_family_network(n: int, families: int = 3, components: int = 1, m: in
         T.append(rng.standard_normal((m, m)) + cx * 1j * rng.standard_normal((m, m)))
         K.append(rng.standard_normal((m, m)) + cx * 1j * rng.standard_normal((m, m)))
     planted = np.zeros(n, int)
-    agents = []
+    agents: list = []
     start = 0
     for size in sizes:
         codes = draw_codes() if per_component else shared

@@ -361,6 +361,16 @@ class Design:
         """``{group: FIRController}`` with ``eps`` included."""
         return {g: FIRController(self.taps_as_applied(g)) for g in range(len(self.groups))}
 
+    def records(self) -> tuple[AlignerChoice, GainChoice, Certificate, SimulationResult,
+                               SimulationResult]:
+        """``(aligners, gain, certificate, simulation, simulation_linear)`` of a design
+        that got past its conditions (raises :class:`DesignError` for one that did not)."""
+        if (self.aligners is None or self.gain is None or self.certificate is None
+                or self.simulation is None or self.simulation_linear is None):
+            raise DesignError(f"the design has no controllers: {self.message.splitlines()[0]}")
+        return (self.aligners, self.gain, self.certificate, self.simulation,
+                self.simulation_linear)
+
     def controllers_to_control(self, dt=True, form: str = "tf") -> dict:
         """``{group: system}``: the controllers as applied, as python-control systems
         (see :func:`phasesync._interop.controllers_to_control`)."""
@@ -383,7 +393,8 @@ class Design:
 
     def aligner_as_applied(self, w: float, g: int) -> NDArray:
         """The aligner the controller of group ``g`` interpolates at mode ``w``."""
-        return self.gain.mode_scales[(w, g)] * self.aligners.aligners[(w, g)]
+        al, gain, *_ = self.records()
+        return gain.mode_scales[(w, g)] * al.aligners[(w, g)]
 
 
 # -- stage 1 ----------------------------------------------------------------------------
@@ -545,8 +556,7 @@ def _linear_max(radius, eps: float) -> float | None:
 
 
 def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[AlignerChoice],
-         search: bool = True, baseline: GainChoice | None = None,
-         keep: int = 1) -> GainChoice | list[GainChoice]:
+         search: bool = True, baseline: GainChoice | None = None) -> GainChoice:
     """Controllers and gain: the fastest candidate on the exact radius (module notes).
 
     Parameters
@@ -559,9 +569,6 @@ def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[Alig
     baseline : GainChoice, optional
         A coarser architecture's design (uniform for component-wise): its controllers,
         replicated per group, are a candidate too, so the result is never slower.
-    keep : int
-        With ``keep > 1``, the ``keep`` fastest candidates (a list, fastest first; the
-        starts of :func:`polish`).
     """
     m = network.m
     index = np.zeros(network.n, dtype=int)
@@ -623,17 +630,12 @@ def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[Alig
                   for g in range(len(cond.groups))}
         cands.append((r, baseline.eps, ctrls, "coarser design (one controller per group)",
                       scales, None))
-    cands.sort(key=lambda c: c[0])
-    out = []
-    for r, eps, ctrls, label, scales, _ in cands[:max(1, keep)]:
-        lin = None
-        if side.n * (side.p + ctrls[0].taps.shape[0] * m) <= SMALL_LOOP:
-            lin = _linear_max(lambda x, c=ctrls: controller_radius(side, c, index, x).radius,
-                              eps)
-        reason = "fastest convergence of the linear network among the candidates"
-        out.append(GainChoice(float(eps), ctrls, float(r), label, scales, lin, tuple(log),
-                              reason))
-    return out if keep > 1 else out[0]
+    r, eps, ctrls, label, scales, _ = min(cands, key=lambda c: c[0])
+    lin = None
+    if side.n * (side.p + ctrls[0].taps.shape[0] * m) <= SMALL_LOOP:
+        lin = _linear_max(lambda x, c=ctrls: controller_radius(side, c, index, x).radius, eps)
+    reason = "fastest convergence of the linear network among the candidates"
+    return GainChoice(float(eps), ctrls, float(r), label, scales, lin, tuple(log), reason)
 
 
 def _interp_null(omegas, n_taps: int) -> NDArray:

@@ -121,10 +121,10 @@ def planted_phase_set(n: int, m: int, alpha: float, seed=0, real: bool = False,
                     D[k, k] = rng.uniform(lo, hi)
                     k += 1
         else:
-            ph = rng.uniform(-alpha, alpha, size)
+            phs = rng.uniform(-alpha, alpha, size)
             if sign:
-                ph[0] = sign * alpha
-            D[:size, :size] = np.diag(rng.uniform(lo, hi, size) * np.exp(1j * ph))
+                phs[0] = sign * alpha
+            D[:size, :size] = np.diag(rng.uniform(lo, hi, size) * np.exp(1j * phs))
         mats.append(T.conj().T @ D @ T @ Ki)
     perm = rng.permutation(n)
     return PlantedSet([mats[p] for p in perm], float(alpha), K0)

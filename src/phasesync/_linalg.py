@@ -33,7 +33,7 @@ def _batched(M: NDArray, vectors: bool):
             return _shifted(M, vectors)
     flat = M.reshape(-1, *M.shape[-2:])
     lam = np.empty(flat.shape[:-1], dtype=complex)
-    V = np.empty(flat.shape, dtype=complex) if vectors else None
+    V = np.empty(flat.shape, dtype=complex)
     for t in range(flat.shape[0]):
         try:
             r = fn(flat[t])

@@ -5,13 +5,15 @@ The one object every later step (analysis, design, simulation) takes.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from ._agents import MODE_TOL, mode_label
+from ._agents import MODE_TOL, Agent, mode_label
 from ._graph import validate_laplacian
 from ._validate import as_labels
 from .errors import GraphError, ModeError, PhaseSyncError
@@ -41,9 +43,9 @@ class Network:
         Size mismatch, agents with different ``m``, agents that do not share the modes.
     """
 
-    agents: tuple
-    L: object
-    clusters: tuple | None = None
+    agents: Sequence[Agent]
+    L: Any
+    clusters: Sequence[int] | None = None
     name: str = "network"
     meta: dict = field(default_factory=dict, compare=False, repr=False)
 

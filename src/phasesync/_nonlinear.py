@@ -86,7 +86,7 @@ class StableNonlinearity:
 
     def params(self) -> dict:
         """Parameters as written in a spec."""
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        return {f.name: getattr(self, f.name) for f in fields(self)}  # type: ignore[arg-type]
 
     def response(self, u: NDArray) -> NDArray:
         """Output sequence for an input sequence ``u`` of shape ``(T, m)`` from rest."""
@@ -101,6 +101,7 @@ class StableNonlinearity:
 class _DelayedStatic(StableNonlinearity):
     """``y(t) = gain * f(u(t-1))`` with ``|f(u)| <= |u|``: the state is the last input."""
 
+    gain: float  # a field of every subclass (a dataclass)
     n_states = 1
 
     def _map(self, u):

@@ -90,14 +90,14 @@ def design_json(d: Design) -> dict:
                          for w in net.omegas},
         })
     out["groups"] = groups
-    cert = d.certificate
+    _, gain, cert, sim, _ = d.records()
     sg = cert.small_gain
-    out["epsilon"] = {"chosen": cert.eps, "searched": d.gain.eps,
-                      "linear_max": _f(d.gain.linear_max), "fastest": d.gain.eps,
+    out["epsilon"] = {"chosen": cert.eps, "searched": gain.eps,
+                      "linear_max": _f(gain.linear_max), "fastest": gain.eps,
                       "small_gain_max": _f(cert.eps) if sg is not None and sg.holds else None,
                       "gamma": None if sg is None else sg.gamma,
                       "small_gain_at_chosen": None if sg is None else _f(sg.bound),
-                      "reason": d.gain.reason}
+                      "reason": gain.reason}
     out["verification"] = {
         "spectral_radius": cert.radius.radius,
         "spectral_radius_method": cert.radius.method,
@@ -112,9 +112,9 @@ def design_json(d: Design) -> dict:
             "hinf_upper": None if sg.hinf is None else sg.hinf.upper,
             "bound": _f(sg.bound), "holds": sg.holds, "method": sg.method,
             "tolerance": sg.tolerance, "reason": sg.reason},
-        "nonlinear_simulation_synchronized": bool(d.simulation.synchronized),
-        "nonlinear_simulation_sync_step": d.simulation.sync_step,
-        "simulation_steps": int(d.simulation.steps[-1] + 1),
+        "nonlinear_simulation_synchronized": bool(sim.synchronized),
+        "nonlinear_simulation_sync_step": sim.sync_step,
+        "simulation_steps": int(sim.steps[-1] + 1),
     }
     if d.reference is not None:
         out["paper_comparison"] = d.reference
@@ -168,9 +168,10 @@ def usefulness_warning(d: Design) -> str | None:
     if d.radius > 0.9999 or d.settling > 1e5:
         why.append(f"it converges very slowly (r = {d.radius:.7f}, about {d.settling:.3g} steps "
                    "to reduce the disagreement 1000-fold)")
-    if d.simulation is not None and not d.simulation.synchronized:
+    sim = d.simulation
+    if sim is not None and not sim.synchronized:
         why.append("the nonlinear simulation did not synchronize within its "
-                   f"{int(d.simulation.steps[-1]) + 1} steps")
+                   f"{int(sim.steps[-1]) + 1} steps")
     if not why:
         return None
     hint = (" The design ran without the aligner search (--no-search), which can cost orders "
@@ -252,7 +253,7 @@ def report_markdown(d: Design, figures: dict) -> str:
         L.append("## No design\n")
         L.append("\n".join(f"    {line}" for line in d.message.splitlines()))
         return "\n".join(L) + "\n"
-    cert = d.certificate
+    al, gain, cert, sim, _ = d.records()
     L.append(f"## Design: {d.architecture} architecture ({len(d.groups)} controller(s))\n")
     for g, grp in enumerate(d.groups):
         beta = np.pi / 2 - grp.phi_ess
@@ -261,7 +262,7 @@ def report_markdown(d: Design, figures: dict) -> str:
         for w in net.omegas:
             K = d.aligner_as_applied(w, g)
             L.append(f"- mode {mode_label(w)}: K = {_mat(K)}; recomputed max |phase(N_i K)| = "
-                     f"{d.aligners.max_phase[(w, g)]:.6f} < {beta:.6f}")
+                     f"{al.max_phase[(w, g)]:.6f} < {beta:.6f}")
         L.append(f"\nController as applied (eps = {cert.eps:.6g} included), "
                  f"u_i = sum_k C_k z^-k sum_j a_ij (y_j - y_i):\n")
         taps = d.taps_as_applied(g)
@@ -273,10 +274,10 @@ def report_markdown(d: Design, figures: dict) -> str:
                 L.append(f"- K_{i + 1}{j + 1}(z) = {_poly(taps[:, i, j])}")
         L.append("")
     L.append("## Gain and certificates\n")
-    if d.gain.linear_max is not None:
-        L.append(f"- exact interval for the linear network: eps in (0, {d.gain.linear_max:.6g})")
-    L.append(f"- fastest linear convergence at eps = {d.gain.eps:.6g} "
-             f"(r = {d.gain.radius:.6f}); candidate: {d.gain.kind}")
+    if gain.linear_max is not None:
+        L.append(f"- exact interval for the linear network: eps in (0, {gain.linear_max:.6g})")
+    L.append(f"- fastest linear convergence at eps = {gain.eps:.6g} "
+             f"(r = {gain.radius:.6f}); candidate: {gain.kind}")
     L.append(f"- **eps = {cert.eps:.6g}**: spectral radius of the disagreement dynamics "
              f"r = {cert.radius.radius:.6f} ({cert.radius.method}; persistent-mode residual "
              f"{cert.radius.mode_residual:.1e}, Ritz residual {cert.radius.ritz_residual:.1e});"
@@ -291,7 +292,6 @@ def report_markdown(d: Design, figures: dict) -> str:
                  f"**{'holds' if sg.holds else 'does not hold'}**")
     else:
         L.append(f"- small-gain certificate: {sg.reason}")
-    sim = d.simulation
     L.append(f"- nonlinear simulation ({int(sim.steps[-1]) + 1} steps, initial states from "
              f"seed {d.seed}): synchronized: {_yes(sim.synchronized)}"
              + (f"; relative disagreement <= {sim.sync_tol:g} from step {sim.sync_step} on"
@@ -339,6 +339,7 @@ def _write_all(d: Design, out: Path, figures: bool) -> dict:
     if figures and d.gain is not None:
         from . import _plots as plots
 
+        al, _, _, sim, sim_lin = d.records()
         names = [a.name for a in d.network.agents]
         figs["graph"] = out / "graph.png"
         plots.plot_graph(d.network.laplacian(), d.analysis.components, figs["graph"], names)
@@ -351,23 +352,23 @@ def _write_all(d: Design, out: Path, figures: bool) -> dict:
                                              d.network.agents[i].persistent.residue(w) @ K)
                                             for i in grp.agents[:20]],
                                "beta": np.pi / 2 - grp.phi_ess,
-                               "max_phase": d.aligners.max_phase[(w, g)]})
+                               "max_phase": al.max_phase[(w, g)]})
         figs["aligned numerical ranges"] = out / "aligned_ranges.png"
         plots.plot_aligned_ranges(panels, figs["aligned numerical ranges"])
         for k in range(d.network.m):
             key = f"trajectories of output {k + 1} (nonlinear network)"
             figs[key] = out / f"trajectories_output{k + 1}.png"
-            plots.plot_outputs(d.simulation, k, d.analysis.components, names, figs[key])
+            plots.plot_outputs(sim, k, d.analysis.components, names, figs[key])
         if d.conditions.clustering is not None:
             from ._clustering import plot_clusters
 
             figs["clusters"] = out / "clusters.png"
             plot_clusters(d.network, d.conditions.clustering, path=figs["clusters"], names=names)
         figs["disagreement decay"] = out / "disagreement.png"
-        plots.plot_disagreement([d.simulation, d.simulation_linear],
+        plots.plot_disagreement([sim, sim_lin],
                                 ["nonlinear network", "linear network"],
                                 figs["disagreement decay"], radius=d.radius,
-                                level=d.simulation.sync_tol)
+                                level=sim.sync_tol)
         import matplotlib.pyplot as plt
 
         plt.close("all")

@@ -275,7 +275,7 @@ def refine_duals(op: BlockOperator, duals: list[NDArray], c_norm: NDArray, alpha
     for _ in range(steps):
         g = op.adjoint([np.einsum("a,akij->kij", cs, Zg) for Zg in Z])
         r = g - Q @ (Q.T @ g)
-        if np.linalg.norm(r) <= 1e-15 * max(np.linalg.norm(g), 1e-300):
+        if np.linalg.norm(r) <= 1e-15 * max(float(np.linalg.norm(g)), 1e-300):
             break
         H = op.hessian(Z, cs)
         dH = np.diag(H)
@@ -370,7 +370,8 @@ class _ProgramBase:
             equalities, dtype=float)
         self.n_solves = 0
         self._x_max_cache: dict = {}
-        self._gram_key = None
+        self._gram_key: object = None
+        self._gram: tuple | None = None
         self.set_scaling(None)
 
     def blocks(self, x: NDArray) -> list[NDArray]:
@@ -425,12 +426,13 @@ class _ProgramBase:
                 cf = None
             self._gram = (cf, NE, Gr, dg)
             self._gram_key = key
+        assert self._gram is not None
         cf, NE, Gr, dg = self._gram
         if cf is None:
             return None
         rr = r if NE is None else NE.T @ r
         y = sla.cho_solve(cf, rr / dg, check_finite=False) / dg
-        if np.linalg.norm(Gr @ y - rr) > 1e-8 * max(np.linalg.norm(rr), 1e-300):
+        if np.linalg.norm(Gr @ y - rr) > 1e-8 * max(float(np.linalg.norm(rr)), 1e-300):
             return None
         return y if NE is None else NE @ y
 
@@ -454,7 +456,8 @@ class _ProgramBase:
         if out.duals is None:
             return None
         duals = out.duals
-        if self.farkas(duals, out.alpha) is None or self.farkas(duals, out.alpha) >= 0:
+        first = self.farkas(duals, out.alpha)
+        if first is None or first >= 0:
             refined = refine_duals(self.op, duals, self.norm.c, out.alpha, self.E)
             if refined is not None:
                 duals = refined
@@ -643,7 +646,7 @@ class ActiveSetProgram:
         self.active = np.zeros(self.n_blocks, bool)
         self.active[first] = True
         self._solves_before = 0
-        self._scaling_x = None
+        self._scaling_x: NDArray | None = None
         self.n_expansions = 0
         self._build()
 
@@ -775,7 +778,7 @@ def _segment_search(prog, xa: NDArray, xb: NDArray, iters: int = 24):
         else:
             lo, a = a, b
             b = lo + g * (hi - lo)
-    t = min(f, key=f.get)
+    t = min(f, key=lambda k: f[k])
     return xa + t * (xb - xa), f[t]
 
 
@@ -861,10 +864,10 @@ def minimize_sector(
     leaves outside blocks worse than the inside ones.
     """
     lo, hi = float(lower), float(np.pi / 2)
-    x_best = None
+    x_best: NDArray | None = None
     hist: list[SolveRecord] = []
     start = prog.n_solves
-    alpha = np.pi / 4 if x0 is None else None
+    alpha = float(np.pi / 4)
     prog.set_scaling(None)
     if x0 is not None:
         u0 = measure(prog, x0)
@@ -881,7 +884,7 @@ def minimize_sector(
         alpha = bold_level(lower)
     failed_probes = 0
     uncertified = 0
-    ceiling = None  # the lowest level whose negative margin was not certified
+    ceiling: float | None = None  # the lowest level whose negative margin was not certified
     while prog.n_solves - start < max_solves and hi - lo > tol:
         out = prog.solve(alpha, None if x_best is not None else x0)
         x_solver, hi_before = out.x, hi
@@ -927,14 +930,14 @@ def minimize_sector(
                 break
             alpha = alpha_max if alpha_max - alpha < 1e-3 else (alpha + alpha_max) / 2
             continue
-        reliable = (out.margin is not None and np.isfinite(out.margin)
-                    and abs(out.margin) > MARGIN_TOL)
-        if reliable and out.margin < 0 and cert is None:
+        margin = float("nan") if out.margin is None else float(out.margin)
+        reliable = bool(np.isfinite(margin) and abs(margin) > MARGIN_TOL)
+        if reliable and margin < 0 and cert is None:
             # a negative margin that the duals do not certify: stay below that level
             # from now on and go deeper (a larger margin is certifiable): halfway to the
             # deepest level that still closes the bracket, then doubling the depth
             uncertified += 1
-            ceiling = out.alpha if ceiling is None else min(ceiling, out.alpha)
+            ceiling = float(out.alpha if ceiling is None else min(ceiling, out.alpha))
             target = max(lo, hi - tol)
             if ceiling - target > 0.05 * tol:
                 alpha = 0.5 * (ceiling + target)
@@ -943,7 +946,7 @@ def minimize_sector(
             continue
         if reliable:
             probing = False
-            pred = newton_level(out.alpha, out.margin)
+            pred = newton_level(out.alpha, margin)
             err = newton_error(out.alpha, pred, hi_before)
             if err <= tol:
                 alpha = closing_level(pred, err, lo, hi, tol)

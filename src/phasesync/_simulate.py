@@ -19,6 +19,7 @@ per group) or, for many groups, as stacked batched products.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -183,14 +184,14 @@ def _batched_nonlinear(network: Network):
     for cls, idx in groups.items():
         ops = [network.agents[i].nonlinear for i in idx]
         bases = [_base(o) for o in ops]
-        batch = object.__new__(cls)
+        batch: Any = object.__new__(cls)
         for k in bases[0].params():
             object.__setattr__(batch, k, np.array([[float(getattr(o, k))] for o in bases]))
         factors = np.array([[o.factor if isinstance(o, ScaledNonlinearity) else 1.0]
                             for o in ops])
         if np.any(factors != 1.0):
             batch = ScaledNonlinearity(batch, factors)
-        out.append((np.array(idx), batch, ops, cls.n_states))
+        out.append((np.array(idx), batch, ops, bases[0].n_states))
     return out
 
 

@@ -26,6 +26,7 @@ modifies a spec. Errors name the file, the table and the field.
 
 from __future__ import annotations
 
+import os
 import re
 import stat
 import tomllib
@@ -222,7 +223,7 @@ def _build(doc: dict, src: str) -> Network:
         raise SpecError(f"network: {exc}") from None
 
 
-def load_network(path) -> Network:
+def load_network(path: str | os.PathLike) -> Network:
     """Load a network spec file (UTF-8 TOML, at most :data:`MAX_SPEC_BYTES`).
 
     Raises
@@ -302,6 +303,6 @@ def dumps_network(net: Network) -> str:
     return tomli_w.dumps(doc)
 
 
-def dump_network(net: Network, path) -> None:
+def dump_network(net: Network, path: str | os.PathLike) -> None:
     """Write ``net`` as a TOML spec to ``path``."""
     Path(path).write_text(dumps_network(net), encoding="utf-8")

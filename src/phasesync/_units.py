@@ -13,6 +13,7 @@ gains are mapped back with :meth:`UnitScaling.eps` and :meth:`UnitScaling.taps`.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -32,8 +33,8 @@ MAX_SPREAD = 1e14
 class ScaledNonlinearity:
     """``c * Delta``: a nonlinear part with its output in other units (gain ``c gamma``)."""
 
-    base: object
-    factor: float
+    base: Any
+    factor: Any  # a float, or one per agent (a column) when batched by the simulator
 
     @property
     def kind(self) -> str:  # noqa: D102
@@ -126,10 +127,10 @@ def unit_scaling(net: Network) -> UnitScaling:
     >>> s.laplacian, round(s.plant, 4)
     (10.0, 33.5595)
     """
-    L = net.L
+    L: Any = net.L
     weights = np.abs(L.data if sp.issparse(L) else np.asarray(L)[~np.eye(net.n, dtype=bool)])
     _spread(weights, "edge weights", net.name)
-    diag = np.asarray(L.diagonal(), dtype=float)
+    diag = np.asarray(L.diagonal()).astype(float)
     s_L = float(diag.max()) if diag.size and diag.max() > 0 else 1.0
     sizes = np.array([float(np.max(np.abs(N))) for a in net.agents for N in a.persistent.residues])
     s_P = _spread(sizes, "residue sizes", net.name)
