@@ -74,6 +74,42 @@ def _real_matrix(x, what: str, shape=None) -> NDArray:
     return M
 
 
+def _realization(A, B, C, D, name: str):
+    """``(A, B, C)`` checked: real, finite, ``A`` square, ``B`` with its rows, ``C`` of shape
+    ``(m, n)`` (m outputs = m inputs), ``D`` (if given) the zero ``m x m`` matrix."""
+    A = _real_matrix(A, f"{name}: A")
+    n = A.shape[0]
+    if A.shape != (n, n) or n == 0:
+        raise AgentError(f"{name}: A: must be square; got shape {A.shape}")
+    B = _real_matrix(B, f"{name}: B")
+    if B.shape[0] != n:
+        raise AgentError(f"{name}: B: must have {n} rows (the order of A); got {B.shape}")
+    m = B.shape[1]
+    C = _real_matrix(C, f"{name}: C")
+    if C.shape != (m, n):
+        raise AgentError(f"{name}: C: must have shape ({m}, {n}) (m outputs = m inputs); "
+                         f"got {C.shape}")
+    if D is not None:
+        Dm = _real_matrix(D, f"{name}: D")
+        if Dm.shape != (m, m):
+            raise AgentError(f"{name}: D: must have shape ({m}, {m}); got {Dm.shape}")
+        if np.any(Dm != 0):
+            raise AgentError(f"{name}: D: the agent must be strictly proper (D = 0)")
+    return A, B, C
+
+
+def den_polynomial(d, what: str) -> NDArray:
+    """A denominator's coefficients, leading zeros trimmed; refused when zero or when its
+    leading coefficient is negligible (its degree would be ill-defined)."""
+    d = np.trim_zeros(np.asarray(d, float), "f")
+    if d.size == 0:
+        raise AgentError(f"{what} is zero")
+    if abs(d[0]) < 1e-12 * np.abs(d).max():
+        raise AgentError(f"{what}: leading coefficient {d[0]:.3g} is negligible against "
+                         f"{np.abs(d).max():.3g}: its degree is ill-defined")
+    return d
+
+
 def _realization_from_residues(omegas: NDArray, residues: list[NDArray], m: int):
     """Minimal real realization of ``sum`` of the eq. (2) terms (each residue rank m)."""
     blocks_A, blocks_B, blocks_C = [], [], []
@@ -154,26 +190,9 @@ class PersistentPart:
             An eigenvalue off the unit circle, or a mode that is not semisimple with
             multiplicity ``m``.
         """
-        A = _real_matrix(A, f"{name}: A")
-        n = A.shape[0]
-        if A.shape != (n, n) or n == 0:
-            raise AgentError(f"{name}: A: must be square; got shape {A.shape}")
-        B = _real_matrix(B, f"{name}: B")
-        if B.shape[0] != n:
-            raise AgentError(f"{name}: B: must have {n} rows (the order of A); got {B.shape}")
-        m = B.shape[1]
-        C = _real_matrix(C, f"{name}: C")
-        if C.shape != (m, n):
-            raise AgentError(f"{name}: C: must have shape ({m}, {n}) (m outputs = m inputs); "
-                             f"got {C.shape}")
-        if D is not None:
-            Dm = _real_matrix(D, f"{name}: D")
-            if Dm.shape != (m, m):
-                raise AgentError(f"{name}: D: must have shape ({m}, {m}); got {Dm.shape}")
-            if np.any(Dm != 0):
-                raise AgentError(f"{name}: D: the persistent part must be strictly proper "
-                                 "(D = 0)")
-        lam, V = np.linalg.eig(A)
+        Am, Bm, Cm = _realization(A, B, C, D, name)
+        n, m = Am.shape[0], Bm.shape[1]
+        lam, V = np.linalg.eig(Am)
         off = np.abs(np.abs(lam) - 1) > UNIT_TOL
         if off.any():
             bad = lam[off][0]
@@ -187,29 +206,29 @@ class PersistentPart:
                 found.append(snap_mode(float(w)))
         omegas = np.array(found)
         residues = []
-        scale = max(1.0, np.abs(A).max())
+        scale = max(1.0, np.abs(Am).max())
         for w in omegas:
             p = 1.0 if w == 0.0 else (-1.0 if w == np.pi else np.exp(1j * w))
             alg = int(np.sum(np.abs(lam - p) <= 1e-6))
-            geo = n - _rank(A - p * np.eye(n), scale)
+            geo = n - _rank(Am - p * np.eye(n), scale)
             if geo != alg:
                 raise ModeError(f"{name}: mode {mode_label(w)} is not semisimple "
                                 f"(algebraic multiplicity {alg}, geometric {geo})")
             if alg != m:
                 raise ModeError(f"{name}: mode {mode_label(w)} has multiplicity {alg}; every "
                                 f"mode must have multiplicity m = {m}")
-            if _rank(np.hstack([A - p * np.eye(n), B]), scale) < n:
+            if _rank(np.hstack([Am - p * np.eye(n), Bm]), scale) < n:
                 raise AgentError(f"{name}: (A, B) is not controllable at mode {mode_label(w)}")
-            if _rank(np.vstack([A - p * np.eye(n), C]), scale) < n:
+            if _rank(np.vstack([Am - p * np.eye(n), Cm]), scale) < n:
                 raise AgentError(f"{name}: (C, A) is not observable at mode {mode_label(w)}")
             # residue C P B with the spectral projector P of the semisimple eigenvalue p
             idx = np.abs(lam - p) <= 1e-6 * scale
             Vi = np.linalg.inv(V)
-            N = C @ V[:, idx] @ Vi[idx, :] @ B
+            N = Cm @ V[:, idx] @ Vi[idx, :] @ Bm
             residues.append(N)
         residues = [_snap_real(w, N) for w, N in zip(omegas, residues, strict=True)]
-        return cls(A, B, C, omegas, residues,
-                   {"form": "state_space", "A": A.tolist(), "B": B.tolist(), "C": C.tolist()})
+        return cls(Am, Bm, Cm, omegas, residues,
+                   {"form": "state_space", "A": Am.tolist(), "B": Bm.tolist(), "C": Cm.tolist()})
 
     @classmethod
     def from_residues(cls, modes: dict | list, name: str = "agent") -> PersistentPart:
@@ -296,14 +315,8 @@ class PersistentPart:
             for i in range(m):
                 for j in range(m):
                     n_ij = np.trim_zeros(np.asarray(num_arr[i, j], float), "f")
-                    d_ij = np.trim_zeros(np.asarray(den_list[i][j], float), "f")
-                    if d_ij.size == 0:
-                        raise AgentError(f"{name}: terms[{t}].den: entry ({i},{j}) is zero")
-                    if abs(d_ij[0]) < 1e-12 * np.abs(d_ij).max():
-                        raise AgentError(f"{name}: terms[{t}].den: leading coefficient "
-                                         f"{d_ij[0]:.3g} of entry ({i},{j}) is negligible "
-                                         f"against {np.abs(d_ij).max():.3g}: its degree is "
-                                         "ill-defined")
+                    d_ij = den_polynomial(den_list[i][j],
+                                          f"{name}: terms[{t}].den: entry ({i},{j})")
                     if n_ij.size == 0:
                         continue
                     if n_ij.size >= d_ij.size:
@@ -423,6 +436,66 @@ class Agent:
     persistent: PersistentPart
     nonlinear: Any = None  # a StableNonlinearity (phasesync._nonlinear) or None
     x0: NDArray | None = None
+    stable: Any = None  # a LinearStablePart (phasesync._stable) or None
+
+    @classmethod
+    def from_state_space(cls, name: str, A: ArrayLike, B: ArrayLike, C: ArrayLike,
+                         D: ArrayLike | None = None, nonlinear=None, x0=None) -> Agent:
+        """An agent from one realization whose eigenvalues lie on the unit circle (the
+        persistent modes) or inside it (a stable linear part, eq. (1)).
+
+        ``x0`` is the initial state of the realization as given; it is split between the
+        two parts.
+
+        Examples
+        --------
+        >>> a = Agent.from_state_space("a", np.diag([1.0, 0.5]), np.ones((2, 1)),
+        ...                            np.ones((1, 2)))
+        >>> a.persistent.omegas.tolist(), a.stable.order, round(a.stable.gain, 4)
+        ([0.0], 1, 2.0)
+        """
+        from ._stable import LinearStablePart, split_state_space
+
+        A_, B_, C_ = _realization(A, B, C, D, name)
+        T, k = split_state_space(A_, B_, C_, name)
+        if k == 0:
+            pers = PersistentPart.from_state_space(A_, B_, C_, D, name=name)
+            return cls(name, pers, nonlinear, None if x0 is None else np.asarray(x0, float))
+        Ti = np.linalg.inv(T)
+        At, Bt, Ct = Ti @ A_ @ T, Ti @ B_, C_ @ T
+        if At.shape[0] == k:
+            raise ModeError(f"{name}: A has no eigenvalue on the unit circle: the agent has no "
+                            "persistent mode")
+        pers = PersistentPart.from_state_space(At[k:, k:], Bt[k:], Ct[:, k:], D, name=name)
+        src = {"form": "state_space", "A": A_.tolist(), "B": B_.tolist(), "C": C_.tolist()}
+        pers = PersistentPart(pers.A, pers.B, pers.C, pers.omegas, pers.residues, src)
+        z = None if x0 is None else Ti @ np.asarray(x0, dtype=float)
+        stable = LinearStablePart.from_state_space(At[:k, :k], Bt[:k], Ct[:, :k], name,
+                                                   None if z is None else z[:k])
+        return cls(name, pers, nonlinear, None if z is None else z[k:], stable)
+
+    @classmethod
+    def from_transfer_function(cls, name: str, terms, nonlinear=None, x0=None) -> Agent:
+        """An agent from transfer-function terms: those with every pole inside the unit
+        disk form a stable linear part, the others the persistent part (``x0`` is the
+        persistent part's state; the stable part starts at rest)."""
+        from ._stable import LinearStablePart, split_terms
+
+        terms = list(terms)
+        m = _poly_matrix(terms[0][0], f"{name}: terms[0].num").shape[0] if terms else 0
+        persistent, stable = split_terms(terms, m, name)
+        if not persistent:
+            raise ModeError(f"{name}: terms: every pole lies inside the unit circle: the agent "
+                            "has no persistent mode")
+        pers = PersistentPart.from_transfer_function(persistent, name=name)
+        lin = None
+        if stable is not None:
+            src = {"form": "transfer_function",
+                   "terms": [{"num": _tolist(n), "den": _tolist(d)} for n, d in terms]}
+            pers = PersistentPart(pers.A, pers.B, pers.C, pers.omegas, pers.residues, src)
+            A_s, B_s, C_s = stable
+            lin = LinearStablePart.from_state_space(A_s, B_s, C_s, name=name)
+        return cls(name, pers, nonlinear, None if x0 is None else np.asarray(x0, float), lin)
 
     @classmethod
     def from_control(cls, sys, name: str = "agent", nonlinear=None, x0=None) -> Agent:

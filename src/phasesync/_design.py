@@ -795,7 +795,11 @@ def polish(network: Network, side: AgentSide, cond: Conditions, gain: GainChoice
 
 # -- stage 4 ----------------------------------------------------------------------------
 def _gamma(network: Network) -> float | None:
-    g = [a.nonlinear.gain_bound() for a in network.agents if a.nonlinear is not None]
+    """``max_i gamma_i`` of the stable parts ``Delta_i`` (nonlinear plus linear: the gain of
+    a sum is at most the sum of the gains), ``None`` without any."""
+    g = [(0.0 if a.nonlinear is None else a.nonlinear.gain_bound())
+         + (0.0 if a.stable is None else a.stable.gain_bound())
+         for a in network.agents if a.nonlinear is not None or a.stable is not None]
     return max(g) if g else None
 
 

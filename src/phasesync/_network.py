@@ -135,7 +135,7 @@ def _same_agent(a, b) -> bool:
     pa, pb = a.persistent, b.persistent
     same = (a.name == b.name and pa.A.shape == pb.A.shape and np.array_equal(pa.A, pb.A)
             and np.array_equal(pa.B, pb.B) and np.array_equal(pa.C, pb.C)
-            and a.nonlinear == b.nonlinear)
+            and a.nonlinear == b.nonlinear and a.stable == b.stable)
     if (a.x0 is None) != (b.x0 is None):
         return False
     return bool(same and (a.x0 is None or np.array_equal(a.x0, b.x0)))

@@ -201,13 +201,16 @@ def report_markdown(d: Design, figures: dict) -> str:
         L.append(f"**Warning: this design is of little practical use.** {warn}\n")
     L.append(f"{net.n} agents, m = {net.m}, modes "
              + ", ".join(f"{mode_label(w)} (omega = {w:.6f})" for w in net.omegas) + ".\n")
-    L.append("| # | agent | order | nonlinear part | l2-gain bound |\n|---|---|---|---|---|")
+    L.append("| # | agent | order | nonlinear part | stable linear part | l2-gain bound |\n"
+             "|---|---|---|---|---|---|")
     for i, a in enumerate(net.agents[:50]):
-        nl = a.nonlinear
+        nl, st = a.nonlinear, a.stable
+        gain = (0.0 if nl is None else nl.gain_bound()) + (0.0 if st is None else st.gain)
         L.append(f"| {i} | {md(a.name)} | {a.order} | {nl.kind if nl else '-'} | "
-                 + (f"{nl.gain_bound():.4g} |" if nl else "- |"))
+                 f"{f'order {st.order}, ||.||_inf <= {st.gain:.4g}' if st else '-'} | "
+                 + (f"{gain:.4g} |" if (nl or st) else "- |"))
     if net.n > 50:
-        L.append(f"| | ... {net.n - 50} more | | | |")
+        L.append(f"| | ... {net.n - 50} more | | | | |")
     L.append("\n## Interaction quality (Sec. IV-C)\n")
     L.append("| component | agents | phi_ess | method | bracket | eigenvalue-angle lower bound |")
     L.append("|---|---|---|---|---|---|")

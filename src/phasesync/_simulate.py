@@ -195,6 +195,27 @@ def _batched_nonlinear(network: Network):
     return out
 
 
+def _batched_linear(network: Network):
+    """Stable linear parts (``phasesync._stable``), zero-padded to one order: indices,
+    ``A (a, k, k)``, ``B (a, k, m)``, ``C (a, m, k)`` and the initial states ``(a, k)``.
+    They act on the input like the nonlinear parts and are always simulated (they are
+    part of the linear network)."""
+    idx = [i for i, a in enumerate(network.agents) if a.stable is not None]
+    m = network.m
+    k = max((network.agents[i].stable.order for i in idx), default=0)
+    A = np.zeros((len(idx), k, k))
+    B = np.zeros((len(idx), k, m))
+    C = np.zeros((len(idx), m, k))
+    X = np.zeros((len(idx), k))
+    for r, i in enumerate(idx):
+        s = network.agents[i].stable
+        o = s.order
+        A[r, :o, :o], B[r, :o], C[r, :, :o] = s.A, s.B, s.C
+        if s.x0.size:
+            X[r, :o] = s.x0
+    return np.array(idx, dtype=int), A, B, C, X
+
+
 def _base(op):
     from ._units import ScaledNonlinearity
 
@@ -275,6 +296,7 @@ def simulate(
     Xi = np.zeros((n, P))
     L = sp.csr_matrix(network.L)
     nl = _batched_nonlinear(network) if nonlinear else []
+    lin_idx, lin_A, lin_B, lin_C, Xs = _batched_linear(network)
     Xd = [np.zeros((idx.size, m, ns)) for idx, _, _, ns in nl]
     W = None if bias is None else np.broadcast_to(np.asarray(bias, float), (steps, n, m))
     A0T, B0T = A0.T.copy(), B0.T.copy()
@@ -287,6 +309,8 @@ def simulate(
         Y = (Cbig @ X.ravel()).reshape(n, m)
         for (idx, batch, _, _), xd in zip(nl, Xd, strict=True):
             Y[idx] += batch.output(xd)
+        if lin_idx.size:
+            Y[lin_idx] += np.einsum("aik,ak->ai", lin_C, Xs)
         if t % store_every == 0:
             Ys[k] = Y
             k += 1
@@ -312,6 +336,9 @@ def simulate(
         X = X @ A0T + U @ B0T
         for j, (idx, batch, _, _) in enumerate(nl):
             Xd[j] = batch.update(Xd[j], U[idx])
+        if lin_idx.size:
+            Xs = (np.einsum("akl,al->ak", lin_A, Xs)
+                  + np.einsum("akj,aj->ak", lin_B, U[lin_idx]))
     stored = np.arange(0, steps, store_every)
     ybar = Ys.mean(axis=1)
     d = np.linalg.norm(Ys - ybar[:, None, :], axis=(1, 2))

@@ -30,6 +30,7 @@ import os
 import re
 import stat
 import tomllib
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -63,12 +64,19 @@ def _complex_matrix(entry) -> np.ndarray:
     return np.asarray(entry, dtype=float)
 
 
-def _persistent(tbl: dict, name: str) -> PersistentPart:
+def _agent(tbl: dict, name: str, x0) -> Agent:
+    """The agent of a ``persistent`` table: poles inside the unit disk in the
+    state-space and transfer-function forms make a stable linear part (eq. (1))."""
     form = tbl["form"]
     if form == "state_space":
-        return PersistentPart.from_state_space(tbl["A"], tbl["B"], tbl["C"], tbl.get("D"),
-                                               name=name)
-    if form == "residues":
+        return Agent.from_state_space("", tbl["A"], tbl["B"], tbl["C"], tbl.get("D"), x0=x0)
+    if form == "transfer_function":
+        return Agent.from_transfer_function("", [(t["num"], t["den"]) for t in tbl["terms"]])
+    return Agent("", _persistent(tbl, name))
+
+
+def _persistent(tbl: dict, name: str) -> PersistentPart:
+    if tbl["form"] == "residues":
         items = []
         for k, md in enumerate(tbl["modes"]):
             try:
@@ -76,8 +84,7 @@ def _persistent(tbl: dict, name: str) -> PersistentPart:
             except SpecError as exc:
                 raise SpecError(f"modes[{k}].residue: {exc}") from None
         return PersistentPart.from_residues(items, name=name)
-    return PersistentPart.from_transfer_function([(t["num"], t["den"]) for t in tbl["terms"]],
-                                                 name=name)
+    raise SpecError(f"form {tbl['form']!r} has no persistent-part builder")
 
 
 #: Fields named at the start of a constructor's message (``"modes[1].omega: ..."``).
@@ -191,11 +198,20 @@ def _build(doc: dict, src: str) -> Network:
                             f"agents[{names[name]}] (names must be unique)")
         names[name] = i
         who = f" (agent {quote(name)})"
+        pt = at["persistent"]
+        x0 = np.asarray(at["x0"], dtype=float) if "x0" in at else None
+        full = len(pt["A"]) if pt["form"] == "state_space" else None
         try:
-            pers = _persistent(at["persistent"], name="")
+            agent = _agent(pt, "", None)
         except PhaseSyncError as exc:
             raise SpecError(_located(f"{where}.persistent", str(exc).lstrip(": "), _FIELD)
                             + who) from None
+        if x0 is not None and full is not None:
+            if x0.size != full:
+                raise SpecError(f"{where}.x0: expected {full} numbers (the order of A); got "
+                                f"{x0.size}{who}")
+            agent = _agent(pt, "", x0)
+        pers = agent.persistent
         nl = None
         if "nonlinear" in at:
             params = {k: float(v) for k, v in at["nonlinear"].items() if k != "kind"}
@@ -205,13 +221,12 @@ def _build(doc: dict, src: str) -> Network:
             except PhaseSyncError as exc:
                 param = re.compile(rf"^{re.escape(kind)}: \|?(\w+)\|? ")
                 raise SpecError(_located(f"{where}.nonlinear", str(exc), param) + who) from None
-        x0 = None
-        if "x0" in at:
-            x0 = np.asarray(at["x0"], dtype=float)
+        if full is None and x0 is not None:
             if x0.shape != (pers.order,):
                 raise SpecError(f"{where}.x0: expected {pers.order} numbers (the order of the "
                                 f"persistent part); got {x0.size}{who}")
-        agents.append(Agent(name, pers, nl, x0))
+            agent = replace(agent, x0=x0)
+        agents.append(replace(agent, name=name, nonlinear=nl))
     L, graph_src = _graph(doc["graph"], len(agents))
     clusters = net.get("clusters")
     if clusters is not None and len(clusters) != len(agents):

@@ -86,7 +86,8 @@ class UnitScaling:
             p = a.persistent
             pn = replace(p, C=p.C * c, residues=[N * c for N in p.residues])
             nl = None if a.nonlinear is None else ScaledNonlinearity(a.nonlinear, c)
-            agents.append(Agent(a.name, pn, nl, a.x0))
+            lin = None if a.stable is None else a.stable.scaled(c)
+            agents.append(Agent(a.name, pn, nl, a.x0, lin))
         return Network(agents, net.L / self.laplacian, net.clusters, name=net.name,
                        meta=net.meta)
 
