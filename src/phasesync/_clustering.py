@@ -46,7 +46,7 @@ from . import _linalg
 from ._agents import mode_label
 from ._alignment import AlignmentProblem, Diversity, _pencil_angle
 from ._analysis import GraphAnalysis, analyze_graph
-from ._generate import as_rng
+from ._generate import as_rng, unitary_perturbation
 from ._network import Network
 from ._phase import accretive_phases
 from ._tolerances import SPARSE_ABOVE, is_real_mode
@@ -986,7 +986,6 @@ def planted_family_network(n: int, families: int = 3, components: int = 1, m: in
     planted : (n,) ndarray of int
         The family of each agent.
     """
-    from scipy.linalg import expm
 
     from ._agents import Agent, PersistentPart
     from ._generate import random_graph
@@ -1028,14 +1027,7 @@ def planted_family_network(n: int, families: int = 3, components: int = 1, m: in
             for q, r in enumerate(real):
                 bits = codes[f][m * q:m * q + m]
                 D = np.diag([-1.0 if b else 1.0 for b in bits]).astype(complex)
-                if r:
-                    Sk = rng.standard_normal((m, m))
-                    Sk = Sk - Sk.T
-                else:
-                    Sk = rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m))
-                    Sk = (Sk - Sk.conj().T) / 2
-                rad = np.abs(np.linalg.eigvals(Sk)).max()
-                E = expm(rng.uniform(0, spread) * Sk / max(rad, 1e-300))
+                E = unitary_perturbation(m, rng.uniform(0, spread), rng, r)
                 N = rng.uniform(0.5, 2.0) * T[q].conj().T @ E @ T[q] @ D @ np.linalg.inv(K[q])
                 modes.append(N.real if r else N)
             idx = len(agents)

@@ -225,7 +225,7 @@ def random_graph(n: int, family: str = "ring_chords", components: int = 1, seed=
     return [(u, v, float(rng.uniform(lo, hi))) for u, v in edges]
 
 
-def _unitary_perturbation(m: int, delta: float, rng, real: bool) -> NDArray:
+def unitary_perturbation(m: int, delta: float, rng, real: bool) -> NDArray:
     """A normal matrix with eigenvalue angles in ``[-delta, delta]`` (phases of a normal
     matrix are its eigenvalue angles): ``exp(delta H)``, ``H`` skew with spectrum in
     ``[-j, j]``."""
@@ -284,7 +284,7 @@ def random_agents(n: int, m: int = 2, omegas=(0.0, np.pi / 4), diversity=0.3, se
     for i in range(n):
         modes = []
         for F, delta, real in zip(fam, deltas, real_mode, strict=True):
-            Ei = _unitary_perturbation(m, delta, rng, real)
+            Ei = unitary_perturbation(m, delta, rng, real)
             Nl = rng.uniform(*scale) * F @ Ei
             modes.append(Nl.real if real else Nl)
         pers = PersistentPart.from_residues(list(zip(om, modes, strict=True)),

@@ -171,6 +171,18 @@ def normalization(op: BlockOperator, R: list[NDArray]) -> Normalization:
     return Normalization(c, tau, sizes, L, Rinv, total)
 
 
+def _hermitian_duals(duals, sides: int) -> list[NDArray] | None:
+    """The Hermitian parts of the dual blocks (``None`` when a stack has the wrong number
+    of LMI sides)."""
+    out = []
+    for Zg in duals:
+        Zg = np.asarray(Zg, dtype=complex)
+        if Zg.shape[0] != sides:
+            return None
+        out.append((Zg + np.swapaxes(Zg.conj(), -1, -2)) / 2)
+    return out
+
+
 def farkas_bound(op: BlockOperator, duals: list[NDArray], norm: Normalization, alpha: float,
                  equalities: NDArray | None = None, x_max: float | None = None,
                  gram_solve=None) -> float | None:
@@ -212,12 +224,11 @@ def farkas_bound(op: BlockOperator, duals: list[NDArray], norm: Normalization, a
     if duals is None:
         return None
     cs = lmi_sides(alpha, op.real)
+    Zs = _hermitian_duals(duals, cs.size)
+    if Zs is None:
+        return None
     W = []
-    for Zg in duals:
-        Zg = np.asarray(Zg, dtype=complex)
-        if Zg.shape[0] != cs.size:
-            return None
-        Zg = (Zg + np.swapaxes(Zg.conj(), -1, -2)) / 2
+    for Zg in Zs:
         w, V = np.linalg.eigh(Zg)
         Zg = (V * np.clip(w, 0, None)[..., None, :]) @ np.swapaxes(V.conj(), -1, -2)
         W.append(np.einsum("a,akij->kij", cs, Zg))
@@ -264,12 +275,9 @@ def refine_duals(op: BlockOperator, duals: list[NDArray], c_norm: NDArray, alpha
     import scipy.linalg as sla
 
     cs = lmi_sides(alpha, op.real)
-    Z = []
-    for Zg in duals:
-        Zg = np.asarray(Zg, dtype=complex)
-        if Zg.shape[0] != cs.size:
-            return None
-        Z.append((Zg + np.swapaxes(Zg.conj(), -1, -2)) / 2)
+    Z = _hermitian_duals(duals, cs.size)
+    if Z is None:
+        return None
     basis = c_norm[:, None] if equalities is None else np.column_stack([c_norm, equalities.T])
     Q = np.linalg.qr(basis)[0]
     for _ in range(steps):
