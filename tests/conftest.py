@@ -25,3 +25,11 @@ def paper_L():
     from phasesync._examples import PAPER_LAPLACIAN
 
     return PAPER_LAPLACIAN.copy()
+
+
+@pytest.fixture(scope="session")
+def quick_paper_design():
+    """The paper's network designed without the search (the Design is frozen: shared)."""
+    import phasesync as ps
+
+    return ps.design(ps.paper_network(), search=False, throw=False)

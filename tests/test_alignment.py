@@ -85,7 +85,8 @@ def test_real_scalars_with_both_signs_not_alignable():
     assert not d.alignable
 
 
-@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("seed", [2, pytest.param(0, marks=pytest.mark.slow),
+                                  pytest.param(1, marks=pytest.mark.slow)])
 def test_random_sets_against_independent_search(seed):
     rng = np.random.default_rng(100 + seed)
     mats = alignable(5, 2, 0.7, rng)

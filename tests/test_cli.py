@@ -121,8 +121,8 @@ def test_figures_claim_only_what_is_true(tmp_path):
     assert not any("(synchronized)" in t for t in titles)
 
 
-def test_useless_design_is_warned(tmp_path):
-    d = ps.design(ps.paper_network(), search=False, throw=False)
+def test_useless_design_is_warned(quick_paper_design):
+    d = quick_paper_design
     slow = _report.usefulness_warning(d)
     assert slow is None or "slowly" in slow
     from dataclasses import replace
@@ -150,9 +150,38 @@ def test_generate_writes_a_loadable_reproducible_spec(tmp_path, capsys):
 
 
 def test_design_progress_logs_stages(capsys):
+    import logging
+
+    log = logging.getLogger("phasesync")
+    before = (list(log.handlers), log.level)
     d = ps.design(ps.paper_network(), search=False, throw=False, progress=True)
     err = capsys.readouterr().err
     assert d.outcome is ps.Outcome.CERTIFIED
     assert "analysing the graph" in err and "certifying" in err and "s]" in err
-    ps.design(ps.paper_network(), search=False, throw=False)
-    assert capsys.readouterr().err == ""            # silent unless asked
+    assert (list(log.handlers), log.level) == before   # silent again afterwards
+
+
+def test_every_numerical_range_is_drawn_segments_included(quick_paper_design):
+    """Each agent's aligned range is a drawn line (a real segment too: P5 at mode 1), and
+    each panel states the decisive comparison."""
+    from phasesync import _plots
+
+    d = quick_paper_design
+    names = [a.name for a in d.network.agents]
+    panels = []
+    seg = np.diag([1.0, 3.0])  # Hermitian positive: its range is a real segment
+    for w in d.network.omegas:
+        K = d.aligner_as_applied(w, 0)
+        mats = [(names[i], d.network.agents[i].persistent.residue(w) @ K) for i in range(5)]
+        panels.append({"title": "t", "matrices": mats + [("segment", seg)], "beta": 1.15,
+                       "max_phase": d.aligners.max_phase[(w, 0)]})
+    fig = _plots.plot_aligned_ranges(panels)
+    for ax in fig.axes[:2]:
+        labels = [ln.get_label() for ln in ax.get_lines()]
+        assert set(names) | {"segment"} <= set(labels)
+        seg_line = next(ln for ln in ax.get_lines() if ln.get_label() == "segment")
+        ys = seg_line.get_ydata()
+        assert np.ptp(seg_line.get_xdata()) > 1.9 and np.ptp(ys) < 1e-9   # visible segment
+        texts = " ".join(t.get_text() for t in ax.texts)
+        assert "max |phase|" in texts and "allowed" in texts
+    assert "\u03c0/4" in _plots.mode_text(np.pi / 4)

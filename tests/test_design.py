@@ -157,7 +157,7 @@ def test_4c_with_clusters_and_failures():
     assert labels[0] == labels[2] != labels[1] and auto.verified_linear
 
 
-@pytest.mark.parametrize("n, seed", [(12, 1), (24, 2)])
+@pytest.mark.parametrize("n, seed", [(12, 1), pytest.param(24, 2, marks=pytest.mark.slow)])
 def test_finer_architectures_never_slower(n, seed):
     """uniform is a candidate of the component-wise search: its radius is never worse."""
     net = random_network(n, components=3, seed=seed, nonlinear=None)

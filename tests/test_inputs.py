@@ -44,7 +44,7 @@ BAD_CALLS = {
                            "steps"),
     "simulate 1e12 steps": (lambda: ps.simulate(NET, ZERO_FIR, 10**12), PhaseSyncError,
                             "out of range"),
-    "simulate too much to store": (lambda: ps.simulate(ps.random_network(300, seed=0), ZERO_FIR,
+    "simulate too much to store": (lambda: ps.simulate(ps.random_network(30, seed=0), ZERO_FIR,
                                                        10**7), PhaseSyncError, "GiB"),
     "design architecture": (lambda: ps.design(NET, architecture="x"), PhaseSyncError,
                             "architecture"),

@@ -9,8 +9,8 @@ import phasesync as ps
 
 
 @pytest.fixture(scope="module")
-def paper_design():
-    return ps.design(ps.paper_network(), search=False, throw=False)
+def paper_design(quick_paper_design):
+    return quick_paper_design
 
 
 def _disagreement_radius(A, m_modes):
@@ -113,3 +113,14 @@ def test_network_from_dict_checks_like_a_file():
     doc["agents"][0]["nonlinaer"] = {}
     with pytest.raises(ps.errors.SpecError, match="did you mean 'nonlinear'"):
         ps.network_from_dict(doc, source="mine")
+
+
+def test_sampling_time_from_the_spec(tmp_path):
+    text = ps.dumps_network(ps.paper_network()).replace("[network]\n", "[network]\ndt = 0.25\n")
+    net = ps.loads_network(text)
+    assert net.dt == 0.25 and ps.loads_network(ps.dumps_network(net)) == net
+    d = ps.design(net, search=False, throw=False)
+    assert all(k.dt == 0.25 for k in d.controllers_to_control().values())
+    assert d.closed_loop().dt == 0.25 and d.closed_loop(dt=2.0).dt == 2.0
+    with pytest.raises(ps.errors.SpecError, match="network.dt"):
+        ps.loads_network(text.replace("dt = 0.25", "dt = -1.0"))

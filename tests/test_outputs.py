@@ -5,7 +5,6 @@ import shutil
 
 import pytest
 
-import phasesync as ps
 from phasesync import _cli, _report
 from phasesync._examples import paper_spec_path
 from phasesync._outputs import MARKER, OutputError, check_out_dir, output_folder
@@ -71,9 +70,9 @@ def test_failure_mid_write_keeps_previous_folder(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no temp folder left
 
 
-def test_second_run_replaces_its_own_folder(tmp_path):
+def test_second_run_replaces_its_own_folder(tmp_path, quick_paper_design):
     out = tmp_path / "run"
-    d = ps.design(ps.paper_network(), search=False, throw=False)
+    d = quick_paper_design
     _report.write_outputs(d, out, figures=False)
     (out / "stale.txt").write_text("from an older run")
     (out / "stale.txt").rename(out / "old-output.png")
@@ -83,14 +82,14 @@ def test_second_run_replaces_its_own_folder(tmp_path):
     assert all(os.path.exists(p) for p in paths.values())
 
 
-def test_symlink_inside_output_is_not_followed(tmp_path):
+def test_symlink_inside_output_is_not_followed(tmp_path, quick_paper_design):
     out = tmp_path / "run"
     victim = tmp_path / "victim.txt"
     victim.write_text("untouched")
     with output_folder(out) as tmp:
         (tmp / "design.json").write_text("{}")
     (out / "report.md").symlink_to(victim)   # planted between runs
-    d = ps.design(ps.paper_network(), search=False, throw=False)
+    d = quick_paper_design
     _report.write_outputs(d, out, figures=False)
     assert victim.read_text() == "untouched"
     assert not (out / "report.md").is_symlink()

@@ -22,8 +22,8 @@ def in_units(net, weights=1.0, outputs=1.0):
 
 
 @pytest.fixture(scope="module")
-def reference():
-    return ps.design(ps.paper_network(), search=False, throw=False)
+def reference(quick_paper_design):
+    return quick_paper_design
 
 
 @pytest.mark.parametrize("weights,outputs", [(1e-6, 1), (1e5, 1), (1e12, 1), (1e-12, 1),

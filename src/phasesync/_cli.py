@@ -161,7 +161,9 @@ def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
     fmt = argparse.RawDescriptionHelpFormatter
-    p = argparse.ArgumentParser(prog="phasesync", description=__doc__.splitlines()[0],
+    p = argparse.ArgumentParser(prog="phasesync", description="phase-based analysis and "
+                                "design of synchronizing controllers for heterogeneous "
+                                "multi-agent networks",
                                 epilog=_EPILOG, formatter_class=fmt)
     p.add_argument("--version", action="version", version=f"phasesync {__version__}")
     sub = p.add_subparsers(dest="command", required=True)

@@ -371,14 +371,14 @@ class Design:
         return (self.aligners, self.gain, self.certificate, self.simulation,
                 self.simulation_linear)
 
-    def controllers_to_control(self, dt=True, form: str = "tf") -> dict:
+    def controllers_to_control(self, dt=None, form: str = "tf") -> dict:
         """``{group: system}``: the controllers as applied, as python-control systems
         (see :func:`phasesync._interop.controllers_to_control`)."""
         from ._interop import controllers_to_control
 
         return controllers_to_control(self, dt, form)
 
-    def closed_loop(self, dt=True):
+    def closed_loop(self, dt=None):
         """The linear closed-loop network as a python-control ``StateSpace``."""
         from ._interop import closed_loop
 

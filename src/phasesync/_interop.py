@@ -25,7 +25,9 @@ __all__ = ["controllers_to_control", "closed_loop", "network_to_networkx",
            "laplacian_from_networkx"]
 
 
-def _dt(dt):
+def _dt(dt, net=None):
+    if dt is None and net is not None and net.dt is not None:
+        dt = net.dt
     if dt is True or dt is None:
         return True
     try:
@@ -69,23 +71,25 @@ def fir_to_control(taps, dt=True, form: str = "tf"):
     return control.ss(A, B, C, T[0], dt)
 
 
-def controllers_to_control(design, dt=True, form: str = "tf") -> dict:
+def controllers_to_control(design, dt=None, form: str = "tf") -> dict:
     """``{group: system}``: every controller as applied (``eps`` included).
 
     Parameters
     ----------
     design : Design
-    dt : True or float
-        Sampling time of the systems (``True``: unspecified, as in the paper).
+    dt : True, float or None
+        Sampling time of the systems (``None``: the network's ``dt`` if set, else ``True``,
+        unspecified, as in the paper).
     form : {"tf", "ss"}
     """
     if design.certificate is None:
         raise PhaseSyncError("the design has no controllers (its conditions failed)")
+    dt = _dt(dt, design.network)
     return {g: fir_to_control(design.taps_as_applied(g), dt, form)
             for g in range(len(design.groups))}
 
 
-def closed_loop(design, dt=True):
+def closed_loop(design, dt=None):
     """The linear closed-loop network as a python-control ``StateSpace``.
 
     States: the agents' persistent states, then the controllers' delay lines. Its
@@ -120,7 +124,7 @@ def closed_loop(design, dt=True):
             Acl[r:r + n * m, r - n * m:r] = np.eye(n * m)
     Bcl = np.vstack([B, np.zeros((Z, n * m))])
     Ccl = np.hstack([C, np.zeros((n * m, Z))])
-    return control.ss(Acl, Bcl, Ccl, np.zeros((n * m, n * m)), _dt(dt))
+    return control.ss(Acl, Bcl, Ccl, np.zeros((n * m, n * m)), _dt(dt, net))
 
 
 def laplacian_from_networkx(G, weight: str = "weight"):

@@ -36,6 +36,9 @@ class Network:
     clusters : sequence of int, optional
         Cluster label per agent (for the 4C architecture, Theorem 3).
     name : str
+    dt : float, optional
+        Sampling time (seconds per step), used only to label exports (python-control
+        systems); the design itself is in steps.
 
     Raises
     ------
@@ -48,6 +51,7 @@ class Network:
     clusters: Sequence[int] | None = None
     name: str = "network"
     meta: dict = field(default_factory=dict, compare=False, repr=False)
+    dt: float | None = None
 
     def __post_init__(self):
         agents = tuple(self.agents)
@@ -110,7 +114,8 @@ class Network:
         Laplacian, clusters and name."""
         if not isinstance(other, Network):
             return NotImplemented
-        if (self.name, self.n, self.clusters) != (other.name, other.n, other.clusters):
+        if ((self.name, self.n, self.clusters, self.dt)
+                != (other.name, other.n, other.clusters, other.dt)):
             return False
         if (self.laplacian(dense=False) != other.laplacian(dense=False)).nnz:
             return False

@@ -56,6 +56,7 @@ def design_json(d: Design) -> dict:
                        for c in d.conditions.all],
         "timings_s": {k: round(v, 4) for k, v in d.timings.items()},
         "seed": d.seed,
+        "dt": net.dt,
         "search": d.search,
         "units": None if d.scaling is None else {"laplacian_scale": d.scaling.laplacian,
                                                  "plant_scale": d.scaling.plant},

@@ -290,7 +290,7 @@ class _Edge(Node):
 _EDGE = _Edge()
 _GRAPH = Table({"edges": Array(_EDGE, min_len=0, max_len=MAX_ITEMS), "adjacency": _MATRIX,
                 "laplacian": _MATRIX})
-_NETWORK = Table({"name": String(),
+_NETWORK = Table({"name": String(), "dt": Number(positive=True),
                   "clusters": Array(Integer(0, MAX_AGENTS), max_len=MAX_AGENTS)})
 
 #: Schema of a network spec.

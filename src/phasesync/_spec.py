@@ -233,7 +233,8 @@ def _build(doc: dict, src: str) -> Network:
         raise SpecError(f"network.clusters: {len(clusters)} labels for {len(agents)} agents")
     try:
         return Network(agents, L, clusters, name=net.get("name", Path(src).stem[:MAX_NAME]),
-                       meta={"graph": graph_src, "source": src})
+                       meta={"graph": graph_src, "source": src},
+                       dt=float(net["dt"]) if "dt" in net else None)
     except PhaseSyncError as exc:
         raise SpecError(f"network: {exc}") from None
 
@@ -307,6 +308,8 @@ def dumps_network(net: Network) -> str:
     import tomli_w
 
     head: dict = {"name": net.name}
+    if net.dt is not None:
+        head["dt"] = float(net.dt)
     if net.clusters is not None:
         head["clusters"] = [int(c) for c in net.clusters]
     g = net.meta.get("graph")

@@ -89,7 +89,7 @@ class UnitScaling:
             lin = None if a.stable is None else a.stable.scaled(c)
             agents.append(Agent(a.name, pn, nl, a.x0, lin))
         return Network(agents, net.L / self.laplacian, net.clusters, name=net.name,
-                       meta=net.meta)
+                       meta=net.meta, dt=net.dt)
 
     def eps(self, eps_normalized: float) -> float:
         """The gain for the network as given: ``eps_n / s_L``."""
