@@ -6,6 +6,9 @@ bracket width at tol = 1e-6, and compares with plain bisection that rebuilds the
 problem of Proposition 1 at every step.
 
 Run:  python benchmarks/bench_diversity.py [--quick]
+      python benchmarks/bench_diversity.py --large   (m = 10, 20, 50; n = 2, 10, 100: time,
+      peak memory and solves; targets m = 20, n = 100 < 10 s and m = 50, n = 10 < 60 s,
+      both within 2 GB)
 """
 
 from __future__ import annotations
@@ -93,7 +96,27 @@ def run(n, m, reps, baseline, rng):
     return np.mean(t_ours)
 
 
+def large() -> None:
+    """The issue-11 grid, one diversity each, with the process's peak memory."""
+    import resource
+
+    rng = np.random.default_rng(0)
+    for m, ns in ((10, (2, 10, 100)), (20, (2, 10, 100)), (50, (2, 10))):
+        for n in ns:
+            mats = alignable_set(n, m, 1.0, rng)
+            t = time.perf_counter()
+            d = AlignmentProblem(mats).diversity(1e-6)
+            dt = time.perf_counter() - t
+            rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+            print(f"m={m:3d} n={n:4d}: {dt:7.2f} s, solves {d.n_solves}, bracket "
+                  f"[{d.lower:.7f}, {d.upper:.7f}] ({d.outcome.label}), peak RSS {rss:.0f} MB",
+                  flush=True)
+
+
 if __name__ == "__main__":
+    if "--large" in sys.argv:
+        large()
+        sys.exit(0)
     quick = "--quick" in sys.argv
     rng = np.random.default_rng(0)
     times = {}

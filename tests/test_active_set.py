@@ -189,10 +189,10 @@ def test_clarabel_statuses_are_data():
 
 
 def test_newton_level_and_closing_level():
-    from phasesync._sector import bold_level, closing_level, newton_error, newton_level
+    from phasesync._sector import closing_level, first_probe_level, newton_error, newton_level
 
-    assert bold_level(1e-3) == pytest.approx(1.5e-3, rel=1e-6)
-    assert bold_level(1.2) < np.pi / 2 and np.tan(bold_level(1.2)) == pytest.approx(
+    assert first_probe_level(1e-3) == pytest.approx(1.5e-3, rel=1e-6)
+    assert first_probe_level(1.2) < np.pi / 2 and np.tan(first_probe_level(1.2)) == pytest.approx(
         1.5 * np.tan(1.2))
 
     a = 0.7

@@ -51,8 +51,8 @@ from ._sector import (
     BarrierProgram,
     ConicProgram,
     block_scores,
-    measure,
     minimize_sector,
+    worst_phase,
 )
 from ._threads import single_threaded
 from ._validate import as_matrix
@@ -526,7 +526,7 @@ class AlignmentProblem:
         K2 = self.pair_aligner()
         if K2 is not None:
             x2 = self.operator.vector(self.Q0.conj().T @ K2)
-            if np.isfinite(measure(self.program, x2)):
+            if np.isfinite(worst_phase(self.program, x2)):
                 return x2, True
         x0 = self.initial_point()
         if self.operator.d > DESCENT_MAX_D:
@@ -539,7 +539,7 @@ class AlignmentProblem:
                  if mk.any()], self._E)
             prog.set_scaling(None)
             out = prog.solve(ALPHA_MAX, x0)
-            if out.x is not None and np.isfinite(measure(self.program, out.x)):
+            if out.x is not None and np.isfinite(worst_phase(self.program, out.x)):
                 return out.x, False
             return x0, False
         xa = accretive_point(self.operator, x0, self._E)
@@ -709,7 +709,7 @@ class AlignmentProblem:
                              res.lower < ALPHA_MAX - tol, res.history, certificate)
         K = self.normalise(self.K_from_x(res.x))
         ph, worst = self.recheck(K)
-        upper = min(max(worst, measure(prog, res.x)), np.pi / 2)
+        upper = min(max(worst, worst_phase(prog, res.x)), np.pi / 2)
         if not self.ranks_kept(K):
             upper = float(np.pi / 2)
         lower = min(res.lower, upper)

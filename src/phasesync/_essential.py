@@ -30,7 +30,7 @@ from ._graph import validate_laplacian
 from ._operators import ScalingOperator
 from ._outcome import Outcome
 from ._phase import phase_interval
-from ._sector import measure, minimize_sector
+from ._sector import minimize_sector, worst_phase
 from ._threads import single_threaded
 from ._validate import as_matrix
 from .errors import GraphError, SolverError
@@ -472,7 +472,7 @@ def essential_phase_exact(M, tol: float = 1e-6, backend: str = "barrier") -> Ess
         return EssentialPhase(b.value, max(res.lower, low0), b.value, b.scaling,
                               "perron-bound", b.value, res.n_solves, unknown=True)
     d = np.sqrt(res.x)
-    up = measure(prog, res.x)
+    up = worst_phase(prog, res.x)
     if up > b.value:  # the Perron scaling is better (never worse than the bound)
         up, d = b.value, b.scaling
     lo = min(max(res.lower, low0), up)

@@ -19,7 +19,7 @@ with ``R_k = Re B_k(x_s)`` at a scaling point (or given scalings), and returns a
 
 Certificates (never the solver's word):
 
-* upper ends are the measured phases of every ``B_k(x)`` (:func:`measure`);
+* upper ends are the measured phases of every ``B_k(x)`` (:func:`worst_phase`);
 * lower ends come only from :func:`farkas_bound`, an independent check of the duals
   that accounts for the residual of their dual feasibility with a bound on feasible
   ``x`` and for rounding, evaluated at levels just below the solve's level
@@ -57,7 +57,7 @@ __all__ = [
     "ConicProgram",
     "ActiveSetProgram",
     "block_scores",
-    "measure",
+    "worst_phase",
     "farkas_bound",
     "certified_level",
     "minimize_sector",
@@ -334,15 +334,15 @@ def block_scores(blocks: list[NDArray]) -> NDArray:
     return np.concatenate(out)
 
 
-def _level(scores: NDArray) -> float:
+def _worst_of(scores: NDArray) -> float:
     """The measured level from :func:`block_scores` (``inf`` past ``pi/2``)."""
     worst = float(scores.max()) if scores.size else 0.0
     return worst if worst < np.pi / 2 else float("inf")
 
 
-def measure(prog: SectorProgram, x: NDArray) -> float:
+def worst_phase(prog: SectorProgram, x: NDArray) -> float:
     """Certified ``max_k max |Phi(B_k(x))|`` (``inf`` when some block is not accretive)."""
-    return _level(block_scores(prog.blocks(x)))
+    return _worst_of(block_scores(prog.blocks(x)))
 
 
 class SectorProgram(Protocol):
@@ -768,14 +768,14 @@ class SectorResult:
 
 
 def _segment_search(prog, xa: NDArray, xb: NDArray, iters: int = 24):
-    """Golden-section search of ``measure`` on ``[xa, xb]``; returns the best point."""
+    """Golden-section search of ``worst_phase`` on ``[xa, xb]``; returns the best point."""
     g = (np.sqrt(5) - 1) / 2
     lo, hi = 0.0, 1.0
     f = {}
 
     def val(t):
         if t not in f:
-            f[t] = measure(prog, xa + t * (xb - xa))
+            f[t] = worst_phase(prog, xa + t * (xb - xa))
         return f[t]
 
     a, b = hi - g * (hi - lo), lo + g * (hi - lo)
@@ -795,7 +795,7 @@ def _segment_search(prog, xa: NDArray, xb: NDArray, iters: int = 24):
 BOLD_FACTOR = 1.5
 
 
-def bold_level(lower: float) -> float:
+def first_probe_level(lower: float) -> float:
     """``atan(BOLD_FACTOR tan(lower))``: ``~1.5 lower`` for small angles, below ``pi/2``."""
     return float(np.arctan(BOLD_FACTOR * np.tan(min(lower, np.pi / 2 - 1e-12))))
 
@@ -863,7 +863,7 @@ def minimize_sector(
 
     ``lower`` is a lower bound certified beforehand (the pairwise eigenvalue bound of
     :meth:`phasesync._alignment.AlignmentProblem.pair_bound`). When the start is worse
-    than :func:`bold_level` of it, the first solve is at that level. A lower end moves
+    than :func:`first_probe_level` of it, the first solve is at that level. A lower end moves
     only by :meth:`SectorProgram.certify` (an independent Farkas check of the duals);
     an upper end only by a measured point. A certified level that a measured point
     reaches is a contradiction (a bug or a rounding failure): it is discarded.
@@ -878,7 +878,7 @@ def minimize_sector(
     alpha = float(np.pi / 4)
     prog.set_scaling(None)
     if x0 is not None:
-        u0 = measure(prog, x0)
+        u0 = worst_phase(prog, x0)
         if np.isfinite(u0):
             hi, x_best = u0, np.asarray(x0, float)
             prog.set_scaling(x_best)
@@ -888,8 +888,8 @@ def minimize_sector(
     probing = False  # the last solve was a certification probe
     if certify_first and x_best is not None and hi - 0.9 * tol > lo:
         alpha, probing = hi - 0.9 * tol, True
-    elif 0 < bold_level(lower) < min(hi, alpha_max):
-        alpha = bold_level(lower)
+    elif 0 < first_probe_level(lower) < min(hi, alpha_max):
+        alpha = first_probe_level(lower)
     failed_probes = 0
     uncertified = 0
     ceiling: float | None = None  # the lowest level whose negative margin was not certified
@@ -897,7 +897,7 @@ def minimize_sector(
         out = prog.solve(alpha, None if x_best is not None else x0)
         x_solver, hi_before = out.x, hi
         sc = None if out.x is None else block_scores(prog.blocks(out.x))
-        u = float("inf") if sc is None else _level(sc)
+        u = float("inf") if sc is None else _worst_of(sc)
         if out.x is not None and x_best is not None and u >= hi:
             # a point that does not improve: the measured phase is quasi-convex in x,
             # so search the segment to the incumbent (phase evaluations only)
