@@ -228,7 +228,7 @@ def simulate(
     steps: int,
     *,
     groups=None,
-    epsilon: float = 1.0,
+    eps: float = 1.0,
     nonlinear: bool = True,
     seed: int = 0,
     x0_scale: float = 1.0,
@@ -248,7 +248,7 @@ def simulate(
         to controllers; ``groups`` then gives each agent's label.
     steps : int
         Number of time steps ``T`` (outputs at ``t = 0 .. T-1``).
-    epsilon : float
+    eps : float
         Gain multiplying every controller (``C_i = eps K_i``).
     nonlinear : bool
         Include the nonlinear parts ``Delta_i`` (``False``: the linear network).
@@ -285,7 +285,7 @@ def simulate(
         if X.shape != (n, A0.shape[0]):
             raise PhaseSyncError(f"x0 must have shape {(n, A0.shape[0])}; got {X.shape}")
     ctrls, index = _controller_groups(network, controllers, groups)
-    mats, P = _stack_controllers(ctrls, m, float(epsilon))
+    mats, P = _stack_controllers(ctrls, m, float(eps))
     members = [np.flatnonzero(index == g) for g in range(len(ctrls))]
     many = len(ctrls) > 64
     if many:  # stacked per-agent matrices, batched products
