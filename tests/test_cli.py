@@ -46,7 +46,9 @@ def test_bad_option_shows_design_usage(capsys):
     with pytest.raises(SystemExit) as info:
         main(["design", "--bogus"])
     err = capsys.readouterr().err
-    assert info.value.code == 2 and "usage: phasesync design" in err and "--bogus" in err
+    assert info.value.code == 2 and err.count("\n") == 1
+    assert err.startswith("phasesync: error: unrecognized arguments: --bogus")
+    assert "phasesync design --help" in err
 
 
 def test_help_explains_architectures_and_exit_codes(capsys):

@@ -179,7 +179,8 @@ def test_killing_a_worker_loses_nothing(tmp_path, cluster):
     store = out / "store"
     result = {}
     t = threading.Thread(target=lambda: result.update(
-        df=sw.run_sweep(spec, out, scheduler=cluster.scheduler_address, progress=False)))
+        df=sw.run_sweep(spec, out, scheduler=cluster.scheduler_address, progress=False)),
+        daemon=True)  # a failing assertion below must not leave pytest waiting on it
     t.start()
     with distributed.Client(cluster.scheduler_address) as client:
         deadline = time.time() + 60
@@ -220,3 +221,16 @@ def test_cli_sweep_and_report(tmp_path, cluster, capsys):
         args.func(args)
     with pytest.raises(ps.errors.PhaseSyncError, match="no finished points"):
         sw.sweep_report(tmp_path / "empty")
+
+
+def test_missing_optional_packages_give_the_install_command(monkeypatch):
+    import importlib.util
+
+    from phasesync._sweep import require_sweep_packages
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "pandas" else real(name, *a))
+    with pytest.raises(ps.errors.PhaseSyncError, match=r"phasesync\[sweep\]") as info:
+        require_sweep_packages()
+    assert "pandas" in str(info.value) and "\n" not in str(info.value)

@@ -37,7 +37,9 @@ def _cmd_analyze(args) -> int:
         a = analyze_graph(net.L)
         print(f"Graph analysis of {net.name!r} (agents numbered from 0)")
         for j, (comp, e) in enumerate(zip(a.components, a.essential, strict=True)):
-            print(f"  component {j}: agents {comp} (size {len(comp)}): phi_ess = "
+            names = ", ".join(repr(net.agents[i].name)[:30] for i in comp[:8])
+            more = f", ... {len(comp) - 8} more" if len(comp) > 8 else ""
+            print(f"  component {j}: agents {comp} ({names}{more}; size {len(comp)}): phi_ess = "
                   f"{e.value:.6f} [{e.method}; bracket {e.lower:.6f}..{e.upper:.6f}]")
         return 0
     L = PAPER_LAPLACIAN
@@ -126,8 +128,9 @@ def _cmd_design(args) -> int:
           f"{[round(x, 6) for x in d.analysis.essential_phases]}")
     if d.conditions.clustering is not None:
         cl = d.conditions.clustering
-        print(f"4C clusters found automatically: {cl.n_controllers} controller(s), at least "
-              f"{cl.lower_bound} needed" + (" (minimal)" if cl.minimal else ""))
+        print(f"4C clusters found automatically: {cl.n_controllers} controller(s) for the 4C "
+              f"architecture, at least {cl.lower_bound} needed within components"
+              + (" (minimal)" if cl.minimal else ""))
     if d.gain is None:
         print(f"outcome: {d.outcome.label}: no architecture's condition holds")
         print(d.message)
@@ -156,22 +159,33 @@ network.clusters, or found automatically); 'auto' (default) takes the first of u
 component and 4c whose condition is certified"""
 
 
+class _Parser(argparse.ArgumentParser):
+    """Usage errors in one line, ``phasesync: error: ...`` (exit 2), with where to look."""
+
+    def error(self, message: str):
+        cmd = self.prog.removeprefix("phasesync").strip()
+        hint = f"phasesync {cmd} --help" if cmd else "phasesync --help"
+        self.exit(EXIT_BAD_INPUT, f"phasesync: error: {_line(message)} (see {hint})\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``phasesync`` command."""
     from . import __version__
 
     fmt = argparse.RawDescriptionHelpFormatter
-    p = argparse.ArgumentParser(prog="phasesync", description="phase-based analysis and "
+    p = _Parser(prog="phasesync", allow_abbrev=False, description="phase-based analysis and "
                                 "design of synchronizing controllers for heterogeneous "
                                 "multi-agent networks",
                                 epilog=_EPILOG, formatter_class=fmt)
     p.add_argument("--version", action="version", version=f"phasesync {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
-    a = sub.add_parser("analyze", help="components and essential phases (default: the paper's)",
+    a = sub.add_parser("analyze", allow_abbrev=False,
+                       help="components and essential phases (default: the paper's)",
                        epilog=_EPILOG, formatter_class=fmt)
     a.add_argument("spec", nargs="?", default=None, help="network spec (TOML)")
     a.set_defaults(func=_cmd_analyze, parser=a)
-    d = sub.add_parser("design", help="design certified synchronizing controllers",
+    d = sub.add_parser("design", allow_abbrev=False,
+                       help="design certified synchronizing controllers",
                        epilog=_EPILOG, formatter_class=fmt)
     d.add_argument("spec", nargs="?", default=None,
                    help="network spec (TOML); default: the paper's Sec. VI network")
@@ -185,7 +199,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "design can converge much more slowly")
     d.add_argument("--no-figures", action="store_true", help="do not draw figures")
     d.set_defaults(func=_cmd_design, parser=d)
-    g = sub.add_parser("generate", help="write a seeded random network spec (TOML)",
+    g = sub.add_parser("generate", allow_abbrev=False,
+                       help="write a seeded random network spec (TOML)",
                        epilog=_EPILOG, formatter_class=fmt)
     g.add_argument("agents", type=int, help="number of agents")
     g.add_argument("--out", required=True, help="spec file to write (must not exist)")

@@ -72,6 +72,8 @@ PHASE_MARGIN = 0.05
 SMALL_LOOP = 400
 #: Iterations of the polish of a small design (it stops earlier when its trust region
 #: closes; the result does not depend on the machine's speed or load).
+#: Bisection steps for the largest certified gain once a halving certifies.
+BISECT_STEPS = 6
 POLISH_ITERATIONS = 1000
 #: A safety limit on the polish's wall-clock time (seconds), far above its usual few.
 POLISH_SAFETY_S = 120.0
@@ -259,6 +261,22 @@ class Certificate:
     radius: RadiusResult
     small_gain: SmallGain | None
     eps: float
+    lowered_from: float | None = None  # the search's eps, when the small gain needed less
+    bound_at_fastest: float | None = None  # gamma ||T||_inf upper bound there
+
+    @property
+    def reason(self) -> str:
+        """Why ``eps`` differs from the gain search's (empty when it does not)."""
+        if self.lowered_from is None:
+            return ""
+        b = ("" if self.bound_at_fastest is None
+             else f" (gamma ||T||_inf <= {self.bound_at_fastest:.4g})")
+        if self.small_gain is None or not self.small_gain.holds:
+            return (f"lowered from eps = {self.lowered_from:.6g}{b} by halvings without reaching "
+                    "a small-gain certificate")
+        return (f"lowered from the fastest eps = {self.lowered_from:.6g}, where the small-gain "
+                f"bound does not certify{b}, to the fastest certified gain found by halving "
+                f"and {BISECT_STEPS} bisection steps")
 
     @property
     def synchronizes(self) -> bool:
@@ -840,16 +858,32 @@ def certify(network: Network, side: AgentSide, groups, gain: GainChoice) -> Cert
     if gamma is None or not rad.radius < 1:
         return Certificate(rad, None, eps)
     sg = _small_gain(network, side, ctrls, index, eps, gamma)
+    if sg.holds is not False:
+        return Certificate(rad, sg, eps)
+    eps0, bound0 = eps, sg.bound
     tries = 0
     while sg.holds is False and tries < 12:
         eps *= 0.5
         tries += 1
         sg = _small_gain(network, side, ctrls, index, eps, gamma)
-    if tries:
-        rad = controller_radius(side, ctrls, index, eps)
-        if not sg.holds:
-            logger.info("small-gain certificate not reached after %d halvings", tries)
-    return Certificate(rad, sg, eps)
+    if not sg.holds:
+        logger.info("small-gain certificate not reached after %d halvings", tries)
+        return Certificate(controller_radius(side, ctrls, index, eps), sg, eps, eps0, bound0)
+    # the largest certified gain between the last halving and the one before it
+    lo, hi = eps, 2 * eps
+    best = (controller_radius(side, ctrls, index, lo), sg, lo)
+    for _ in range(BISECT_STEPS):
+        mid = float(np.sqrt(lo * hi))
+        s_mid = _small_gain(network, side, ctrls, index, mid, gamma)
+        if s_mid.holds:
+            lo = mid
+            r_mid = controller_radius(side, ctrls, index, mid)
+            if r_mid.radius <= best[0].radius:
+                best = (r_mid, s_mid, mid)
+        else:
+            hi = mid
+    rad, sg, eps = best
+    return Certificate(rad, sg, eps, eps0, bound0)
 
 
 # -- the pipeline -------------------------------------------------------------------------
@@ -988,7 +1022,8 @@ def _in_given_units(scaling: UnitScaling, gain: GainChoice, cert: Certificate,
         if hinf is not None:
             hinf = replace(hinf, lower=hinf.lower / scaling.plant, upper=hinf.upper / scaling.plant)
         sg = replace(sg, gamma=sg.gamma * scaling.plant, hinf=hinf, eps=e(sg.eps))
-    cert = replace(cert, eps=e(cert.eps), small_gain=sg)
+    cert = replace(cert, eps=e(cert.eps), small_gain=sg,
+                   lowered_from=None if cert.lowered_from is None else e(cert.lowered_from))
     aligners = replace(aligners, aligners={k: scaling.taps(K)
                                            for k, K in aligners.aligners.items()})
     return gain, cert, aligners

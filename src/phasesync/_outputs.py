@@ -63,6 +63,11 @@ def check_out_dir(out, inputs=()) -> Path:
         raise OutputError(f"--out {str(p)!r}: the folder {str(parent)!r} does not exist")
     if not os.access(parent, os.W_OK):
         raise OutputError(f"--out {str(p)!r}: cannot write in {str(parent)!r}")
+    try:  # the same probe the run will need, before any work
+        os.rmdir(tempfile.mkdtemp(prefix=f".{p.name}.probe-", dir=parent))
+    except OSError as exc:
+        raise OutputError(f"--out {str(p)!r}: cannot create a folder in {str(parent)!r} "
+                          f"({exc.strerror})") from None
     return p
 
 
@@ -80,7 +85,11 @@ def output_folder(out, inputs=()) -> Iterator[Path]:
     ['.phasesync-output', 'a.txt']
     """
     target = check_out_dir(out, inputs)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+    except OSError as exc:
+        raise OutputError(f"--out {str(target)!r}: cannot create a folder in "
+                          f"{str(target.parent)!r} ({exc.strerror})") from None
     try:
         (tmp / MARKER).write_text("written by phasesync; a later run replaces this folder\n")
         yield tmp

@@ -135,7 +135,8 @@ def plot_disagreement(results, labels=None, path=None, title="Disagreement",
         t0 = int(np.argmax(d0))
         t = first.steps[first.steps >= first.steps[t0]]
         ax.semilogy(t, radius ** (t - t[0]).astype(float), "k:", lw=1.2,
-                    label=f"predicted r^t, r = {radius:.6f}")
+                    label=f"r^t, r = {radius:.6f} (asymptotic rate; eigenvalues that "
+                          "coalesce at the radius add a factor t^k)")
     if level is not None:
         ax.axhline(level, color="0.4", lw=0.8, ls="--", label=f"threshold {level:g}")
         if first.sync_step is not None:

@@ -98,7 +98,7 @@ def design_json(d: Design) -> dict:
                       "small_gain_max": _f(cert.eps) if sg is not None and sg.holds else None,
                       "gamma": None if sg is None else sg.gamma,
                       "small_gain_at_chosen": None if sg is None else _f(sg.bound),
-                      "reason": gain.reason}
+                      "reason": cert.reason or gain.reason}
     out["verification"] = {
         "spectral_radius": cert.radius.radius,
         "spectral_radius_method": cert.radius.method,
@@ -196,6 +196,7 @@ def report_markdown(d: Design, figures: dict) -> str:
     net, an = d.network, d.analysis
     L = [f"# phasesync design report: {md(net.name)}\n"]
     summary = d.message.splitlines()[0] if d.message else ""
+    summary = summary[:1].upper() + summary[1:]
     L.append(f"Outcome: **{d.outcome.label}** ({d.outcome.message}). {summary}\n")
     warn = usefulness_warning(d)
     if warn:
@@ -282,6 +283,8 @@ def report_markdown(d: Design, figures: dict) -> str:
         L.append(f"- exact interval for the linear network: eps in (0, {gain.linear_max:.6g})")
     L.append(f"- fastest linear convergence at eps = {gain.eps:.6g} "
              f"(r = {gain.radius:.6f}); candidate: {gain.kind}")
+    if cert.reason:
+        L.append(f"- the gain was {cert.reason}")
     L.append(f"- **eps = {cert.eps:.6g}**: spectral radius of the disagreement dynamics "
              f"r = {cert.radius.radius:.6f} ({cert.radius.method}; persistent-mode residual "
              f"{cert.radius.mode_residual:.1e}, Ritz residual {cert.radius.ritz_residual:.1e});"

@@ -206,6 +206,9 @@ def _build(doc: dict, src: str) -> Network:
         except PhaseSyncError as exc:
             raise SpecError(_located(f"{where}.persistent", str(exc).lstrip(": "), _FIELD)
                             + who) from None
+        except (np.linalg.LinAlgError, FloatingPointError, OverflowError) as exc:
+            raise SpecError(f"{where}.persistent: the numbers cannot be processed in double "
+                            f"precision ({type(exc).__name__}: {exc}){who}") from None
         if x0 is not None and full is not None:
             if x0.size != full:
                 raise SpecError(f"{where}.x0: expected {full} numbers (the order of A); got "

@@ -17,7 +17,7 @@ import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from ._tolerances import UNIT_TOL
-from .errors import AgentError, ModeError
+from .errors import AgentError, ModeError, PhaseSyncError
 
 __all__ = ["LinearStablePart", "split_state_space", "split_terms"]
 
@@ -81,7 +81,11 @@ class LinearStablePart:
         rho = float(np.abs(np.linalg.eigvals(A)).max()) if A.size else 0.0
         if rho >= 1 - UNIT_TOL:
             raise ModeError(f"{name}: the stable part has spectral radius {rho:.6g} >= 1")
-        g = hinf_norm(A, B, C, np.zeros((C.shape[0], B.shape[1])))
+        try:
+            g = hinf_norm(A, B, C, np.zeros((C.shape[0], B.shape[1])))
+        except (np.linalg.LinAlgError, PhaseSyncError) as exc:
+            raise AgentError(f"{name}: the stable part's H-infinity bound cannot be computed "
+                             f"(badly scaled coefficients?): {exc}") from None
         x = np.zeros(A.shape[0]) if x0 is None else np.asarray(x0, dtype=float)
         return cls(A, B, C, float(g.upper), x)
 

@@ -828,14 +828,19 @@ def sweep_report(out) -> dict:
     fail = ok[~ok["holds_component"]]
     table = conservatism_table(df)
     allrow = table.iloc[-1]
+    certified_by = ok[ok["outcome"] == "certified"]["architecture"].value_counts().to_dict()
     lines = [f"# Sweep report: {df['sweep'].iloc[0]}", "",
              f"{len(df)} networks; the condition of Theorem 1 (div + phi_ess < pi/2 for every "
              f"mode and component) holds for {int(ok['holds_component'].sum())}, fails for "
              f"{len(fail)}; errors: {int((df['error'] != '').sum())}.", "",
-             "Outcomes: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())) + ".", "",
-             "Designs by architecture: " + ", ".join(
-                 f"{k or 'none'} {v}" for k, v in sorted(
-                     ok["architecture"].value_counts().items())) + ".", "",
+             "Outcomes with respect to Theorem 1's component-wise condition (`certified`: it "
+             "holds and the design is certified; the other categories are networks that fail "
+             "it, by what the direct search found): " + ", ".join(
+                 f"{k} {v}" for k, v in sorted(counts.items())) + ".", "",
+             "Designs by architecture (`auto`: 4C with automatic clusters when Theorems 1 and 2 "
+             "fail): " + ", ".join(
+                 f"{k or 'none'} {v} ({certified_by.get(k, 0)} certified)"
+                 for k, v in sorted(ok["architecture"].value_counts().items())) + ".", "",
              f"Conservatism: of {int(allrow['searched'])} failing networks searched, "
              f"{int(allrow['conservative'])} synchronize with one FIR per component anyway "
              f"(fraction {allrow['fraction']:.3g}); {int(allrow['agent-specific'])} with "
@@ -850,9 +855,24 @@ def sweep_report(out) -> dict:
 
 
 # -- command line ------------------------------------------------------------------------
+def require_sweep_packages() -> None:
+    """Refuse, with the install command, when the optional sweep packages are missing."""
+    import importlib.util
+
+    missing = [name for name in ("distributed", "pandas", "pyarrow")
+               if importlib.util.find_spec(name) is None]
+    if missing:
+        raise PhaseSyncError(f"phasesync sweep needs the optional packages {', '.join(missing)}:"
+                             " install them with  python -m pip install \"phasesync[sweep]\""
+                             "  (from a checkout: python -m pip install \".[sweep]\")")
+
+
 def _cmd_sweep(args) -> int:
     if (args.spec is None) == (args.report is None):
         raise PhaseSyncError("give a sweep file or --report DIR (one of them)")
+    require_sweep_packages()
+    if args.report is not None and not Path(args.report).is_dir():
+        raise PhaseSyncError(f"--report {str(args.report)!r}: no such folder")
     if args.report is not None:
         paths = sweep_report(args.report)
         print("wrote " + ", ".join(str(p) for p in paths.values()))
@@ -875,7 +895,8 @@ def _cmd_sweep(args) -> int:
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``phasesync sweep`` on an argparse ``subparsers`` object."""
     p = subparsers.add_parser(
-        "sweep", help="run a sweep over generated networks on Dask (or redraw its report)",
+        "sweep", allow_abbrev=False,
+        help="run a sweep over generated networks on Dask (or redraw its report)",
         description="phasesync sweep SWEEP.toml [--scheduler ADDRESS] [--workers N] "
                     "[--out DIR] | phasesync sweep --report DIR")
     p.add_argument("spec", nargs="?", default=None, help="sweep file (TOML)")
