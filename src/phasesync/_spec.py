@@ -72,19 +72,18 @@ def _agent(tbl: dict, name: str, x0) -> Agent:
         return Agent.from_state_space("", tbl["A"], tbl["B"], tbl["C"], tbl.get("D"), x0=x0)
     if form == "transfer_function":
         return Agent.from_transfer_function("", [(t["num"], t["den"]) for t in tbl["terms"]])
-    return Agent("", _persistent(tbl, name))
+    return Agent("", _residues_part(tbl, name))
 
 
-def _persistent(tbl: dict, name: str) -> PersistentPart:
-    if tbl["form"] == "residues":
-        items = []
-        for k, md in enumerate(tbl["modes"]):
-            try:
-                items.append((float(md["omega"]), _complex_matrix(md["residue"])))
-            except SpecError as exc:
-                raise SpecError(f"modes[{k}].residue: {exc}") from None
-        return PersistentPart.from_residues(items, name=name)
-    raise SpecError(f"form {tbl['form']!r} has no persistent-part builder")
+def _residues_part(tbl: dict, name: str) -> PersistentPart:
+    """The ``residues`` form: eq. (2), one residue per mode."""
+    items = []
+    for k, md in enumerate(tbl["modes"]):
+        try:
+            items.append((float(md["omega"]), _complex_matrix(md["residue"])))
+        except SpecError as exc:
+            raise SpecError(f"modes[{k}].residue: {exc}") from None
+    return PersistentPart.from_residues(items, name=name)
 
 
 #: Fields named at the start of a constructor's message (``"modes[1].omega: ..."``).
