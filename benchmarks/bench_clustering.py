@@ -20,7 +20,8 @@ import time
 import numpy as np
 
 import phasesync as ps
-from phasesync._clustering import cluster_agents, planted_family_network
+from phasesync._clustering import cluster_agents
+from phasesync._generate import planted_family_network
 
 # (agents, components, families per component)
 GRID = [(100, 1, 3), (100, 2, 4), (300, 1, 5), (300, 3, 4), (500, 2, 6), (1000, 1, 8),

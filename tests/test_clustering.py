@@ -9,10 +9,10 @@ from phasesync._clustering import (
     cluster_agents,
     conflict_clique,
     pair_bounds,
-    planted_family_network,
     plot_clusters,
 )
 from phasesync._conditions import evaluate_conditions
+from phasesync._generate import planted_family_network
 
 
 def _same_partition(a, b) -> bool:

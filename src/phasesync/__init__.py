@@ -22,7 +22,6 @@ from ._clustering import ClusterCheck as ClusterCheck
 from ._clustering import Clustering as Clustering
 from ._clustering import check_clusters as check_clusters
 from ._clustering import cluster_agents as cluster_agents
-from ._clustering import planted_family_network as planted_family_network
 from ._clustering import plot_clusters as plot_clusters
 from ._conditions import Conditions as Conditions
 from ._conditions import evaluate_conditions as evaluate_conditions
@@ -37,6 +36,7 @@ from ._essential import essential_phase_bound as essential_phase_bound
 from ._essential import essential_phase_exact as essential_phase_exact
 from ._essential import essential_phase_root as essential_phase_root
 from ._examples import paper_network as paper_network
+from ._generate import planted_family_network as planted_family_network
 from ._generate import planted_phase_set as planted_phase_set
 from ._generate import random_agents as random_agents
 from ._generate import random_graph as random_graph

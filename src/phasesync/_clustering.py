@@ -46,10 +46,9 @@ from . import _linalg
 from ._agents import mode_label
 from ._alignment import AlignmentProblem, Diversity, _pencil_angle
 from ._analysis import GraphAnalysis, analyze_graph
-from ._generate import as_rng, unitary_perturbation
+from ._generate import as_rng
 from ._network import Network
 from ._phase import accretive_phases
-from ._tolerances import SPARSE_ABOVE, is_real_mode
 from .errors import DesignError, PhaseSyncError
 
 __all__ = [
@@ -62,7 +61,6 @@ __all__ = [
     "cluster_agents",
     "check_clusters",
     "plot_clusters",
-    "planted_family_network",
 ]
 
 #: Default required margin ``pi/2 - div_upper - phi_ess`` (radians) of every intersection.
@@ -759,6 +757,7 @@ def cluster_agents(network: Network, analysis: GraphAnalysis | None = None, *,
 
     Examples
     --------
+    >>> from phasesync._generate import planted_family_network
     >>> net, planted = planted_family_network(24, families=3, components=1, seed=3)
     >>> c = cluster_agents(net)
     >>> c.n_controllers, c.lower_bound, c.minimal, c.holds
@@ -951,90 +950,3 @@ def plot_clusters(network: Network, clustering: Clustering, ax=None, mode: int |
 
 
 # -- planted families -------------------------------------------------------------------
-def planted_family_network(n: int, families: int = 3, components: int = 1, m: int = 2,
-                           omegas=(0.0, np.pi / 4), spread: float = 0.05, seed=0,
-                           graph: str = "ring_chords", nonlinear=None,
-                           per_component: bool = False):
-    """A random network whose agents come from families that cannot share an aligner.
-
-    At mode ``l`` the residue of an agent of family ``f`` is ``N_li = s_i T_l* E_i T_l
-    D_fl K_l^{-1}`` with ``T_l, K_l`` random (shared), ``s_i`` a magnitude in
-    ``[0.5, 2]``, ``E_i`` unitary with phases in ``[-spread, spread]`` and ``D_fl`` a
-    diagonal of signs (real modes) or of ``e^{j a}``, ``a in {0, pi}`` (complex modes).
-    Then ``K_l D_fl^{-1}`` aligns family ``f`` within ``spread`` (congruence), and two
-    families whose ``D`` differ at some mode have ``N_i^{-1} N_j`` with an eigenvalue
-    near ``-1``: a pair bound near ``pi/2`` (product lemma), a conflict whenever
-    ``phi_ess + margin`` exceeds about ``spread``. So each component needs exactly as many
-    controllers as it has families (``2^m`` classes per mode, so up to ``2^(m q)``
-    families for ``q`` modes).
-
-    Parameters
-    ----------
-    n, families, components : int
-    spread : float
-        Phase spread of each family (its diversity is at most ``spread``).
-    graph : str
-        Graph family of :func:`phasesync.random_graph` (one draw of the same generator).
-    nonlinear : (kind, gain), optional
-        A stable nonlinear part on every agent (default none).
-    per_component : bool
-        Draw each component's family set independently (default: one set shared).
-
-    Returns
-    -------
-    network : Network
-    planted : (n,) ndarray of int
-        The family of each agent.
-    """
-
-    from ._agents import Agent, PersistentPart
-    from ._generate import random_graph
-    from ._graph import adjacency_from_edges, laplacian_matrix
-    from ._nonlinear import make_nonlinearity
-
-    rng = as_rng(seed)
-    om = [float(w) for w in omegas]
-    real = [is_real_mode(w) for w in om]
-    classes = 2 ** (m * len(om))
-    if not 1 <= families <= classes:
-        raise PhaseSyncError(f"families must lie in [1, {classes}] for m = {m} and "
-                             f"{len(om)} modes; got {families}")
-    edges = random_graph(n, graph, components, rng)
-    sizes = [n // components + (1 if j < n % components else 0) for j in range(components)]
-
-    def draw_codes():
-        codes = rng.choice(classes, families, replace=False)
-        return [[(c >> (m * q + b)) & 1 for q in range(len(om)) for b in range(m)]
-                for c in codes]
-
-    shared = draw_codes()
-    T, K = [], []
-    for r in real:
-        cx = 0.0 if r else 1.0
-        T.append(rng.standard_normal((m, m)) + cx * 1j * rng.standard_normal((m, m)))
-        K.append(rng.standard_normal((m, m)) + cx * 1j * rng.standard_normal((m, m)))
-    planted = np.zeros(n, int)
-    agents: list = []
-    start = 0
-    for size in sizes:
-        codes = draw_codes() if per_component else shared
-        fam = np.arange(size) % families
-        rng.shuffle(fam)
-        planted[start:start + size] = fam
-        start += size
-        for f in fam:
-            modes = []
-            for q, r in enumerate(real):
-                bits = codes[f][m * q:m * q + m]
-                D = np.diag([-1.0 if b else 1.0 for b in bits]).astype(complex)
-                E = unitary_perturbation(m, rng.uniform(0, spread), rng, r)
-                N = rng.uniform(0.5, 2.0) * T[q].conj().T @ E @ T[q] @ D @ np.linalg.inv(K[q])
-                modes.append(N.real if r else N)
-            idx = len(agents)
-            pers = PersistentPart.from_residues(list(zip(om, modes, strict=True)),
-                                                name=f"P{idx + 1}")
-            nl = make_nonlinearity(nonlinear[0], gain=float(nonlinear[1])) if nonlinear else None
-            agents.append(Agent(f"P{idx + 1}", pers, nl))
-    L = laplacian_matrix(adjacency_from_edges(edges, n=n), sparse=n > SPARSE_ABOVE)
-    net = Network(agents, L, name=f"planted-{families}f-n{n}-c{components}")
-    return net, planted

@@ -22,6 +22,8 @@ __all__ = [
     "random_graph",
     "random_agents",
     "random_network",
+    "planted_family_network",
+    "unitary_perturbation",
 ]
 
 
@@ -323,3 +325,92 @@ def random_network(n: int, m: int = 2, omegas=(0.0, np.pi / 4), components: int 
     return Network(agents, L, name=label,
                    meta={"graph": {"edges": [[u, v, w] for u, v, w in edges]},
                          "source": "generated"})
+
+
+def planted_family_network(n: int, families: int = 3, components: int = 1, m: int = 2,
+                           omegas=(0.0, np.pi / 4), spread: float = 0.05, seed=0,
+                           graph: str = "ring_chords", nonlinear=None,
+                           per_component: bool = False):
+    """A random network whose agents come from families that cannot share an aligner.
+
+    At mode ``l`` the residue of an agent of family ``f`` is ``N_li = s_i T_l* E_i T_l
+    D_fl K_l^{-1}`` with ``T_l, K_l`` random (shared), ``s_i`` a magnitude in
+    ``[0.5, 2]``, ``E_i`` unitary with phases in ``[-spread, spread]`` and ``D_fl`` a
+    diagonal of signs (real modes) or of ``e^{j a}``, ``a in {0, pi}`` (complex modes).
+    Then ``K_l D_fl^{-1}`` aligns family ``f`` within ``spread`` (congruence), and two
+    families whose ``D`` differ at some mode have ``N_i^{-1} N_j`` with an eigenvalue
+    near ``-1``: a pair bound near ``pi/2`` (product lemma), a conflict whenever
+    ``phi_ess + margin`` exceeds about ``spread``. So each component needs exactly as many
+    controllers as it has families (``2^m`` classes per mode, so up to ``2^(m q)``
+    families for ``q`` modes).
+
+    Parameters
+    ----------
+    n, families, components : int
+    spread : float
+        Phase spread of each family (its diversity is at most ``spread``).
+    graph : str
+        Graph family of :func:`phasesync.random_graph` (one draw of the same generator).
+    nonlinear : (kind, gain), optional
+        A stable nonlinear part on every agent (default none).
+    per_component : bool
+        Draw each component's family set independently (default: one set shared).
+
+    Returns
+    -------
+    network : Network
+    planted : (n,) ndarray of int
+        The family of each agent.
+    """
+
+    from ._agents import Agent, PersistentPart
+    from ._graph import adjacency_from_edges, laplacian_matrix
+    from ._network import Network
+    from ._nonlinear import make_nonlinearity
+
+    rng = as_rng(seed)
+    om = [float(w) for w in omegas]
+    real = [is_real_mode(w) for w in om]
+    classes = 2 ** (m * len(om))
+    if not 1 <= families <= classes:
+        raise PhaseSyncError(f"families must lie in [1, {classes}] for m = {m} and "
+                             f"{len(om)} modes; got {families}")
+    edges = random_graph(n, graph, components, rng)
+    sizes = [n // components + (1 if j < n % components else 0) for j in range(components)]
+
+    def draw_codes():
+        codes = rng.choice(classes, families, replace=False)
+        return [[(c >> (m * q + b)) & 1 for q in range(len(om)) for b in range(m)]
+                for c in codes]
+
+    shared = draw_codes()
+    T, K = [], []
+    for r in real:
+        cx = 0.0 if r else 1.0
+        T.append(rng.standard_normal((m, m)) + cx * 1j * rng.standard_normal((m, m)))
+        K.append(rng.standard_normal((m, m)) + cx * 1j * rng.standard_normal((m, m)))
+    planted = np.zeros(n, int)
+    agents: list = []
+    start = 0
+    for size in sizes:
+        codes = draw_codes() if per_component else shared
+        fam = np.arange(size) % families
+        rng.shuffle(fam)
+        planted[start:start + size] = fam
+        start += size
+        for f in fam:
+            modes = []
+            for q, r in enumerate(real):
+                bits = codes[f][m * q:m * q + m]
+                D = np.diag([-1.0 if b else 1.0 for b in bits]).astype(complex)
+                E = unitary_perturbation(m, rng.uniform(0, spread), rng, r)
+                N = rng.uniform(0.5, 2.0) * T[q].conj().T @ E @ T[q] @ D @ np.linalg.inv(K[q])
+                modes.append(N.real if r else N)
+            idx = len(agents)
+            pers = PersistentPart.from_residues(list(zip(om, modes, strict=True)),
+                                                name=f"P{idx + 1}")
+            nl = make_nonlinearity(nonlinear[0], gain=float(nonlinear[1])) if nonlinear else None
+            agents.append(Agent(f"P{idx + 1}", pers, nl))
+    L = laplacian_matrix(adjacency_from_edges(edges, n=n), sparse=n > SPARSE_ABOVE)
+    net = Network(agents, L, name=f"planted-{families}f-n{n}-c{components}")
+    return net, planted
