@@ -590,6 +590,8 @@ def _client(scheduler, workers):
 
 def _execute(client, todo: list[dict], out, retries: int, progress: bool) -> list:
     """Submit the points (a window at a time), write each result as it finishes."""
+    import uuid
+
     from distributed import as_completed
     from tqdm.auto import tqdm
 
@@ -597,22 +599,24 @@ def _execute(client, todo: list[dict], out, retries: int, progress: bool) -> lis
     window = max(16, 4 * n_workers)
     pending = iter(todo)
     keys = {}
+    run = uuid.uuid4().hex[:8]  # task keys unique to this run: a shared scheduler may still
+    # hold the tasks of an earlier run of the same points
 
     def submit(p):
-        f = client.submit(run_point, p, key=f"phasesync-sweep-{p['key']}", retries=retries,
-                          pure=False)
+        f = client.submit(run_point, p, key=f"phasesync-sweep-{p['key']}-{run}",
+                          retries=retries, pure=False)
         keys[f.key] = p["key"]
         return f
 
-    ac = as_completed([submit(p) for p in itertools.islice(pending, window)])
+    # results travel with the completion (no later fetch from a worker that may be gone)
+    ac = as_completed([submit(p) for p in itertools.islice(pending, window)],
+                      with_results=True, raise_errors=False)
     failed = []
     with tqdm(total=len(todo), disable=not progress, unit="net", desc="sweep",
               file=sys.stderr) as bar:
-        for fut in ac:
-            try:
-                row = fut.result()
-            except Exception as exc:  # noqa: BLE001 - a lost task is reported, not fatal
-                failed.append((keys[fut.key], f"{type(exc).__name__}: {exc}"[:300]))
+        for fut, row in ac:
+            if fut.status != "finished" or not isinstance(row, dict):
+                failed.append((keys[fut.key], f"{type(row).__name__}: {row}"[:300]))
             else:
                 write_point(out, row)
             fut.release()
