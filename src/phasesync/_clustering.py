@@ -433,12 +433,12 @@ def conflict_clique(C: NDArray, restarts: int = CLIQUE_RESTARTS, exact_max: int 
         c = _greedy_clique(C, int(s))
         if len(c) > len(best):
             best = c
-    active = np.flatnonzero(deg)
-    if active.size <= exact_max:
+    in_conflict = np.flatnonzero(deg)
+    if in_conflict.size <= exact_max:
         import networkx as nx
 
         G = nx.Graph()
-        G.add_nodes_from(active.tolist())
+        G.add_nodes_from(in_conflict.tolist())
         ii, jj = np.nonzero(np.triu(C))
         G.add_edges_from(zip(ii.tolist(), jj.tolist(), strict=True))
         exact, _ = nx.max_weight_clique(G, weight=None)

@@ -679,7 +679,7 @@ def polish(network: Network, side: AgentSide, cond: Conditions, gain: GainChoice
     from the modes only; ``extra_taps`` lengthens the FIR, starting from the given taps
     padded with zeros, so the start is the given design). The closed loop is affine in
     all of them (the taps are linear in the interpolation targets, the loop linear in the
-    taps), so :func:`phasesync._polish.minimize_radius` runs SLP on the near-active
+    taps), so :func:`phasesync._polish.minimize_radius` runs SLP on the near-extreme
     eigenvalues with exact gradients, with the theorem's phase condition linearised in
     each LP and recomputed at every accepted step (``margin`` inside
     ``pi/2 - phi_ess``). Returns the improved records (or the given ones).

@@ -5,7 +5,8 @@ eigenvalues of ``A(theta)`` other than a fixed set (the persistent modes, which 
 parameter moves). It is nonsmooth where eigenvalues tie, which is where its minimisers
 are (seven ties at the optimum of the paper's network), so quasi-Newton and simplex
 methods stall there. :func:`minimize_radius` runs sequential linear programming on the
-near-active eigenvalues (the same scheme as :func:`phasesync._descent.local_descent`):
+near-extreme eigenvalues, those with moduli in a band below the radius (the same
+scheme as :func:`phasesync._descent.local_descent`):
 
 * the modulus of a simple eigenvalue ``lambda`` with right and left eigenvectors ``x``,
   ``y`` has gradient ``d|lambda|/d theta_p = Re(conj(lambda) y* A_p x / (|lambda| y* x))``;

@@ -19,7 +19,7 @@ spectral radius of the disagreement dynamics (:mod:`phasesync._loop`).
   aligner of the component, or the least-squares one; ``N_i^{-1}`` per agent, which
   gives every agent-specific group diversity 0), tuned by the design's gain search
   (:func:`phasesync._search.best_gain`), and seeded random taps of the same norm.
-* Local search from each start: sequential linear programming on the near-active
+* Local search from each start: sequential linear programming on the near-extreme
   eigenvalues with exact gradients (:func:`phasesync._polish.minimize_radius`, no phase
   constraint) or Nelder-Mead (``scipy.optimize.minimize``). Both stop on iteration counts,
   never on wall time, so the same seed gives the same result.
