@@ -18,6 +18,7 @@ from phasesync._loop import agent_side, component_loops, disagreement_radius, sm
 from phasesync._network import Network
 from phasesync._outcome import Outcome
 from phasesync._phase import max_abs_phase
+from phasesync._threads import blas_single_thread
 
 
 @pytest.fixture(scope="module")
@@ -114,6 +115,52 @@ def test_hinf_bracket_against_python_control(seed):
     b = hinf_norm(A, B, C, D)
     ref = control.system_norm(control.ss(A, B, C, D, dt=True), "inf")
     assert b.lower <= ref * (1 + 1e-5) and ref <= b.upper * (1 + 1e-5)
+
+
+def test_hinf_bracket_with_many_lightly_damped_poles():
+    """More poles than the start set (START_POLES): the peak is found by the Hamiltonian
+    iteration, and the bracket holds the norm measured on a fine grid near every pole."""
+    import phasesync._hinf as H
+
+    rng = np.random.default_rng(3)
+    k = H.START_POLES + 16  # pairs of poles at radius 0.995 ... 0.999
+    rad = rng.uniform(0.995, 0.999, k)
+    ang = np.sort(rng.uniform(0.05, np.pi - 0.05, k))
+    blocks = [r * np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+              for r, a in zip(rad, ang)]
+    n = 2 * k
+    A = np.zeros((n, n))
+    for i, b in enumerate(blocks):
+        A[2 * i:2 * i + 2, 2 * i:2 * i + 2] = b
+    T = np.linalg.qr(rng.standard_normal((n, n)))[0]
+    A = T @ A @ T.T
+    B, C = rng.standard_normal((n, 2)), rng.standard_normal((2, n))
+    D = np.zeros((2, 2))  # square: python-control's norm needs it
+    with blas_single_thread():  # many small solves: threads only cost here
+        b = hinf_norm(A, B, C, D)
+        th = (ang[:, None] + np.linspace(-2e-3, 2e-3, 41)[None, :]).ravel()
+        I = np.eye(n)
+        grid = max(np.linalg.svd(C @ np.linalg.solve(np.exp(1j * t) * I - A, B),
+                                 compute_uv=False)[0] for t in th)
+        ref = control.system_norm(control.ss(A, B, C, D, dt=True), "inf")
+    assert b.lower <= b.upper <= b.lower * (1 + 3e-6)
+    assert grid <= b.upper * (1 + 1e-9)
+    assert b.lower <= ref * (1 + 1e-5) and ref <= b.upper * (1 + 1e-5)
+
+
+def test_hinf_refuses_an_unstable_system():
+    with pytest.raises(errors.PhaseSyncError, match="stable"):
+        hinf_norm(np.array([[1.01]]), np.ones((1, 1)), np.ones((1, 1)), np.zeros((1, 1)))
+
+
+def test_small_gain_above_the_state_limit_is_reported_not_computed(monkeypatch):
+    import phasesync._design as D
+
+    monkeypatch.setattr(D, "HINF_STATES", 10)
+    d = design(paper_network(), search=False)
+    sg = d.certificate.small_gain
+    assert sg is not None and sg.holds is None and "not computed" in sg.reason
+    assert d.outcome != Outcome.CERTIFIED
 
 
 def _consensus_agent(N):

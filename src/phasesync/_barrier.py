@@ -55,6 +55,8 @@ DECIDE_FEASIBLE = 0.1
 DECIDE_INFEASIBLE = 0.5
 #: Growth of the barrier parameter ``t`` between centerings (long steps).
 T_FACTOR = 30.0
+#: Newton decrement (squared) below which a point counts as centred for a given ``t``.
+CENTER_DEC2 = 1e-3
 
 
 def _sides(alpha: float, real: bool) -> NDArray:
@@ -68,10 +70,10 @@ def _herm(X):
     return (X + np.swapaxes(X.conj(), -1, -2)) / 2
 
 
-def _chol_inverse(S: NDArray) -> tuple[float, NDArray] | None:
-    """``(log det S, S^{-1})`` of a stack of Hermitian matrices by Cholesky, or ``None``
-    when one is not positive definite. Batched for small blocks; LAPACK ``potrf`` /
-    ``potri`` (inverse from the factor, no general inverse) for large ones."""
+def _chol_factor(S: NDArray):
+    """``(log det S, factor)`` of a stack of Hermitian matrices by Cholesky, or ``None``
+    when one is not positive definite. Batched for small blocks (the factor is the stack
+    of lower triangles); LAPACK ``potrf`` one by one for large ones."""
     r = S.shape[-1]
     if r < 64:
         try:
@@ -81,12 +83,11 @@ def _chol_inverse(S: NDArray) -> tuple[float, NDArray] | None:
         dg = np.abs(np.diagonal(Lg, axis1=-2, axis2=-1))
         if np.any(dg <= 0) or not np.all(np.isfinite(Lg)):
             return None
-        Li = np.linalg.inv(Lg)
-        return 2.0 * float(np.log(dg).sum()), np.swapaxes(Li.conj(), -1, -2) @ Li
+        return 2.0 * float(np.log(dg).sum()), Lg
     flat = S.reshape(-1, r, r)
-    Y = np.empty_like(flat)
+    factors = []
     logdet = 0.0
-    for k, Sk in enumerate(flat):
+    for Sk in flat:
         c, info = sla.lapack.zpotrf(Sk, lower=True)
         if info != 0:
             return None
@@ -94,30 +95,55 @@ def _chol_inverse(S: NDArray) -> tuple[float, NDArray] | None:
         if np.any(dg <= 0) or not np.all(np.isfinite(dg)):
             return None
         logdet += 2.0 * float(np.log(dg).sum())
+        factors.append(c)
+    return logdet, factors
+
+
+def _inverse_from_factor(S: NDArray, factor) -> NDArray:
+    """``S^{-1}`` from :func:`_chol_factor`'s factor (no general inverse: ``potri`` for
+    large blocks, ``L^{-*} L^{-1}`` batched for small ones)."""
+    if not isinstance(factor, list):
+        Li = np.linalg.inv(factor)
+        return np.swapaxes(Li.conj(), -1, -2) @ Li
+    r = S.shape[-1]
+    Y = np.empty((len(factor), r, r), dtype=complex)
+    for k, c in enumerate(factor):
         inv, info = sla.lapack.zpotri(c, lower=True)
         if info != 0:
-            return None
-        low = np.tril(inv)
-        Y[k] = low + np.tril(inv, -1).conj().T
-    return logdet, Y.reshape(S.shape)
+            raise np.linalg.LinAlgError("potri failed on a positive definite factor")
+        Y[k] = np.tril(inv) + np.tril(inv, -1).conj().T
+    return Y.reshape(S.shape)
 
 
 class _State:
-    """Slacks and their inverses at one point (``ok`` False: not interior)."""
+    """Slacks at one point, their log det, and (on first use) their inverses ``Y``
+    (``ok`` False: not interior). The line search needs only the log det of a trial
+    point; the inverse is formed for the points that are kept."""
 
     def __init__(self, op, R, cs, x, s):
         self.ok = False
         B = op.blocks(x)
-        self.S, self.Y, self.logdet = [], [], 0.0
+        self.S, self.logdet = [], 0.0
+        self._factors: list = []
+        self._Y: list[NDArray] | None = None
         for Bg, Rg in zip(B, R, strict=True):
             Sg = np.stack([_herm(c * Bg) - s * Rg for c in cs])  # (sides, N, r, r)
-            out = _chol_inverse(Sg)
+            out = _chol_factor(Sg)
             if out is None:
                 return
             self.logdet += out[0]
             self.S.append(Sg)
-            self.Y.append(out[1])
+            self._factors.append(out[1])
         self.ok = True
+
+    @property
+    def Y(self) -> list[NDArray]:
+        """``S_k^{-1}``, one stack per group."""
+        if self._Y is None:
+            self._Y = [_inverse_from_factor(Sg, f)
+                       for Sg, f in zip(self.S, self._factors, strict=True)]
+            self._factors = []
+        return self._Y
 
 
 def _objective(t, s, st):
@@ -209,7 +235,7 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
             dec2 = 0.0
         else:
             x, s, st = xn, sn, nst
-        if dec2 < 1e-3:
+        if dec2 < CENTER_DEC2:
             last_t = t
             gap = nu / t
             decided = abs(s) > s_decide and (
@@ -237,8 +263,8 @@ def _assemble(op, R, cs, t, s, st):
     trYR = sum(float(np.trace(YRg, axis1=-2, axis2=-1).real.sum()) for YRg in YR)
     trYRYR = sum(float(np.einsum("akij,akji->", YRg, YRg).real) for YRg in YR)
     gs = -t + trYR + 1.0 / (1.0 - s)
-    H = np.zeros((d + 1, d + 1))
-    H[:d, :d] = op.hessian(st.Y, cs)
+    H = np.empty((d + 1, d + 1))
+    op.hessian(st.Y, cs, out=H[:d, :d])
     H[:d, d] = H[d, :d] = -op.adjoint(YRY)
     H[d, d] = trYRYR + 1.0 / (1.0 - s) ** 2
     return np.append(gx, gs), H
@@ -305,16 +331,22 @@ def _solve_kkt(H, g, A):
     n = H.shape[0]
     dH = np.diag(H)
     dg = np.where(dH > 0, np.sqrt(np.abs(dH)), 1.0)
-    Hs = H / dg[:, None] / dg[None, :]
+    Hs = H / dg[:, None]
+    Hs /= dg[None, :]
     gs = g / dg
     As = A / dg[None, :]
     cf = None
+    added = 0.0
+    diag = np.einsum("ii->i", Hs)  # a view: regularise in place
     for reg in (0.0, 1e-14, 1e-12, 1e-10):
+        diag += reg - added
+        added = reg
         try:
-            cf = sla.cho_factor(Hs + reg * np.eye(n), check_finite=False)
+            cf = sla.cho_factor(Hs, check_finite=False)
             break
         except (np.linalg.LinAlgError, ValueError):
             continue
+    diag -= added
     if cf is not None:
         Hi_g = sla.cho_solve(cf, gs, check_finite=False)
         Hi_A = sla.cho_solve(cf, As.T, check_finite=False)

@@ -78,8 +78,9 @@ POLISH_ITERATIONS = 1000
 #: A safety limit on the polish's wall-clock time (seconds), far above its usual few.
 POLISH_SAFETY_S = 120.0
 #: The small-gain certificate is computed for loops up to this many states (the dense
-#: Hamiltonian eigenproblem has twice as many: ~1 s per bisection step at 500).
-HINF_STATES = 500
+#: Hamiltonian eigenproblem has twice as many; one norm, measured: 0.8 s at 444 states,
+#: 6.4 s at 994, 29 s at 1494).
+HINF_STATES = 1500
 #: Blocks up to this many states use dense eigenvalues in the search (ARPACK above);
 #: the certificate uses dense ones up to ``phasesync._loop.DENSE_STATES``.
 SEARCH_DENSE = 300

@@ -20,7 +20,8 @@ and stops at the first ``gamma = (1 + 2 tol) lower`` whose ``H(gamma)`` has no
 eigenvalue on the imaginary axis (candidates within a tolerance of the axis are
 confirmed by evaluating ``sigma_max`` there): then ``||G||_inf < gamma``, an upper bound
 up to the backward stability of the eigenvalue computation, which the axis tolerance
-covers. Dense: ``O((2n)^3)`` per iteration, a few iterations.
+covers. Dense: one complex Schur form of ``A_s`` (then every frequency is a triangular
+solve, ``O(n^2 p)``) and ``O((2n)^3)`` per iteration, a few iterations.
 """
 
 from __future__ import annotations
@@ -62,10 +63,28 @@ class HinfBracket:
     method: str = "hamiltonian bisection (bilinear transform)"
 
 
-def _sigma(As, Bs, Cs, Ds, w) -> float:
-    n = As.shape[0]
-    G = Cs @ np.linalg.solve(1j * w * np.eye(n) - As, Bs) + Ds
-    return float(np.linalg.svd(G, compute_uv=False)[0])
+class _Resolvent:
+    """``sigma_max(G_s(j w))`` from one complex Schur form ``A_s = Z T Z*``: each frequency
+    is a triangular solve, ``O(n^2 p)`` instead of an ``O(n^3)`` factorization."""
+
+    def __init__(self, As, Bs, Cs, Ds):
+        self.T, Z = sla.schur(As.astype(complex), output="complex")
+        self.Bz = Z.conj().T @ Bs
+        self.Cz = Cs @ Z
+        self.Ds = Ds
+        self.poles = np.diag(self.T).copy()
+
+    def sigma(self, w: float) -> float:
+        Tw = -self.T
+        Tw[np.diag_indices_from(Tw)] += 1j * w
+        Y = sla.solve_triangular(Tw, self.Bz, lower=False, check_finite=False)
+        G = self.Cz @ Y + self.Ds
+        return float(np.linalg.svd(G, compute_uv=False)[0])
+
+
+#: Frequencies measured for the first lower bound: ``0``, ``inf`` and the imaginary parts
+#: of the least damped poles (the peaks sit near them), at most this many.
+START_POLES = 64
 
 
 def _omega_to_theta(w: float) -> float:
@@ -106,21 +125,29 @@ def hinf_norm(A: NDArray, B: NDArray, C: NDArray, D: NDArray, tol: float = 1e-6,
     if n == 0:
         s = float(np.linalg.svd(D, compute_uv=False)[0]) if D.size else 0.0
         return HinfBracket(s, s, 0.0, 0)
-    rho = float(np.abs(np.linalg.eigvals(A)).max())
-    if rho >= 1:
-        raise PhaseSyncError(f"hinf_norm needs a stable A (spectral radius {rho:.6g} >= 1)")
-    Ai = np.linalg.inv(A + np.eye(n))
+    try:
+        Ai = np.linalg.inv(A + np.eye(n))
+    except np.linalg.LinAlgError:
+        raise PhaseSyncError("hinf_norm needs a stable A (an eigenvalue at -1)") from None
     As = Ai @ (A - np.eye(n))
     Bs = np.sqrt(2.0) * Ai @ B
     Cs = np.sqrt(2.0) * C @ Ai
     Ds = D - C @ Ai @ B
-    # lower bound: D_s (theta = pi), theta = 0, and the frequencies of A's eigenvalues
-    cands = [0.0]
-    lam = np.linalg.eigvals(As)
-    cands += [abs(float(x.imag)) for x in lam]
+    res = _Resolvent(As, Bs, Cs, Ds)
+    # eigenvalues of A from those of A_s: lambda = (1 + mu) / (1 - mu)
+    mu = res.poles
+    rho = float(np.max(np.abs((1 + mu) / np.where(mu == 1, 1e-300, 1 - mu))))
+    if not np.isfinite(rho) or rho >= 1:
+        raise PhaseSyncError(f"hinf_norm needs a stable A (spectral radius {rho:.6g} >= 1)")
+    # lower bound: D_s (theta = pi), theta = 0, and the frequencies of the least damped
+    # poles of A_s (the iteration below does not depend on this choice, only its speed)
+    lam = res.poles
+    damping = np.abs(lam.real) / np.maximum(np.abs(lam), 1e-300)
+    order = np.argsort(damping)[:START_POLES]
+    cands = [0.0] + sorted({abs(float(lam[k].imag)) for k in order})
     lower, w_best = float(np.linalg.svd(Ds, compute_uv=False)[0]), np.inf
     for w in cands:
-        s = _sigma(As, Bs, Cs, Ds, w)
+        s = res.sigma(w)
         if s > lower:
             lower, w_best = s, w
     if lower == 0.0:
@@ -143,7 +170,7 @@ def hinf_norm(A: NDArray, B: NDArray, C: NDArray, D: NDArray, tol: float = 1e-6,
         ws = np.unique(np.round(np.abs(ev[near].imag), 14))
         # an eigenvalue j w of H(gamma) makes gamma a singular value of G(j w): a flagged
         # frequency where sigma_max stays below gamma is not on the axis (rounding)
-        sig = {float(w): _sigma(As, Bs, Cs, Ds, float(w)) for w in ws}
+        sig = {float(w): res.sigma(float(w)) for w in ws}
         real_axis = [w for w in ws if sig[float(w)] >= gamma * (1 - 1e-9)]
         for w, sv in sig.items():
             if sv > lower:
@@ -155,7 +182,7 @@ def hinf_norm(A: NDArray, B: NDArray, C: NDArray, D: NDArray, tol: float = 1e-6,
                (np.asarray(real_axis)[1:] + np.asarray(real_axis)[:-1]) / 2)
         improved = False
         for w in pts:
-            sv = _sigma(As, Bs, Cs, Ds, float(w))
+            sv = res.sigma(float(w))
             if sv > lower:
                 lower, w_best, improved = sv, float(w), True
         if not improved:

@@ -76,8 +76,10 @@ class BlockOperator:
         """Rows ``Re tr(W_t B_{index_t}(e_p))`` for blocks ``index`` of group ``g``."""
         raise NotImplementedError
 
-    def hessian(self, Y: list[NDArray], c: NDArray) -> NDArray:  # pragma: no cover
-        """``sum_{a,k} tr(Y_ak Re(c_a B_k(e_p)) Y_ak Re(c_a B_k(e_q)))`` as ``(d, d)``."""
+    def hessian(self, Y: list[NDArray], c: NDArray,
+                out: NDArray | None = None) -> NDArray:  # pragma: no cover
+        """``sum_{a,k} tr(Y_ak Re(c_a B_k(e_p)) Y_ak Re(c_a B_k(e_q)))`` as ``(d, d)``
+        (written into ``out`` when given)."""
         raise NotImplementedError
 
     def subset(self, masks: list[NDArray]) -> BlockOperator:  # pragma: no cover
@@ -111,21 +113,39 @@ class BlockOperator:
         return float("inf")
 
 
-def _real_form(HA: NDArray, HB: NDArray, complex_x: bool) -> NDArray:
-    """Real Hessian of ``(1/2)[delta* HA delta + Re(delta^T HB delta)]`` in ``(u, w)``,
-    ``delta = u + j w`` (``HA`` Hermitian, ``HB`` complex symmetric)."""
-    HB = (HB + HB.T) / 2
-    if not complex_x:
-        H = 0.5 * (HA.real + HB.real)
+def _symmetrized(H: NDArray, out: NDArray | None) -> NDArray:
+    """``(H + H^T) / 2``, written into ``out`` when given."""
+    if out is None:
         return (H + H.T) / 2
+    np.add(H, H.T, out=out)
+    out *= 0.5
+    return out
+
+
+def _real_form(HA: NDArray, HB: NDArray, complex_x: bool, out: NDArray | None = None) -> NDArray:
+    """Real Hessian of ``(1/2)[delta* HA delta + Re(delta^T HB delta)]`` in ``(u, w)``,
+    ``delta = u + j w`` (``HA`` Hermitian, ``HB`` complex symmetric, both up to rounding:
+    their Hermitian and symmetric parts are used, so the result is symmetric).
+
+    ``out``: a ``(k, k)`` float array to write into (``k = 2n`` for complex ``x``, else
+    ``n``), so that large Hessians are built in place.
+    """
     n = HA.shape[0]
-    H = np.empty((2 * n, 2 * n))
-    H[:n, :n] = HA.real + HB.real
-    H[:n, n:] = -HA.imag - HB.imag
-    H[n:, :n] = HA.imag - HB.imag
-    H[n:, n:] = HA.real - HB.real
+    HA = (HA + HA.conj().T) / 2
+    HB = (HB + HB.T) / 2
+    k = 2 * n if complex_x else n
+    H = np.empty((k, k)) if out is None else out
+    if not complex_x:
+        np.add(HA.real, HB.real, out=H)
+        H *= 0.5
+        return H
+    np.add(HA.real, HB.real, out=H[:n, :n])
+    np.add(HA.imag, HB.imag, out=H[:n, n:])
+    np.negative(H[:n, n:], out=H[:n, n:])
+    np.subtract(HA.imag, HB.imag, out=H[n:, :n])
+    np.subtract(HA.real, HB.real, out=H[n:, n:])
     H *= 0.5
-    return (H + H.T) / 2
+    return H
 
 
 class KroneckerOperator(BlockOperator):
@@ -202,7 +222,7 @@ class KroneckerOperator(BlockOperator):
         G = np.swapaxes(self.U[g][index] @ W @ self.C[g][index], -1, -2)
         return self._grad(G)
 
-    def hessian(self, Y, c):  # noqa: D102
+    def hessian(self, Y, c, out=None):  # noqa: D102
         p, q = self.p, self.q
         c = np.asarray(c, dtype=complex)
         acc_a = np.zeros((p * p, q * q), dtype=complex)
@@ -223,7 +243,7 @@ class KroneckerOperator(BlockOperator):
         HA = acc_a.reshape(p, p, q, q).transpose(0, 3, 1, 2).reshape(p * q, p * q)
         # HB[(c, i), (a, b)] = sum T[i, a] T[b, c]
         HB = acc_b.reshape(q, p, q, p).transpose(1, 2, 3, 0).reshape(p * q, p * q)
-        return _real_form(HA, HB, self.complex_x)
+        return _real_form(HA, HB, self.complex_x, out)
 
     def gram(self, W=None):  # noqa: D102
         # tr(W C X U W U* X* C*) = vec(X)* kron(C* W C, (U W U*)^T) vec(X) (row-major vec)
@@ -289,7 +309,7 @@ class ScalingOperator(BlockOperator):
     def adjoint_each(self, g, W, index):  # noqa: D102
         return np.einsum("kij,ji->ki", W, self.M).real
 
-    def hessian(self, Y, c):  # noqa: D102
+    def hessian(self, Y, c, out=None):  # noqa: D102
         H = np.zeros((self.d, self.d))
         M = self.M
         for Ya, ca in zip(Y[0], np.asarray(c, dtype=complex), strict=True):
@@ -298,7 +318,7 @@ class ScalingOperator(BlockOperator):
                 T = (Yk.real @ M) + 1j * (Yk.imag @ M)
                 G1 = (M.T @ T.real) + 1j * (M.T @ T.imag)
                 H += 0.5 * (ca ** 2 * T * T.T + abs(ca) ** 2 * G1 * Yk.T).real
-        return (H + H.T) / 2
+        return _symmetrized(H, out)
 
     def subset(self, masks):  # noqa: D102
         return self
@@ -351,7 +371,7 @@ class DenseOperator(BlockOperator):
     def adjoint_each(self, g, W, index):  # noqa: D102
         return np.einsum("kij,kpji->kp", W, self.basis[g][index]).real
 
-    def hessian(self, Y, c):  # noqa: D102
+    def hessian(self, Y, c, out=None):  # noqa: D102
         H = np.zeros((self.d, self.d))
         for b, Yg in zip(self.basis, Y, strict=True):
             if not Yg.shape[1]:
@@ -360,7 +380,7 @@ class DenseOperator(BlockOperator):
                 F = _herm(ca * b)  # Re(c B_p): (N, d, r, r)
                 YF = Ya[:, None] @ F
                 H += np.einsum("kpij,kqji->pq", YF, YF).real
-        return (H + H.T) / 2
+        return _symmetrized(H, out)
 
     def subset(self, masks):  # noqa: D102
         sub = [b[mk] for b, mk in zip(self.basis, masks, strict=True)]
