@@ -127,7 +127,7 @@ def test_hinf_bracket_with_many_lightly_damped_poles():
     rad = rng.uniform(0.995, 0.999, k)
     ang = np.sort(rng.uniform(0.05, np.pi - 0.05, k))
     blocks = [r * np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
-              for r, a in zip(rad, ang)]
+              for r, a in zip(rad, ang, strict=True)]
     n = 2 * k
     A = np.zeros((n, n))
     for i, b in enumerate(blocks):
@@ -139,8 +139,8 @@ def test_hinf_bracket_with_many_lightly_damped_poles():
     with blas_single_thread():  # many small solves: threads only cost here
         b = hinf_norm(A, B, C, D)
         th = (ang[:, None] + np.linspace(-2e-3, 2e-3, 41)[None, :]).ravel()
-        I = np.eye(n)
-        grid = max(np.linalg.svd(C @ np.linalg.solve(np.exp(1j * t) * I - A, B),
+        eye = np.eye(n)
+        grid = max(np.linalg.svd(C @ np.linalg.solve(np.exp(1j * t) * eye - A, B),
                                  compute_uv=False)[0] for t in th)
         ref = control.system_norm(control.ss(A, B, C, D, dt=True), "inf")
     assert b.lower <= b.upper <= b.lower * (1 + 3e-6)

@@ -328,7 +328,6 @@ def _solve_kkt(H, g, A):
     regularising only relative to that unit diagonal keeps the small-curvature
     directions exact (a regularisation relative to ``trace(H)`` would swamp them).
     """
-    n = H.shape[0]
     dH = np.diag(H)
     dg = np.where(dH > 0, np.sqrt(np.abs(dH)), 1.0)
     Hs = H / dg[:, None]
