@@ -332,3 +332,28 @@ def test_batched_eig_survives_lapack_nonconvergence():
         np.testing.assert_allclose(stack[t] @ V[t], V[t] * lam[t][None, :], atol=1e-14)
     np.testing.assert_allclose(np.sort(_linalg.eigvals(stack).real, axis=1),
                                np.sort(lam.real, axis=1))
+
+
+def test_closing_never_repeats_a_level():
+    """Regression: a set (m = 10, n = 100) whose closing certificate fell 1.25e-8 short
+    of the bracket re-solved the same level 23 times and ended unresolved after 30
+    solves; a level is never solved twice on the same bracket now."""
+    rng = np.random.default_rng(1)
+    a0 = np.random.default_rng(101).uniform(0.2, 1.3)
+    m = 10
+    K0 = rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m))
+    K0i = np.linalg.inv(K0)
+    mats = []
+    for _ in range(100):
+        T = rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m))
+        d = np.exp(1j * rng.uniform(-a0, a0, m)) * rng.uniform(0.5, 2, m)
+        mats.append(T.conj().T @ np.diag(d) @ T @ K0i)
+    d = diversity(mats, tol=1e-6)
+    assert d.outcome.label == "certified" and d.upper - d.lower <= 1e-6
+    assert d.n_solves <= 15
+    assert max(max_abs_phase(A @ d.K) for A in mats) <= d.upper + 1e-12
+    levels = [h.alpha for h in d.history]
+    lows = [h.certified for h in d.history]
+    repeats = [i for i in range(1, len(levels))
+               if levels[i] == levels[i - 1] and lows[i] == lows[i - 1]]
+    assert not repeats

@@ -823,15 +823,21 @@ def newton_error(alpha: float, pred: float, scaling_level: float) -> float:
     return NEWTON_C * step * max(step, abs(scaling_level - pred))
 
 
-def closing_level(pred: float, err: float, lo: float, hi: float, tol: float) -> float:
+def closing_level(pred: float, err: float, lo: float, hi: float, tol: float,
+                  gap: float = 0.0) -> float:
     """A level at which one solve is expected to close the bracket ``[lo, hi]``.
 
     ``pred - err/2 - tol/4``, just below the predicted optimum ``pred``: a certified
     infeasible dual there gives ``lower`` within ``tol`` of the solver's point, which
-    is then near-optimal; never above the plain probe ``hi - 0.9 tol``. When ``lo`` is
-    already that close, ``lo + 0.9 tol`` instead: a feasible point there closes it.
+    is then near-optimal; never above the plain probe ``hi - 0.9 tol``. A certificate
+    at a level ``a`` proves ``a - gap`` (``gap``: the rounding margin the last
+    certificate needed), so the level is at least ``hi - tol + 1.5 gap`` when that is
+    below ``hi``. When ``lo`` is already that close, ``lo + 0.9 tol`` instead: a feasible
+    point there closes it.
     """
     a = min(pred - 0.5 * err - 0.25 * tol, hi - 0.9 * tol)
+    if gap > 0 and hi - tol + 1.5 * gap < hi:
+        a = max(a, hi - tol + 1.5 * gap)
     return a if a > lo else lo + 0.9 * tol
 
 
@@ -870,6 +876,9 @@ def minimize_sector(
 
     With an :class:`ActiveSetProgram`, the active set grows after a solve whose point
     leaves outside blocks worse than the inside ones.
+
+    The solves are deterministic, so a level is never solved twice on the bracket it
+    left (on the same program): the next level goes halfway up to ``upper`` instead.
     """
     lo, hi = float(lower), float(np.pi / 2)
     x_best: NDArray | None = None
@@ -893,7 +902,13 @@ def minimize_sector(
     failed_probes = 0
     uncertified = 0
     ceiling: float | None = None  # the lowest level whose negative margin was not certified
+    gap = 0.0  # level minus certified level of the last certificate (its rounding margin)
+    last: tuple[float, float, float] | None = None
     while prog.n_solves - start < max_solves and hi - lo > tol:
+        if last is not None and last == (alpha, lo, hi) and alpha < hi:
+            # the solves are deterministic: the level that left this bracket would
+            # leave it again; go halfway up instead
+            alpha = 0.5 * (alpha + hi)
         out = prog.solve(alpha, None if x_best is not None else x0)
         x_solver, hi_before = out.x, hi
         sc = None if out.x is None else block_scores(prog.blocks(out.x))
@@ -914,9 +929,13 @@ def minimize_sector(
             prog.set_scaling(x_best)
         if cert is not None:
             lo = max(lo, cert)
+            gap = max(0.0, out.alpha - cert)
+        last = (out.alpha, lo, hi)  # the bracket this level leaves
         expanded = False
         if hi - lo > tol and x_solver is not None:
             expanded = bool(prog.expand(x_solver, hi_before, sc))
+            if expanded:
+                last = None  # a larger program: the same level may now decide
         hist.append(SolveRecord(out.alpha, out.status, out.margin, u, cert, expanded))
         if hi - lo <= tol:
             break
@@ -957,7 +976,7 @@ def minimize_sector(
             pred = newton_level(out.alpha, margin)
             err = newton_error(out.alpha, pred, hi_before)
             if err <= tol:
-                alpha = closing_level(pred, err, lo, hi, tol)
+                alpha = closing_level(pred, err, lo, hi, tol, gap)
             else:
                 alpha = min(max(pred, lo + 0.05 * (hi - lo)), hi)
             if ceiling is not None and alpha >= ceiling:
