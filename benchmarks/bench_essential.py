@@ -1,7 +1,9 @@
 """Benchmark: decomposition + essential phase of a large strongly connected digraph.
 
-Target (issue 2): 10^6 nodes, 5*10^6 edges in under a minute on a 2-core machine.
-Also prints sparse-vs-dense time and agreement at a size both can do.
+Target (issue 2): 10^6 nodes, 5*10^6 edges in under a minute on a 2-core machine; the
+essential phase of the strongly connected block (null vector + Lemma 6 pencil bracket)
+aimed at under 10 s. Prints the breakdown (null vector, pencil), the bracket and its
+width, and sparse-vs-dense time and agreement at a size both can do.
 
 Run:  python benchmarks/bench_essential.py [n_nodes] [edges_per_node]
 """
@@ -49,9 +51,10 @@ def run(n: int, k: int) -> None:
     t4 = time.perf_counter()
     print(f"n={n:,} edges={A.nnz:,} components={F.n_components}")
     print(f"  generate {t1 - t0:6.2f} s | laplacian {t2 - t1:6.2f} s | decompose {td:6.2f} s"
-          f" | essential phase {t4 - t3:6.2f} s (null vector {tv:5.2f} s)"
-          f" | total (laplacian..phase) {t4 - t1:6.2f} s")
-    print(f"  phi_ess = {ess.value:.9f} ({ess.method})")
+          f" | essential phase {t4 - t3:6.2f} s (null vector {tv:5.2f} s, pencil"
+          f" {t4 - t3 - tv:5.2f} s) | total (laplacian..phase) {t4 - t1:6.2f} s")
+    print(f"  phi_ess in [{ess.lower:.10f}, {ess.upper:.10f}] width {ess.upper - ess.lower:.2e}"
+          f" unknown={ess.unknown} ({ess.method})")
 
 
 def compare_dense(n: int = 1500, k: int = 5) -> None:
@@ -66,12 +69,14 @@ def compare_dense(n: int = 1500, k: int = 5) -> None:
         dense = essential_phase_root(L.toarray()).value
         t1 = time.perf_counter()
         E.DENSE_LIMIT = 100
-        sparse = essential_phase_root(L).value
+        sp_res = essential_phase_root(L)
+        sparse = sp_res.value
         t2 = time.perf_counter()
     finally:
         E.DENSE_LIMIT = old
     print(f"n={n} dense {t1 - t0:.2f} s, sparse {t2 - t1:.2f} s, ratio dense/sparse "
-          f"{(t1 - t0) / (t2 - t1):.1f}x, |difference| = {abs(dense - sparse):.2e}")
+          f"{(t1 - t0) / (t2 - t1):.1f}x, |difference| = {abs(dense - sparse):.2e}, dense in "
+          f"sparse bracket: {sp_res.lower - 1e-12 <= dense <= sp_res.upper + 1e-12}")
 
 
 if __name__ == "__main__":

@@ -57,6 +57,8 @@ DECIDE_INFEASIBLE = 0.5
 T_FACTOR = 30.0
 #: Newton decrement (squared) below which a point counts as centred for a given ``t``.
 CENTER_DEC2 = 1e-3
+#: Extrapolate along the central path after each increase of ``t`` (:func:`_predict`).
+PREDICTOR = True
 
 
 def _sides(alpha: float, real: bool) -> NDArray:
@@ -244,13 +246,44 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
             if decided or gap < 1e-11:
                 status = "decided" if decided and gap >= 1e-11 else "optimal"
                 break
-            t *= T_FACTOR
+            t_old, t = t, t * T_FACTOR
+            if PREDICTOR:
+                x, s, st = _predict(op, R, cs, Az, NE, H, t_old, t, x, s, st)
     duals = None
     gap = np.inf
     if last_t is not None:
         x, s, st, duals = _polish(op, R, cs, A, Az, NE, t, x, s, st)
         gap = nu / last_t
     return BarrierResult(status, x, float(s), float(gap), duals, steps)
+
+
+def _predict(op, R, cs, Az, NE, H, t_old, t, x, s, st, halvings: int = 8):
+    """Predictor step along the central path from ``t_old`` to ``t``.
+
+    On the path, ``grad phi(z(t)) = t e_s + A^T lambda``, so ``z'(t) = H^{-1}(e_s + A^T
+    lambda')`` with ``A z' = 0``: the Newton system with gradient ``-e_s`` (``H`` from the
+    last centring step). The extrapolated point ``z + (t - t_old) z'`` is shortened by
+    halves until it is interior and lowers the objective at ``t``; otherwise the point
+    is kept. Newton's method then centres from there (fewer steps than from the old
+    centre: the long-step method's usual predictor).
+    """
+    d = op.d
+    e = np.zeros(d + 1)
+    e[d] = -1.0
+    dz = _newton_step(H, e, Az, NE)
+    if dz is None or not np.all(np.isfinite(dz)):
+        return x, s, st
+    dz = (t - t_old) * dz
+    f0 = _objective(t, s, st)
+    tau = 1.0
+    for _ in range(halvings):
+        xn, sn = x + tau * dz[:d], s + tau * dz[d]
+        if sn < 1.0:
+            nst = _State(op, R, cs, xn, sn)
+            if nst.ok and _objective(t, sn, nst) < f0:
+                return xn, sn, nst
+        tau *= 0.5
+    return x, s, st
 
 
 def _assemble(op, R, cs, t, s, st):

@@ -17,12 +17,12 @@ the essential phase is a quasi-convex problem in ``P = D^2``.
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
+import scipy.sparse.csgraph as csgraph
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
@@ -88,13 +88,18 @@ class EssentialPhase:
 
 def left_null_vector(L, tol: float = 1e-14, max_iter: int = 100000) -> NDArray:
     """Positive left null vector ``v`` (``v^T L = 0``, ``sum v = 1``) of a strongly
-    connected Laplacian.
+    connected Laplacian (the ``v`` of Lemma 6).
 
     Dense SVD for small ``L``. For sparse ``L = D - A``: ``v^T L = 0`` iff ``pi = D v`` is
     the stationary distribution of the random walk ``P = D^{-1} A``, found by power
-    iteration on the lazy walk ``(I + P)/2`` (matrix-vector products only; expanders
-    mix in a few hundred steps), stopped when an iterate moves by less than ``tol``
-    relative; the residual ``||L^T v|| / ||v||`` is checked.
+    iteration on the slightly lazy walk ``(I + 9 P)/10``, written
+    ``pi <- pi - 0.9 L^T (pi / d)`` (one product with the CSC view ``L^T`` per step, no
+    matrix formed). The laziness only breaks periodicity: the spectrum of ``P`` fills a
+    disc, where no polynomial acceleration beats the power method (GMRES / BiCGSTAB on
+    the singular system broke down or were slower), and the half-lazy walk used before
+    converged ~2x slower (164 steps vs 86 at ``10^6`` nodes). Stops when a step moves the
+    iterate by less than ``max(tol, 1e-11)`` relative; the residual ``||L^T v|| / ||v||``
+    is checked.
 
     Raises
     ------
@@ -119,19 +124,21 @@ def left_null_vector(L, tol: float = 1e-14, max_iter: int = 100000) -> NDArray:
         d = L.diagonal()
         if np.any(d <= 0):
             raise GraphError("a node receives from no one: the block is not strongly connected")
-        PT = (sp.diags(1.0 / d) @ (sp.diags(d) - L)).T.tocsr()
+        LT = L.T  # CSC view
+        dinv = 1.0 / d
+        step = max(tol, 1e-11)
         pi = np.full(n, 1.0 / n)
         for _ in range(max_iter):
-            new = 0.5 * (pi + PT @ pi)
+            new = pi - 0.9 * (LT @ (pi * dinv))
             new /= new.sum()
-            if np.abs(new - pi).max() <= tol * np.abs(new).max():
+            if np.abs(new - pi).max() <= step * np.abs(new).max():
                 pi = new
                 break
             pi = new
         else:
             raise SolverError("left null vector: the power iteration did not converge "
                               f"in {max_iter} steps (a slowly mixing graph)")
-        v = pi / d
+        v = pi * dinv
     v = v / v.sum()
     if np.any(v <= 0):
         raise GraphError("left null vector is not positive: block is not strongly connected")
@@ -147,44 +154,418 @@ def _max_pencil_dense(Hm: NDArray, Km: NDArray) -> float:
     return float(sla.eigh(-1j * Km, Hm, eigvals_only=True)[-1])
 
 
+# --- large sparse pencils (Lemma 6 on 10^6-node blocks) ---------------------------------
+#
+# The pencil ``(S, N)``, ``S = -j K~``, ``N = H~``, of the diagonally scaled
+# ``M~ = diag(M)^{-1/2} M diag(M)^{-1/2}`` (same eigenvalues as ``(-j K, H)``; ``N`` has a
+# unit diagonal, which is the Jacobi preconditioner). Both parts come from the two
+# products ``M~ X`` and ``M~^T X`` (``N = (M~ + M~^T)/2``, ``K~ = (M~ - M~^T)/2``); the
+# transpose is the CSC view of ``M~``, never formed.
+
+PENCIL_WIDTH = 1e-6  # width (rad) of the arctan bracket the sparse root path aims for
+FLOAT32_ABOVE = 50_000  # above this size the sparse root path iterates in float32
+
+
+class _PencilOps:
+    """``Z -> (N Z, S Z)`` on complex blocks held in real form ``[Re Z | Im Z]``
+    (``(n, 2b)`` arrays), in ``float32`` or ``float64``."""
+
+    def __init__(self, Ms: sp.csr_matrix, dtype=np.float64):
+        self.dtype = np.dtype(dtype)
+        self.A = Ms if Ms.dtype == self.dtype else Ms.astype(self.dtype)
+        self.AT = self.A.T  # CSC view: A^T X without forming the transpose
+        self.n = Ms.shape[0]
+        self.calls = 0
+
+    def sym(self, X: NDArray) -> NDArray:
+        """``N X`` for real ``X``."""
+        X = np.ascontiguousarray(X, dtype=self.dtype)
+        Y = self.A @ X
+        Y += self.AT @ X
+        Y *= 0.5
+        return Y
+
+    def __call__(self, Z: NDArray) -> tuple[NDArray, NDArray]:
+        b = Z.shape[1] // 2
+        Y1 = self.A @ Z
+        Y2 = self.AT @ Z
+        self.calls += 1
+        NZ = Y1 + Y2
+        NZ *= 0.5
+        Y1 -= Y2
+        Y1 *= 0.5  # K~ Z;  -j K (a + j b) = K b - j K a
+        SZ = np.concatenate([Y1[:, b:], -Y1[:, :b]], axis=1)
+        return NZ, SZ
+
+
+def _gram(A: NDArray, B: NDArray) -> NDArray:
+    """``A^H B`` (complex ``b x b``, double) of real-form blocks."""
+    b = A.shape[1] // 2
+    G = np.asarray(A.T @ B, dtype=np.float64)
+    return (G[:b, :b] + G[b:, b:]) + 1j * (G[:b, b:] - G[b:, :b])
+
+
+def _real_form(C: NDArray, dtype) -> NDArray:
+    """Real ``(2p, 2q)`` matrix acting as the complex ``(p, q)`` ``C`` on real forms."""
+    return np.block([[C.real, C.imag], [-C.imag, C.real]]).astype(dtype)
+
+
+def _rayleigh_ritz(GS: NDArray, GN: NDArray, k: int) -> tuple[NDArray, NDArray]:
+    """Top ``k`` Ritz pairs of the projected pencil (descending); ``LinAlgError`` if
+    ``GN`` is not definite."""
+    GS = (GS + GS.conj().T) / 2
+    GN = (GN + GN.conj().T) / 2
+    d = np.sqrt(np.maximum(np.real(np.diag(GN)), 1e-300))
+    w, C = sla.eigh(GS / np.outer(d, d), GN / np.outer(d, d))
+    return w[::-1][:k], (C[:, ::-1][:, :k] / d[:, None])
+
+
+def _cnorms(R: NDArray) -> NDArray:
+    b = R.shape[1] // 2
+    q = np.einsum("ij,ij->j", R, R)
+    return np.sqrt(q[:b] + q[b:])
+
+
+def _lobpcg(op, X: NDArray, proj, maxiter: int, done) -> tuple[NDArray, NDArray]:
+    """Block LOBPCG (Knyazev 2001) for the top eigenpairs of ``(S, N)``, lean: one
+    application of ``op`` per step (both products at once), blocks in real form, their
+    images updated by the same small combinations, explicit Gram matrices.
+
+    scipy's :func:`scipy.sparse.linalg.lobpcg` calls ``A`` and ``B`` separately (twice
+    the sparse products) and spent 0.15-0.3 s per step on dense block work at
+    ``n = 10^6`` here; a step of this one costs about a pair of sparse products and a
+    few passes over the block. The preconditioner is the identity (``N`` has a unit
+    diagonal) followed by ``proj``. ``done(theta, res, it)`` stops the loop. Returns
+    ``(theta, X)``, ``X`` (real form) ``N``-orthonormal.
+    """
+    b = X.shape[1] // 2
+    dt = X.dtype
+    X = proj(X)
+    NX, SX = op(X)
+    theta, C = _rayleigh_ritz(_gram(X, SX), _gram(X, NX), b)
+    C = _real_form(C, dt)
+    X, NX, SX = X @ C, NX @ C, SX @ C
+    P = None
+    for it in range(maxiter):
+        R = SX - NX * np.concatenate([theta, theta]).astype(dt)
+        if done(theta, _cnorms(R), it):
+            break
+        W = proj(R)
+        W -= X @ _real_form(_gram(NX, W), dt)
+        nw = np.maximum(_cnorms(W), 1e-30)
+        W /= np.concatenate([nw, nw]).astype(dt)
+        NW, SW = op(W)
+        trip = [(X, NX, SX), (W, NW, SW)] + ([P] if P is not None else [])
+        for m in ((3, 2) if P is not None else (2,)):
+            bl = trip[:m]
+            GS = np.block([[_gram(p[0], q[2]) for q in bl] for p in bl])
+            GN = np.block([[_gram(p[0], q[1]) for q in bl] for p in bl])
+            try:
+                theta, C = _rayleigh_ritz(GS, GN, b)
+                break
+            except (np.linalg.LinAlgError, ValueError):
+                if m == 2:
+                    return theta, X
+        Rs = [_real_form(C[k * b:(k + 1) * b], dt) for k in range(m)]
+        new_p = []
+        for j in range(3):  # P' = W Cw + P Cp, X' = X Cx + P'
+            Pj = bl[1][j] @ Rs[1]
+            if m == 3:
+                Pj += bl[2][j] @ Rs[2]
+            new_p.append(Pj)
+        X, NX, SX = (bl[0][j] @ Rs[0] + new_p[j] for j in range(3))
+        P = tuple(new_p)
+    return theta, X
+
+
+class _FlowBound:
+    """Thomson's principle: an upper bound of ``r^T N^+ r`` from an explicit flow.
+
+    With ``u > 0``, ``N u >= 0`` (``u = diag(M)^{1/2}`` for a root block, ``N u = 0``),
+    ``G = U N U`` is a (grounded) graph Laplacian: edge weights ``-G_ij`` -- each stored
+    entry of ``M~`` is a parallel edge of weight ``-u_i M~_ij u_j / 2`` -- and grounding
+    ``g = u * (N u)``. For ``r`` orthogonal to the kernel, ``r^T N^+ r = b^T G^+ b`` with
+    ``b = u * r``, the least energy ``sum f_e^2 / w_e`` of a flow with divergence ``b``;
+    any such flow bounds it from above. The flow here runs on a BFS spanning tree (the
+    subtree sums of ``b``; the remainder at the root goes to ground, or is the rounding
+    of ``sum b = 0`` for a Laplacian). On an expander the tree is shallow and the bound
+    is within a small factor of the exact norm; on a long path or ring it is large,
+    which widens the bracket, never invalidates it.
+    """
+
+    MAX_DEPTH = 20000
+
+    def __init__(self, Ms: sp.csr_matrix, u: NDArray, ground: NDArray | None):
+        n = Ms.shape[0]
+        self.n = n
+        self.ground = ground
+        root = int(np.argmax(ground)) if ground is not None else int(np.argmax(Ms.diagonal()))
+        # BFS tree along stored entries (par, child) of Ms, with their values
+        T = csgraph.breadth_first_tree(Ms, root, directed=True).tocoo()
+        self.ok = T.nnz == n - 1
+        if not self.ok:
+            return
+        par, child = T.row.astype(np.int64), T.col.astype(np.int64)
+        w = -u[par] * T.data * u[child] / 2
+        self.ok = bool(np.all(w > 0))
+        depth = np.zeros(n, np.int64)
+        for _ in range(self.MAX_DEPTH):  # depth by relaxation (the tree is shallow)
+            new = depth.copy()
+            new[child] = depth[par] + 1
+            if np.array_equal(new, depth):
+                break
+            depth = new
+        else:
+            self.ok = False
+            return
+        # children grouped by depth, deepest first
+        dc = depth[child]
+        srt = np.argsort(-dc, kind="stable")
+        self.child, self.par, self.w = child[srt], par[srt], w[srt]
+        self.cuts = np.flatnonzero(np.diff(dc[srt])) + 1
+        self.root = root
+
+    def energy_with(self, x: NDArray, Nx: NDArray, r: NDArray, u: NDArray) -> float:
+        """Bound of ``r^T N^+ r`` from an approximate solution ``x`` of ``N x = r``:
+        the potential flow ``y = x / u`` (energy ``x^T N x``) plus the tree flow of the
+        defect ``u * (r - N x)``; Minkowski adds the two norms."""
+        e1 = max(float(x @ Nx), 0.0)
+        e2 = self.energy(u * (r - Nx))
+        return (np.sqrt(e1) + np.sqrt(e2)) ** 2
+
+    def energy(self, b: NDArray) -> float:
+        """Energy of the tree flow with divergence ``b`` (real): ``>= b^T G^+ b``."""
+        if not self.ok:
+            return np.inf
+        s = np.array(b, dtype=np.float64)
+        if self.ground is None:
+            s -= s.mean()  # the rounding of sum b = 0
+        for lo, hi in zip(np.r_[0, self.cuts], np.r_[self.cuts, self.child.size], strict=True):
+            c = self.child[lo:hi]
+            np.add.at(s, self.par[lo:hi], s[c])
+        e = float(np.sum(s[self.child] ** 2 / self.w))
+        if self.ground is not None:
+            g = self.ground[self.root]
+            e += s[self.root] ** 2 / g if g > 0 else (0.0 if s[self.root] == 0 else np.inf)
+        return e
+
+
+def _certify(op64: _PencilOps, Z: NDArray, proj, flow: _FlowBound, u: NDArray,
+             op_cg: _PencilOps | None = None, cg_steps: int = 6):
+    """Rayleigh-Ritz of ``span Z`` (real form) in double precision and residual bounds.
+
+    Returns Ritz values ``theta`` (descending; ``theta_k <= lambda_k`` by Courant-Fischer)
+    and ``eps`` with ``eps_k >= ||r_k||_{N^+} / ||z_k||_N`` (:class:`_FlowBound`):
+    some eigenvalue lies within ``eps_k`` of ``theta_k``.
+    """
+    b = Z.shape[1] // 2
+    Z = proj(np.asarray(Z, dtype=np.float64))
+    NZ, SZ = op64(Z)
+    theta, C = _rayleigh_ritz(_gram(Z, SZ), _gram(Z, NZ), b)
+    Cr = _real_form(C, np.float64)
+    Y, NY, SY = Z @ Cr, NZ @ Cr, SZ @ Cr
+    R = proj(SY - NY * np.concatenate([theta, theta]))
+    nrm = np.real(np.diag(_gram(Y, NY)))
+    Xs = _block_cg(op_cg if op_cg is not None else op64, R, proj, cg_steps)
+    NXs = op64.sym(Xs)
+    e = np.array([flow.energy_with(Xs[:, k], NXs[:, k], R[:, k], u) for k in range(2 * b)])
+    eps = np.sqrt((e[:b] + e[b:]) / np.maximum(nrm, 1e-300))
+    return theta, eps
+
+
+def _block_cg(op, R: NDArray, proj, steps: int) -> NDArray:
+    """A few conjugate-gradient steps on ``N X = R``, all columns at once (one pair of
+    sparse products per step; scipy's ``cg`` takes one right-hand side). Any ``X`` gives
+    a valid flow bound (:meth:`_FlowBound.energy_with`); CG only makes it tight."""
+    dt = op.dtype
+    B = proj(R.astype(dt))
+    X = np.zeros_like(B)
+    Rk = B.copy()
+    P = Rk.copy()
+    rr = np.einsum("ij,ij->j", Rk, Rk)
+    for _ in range(steps):
+        NP = op.sym(P)
+        a = rr / np.maximum(np.einsum("ij,ij->j", P, NP), 1e-300)
+        X += P * a
+        Rk -= NP * a
+        rn = np.einsum("ij,ij->j", Rk, Rk)
+        P = proj(Rk + P * (rn / np.maximum(rr, 1e-300)))
+        rr = rn
+    return proj(X).astype(np.float64)
+
+
+def _upper(theta: NDArray, eps: NDArray) -> float:
+    """Upper end for ``lambda_max`` from the top Ritz pairs: ``theta_1 + eps_1``, or
+    Kato-Temple ``theta_1 + eps_1^2 / (theta_1 - alpha)`` with ``alpha = theta_2 + eps_2``
+    when that separates (both assume the Ritz values are those of the top eigenvalues)."""
+    up = theta[0] + eps[0]
+    if theta.size > 1:
+        alpha = theta[1] + eps[1]
+        if theta[0] - alpha > 0:
+            up = min(up, theta[0] + eps[0] ** 2 / (theta[0] - alpha))
+    return float(up)
+
+
+def _width(theta: NDArray, up: float) -> float:
+    return float(np.arctan(max(up, 0.0)) - np.arctan(max(theta[0], 0.0)))
+
+
+def _root_pencil(M: sp.csr_matrix, *, width: float = PENCIL_WIDTH, maxiter: int = 400,
+                 nvec: int | None = None) -> tuple[float, float, dict]:
+    """Bracket ``[lower, upper]`` of ``lambda_max`` of ``(-j K, H)`` on ``1^perp`` for a
+    balanced ``M = V L`` (Lemma 6), sparse; see :func:`_max_pencil_sparse`.
+
+    Lean block LOBPCG (:func:`_lobpcg`, ``nvec`` vectors: 3, or 2 above
+    ``FLOAT32_ABOVE`` nodes where the iteration runs in ``float32``) from a seeded random
+    start, stopped when the estimated bracket is within ``0.6 width``; the bracket itself
+    is recomputed in double precision (:func:`_certify`, :func:`_upper`), and the
+    iteration resumes (up to ``maxiter`` steps in all) while it is wider than ``width``.
+    ``info``: steps, Ritz values, residual bounds.
+    """
+    n = M.shape[0]
+    M = sp.csr_matrix(M, dtype=float)
+    M.sum_duplicates()
+    M.sort_indices()
+    h = M.diagonal()
+    if np.any(h <= 0):
+        raise SolverError("pencil: the Hermitian part has a non-positive diagonal")
+    s = 1.0 / np.sqrt(h)
+    rows = np.repeat(np.arange(n), np.diff(M.indptr))
+    Ms = sp.csr_matrix((M.data * s[rows] * s[M.indices], M.indices, M.indptr), shape=(n, n))
+    u = np.sqrt(h)
+    u0 = u / np.linalg.norm(u)  # kernel of N
+
+    u0s = {np.dtype(np.float64): u0, np.dtype(np.float32): u0.astype(np.float32)}
+
+    def proj(Z):
+        w = u0s[Z.dtype]
+        Z = Z - np.outer(w, w @ Z)
+        return Z
+
+    op64 = _PencilOps(Ms)
+    flow = _FlowBound(Ms, u, None)
+    info: dict = {"steps": 0, "certified": 0}
+    big = n > FLOAT32_ABOVE
+    nvec = nvec or (2 if big else 3)
+    op = _PencilOps(Ms, np.float32) if big else op64
+    X = np.random.default_rng(0).standard_normal((n, 2 * nvec)).astype(op.dtype)
+    theta = eps = None
+    lo = up = 0.0
+    ratio = [2.0]
+
+    def done(th, res, it):
+        info["steps"] += 1
+        info["res"] = float(res[0])
+        if info["steps"] >= maxiter:
+            return True
+        if it < 2 or res[0] > 1e-2:
+            return False
+        est = _upper(th.real, ratio[0] * res)  # the flow bound over the 2-norm
+        return _width(th.real, est) <= 0.6 * width
+
+    for _round in range(6):
+        _, X = _lobpcg(op, X, proj, maxiter, done)
+        theta, eps = _certify(op64, X, proj, flow, u, op_cg=op)
+        info["certified"] += 1
+        if info.get("res"):
+            ratio[0] = max(ratio[0], float(eps[0]) / max(info["res"], 1e-30))
+        lo, up = float(theta[0]), _upper(theta, eps)
+        if _width(theta, up) <= width or info["steps"] >= maxiter:
+            break
+        X = X.astype(op.dtype)
+    info.update(theta=theta, eps=eps, matvecs=op.calls + op64.calls)
+    return lo, up, info
+
+
+def _definite_u(Ms: sp.csr_matrix, op64: _PencilOps) -> tuple[NDArray, NDArray] | None:
+    """``u > 0`` with ``N u >= 0`` for a definite Z-matrix ``N`` (``u = N^{-1} 1``, an
+    M-matrix inverse is nonnegative; CG), checked; ``(u, u * (N u))`` or ``None``."""
+    n = Ms.shape[0]
+    Nop = spla.LinearOperator((n, n), dtype=float,
+                              matvec=lambda x: op64(np.c_[x, np.zeros(n)])[0][:, 0])
+    for u in (np.ones(n), None):
+        if u is None:
+            u, _ = spla.cg(Nop, np.ones(n), rtol=1e-10, maxiter=2000)
+        Nu = Nop.matvec(u)
+        if np.all(u > 0) and np.all(Nu >= 0):
+            return u, u * Nu
+    return None
+
+
+def _definite_pencil(M: sp.csr_matrix, maxiter: int = 600) -> tuple[float, float, dict]:
+    """``lambda_max`` bracket of ``(-j K, H)`` with ``H`` definite (follower blocks):
+    as :func:`_root_pencil` without the kernel, the flow bound grounded by ``u``."""
+    n = M.shape[0]
+    M = sp.csr_matrix(M, dtype=float)
+    M.sum_duplicates()
+    M.sort_indices()
+    h = M.diagonal()
+    if np.any(h <= 0):
+        raise SolverError("pencil: the Hermitian part has a non-positive diagonal")
+    s = 1.0 / np.sqrt(h)
+    rows = np.repeat(np.arange(n), np.diff(M.indptr))
+    Ms = sp.csr_matrix((M.data * s[rows] * s[M.indices], M.indices, M.indptr), shape=(n, n))
+    op64 = _PencilOps(Ms)
+    ug = _definite_u(Ms, op64)
+    X = np.random.default_rng(0).standard_normal((n, 6))
+    info: dict = {"steps": 0}
+
+    def done(th, res, it):
+        info["steps"] += 1
+        return bool(res[0] <= 1e-9)
+
+    _, X = _lobpcg(op64, X, lambda Z: Z, maxiter, done)
+    if ug is None:
+        NX, SX = op64(X)
+        theta, _ = _rayleigh_ritz(_gram(X, SX), _gram(X, NX), 3)
+        return float(theta[0]), np.inf, info
+    flow = _FlowBound(Ms, ug[0], ug[1])
+    theta, eps = _certify(op64, X, lambda Z: Z, flow, ug[0])
+    info.update(theta=theta, eps=eps)
+    return float(theta[0]), _upper(theta, eps), info
+
+
 def _max_pencil_sparse(Hm: sp.csr_matrix, Km: sp.csr_matrix, tol: float = 1e-8,
                        on_ones_perp: bool = True) -> tuple[float, float]:
-    """Largest eigenvalue of ``(-j K, H)`` with LOBPCG (no factorization): ``(ritz, err)``.
+    """Largest eigenvalue of ``(-j K, H)`` on large sparse blocks, no factorization:
+    ``(ritz, err)`` with ``ritz <= lambda_max <= ritz + err`` (Lemma 6 for root blocks).
 
-    ``on_ones_perp``: ``H = Re(VL)`` and ``K`` both annihilate ``1`` (root blocks):
-    iterates are kept in ``1^perp`` by projecting the (Jacobi) preconditioned residuals,
-    where ``H`` is definite and, on expander-like graphs, well conditioned. Otherwise
-    ``H`` is definite (follower blocks). Block size 2 from a seeded start. Returns the
-    Ritz value, a Rayleigh quotient of the Hermitian-definite pencil and so never above
-    its largest eigenvalue (a lower end), and the ``H^{-1}``-norm bound of its residual
-    (``||r|| / sqrt(lambda_min(H))`` estimated from the diagonal): ``ritz + err`` is the
-    upper end.
+    Parameters
+    ----------
+    Hm, Km : sparse
+        Symmetric part ``H`` (a graph Laplacian when ``on_ones_perp``, else a definite
+        Z-matrix) and skew part ``K`` of ``M = H + K``.
+    tol : float
+        Unused (kept for the signature); the root path aims at a bracket of
+        ``PENCIL_WIDTH`` rad in ``arctan``.
+    on_ones_perp : bool
+        ``H`` and ``K`` both annihilate ``1`` (root blocks): the pencil on ``1^perp``.
+
+    Returns
+    -------
+    ritz : float
+        A Rayleigh-Ritz value: ``<= lambda_max`` (Courant-Fischer), a rigorous lower end.
+    err : float
+        ``upper - ritz``: Kato-Temple ``eps_1^2 / (theta_1 - theta_2 - eps_2)`` or
+        ``eps_1``, with ``eps_k >= ||r_k||_{H^+} / ||z_k||_H`` certified by an explicit
+        flow (Thomson's principle, :class:`_FlowBound`; no bound on ``lambda_2(H)`` is
+        needed). The residual bound places *an* eigenvalue within ``eps_1`` of
+        ``theta_1``; that it is the largest rests on the Krylov iteration having found
+        the top pair (no factorization-free certificate of that exists), ``inf`` when no
+        flow bound could be formed.
+
+    Notes
+    -----
+    Block LOBPCG (:func:`_lobpcg`) on the Jacobi-scaled pencil. The old bound
+    ``||r|| / sqrt(z* H z) * sqrt(max 1/diag H)`` was not valid: ``1/diag`` is no bound
+    of ``1/lambda_2(H)``.
     """
-    n = Hm.shape[0]
-    S = (-1j * Km).tocsr()
-    dinv = 1.0 / Hm.diagonal()
-
-    def prec(R):
-        R = R.reshape(n, -1) * dinv[:, None]
-        return R - R.mean(axis=0, keepdims=True) if on_ones_perp else R
-
-    P = spla.LinearOperator((n, n), matvec=prec, matmat=prec, dtype=complex)
-    rng = np.random.default_rng(0)
-    X = rng.standard_normal((n, 2)) + 1j * rng.standard_normal((n, 2))
+    M = sp.csr_matrix(Hm + Km)
     if on_ones_perp:
-        X -= X.mean(axis=0)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        w, V, res = spla.lobpcg(S, X, B=Hm, M=P, largest=True, tol=tol, maxiter=1000,
-                                retResidualNormsHistory=True)
-    k = int(np.argmax(w.real))
-    v = V[:, k]
-    r = S @ v - w[k].real * (Hm @ v)
-    err = float(np.linalg.norm(r) / np.sqrt(max(np.real(np.vdot(v, Hm @ v)), 1e-300))
-                * np.sqrt(dinv.max()))
-    if abs(res[-1]).max() > 100 * tol * max(1.0, abs(w).max()):
-        raise SolverError(f"LOBPCG did not converge (residual {abs(res[-1]).max():.2e})")
-    return float(w[k].real), err
+        lo, up, _ = _root_pencil(M)
+    else:
+        lo, up, _ = _definite_pencil(M)
+    return lo, up - lo
 
 
 @single_threaded
@@ -211,25 +592,30 @@ def essential_phase_root(L, tol: float = 1e-9) -> EssentialPhase:
     if r == 1:
         return EssentialPhase(0.0, 0.0, 0.0, np.ones(1), "single-leader")
     v = left_null_vector(L)
-    big = sp.issparse(L) and r > DENSE_LIMIT
+    d0 = 1 / np.sqrt(v)
+    if sp.issparse(L) and r > DENSE_LIMIT:
+        # M = V L scaled row by row (no diagonal-matrix products, no transposes formed)
+        M = sp.csr_matrix(L, dtype=float, copy=True)
+        M.sum_duplicates()
+        M.sort_indices()
+        M.data *= np.repeat(v, np.diff(M.indptr))
+        if abs(M - M.T).max() / 2 <= tol * abs(M).max():
+            return EssentialPhase(0.0, 0.0, 0.0, d0, "symmetric")
+        ritz, up, info = _root_pencil(M)
+        lo = float(np.arctan(max(ritz, 0.0)))
+        val = float(max(np.arctan(max(up, 0.0)), lo))
+        return EssentialPhase(val, lo, val, d0, "closed-form (sparse pencil bracket)",
+                              unknown=val - lo > PENCIL_WIDTH)
     M = (sp.diags(v) @ L).tocsr() if sp.issparse(L) else v[:, None] * L
-    if not big:
-        # exact reduction: both parts of VL annihilate 1, so deleting one index keeps
-        # every nonzero value of x* VL x and leaves a definite Re part
-        Md = M.toarray() if sp.issparse(M) else M
-        keep = np.delete(np.arange(r), int(np.argmax(v)))
-        M = Md[np.ix_(keep, keep)]
+    # exact reduction: both parts of VL annihilate 1, so deleting one index keeps
+    # every nonzero value of x* VL x and leaves a definite Re part
+    Md = M.toarray() if sp.issparse(M) else M
+    keep = np.delete(np.arange(r), int(np.argmax(v)))
+    M = Md[np.ix_(keep, keep)]
     Hm = ((M + M.T) / 2)
     Km = ((M - M.T) / 2)
-    d0 = 1 / np.sqrt(v)
     if abs(Km).max() <= tol * abs(M).max():
         return EssentialPhase(0.0, 0.0, 0.0, d0, "symmetric")
-    if big:
-        ritz, err = _max_pencil_sparse(sp.csr_matrix(Hm), sp.csr_matrix(Km))
-        lo = float(np.arctan(max(ritz, 0.0)))
-        val = float(np.arctan(max(ritz + err, 0.0)))
-        return EssentialPhase(val, lo, val, d0, "closed-form (LOBPCG bracket)",
-                              unknown=val - lo > 1e-6)
     lam = _max_pencil_dense(Hm, Km)
     val = float(np.arctan(max(lam, 0.0)))
     return EssentialPhase(val, val, val, d0, "closed-form")

@@ -1,0 +1,122 @@
+"""The sparse (large-block) path of the Lemma 6 closed form against the dense exact value.
+
+Forced on a few thousand nodes (the sparse branch of ``essential_phase_root`` runs above
+``DENSE_LIMIT``): the dense value must lie inside the bracket; a slowly mixing ring must
+give a valid (possibly wide, flagged) bracket or a clear ``SolverError``, never a wrong
+one. The flow bound of the residual norm is checked against the exact pseudo-inverse.
+"""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+import phasesync._essential as E
+from phasesync._graph import laplacian_matrix
+from phasesync.errors import SolverError
+
+
+def _ring_chords(n, chords, seed, weights=(0.5, 2.0)):
+    rng = np.random.default_rng(seed)
+    i = rng.integers(0, n, chords)
+    j = rng.integers(0, n, chords)
+    keep = i != j
+    rows = np.concatenate([i[keep], (np.arange(n) + 1) % n])
+    cols = np.concatenate([j[keep], np.arange(n)])
+    w = rng.uniform(*weights, rows.size)
+    return laplacian_matrix(sp.csr_matrix((w, (rows, cols)), shape=(n, n)), sparse=True)
+
+
+def _dense_value(L):
+    return E.essential_phase_root(L.toarray())
+
+
+def test_sparse_bracket_contains_dense_value_expander():
+    L = _ring_chords(2000, 8000, seed=3)
+    sparse = E.essential_phase_root(L)
+    dense = _dense_value(L)
+    assert sparse.method.startswith("closed-form (sparse")
+    assert sparse.lower - 1e-12 <= dense.value <= sparse.upper + 1e-12
+    assert not sparse.unknown and sparse.upper - sparse.lower <= E.PENCIL_WIDTH
+
+
+def test_sparse_float32_iteration_and_kato_temple(monkeypatch):
+    """The float32 iteration (used above FLOAT32_ABOVE) still certifies in float64."""
+    monkeypatch.setattr(E, "FLOAT32_ABOVE", 100)
+    L = _ring_chords(1500, 6000, seed=4)
+    sparse = E.essential_phase_root(L)
+    dense = _dense_value(L)
+    assert sparse.lower - 1e-12 <= dense.value <= sparse.upper + 1e-12
+    assert sparse.upper - sparse.lower <= E.PENCIL_WIDTH or sparse.unknown
+
+
+def test_slowly_mixing_ring_never_wrong():
+    """A directed ring with few chords (slow mixing, ill-conditioned H, clustered top
+    eigenvalues): a valid bracket (flagged when wide) or a SolverError."""
+    L = _ring_chords(1200, 12, seed=5)
+    dense = _dense_value(L)
+    try:
+        sparse = E.essential_phase_root(L)
+    except SolverError:
+        return
+    assert sparse.lower - 1e-12 <= dense.value <= sparse.upper + 1e-12
+    assert sparse.upper - sparse.lower <= E.PENCIL_WIDTH or sparse.unknown
+
+
+def test_flow_bound_is_an_upper_bound_of_the_residual_norm():
+    L = _ring_chords(300, 900, seed=6)
+    v = E.left_null_vector(L.toarray())
+    M = sp.csr_matrix(np.diag(v) @ L.toarray())
+    M.sort_indices()
+    h = M.diagonal()
+    s = 1 / np.sqrt(h)
+    Ms = sp.csr_matrix(np.diag(s) @ M.toarray() @ np.diag(s))
+    Ms.sort_indices()
+    u = np.sqrt(h)
+    flow = E._FlowBound(Ms, u, None)
+    op = E._PencilOps(Ms)
+    N = ((Ms + Ms.T) / 2).toarray()
+    Npinv = np.linalg.pinv(N)
+    u0 = u / np.linalg.norm(u)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        r = rng.standard_normal(300)
+        r -= u0 * (u0 @ r)
+        exact = r @ Npinv @ r
+        tree = flow.energy(u * r)
+        x = E._block_cg(op, r[:, None], lambda Z: Z - np.outer(u0, u0 @ Z), 6)[:, 0]
+        with_cg = flow.energy_with(x, op.sym(x[:, None])[:, 0], r, u)
+        assert exact <= tree * (1 + 1e-10) and exact <= with_cg * (1 + 1e-10)
+        assert with_cg <= 4 * exact  # CG makes it tight on an expander
+
+
+def test_sparse_null_vector_matches_dense():
+    L = _ring_chords(800, 3000, seed=7)
+    vs = E.left_null_vector(L)
+    vd = E.left_null_vector(L.toarray())
+    np.testing.assert_allclose(vs, vd, rtol=1e-9, atol=0)
+
+
+def test_max_pencil_sparse_follower_block_upper_end():
+    """Follower path (H definite): ritz + err bounds the dense top eigenvalue."""
+    L = _ring_chords(700, 2500, seed=8).toarray()
+    v = E.left_null_vector(L)
+    Mb = v[:, None] * L / v.max()  # balanced: Hermitian part a graph Laplacian
+    Mf = Mb + np.diag(np.random.default_rng(1).uniform(0.01, 0.3, 700) * np.diag(Mb))
+    Hm, Km = (Mf + Mf.T) / 2, (Mf - Mf.T) / 2
+    lam = E._max_pencil_dense(Hm, Km)
+    ritz, err = E._max_pencil_sparse(sp.csr_matrix(Hm), sp.csr_matrix(Km), on_ones_perp=False)
+    assert ritz <= lam + 1e-10
+    assert lam <= ritz + err + 1e-10
+
+
+@pytest.mark.parametrize("n", [600])
+def test_symmetric_sparse_block_is_zero(n):
+    rng = np.random.default_rng(2)
+    i = rng.integers(0, n, 4 * n)
+    j = rng.integers(0, n, 4 * n)
+    keep = i != j
+    A = sp.csr_matrix((np.ones(keep.sum()), (i[keep], j[keep])), shape=(n, n))
+    A = A + A.T + sp.csr_matrix((np.ones(n), (np.arange(n), (np.arange(n) + 1) % n)), (n, n))
+    A = A + sp.csr_matrix((np.ones(n), ((np.arange(n) + 1) % n, np.arange(n))), (n, n))
+    e = E.essential_phase_root(laplacian_matrix(A, sparse=True))
+    assert e.value == 0.0 and e.method == "symmetric"
