@@ -57,8 +57,6 @@ DECIDE_INFEASIBLE = 0.5
 T_FACTOR = 30.0
 #: Newton decrement (squared) below which a point counts as centred for a given ``t``.
 CENTER_DEC2 = 1e-3
-#: Extrapolate along the central path after each increase of ``t`` (:func:`_predict`).
-PREDICTOR = True
 
 
 def _sides(alpha: float, real: bool) -> NDArray:
@@ -246,9 +244,7 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
             if decided or gap < 1e-11:
                 status = "decided" if decided and gap >= 1e-11 else "optimal"
                 break
-            t_old, t = t, t * T_FACTOR
-            if PREDICTOR:
-                x, s, st = _predict(op, R, cs, Az, NE, H, t_old, t, x, s, st)
+            t *= T_FACTOR
     duals = None
     gap = np.inf
     if last_t is not None:
@@ -257,33 +253,11 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
     return BarrierResult(status, x, float(s), float(gap), duals, steps)
 
 
-def _predict(op, R, cs, Az, NE, H, t_old, t, x, s, st, halvings: int = 8):
-    """Predictor step along the central path from ``t_old`` to ``t``.
-
-    On the path, ``grad phi(z(t)) = t e_s + A^T lambda``, so ``z'(t) = H^{-1}(e_s + A^T
-    lambda')`` with ``A z' = 0``: the Newton system with gradient ``-e_s`` (``H`` from the
-    last centring step). The extrapolated point ``z + (t - t_old) z'`` is shortened by
-    halves until it is interior and lowers the objective at ``t``; otherwise the point
-    is kept. Newton's method then centres from there (fewer steps than from the old
-    centre: the long-step method's usual predictor).
-    """
-    d = op.d
-    e = np.zeros(d + 1)
-    e[d] = -1.0
-    dz = _newton_step(H, e, Az, NE)
-    if dz is None or not np.all(np.isfinite(dz)):
-        return x, s, st
-    dz = (t - t_old) * dz
-    f0 = _objective(t, s, st)
-    tau = 1.0
-    for _ in range(halvings):
-        xn, sn = x + tau * dz[:d], s + tau * dz[d]
-        if sn < 1.0:
-            nst = _State(op, R, cs, xn, sn)
-            if nst.ok and _objective(t, sn, nst) < f0:
-                return xn, sn, nst
-        tau *= 0.5
-    return x, s, st
+def _times(Y: NDArray, R: NDArray) -> NDArray:
+    """``Y @ R``; a real ``R`` as two real products (half the flops of upcasting it)."""
+    if np.iscomplexobj(R):
+        return Y @ R
+    return (Y.real @ R) + 1j * (Y.imag @ R)
 
 
 def _assemble(op, R, cs, t, s, st):
@@ -291,14 +265,13 @@ def _assemble(op, R, cs, t, s, st):
     d = op.d
     Wg = [np.einsum("a,akij->kij", cs, Yg) for Yg in st.Y]
     gx = -op.adjoint(Wg)
-    YR = [Yg @ Rg[None] for Yg, Rg in zip(st.Y, R, strict=True)]  # (sides, N, r, r)
-    YRY = [np.einsum("a,akij->kij", cs, YRg @ Yg) for YRg, Yg in zip(YR, st.Y, strict=True)]
+    YR = [_times(Yg, Rg[None]) for Yg, Rg in zip(st.Y, R, strict=True)]  # (sides, N, r, r)
     trYR = sum(float(np.trace(YRg, axis1=-2, axis2=-1).real.sum()) for YRg in YR)
     trYRYR = sum(float(np.einsum("akij,akji->", YRg, YRg).real) for YRg in YR)
     gs = -t + trYR + 1.0 / (1.0 - s)
     H = np.empty((d + 1, d + 1))
     op.hessian(st.Y, cs, out=H[:d, :d])
-    H[:d, d] = H[d, :d] = -op.adjoint(YRY)
+    H[:d, d] = H[d, :d] = -op.adjoint_products(YR, st.Y, cs)
     H[d, d] = trYRYR + 1.0 / (1.0 - s) ** 2
     return np.append(gx, gs), H
 

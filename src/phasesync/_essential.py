@@ -852,7 +852,7 @@ def essential_phase_exact(M, tol: float = 1e-6, backend: str = "barrier") -> Ess
     R0 = op.blocks(p0)[0]
     R0 = (R0 + np.swapaxes(R0.conj(), -1, -2)) / 2
     cls = ConicProgram if backend == "clarabel" else BarrierProgram
-    prog = cls(op, [R0.astype(complex)])
+    prog = cls(op, [R0])
     res = minimize_sector(prog, tol=tol, x0=p0, certify_first=True, lower=low0)
     if res.x is None or not np.all(res.x > 0):
         return EssentialPhase(b.value, max(res.lower, low0), b.value, b.scaling,

@@ -76,6 +76,13 @@ class BlockOperator:
         """Rows ``Re tr(W_t B_{index_t}(e_p))`` for blocks ``index`` of group ``g``."""
         raise NotImplementedError
 
+    def adjoint_products(self, P: list[NDArray], Q: list[NDArray], c: NDArray) -> NDArray:
+        """:meth:`adjoint` of ``W_k = sum_a c_a P_ak Q_ak`` (``P``, ``Q``: one
+        ``(sides, N_g, r_g, r_g)`` stack per group): the barrier Hessian's margin column,
+        ``Q = Y`` the inverse slacks of the last :meth:`hessian` call."""
+        return self.adjoint([np.einsum("a,akij->kij", c, Pg @ Qg)
+                             for Pg, Qg in zip(P, Q, strict=True)])
+
     def hessian(self, Y: list[NDArray], c: NDArray,
                 out: NDArray | None = None) -> NDArray:  # pragma: no cover
         """``sum_{a,k} tr(Y_ak Re(c_a B_k(e_p)) Y_ak Re(c_a B_k(e_q)))`` as ``(d, d)``
@@ -291,6 +298,7 @@ class ScalingOperator(BlockOperator):
 
     def __init__(self, M: NDArray):
         self.M = np.asarray(M, dtype=float)
+        self._ym: tuple[NDArray, NDArray] | None = None
         r = self.M.shape[0]
         self.d = r
         self.sizes = [r]
@@ -309,16 +317,33 @@ class ScalingOperator(BlockOperator):
     def adjoint_each(self, g, W, index):  # noqa: D102
         return np.einsum("kij,ji->ki", W, self.M).real
 
+    def _YM(self, Y: NDArray) -> NDArray:
+        """``Y M`` for the ``(sides, 1, r, r)`` stack ``Y``, complex x real as two real
+        products (half the flops of upcasting ``M``); kept for the last stack, which the
+        Hessian and its margin column (:meth:`adjoint_products`) share."""
+        if self._ym is not None and self._ym[0] is Y:
+            return self._ym[1]
+        T = (Y.real @ self.M) + 1j * (Y.imag @ self.M)
+        self._ym = (Y, T)
+        return T
+
     def hessian(self, Y, c, out=None):  # noqa: D102
         H = np.zeros((self.d, self.d))
         M = self.M
-        for Ya, ca in zip(Y[0], np.asarray(c, dtype=complex), strict=True):
-            for Yk in Ya:
-                # complex x real products as two real ones (half the flops of upcasting M)
-                T = (Yk.real @ M) + 1j * (Yk.imag @ M)
+        for Ya, Ta, ca in zip(Y[0], self._YM(Y[0]), np.asarray(c, dtype=complex),
+                              strict=True):
+            for Yk, T in zip(Ya, Ta, strict=True):
                 G1 = (M.T @ T.real) + 1j * (M.T @ T.imag)
                 H += 0.5 * (ca ** 2 * T * T.T + abs(ca) ** 2 * G1 * Yk.T).real
         return _symmetrized(H, out)
+
+    def adjoint_products(self, P, Q, c):  # noqa: D102
+        # Re (sum_a c_a P_a Q_a M)_pp = Re sum_a c_a sum_j (P_a)_pj (Q_a M)_jp: with
+        # Q M from the Hessian, O(r^2) instead of a product P Q
+        QM = self._YM(Q[0])
+        c = np.asarray(c, dtype=complex)
+        return sum((ca * np.einsum("ij,ji->i", P[0][a, 0], QM[a, 0])).real
+                   for a, ca in enumerate(c))
 
     def subset(self, masks):  # noqa: D102
         return self

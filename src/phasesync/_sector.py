@@ -373,7 +373,8 @@ class _ProgramBase:
                  equalities: NDArray | None = None):
         self.op = op
         self.d = op.d
-        self._Ninit = [np.asarray(Ng, dtype=complex) for Ng in scalings]
+        self._Ninit = [np.asarray(Ng, dtype=complex if np.iscomplexobj(Ng) else float)
+                       for Ng in scalings]
         self.E = None if equalities is None or not len(equalities) else np.asarray(
             equalities, dtype=float)
         self.n_solves = 0
@@ -393,7 +394,9 @@ class _ProgramBase:
             R = self._Ninit
             self._xs = None
         else:
-            R = [hermitian_parts(B)[0] for B in self.blocks(x)]
+            # (real blocks keep a real scaling: cheaper products in the barrier)
+            R = [hermitian_parts(B)[0] if np.iscomplexobj(B) else (B + np.swapaxes(B, -1, -2)) / 2
+                 for B in self.blocks(x)]
             self._xs = np.asarray(x, dtype=float)
         self._R = R
         self.norm = normalization(self.op, R)
