@@ -31,7 +31,7 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
-from ._operators import BlockOperator
+from ._operators import BlockOperator, real_times
 
 __all__ = ["BarrierResult", "solve_margin"]
 
@@ -254,10 +254,11 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
 
 
 def _times(Y: NDArray, R: NDArray) -> NDArray:
-    """``Y @ R``; a real ``R`` as two real products (half the flops of upcasting it)."""
+    """``Y @ R`` for Hermitian ``Y``; a real (symmetric) ``R`` as the transpose of
+    ``R conj(Y)``, one real product (:func:`phasesync._operators.real_times`)."""
     if np.iscomplexobj(R):
         return Y @ R
-    return (Y.real @ R) + 1j * (Y.imag @ R)
+    return np.swapaxes(real_times(R, Y.conj()), -1, -2)
 
 
 def _assemble(op, R, cs, t, s, st):

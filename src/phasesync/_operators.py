@@ -31,7 +31,15 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["BlockOperator", "KroneckerOperator", "ScalingOperator", "DenseOperator"]
+__all__ = ["BlockOperator", "KroneckerOperator", "ScalingOperator", "DenseOperator",
+           "real_times"]
+
+
+def real_times(Rm: NDArray, Z: NDArray) -> NDArray:
+    """``Rm @ Z`` for real ``Rm`` and complex ``Z`` as one real product on the float view of
+    ``Z`` (real and imaginary parts interleaved: no upcast of ``Rm``, no split of ``Z``)."""
+    Zf = np.ascontiguousarray(Z, dtype=complex).view(np.float64)
+    return np.ascontiguousarray(Rm @ Zf).view(np.complex128)
 
 
 def _herm(X: NDArray) -> NDArray:
@@ -318,22 +326,21 @@ class ScalingOperator(BlockOperator):
         return np.einsum("kij,ji->ki", W, self.M).real
 
     def _YM(self, Y: NDArray) -> NDArray:
-        """``Y M`` for the ``(sides, 1, r, r)`` stack ``Y``, complex x real as two real
-        products (half the flops of upcasting ``M``); kept for the last stack, which the
-        Hessian and its margin column (:meth:`adjoint_products`) share."""
+        """``Y M`` for the ``(sides, 1, r, r)`` stack of Hermitian ``Y``, as the transpose
+        of ``M^T conj(Y)`` (one real product, :func:`real_times`); kept for the last stack,
+        which the Hessian and its margin column (:meth:`adjoint_products`) share."""
         if self._ym is not None and self._ym[0] is Y:
             return self._ym[1]
-        T = (Y.real @ self.M) + 1j * (Y.imag @ self.M)
+        T = np.swapaxes(real_times(self.M.T, Y.conj()), -1, -2)
         self._ym = (Y, T)
         return T
 
     def hessian(self, Y, c, out=None):  # noqa: D102
         H = np.zeros((self.d, self.d))
-        M = self.M
         for Ya, Ta, ca in zip(Y[0], self._YM(Y[0]), np.asarray(c, dtype=complex),
                               strict=True):
             for Yk, T in zip(Ya, Ta, strict=True):
-                G1 = (M.T @ T.real) + 1j * (M.T @ T.imag)
+                G1 = real_times(self.M.T, T)  # M^T Y M
                 H += 0.5 * (ca ** 2 * T * T.T + abs(ca) ** 2 * G1 * Yk.T).real
         return _symmetrized(H, out)
 

@@ -229,8 +229,11 @@ def farkas_bound(op: BlockOperator, duals: list[NDArray], norm: Normalization, a
         return None
     W = []
     for Zg in Zs:
-        w, V = np.linalg.eigh(Zg)
-        Zg = (V * np.clip(w, 0, None)[..., None, :]) @ np.swapaxes(V.conj(), -1, -2)
+        try:  # already positive definite (the barrier's duals are): keep them
+            np.linalg.cholesky(Zg)
+        except np.linalg.LinAlgError:  # project onto the PSD cone
+            w, V = np.linalg.eigh(Zg)
+            Zg = (V * np.clip(w, 0, None)[..., None, :]) @ np.swapaxes(V.conj(), -1, -2)
         W.append(np.einsum("a,akij->kij", cs, Zg))
     g = op.adjoint(W)
     scale = float(np.abs(g).max())
@@ -394,9 +397,9 @@ class _ProgramBase:
             R = self._Ninit
             self._xs = None
         else:
-            # (real blocks keep a real scaling: cheaper products in the barrier)
-            R = [hermitian_parts(B)[0] if np.iscomplexobj(B) else (B + np.swapaxes(B, -1, -2)) / 2
-                 for B in self.blocks(x)]
+            R = [hermitian_parts(B)[0] for B in self.blocks(x)]
+            if self.op.real:  # real blocks: a real scaling (cheaper products in the barrier)
+                R = [Rg.real.copy() for Rg in R]
             self._xs = np.asarray(x, dtype=float)
         self._R = R
         self.norm = normalization(self.op, R)
