@@ -6,6 +6,9 @@ aimed at under 10 s. Prints the breakdown (null vector, pencil), the bracket and
 width, and sparse-vs-dense time and agreement at a size both can do.
 
 Run:  python benchmarks/bench_essential.py [n_nodes] [edges_per_node]
+      python benchmarks/bench_essential.py --follower [sizes ...]   (exact follower-block
+      essential phase, the LMI infimum over diagonal scalings; issue 11 targets: 100 agents
+      under 10 s, 1000 under 2 minutes; default sizes 100 300 1000)
 """
 
 from __future__ import annotations
@@ -79,7 +82,43 @@ def compare_dense(n: int = 1500, k: int = 5) -> None:
           f"sparse bracket: {sp_res.lower - 1e-12 <= dense <= sp_res.upper + 1e-12}")
 
 
+def follower(sizes) -> None:
+    """Exact essential phase of follower blocks: a ring with 2 random chords per node, a
+    quarter of the nodes grounded upstream (weights 0.5-2)."""
+    import phasesync._barrier as B
+    import phasesync._sector as S
+    from phasesync._essential import essential_phase_exact
+    from phasesync._generate import random_graph
+
+    steps: list[int] = []
+    orig = B.solve_margin
+
+    def counted(*a, **k):
+        out = orig(*a, **k)
+        steps.append(out.newton_steps)
+        return out
+
+    S.solve_margin = counted
+    for n in sizes:
+        L = laplacian_matrix(random_graph(n, "ring_chords", components=1, seed=1))
+        L = L.toarray() if sp.issparse(L) else np.asarray(L)
+        rng = np.random.default_rng(0)
+        g = np.zeros(n)
+        g[rng.choice(n, max(1, n // 4), replace=False)] = rng.uniform(0.5, 2, max(1, n // 4))
+        steps.clear()
+        t = time.perf_counter()
+        e = essential_phase_exact(L + np.diag(g))
+        dt = time.perf_counter() - t
+        print(f"follower block of {n:5d} agents: {dt:7.2f} s, bracket [{e.lower:.9f}, "
+              f"{e.upper:.9f}] width {e.upper - e.lower:.1e} ({e.method}, unknown="
+              f"{e.unknown}), {len(steps)} solves, Newton steps {steps}", flush=True)
+    S.solve_margin = orig
+
+
 if __name__ == "__main__":
+    if "--follower" in sys.argv:
+        follower([int(a) for a in sys.argv[2:]] or [100, 300, 1000])
+        sys.exit(0)
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 1_000_000
     k = int(sys.argv[2]) if len(sys.argv) > 2 else 5
     compare_dense()
