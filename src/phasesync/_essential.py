@@ -871,7 +871,7 @@ def essential_phase(block, tol: float = 1e-6) -> EssentialPhase:
     """Essential phase of a diagonal block of the Frobenius normal form.
 
     Dispatches on the block: zero row sums -> root component (Lemma 6); otherwise a
-    follower block -> exact LMI infimum (up to ``LMI_LIMIT`` agents, ~25 s at 500) or the
+    follower block -> exact LMI infimum (up to ``LMI_LIMIT`` agents, ~17 s at 500) or the
     Lemma 9 Perron bound (larger blocks; ``lower`` the eigenvalue angles, or 0 for sparse
     blocks above ``DENSE_LIMIT``, flagged ``unknown``). :func:`essential_phase_exact`
     itself has no size limit.
