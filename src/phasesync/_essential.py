@@ -410,6 +410,22 @@ def _width(theta: NDArray, up: float) -> float:
     return float(np.arctan(max(up, 0.0)) - np.arctan(max(theta[0], 0.0)))
 
 
+def _jacobi_scaled(M) -> tuple[sp.csr_matrix, NDArray]:
+    """``(diag(M)^{-1/2} M diag(M)^{-1/2}, diag(M))`` in CSR, scaled entry by entry (no
+    diagonal-matrix products); the pencil's ``N`` then has a unit diagonal."""
+    n = M.shape[0]
+    M = sp.csr_matrix(M, dtype=float)
+    M.sum_duplicates()
+    M.sort_indices()
+    h = M.diagonal()
+    if np.any(h <= 0):
+        raise SolverError("pencil: the Hermitian part has a non-positive diagonal")
+    s = 1.0 / np.sqrt(h)
+    rows = np.repeat(np.arange(n), np.diff(M.indptr))
+    Ms = sp.csr_matrix((M.data * s[rows] * s[M.indices], M.indices, M.indptr), shape=(n, n))
+    return Ms, h
+
+
 def _root_pencil(M: sp.csr_matrix, *, width: float = PENCIL_WIDTH, maxiter: int = 400,
                  nvec: int | None = None) -> tuple[float, float, dict]:
     """Bracket ``[lower, upper]`` of ``lambda_max`` of ``(-j K, H)`` on ``1^perp`` for a
@@ -423,15 +439,7 @@ def _root_pencil(M: sp.csr_matrix, *, width: float = PENCIL_WIDTH, maxiter: int 
     ``info``: steps, Ritz values, residual bounds.
     """
     n = M.shape[0]
-    M = sp.csr_matrix(M, dtype=float)
-    M.sum_duplicates()
-    M.sort_indices()
-    h = M.diagonal()
-    if np.any(h <= 0):
-        raise SolverError("pencil: the Hermitian part has a non-positive diagonal")
-    s = 1.0 / np.sqrt(h)
-    rows = np.repeat(np.arange(n), np.diff(M.indptr))
-    Ms = sp.csr_matrix((M.data * s[rows] * s[M.indices], M.indices, M.indptr), shape=(n, n))
+    Ms, h = _jacobi_scaled(M)
     u = np.sqrt(h)
     u0 = u / np.linalg.norm(u)  # kernel of N
 
@@ -496,15 +504,7 @@ def _definite_pencil(M: sp.csr_matrix, maxiter: int = 600) -> tuple[float, float
     """``lambda_max`` bracket of ``(-j K, H)`` with ``H`` definite (follower blocks):
     as :func:`_root_pencil` without the kernel, the flow bound grounded by ``u``."""
     n = M.shape[0]
-    M = sp.csr_matrix(M, dtype=float)
-    M.sum_duplicates()
-    M.sort_indices()
-    h = M.diagonal()
-    if np.any(h <= 0):
-        raise SolverError("pencil: the Hermitian part has a non-positive diagonal")
-    s = 1.0 / np.sqrt(h)
-    rows = np.repeat(np.arange(n), np.diff(M.indptr))
-    Ms = sp.csr_matrix((M.data * s[rows] * s[M.indices], M.indices, M.indptr), shape=(n, n))
+    Ms, h = _jacobi_scaled(M)
     op64 = _PencilOps(Ms)
     ug = _definite_u(Ms, op64)
     X = np.random.default_rng(0).standard_normal((n, 6))
