@@ -273,3 +273,9 @@ def test_cli_bad_spec_one_line_error(tmp_path, capsys):
     assert main(["design", str(bad)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "not valid TOML" in err and "bad.toml" in err
+
+
+def test_hinf_refuses_non_finite_input():
+    with pytest.raises(errors.PhaseSyncError, match="finite"):
+        hinf_norm(np.array([[np.nan, 0.0], [0.0, 0.5]]), np.ones((2, 1)), np.ones((1, 2)),
+                  np.zeros((1, 1)))

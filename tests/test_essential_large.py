@@ -120,3 +120,47 @@ def test_symmetric_sparse_block_is_zero(n):
     A = A + sp.csr_matrix((np.ones(n), ((np.arange(n) + 1) % n, np.arange(n))), (n, n))
     e = E.essential_phase_root(laplacian_matrix(A, sparse=True))
     assert e.value == 0.0 and e.method == "symmetric"
+
+
+def _lap(rows, cols, w, n):
+    A = sp.coo_matrix((w, (rows, cols)), shape=(n, n)).tocsr()
+    A.setdiag(0)
+    A.eliminate_zeros()
+    return (sp.diags(np.asarray(A.sum(1)).ravel()) - A).tocsr()
+
+
+_I = np.arange(600)
+HOSTILE = {  # found by an independent tester: the sparse bracket used to miss these
+    "directed cycle": _lap(_I, (_I + 1) % 600, np.ones(600), 600),
+    "ring, weights 1 and 2": _lap(np.r_[_I, (_I + 1) % 600], np.r_[(_I + 1) % 600, _I],
+                                  np.r_[np.ones(600), np.full(600, 2.0)], 600),
+    "nearly symmetric ring (1e-7)": _lap(np.r_[_I, (_I + 1) % 600],
+                                         np.r_[(_I + 1) % 600, _I],
+                                         np.r_[np.ones(600), np.full(600, 1 + 1e-7)], 600),
+    "nearly symmetric ring (1e-10)": _lap(np.r_[_I, (_I + 1) % 600],
+                                          np.r_[(_I + 1) % 600, _I],
+                                          np.r_[np.ones(600), np.full(600, 1 + 1e-10)], 600),
+}
+
+
+@pytest.mark.parametrize("name", sorted(HOSTILE))
+def test_slowly_mixing_blocks_get_valid_brackets(name):
+    """Long cycles and nearly symmetric rings: the iteration stops short of the top
+    eigenpair, so the bracket must widen (flagged), never exclude the exact value; a
+    skew part of 1e-10 is not rounded to a zero phase."""
+    L = HOSTILE[name]
+    e = E.essential_phase_root(L)
+    exact = _dense_value(L).value
+    assert exact > 0
+    assert e.lower - 1e-12 <= exact <= e.upper + 1e-12
+    assert e.unknown or e.upper - e.lower <= 1e-6
+
+
+def test_not_strongly_connected_sparse_block_is_refused():
+    from phasesync.errors import GraphError
+
+    i = np.arange(600)
+    L = _lap(np.r_[i, i + 600], np.r_[(i + 1) % 600, (i + 1) % 600 + 600], np.ones(1200),
+             1200)  # two disjoint cycles: the uniform vector is stationary for both
+    with pytest.raises(GraphError, match="strongly connected"):
+        E.essential_phase_root(L)

@@ -26,6 +26,32 @@ EXIT_BAD_INPUT = 2
 EXIT_INTERNAL = 3
 
 
+def agent_ranges(agents, runs: int = 10) -> str:
+    """``[0-4, 7, 9, 10]``: agent indices, runs of three or more consecutive numbers as
+    ranges, the first ``runs`` items (``...`` after), so that a component of thousands of
+    agents fits a line.
+
+    >>> agent_ranges([0, 1, 2, 3, 7, 9, 10])
+    '[0-3, 7, 9, 10]'
+    >>> agent_ranges(range(5000))
+    '[0-4999]'
+    """
+    a = sorted(int(i) for i in agents)
+    parts: list[str] = []
+    k = 0
+    while k < len(a) and len(parts) < runs:
+        j = k
+        while j + 1 < len(a) and a[j + 1] == a[j] + 1:
+            j += 1
+        if j - k >= 2:
+            parts.append(f"{a[k]}-{a[j]}")
+        else:
+            j = k  # runs of one or two stay numbers
+            parts.append(str(a[k]))
+        k = j + 1
+    return "[" + ", ".join(parts) + (", ..." if k < len(a) else "") + "]"
+
+
 def _cmd_analyze(args) -> int:
     from ._analysis import analyze_graph
     from ._examples import PAPER_ESSENTIAL_PHASES, PAPER_LAPLACIAN
@@ -39,7 +65,8 @@ def _cmd_analyze(args) -> int:
         for j, (comp, e) in enumerate(zip(a.components, a.essential, strict=True)):
             names = ", ".join(repr(net.agents[i].name)[:30] for i in comp[:8])
             more = f", ... {len(comp) - 8} more" if len(comp) > 8 else ""
-            print(f"  component {j}: agents {comp} ({names}{more}; size {len(comp)}): phi_ess = "
+            print(f"  component {j}: agents {agent_ranges(comp)} ({names}{more}; size "
+                  f"{len(comp)}): phi_ess = "
                   f"{e.value:.6f} [{e.method}; bracket {e.lower:.6f}..{e.upper:.6f}]")
         return 0
     L = PAPER_LAPLACIAN

@@ -124,6 +124,10 @@ def left_null_vector(L, tol: float = 1e-14, max_iter: int = 100000) -> NDArray:
         d = L.diagonal()
         if np.any(d <= 0):
             raise GraphError("a node receives from no one: the block is not strongly connected")
+        ncomp = csgraph.connected_components(L, directed=True, connection="strong")[0]
+        if ncomp != 1:
+            raise GraphError(f"the block has {ncomp} strongly connected components: not "
+                             "strongly connected")
         LT = L.T  # CSC view
         dinv = 1.0 / d
         step = max(tol, 1e-11)
@@ -162,6 +166,10 @@ def _max_pencil_dense(Hm: NDArray, Km: NDArray) -> float:
 # products ``M~ X`` and ``M~^T X`` (``N = (M~ + M~^T)/2``, ``K~ = (M~ - M~^T)/2``); the
 # transpose is the CSC view of ``M~``, never formed.
 
+#: ``V L`` counts as symmetric (phase exactly 0) only up to rounding: a skew part of
+#: relative size ``s`` moves the phase by up to ``~ s n / lambda_2``, far above ``s`` on
+#: slowly mixing graphs, so anything larger is computed.
+SYMMETRIC_TOL = 1e-14
 PENCIL_WIDTH = 1e-6  # width (rad) of the arctan bracket the sparse root path aims for
 FLOAT32_ABOVE = 50_000  # above this size the sparse root path iterates in float32
 
@@ -410,6 +418,16 @@ def _width(theta: NDArray, up: float) -> float:
     return float(np.arctan(max(up, 0.0)) - np.arctan(max(theta[0], 0.0)))
 
 
+#: Relative accuracy of the top Ritz value below which a sparse bracket counts as
+#: converged (on top of the absolute width): a nearly symmetric block has eigenvalues so
+#: small that any absolute width is met by the first, unconverged iterate.
+PENCIL_REL = 1e-3
+
+
+def _converged(theta: NDArray, up: float, width: float) -> bool:
+    return bool(_width(theta, up) <= width and up - theta[0] <= PENCIL_REL * abs(theta[0]))
+
+
 def _jacobi_scaled(M) -> tuple[sp.csr_matrix, NDArray]:
     """``(diag(M)^{-1/2} M diag(M)^{-1/2}, diag(M))`` in CSR, scaled entry by entry (no
     diagonal-matrix products); the pencil's ``N`` then has a unit diagonal."""
@@ -466,10 +484,12 @@ def _root_pencil(M: sp.csr_matrix, *, width: float = PENCIL_WIDTH, maxiter: int 
         info["res"] = float(res[0])
         if info["steps"] >= maxiter:
             return True
-        if it < 2 or res[0] > 1e-2:
+        # converged relative to the Ritz value (absolute tests pass trivially when every
+        # eigenvalue is tiny: a nearly symmetric block)
+        if it < 4 or res[0] > 1e-3 * max(abs(float(th[0].real)), 1e-300):
             return False
         est = _upper(th.real, ratio[0] * res)  # the flow bound over the 2-norm
-        return _width(th.real, est) <= 0.6 * width
+        return _converged(th.real, est, 0.6 * width)
 
     for _round in range(6):
         _, X = _lobpcg(op, X, proj, maxiter, done)
@@ -478,10 +498,14 @@ def _root_pencil(M: sp.csr_matrix, *, width: float = PENCIL_WIDTH, maxiter: int 
         if info.get("res"):
             ratio[0] = max(ratio[0], float(eps[0]) / max(info["res"], 1e-30))
         lo, up = float(theta[0]), _upper(theta, eps)
-        if _width(theta, up) <= width or info["steps"] >= maxiter:
+        if _converged(theta, up, width) or info["steps"] >= maxiter:
             break
         X = X.astype(op.dtype)
     info.update(theta=theta, eps=eps, matvecs=op.calls + op64.calls)
+    if theta is None or not _converged(theta, up, width):
+        # not converged (a slowly mixing block, e.g. a long cycle): the residual bound
+        # places *an* eigenvalue near the Ritz value, not the largest: no upper end
+        up = np.inf
     return lo, up, info
 
 
@@ -512,7 +536,7 @@ def _definite_pencil(M: sp.csr_matrix, maxiter: int = 600) -> tuple[float, float
 
     def done(th, res, it):
         info["steps"] += 1
-        return bool(res[0] <= 1e-9)
+        return bool(it >= 4 and res[0] <= 1e-9 * max(abs(float(th[0].real)), 1e-300))
 
     _, X = _lobpcg(op64, X, lambda Z: Z, maxiter, done)
     if ug is None:
@@ -522,6 +546,8 @@ def _definite_pencil(M: sp.csr_matrix, maxiter: int = 600) -> tuple[float, float
     flow = _FlowBound(Ms, ug[0], ug[1])
     theta, eps = _certify(op64, X, lambda Z: Z, flow, ug[0])
     info.update(theta=theta, eps=eps)
+    if info["steps"] >= maxiter:  # not converged: no upper end (see _root_pencil)
+        return float(theta[0]), np.inf, info
     return float(theta[0]), _upper(theta, eps), info
 
 
@@ -569,13 +595,14 @@ def _max_pencil_sparse(Hm: sp.csr_matrix, Km: sp.csr_matrix, tol: float = 1e-8,
 
 
 @single_threaded
-def essential_phase_root(L, tol: float = 1e-9) -> EssentialPhase:
+def essential_phase_root(L) -> EssentialPhase:
     """Essential phase of a strongly connected Laplacian (Lemma 6, closed form).
 
     Parameters
     ----------
     L : (r, r) array_like or sparse
-        Laplacian of a strongly connected digraph (a root block ``L_11``).
+        Laplacian of a strongly connected digraph (a root block ``L_11``). ``V L`` counts
+        as symmetric (phase 0) only up to rounding (:data:`SYMMETRIC_TOL`).
 
     Returns
     -------
@@ -599,7 +626,7 @@ def essential_phase_root(L, tol: float = 1e-9) -> EssentialPhase:
         M.sum_duplicates()
         M.sort_indices()
         M.data *= np.repeat(v, np.diff(M.indptr))
-        if abs(M - M.T).max() / 2 <= tol * abs(M).max():
+        if abs(M - M.T).max() / 2 <= SYMMETRIC_TOL * abs(M).max():
             return EssentialPhase(0.0, 0.0, 0.0, d0, "symmetric")
         ritz, up, info = _root_pencil(M)
         lo = float(np.arctan(max(ritz, 0.0)))
@@ -614,7 +641,7 @@ def essential_phase_root(L, tol: float = 1e-9) -> EssentialPhase:
     M = Md[np.ix_(keep, keep)]
     Hm = ((M + M.T) / 2)
     Km = ((M - M.T) / 2)
-    if abs(Km).max() <= tol * abs(M).max():
+    if abs(Km).max() <= SYMMETRIC_TOL * abs(M).max():
         return EssentialPhase(0.0, 0.0, 0.0, d0, "symmetric")
     lam = _max_pencil_dense(Hm, Km)
     val = float(np.arctan(max(lam, 0.0)))

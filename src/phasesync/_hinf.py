@@ -121,6 +121,8 @@ def hinf_norm(A: NDArray, B: NDArray, C: NDArray, D: NDArray, tol: float = 1e-6,
     2.0
     """
     A, B, C, D = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (A, B, C, D))
+    if not all(np.all(np.isfinite(M)) for M in (A, B, C, D)):
+        raise PhaseSyncError("hinf_norm needs finite A, B, C, D (a NaN or inf entry)")
     n = A.shape[0]
     if n == 0:
         s = float(np.linalg.svd(D, compute_uv=False)[0]) if D.size else 0.0
