@@ -86,6 +86,15 @@ class EssentialPhase:
         return Outcome.UNRESOLVED if self.unknown else Outcome.CERTIFIED
 
 
+def _check_strongly_connected(L) -> None:
+    """``GraphError`` unless the digraph of ``L`` is strongly connected (``O(nnz)``)."""
+    ncomp = csgraph.connected_components(sp.csr_matrix(L), directed=True,
+                                         connection="strong")[0]
+    if ncomp != 1:
+        raise GraphError(f"the block has {ncomp} strongly connected components: not "
+                         "strongly connected")
+
+
 def left_null_vector(L, tol: float = 1e-14, max_iter: int = 100000) -> NDArray:
     """Positive left null vector ``v`` (``v^T L = 0``, ``sum v = 1``) of a strongly
     connected Laplacian (the ``v`` of Lemma 6).
@@ -124,10 +133,7 @@ def left_null_vector(L, tol: float = 1e-14, max_iter: int = 100000) -> NDArray:
         d = L.diagonal()
         if np.any(d <= 0):
             raise GraphError("a node receives from no one: the block is not strongly connected")
-        ncomp = csgraph.connected_components(L, directed=True, connection="strong")[0]
-        if ncomp != 1:
-            raise GraphError(f"the block has {ncomp} strongly connected components: not "
-                             "strongly connected")
+        _check_strongly_connected(L)
         LT = L.T  # CSC view
         dinv = 1.0 / d
         step = max(tol, 1e-11)
@@ -341,6 +347,18 @@ class _FlowBound:
         e2 = self.energy(u * (r - Nx))
         return (np.sqrt(e1) + np.sqrt(e2)) ** 2
 
+    def resistance_trace(self) -> float:
+        """``tr(L_T^+) = sum_e s_e (n - s_e) / (n w_e)`` of the spanning tree's Laplacian
+        (``s_e``: the subtree size below edge ``e``): ``>= 1 / lambda_2(L_T) >= 1 /
+        lambda_2(G)``, as ``G >= L_T`` (the tree's edges are edges of ``G``)."""
+        if not self.ok:
+            return np.inf
+        size = np.ones(self.n)
+        for lo, hi in zip(np.r_[0, self.cuts], np.r_[self.cuts, self.child.size], strict=True):
+            np.add.at(size, self.par[lo:hi], size[self.child[lo:hi]])
+        sc = size[self.child]
+        return float(np.sum(sc * (self.n - sc) / self.w) / self.n)
+
     def energy(self, b: NDArray) -> float:
         """Energy of the tree flow with divergence ``b`` (real): ``>= b^T G^+ b``."""
         if not self.ok:
@@ -504,9 +522,13 @@ def _root_pencil(M: sp.csr_matrix, *, width: float = PENCIL_WIDTH, maxiter: int 
     info.update(theta=theta, eps=eps, matvecs=op.calls + op64.calls)
     if theta is None or not _converged(theta, up, width):
         # not converged (a slowly mixing block, e.g. a long cycle): the residual bound
-        # places *an* eigenvalue near the Ritz value, not the largest: no upper end
-        up = np.inf
-    return lo, up, info
+        # places *an* eigenvalue near the Ritz value, not the largest. A global bound
+        # instead: for x orthogonal to the kernel, |x* S x| <= ||K~||_1 ||x||^2 (K~ skew)
+        # and x* N x >= ||x||^2 / (max u^2 tr(L_T^+)) (N = U^-1 G U^-1, G >= L_T)
+        k1 = float(abs(Ms - Ms.T).sum(axis=0).max()) / 2
+        up = k1 * float(np.max(u)) ** 2 * flow.resistance_trace()
+        info["global_bound"] = up
+    return lo, max(lo, up), info
 
 
 def _definite_u(Ms: sp.csr_matrix, op64: _PencilOps) -> tuple[NDArray, NDArray] | None:
@@ -618,6 +640,11 @@ def essential_phase_root(L) -> EssentialPhase:
     r = L.shape[0]
     if r == 1:
         return EssentialPhase(0.0, 0.0, 0.0, np.ones(1), "single-leader")
+    if abs(L - L.T).max() <= SYMMETRIC_TOL * abs(L).max():
+        # a symmetric (undirected) block: v is uniform exactly and V L symmetric, phase 0
+        # (no null vector computed, whose iteration error would show as a skew part)
+        _check_strongly_connected(L)
+        return EssentialPhase(0.0, 0.0, 0.0, np.full(r, np.sqrt(r)), "symmetric")
     v = left_null_vector(L)
     d0 = 1 / np.sqrt(v)
     if sp.issparse(L) and r > DENSE_LIMIT:
