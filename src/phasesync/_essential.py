@@ -573,7 +573,7 @@ def _definite_pencil(M: sp.csr_matrix, maxiter: int = 600) -> tuple[float, float
     return float(theta[0]), _upper(theta, eps), info
 
 
-def _max_pencil_sparse(Hm: sp.csr_matrix, Km: sp.csr_matrix, tol: float = 1e-8,
+def _max_pencil_sparse(Hm: sp.csr_matrix, Km: sp.csr_matrix,
                        on_ones_perp: bool = True) -> tuple[float, float]:
     """Largest eigenvalue of ``(-j K, H)`` on large sparse blocks, no factorization:
     ``(ritz, err)`` with ``ritz <= lambda_max <= ritz + err`` (Lemma 6 for root blocks).
@@ -583,9 +583,6 @@ def _max_pencil_sparse(Hm: sp.csr_matrix, Km: sp.csr_matrix, tol: float = 1e-8,
     Hm, Km : sparse
         Symmetric part ``H`` (a graph Laplacian when ``on_ones_perp``, else a definite
         Z-matrix) and skew part ``K`` of ``M = H + K``.
-    tol : float
-        Unused (kept for the signature); the root path aims at a bracket of
-        ``PENCIL_WIDTH`` rad in ``arctan``.
     on_ones_perp : bool
         ``H`` and ``K`` both annihilate ``1`` (root blocks): the pencil on ``1^perp``.
 
