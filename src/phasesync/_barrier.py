@@ -31,7 +31,7 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
-from ._operators import BlockOperator, real_times
+from ._operators import BlockOperator, hermitian_times_real
 
 __all__ = ["BarrierResult", "solve_margin"]
 
@@ -254,11 +254,9 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
 
 
 def _times(Y: NDArray, R: NDArray) -> NDArray:
-    """``Y @ R`` for Hermitian ``Y``; a real (symmetric) ``R`` as the transpose of
-    ``R conj(Y)``, one real product (:func:`phasesync._operators.real_times`)."""
-    if np.iscomplexobj(R):
-        return Y @ R
-    return np.swapaxes(real_times(R, Y.conj()), -1, -2)
+    """``Y @ R`` for Hermitian ``Y``; a real ``R`` without upcasting it
+    (:func:`phasesync._operators.hermitian_times_real`)."""
+    return Y @ R if np.iscomplexobj(R) else hermitian_times_real(Y, R)
 
 
 def _assemble(op, R, cs, t, s, st):

@@ -136,14 +136,15 @@ def hinf_norm(A: NDArray, B: NDArray, C: NDArray, D: NDArray, tol: float = 1e-6,
     Cs = np.sqrt(2.0) * C @ Ai
     Ds = D - C @ Ai @ B
     res = _Resolvent(As, Bs, Cs, Ds)
-    # eigenvalues of A from those of A_s: lambda = (1 + mu) / (1 - mu)
-    mu = res.poles
-    rho = float(np.max(np.abs((1 + mu) / np.where(mu == 1, 1e-300, 1 - mu))))
+    # eigenvalues of A from those of A_s: lambda = (1 + mu) / (1 - mu) (mu = 1 would be
+    # lambda = inf, which a finite A does not have)
+    lam = res.poles
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rho = float(np.max(np.abs((1 + lam) / (1 - lam))))
     if not np.isfinite(rho) or rho >= 1:
         raise PhaseSyncError(f"hinf_norm needs a stable A (spectral radius {rho:.6g} >= 1)")
     # lower bound: D_s (theta = pi), theta = 0, and the frequencies of the least damped
     # poles of A_s (the iteration below does not depend on this choice, only its speed)
-    lam = res.poles
     damping = np.abs(lam.real) / np.maximum(np.abs(lam), 1e-300)
     order = np.argsort(damping)[:START_POLES]
     cands = [0.0] + sorted({abs(float(lam[k].imag)) for k in order})

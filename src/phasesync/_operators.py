@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["BlockOperator", "KroneckerOperator", "ScalingOperator", "DenseOperator",
-           "real_times"]
+           "hermitian_times_real", "real_times"]
 
 
 def real_times(Rm: NDArray, Z: NDArray) -> NDArray:
@@ -40,6 +40,12 @@ def real_times(Rm: NDArray, Z: NDArray) -> NDArray:
     ``Z`` (real and imaginary parts interleaved: no upcast of ``Rm``, no split of ``Z``)."""
     Zf = np.ascontiguousarray(Z, dtype=complex).view(np.float64)
     return np.ascontiguousarray(Rm @ Zf).view(np.complex128)
+
+
+def hermitian_times_real(Y: NDArray, Rm: NDArray) -> NDArray:
+    """``Y @ Rm`` for Hermitian ``Y`` (stacks) and real ``Rm``: the transpose of
+    ``Rm^T conj(Y)`` (``Y^T = conj(Y)``), one real product (:func:`real_times`)."""
+    return np.swapaxes(real_times(np.swapaxes(Rm, -1, -2), Y.conj()), -1, -2)
 
 
 def _herm(X: NDArray) -> NDArray:
@@ -326,12 +332,12 @@ class ScalingOperator(BlockOperator):
         return np.einsum("kij,ji->ki", W, self.M).real
 
     def _YM(self, Y: NDArray) -> NDArray:
-        """``Y M`` for the ``(sides, 1, r, r)`` stack of Hermitian ``Y``, as the transpose
-        of ``M^T conj(Y)`` (one real product, :func:`real_times`); kept for the last stack,
+        """``Y M`` for the ``(sides, 1, r, r)`` stack of Hermitian ``Y``
+        (:func:`hermitian_times_real`); kept for the last stack,
         which the Hessian and its margin column (:meth:`adjoint_products`) share."""
         if self._ym is not None and self._ym[0] is Y:
             return self._ym[1]
-        T = np.swapaxes(real_times(self.M.T, Y.conj()), -1, -2)
+        T = hermitian_times_real(Y, self.M)
         self._ym = (Y, T)
         return T
 
