@@ -164,3 +164,28 @@ def test_not_strongly_connected_sparse_block_is_refused():
              1200)  # two disjoint cycles: the uniform vector is stationary for both
     with pytest.raises(GraphError, match="strongly connected"):
         E.essential_phase_root(L)
+
+
+@pytest.mark.parametrize("scale", [1e-6, 1.0, 1e8])
+def test_symmetry_test_quick_reject_is_exact(scale):
+    # the product-based reject may only say "not symmetric" when the entries differ
+    # by more than the tolerance: a skew part just below it must still be accepted
+    # (by the exact difference), one just above it refused; hubs (many stored entries
+    # in one row and column) widen the rounding allowance, never the verdict
+    n = 3000
+    rng = np.random.default_rng(5)
+    i = rng.integers(0, n, 6 * n)
+    j = np.where(rng.random(6 * n) < 0.2, 0, rng.integers(0, n, 6 * n))  # node 0: a hub
+    A = sp.coo_matrix((rng.uniform(0.5, 2.0, i.size), (i, j)), shape=(n, n)).tocsr()
+    S = (A + A.T).tocsr() * scale
+    amax = abs(S).max()
+    for frac, expected in ((0.4, True), (3.0, False), (1e3, False)):
+        E_ = sp.triu(S, 1).tocsr()
+        E_.data = np.full(E_.nnz, frac * E.SYMMETRIC_TOL * amax)
+        M = (S + E_).tocsr()
+        assert E._symmetric_within(M, E.SYMMETRIC_TOL) is expected
+        assert E._symmetric_within(M, E.SYMMETRIC_TOL) == bool(
+            abs(M - M.T).max() <= E.SYMMETRIC_TOL * abs(M).max())
+    B = S.tolil()
+    B[0, 1] += 1e-3 * amax  # one entry: the quick test rejects it
+    assert E._symmetric_within(B.tocsr(), E.SYMMETRIC_TOL) is False

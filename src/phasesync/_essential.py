@@ -95,6 +95,30 @@ def _check_strongly_connected(L) -> None:
                          "strongly connected")
 
 
+def _symmetric_within(M, tol: float) -> bool:
+    """``max |M - M^T| <= tol max |M|``.
+
+    For a large sparse ``M`` a certain reject comes first, from two products with a
+    positive ``x`` (no transpose formed): were the entries within ``tau = tol max|M|``,
+    ``|((M - M^T) x)_i|`` would be at most ``tau k_i max x`` (``k_i``: the stored entries
+    of row and column ``i``), and its computed value within a rounding allowance
+    ``2 gamma_k max|M| k_i max x`` of that. Only when no entry exceeds the sum is the
+    difference formed.
+    """
+    if sp.issparse(M) and M.shape[0] > DENSE_LIMIT:
+        M = sp.csr_matrix(M, dtype=float)
+        n = M.shape[0]
+        amax = float(np.abs(M.data).max()) if M.nnz else 0.0
+        x = np.random.default_rng(0).uniform(1.0, 2.0, n)
+        d = np.abs(M @ x - M.T @ x)
+        k = np.diff(M.indptr) + np.bincount(M.indices, minlength=n)
+        u = np.finfo(float).eps
+        gamma = k * u / np.maximum(1.0 - k * u, 0.5)
+        if np.any(d > (tol + 2.0 * gamma) * amax * k * x.max() * (1 + 1e-12)):
+            return False
+    return bool(abs(M - M.T).max() <= tol * abs(M).max())
+
+
 def left_null_vector(L, tol: float = 1e-14, max_iter: int = 100000) -> NDArray:
     """Positive left null vector ``v`` (``v^T L = 0``, ``sum v = 1``) of a strongly
     connected Laplacian (the ``v`` of Lemma 6).
@@ -211,6 +235,21 @@ class _PencilOps:
         SZ = np.concatenate([Y1[:, b:], -Y1[:, :b]], axis=1)
         return NZ, SZ
 
+    def rows(self, Wt: NDArray, N_out: NDArray, S_out: NDArray) -> None:
+        """``N W`` and ``S W`` for a block held as rows (``Wt = W^T``, ``(2b, n)``),
+        written as rows into ``N_out`` and ``S_out``."""
+        b = Wt.shape[0] // 2
+        Z = np.ascontiguousarray(Wt.T)
+        Y1 = self.A @ Z
+        Y2 = self.AT @ Z
+        self.calls += 1
+        np.add(Y1.T, Y2.T, out=N_out)
+        N_out *= 0.5
+        Y1 -= Y2
+        Y1 *= 0.5
+        S_out[:b] = Y1[:, b:].T
+        np.negative(Y1[:, :b].T, out=S_out[b:])
+
 
 def _gram(A: NDArray, B: NDArray) -> NDArray:
     """``A^H B`` (complex ``b x b``, double) of real-form blocks."""
@@ -240,56 +279,93 @@ def _cnorms(R: NDArray) -> NDArray:
     return np.sqrt(q[:b] + q[b:])
 
 
-def _lobpcg(op, X: NDArray, proj, maxiter: int, done) -> tuple[NDArray, NDArray]:
+def _complex_gram(G: NDArray, k: int, b: int) -> NDArray:
+    """The complex ``(k b, k b)`` Gram matrix ``Z^H W`` of ``k`` complex blocks of ``b``
+    vectors from the real one ``G`` of their real forms (block ``p`` at rows/columns
+    ``2b p .. 2b (p + 1)``, ``[Re Z_p | Im Z_p]``)."""
+    G = np.asarray(G, dtype=np.float64).reshape(k, 2, b, k, 2, b)
+    Gc = (G[:, 0, :, :, 0] + G[:, 1, :, :, 1]) + 1j * (G[:, 0, :, :, 1] - G[:, 1, :, :, 0])
+    return Gc.reshape(k * b, k * b)
+
+
+def _lobpcg(op, X: NDArray, kernel: NDArray | None, maxiter: int,
+            done) -> tuple[NDArray, NDArray]:
     """Block LOBPCG (Knyazev 2001) for the top eigenpairs of ``(S, N)``, lean: one
     application of ``op`` per step (both products at once), blocks in real form, their
-    images updated by the same small combinations, explicit Gram matrices.
+    images updated by the same small combinations.
 
-    scipy's :func:`scipy.sparse.linalg.lobpcg` calls ``A`` and ``B`` separately (twice
-    the sparse products) and spent 0.15-0.3 s per step on dense block work at
-    ``n = 10^6`` here; a step of this one costs about a pair of sparse products and a
-    few passes over the block. The preconditioner is the identity (``N`` has a unit
-    diagonal) followed by ``proj``. ``done(theta, res, it)`` stops the loop. Returns
-    ``(theta, X)``, ``X`` (real form) ``N``-orthonormal.
+    Every real vector is held as a contiguous row: the blocks ``X, P, W`` stacked in a
+    ``(6b, n)`` array, their images ``N .`` and ``S .`` in a ``(2, 6b, n)`` one, so
+    that both Gram matrices are one dense product, the update ``X' = X Cx + P Cp + W Cw``,
+    ``P' = P Cp + W Cw`` one product per array (into a second set, swapped), and the
+    residual, deflation and norms run on contiguous memory (on column slices of
+    ``(n, 6b)`` arrays they cost more than the sparse products). scipy's
+    :func:`scipy.sparse.linalg.lobpcg` calls ``A`` and ``B`` separately (twice the
+    sparse products) and spent 0.15-0.3 s per step on dense block work at ``n = 10^6``
+    here. The preconditioner is the identity (``N`` has a unit diagonal) followed by
+    the deflation of ``kernel`` (a unit vector, or ``None``). ``done(theta, res, it)``
+    stops the loop. Returns ``(theta, X)``, ``X`` (``(n, 2b)`` real form)
+    ``N``-orthonormal.
     """
-    b = X.shape[1] // 2
+    n, w = X.shape
+    b = w // 2
     dt = X.dtype
-    X = proj(X)
-    NX, SX = op(X)
-    theta, C = _rayleigh_ritz(_gram(X, SX), _gram(X, NX), b)
-    C = _real_form(C, dt)
-    X, NX, SX = X @ C, NX @ C, SX @ C
-    P = None
+    u = None if kernel is None else np.asarray(kernel, dtype=dt)
+
+    def deflate(Z):  # rows
+        if u is not None:
+            Z -= (Z @ u)[:, None] * u[None, :]
+        return Z
+
+    # rows: X [0, w), P [w, 2w), W [2w, 3w); images: [0] N ., [1] S .
+    V, Im = np.empty((3 * w, n), dtype=dt), np.empty((2, 3 * w, n), dtype=dt)
+    Vn, Imn = np.empty_like(V), np.empty_like(Im)
+    T0 = deflate(np.array(X.T, dtype=dt))
+    N0, S0 = np.empty_like(T0), np.empty_like(T0)
+    op.rows(T0, N0, S0)
+    theta, C = _rayleigh_ritz(_complex_gram(T0 @ S0.T, 1, b),
+                              _complex_gram(T0 @ N0.T, 1, b), b)
+    Ct = _real_form(C, dt).T
+    for out, Z in ((V, T0), (Im[0], N0), (Im[1], S0)):
+        np.matmul(Ct, Z, out=out[:w])
+    del T0, N0, S0
+    has_p = False
     for it in range(maxiter):
-        R = SX - NX * np.concatenate([theta, theta]).astype(dt)
-        if done(theta, _cnorms(R), it):
+        th = np.concatenate([theta, theta]).astype(dt)[:, None]
+        R = Im[1, :w] - th * Im[0, :w]
+        q = np.einsum("ij,ij->i", R, R)
+        if done(theta, np.sqrt(q[:b] + q[b:]), it):
             break
-        W = proj(R)
-        W -= X @ _real_form(_gram(NX, W), dt)
-        nw = np.maximum(_cnorms(W), 1e-30)
-        W /= np.concatenate([nw, nw]).astype(dt)
-        NW, SW = op(W)
-        trip = [(X, NX, SX), (W, NW, SW)] + ([P] if P is not None else [])
-        for m in ((3, 2) if P is not None else (2,)):
-            bl = trip[:m]
-            GS = np.block([[_gram(p[0], q[2]) for q in bl] for p in bl])
-            GN = np.block([[_gram(p[0], q[1]) for q in bl] for p in bl])
+        W = deflate(R)
+        W -= _real_form(_complex_gram(Im[0, :w] @ W.T, 1, b), dt).T @ V[:w]
+        q = np.einsum("ij,ij->i", W, W)
+        nw = np.maximum(np.sqrt(q[:b] + q[b:]), 1e-30)
+        W /= np.concatenate([nw, nw]).astype(dt)[:, None]
+        V[2 * w:] = W
+        op.rows(W, Im[0, 2 * w:], Im[1, 2 * w:])
+        for k in ((3, 2) if has_p else (2,)):
+            if k == 2:  # basis [X, W]: W into P's rows
+                V[w:2 * w] = V[2 * w:]
+                Im[:, w:2 * w] = Im[:, 2 * w:]
+            G = V[:k * w] @ Im.reshape(6 * w, n).T  # [V^T N V | V^T S V]
             try:
-                theta, C = _rayleigh_ritz(GS, GN, b)
+                theta, C = _rayleigh_ritz(_complex_gram(G[:, 3 * w:3 * w + k * w], k, b),
+                                          _complex_gram(G[:, :k * w], k, b), b)
                 break
             except (np.linalg.LinAlgError, ValueError):
-                if m == 2:
-                    return theta, X
-        Rs = [_real_form(C[k * b:(k + 1) * b], dt) for k in range(m)]
-        new_p = []
-        for j in range(3):  # P' = W Cw + P Cp, X' = X Cx + P'
-            Pj = bl[1][j] @ Rs[1]
-            if m == 3:
-                Pj += bl[2][j] @ Rs[2]
-            new_p.append(Pj)
-        X, NX, SX = (bl[0][j] @ Rs[0] + new_p[j] for j in range(3))
-        P = tuple(new_p)
-    return theta, X
+                if k == 2:
+                    return theta, np.array(V[:w].T)
+        # [X'; P'] = [[Cx Cp Cw], [0 Cp Cw]]^T-combinations of the rows [X; P; W]
+        Cr = np.vstack([_real_form(C[p * b:(p + 1) * b], dt) for p in range(k)])
+        Tm = np.zeros((2 * w, k * w), dtype=dt)
+        Tm[:w] = Cr.T
+        Tm[w:, w:] = Cr[w:].T
+        np.matmul(Tm, V[:k * w], out=Vn[:2 * w])
+        for j in range(2):
+            np.matmul(Tm, Im[j, :k * w], out=Imn[j, :2 * w])
+        V, Vn, Im, Imn = Vn, V, Imn, Im
+        has_p = True
+    return theta, np.array(V[:w].T)
 
 
 class _FlowBound:
@@ -510,7 +586,7 @@ def _root_pencil(M: sp.csr_matrix, *, width: float = PENCIL_WIDTH, maxiter: int 
         return _converged(th.real, est, 0.6 * width)
 
     for _round in range(6):
-        _, X = _lobpcg(op, X, proj, maxiter, done)
+        _, X = _lobpcg(op, X, u0, maxiter, done)
         theta, eps = _certify(op64, X, proj, flow, u, op_cg=op)
         info["certified"] += 1
         if info.get("res"):
@@ -560,7 +636,7 @@ def _definite_pencil(M: sp.csr_matrix, maxiter: int = 600) -> tuple[float, float
         info["steps"] += 1
         return bool(it >= 4 and res[0] <= 1e-9 * max(abs(float(th[0].real)), 1e-300))
 
-    _, X = _lobpcg(op64, X, lambda Z: Z, maxiter, done)
+    _, X = _lobpcg(op64, X, None, maxiter, done)
     if ug is None:
         NX, SX = op64(X)
         theta, _ = _rayleigh_ritz(_gram(X, SX), _gram(X, NX), 3)
@@ -637,7 +713,7 @@ def essential_phase_root(L) -> EssentialPhase:
     r = L.shape[0]
     if r == 1:
         return EssentialPhase(0.0, 0.0, 0.0, np.ones(1), "single-leader")
-    if abs(L - L.T).max() <= SYMMETRIC_TOL * abs(L).max():
+    if _symmetric_within(L, SYMMETRIC_TOL):
         # a symmetric (undirected) block: v is uniform exactly and V L symmetric, phase 0
         # (no null vector computed, whose iteration error would show as a skew part)
         _check_strongly_connected(L)
@@ -650,7 +726,7 @@ def essential_phase_root(L) -> EssentialPhase:
         M.sum_duplicates()
         M.sort_indices()
         M.data *= np.repeat(v, np.diff(M.indptr))
-        if abs(M - M.T).max() / 2 <= SYMMETRIC_TOL * abs(M).max():
+        if _symmetric_within(M, 2 * SYMMETRIC_TOL):
             return EssentialPhase(0.0, 0.0, 0.0, d0, "symmetric")
         ritz, up, info = _root_pencil(M)
         lo = float(np.arctan(max(ritz, 0.0)))
