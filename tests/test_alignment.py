@@ -357,3 +357,50 @@ def test_closing_never_repeats_a_level():
     repeats = [i for i in range(1, len(levels))
                if levels[i] == levels[i - 1] and lows[i] == lows[i - 1]]
     assert not repeats
+    # nor in a cycle: after a rounding-level change to the Hessian this set cycled
+    # through three levels (one below the certified end) until the 30-solve limit
+    assert len(set(levels)) == len(levels)
+    assert all(h.alpha > lo for h, lo in zip(d.history[1:], np.maximum.accumulate(
+        [h.certified or 0.0 for h in d.history])[:-1], strict=True))
+
+
+def _exact_product(A, K):
+    """``A K`` in exact rational arithmetic on the stored doubles, rounded once."""
+    from fractions import Fraction as Fr
+
+    m = A.shape[0]
+    out = np.zeros((m, m), complex)
+    for i in range(m):
+        for j in range(m):
+            re = sum(Fr(A[i, k].real) * Fr(K[k, j].real) - Fr(A[i, k].imag) * Fr(K[k, j].imag)
+                     for k in range(m))
+            im = sum(Fr(A[i, k].real) * Fr(K[k, j].imag) + Fr(A[i, k].imag) * Fr(K[k, j].real)
+                     for k in range(m))
+            out[i, j] = float(re) + 1j * float(im)
+    return out
+
+
+@pytest.mark.parametrize("shear", [3.0, 10.0, 100.0])
+def test_rounded_upper_end_covers_exact_phases(shear):
+    """The upper end is widened by what the rounding of ``A_i K`` may hide: never below
+    the phases of the exactly computed products, however ill-conditioned the aligner
+    (a shear with entries ``shear * pi``), and negligible for a well-conditioned one."""
+    rng = np.random.default_rng(int(shear))
+    T = rng.standard_normal((3, 3)) + 1j * rng.standard_normal((3, 3))
+    K = np.array([[1.0, shear * np.pi, 0], [0, 1, shear * np.e], [0, 0, 1.0]]) + 0j
+    Ki = np.linalg.inv(K)
+    mats = [T @ np.diag(np.exp(1j * rng.uniform(-0.6, 0.6, 3))) @ T.conj().T @ Ki
+            for _ in range(3)]
+    Q = AlignmentProblem(mats)
+    ph, worst = Q.recheck(K)
+    assert worst < 1.0  # sectorial as computed
+    exact = max(max_abs_phase(_exact_product(A, K)) for A in mats)
+    widened = Q.rounded_worst(K, ph)
+    assert widened >= exact and widened >= worst
+    assert widened - worst >= abs(worst - exact)
+    assert widened - worst <= 1e-5
+    # a unitary aligner: the widening is at the rounding level
+    Qw = AlignmentProblem([T @ np.diag(np.exp(1j * rng.uniform(-0.6, 0.6, 3))) @ T.conj().T
+                           for _ in range(3)])
+    phw, ww = Qw.recheck(np.eye(3, dtype=complex))
+    assert 0 <= Qw.rounded_worst(np.eye(3, dtype=complex), phw) - ww <= 1e-12

@@ -450,6 +450,42 @@ class AlignmentProblem:
         worst = max((max(abs(lo), abs(hi)) for lo, hi in res), default=0.0)
         return res, float(worst)
 
+    def rounded_worst(self, K: NDArray, phases: list) -> float:
+        """``max_i max|Phi(A_i K)|`` widened by what the rounding of the blocks may hide.
+
+        The computed block ``B~ = fl(U* A K U)`` differs from the exact one by at most
+        ``e = 3 (m + 2) u || |U*| |A| |K| |U| ||_F`` (``u`` the unit roundoff; three
+        products, then the Hermitian part and its eigenvalues; Higham, *Accuracy and
+        Stability*, Sec. 3.5): large only where the products cancel. With ``c`` the centre of
+        the computed phase interval and ``mu = lambda_min(Re(e^{-jc} B~)) - e > 0``,
+        every point ``w`` of the exact ``W(B)`` lies within ``e`` of one of ``W(B~)``, of
+        modulus at least ``mu``: its angle moves by at most ``arcsin(e / mu)``, and so do
+        the extreme phases. Negligible for a well-conditioned aligner (``~1e-13``); for
+        one of norm ``10^12`` whose blocks are nearly singular it is the 1e-7 by which two
+        ways of forming the blocks disagree. ``pi/2`` where ``mu <= 0``.
+        """
+        u = np.finfo(float).eps / 2
+        m = K.shape[0]
+        aK = np.abs(K)
+        worst = 0.0
+        for idx, Bg, Ug in zip(self.group_index, self._grouped(K), self.operator.U,
+                               strict=True):
+            lo = np.array([phases[i][0] for i in idx])
+            hi = np.array([phases[i][1] for i in idx])
+            ext = np.maximum(np.abs(lo), np.abs(hi))
+            open_ = ext >= np.pi / 2 - 1e-15  # leaked or rank lost: already the extreme
+            aU = np.abs(Ug)
+            P = np.swapaxes(aU, -1, -2) @ np.abs(np.stack([self.mats[i] for i in idx])) @ aK @ aU
+            e = 3 * (m + 2) * u * np.linalg.norm(P, axis=(1, 2))
+            Rb = np.exp(-0.5j * (lo + hi))[:, None, None] * Bg
+            mu = np.linalg.eigvalsh((Rb + np.swapaxes(Rb.conj(), -1, -2)) / 2)[:, 0] - e
+            delta = np.where(mu > 0, np.arcsin(np.minimum(1.0, e / np.maximum(mu, 1e-300))),
+                             np.pi / 2)
+            widened = np.where(open_, ext, np.minimum(ext + delta, np.pi / 2))
+            if widened.size:
+                worst = max(worst, float(widened.max()))
+        return worst
+
     def ranks_kept(self, K: NDArray) -> bool:
         """``rank(A_i K) == rank(A_i)`` for every ``i``: each compressed block is strictly
         accretive (``Re B_i > 0``, then ``B_i`` is nonsingular whatever its condition
@@ -478,6 +514,7 @@ class AlignmentProblem:
                                    out.solver)
         K = self.normalise(self.K_from_x(out.x))
         ph, worst = self.recheck(K)
+        worst = max(worst, self.rounded_worst(K, ph))
         if worst <= alpha + 1e-9 and self.ranks_kept(K):
             return AlignmentResult("aligned", K, ph, worst, alpha, out.margin, out.solver)
         cert = prog.certify(out, 0.0) if out.margin is not None and out.margin < 0 else None
@@ -709,7 +746,7 @@ class AlignmentProblem:
                              res.lower < ALPHA_MAX - tol, res.history, certificate)
         K = self.normalise(self.K_from_x(res.x))
         ph, worst = self.recheck(K)
-        upper = min(max(worst, worst_phase(prog, res.x)), np.pi / 2)
+        upper = min(max(worst, worst_phase(prog, res.x), self.rounded_worst(K, ph)), np.pi / 2)
         if not self.ranks_kept(K):
             upper = float(np.pi / 2)
         lower = min(res.lower, upper)

@@ -152,20 +152,21 @@ def _real_form(HA: NDArray, HB: NDArray, complex_x: bool, out: NDArray | None = 
     ``n``), so that large Hessians are built in place.
     """
     n = HA.shape[0]
-    HA = (HA + HA.conj().T) / 2
-    HB = (HB + HB.T) / 2
     k = 2 * n if complex_x else n
     H = np.empty((k, k)) if out is None else out
     if not complex_x:
         np.add(HA.real, HB.real, out=H)
-        H *= 0.5
-        return H
-    np.add(HA.real, HB.real, out=H[:n, :n])
-    np.add(HA.imag, HB.imag, out=H[:n, n:])
-    np.negative(H[:n, n:], out=H[:n, n:])
-    np.subtract(HA.imag, HB.imag, out=H[n:, :n])
-    np.subtract(HA.real, HB.real, out=H[n:, n:])
-    H *= 0.5
+    else:
+        np.add(HA.real, HB.real, out=H[:n, :n])
+        np.add(HA.imag, HB.imag, out=H[:n, n:])
+        np.negative(H[:n, n:], out=H[:n, n:])
+        np.subtract(HA.imag, HB.imag, out=H[n:, :n])
+        np.subtract(HA.real, HB.real, out=H[n:, n:])
+    # the real form of (Hermitian part of HA, symmetric part of HB) is the symmetric
+    # part of the real form of (HA, HB): symmetrize once, in place, with the 1/2
+    Ht = H.T.copy()
+    H += Ht
+    H *= 0.25
     return H
 
 
@@ -205,6 +206,10 @@ class KroneckerOperator(BlockOperator):
         self.counts = [c.shape[0] for c in self.C]
         self.real = bool(real_blocks and not complex_x)
         self.gains = gains
+        # U_g = I (nonsingular members, no range compression): the Hessian skips it
+        self._u_eye = [u.shape[1] == u.shape[2] and
+                       np.array_equal(u, np.broadcast_to(np.eye(u.shape[1]), u.shape))
+                       for u in self.U]
 
     def X(self, x: NDArray) -> NDArray:
         """The matrix ``X`` of the real vector ``x``."""
@@ -248,18 +253,24 @@ class KroneckerOperator(BlockOperator):
         c = np.asarray(c, dtype=complex)
         acc_a = np.zeros((p * p, q * q), dtype=complex)
         acc_b = np.zeros((p * q, q * p), dtype=complex)
-        for Cg, Ug, Yg in zip(self.C, self.U, Y, strict=True):
+        for g, (Cg, Ug, Yg) in enumerate(zip(self.C, self.U, Y, strict=True)):
             if not Yg.shape[1]:
                 continue
             S, N = Yg.shape[:2]
-            G1 = np.swapaxes(Cg.conj(), -1, -2)[None] @ Yg @ Cg[None]  # (S, N, p, p)
-            G2 = Ug[None] @ Yg @ np.swapaxes(Ug.conj(), -1, -2)[None]  # (S, N, q, q)
-            T = Ug[None] @ Yg @ Cg[None]  # (S, N, q, p)
-            w = np.repeat(np.abs(c) ** 2, N)
-            w2 = np.repeat(c ** 2, N)
+            eye = self._u_eye[g]
+            YC = Yg @ Cg[None]
+            G1 = np.swapaxes(Cg.conj(), -1, -2)[None] @ YC  # (S, N, p, p)
+            G2 = Yg if eye else Ug[None] @ Yg @ np.swapaxes(Ug.conj(), -1, -2)[None]
+            T = YC if eye else Ug[None] @ YC  # (S, N, q, p)
             # sum G1[c, a] G2[b, e] -> (c, a, b, e);  sum c^2 T[b, c] T[i, a] -> (b, c, i, a)
-            acc_a += (G1.reshape(S * N, -1).T * w) @ G2.reshape(S * N, -1)
-            acc_b += (T.reshape(S * N, -1).T * w2) @ T.reshape(S * N, -1)
+            # (c^2 T (x) T = (c T) (x) (c T): a symmetric rank-k product, X^T X)
+            G1f = G1.reshape(S * N, -1).T
+            w = np.abs(c) ** 2
+            if np.any(np.abs(w - 1.0) > 4 * np.finfo(float).eps):  # |c| = 1 for the sides
+                G1f = G1f * np.repeat(w, N)
+            acc_a += G1f @ G2.reshape(S * N, -1)
+            Tc = T.reshape(S * N, -1) * np.repeat(c, N)[:, None]
+            acc_b += Tc.T @ Tc
         # HA[(c, e), (a, b)] = sum G1[c, a] G2^T[e, b] = sum G1[c, a] G2[b, e]
         HA = acc_a.reshape(p, p, q, q).transpose(0, 3, 1, 2).reshape(p * q, p * q)
         # HB[(c, i), (a, b)] = sum T[i, a] T[b, c]

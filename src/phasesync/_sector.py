@@ -883,8 +883,12 @@ def minimize_sector(
     With an :class:`ActiveSetProgram`, the active set grows after a solve whose point
     leaves outside blocks worse than the inside ones.
 
-    The solves are deterministic, so a level is never solved twice on the bracket it
-    left (on the same program): the next level goes halfway up to ``upper`` instead.
+    The solves are deterministic, so a level is never solved twice on the same bracket
+    (on the same program; a cycle of levels would repeat): the next level goes halfway
+    up to ``upper`` instead. A level at or below the certified lower end is never
+    solved. When the levels that failed to certify come within ``tol / 20`` of the
+    certified end, the bracket is as tight as the certificates allow: it stops,
+    unresolved.
     """
     lo, hi = float(lower), float(np.pi / 2)
     x_best: NDArray | None = None
@@ -907,14 +911,23 @@ def minimize_sector(
         alpha = first_probe_level(lower)
     failed_probes = 0
     uncertified = 0
-    ceiling: float | None = None  # the lowest level whose negative margin was not certified
+    ceiling: float | None = None  # the lowest level above lo whose negative margin was
+    failed: list[float] = []  # not certified; every such level
     gap = 0.0  # level minus certified level of the last certificate (its rounding margin)
-    last: tuple[float, float, float] | None = None
+    version = 0  # counts the changes of the program (scaling point, active set)
+    seen: set[tuple[float, int]] = set()  # (level, version) of every solve
     while prog.n_solves - start < max_solves and hi - lo > tol:
-        if last is not None and last == (alpha, lo, hi) and alpha < hi:
-            # the solves are deterministic: the level that left this bracket would
-            # leave it again; go halfway up instead
-            alpha = 0.5 * (alpha + hi)
+        if x_best is not None and alpha <= lo:
+            # a level at or below the certified end can move neither end
+            alpha = 0.5 * (lo + (hi if ceiling is None else min(ceiling, hi)))
+        if (alpha, version) in seen and alpha < hi:
+            # the solves are deterministic: a level solved on the same program would
+            # end the same way (a cycle); below a failed certificate bisect towards the
+            # certified end, otherwise go halfway up
+            alpha = (0.5 * (lo + ceiling) if ceiling is not None and alpha >= ceiling
+                     else 0.5 * (alpha + hi))
+            if (alpha, version) in seen:
+                break
         out = prog.solve(alpha, None if x_best is not None else x0)
         x_solver, hi_before = out.x, hi
         sc = None if out.x is None else block_scores(prog.blocks(out.x))
@@ -930,18 +943,22 @@ def minimize_sector(
         cert = prog.certify(out, tol) if (out.margin is None or out.margin < 0) else None
         if cert is not None and (cert >= hi or u <= cert):
             cert = None  # contradicted by a measured point: not a certificate
+        seen.add((out.alpha, version))
         if u < hi:
             hi, x_best = u, out.x
             prog.set_scaling(x_best)
+            version += 1
         if cert is not None:
             lo = max(lo, cert)
             gap = max(0.0, out.alpha - cert)
-        last = (out.alpha, lo, hi)  # the bracket this level leaves
+            # certification is not monotone in the level near the rounding limit: only
+            # the failures above the new lower end bound the next levels
+            ceiling = min((f for f in failed if f > lo), default=None)
         expanded = False
         if hi - lo > tol and x_solver is not None:
             expanded = bool(prog.expand(x_solver, hi_before, sc))
             if expanded:
-                last = None  # a larger program: the same level may now decide
+                version += 1  # a larger program: the same level may now decide
         hist.append(SolveRecord(out.alpha, out.status, out.margin, u, cert, expanded))
         if hi - lo <= tol:
             break
@@ -970,7 +987,10 @@ def minimize_sector(
             # from now on and go deeper (a larger margin is certifiable): halfway to the
             # deepest level that still closes the bracket, then doubling the depth
             uncertified += 1
-            ceiling = float(out.alpha if ceiling is None else min(ceiling, out.alpha))
+            failed.append(float(out.alpha))
+            ceiling = min(f for f in failed if f > lo)
+            if ceiling - lo <= 0.05 * tol:
+                break  # no level between the certified end and a failed one is left
             target = max(lo, hi - tol)
             if ceiling - target > 0.05 * tol:
                 alpha = 0.5 * (ceiling + target)
