@@ -404,3 +404,29 @@ def test_rounded_upper_end_covers_exact_phases(shear):
                            for _ in range(3)])
     phw, ww = Qw.recheck(np.eye(3, dtype=complex))
     assert 0 <= Qw.rounded_worst(np.eye(3, dtype=complex), phw) - ww <= 1e-12
+
+
+def test_rounding_allowance_that_reopens_the_bracket_is_closed_again(monkeypatch):
+    """When the widened upper end (rounding allowance) reopens a bracket that closed on
+    the measured phases, the lower end is pushed up again (to within tol - allowance):
+    the result is certified, and its lower end is certified by a solve."""
+    rng = np.random.default_rng(12)
+    m = 4
+    K0i = np.linalg.inv(rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m)))
+    mats = []
+    for _ in range(10):
+        T = rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m))
+        dg = np.exp(1j * rng.uniform(-0.8, 0.8, m)) * rng.uniform(0.5, 2, m)
+        mats.append(T.conj().T @ np.diag(dg) @ T @ K0i)
+    base = diversity(mats)
+    assert base.outcome.label == "certified" and base.certificate == "lmi"
+    slack = min(0.45e-6, 1e-6 - (base.upper - base.lower) + 0.2e-6)
+    assert base.upper - base.lower + slack > 1e-6  # the allowance reopens the bracket
+    real = AlignmentProblem.rounded_worst
+    monkeypatch.setattr(AlignmentProblem, "rounded_worst",
+                        lambda self, K, ph: real(self, K, ph) + slack)
+    d = diversity(mats)
+    assert d.outcome.label == "certified" and d.upper - d.lower <= 1e-6
+    assert d.upper >= base.upper + slack - 1e-12
+    assert d.n_solves > base.n_solves and d.lower > base.lower
+    assert d.lower >= base.lower and d.upper >= base.upper  # both still valid ends

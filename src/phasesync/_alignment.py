@@ -746,12 +746,23 @@ class AlignmentProblem:
                              res.lower < ALPHA_MAX - tol, res.history, certificate)
         K = self.normalise(self.K_from_x(res.x))
         ph, worst = self.recheck(K)
-        upper = min(max(worst, worst_phase(prog, res.x), self.rounded_worst(K, ph)), np.pi / 2)
+        measured = max(worst, worst_phase(prog, res.x))
+        upper = min(max(measured, self.rounded_worst(K, ph)), np.pi / 2)
+        n_solves, history, lo = res.n_solves, res.history, res.lower
+        slack = upper - measured  # what the rounding of the blocks may hide
+        if upper - lo > tol >= measured - lo and slack < 0.5 * tol:
+            # the bracket closed on the measured phases and the rounding allowance
+            # reopened it: close it again, to within tol - slack, from the same point
+            more = minimize_sector(prog, tol=tol - slack, alpha_max=ALPHA_MAX, x0=res.x,
+                                   certify_first=True, lower=lo, max_solves=4)
+            lo = max(lo, more.lower)
+            n_solves += more.n_solves
+            history = history + more.history
         if not self.ranks_kept(K):
             upper = float(np.pi / 2)
-        lower = min(res.lower, upper)
-        return Diversity(lower, upper, K, ph, res.n_solves, True, "",
-                         upper - lower > tol, res.history, certificate)
+        lower = min(lo, upper)
+        return Diversity(lower, upper, K, ph, n_solves, True, "",
+                         upper - lower > tol, history, certificate)
 
 
 def align(mats, alpha: float, complex_aligner: bool | None = None) -> AlignmentResult:
