@@ -430,3 +430,17 @@ def test_rounding_allowance_that_reopens_the_bracket_is_closed_again(monkeypatch
     assert d.upper >= base.upper + slack - 1e-12
     assert d.n_solves > base.n_solves and d.lower > base.lower
     assert d.lower >= base.lower and d.upper >= base.upper  # both still valid ends
+
+
+def test_diversity_logs_each_solve_and_announces_large_problems(caplog, monkeypatch):
+    import logging
+
+    import phasesync._alignment as AL
+
+    monkeypatch.setattr(AL, "LARGE_D", 0)
+    P = planted_phase_set(6, 3, 0.7, seed=2)
+    with caplog.at_level(logging.DEBUG, logger="phasesync"):
+        d = diversity(P.matrices)
+    msgs = [r.getMessage() for r in caplog.records]
+    assert sum(m.startswith("sector solve") for m in msgs) == d.n_solves
+    assert any("real unknowns" in m and "Hessian" in m for m in msgs)

@@ -36,6 +36,7 @@ valid either way.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -58,6 +59,8 @@ from ._threads import single_threaded
 from ._validate import as_matrix
 from .errors import MatrixError, PhaseSyncError
 
+logger = logging.getLogger("phasesync")
+
 __all__ = [
     "AlignmentResult",
     "Diversity",
@@ -77,6 +80,10 @@ ALPHA_MAX = np.pi / 2 - 1e-6
 #: Largest number of real unknowns for the solver-free SLP descent; above, the start is
 #: made accretive by one barrier solve and the margin iteration descends.
 DESCENT_MAX_D = 200
+#: Unknowns from which :meth:`AlignmentProblem.diversity` announces its cost (logging),
+#: and the dense factorization rate (flop/s, one core) the estimate assumes.
+LARGE_D = 2000
+NEWTON_FLOPS = 1.5e10
 #: Entries (complex) of one batch of pair products in :meth:`AlignmentProblem.pair_bound`:
 #: a family of ``k`` matrices of size ``m`` costs ``k^2 m^2``, so the ``k`` worst-aligned
 #: members at the start point are used with ``k = sqrt(PAIR_ENTRIES) / m`` (181 for 2 x 2).
@@ -720,6 +727,13 @@ class AlignmentProblem:
                       "(facial reduction)")
             return Diversity(float(np.pi / 2), float(np.pi / 2), None, [], 0, False, reason,
                              certificate="facial")
+        d = self.operator.d
+        if d >= LARGE_D:
+            # dense Newton steps in d unknowns: one Cholesky of a d x d Hessian each
+            logger.info("diversity of %d %d x %d matrices: %d real unknowns; a barrier "
+                        "Newton step factors a %d x %d Hessian (about %.1f s here) and a "
+                        "bracket takes a few hundred steps", len(self.mats), self.m, self.m,
+                        d, d, d, d ** 3 / 3 / NEWTON_FLOPS)
         x0, warm = self.warm_start()
         initial = max(ACTIVE_INITIAL, self.operator.d + 1)
         if len(self.members) <= initial:

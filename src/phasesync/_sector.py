@@ -36,6 +36,8 @@ Clarabel, then SCS; MOSEK first when installed), compiled once per active set.
 
 from __future__ import annotations
 
+import logging
+import time
 import warnings
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -46,6 +48,8 @@ from numpy.typing import NDArray
 from ._barrier import solve_margin
 from ._operators import BlockOperator
 from ._phase import accretive_phases, hermitian_parts
+
+logger = logging.getLogger("phasesync")
 
 __all__ = [
     "SectorProgram",
@@ -928,6 +932,7 @@ def minimize_sector(
                      else 0.5 * (alpha + hi))
             if (alpha, version) in seen:
                 break
+        t_solve = time.perf_counter()
         out = prog.solve(alpha, None if x_best is not None else x0)
         x_solver, hi_before = out.x, hi
         sc = None if out.x is None else block_scores(prog.blocks(out.x))
@@ -960,6 +965,9 @@ def minimize_sector(
             if expanded:
                 version += 1  # a larger program: the same level may now decide
         hist.append(SolveRecord(out.alpha, out.status, out.margin, u, cert, expanded))
+        logger.debug("sector solve %d at level %.10f (%s, %.1f s): margin %s, measured %.10f,"
+                     " certified %s; bracket [%.10f, %.10f]", len(hist), out.alpha,
+                     out.status, time.perf_counter() - t_solve, out.margin, u, cert, lo, hi)
         if hi - lo <= tol:
             break
         if expanded:
