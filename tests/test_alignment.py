@@ -242,9 +242,12 @@ def check_contains(P, d):
         for A in P.matrices:
             U, sv, _ = np.linalg.svd(A)
             r = int(np.sum(sv > 1e-9 * sv[0]))
-            # compression lemma: the nonzero phases of A K are those of U* A K U
+            # compression lemma: the nonzero phases of A K are those of U* A K U; decided
+            # at a relative tolerance of 1e-12 like the library's accretive recheck (at the
+            # default 1e-9 a strictly accretive block with lambda_min(Re) / ||.|| = 6e-10,
+            # from an aligner of norm 7e8, counts as semidefinite: phases +-pi/2 shifted)
             C = U[:, :r].conj().T @ A @ d.K @ U[:, :r]
-            worst = max(worst, max_abs_phase(C))
+            worst = max(worst, max_abs_phase(C, tol=1e-12))
         assert worst <= d.upper + 1e-8
 
 
@@ -444,3 +447,60 @@ def test_diversity_logs_each_solve_and_announces_large_problems(caplog, monkeypa
     msgs = [r.getMessage() for r in caplog.records]
     assert sum(m.startswith("sector solve") for m in msgs) == d.n_solves
     assert any("real unknowns" in m and "Hessian" in m for m in msgs)
+
+
+def _graded_family(seed, m=4, n=6, alpha=1e-3, spread=27):
+    """Planted-type set with an ill-conditioned aligner: ``A_i = T* D_i T Ki`` with
+    ``Ki`` a permutation scaled by powers of two (exact), ``cond(A_i)`` up to ~3e8;
+    ``K0 = Ki^-1`` aligns it within ``alpha`` exactly (a hostile tester's family: it
+    once came out "certified" at 0.915, from a negative bound on ``||x||``)."""
+    rng = np.random.default_rng(seed)
+    T = np.linalg.qr(rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m)))[0]
+    ex = np.round(np.linspace(0, spread, m)).astype(int)
+    rng.shuffle(ex)
+    Ki = np.diag(2.0 ** -ex) @ np.eye(m)[rng.permutation(m)]
+    mats = []
+    for i in range(n):
+        phs = rng.uniform(-alpha, alpha, m)
+        if i < 2:
+            phs[0] = alpha if i == 0 else -alpha
+        mats.append((T.conj().T @ np.diag(rng.uniform(0.5, 2, m) * np.exp(1j * phs)) @ T) @ Ki)
+    return mats, alpha
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_ill_conditioned_aligner_brackets_stay_valid(seed):
+    mats, alpha = _graded_family(seed)
+    d = diversity(mats)
+    assert d.lower <= alpha + 1e-12 <= d.upper + 2e-12
+    if d.outcome.label == "certified":
+        assert d.upper - d.lower <= 1e-6
+
+
+def test_normalization_tau_never_negative():
+    from phasesync._sector import normalization, positive_definite
+
+    mats, _ = _graded_family(1)
+    Q = AlignmentProblem(mats)
+    R = [positive_definite(Ng) for Ng in Q._N]
+    norm = normalization(Q.operator, R)
+    assert np.all(norm.tau > 0)  # inf where lambda_min is not resolved, never negative
+
+
+def test_kernel_conditions_forcing_zero_aligner():
+    d = diversity([np.diag([1.0, 0]), np.diag([0.0, 1]), np.array([[0.0, 0], [1, 0]]),
+                   np.array([[0.0, 1], [0, 0]])])
+    assert not d.alignable and d.lower == pytest.approx(np.pi / 2)
+    assert d.certificate == "facial"
+
+
+@pytest.mark.parametrize("scale", [1e-200, 1e100, 1e250])
+def test_diversity_is_scale_invariant_at_extreme_scales(scale):
+    P = planted_phase_set(4, 3, 1.2, seed=0)
+    base = diversity(P.matrices)
+    d = diversity([A * scale for A in P.matrices])
+    mixed = diversity([A * (scale if i % 2 else 1.0) for i, A in enumerate(P.matrices)])
+    for r in (d, mixed):
+        assert r.outcome.label == base.outcome.label == "certified"
+        assert r.lower == pytest.approx(base.lower, abs=1e-9)
+        assert r.upper == pytest.approx(base.upper, abs=1e-9)

@@ -189,3 +189,53 @@ def test_symmetry_test_quick_reject_is_exact(scale):
     B = S.tolil()
     B[0, 1] += 1e-3 * amax  # one entry: the quick test rejects it
     assert E._symmetric_within(B.tocsr(), E.SYMMETRIC_TOL) is False
+
+
+def test_dense_null_vector_with_extreme_weight_spread():
+    """Weights from 1e-11 to 1e12 on a strongly connected ring with chords: the dense
+    path decided "173-dimensional kernel, not strongly connected" from a numerical null
+    space; it now decides connectivity on the graph and solves the M-matrix system."""
+    n = 600
+    rng = np.random.default_rng(1)
+    rows = list(range(n)) + list(rng.integers(0, n, 2 * n))
+    cols = [(i - 1) % n for i in range(n)] + list(rng.integers(0, n, 2 * n))
+    w = np.exp(8.0 * rng.standard_normal(len(rows)))
+    A = sp.csr_matrix((w, (rows, cols)), shape=(n, n))
+    A.setdiag(0)
+    A.eliminate_zeros()
+    assert w.max() / w.min() > 1e18
+    L = laplacian_matrix(A, sparse=True)
+    v = E.left_null_vector(L.toarray())
+    assert np.all(v > 0)
+    aLT = abs(L).T
+    assert np.max(np.abs(L.T @ v) / (aLT @ v)) <= 1e-12  # componentwise residual
+    dense = E.essential_phase_root(L.toarray())
+    sparse = E.essential_phase_root(L)
+    assert sparse.lower - 1e-9 <= dense.value <= sparse.upper + 1e-9
+
+
+def test_symmetry_test_sums_duplicate_entries():
+    """A non-canonical CSR (an entry stored in pieces): the tolerance is relative to
+    max|M| of the summed entries, not to the largest stored piece."""
+    n = 600
+    S = ((lambda L: (L + L.T) / 2)(_ring_chords(n, 3 * n, seed=2))).tocsr()
+    S.sum_duplicates()
+    S = S.tolil()
+    big = float(abs(S).max()) * 50
+    S[0, 0] = S[0, 0] + big
+    S[5, 7] = S[5, 7] + 0.5 * E.SYMMETRIC_TOL * big  # within tol of the true max|M|
+    C = S.tocsr()
+    # row 0's diagonal entry split into 1000 stored pieces
+    start, end = C.indptr[0], C.indptr[1]
+    cols0, vals0 = C.indices[start:end], C.data[start:end].copy()
+    d = int(np.flatnonzero(cols0 == 0)[0])
+    piece = vals0[d] / 1000
+    vals0[d] = piece
+    indices = np.concatenate([cols0, np.zeros(999, C.indices.dtype), C.indices[end:]])
+    data = np.concatenate([vals0, np.full(999, piece), C.data[end:]])
+    indptr = C.indptr.copy()
+    indptr[1:] += 999
+    M = sp.csr_matrix((data, indices, indptr), shape=(n, n))
+    assert not M.has_canonical_format
+    assert E._symmetric_within(C, E.SYMMETRIC_TOL) is True
+    assert E._symmetric_within(M, E.SYMMETRIC_TOL) is True

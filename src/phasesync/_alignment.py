@@ -114,6 +114,14 @@ def _as_matrix_set(mats) -> tuple[list[NDArray], bool]:
     return out, real
 
 
+def _power_of_two_scale(A: NDArray) -> int:
+    """The exponent ``k`` with ``2^k max |a_ij|`` in ``[1, 2)`` (0 for a zero matrix)."""
+    amax = float(np.abs(A).max()) if A.size else 0.0
+    if amax == 0.0 or not np.isfinite(amax):
+        return 0
+    return int(1 - np.frexp(amax)[1])
+
+
 @dataclass(frozen=True)
 class AlignmentResult:
     """Result of :func:`align` / :func:`robust_align`.
@@ -307,7 +315,14 @@ class AlignmentProblem:
     """
 
     def __init__(self, mats, complex_aligner: bool | None = None, backend: str = "barrier"):
-        self.mats, self.real = _as_matrix_set(mats)
+        mats, self.real = _as_matrix_set(mats)
+        # each member times a power of two (exact): the phases of A K do not depend on a
+        # positive factor, so the diversity is unchanged, while products of members and
+        # aligners stay far from overflow (members scaled by 1e150 overflowed the norms of
+        # the rounding allowance); normalise() reports K for the members as given
+        self._exp = [_power_of_two_scale(A) for A in mats]
+        self.mats = [np.ldexp(A.real, k) + 1j * np.ldexp(A.imag, k) if np.iscomplexobj(A)
+                     else np.ldexp(A, k) for A, k in zip(mats, self._exp, strict=True)]
         m = self.m = self.mats[0].shape[0]
         self.complex_aligner = (not self.real) if complex_aligner is None else complex_aligner
         if backend not in ("barrier", "clarabel"):
@@ -415,12 +430,14 @@ class AlignmentProblem:
         """Scale ``K`` by the least ``mu > 0`` with ``Re(A_i mu K) >= A_i A_i^*`` (Prop. 1),
         computed on the compressed blocks: ``mu = max_i lambda_max(Re(B_i)^{-1} N_i)``."""
         mu = 0.0
-        for Bg, Ng in zip(self._grouped(K), self._N, strict=True):
+        for idx, Bg, Ng in zip(self.group_index, self._grouped(K), self._N, strict=True):
             H = (Bg + np.swapaxes(Bg.conj(), -1, -2)) / 2
             ok = ~np.isnan(accretive_phases(Bg)).any(axis=1)  # Re B_i > 0: solvable
             if ok.any():
-                w = _linalg.eigvals(np.linalg.solve(H[ok], Ng[ok]))
-                mu = max(mu, float(np.max(w.real)))
+                # for the member as given (2^-k times the scaled one) lambda is 2^-k times
+                k = np.array([self._exp[i] for i in idx])[ok]
+                w = _linalg.eigvals(np.linalg.solve(H[ok], Ng[ok])).real.max(axis=1)
+                mu = max(mu, float(np.max(np.ldexp(w, -k))))
         Kn = mu * K if mu > 0 else K
         return Kn.real if not self.complex_aligner else Kn
 
@@ -473,7 +490,10 @@ class AlignmentProblem:
         """
         u = np.finfo(float).eps / 2
         m = K.shape[0]
-        aK = np.abs(K)
+        kmax = float(np.abs(K).max())
+        if not (np.isfinite(kmax) and kmax > 0):
+            return float(np.pi / 2)
+        aK = np.abs(K) / kmax  # the norms below stay finite whatever the scale of K
         worst = 0.0
         for idx, Bg, Ug in zip(self.group_index, self._grouped(K), self.operator.U,
                                strict=True):
@@ -483,7 +503,7 @@ class AlignmentProblem:
             open_ = ext >= np.pi / 2 - 1e-15  # leaked or rank lost: already the extreme
             aU = np.abs(Ug)
             P = np.swapaxes(aU, -1, -2) @ np.abs(np.stack([self.mats[i] for i in idx])) @ aK @ aU
-            e = 3 * (m + 2) * u * np.linalg.norm(P, axis=(1, 2))
+            e = 3 * (m + 2) * u * kmax * np.linalg.norm(P, axis=(1, 2))
             Rb = np.exp(-0.5j * (lo + hi))[:, None, None] * Bg
             mu = np.linalg.eigvalsh((Rb + np.swapaxes(Rb.conj(), -1, -2)) / 2)[:, 0] - e
             delta = np.where(mu > 0, np.arcsin(np.minimum(1.0, e / np.maximum(mu, 1e-300))),
@@ -519,11 +539,12 @@ class AlignmentProblem:
             status = "infeasible" if cert is not None and cert >= alpha else "unknown"
             return AlignmentResult(status, None, [], float("nan"), alpha, out.margin,
                                    out.solver)
-        K = self.normalise(self.K_from_x(out.x))
-        ph, worst = self.recheck(K)
-        worst = max(worst, self.rounded_worst(K, ph))
-        if worst <= alpha + 1e-9 and self.ranks_kept(K):
-            return AlignmentResult("aligned", K, ph, worst, alpha, out.margin, out.solver)
+        Kx = self.K_from_x(out.x)  # checked at the solver's scale; normalised for output
+        ph, worst = self.recheck(Kx)
+        worst = max(worst, self.rounded_worst(Kx, ph))
+        if worst <= alpha + 1e-9 and self.ranks_kept(Kx):
+            return AlignmentResult("aligned", self.normalise(Kx), ph, worst, alpha,
+                                   out.margin, out.solver)
         cert = prog.certify(out, 0.0) if out.margin is not None and out.margin < 0 else None
         status = "infeasible" if cert is not None and cert >= alpha else "unknown"
         return AlignmentResult(status, None, [], worst, alpha, out.margin, out.solver)
@@ -684,6 +705,9 @@ class AlignmentProblem:
         import scipy.linalg as sla
 
         NE = sla.null_space(self._E)
+        if NE.shape[1] == 0:
+            # the kernel conditions force K = 0: every nonzero member loses its rank
+            return self.members[0]
         op = self.operator
         for g, Cg in enumerate(op.C):
             r = Cg.shape[1]
@@ -758,10 +782,11 @@ class AlignmentProblem:
                 tol else "no strictly accretive aligner found; the bracket is unresolved"
             return Diversity(res.lower, float(np.pi / 2), None, [], res.n_solves, False, reason,
                              res.lower < ALPHA_MAX - tol, res.history, certificate)
-        K = self.normalise(self.K_from_x(res.x))
-        ph, worst = self.recheck(K)
+        Kx = self.K_from_x(res.x)  # checked at the solver's scale; normalised for output
+        ph, worst = self.recheck(Kx)
         measured = max(worst, worst_phase(prog, res.x))
-        upper = min(max(measured, self.rounded_worst(K, ph)), np.pi / 2)
+        upper = min(max(measured, self.rounded_worst(Kx, ph)), np.pi / 2)
+        K = self.normalise(Kx)
         n_solves, history, lo = res.n_solves, res.history, res.lower
         slack = upper - measured  # what the rounding of the blocks may hide
         if upper - lo > tol >= measured - lo and slack < 0.5 * tol:
@@ -772,10 +797,20 @@ class AlignmentProblem:
             lo = max(lo, more.lower)
             n_solves += more.n_solves
             history = history + more.history
-        if not self.ranks_kept(K):
+        if not self.ranks_kept(Kx):
             upper = float(np.pi / 2)
-        lower = min(lo, upper)
-        return Diversity(lower, upper, K, ph, n_solves, True, "",
+        reason = ""
+        if lo > upper:
+            # a measured aligner below a certified level: that certificate was wrong (a
+            # rounding failure); only the pairwise bound is kept
+            logger.warning("diversity: a certified lower end %.10f lies above the measured "
+                           "upper end %.10f; falling back to the pairwise bound", lo, upper)
+            lo = min(pair, upper)
+            certificate = "pairs" if pair > 0 else "none"
+            reason = ("an LMI certificate was contradicted by a measured aligner (rounding); "
+                      "the lower end is the pairwise eigenvalue bound")
+        lower = lo
+        return Diversity(lower, upper, K, ph, n_solves, True, reason,
                          upper - lower > tol, history, certificate)
 
 

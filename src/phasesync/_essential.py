@@ -106,7 +106,8 @@ def _symmetric_within(M, tol: float) -> bool:
     difference formed.
     """
     if sp.issparse(M) and M.shape[0] > DENSE_LIMIT:
-        M = sp.csr_matrix(M, dtype=float)
+        M = sp.csr_matrix(M, dtype=float, copy=True)
+        M.sum_duplicates()  # max|M| over the stored pieces of an entry is not max|M|
         n = M.shape[0]
         amax = float(np.abs(M.data).max()) if M.nnz else 0.0
         x = np.random.default_rng(0).uniform(1.0, 2.0, n)
@@ -117,6 +118,28 @@ def _symmetric_within(M, tol: float) -> bool:
         if np.any(d > (tol + 2.0 * gamma) * amax * k * x.max() * (1 + 1e-12)):
             return False
     return bool(abs(M - M.T).max() <= tol * abs(M).max())
+
+
+def _dense_null_vector(Ld: NDArray) -> NDArray:
+    """``v`` with ``v^T L = 0``, ``v_last = 1``, of a dense strongly connected Laplacian.
+
+    Strong connectivity is decided on the graph (exact, no rank tolerance: a numerical
+    null space called a ring with weights from 1e-11 to 1e12 "173-dimensional"); then
+    ``L^T v = 0`` with the last entry fixed is a nonsingular M-matrix system, solved by
+    LU with one step of iterative refinement.
+    """
+    n = Ld.shape[0]
+    _check_strongly_connected(sp.csr_matrix(Ld))
+    LT = Ld.T
+    A = LT[:-1, :-1]
+    b = -LT[:-1, -1]
+    lu = sla.lu_factor(A, check_finite=False)
+    y = sla.lu_solve(lu, b, check_finite=False)
+    y += sla.lu_solve(lu, b - A @ y, check_finite=False)
+    v = np.empty(n)
+    v[:-1] = y
+    v[-1] = 1.0
+    return v
 
 
 def left_null_vector(L, tol: float = 1e-14, max_iter: int = 100000) -> NDArray:
@@ -146,12 +169,7 @@ def left_null_vector(L, tol: float = 1e-14, max_iter: int = 100000) -> NDArray:
         return np.ones(1)
     if not sp.issparse(L) or n <= DENSE_LIMIT:
         Ld = L.toarray() if sp.issparse(L) else np.asarray(L, dtype=float)
-        v = sla.null_space(Ld.T)
-        if v.shape[1] != 1:
-            raise GraphError(
-                f"Laplacian has a {v.shape[1]}-dimensional kernel: not strongly connected"
-            )
-        v = v[:, 0]
+        v = _dense_null_vector(Ld)
     else:
         L = sp.csr_matrix(L, dtype=float)
         d = L.diagonal()

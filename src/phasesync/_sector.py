@@ -159,6 +159,27 @@ class Normalization:
     total: int = 1
 
 
+def positive_definite(R: NDArray) -> NDArray:
+    """A stack of Hermitian scalings, with each that is not numerically positive definite
+    (no Cholesky factor: ``A A*`` of a member of condition ``1e8`` has condition ``1e16``)
+    replaced by its eigenvalues clipped at ``1e-13`` of its largest. Any positive definite
+    scaling is valid for the margin program and the normalization; this only keeps them
+    factorable."""
+    R = np.asarray(R)
+    try:
+        np.linalg.cholesky(R)
+        return R
+    except np.linalg.LinAlgError:
+        pass
+    H = (R + np.swapaxes(R.conj(), -1, -2)) / 2
+    w, V = np.linalg.eigh(H)
+    floor = 1e-13 * np.maximum(np.abs(w).max(axis=-1, keepdims=True), 1e-300)
+    w = np.maximum(w, floor)
+    out = (V * w[..., None, :]) @ np.swapaxes(V.conj(), -1, -2)
+    out = (out + np.swapaxes(out.conj(), -1, -2)) / 2
+    return out.real.copy() if not np.iscomplexobj(R) else out
+
+
 def normalization(op: BlockOperator, R: list[NDArray]) -> Normalization:
     """``W_k = R_k^{-1} / sum(ranks)``: blocks near the scaling point all look like ``I``."""
     total = int(sum(n * r for n, r in zip(op.counts, op.sizes, strict=True)))
@@ -170,7 +191,15 @@ def normalization(op: BlockOperator, R: list[NDArray]) -> Normalization:
         Rinv.append(np.swapaxes(Li.conj(), -1, -2) @ Li)
     W = [Ri / total for Ri in Rinv]
     c = op.adjoint(W)
-    tau = np.concatenate([1.0 / np.linalg.eigvalsh(Wg)[:, 0] for Wg in W])
+    taus = []
+    for Wg in W:
+        # 1/lambda_min(W) bounds tr(Re B) only from a lower bound of lambda_min: the
+        # computed value less its rounding; none (inf) where that is not positive (a
+        # scaling of condition ~1e16 gave a negative value, and a negative x bound)
+        w = np.linalg.eigvalsh(Wg) if len(Wg) else np.zeros((0, 1))
+        low = w[:, 0] - 4 * Wg.shape[-1] * np.finfo(float).eps * np.abs(w).max(axis=1)
+        taus.append(np.where(low > 0, 1.0 / np.where(low > 0, low, 1.0), np.inf))
+    tau = np.concatenate(taus)
     sizes = np.concatenate([np.full(n, r) for n, r in zip(op.counts, op.sizes, strict=True)])
     return Normalization(c, tau, sizes, L, Rinv, total)
 
@@ -250,6 +279,8 @@ def farkas_bound(op: BlockOperator, duals: list[NDArray], norm: Normalization, a
     nu = float(coef[0])
     res = g - basis @ coef
     t = np.tan(min(alpha, np.pi / 2 - 1e-12))
+    if x_max is not None and not x_max > 0:
+        x_max = None  # not a bound on a norm
     bound = float(np.linalg.norm(res)) * (np.inf if x_max is None else x_max)
     if gram_solve is not None and norm.L:
         y = gram_solve(res)
@@ -405,6 +436,7 @@ class _ProgramBase:
             if self.op.real:  # real blocks: a real scaling (cheaper products in the barrier)
                 R = [Rg.real.copy() for Rg in R]
             self._xs = np.asarray(x, dtype=float)
+        R = [positive_definite(Rg) for Rg in R]
         self._R = R
         self.norm = normalization(self.op, R)
 
@@ -412,7 +444,7 @@ class _ProgramBase:
         t = np.tan(min(alpha, np.pi / 2 - 1e-12))
         bounds = (1 + t) * self.norm.tau
         xm = self.op.x_bound(bounds)
-        if np.isfinite(xm):
+        if np.isfinite(xm) and xm > 0:
             return xm
         # no single injective block: the stacked map's smallest singular value on null(E)
         if "sigma" not in self._x_max_cache:
@@ -948,6 +980,14 @@ def minimize_sector(
         cert = prog.certify(out, tol) if (out.margin is None or out.margin < 0) else None
         if cert is not None and (cert >= hi or u <= cert):
             cert = None  # contradicted by a measured point: not a certificate
+        if u < lo:
+            # a measured point below an earlier certificate: that one was wrong (a
+            # rounding failure); keep only the bound given beforehand
+            logger.warning("sector: measured level %.10f below the certified %.10f; the "
+                           "certificate is discarded", u, lo)
+            lo = float(lower) if lower < u else 0.0
+            failed.clear()
+            ceiling = None
         seen.add((out.alpha, version))
         if u < hi:
             hi, x_best = u, out.x
