@@ -104,6 +104,10 @@ def large() -> None:
     for m, ns in ((10, (2, 10, 100)), (20, (2, 10, 100)), (50, (2, 10))):
         for n in ns:
             mats = alignable_set(n, m, 1.0, rng)
+            if (m, n) == (50, 10) and "--m50" not in sys.argv:
+                print("m= 50 n=  10: skipped (dense Newton steps in 5000 unknowns, ~3 s each,"
+                      " a few hundred of them; run with --m50)", flush=True)
+                continue
             t = time.perf_counter()
             d = AlignmentProblem(mats).diversity(1e-6)
             dt = time.perf_counter() - t
