@@ -468,9 +468,15 @@ def _graded_family(seed, m=4, n=6, alpha=1e-3, spread=27):
     return mats, alpha
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2, 3])
-def test_ill_conditioned_aligner_brackets_stay_valid(seed):
-    mats, alpha = _graded_family(seed)
+@pytest.mark.parametrize("seed, spread, alpha, n", [
+    (0, 27, 1e-3, 6), (1, 27, 1e-3, 6), (2, 27, 1e-3, 6), (3, 27, 1e-3, 6),
+    # the LMI certified 1.5707953 > 1.5 for these (a rounding certificate, refused now
+    # that the scalings A A* have condition 1e16), a Clarabel panic in the facial
+    # reduction (seed 5), and members of condition 2^30 solved as rank-deficient (their
+    # "not alignable" is that of the truncated set: the lower end drops to 0, flagged)
+    (1, 27, 1.5, 5), (5, 27, 1.5, 5), (2, 30, 1.5, 5), (4, 33, 1.5, 5)])
+def test_ill_conditioned_aligner_brackets_stay_valid(seed, spread, alpha, n):
+    mats, alpha = _graded_family(seed, n=n, alpha=alpha, spread=spread)
     d = diversity(mats)
     assert d.lower <= alpha + 1e-12 <= d.upper + 2e-12
     if d.outcome.label == "certified":

@@ -37,7 +37,7 @@ valid either way.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -337,6 +337,10 @@ class AlignmentProblem:
             raise MatrixError("every matrix in the set is zero: nothing to align")
         self.ranks = {i: int(ranks[i]) for i in self.members}
         self.nonsingular = [i for i in self.members if ranks[i] == m]
+        # rank decided by the tolerance: nonsingular in floating point (smallest singular
+        # value above rounding), treated as rank-deficient
+        self.truncated = [i for i in self.members
+                          if ranks[i] < m and sv[i, -1] > 4 * m * np.finfo(float).eps * sv[i, 0]]
         # common kernel of the nonzero matrices: K = Q0 X
         if self.nonsingular:
             Q0 = np.eye(m, dtype=complex)
@@ -728,7 +732,10 @@ class AlignmentProblem:
                 prob = cp.Problem(cp.Minimize(0), cons)
                 try:
                     prob.solve(solver="CLARABEL")
-                except cp.error.SolverError:
+                except (KeyboardInterrupt, SystemExit):
+                    raise
+                except BaseException:  # noqa: BLE001 - a solver failure, or a Rust panic
+                    # (pyo3's PanicException is not an Exception): no certificate
                     continue
                 if prob.status == cp.OPTIMAL and Y.value is not None:
                     Yv = np.asarray(Y.value)
@@ -742,7 +749,24 @@ class AlignmentProblem:
 
     @single_threaded
     def diversity(self, tol: float = 1e-6) -> Diversity:
-        """Certified bracket of the diversity (see :func:`diversity`)."""
+        """Certified bracket of the diversity (see :func:`diversity`).
+
+        Members whose rank was decided by :data:`RANK_TOL` (nonsingular in floating point,
+        condition above ``1 / RANK_TOL``) are solved as rank-deficient: the lower end is
+        then that of the truncated matrices, not of the data, and is reported as 0
+        (flagged) unless it is 0 already.
+        """
+        d = self._diversity(tol)
+        if self.truncated and d.lower > 0:
+            note = (f"members {self.truncated} have condition above {1 / RANK_TOL:.0e} and "
+                    "were solved as rank-deficient: the lower end of the truncated set "
+                    f"({d.lower:.7f}) does not bound the data's diversity")
+            logger.warning("diversity: %s", note)
+            d = replace(d, lower=0.0, certificate="none", unknown=True,
+                        reason=(d.reason + "; " if d.reason else "") + note)
+        return d
+
+    def _diversity(self, tol: float) -> Diversity:
         blocked = self.facial_obstruction()
         if blocked is not None:
             reason = (f"matrix {blocked}: under the kernel conditions that Proposition 1 "

@@ -76,6 +76,9 @@ MARGIN_TOL = 1e-7
 #: Relative rounding allowance of :func:`farkas_bound` (a few hundred ulps of the
 #: normalised functional, times the bound on ``x``).
 FARKAS_ROUNDING = 1e-12
+#: Largest condition number of a margin scaling ``R_k`` under which a Farkas certificate
+#: is issued (``R = C C*`` squares the condition of the members).
+SCALING_COND_MAX = 1e14
 
 #: CVXPY solver settings (Clarabel's dual residual on these embedded LMIs stalls near
 #: 1e-7, so its feasibility tolerance is 1e-6; duals are checked independently anyway).
@@ -148,7 +151,8 @@ class Normalization:
 
     ``W_k = R_k^{-1} / total`` with ``R_k = L_k L_k*`` the margin scalings and ``total``
     the sum of the block sizes; ``tau[k] = 1 / lambda_min(W_k)`` bounds ``tr(Re B_k(x))``
-    on the normalised feasible set (flat over the groups, like ``sizes``).
+    on the normalised feasible set (flat over the groups, like ``sizes``); ``cond`` the
+    largest condition number of a scaling (``inf`` where one is not resolved).
     """
 
     c: NDArray
@@ -157,6 +161,7 @@ class Normalization:
     L: list = field(default_factory=list, repr=False)
     Rinv: list = field(default_factory=list, repr=False)
     total: int = 1
+    cond: float = 1.0
 
 
 def positive_definite(R: NDArray) -> NDArray:
@@ -192,6 +197,7 @@ def normalization(op: BlockOperator, R: list[NDArray]) -> Normalization:
     W = [Ri / total for Ri in Rinv]
     c = op.adjoint(W)
     taus = []
+    cond = 1.0
     for Wg in W:
         # 1/lambda_min(W) bounds tr(Re B) only from a lower bound of lambda_min: the
         # computed value less its rounding; none (inf) where that is not positive (a
@@ -199,9 +205,12 @@ def normalization(op: BlockOperator, R: list[NDArray]) -> Normalization:
         w = np.linalg.eigvalsh(Wg) if len(Wg) else np.zeros((0, 1))
         low = w[:, 0] - 4 * Wg.shape[-1] * np.finfo(float).eps * np.abs(w).max(axis=1)
         taus.append(np.where(low > 0, 1.0 / np.where(low > 0, low, 1.0), np.inf))
+        if w.size:
+            with np.errstate(over="ignore"):
+                cond = max(cond, float(np.max(w[:, -1] / np.maximum(w[:, 0], 1e-300))))
     tau = np.concatenate(taus)
     sizes = np.concatenate([np.full(n, r) for n, r in zip(op.counts, op.sizes, strict=True)])
-    return Normalization(c, tau, sizes, L, Rinv, total)
+    return Normalization(c, tau, sizes, L, Rinv, total, cond)
 
 
 def _hermitian_duals(duals, sides: int) -> list[NDArray] | None:
@@ -436,6 +445,15 @@ class _ProgramBase:
             if self.op.real:  # real blocks: a real scaling (cheaper products in the barrier)
                 R = [Rg.real.copy() for Rg in R]
             self._xs = np.asarray(x, dtype=float)
+        # the condition of the scalings as given (before positive_definite clips them):
+        # R = C C* of members of condition 1e8 is 1e16, and certificates made with it
+        # were rounding (see farkas)
+        w = [np.linalg.eigvalsh((Rg + np.swapaxes(np.conj(Rg), -1, -2)) / 2) for Rg in R
+             if len(Rg)]
+        with np.errstate(over="ignore"):
+            self._raw_cond = max((float(np.max(wg[:, -1] / np.maximum(wg[:, 0], 1e-300)))
+                                  if np.all(wg[:, 0] > 0) else np.inf for wg in w),
+                                 default=1.0)
         R = [positive_definite(Rg) for Rg in R]
         self._R = R
         self.norm = normalization(self.op, R)
@@ -496,7 +514,12 @@ class _ProgramBase:
         return self._x_max_cache["NE"]
 
     def farkas(self, duals, alpha: float) -> float | None:
-        """:func:`farkas_bound` of ``duals`` at ``alpha`` for this program."""
+        """:func:`farkas_bound` of ``duals`` at ``alpha`` for this program; none while a
+        margin scaling has condition above :data:`SCALING_COND_MAX` (members of condition
+        ~1e8 gave bounds of -1.6e-9 at every level up to pi/2: rounding, not
+        infeasibility)."""
+        if not max(self.norm.cond, self._raw_cond) <= SCALING_COND_MAX:
+            return None
         return farkas_bound(self.op, duals, self.norm, alpha, self.E, self._x_max(alpha),
                             self._gram_solve)
 
