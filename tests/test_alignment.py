@@ -510,3 +510,21 @@ def test_diversity_is_scale_invariant_at_extreme_scales(scale):
         assert r.outcome.label == base.outcome.label == "certified"
         assert r.lower == pytest.approx(base.lower, abs=1e-9)
         assert r.upper == pytest.approx(base.upper, abs=1e-9)
+
+
+def test_scalings_stay_factorable_under_mixed_powers_of_ten():
+    """A raw LinAlgError (Cholesky of a clipped scaling that rounding left indefinite)
+    from members of condition ~1e8 scaled by mixed powers of ten."""
+    mats, alpha = _graded_family(320062, m=3, n=4, alpha=1.569, spread=27)
+    d = diversity([A * 10.0 ** p for A, p in zip(mats, [-9, 11, 5, -1], strict=True)])
+    assert d.lower <= alpha + 1e-12 <= d.upper + 2e-12
+
+
+def test_align_never_infeasible_from_tolerance_truncated_members():
+    """Members of condition 2e9 are solved as rank-deficient; align() said "infeasible"
+    at 0.7007 for a set aligned within 0.7 (margins -2e-10): it says "unknown" now."""
+    mats, alpha = _graded_family(522149, m=3, n=3, alpha=0.7, spread=31)
+    Q = AlignmentProblem(mats)
+    assert Q.truncated
+    for a in (alpha + 7e-4, 0.75):
+        assert align(mats, a).status != "infeasible"

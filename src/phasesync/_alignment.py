@@ -540,7 +540,8 @@ class AlignmentProblem:
         out = prog.solve(alpha, self.initial_point())
         if out.x is None or out.margin is None:
             cert = prog.certify(out, 0.0) if out.duals is not None else None
-            status = "infeasible" if cert is not None and cert >= alpha else "unknown"
+            status = ("infeasible" if cert is not None and cert >= alpha and not self.truncated
+                      else "unknown")
             return AlignmentResult(status, None, [], float("nan"), alpha, out.margin,
                                    out.solver)
         Kx = self.K_from_x(out.x)  # checked at the solver's scale; normalised for output
@@ -550,7 +551,10 @@ class AlignmentProblem:
             return AlignmentResult("aligned", self.normalise(Kx), ph, worst, alpha,
                                    out.margin, out.solver)
         cert = prog.certify(out, 0.0) if out.margin is not None and out.margin < 0 else None
-        status = "infeasible" if cert is not None and cert >= alpha else "unknown"
+        # members solved as rank-deficient by the tolerance: an infeasible truncated set
+        # proves nothing about the data (see diversity)
+        status = ("infeasible" if cert is not None and cert >= alpha and not self.truncated
+                  else "unknown")
         return AlignmentResult(status, None, [], worst, alpha, out.margin, out.solver)
 
     def initial_point(self) -> NDArray:

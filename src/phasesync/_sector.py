@@ -48,6 +48,7 @@ from numpy.typing import NDArray
 from ._barrier import solve_margin
 from ._operators import BlockOperator
 from ._phase import accretive_phases, hermitian_parts
+from .errors import SolverError
 
 logger = logging.getLogger("phasesync")
 
@@ -88,8 +89,6 @@ SOLVER_OPTIONS = {"CLARABEL": {"tol_feas": 1e-6}, "SCS": {"max_iters": 5000, "ep
 def solver_chain() -> list[str]:
     """CVXPY solvers tried in order: MOSEK when installed, then Clarabel, then SCS."""
     import cvxpy as cp
-
-    from .errors import SolverError
 
     inst = set(cp.installed_solvers())
     chain = [s for s in ("MOSEK", "CLARABEL", "SCS") if s in inst]
@@ -171,18 +170,26 @@ def positive_definite(R: NDArray) -> NDArray:
     scaling is valid for the margin program and the normalization; this only keeps them
     factorable."""
     R = np.asarray(R)
+    H = (R + np.swapaxes(R.conj(), -1, -2)) / 2  # what the normalization factors
     try:
-        np.linalg.cholesky(R)
-        return R
+        np.linalg.cholesky(H)
+        return H
     except np.linalg.LinAlgError:
         pass
-    H = (R + np.swapaxes(R.conj(), -1, -2)) / 2
     w, V = np.linalg.eigh(H)
-    floor = 1e-13 * np.maximum(np.abs(w).max(axis=-1, keepdims=True), 1e-300)
-    w = np.maximum(w, floor)
-    out = (V * w[..., None, :]) @ np.swapaxes(V.conj(), -1, -2)
-    out = (out + np.swapaxes(out.conj(), -1, -2)) / 2
-    return out.real.copy() if not np.iscomplexobj(R) else out
+    top = np.maximum(np.abs(w).max(axis=-1, keepdims=True), 1e-300)
+    for rel in (1e-13, 1e-12, 1e-11, 1e-10, 1e-9, 1e-8):
+        out = (V * np.maximum(w, rel * top)[..., None, :]) @ np.swapaxes(V.conj(), -1, -2)
+        out = (out + np.swapaxes(out.conj(), -1, -2)) / 2
+        if not np.iscomplexobj(R):
+            out = out.real.copy()
+        try:
+            np.linalg.cholesky(out)
+            return out
+        except np.linalg.LinAlgError:
+            continue
+    raise SolverError("a margin scaling could not be made positive definite "
+                      "(condition beyond 1e8 even after clipping)")
 
 
 def normalization(op: BlockOperator, R: list[NDArray]) -> Normalization:
