@@ -270,10 +270,8 @@ class _PencilOps:
 
 
 def _gram(A: NDArray, B: NDArray) -> NDArray:
-    """``A^H B`` (complex ``b x b``, double) of real-form blocks."""
-    b = A.shape[1] // 2
-    G = np.asarray(A.T @ B, dtype=np.float64)
-    return (G[:b, :b] + G[b:, b:]) + 1j * (G[:b, b:] - G[b:, :b])
+    """``A^H B`` (complex ``b x b``, double) of real-form blocks (columns)."""
+    return _complex_gram(A.T @ B, 1, A.shape[1] // 2)
 
 
 def _real_form(C: NDArray, dtype) -> NDArray:
@@ -289,12 +287,6 @@ def _rayleigh_ritz(GS: NDArray, GN: NDArray, k: int) -> tuple[NDArray, NDArray]:
     d = np.sqrt(np.maximum(np.real(np.diag(GN)), 1e-300))
     w, C = sla.eigh(GS / np.outer(d, d), GN / np.outer(d, d))
     return w[::-1][:k], (C[:, ::-1][:, :k] / d[:, None])
-
-
-def _cnorms(R: NDArray) -> NDArray:
-    b = R.shape[1] // 2
-    q = np.einsum("ij,ij->j", R, R)
-    return np.sqrt(q[:b] + q[b:])
 
 
 def _complex_gram(G: NDArray, k: int, b: int) -> NDArray:
