@@ -150,8 +150,7 @@ class Normalization:
 
     ``W_k = R_k^{-1} / total`` with ``R_k = L_k L_k*`` the margin scalings and ``total``
     the sum of the block sizes; ``tau[k] = 1 / lambda_min(W_k)`` bounds ``tr(Re B_k(x))``
-    on the normalised feasible set (flat over the groups, like ``sizes``); ``cond`` the
-    largest condition number of a scaling (``inf`` where one is not resolved).
+    on the normalised feasible set (flat over the groups, like ``sizes``).
     """
 
     c: NDArray
@@ -160,7 +159,6 @@ class Normalization:
     L: list = field(default_factory=list, repr=False)
     Rinv: list = field(default_factory=list, repr=False)
     total: int = 1
-    cond: float = 1.0
 
 
 def positive_definite(R: NDArray) -> NDArray:
@@ -204,7 +202,6 @@ def normalization(op: BlockOperator, R: list[NDArray]) -> Normalization:
     W = [Ri / total for Ri in Rinv]
     c = op.adjoint(W)
     taus = []
-    cond = 1.0
     for Wg in W:
         # 1/lambda_min(W) bounds tr(Re B) only from a lower bound of lambda_min: the
         # computed value less its rounding; none (inf) where that is not positive (a
@@ -212,12 +209,9 @@ def normalization(op: BlockOperator, R: list[NDArray]) -> Normalization:
         w = np.linalg.eigvalsh(Wg) if len(Wg) else np.zeros((0, 1))
         low = w[:, 0] - 4 * Wg.shape[-1] * np.finfo(float).eps * np.abs(w).max(axis=1)
         taus.append(np.where(low > 0, 1.0 / np.where(low > 0, low, 1.0), np.inf))
-        if w.size:
-            with np.errstate(over="ignore"):
-                cond = max(cond, float(np.max(w[:, -1] / np.maximum(w[:, 0], 1e-300))))
     tau = np.concatenate(taus)
     sizes = np.concatenate([np.full(n, r) for n, r in zip(op.counts, op.sizes, strict=True)])
-    return Normalization(c, tau, sizes, L, Rinv, total, cond)
+    return Normalization(c, tau, sizes, L, Rinv, total)
 
 
 def _hermitian_duals(duals, sides: int) -> list[NDArray] | None:
@@ -525,7 +519,7 @@ class _ProgramBase:
         margin scaling has condition above :data:`SCALING_COND_MAX` (members of condition
         ~1e8 gave bounds of -1.6e-9 at every level up to pi/2: rounding, not
         infeasibility)."""
-        if not max(self.norm.cond, self._raw_cond) <= SCALING_COND_MAX:
+        if not self._raw_cond <= SCALING_COND_MAX:
             return None
         return farkas_bound(self.op, duals, self.norm, alpha, self.E, self._x_max(alpha),
                             self._gram_solve)
@@ -977,21 +971,27 @@ def minimize_sector(
         alpha = first_probe_level(lower)
     failed_probes = 0
     uncertified = 0
-    ceiling: float | None = None  # the lowest level above lo whose negative margin was
-    failed: list[float] = []  # not certified; every such level
+    failed: list[float] = []  # every level whose negative margin was not certified
+
+    def ceiling() -> float | None:
+        # the lowest failed level above lo (certification is not monotone in the level
+        # near the rounding limit: the failures below lo bound nothing)
+        return min((f for f in failed if f > lo), default=None)
+
     gap = 0.0  # level minus certified level of the last certificate (its rounding margin)
     version = 0  # counts the changes of the program (scaling point, active set)
     seen: set[tuple[float, int]] = set()  # (level, version) of every solve
     while prog.n_solves - start < max_solves and hi - lo > tol:
         if x_best is not None and alpha <= lo:
             # a level at or below the certified end can move neither end
-            alpha = 0.5 * (lo + (hi if ceiling is None else min(ceiling, hi)))
+            c = ceiling()
+            alpha = 0.5 * (lo + (hi if c is None else min(c, hi)))
         if (alpha, version) in seen and alpha < hi:
             # the solves are deterministic: a level solved on the same program would
             # end the same way (a cycle); below a failed certificate bisect towards the
             # certified end, otherwise go halfway up
-            alpha = (0.5 * (lo + ceiling) if ceiling is not None and alpha >= ceiling
-                     else 0.5 * (alpha + hi))
+            c = ceiling()
+            alpha = 0.5 * (lo + c) if c is not None and alpha >= c else 0.5 * (alpha + hi)
             if (alpha, version) in seen:
                 break
         t_solve = time.perf_counter()
@@ -1017,7 +1017,6 @@ def minimize_sector(
                            "certificate is discarded", u, lo)
             lo = float(lower) if lower < u else 0.0
             failed.clear()
-            ceiling = None
         seen.add((out.alpha, version))
         if u < hi:
             hi, x_best = u, out.x
@@ -1026,9 +1025,6 @@ def minimize_sector(
         if cert is not None:
             lo = max(lo, cert)
             gap = max(0.0, out.alpha - cert)
-            # certification is not monotone in the level near the rounding limit: only
-            # the failures above the new lower end bound the next levels
-            ceiling = min((f for f in failed if f > lo), default=None)
         expanded = False
         if hi - lo > tol and x_solver is not None:
             expanded = bool(prog.expand(x_solver, hi_before, sc))
@@ -1066,14 +1062,17 @@ def minimize_sector(
             # deepest level that still closes the bracket, then doubling the depth
             uncertified += 1
             failed.append(float(out.alpha))
-            ceiling = min(f for f in failed if f > lo)
-            if ceiling - lo <= 0.05 * tol:
+            c = ceiling()
+            if c is None:  # a failure at or below lo (no incumbent yet): bisect
+                alpha = 0.5 * (lo + hi)
+                continue
+            if c - lo <= 0.05 * tol:
                 break  # no level between the certified end and a failed one is left
             target = max(lo, hi - tol)
-            if ceiling - target > 0.05 * tol:
-                alpha = 0.5 * (ceiling + target)
+            if c - target > 0.05 * tol:
+                alpha = 0.5 * (c + target)
             else:
-                alpha = max(0.5 * (ceiling + lo), ceiling - tol * 2.0 ** (uncertified - 1))
+                alpha = max(0.5 * (c + lo), c - tol * 2.0 ** (uncertified - 1))
             continue
         if reliable:
             probing = False
@@ -1083,8 +1082,9 @@ def minimize_sector(
                 alpha = closing_level(pred, err, lo, hi, tol, gap)
             else:
                 alpha = min(max(pred, lo + 0.05 * (hi - lo)), hi)
-            if ceiling is not None and alpha >= ceiling:
-                alpha = 0.5 * (ceiling + max(lo, hi - tol))
+            c = ceiling()
+            if c is not None and alpha >= c:
+                alpha = 0.5 * (c + max(lo, hi - tol))
             continue
         if probing and cert is None:
             failed_probes += 1
