@@ -27,6 +27,8 @@ that check (lower ends) or a measurement of the phases (upper ends).
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
@@ -34,6 +36,8 @@ from numpy.typing import NDArray
 from ._operators import BlockOperator, hermitian_times_real
 
 __all__ = ["BarrierResult", "solve_margin"]
+
+log = logging.getLogger("phasesync")
 
 
 class BarrierResult:
@@ -200,36 +204,29 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
     st = _State(op, R, cs, x, s)
     if not st.ok:
         return BarrierResult("error", None, None, np.inf, None, 0)
+    newton = _Newton(Az, NE, d)
     steps = 0
     status = "stalled"
     last_t = None
     while steps < max_newton:
         steps += 1
         # gradient and Hessian of -t s - sum log det S - log(1 - s) in z = (x, s)
-        g, H = _assemble(op, R, cs, t, s, st)
-        dz = _newton_step(H, g, Az, NE)
-        if dz is None:
+        g, hessian = _assemble(op, R, cs, t, s, st)
+        hv = _ExactHessian(op, R, cs, s, st)
+        dz, dec2 = newton.step(g, hessian, hv)
+        if dz is None or not np.isfinite(dec2):
             status = "error"
             break
-        dec2 = float(dz @ H @ dz)
-        if not np.isfinite(dec2):
-            status = "error"
-            break
-        # backtracking from the full step (Armijo on the centering objective); the damped
-        # step 1 / (1 + lambda) of self-concordance theory is the fallback bound
-        tau = 1.0
-        f0 = _objective(t, s, st)
-        slope = float(g @ dz)
-        while True:
-            xn, sn = x + tau * dz[:d], s + tau * dz[d]
-            nst = _State(op, R, cs, xn, sn) if sn < 1.0 else None
-            if nst is not None and nst.ok and (
-                    _objective(t, sn, nst) <= f0 + 0.25 * tau * slope + 1e-12 * abs(f0)):
+        dec2 = _decrement(g, dz, dec2, newton.inexact)
+        nst, xn, sn = _line_search(op, R, cs, t, x, s, st, g, dz)
+        if nst is None and newton.inexact:
+            # an inexact step (CG) that is no descent direction: retry with an exact one
+            dz, dec2 = newton.step(g, hessian, hv, fresh=True)
+            if dz is None or not np.isfinite(dec2):
+                status = "error"
                 break
-            tau *= 0.5
-            if tau < 1e-12:
-                nst = None
-                break
+            dec2 = _decrement(g, dz, dec2, newton.inexact)
+            nst, xn, sn = _line_search(op, R, cs, t, x, s, st, g, dz)
         if nst is None:
             # no progress possible at this t: treat as centred
             dec2 = 0.0
@@ -248,9 +245,41 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
     duals = None
     gap = np.inf
     if last_t is not None:
-        x, s, st, duals = _polish(op, R, cs, A, Az, NE, t, x, s, st)
+        x, s, st, duals = _polish(op, R, cs, newton, t, x, s, st)
         gap = nu / last_t
+    log.debug("barrier at %.9f: %s after %d Newton steps (%d factored Hessians, %d CG "
+              "iterations), margin %.3g, gap %.3g", alpha, status, steps, newton.factors,
+              newton.cg, s, gap)
     return BarrierResult(status, x, float(s), float(gap), duals, steps)
+
+
+def _decrement(g: NDArray, dz: NDArray, curvature: float, inexact: bool) -> float:
+    """The squared Newton decrement used by the centering tests: the step's curvature
+    ``dz.H.dz``; for an inexact (CG) step, or a negative curvature, the larger of it
+    and ``-g.dz`` (equal for an exact step). Near the boundary the slacks' inverses
+    lose positive definiteness to rounding and the curvature can come out negative
+    (measured at m = 50): such a value must not pass for a centred point."""
+    if curvature >= 0 and not inexact:
+        return curvature
+    return max(curvature, -float(g @ dz))
+
+
+def _line_search(op, R, cs, t, x, s, st, g, dz):
+    """Backtracking from the full step (Armijo on the centering objective; the damped
+    step ``1 / (1 + lambda)`` of self-concordance theory is the fallback bound):
+    ``(state, x, s)`` of the accepted point, or ``(None, x, s)`` when none is found."""
+    d = op.d
+    tau = 1.0
+    f0 = _objective(t, s, st)
+    slope = float(g @ dz)
+    while tau >= 1e-12:
+        xn, sn = x + tau * dz[:d], s + tau * dz[d]
+        nst = _State(op, R, cs, xn, sn) if sn < 1.0 else None
+        if nst is not None and nst.ok and (
+                _objective(t, sn, nst) <= f0 + 0.25 * tau * slope + 1e-12 * abs(f0)):
+            return nst, xn, sn
+        tau *= 0.5
+    return None, x, s
 
 
 def _times(Y: NDArray, R: NDArray) -> NDArray:
@@ -260,34 +289,40 @@ def _times(Y: NDArray, R: NDArray) -> NDArray:
 
 
 def _assemble(op, R, cs, t, s, st):
-    """Gradient and Hessian of the centering objective at ``(x, s)``."""
+    """Gradient of the centering objective at ``(x, s)``, and a function that assembles
+    its Hessian (formed only when a step needs a new factor, see :class:`_Newton`)."""
     d = op.d
     Wg = [np.einsum("a,akij->kij", cs, Yg) for Yg in st.Y]
     gx = -op.adjoint(Wg)
     YR = [_times(Yg, Rg[None]) for Yg, Rg in zip(st.Y, R, strict=True)]  # (sides, N, r, r)
     trYR = sum(float(np.trace(YRg, axis1=-2, axis2=-1).real.sum()) for YRg in YR)
-    trYRYR = sum(float(np.einsum("akij,akji->", YRg, YRg).real) for YRg in YR)
     gs = -t + trYR + 1.0 / (1.0 - s)
-    H = np.empty((d + 1, d + 1))
-    op.hessian(st.Y, cs, out=H[:d, :d])
-    H[:d, d] = H[d, :d] = -op.adjoint_products(YR, st.Y, cs)
-    H[d, d] = trYRYR + 1.0 / (1.0 - s) ** 2
-    return np.append(gx, gs), H
+
+    def hessian():
+        trYRYR = sum(float(np.einsum("akij,akji->", YRg, YRg).real) for YRg in YR)
+        H = np.empty((d + 1, d + 1))
+        op.hessian(st.Y, cs, out=H[:d, :d])
+        H[:d, d] = H[d, :d] = -op.adjoint_products(YR, st.Y, cs)
+        H[d, d] = trYRYR + 1.0 / (1.0 - s) ** 2
+        return H
+    return np.append(gx, gs), hessian
 
 
-def _polish(op, R, cs, A, Az, NE, t, x, s, st, steps: int = 6):
+def _polish(op, R, cs, newton, t, x, s, st, steps: int = 6):
     """Centre exactly at the final ``t`` (Newton converges quadratically there) and
     return the duals ``Z = (Y - Y dS Y) / t`` corrected by the last Newton step ``dS``
     (dual residual second order in the Newton decrement)."""
     d = op.d
     dz = None
+    newton.strict = True
     for _ in range(steps):
-        g, H = _assemble(op, R, cs, t, s, st)
-        dz = _newton_step(H, g, Az, NE)
+        g, hessian = _assemble(op, R, cs, t, s, st)
+        hv = _ExactHessian(op, R, cs, s, st)
+        dz, dec2 = newton.step(g, hessian, hv)
         if dz is None:
             break
-        dec2 = float(dz @ H @ dz)
-        if dec2 > 0.25:
+        dec2 = _decrement(g, dz, dec2, newton.inexact)
+        if not dec2 <= 0.25:
             break  # not in the quadratic region: keep the point
         xn, sn = x + dz[:d], s + dz[d]
         nst = _State(op, R, cs, xn, sn) if sn < 1.0 else None
@@ -298,9 +333,10 @@ def _polish(op, R, cs, A, Az, NE, t, x, s, st, steps: int = 6):
             break
     duals = [Yg / t for Yg in st.Y]
     if dz is not None:
-        g, H = _assemble(op, R, cs, t, s, st)
-        dz = _newton_step(H, g, Az, NE)
-        if dz is not None and float(dz @ H @ dz) < 0.25:
+        g, hessian = _assemble(op, R, cs, t, s, st)
+        hv = _ExactHessian(op, R, cs, s, st)
+        dz, dec2 = newton.step(g, hessian, hv)
+        if dz is not None and _decrement(g, dz, dec2, newton.inexact) < 0.25:
             dB = op.blocks(dz[:d])
             duals = []
             for Yg, dBg, Rg in zip(st.Y, dB, R, strict=True):
@@ -309,24 +345,169 @@ def _polish(op, R, cs, A, Az, NE, t, x, s, st, steps: int = 6):
     return x, s, st, duals
 
 
-def _newton_step(H, g, A, NE):
-    """Equality-constrained Newton step ``min g.dz + dz.H.dz/2`` s.t. ``A dz = 0``."""
-    n = H.shape[0]
-    if NE is not None:
-        # restrict x to null(E) (s is free), then handle the normalisation row
-        Nz = np.zeros((n, NE.shape[1] + 1))
-        Nz[: n - 1, : NE.shape[1]] = NE
-        Nz[n - 1, -1] = 1.0
-        Hr = Nz.T @ H @ Nz
-        gr = Nz.T @ g
-        Ar = A[:1] @ Nz
-        dz = _solve_kkt(Hr, gr, Ar)
-        return None if dz is None else Nz @ dz
-    return _solve_kkt(H, g, A)
+def _slack_directions(op, R, cs, v):
+    """``S_ak(v) = Re(c_a B_k(v_x)) - v_s R_k``, one ``(sides, N, r, r)`` stack per group."""
+    vs = float(v[op.d])
+    return [np.stack([_herm(c * Bg) - vs * Rg for c in cs])
+            for Bg, Rg in zip(op.blocks(v[:op.d]), R, strict=True)]
 
 
-def _solve_kkt(H, g, A):
-    """Solve the Newton KKT system by Cholesky of the Jacobi-scaled Hessian.
+def _hess_vec(op, R, cs, s, st, v):
+    """``H v`` for the Hessian of :func:`_assemble`, from the operator itself:
+    ``sum_ak <Y S_ak(v) Y, S_ak(e_p)>`` (:func:`_slack_directions`), no Kronecker
+    assembly. Its rounding is relative to ``Y F Y`` of each block, while the assembled
+    Hessian of :meth:`phasesync._operators.BlockOperator.hessian` subtracts terms of
+    the size of the largest block's curvature (members of condition 1e7 made it
+    indefinite by 1e-6 of its diagonal): the exact products refine its steps."""
+    W, trs = [], 0.0
+    for Yg, F, Rg in zip(st.Y, _slack_directions(op, R, cs, v), R, strict=True):
+        YFY = Yg @ F @ Yg
+        W.append(np.einsum("a,akij->kij", cs, YFY))
+        trs += float(np.einsum("akij,kji->", YFY, np.broadcast_to(Rg, YFY.shape[1:])).real)
+    return np.append(op.adjoint(W), -trs + float(v[op.d]) / (1.0 - s) ** 2)
+
+
+def _curvature(op, R, cs, s, st, v) -> float:
+    """``v . H v = sum_ak tr(Y S_ak(v) Y S_ak(v)) + v_s^2 / (1 - s)^2`` from the slack
+    directions themselves: nonnegative up to the rounding of each term. ``v . (H v)``
+    splits ``S(v)`` into its two parts and loses to cancellation what a step along
+    ``S(v) ~ 0`` needs (a decrement of -9e7 was measured that way at m = 50)."""
+    q = 0.0
+    for Yg, F in zip(st.Y, _slack_directions(op, R, cs, v), strict=True):
+        YF = Yg @ F
+        q += float(np.einsum("akij,akji->", YF, YF).real)
+    return q + float(v[op.d]) ** 2 / (1.0 - s) ** 2
+
+
+class _ExactHessian:
+    """The exact products ``v -> H v`` (:func:`_hess_vec`) and curvatures ``v . H v``
+    (:func:`_curvature`) at one point; ``basis``: restricted to ``v = basis @ u``."""
+
+    def __init__(self, op, R, cs, s, st, basis: NDArray | None = None):
+        self.args = (op, R, cs, s, st)
+        self.basis = basis
+
+    def restricted(self, basis: NDArray) -> _ExactHessian:
+        """The same Hessian in the coordinates ``u`` of ``v = basis @ u``."""
+        return _ExactHessian(*self.args, basis=basis)
+
+    def __call__(self, v: NDArray) -> NDArray:
+        if self.basis is None:
+            return _hess_vec(*self.args, v)
+        return self.basis.T @ _hess_vec(*self.args, self.basis @ v)
+
+    def curvature(self, v: NDArray) -> float:
+        """``v . H v`` (:func:`_curvature`)."""
+        return _curvature(*self.args, v if self.basis is None else self.basis @ v)
+
+
+#: Diagonal regularisations of the Jacobi-scaled Hessian (unit diagonal), tried in turn.
+#: Members of condition 1e5..1e7 (m = 50) give assembled Hessians whose least eigenvalue
+#: is below the rounding of their assembly (-1.6e-8 of the diagonal at the third step,
+#: below -1e-6 later): the regularised factor then preconditions conjugate gradients on
+#: the exact Hessian (:func:`_hess_vec`), and nothing the solver returns is trusted
+#: without the independent checks.
+REGULARISATIONS = (0.0, 1e-14, 1e-12, 1e-10, 1e-8, 1e-6, 1e-4, 1e-2, 1.0)
+#: Projected CG iterations on the exact Hessian when the factored one was regularised
+#: by at least ``REFINE_FROM`` (below it, the factored step is as accurate as the
+#: exact products' rounding allows), and their stopping point (relative decrease of
+#: ``r . P r``, the squared decrement of the remaining error).
+REFINE_STEPS = 30
+REFINE_TOL = 1e-14
+REFINE_FROM = 1e-8
+#: From this many unknowns on, a factor is kept as the preconditioner of the following
+#: steps (``LAG_STEPS`` CG iterations on the exact products, to ``LAG_TOL``) until it
+#: no longer converges: at ``d = 5000`` (m = 50) an exact product costs 8 ms and a
+#: projection 23 ms, an assembled Hessian 1.5-2.6 s and its factor 0.7 s; at
+#: ``d = 800`` (m = 20, n = 100) an exact product costs as much as half an assembly.
+LAG_FROM = 1500
+#: Absolute end of CG: ``r . P r`` (the squared decrement of the remaining error) below
+#: this is rounding (a centred point's polish had ``lambda^2 ~ 1e-11`` and its relative
+#: target unreachable, which re-factored every polish step).
+CG_FLOOR = 1e-20
+LAG_STEPS = 12
+LAG_TOL = 1e-10
+
+
+class _Newton:
+    """Equality-constrained Newton steps ``min g.dz + dz.H.dz/2`` s.t. ``A dz = 0`` of
+    one barrier run.
+
+    Keeps the regularisation rung that last factored (the next factor starts one rung
+    below it instead of paying a failed ``O(d^3)`` factorization per rung, about 1 s
+    each at ``d = 5000``; starting at it instead kept ``1e-6`` for good, and the
+    refinement then stalled), and for large problems the last factor, which preconditions
+    conjugate gradients on the exact Hessian products of the following steps
+    (:data:`LAG_FROM`); a new Hessian is assembled and factored when they do not
+    converge.
+    """
+
+    def __init__(self, A: NDArray, NE: NDArray | None, d: int):
+        self.Nz = None
+        self.A = A
+        if NE is not None:
+            # restrict x to null(E) (s is free), then handle the normalisation row
+            Nz = np.zeros((d + 1, NE.shape[1] + 1))
+            Nz[:d, : NE.shape[1]] = NE
+            Nz[d, -1] = 1.0
+            self.Nz = Nz
+            self.A = A[:1] @ Nz
+        self.rung = 0
+        self.lag = d >= LAG_FROM
+        self.project = None
+        self.strict = False  # exact steps (the polish): no forcing term
+        self.inexact = False  # the last step was an inexact (forcing-term) CG step
+        self.factors = 0
+        self.cg = 0
+
+    def step(self, g: NDArray, hessian, hv, fresh: bool = False
+             ) -> tuple[NDArray | None, float]:
+        """The step for gradient ``g`` and its squared Newton decrement ``dz.H.dz``;
+        ``hessian()`` assembles ``H``, ``hv`` its exact products (:func:`_hess_vec`, which
+        also give the decrement of a step that did not assemble ``H``: ``-g.dz`` is not
+        it for an inexact step). ``fresh``: a new factor and no forcing term (sets
+        :attr:`inexact` False unless the factor needs the refinement). ``(None, nan)``
+        when no step can be computed."""
+        strict = self.strict or fresh
+        self.inexact = False
+        Nz = self.Nz
+        hv_z = hv
+        if Nz is not None:
+            g = Nz.T @ g
+            hv = hv.restricted(Nz)
+        if self.lag and self.project is not None and not fresh:
+            dz, converged = _pcg(g, self.project, hv, LAG_TOL, LAG_STEPS, self,
+                                 forcing=not strict)
+            if converged:
+                self.inexact = True
+                dz = dz if Nz is None else Nz @ dz
+                return dz, hv_z.curvature(dz)
+        H = hessian()
+        out = _projector(H if Nz is None else Nz.T @ H @ Nz, self.A, self)
+        if out is None:
+            return None, float("nan")
+        self.factors += 1
+        self.project, reg = out
+        if reg < REFINE_FROM:
+            dz = -self.project(g)
+            dz = dz if Nz is None else Nz @ dz
+            # an H that factored unregularised is positive definite in floating point
+            return dz, float(dz @ H @ dz) if reg == 0 else hv_z.curvature(dz)
+        # H is not to be trusted (it needed the regularisation; it may be indefinite):
+        # the step and its decrement come from the exact products
+        dz = _pcg(g, self.project, hv, REFINE_TOL, REFINE_STEPS, self,
+                  forcing=not strict)[0]
+        self.inexact = not strict
+        dz = dz if Nz is None else Nz @ dz
+        return dz, hv_z.curvature(dz)
+
+
+def _projector(H, A, newton: _Newton | None):
+    """``r -> w`` solving ``[H A^T; A 0] [w; l] = [r; 0]`` by Cholesky of the
+    Jacobi-scaled ``H`` (regularised by the first rung of :data:`REGULARISATIONS` that
+    factors, from one below the last that did, see :class:`_Newton`), and the regularisation
+    used; ``None`` when no rung factors (then the pseudo-inverse of the eigenvalues
+    above ``1e-12`` of the largest is used).
 
     Near the central path's end the Hessian is ill-conditioned (``~t^2``) by the
     structure of the slacks, not by the variables; scaling by its diagonal and
@@ -337,34 +518,93 @@ def _solve_kkt(H, g, A):
     dg = np.where(dH > 0, np.sqrt(np.abs(dH)), 1.0)
     Hs = H / dg[:, None]
     Hs /= dg[None, :]
-    gs = g / dg
     As = A / dg[None, :]
     cf = None
     added = 0.0
     diag = np.einsum("ii->i", Hs)  # a view: regularise in place
-    for reg in (0.0, 1e-14, 1e-12, 1e-10):
+    first = max(newton.rung - 1, 0) if newton is not None else 0
+    for rung in range(first, len(REGULARISATIONS)):
+        reg = REGULARISATIONS[rung]
         diag += reg - added
         added = reg
         try:
             cf = sla.cho_factor(Hs, check_finite=False)
+            if newton is not None:
+                newton.rung = rung
             break
         except (np.linalg.LinAlgError, ValueError):
             continue
     diag -= added
     if cf is not None:
-        Hi_g = sla.cho_solve(cf, gs, check_finite=False)
-        Hi_A = sla.cho_solve(cf, As.T, check_finite=False)
+        def inv(b):
+            return sla.cho_solve(cf, b, check_finite=False)
     else:
         w, V = np.linalg.eigh(Hs)
         keep = w > 1e-12 * max(w.max(), 1e-300)
         if not keep.any():
             return None
-        Vi = V[:, keep] / w[keep]
-        Hi_g = Vi @ (V[:, keep].T @ gs)
-        Hi_A = Vi @ (V[:, keep].T @ As.T)
+        Vk = V[:, keep]
+        Vi = Vk / w[keep]
+
+        def inv(b):
+            return Vi @ (Vk.T @ b)
+        added = np.inf
+    Hi_A = inv(As.T)
     M = As @ Hi_A
-    try:
-        lam = np.linalg.solve(M, -(As @ Hi_g))
-    except np.linalg.LinAlgError:
-        lam = np.linalg.lstsq(M, -(As @ Hi_g), rcond=None)[0]
-    return -(Hi_g + Hi_A @ lam) / dg
+    def multipliers(b):
+        try:
+            return np.linalg.solve(M, b)
+        except np.linalg.LinAlgError:  # dependent constraints: least squares multipliers
+            return np.linalg.lstsq(M, b, rcond=None)[0]
+
+    def project(r):
+        y = inv(r / dg)
+        return (y - Hi_A @ multipliers(As @ y)) / dg
+    return project, added
+
+
+def _pcg(g, project, hv, tol, maxit, newton: _Newton | None = None, forcing: bool = False):
+    """Projected preconditioned conjugate gradients for ``min g.dz + dz.H.dz/2`` s.t.
+    ``A dz = 0`` (Gould, Hribar and Nocedal, SIAM J. Sci. Comput. 23, 2001): ``hv`` the
+    products by ``H``, ``project`` a :func:`_projector` (its first iterate is the
+    factor's own step). Returns the iterate of least ``r . P r`` and whether that fell
+    below ``tol`` times its start; stops early when rounding of the products makes it
+    grow a thousandfold.
+
+    ``forcing``: an inexact Newton step (Eisenstat and Walker, SIAM J. Sci. Comput. 17,
+    1996): the tolerance relaxes to ``min(0.1, r0 . P r0)^2``, the square of the
+    forcing term ``eta = min(0.1, lambda^2)`` (``r0 . P r0`` estimates the squared
+    decrement ``lambda^2``), which keeps the quadratic convergence of the centering.
+    """
+    z = project(g)
+    r = g.copy()
+    p = -z
+    rz0 = rz = float(r @ z)
+    if not rz0 > 0:
+        return -z, bool(rz0 == 0)
+    if forcing:
+        tol = max(tol, min(0.1, rz0) ** 2)
+    x = np.zeros_like(g)
+    best, best_rz = -z, np.inf
+    for _ in range(maxit):
+        Hp = hv(p)
+        # the curvature from the slack directions (no cancellation), when available
+        pHp = hv.curvature(p) if hasattr(hv, "curvature") else float(p @ Hp)
+        if not (pHp > 0 and np.isfinite(pHp)):
+            break
+        a = rz / pHp
+        x += a * p
+        r += a * Hp
+        z = project(r)
+        rz_new = float(r @ z)
+        if newton is not None:
+            newton.cg += 1
+        if rz_new < best_rz:
+            best, best_rz = x.copy(), rz_new
+        elif rz_new > 1e3 * min(best_rz, rz0):
+            break
+        if not rz_new > max(tol * rz0, CG_FLOOR):
+            return best, True
+        p = -z + (rz_new / rz) * p
+        rz = rz_new
+    return best, False

@@ -164,10 +164,25 @@ def _real_form(HA: NDArray, HB: NDArray, complex_x: bool, out: NDArray | None = 
         np.subtract(HA.real, HB.real, out=H[n:, n:])
     # the real form of (Hermitian part of HA, symmetric part of HB) is the symmetric
     # part of the real form of (HA, HB): symmetrize once, in place, with the 1/2
-    Ht = H.T.copy()
-    H += Ht
-    H *= 0.25
+    _symmetrize(H, 0.25)
     return H
+
+
+def _symmetrize(H: NDArray, scale: float, bs: int = 256) -> None:
+    """``H <- scale (H + H^T)`` in place, by square tiles: a transposed copy of a large
+    matrix strides through memory (0.7 s for ``5000 x 5000``), a tile's fits in cache."""
+    k = H.shape[0]
+    if k <= 2 * bs:
+        Ht = H.T.copy()
+        H += Ht
+        H *= scale
+        return
+    for i in range(0, k, bs):
+        for j in range(i, k, bs):
+            T = H[i:i + bs, j:j + bs] + H[j:j + bs, i:i + bs].T
+            T *= scale
+            H[i:i + bs, j:j + bs] = T
+            H[j:j + bs, i:i + bs] = T.T
 
 
 class KroneckerOperator(BlockOperator):
@@ -227,7 +242,8 @@ class KroneckerOperator(BlockOperator):
 
     def blocks(self, x):  # noqa: D102
         X = self.X(x)
-        return [Cg @ X @ Ug for Cg, Ug in zip(self.C, self.U, strict=True)]
+        return [Cg @ X if eye else Cg @ X @ Ug
+                for Cg, Ug, eye in zip(self.C, self.U, self._u_eye, strict=True)]
 
     def _grad(self, G: NDArray) -> NDArray:
         """Real gradient of ``Re tr(G^T X)``-type functionals: ``(Re G, -Im G)``."""
@@ -238,8 +254,10 @@ class KroneckerOperator(BlockOperator):
 
     def adjoint(self, W):  # noqa: D102
         G = np.zeros((self.p, self.q), dtype=complex)
-        for Cg, Ug, Wg in zip(self.C, self.U, W, strict=True):
-            if len(Wg):
+        for Cg, Ug, Wg, eye in zip(self.C, self.U, W, self._u_eye, strict=True):
+            if len(Wg) and eye:
+                G += np.einsum("krs,ksj->jr", Wg, Cg, optimize=True)
+            elif len(Wg):
                 G += np.einsum("kir,krs,ksj->ji", Ug, Wg, Cg, optimize=True)
         return self._grad(G)
 

@@ -1,0 +1,197 @@
+"""Newton steps of the structured barrier method (:mod:`phasesync._barrier`).
+
+The exact Hessian products must agree with the assembled Hessian; a step whose factor
+had to be regularised (an assembled Hessian made indefinite by rounding) must still be
+the exact Newton step, refined by projected CG on the exact products; a factor kept
+from an earlier step (large problems) must precondition CG to the same step; and the
+tiled symmetrization of large Hessians must be exact.
+"""
+
+import numpy as np
+import pytest
+
+from phasesync import _barrier as B
+from phasesync._alignment import AlignmentProblem
+from phasesync._operators import _symmetrize
+
+
+def _point(real, m=3, n=4, seed=1):
+    rng = np.random.default_rng(seed)
+    mats = [rng.standard_normal((m, m)) + (0 if real else 1j) * rng.standard_normal((m, m))
+            for _ in range(n)]
+    P = AlignmentProblem(mats)
+    op, R = P.operator, P._N
+    cs = B._sides(0.9, op.real)
+    x = rng.standard_normal(op.d)
+    s = -1e3  # deep inside: every slack positive definite
+    st = B._State(op, R, cs, x, s)
+    assert st.ok
+    return op, R, cs, s, st, rng
+
+
+@pytest.mark.parametrize("real", [False, True])
+def test_exact_products_match_the_assembled_hessian(real):
+    op, R, cs, s, st, rng = _point(real)
+    g, hessian = B._assemble(op, R, cs, 1.0, s, st)
+    H = hessian()
+    for _ in range(3):
+        v = rng.standard_normal(op.d + 1)
+        Hv = B._hess_vec(op, R, cs, s, st, v)
+        assert np.abs(H @ v - Hv).max() <= 1e-12 * np.abs(H).max() * np.abs(v).max() * op.d
+
+
+def test_exact_products_match_the_assembled_hessian_of_a_scaling_operator():
+    from phasesync._operators import ScalingOperator
+
+    rng = np.random.default_rng(2)
+    r = 6
+    op = ScalingOperator(rng.standard_normal((r, r)) + 3 * np.eye(r))
+    R = [np.eye(r)[None]]
+    cs = B._sides(1.1, op.real)
+    s = -1e3
+    st = B._State(op, R, cs, rng.uniform(0.5, 2.0, r), s)
+    assert st.ok
+    H = B._assemble(op, R, cs, 1.0, s, st)[1]()
+    v = rng.standard_normal(r + 1)
+    np.testing.assert_allclose(B._hess_vec(op, R, cs, s, st, v), H @ v,
+                               atol=1e-12 * np.abs(H).max() * np.abs(v).max() * r)
+
+
+class _Dense:
+    """Exact products of an explicit Hessian, with the interface of
+    :class:`phasesync._barrier._ExactHessian`."""
+
+    def __init__(self, H, basis=None):
+        self.H, self.basis = H, basis
+
+    def restricted(self, basis):
+        return _Dense(self.H, basis)
+
+    def __call__(self, v):
+        if self.basis is None:
+            return self.H @ v
+        return self.basis.T @ (self.H @ (self.basis @ v))
+
+    def curvature(self, v):
+        w = v if self.basis is None else self.basis @ v
+        return float(w @ self.H @ w)
+
+
+def _kkt_solution(H, g, A):
+    n, q = H.shape[0], A.shape[0]
+    K = np.block([[H, A.T], [A, np.zeros((q, q))]])
+    return np.linalg.solve(K, np.concatenate([-g, np.zeros(q)]))[:n]
+
+
+def _spd(rng, n, cond):
+    Q = np.linalg.qr(rng.standard_normal((n, n)))[0]
+    w = np.geomspace(1.0, 1.0 / cond, n)
+    D = np.exp(rng.uniform(-3, 3, n))  # a badly scaled diagonal (undone by Jacobi)
+    return (D[:, None] * (Q * w) @ Q.T) * D[None, :]
+
+
+def test_regularised_factor_is_refined_to_the_exact_step():
+    rng = np.random.default_rng(3)
+    n = 40
+    Q = np.linalg.qr(rng.standard_normal((n, n)))[0]
+    Hs = (Q * np.geomspace(1.0, 1e-9, n)) @ Q.T
+    Hs /= np.sqrt(np.outer(np.diag(Hs), np.diag(Hs)))  # unit diagonal
+    w, V = np.linalg.eigh(Hs)
+    D = np.exp(rng.uniform(-3, 3, n))  # a badly scaled problem (undone by Jacobi)
+    H = D[:, None] * Hs * D[None, :]
+    # the "assembled" Hessian: exact plus a symmetric rounding-like error along the
+    # least curvatures, making it indefinite at 1e-8 of its Jacobi-scaled diagonal
+    Eh = (V[:, :3] * (np.array([-3e-8, 2e-8, -1e-8]) - w[:3])) @ V[:, :3].T
+    Hf = D[:, None] * (Hs + Eh) * D[None, :]
+    dg = np.sqrt(np.diag(Hf))
+    assert np.linalg.eigvalsh(Hf / dg[:, None] / dg[None, :]).min() < -1e-9
+    g = rng.standard_normal(n)
+    A = rng.standard_normal((1, n))
+    exact = _kkt_solution(H, g, A)
+
+    newton = B._Newton(A, None, n - 1)
+    newton.strict = True  # exact steps (the polish); the centering stops CG earlier
+    dz, dec2 = newton.step(g, lambda: Hf, _Dense(H))
+    assert newton.rung > 0 and B.REGULARISATIONS[newton.rung] >= B.REFINE_FROM
+    err = np.sqrt((dz - exact) @ H @ (dz - exact) / (exact @ H @ exact))
+    assert err < 1e-5
+    assert abs(A @ dz).max() < 1e-10 * np.abs(A).max() * np.abs(dz).max()
+    assert dec2 == pytest.approx(exact @ H @ exact, rel=1e-4)
+
+    # the factored step alone (no exact products) is far off: the refinement matters
+    unrefined = B._Newton(A, None, n - 1)
+    unrefined.strict = True
+    B_saved = B.REFINE_FROM
+    try:
+        B.REFINE_FROM = np.inf
+        dz0, _ = unrefined.step(g, lambda: Hf, _Dense(H))
+    finally:
+        B.REFINE_FROM = B_saved
+    err0 = np.sqrt((dz0 - exact) @ H @ (dz0 - exact) / (exact @ H @ exact))
+    assert err0 > 100 * err
+
+
+def test_kept_factor_preconditions_the_next_step():
+    rng = np.random.default_rng(4)
+    n = 60
+    H0 = _spd(rng, n, 1e4)
+    W = H0 @ rng.standard_normal((n, 3)) * 0.3
+    H1 = H0 + W @ W.T  # the next step's Hessian: a rank-3 change of the factored one
+    A = rng.standard_normal((2, n))
+    g = rng.standard_normal(n)
+    newton = B._Newton(A, None, B.LAG_FROM)  # large problem: keeps its factor
+    assert newton.lag
+    newton.step(g, lambda: H0, _Dense(H0))
+    assert newton.factors == 1
+
+    def never():
+        raise AssertionError("the kept factor should have been used")
+
+    newton.strict = True
+    dz, _ = newton.step(g, never, _Dense(H1))
+    exact = _kkt_solution(H1, g, A)
+    assert newton.factors == 1 and newton.cg > 0
+    err = np.sqrt((dz - exact) @ H1 @ (dz - exact) / (exact @ H1 @ exact))
+    assert err < 1e-4
+    # a Hessian far from the kept factor: CG does not converge, a new factor is made
+    H2 = _spd(rng, n, 1e6)
+    dz2, _ = newton.step(g, lambda: H2, _Dense(H2))
+    assert newton.factors == 2
+    np.testing.assert_allclose(dz2, _kkt_solution(H2, g, A), rtol=1e-6,
+                               atol=1e-8 * np.abs(dz2).max())
+
+
+def test_equality_constrained_step_matches_the_kkt_solution():
+    rng = np.random.default_rng(5)
+    n = 30
+    H = _spd(rng, n + 1, 1e3)
+    E = np.linalg.qr(rng.standard_normal((n, 4)))[0].T  # orthonormal rows, on x only
+    c = rng.standard_normal(n)
+    A = np.hstack([np.vstack([c[None], E]), np.zeros((5, 1))])
+    import scipy.linalg as sla
+    newton = B._Newton(A, sla.null_space(E), n)
+    g = rng.standard_normal(n + 1)
+    dz, dec2 = newton.step(g, lambda: H, _Dense(H))
+    exact = _kkt_solution(H, g, A)
+    np.testing.assert_allclose(dz, exact, rtol=1e-8, atol=1e-10 * np.abs(exact).max())
+    assert dec2 == pytest.approx(exact @ H @ exact, rel=1e-8)
+
+
+@pytest.mark.parametrize("k", [7, 513, 1000])
+def test_tiled_symmetrization_is_exact(k):
+    H = np.random.default_rng(k).standard_normal((k, k))
+    ref = (H + H.T) * 0.25
+    _symmetrize(H, 0.25)
+    assert np.array_equal(H, ref)
+
+
+@pytest.mark.parametrize("real", [False, True])
+def test_curvature_is_the_quadratic_form(real):
+    op, R, cs, s, st, rng = _point(real)
+    H = B._assemble(op, R, cs, 1.0, s, st)[1]()
+    hv = B._ExactHessian(op, R, cs, s, st)
+    for _ in range(3):
+        v = rng.standard_normal(op.d + 1)
+        assert hv.curvature(v) == pytest.approx(float(v @ H @ v), rel=1e-10)
+        assert hv.curvature(v) == pytest.approx(float(v @ hv(v)), rel=1e-10)
+
