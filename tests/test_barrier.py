@@ -195,3 +195,20 @@ def test_curvature_is_the_quadratic_form(real):
         assert hv.curvature(v) == pytest.approx(float(v @ H @ v), rel=1e-10)
         assert hv.curvature(v) == pytest.approx(float(v @ hv(v)), rel=1e-10)
 
+
+
+def test_dual_refinement_solve_handles_singular_systems():
+    # refine_duals' Hessian solve: Cholesky, regularised when singular (an SVD least
+    # squares took over 40 s at d = 5000); b in the range gives a y with Hs y ~ b
+    from phasesync._sector import _psd_solve
+
+    rng = np.random.default_rng(6)
+    V = rng.standard_normal((30, 20))
+    Hs = V @ V.T
+    Hs /= np.sqrt(np.outer(np.diag(Hs), np.diag(Hs)))
+    b = Hs @ rng.standard_normal(30)
+    y = _psd_solve(Hs, b)
+    assert y is not None
+    assert np.linalg.norm(Hs @ y - b) <= 1e-6 * np.linalg.norm(b)
+    Hpd = Hs + np.eye(30)
+    np.testing.assert_allclose(_psd_solve(Hpd, b), np.linalg.solve(Hpd, b), rtol=1e-10)

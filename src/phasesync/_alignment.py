@@ -782,10 +782,11 @@ class AlignmentProblem:
         d = self.operator.d
         if d >= LARGE_D:
             # dense Newton steps in d unknowns: one Cholesky of a d x d Hessian each
-            logger.info("diversity of %d %d x %d matrices: %d real unknowns; a barrier "
-                        "Newton step factors a %d x %d Hessian (about %.1f s here) and a "
-                        "bracket takes a few hundred steps", len(self.mats), self.m, self.m,
-                        d, d, d, d ** 3 / 3 / NEWTON_FLOPS)
+            logger.info("diversity of %d %d x %d matrices: %d real unknowns; a bracket "
+                        "takes a few hundred barrier Newton steps, each a factor of a %d x "
+                        "%d Hessian (about %.1f s here) or, while it preconditions them "
+                        "well, conjugate gradients on exact products", len(self.mats),
+                        self.m, self.m, d, d, d, d ** 3 / 3 / NEWTON_FLOPS)
         x0, warm = self.warm_start()
         initial = max(ACTIVE_INITIAL, self.operator.d + 1)
         if len(self.members) <= initial:

@@ -320,7 +320,6 @@ def refine_duals(op: BlockOperator, duals: list[NDArray], c_norm: NDArray, alpha
     afresh). Whatever comes out is checked by :func:`farkas_bound`; this only makes a
     good candidate exact enough to pass.
     """
-    import scipy.linalg as sla
 
     cs = lmi_sides(alpha, op.real)
     Z = _hermitian_duals(duals, cs.size)
@@ -337,10 +336,10 @@ def refine_duals(op: BlockOperator, duals: list[NDArray], c_norm: NDArray, alpha
         dH = np.diag(H)
         dg = np.where(dH > 0, np.sqrt(np.abs(dH)), 1.0)
         Hs = H / dg[:, None] / dg[None, :]
-        try:
-            y = sla.lstsq(Hs, -r / dg, cond=1e-14)[0] / dg
-        except (np.linalg.LinAlgError, ValueError):
+        y = _psd_solve(Hs, -r / dg)
+        if y is None:
             return None
+        y = y / dg
         B = op.blocks(y)
         new = []
         for Zg, Bg in zip(Z, B, strict=True):
@@ -349,6 +348,32 @@ def refine_duals(op: BlockOperator, duals: list[NDArray], c_norm: NDArray, alpha
             new.append(Zg + (D + np.swapaxes(D.conj(), -1, -2)) / 2)
         Z = new
     return Z
+
+
+#: Largest system solved by least squares (an SVD: at d = 5000 one took over 40 s, and
+#: dual refinement solved three) when its Cholesky fails.
+LSTSQ_MAX_D = 1500
+
+
+def _psd_solve(Hs: NDArray, b: NDArray) -> NDArray | None:
+    """``Hs y = b`` for a positive semidefinite ``Hs`` with unit diagonal: Cholesky,
+    regularised up to ``1e-8`` when it fails, then least squares (small systems only);
+    ``None`` when none applies. Any ``y`` serves (the result is checked)."""
+    import scipy.linalg as sla
+
+    n = Hs.shape[0]
+    for reg in (0.0, 1e-12, 1e-10, 1e-8):
+        try:
+            cf = sla.cho_factor(Hs + reg * np.eye(n) if reg else Hs, check_finite=False)
+            return sla.cho_solve(cf, b, check_finite=False)
+        except (np.linalg.LinAlgError, ValueError):
+            continue
+    if n > LSTSQ_MAX_D:
+        return None
+    try:
+        return sla.lstsq(Hs, b, cond=1e-14)[0]
+    except (np.linalg.LinAlgError, ValueError):
+        return None
 
 
 def certified_level(bound, alpha: float, tol: float) -> float | None:
