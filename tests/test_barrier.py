@@ -197,18 +197,22 @@ def test_curvature_is_the_quadratic_form(real):
 
 
 
-def test_dual_refinement_solve_handles_singular_systems():
-    # refine_duals' Hessian solve: Cholesky, regularised when singular (an SVD least
-    # squares took over 40 s at d = 5000); b in the range gives a y with Hs y ~ b
-    from phasesync._sector import _psd_solve
+@pytest.mark.parametrize("large", [False, True])
+def test_dual_refinement_solve_handles_singular_systems(large, monkeypatch):
+    # refine_duals' Hessian solve: least squares for small systems, Cholesky regularised
+    # when singular for large ones (an SVD least squares took over 40 s at d = 5000);
+    # b in the range gives a y with Hs y ~ b
+    import phasesync._sector as S
 
+    if large:
+        monkeypatch.setattr(S, "LSTSQ_MAX_D", 10)
     rng = np.random.default_rng(6)
     V = rng.standard_normal((30, 20))
     Hs = V @ V.T
     Hs /= np.sqrt(np.outer(np.diag(Hs), np.diag(Hs)))
     b = Hs @ rng.standard_normal(30)
-    y = _psd_solve(Hs, b)
+    y = S._psd_solve(Hs, b)
     assert y is not None
     assert np.linalg.norm(Hs @ y - b) <= 1e-6 * np.linalg.norm(b)
     Hpd = Hs + np.eye(30)
-    np.testing.assert_allclose(_psd_solve(Hpd, b), np.linalg.solve(Hpd, b), rtol=1e-10)
+    np.testing.assert_allclose(S._psd_solve(Hpd, b), np.linalg.solve(Hpd, b), rtol=1e-10)

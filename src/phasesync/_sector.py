@@ -351,29 +351,29 @@ def refine_duals(op: BlockOperator, duals: list[NDArray], c_norm: NDArray, alpha
 
 
 #: Largest system solved by least squares (an SVD: at d = 5000 one took over 40 s, and
-#: dual refinement solved three) when its Cholesky fails.
+#: dual refinement solves three); larger ones by Cholesky.
 LSTSQ_MAX_D = 1500
 
 
 def _psd_solve(Hs: NDArray, b: NDArray) -> NDArray | None:
-    """``Hs y = b`` for a positive semidefinite ``Hs`` with unit diagonal: Cholesky,
-    regularised up to ``1e-8`` when it fails, then least squares (small systems only);
-    ``None`` when none applies. Any ``y`` serves (the result is checked)."""
+    """``Hs y = b`` for a positive semidefinite ``Hs`` with unit diagonal: least squares
+    (cutoff ``1e-14``) up to :data:`LSTSQ_MAX_D` unknowns, Cholesky regularised up to
+    ``1e-8`` above; ``None`` when it fails. Any ``y`` serves (the result is checked)."""
     import scipy.linalg as sla
 
     n = Hs.shape[0]
+    if n <= LSTSQ_MAX_D:
+        try:
+            return sla.lstsq(Hs, b, cond=1e-14)[0]
+        except (np.linalg.LinAlgError, ValueError):
+            return None
     for reg in (0.0, 1e-12, 1e-10, 1e-8):
         try:
             cf = sla.cho_factor(Hs + reg * np.eye(n) if reg else Hs, check_finite=False)
             return sla.cho_solve(cf, b, check_finite=False)
         except (np.linalg.LinAlgError, ValueError):
             continue
-    if n > LSTSQ_MAX_D:
-        return None
-    try:
-        return sla.lstsq(Hs, b, cond=1e-14)[0]
-    except (np.linalg.LinAlgError, ValueError):
-        return None
+    return None
 
 
 def certified_level(bound, alpha: float, tol: float) -> float | None:
