@@ -6,9 +6,9 @@ bracket width at tol = 1e-6, and compares with plain bisection that rebuilds the
 problem of Proposition 1 at every step.
 
 Run:  python benchmarks/bench_diversity.py [--quick]
-      python benchmarks/bench_diversity.py --large   (m = 10, 20, 50; n = 2, 10, 100: time,
-      peak memory and solves; targets m = 20, n = 100 < 10 s and m = 50, n = 10 < 60 s,
-      both within 2 GB)
+      python benchmarks/bench_diversity.py --large [--no-m50]  (m = 10, 20, 50; n = 2, 10,
+      100: time, peak memory and solves; targets m = 20, n = 100 < 10 s and m = 50,
+      n = 10 < 60 s, both within 2 GB; m = 50, n = 10 takes about 5 minutes here)
 """
 
 from __future__ import annotations
@@ -104,9 +104,9 @@ def large() -> None:
     for m, ns in ((10, (2, 10, 100)), (20, (2, 10, 100)), (50, (2, 10))):
         for n in ns:
             mats = alignable_set(n, m, 1.0, rng)
-            if (m, n) == (50, 10) and "--m50" not in sys.argv:
-                print("m= 50 n=  10: skipped (dense Newton steps in 5000 unknowns, ~3 s each,"
-                      " a few hundred of them; run with --m50)", flush=True)
+            if (m, n) == (50, 10) and "--no-m50" in sys.argv:
+                print("m= 50 n=  10: skipped (--no-m50; about 5 minutes: barrier steps in "
+                      "5000 unknowns)", flush=True)
                 continue
             t = time.perf_counter()
             d = AlignmentProblem(mats).diversity(1e-6)
