@@ -14,7 +14,10 @@ path following, long steps): for ``t = t_0, 10 t_0, ...`` the centering problem
 is solved by damped Newton steps (``1/(1 + lambda)``, feasible for self-concordant
 barriers). The Newton system uses the operator's structured Hessian
 (:meth:`phasesync._operators.BlockOperator.hessian`), so its cost is that of the
-operator, not that of a dense conic KKT system.
+operator, not that of a dense conic KKT system. Where that assembled Hessian needs a
+regularisation to factor (ill-conditioned members), and for large problems where a
+factor is kept for later steps, the step is computed by projected conjugate gradients
+on exact Hessian products preconditioned by the factor (:class:`_Newton`).
 
 Outcome. ``s`` is a lower bound on the optimum (a primal point) and ``s + nu/t``
 (``nu`` the barrier parameter) an upper bound at a central point. The solve stops as
