@@ -490,16 +490,16 @@ class _Newton:
         if out is None:
             return None, float("nan")
         self.factors += 1
-        self.project, reg = out
+        project, reg = out
+        self.project = project
         if reg < REFINE_FROM:
-            dz = -self.project(g)
+            dz = -project(g)
             dz = dz if Nz is None else Nz @ dz
             # an H that factored unregularised is positive definite in floating point
             return dz, float(dz @ H @ dz) if reg == 0 else hv_z.curvature(dz)
         # H is not to be trusted (it needed the regularisation; it may be indefinite):
         # the step and its decrement come from the exact products
-        dz = _pcg(g, self.project, hv, REFINE_TOL, REFINE_STEPS, self,
-                  forcing=not strict)[0]
+        dz = _pcg(g, project, hv, REFINE_TOL, REFINE_STEPS, self, forcing=not strict)[0]
         self.inexact = not strict
         dz = dz if Nz is None else Nz @ dz
         return dz, hv_z.curvature(dz)
