@@ -528,3 +528,16 @@ def test_align_never_infeasible_from_tolerance_truncated_members():
     assert Q.truncated
     for a in (alpha + 7e-4, 0.75):
         assert align(mats, a).status != "infeasible"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("n, m, alpha, real, seed", [(3, 28, 0.9, False, 1), (3, 40, 0.6, True, 3)])
+def test_planted_brackets_of_large_members_contain_the_diversity(n, m, alpha, real, seed):
+    # 1568 and 1600 real unknowns: the barrier keeps its factors as CG preconditioners
+    # (LAG_FROM); whatever the inexact steps return, the bracket must contain alpha
+    import phasesync._barrier as B
+
+    P = planted_phase_set(n, m, alpha, seed=seed, real=real)
+    assert AlignmentProblem(P.matrices).operator.d >= B.LAG_FROM
+    d = diversity(P.matrices)
+    check_contains(P, d)
