@@ -258,11 +258,13 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
 
 def _decrement(g: NDArray, dz: NDArray, curvature: float, inexact: bool) -> float:
     """The squared Newton decrement used by the centering tests: the step's curvature
-    ``dz.H.dz``; for an inexact (CG) step, or a negative curvature, the larger of it
-    and ``-g.dz`` (equal for an exact step). Near the boundary the slacks' inverses
-    lose positive definiteness to rounding and the curvature can come out negative
-    (measured at m = 50): such a value must not pass for a centred point."""
-    if curvature >= 0 and not inexact:
+    ``dz.H.dz``; for an inexact (CG) step, the larger of it and ``-g.dz`` (equal for
+    an exact step): near the boundary the slacks' inverses lose positive definiteness
+    to rounding and the curvature of a CG step came out negative at m = 50, which must
+    not pass for a centred point. For an exact step the curvature is kept as it is
+    (taking the larger there too made the final aligners of planted 28 x 28 sets worse
+    conditioned: upper ends 0.9315 instead of 0.9007 for a diversity of 0.9)."""
+    if not inexact:
         return curvature
     return max(curvature, -float(g @ dz))
 
@@ -436,13 +438,12 @@ class _Newton:
     """Equality-constrained Newton steps ``min g.dz + dz.H.dz/2`` s.t. ``A dz = 0`` of
     one barrier run.
 
-    Keeps the regularisation rung that last factored (the next factor starts one rung
-    below it instead of paying a failed ``O(d^3)`` factorization per rung, about 1 s
-    each at ``d = 5000``; starting at it instead kept ``1e-6`` for good, and the
-    refinement then stalled), and for large problems the last factor, which preconditions
-    conjugate gradients on the exact Hessian products of the following steps
-    (:data:`LAG_FROM`); a new Hessian is assembled and factored when they do not
-    converge.
+    Records the regularisation rung that last factored (every factor starts at no
+    regularisation: starting one rung below the last made the steps of planted 28 x 28
+    sets less exact and their final aligners worse conditioned), and for large problems
+    the last factor, which preconditions conjugate gradients on the exact Hessian
+    products of the following steps (:data:`LAG_FROM`); a new Hessian is assembled and
+    factored when they do not converge.
     """
 
     def __init__(self, A: NDArray, NE: NDArray | None, d: int):
@@ -508,7 +509,7 @@ class _Newton:
 def _projector(H, A, newton: _Newton | None):
     """``r -> w`` solving ``[H A^T; A 0] [w; l] = [r; 0]`` by Cholesky of the
     Jacobi-scaled ``H`` (regularised by the first rung of :data:`REGULARISATIONS` that
-    factors, from one below the last that did, see :class:`_Newton`), and the regularisation
+    factors), and the regularisation
     used; ``None`` when no rung factors (then the pseudo-inverse of the eigenvalues
     above ``1e-12`` of the largest is used).
 
@@ -525,8 +526,7 @@ def _projector(H, A, newton: _Newton | None):
     cf = None
     added = 0.0
     diag = np.einsum("ii->i", Hs)  # a view: regularise in place
-    first = max(newton.rung - 1, 0) if newton is not None else 0
-    for rung in range(first, len(REGULARISATIONS)):
+    for rung in range(len(REGULARISATIONS)):
         reg = REGULARISATIONS[rung]
         diag += reg - added
         added = reg
