@@ -8,7 +8,7 @@ problem of Proposition 1 at every step.
 Run:  python benchmarks/bench_diversity.py [--quick]
       python benchmarks/bench_diversity.py --large [--no-m50]  (m = 10, 20, 50; n = 2, 10,
       100: time, peak memory and solves; targets m = 20, n = 100 < 10 s and m = 50,
-      n = 10 < 60 s, both within 2 GB; m = 50, n = 10 takes about 5 minutes here)
+      n = 10 < 60 s, both within 2 GB; m = 50, n = 10 takes about 4-5 minutes here)
 """
 
 from __future__ import annotations
@@ -105,7 +105,7 @@ def large() -> None:
         for n in ns:
             mats = alignable_set(n, m, 1.0, rng)
             if (m, n) == (50, 10) and "--no-m50" in sys.argv:
-                print("m= 50 n=  10: skipped (--no-m50; about 5 minutes: barrier steps in "
+                print("m= 50 n=  10: skipped (--no-m50; about 4-5 minutes: barrier steps in "
                       "5000 unknowns)", flush=True)
                 continue
             t = time.perf_counter()
