@@ -250,9 +250,9 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
     if last_t is not None:
         x, s, st, duals = _polish(op, R, cs, newton, t, x, s, st)
         gap = nu / last_t
-    log.debug("barrier at %.9f: %s after %d Newton steps (%d factored Hessians, %d CG "
-              "iterations), margin %.3g, gap %.3g", alpha, status, steps, newton.factors,
-              newton.cg, s, gap)
+    log.debug("barrier at %.9f: %s after %d Newton steps (%d factored Hessians, the last "
+              "regularised by %.0e; %d CG iterations), margin %.3g, gap %.3g", alpha, status,
+              steps, newton.factors, REGULARISATIONS[newton.rung], newton.cg, s, gap)
     return BarrierResult(status, x, float(s), float(gap), duals, steps)
 
 
@@ -438,8 +438,8 @@ class _Newton:
     """Equality-constrained Newton steps ``min g.dz + dz.H.dz/2`` s.t. ``A dz = 0`` of
     one barrier run.
 
-    Records the regularisation rung that last factored (every factor starts at no
-    regularisation: starting one rung below the last made the steps of planted 28 x 28
+    Records the regularisation rung that last factored, for the log (every factor starts
+    at no regularisation: starting one rung below the last made the steps of planted 28 x 28
     sets less exact and their final aligners worse conditioned), and for large problems
     the last factor, which preconditions conjugate gradients on the exact Hessian
     products of the following steps (:data:`LAG_FROM`); a new Hessian is assembled and
