@@ -76,6 +76,9 @@ class _Dense:
         w = v if self.basis is None else self.basis @ v
         return float(w @ self.H @ w)
 
+    def with_curvature(self, v):
+        return self(v), self.curvature(v)
+
 
 def _kkt_solution(H, g, A):
     n, q = H.shape[0], A.shape[0]
@@ -194,6 +197,8 @@ def test_curvature_is_the_quadratic_form(real):
         v = rng.standard_normal(op.d + 1)
         assert hv.curvature(v) == pytest.approx(float(v @ H @ v), rel=1e-10)
         assert hv.curvature(v) == pytest.approx(float(v @ hv(v)), rel=1e-10)
+        Hv, q = hv.with_curvature(v)
+        assert np.array_equal(Hv, hv(v)) and q == hv.curvature(v)
 
 
 

@@ -262,8 +262,8 @@ def _decrement(g: NDArray, dz: NDArray, curvature: float, inexact: bool) -> floa
     an exact step): near the boundary the slacks' inverses lose positive definiteness
     to rounding and the curvature of a CG step came out negative at m = 50, which must
     not pass for a centred point. For an exact step the curvature is kept as it is
-    (taking the larger there too made the final aligners of planted 28 x 28 sets worse
-    conditioned: upper ends 0.9315 instead of 0.9007 for a diversity of 0.9)."""
+    (taking the larger there too made the final aligner of a planted 28 x 28 set worse
+    conditioned: upper end 0.9315 instead of 0.9005 for a diversity of 0.9)."""
     if not inexact:
         return curvature
     return max(curvature, -float(g @ dz))
@@ -357,26 +357,34 @@ def _slack_directions(op, R, cs, v):
             for Bg, Rg in zip(op.blocks(v[:op.d]), R, strict=True)]
 
 
-def _hess_vec(op, R, cs, s, st, v):
+def _hess_vec(op, R, cs, s, st, v, curvature: bool = False):
     """``H v`` for the Hessian of :func:`_assemble`, from the operator itself:
     ``sum_ak <Y S_ak(v) Y, S_ak(e_p)>`` (:func:`_slack_directions`), no Kronecker
     assembly. Its rounding is relative to ``Y F Y`` of each block, while the assembled
     Hessian of :meth:`phasesync._operators.BlockOperator.hessian` subtracts terms of
     the size of the largest block's curvature (members of condition 1e7 made it
-    indefinite by 1e-6 of its diagonal): the exact products refine its steps."""
-    W, trs = [], 0.0
+    indefinite by 1e-6 of its diagonal): the exact products refine its steps.
+
+    ``curvature``: also return ``v . H v = sum_ak tr(Y S_ak(v) Y S_ak(v)) + v_s^2 /
+    (1 - s)^2`` from the same products (nonnegative up to the rounding of each term;
+    ``v . (H v)`` splits ``S(v)`` into its two parts and loses to cancellation what a
+    step along ``S(v) ~ 0`` needs: a decrement of -9e7 was measured that way at m = 50).
+    """
+    vs = float(v[op.d])
+    W, trs, q = [], 0.0, 0.0
     for Yg, F, Rg in zip(st.Y, _slack_directions(op, R, cs, v), R, strict=True):
-        YFY = Yg @ F @ Yg
+        YF = Yg @ F
+        YFY = YF @ Yg
         W.append(np.einsum("a,akij->kij", cs, YFY))
         trs += float(np.einsum("akij,kji->", YFY, np.broadcast_to(Rg, YFY.shape[1:])).real)
-    return np.append(op.adjoint(W), -trs + float(v[op.d]) / (1.0 - s) ** 2)
+        if curvature:
+            q += float(np.einsum("akij,akji->", YF, YF).real)
+    Hv = np.append(op.adjoint(W), -trs + vs / (1.0 - s) ** 2)
+    return (Hv, q + vs ** 2 / (1.0 - s) ** 2) if curvature else Hv
 
 
 def _curvature(op, R, cs, s, st, v) -> float:
-    """``v . H v = sum_ak tr(Y S_ak(v) Y S_ak(v)) + v_s^2 / (1 - s)^2`` from the slack
-    directions themselves: nonnegative up to the rounding of each term. ``v . (H v)``
-    splits ``S(v)`` into its two parts and loses to cancellation what a step along
-    ``S(v) ~ 0`` needs (a decrement of -9e7 was measured that way at m = 50)."""
+    """``v . H v`` alone (see :func:`_hess_vec`), without the adjoint."""
     q = 0.0
     for Yg, F in zip(st.Y, _slack_directions(op, R, cs, v), strict=True):
         YF = Yg @ F
@@ -404,6 +412,13 @@ class _ExactHessian:
     def curvature(self, v: NDArray) -> float:
         """``v . H v`` (:func:`_curvature`)."""
         return _curvature(*self.args, v if self.basis is None else self.basis @ v)
+
+    def with_curvature(self, v: NDArray) -> tuple[NDArray, float]:
+        """``(H v, v . H v)`` from one pass over the blocks (the CG loop needs both)."""
+        if self.basis is None:
+            return _hess_vec(*self.args, v, curvature=True)
+        Hv, q = _hess_vec(*self.args, self.basis @ v, curvature=True)
+        return self.basis.T @ Hv, q
 
 
 #: Diagonal regularisations of the Jacobi-scaled Hessian (unit diagonal), tried in turn.
@@ -506,6 +521,24 @@ class _Newton:
         return dz, hv_z.curvature(dz)
 
 
+def regularised_cholesky(Hs: NDArray, regs) -> tuple[tuple | None, int]:
+    """``(cho_factor(Hs + reg I), index of reg)`` for the first of ``regs`` under which
+    ``Hs`` factors (regularised in place and restored), or ``(None, len(regs))``."""
+    diag = np.einsum("ii->i", Hs)  # a view
+    added = 0.0
+    try:
+        for i, reg in enumerate(regs):
+            diag += reg - added
+            added = reg
+            try:
+                return sla.cho_factor(Hs, check_finite=False), i  # a copy: Hs is kept
+            except (np.linalg.LinAlgError, ValueError):
+                continue
+        return None, len(regs)
+    finally:
+        diag -= added
+
+
 def _projector(H, A, newton: _Newton | None):
     """``r -> w`` solving ``[H A^T; A 0] [w; l] = [r; 0]`` by Cholesky of the
     Jacobi-scaled ``H`` (regularised by the first rung of :data:`REGULARISATIONS` that
@@ -523,21 +556,10 @@ def _projector(H, A, newton: _Newton | None):
     Hs = H / dg[:, None]
     Hs /= dg[None, :]
     As = A / dg[None, :]
-    cf = None
-    added = 0.0
-    diag = np.einsum("ii->i", Hs)  # a view: regularise in place
-    for rung in range(len(REGULARISATIONS)):
-        reg = REGULARISATIONS[rung]
-        diag += reg - added
-        added = reg
-        try:
-            cf = sla.cho_factor(Hs, check_finite=False)
-            if newton is not None:
-                newton.rung = rung
-            break
-        except (np.linalg.LinAlgError, ValueError):
-            continue
-    diag -= added
+    cf, rung = regularised_cholesky(Hs, REGULARISATIONS)
+    added = REGULARISATIONS[rung] if cf is not None else 0.0
+    if cf is not None and newton is not None:
+        newton.rung = rung
     if cf is not None:
         def inv(b):
             return sla.cho_solve(cf, b, check_finite=False)
@@ -590,9 +612,8 @@ def _pcg(g, project, hv, tol, maxit, newton: _Newton | None = None, forcing: boo
     x = np.zeros_like(g)
     best, best_rz = -z, np.inf
     for _ in range(maxit):
-        Hp = hv(p)
-        # the curvature from the slack directions (no cancellation), when available
-        pHp = hv.curvature(p) if hasattr(hv, "curvature") else float(p @ Hp)
+        # the curvature from the slack directions (no cancellation), with the product
+        Hp, pHp = hv.with_curvature(p)
         if not (pHp > 0 and np.isfinite(pHp)):
             break
         a = rz / pHp

@@ -172,11 +172,6 @@ def _symmetrize(H: NDArray, scale: float, bs: int = 256) -> None:
     """``H <- scale (H + H^T)`` in place, by square tiles: a transposed copy of a large
     matrix strides through memory (0.7 s for ``5000 x 5000``), a tile's fits in cache."""
     k = H.shape[0]
-    if k <= 2 * bs:
-        Ht = H.T.copy()
-        H += Ht
-        H *= scale
-        return
     for i in range(0, k, bs):
         for j in range(i, k, bs):
             T = H[i:i + bs, j:j + bs] + H[j:j + bs, i:i + bs].T

@@ -45,7 +45,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from ._barrier import solve_margin
+from ._barrier import regularised_cholesky, solve_margin
 from ._operators import BlockOperator
 from ._phase import accretive_phases, hermitian_parts
 from .errors import SolverError
@@ -367,13 +367,8 @@ def _psd_solve(Hs: NDArray, b: NDArray) -> NDArray | None:
             return sla.lstsq(Hs, b, cond=1e-14)[0]
         except (np.linalg.LinAlgError, ValueError):
             return None
-    for reg in (0.0, 1e-12, 1e-10, 1e-8):
-        try:
-            cf = sla.cho_factor(Hs + reg * np.eye(n) if reg else Hs, check_finite=False)
-            return sla.cho_solve(cf, b, check_finite=False)
-        except (np.linalg.LinAlgError, ValueError):
-            continue
-    return None
+    cf, _ = regularised_cholesky(np.array(Hs, dtype=float), (0.0, 1e-12, 1e-10, 1e-8))
+    return None if cf is None else sla.cho_solve(cf, b, check_finite=False)
 
 
 def certified_level(bound, alpha: float, tol: float) -> float | None:
