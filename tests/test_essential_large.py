@@ -239,3 +239,31 @@ def test_symmetry_test_sums_duplicate_entries():
     assert not M.has_canonical_format
     assert E._symmetric_within(C, E.SYMMETRIC_TOL) is True
     assert E._symmetric_within(M, E.SYMMETRIC_TOL) is True
+
+
+def test_threaded_products_match_serial(monkeypatch):
+    """Row blocks on threads (``PARALLEL_ROWS`` lowered so that a small block is cut):
+    the same products, null vector and bracket as one block."""
+    import phasesync._threads as T
+
+    L = _ring_chords(1500, 6000, seed=8)
+    rng = np.random.default_rng(0)
+    X = rng.standard_normal((1500, 4))
+    serial = E.essential_phase_root(L)
+    v_serial = E.left_null_vector(L)
+    monkeypatch.setattr(T, "PARALLEL_ROWS", 100)
+    monkeypatch.setattr(T, "workers", lambda: 3)
+    R = T.RowBlocks(L.T)
+    assert len(R.blocks) == 3
+    np.testing.assert_allclose(R @ X, L.T @ X, rtol=1e-14, atol=1e-13)
+    Y1, Y2 = T.parallel_products([T.RowBlocks(L), R], X[:, 0])
+    np.testing.assert_allclose(Y1, L @ X[:, 0], rtol=1e-14, atol=1e-13)
+    np.testing.assert_allclose(Y2, L.T @ X[:, 0], rtol=1e-14, atol=1e-13)
+    Tm, out = rng.standard_normal((2, 4)), np.empty((2, 1500))
+    T.parallel_matmul(Tm, X.T, out)
+    np.testing.assert_allclose(out, Tm @ X.T, rtol=1e-14, atol=1e-13)
+    threaded = E.essential_phase_root(L)
+    np.testing.assert_allclose(E.left_null_vector(L), v_serial, rtol=1e-12)
+    assert threaded.lower == pytest.approx(serial.lower, abs=1e-10)
+    assert threaded.upper == pytest.approx(serial.upper, abs=1e-10)
+    assert threaded.lower - 1e-12 <= _dense_value(L).value <= threaded.upper + 1e-12

@@ -31,7 +31,7 @@ from ._operators import ScalingOperator
 from ._outcome import Outcome
 from ._phase import phase_interval
 from ._sector import minimize_sector, worst_phase
-from ._threads import single_threaded
+from ._threads import RowBlocks, parallel_matmul, parallel_products, single_threaded
 from ._validate import as_matrix
 from .errors import GraphError, SolverError
 
@@ -176,7 +176,7 @@ def left_null_vector(L, tol: float = 1e-14, max_iter: int = 100000) -> NDArray:
         if np.any(d <= 0):
             raise GraphError("a node receives from no one: the block is not strongly connected")
         _check_strongly_connected(L)
-        LT = L.T  # CSC view
+        LT = RowBlocks(L.T)  # row blocks on threads when large
         dinv = 1.0 / d
         step = max(tol, 1e-11)
         pi = np.full(n, 1.0 / n)
@@ -228,23 +228,26 @@ class _PencilOps:
 
     def __init__(self, Ms: sp.csr_matrix, dtype=np.float64):
         self.dtype = np.dtype(dtype)
-        self.A = Ms if Ms.dtype == self.dtype else Ms.astype(self.dtype)
-        self.AT = self.A.T  # CSC view: A^T X without forming the transpose
+        A = Ms if Ms.dtype == self.dtype else Ms.astype(self.dtype)
         self.n = Ms.shape[0]
+        self.mats = [RowBlocks(A), RowBlocks(A.T)]  # on threads when large
         self.calls = 0
+
+    def _pair(self, X: NDArray) -> tuple[NDArray, NDArray]:
+        """``(A X, A^T X)``."""
+        Y1, Y2 = parallel_products(self.mats, X)
+        return Y1, Y2
 
     def sym(self, X: NDArray) -> NDArray:
         """``N X`` for real ``X``."""
-        X = np.ascontiguousarray(X, dtype=self.dtype)
-        Y = self.A @ X
-        Y += self.AT @ X
+        Y, Y2 = self._pair(np.ascontiguousarray(X, dtype=self.dtype))
+        Y += Y2
         Y *= 0.5
         return Y
 
     def __call__(self, Z: NDArray) -> tuple[NDArray, NDArray]:
         b = Z.shape[1] // 2
-        Y1 = self.A @ Z
-        Y2 = self.AT @ Z
+        Y1, Y2 = self._pair(Z)
         self.calls += 1
         NZ = Y1 + Y2
         NZ *= 0.5
@@ -257,9 +260,7 @@ class _PencilOps:
         """``N W`` and ``S W`` for a block held as rows (``Wt = W^T``, ``(2b, n)``),
         written as rows into ``N_out`` and ``S_out``."""
         b = Wt.shape[0] // 2
-        Z = np.ascontiguousarray(Wt.T)
-        Y1 = self.A @ Z
-        Y2 = self.AT @ Z
+        Y1, Y2 = self._pair(np.ascontiguousarray(Wt.T))
         self.calls += 1
         np.add(Y1.T, Y2.T, out=N_out)
         N_out *= 0.5
@@ -370,9 +371,9 @@ def _lobpcg(op, X: NDArray, kernel: NDArray | None, maxiter: int,
         Tm = np.zeros((2 * w, k * w), dtype=dt)
         Tm[:w] = Cr.T
         Tm[w:, w:] = Cr[w:].T
-        np.matmul(Tm, V[:k * w], out=Vn[:2 * w])
+        parallel_matmul(Tm, V[:k * w], Vn[:2 * w])
         for j in range(2):
-            np.matmul(Tm, Im[j, :k * w], out=Imn[j, :2 * w])
+            parallel_matmul(Tm, Im[j, :k * w], Imn[j, :2 * w])
         V, Vn, Im, Imn = Vn, V, Imn, Im
         has_p = True
     return theta, np.array(V[:w].T)

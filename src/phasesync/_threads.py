@@ -6,16 +6,115 @@ hundred), where OpenBLAS's thread wake-ups cost more than the work: measured her
 one, and even at 1000 x 1000 one thread was faster. :func:`single_threaded` limits BLAS
 to one thread around such work (``threadpoolctl``), and is a no-op when the caller has
 already set a limit.
+
+Large sparse products go the other way: :func:`parallel_products` cuts CSR matrices into
+row blocks and multiplies them on a small thread pool (scipy's sparse kernels release the
+GIL). At ``10^6`` rows and ``5 10^6`` entries, the pair ``A X``, ``A^T X`` with four
+columns took 83 ms serially and 45 ms on two threads here.
 """
 
 from __future__ import annotations
 
 import functools
+import os
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 
+import numpy as np
+import scipy.sparse as sp
 from threadpoolctl import threadpool_limits
 
-__all__ = ["single_threaded", "blas_single_thread"]
+__all__ = ["single_threaded", "blas_single_thread", "RowBlocks", "parallel_products",
+           "parallel_matmul"]
+
+#: Rows from which a sparse product is split across threads (below, thread hand-offs
+#: cost more than they save).
+PARALLEL_ROWS = 100_000
+#: At most this many threads, and no more than the cores this process may use.
+MAX_WORKERS = 4
+
+_POOL: list[ThreadPoolExecutor] = []
+
+
+def workers() -> int:
+    """Threads for large sparse products: the usable cores, at most ``MAX_WORKERS``."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(MAX_WORKERS, cores))
+
+
+def _pool() -> ThreadPoolExecutor:
+    if not _POOL:
+        _POOL.append(ThreadPoolExecutor(workers(), thread_name_prefix="phasesync"))
+    return _POOL[0]
+
+
+class RowBlocks:
+    """A CSR matrix held as row blocks, one per worker when it is large
+    (``PARALLEL_ROWS``), for :func:`parallel_products`.
+
+    Parameters
+    ----------
+    M : sparse matrix
+        Converted to CSR (a CSC view such as ``A.T`` is transposed once here: a CSC
+        product scatters into the whole output and cannot be split by rows).
+    """
+
+    def __init__(self, M):
+        M = sp.csr_matrix(M)
+        self.shape = M.shape
+        self.dtype = M.dtype
+        self.rows = _cuts(M.shape[0])
+        # views of M's arrays (only the row pointers are copied)
+        ip, m = M.indptr, M.shape[1]
+        self.blocks = [sp.csr_matrix((M.data[ip[a]:ip[b]], M.indices[ip[a]:ip[b]],
+                                      ip[a:b + 1] - ip[a]), shape=(b - a, m))
+                       for a, b in self.rows] if len(self.rows) > 1 else [M]
+
+    def __matmul__(self, X):
+        return parallel_products([self], X)[0]
+
+
+def _cuts(n: int) -> list[tuple[int, int]]:
+    """``[a, b)`` ranges cutting ``n`` into one piece per worker (one below
+    ``PARALLEL_ROWS``)."""
+    parts = workers() if n >= PARALLEL_ROWS else 1
+    c = np.linspace(0, n, parts + 1).astype(int)
+    return [(int(a), int(b)) for a, b in zip(c[:-1], c[1:], strict=True)]
+
+
+def parallel_matmul(T, V, out) -> None:
+    """``out[...] = T @ V`` for a small ``T`` and a wide ``V`` (``(k, n)``), the columns
+    cut across the pool (a BLAS thread limit stays in force for each piece)."""
+    cuts = _cuts(V.shape[1])
+    if len(cuts) == 1:
+        np.matmul(T, V, out=out)
+        return
+    futures = [_pool().submit(np.matmul, T, V[:, a:b], out=out[:, a:b]) for a, b in cuts]
+    for f in futures:
+        f.result()
+
+
+def parallel_products(mats: list[RowBlocks], X) -> list:
+    """``[M @ X for M in mats]``, every row block of every matrix a task on the pool
+    (serial when each matrix is a single block)."""
+    if all(len(M.blocks) == 1 for M in mats):
+        return [M.blocks[0] @ X for M in mats]
+    X = np.asarray(X)
+    outs = [np.empty((M.shape[0],) + X.shape[1:], dtype=np.result_type(M.dtype, X.dtype))
+            for M in mats]
+
+    def work(B, out):
+        out[...] = B @ X
+
+    futures = [_pool().submit(work, B, out[a:b])
+               for M, out in zip(mats, outs, strict=True)
+               for B, (a, b) in zip(M.blocks, M.rows, strict=True)]
+    for f in futures:
+        f.result()
+    return outs
 
 
 @contextmanager
