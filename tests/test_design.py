@@ -5,6 +5,7 @@ import control
 import numpy as np
 import pytest
 
+import phasesync as ps
 from phasesync import errors
 from phasesync._agents import Agent, PersistentPart
 from phasesync._cli import main
@@ -102,6 +103,51 @@ def test_small_gain_bound_is_never_below_the_norm(paper_design):
     grid = max(np.linalg.svd(C @ np.linalg.solve(np.exp(1j * t) * np.eye(n) - A, B) + D,
                              compute_uv=False)[0] for t in th)
     assert b.upper >= grid * (1 - 1e-12) and b.upper <= b.lower * (1 + 3e-6)
+
+
+def _transfer(sys_, z):
+    A, B, C, D = sys_[:4]
+    return C @ np.linalg.solve(z * np.eye(A.shape[0]) - A, B) + D
+
+
+@pytest.mark.parametrize("net_kind", ["paper", "generated"])
+def test_small_gain_loop_is_a_cascade_of_component_loops(paper_design, net_kind):
+    """The whole reduced loop's transfer ``T`` is block lower triangular in the Frobenius
+    order and its diagonal blocks are the components' own loops (the cascade behind the
+    per-component certificate); so ``||T_jj|| <= ||T||``, and the certificate reported is
+    that of the components."""
+    from phasesync._loop import component_small_gain_systems
+
+    if net_kind == "paper":
+        d = paper_design
+    else:
+        net = ps.random_network(9, components=3, seed=4)
+        d = ps.design(net, search=False, simulate_steps=50)
+    net = d.network
+    side = agent_side(net, d.analysis.form.components)
+    res = [np.stack(net.residues(w)) for w in net.omegas]
+    ctrls = [FIRController(d.taps_as_applied(g)) for g in range(len(d.groups))]
+    index = d.group_index()
+    whole = small_gain_system(side, ctrls, index, res)
+    parts = list(component_small_gain_systems(side, ctrls, index, res))
+    assert len(parts) == len(side.components) >= 2
+    m = side.m
+    rows = [np.concatenate([np.arange(i * m, (i + 1) * m) for i in J]) for _, J, _ in parts]
+    for z in np.exp(1j * np.array([0.1, 0.7, np.pi / 4 + 1e-3, 2.5])):
+        T = _transfer(whole, z)
+        scale = 1 + abs(T).max()
+        for a, (_, _, sysj) in enumerate(parts):
+            assert sysj[4] < 1e-10
+            Tjj = _transfer(sysj, z)
+            np.testing.assert_allclose(T[np.ix_(rows[a], rows[a])], Tjj, atol=1e-9 * scale)
+            for b in range(a + 1, len(parts)):  # upstream does not read downstream
+                assert abs(T[np.ix_(rows[a], rows[b])]).max() <= 1e-10 * scale
+    sg = d.certificate.small_gain
+    assert sg.holds and len(sg.per_component) == len(parts)
+    whole_norm = hinf_norm(*whole[:4]).upper
+    for t in sg.per_component:
+        assert t.hinf is not None and t.hinf.lower <= whole_norm * (1 + 1e-5)
+    assert sg.bound == pytest.approx(max(t.bound for t in sg.per_component))
 
 
 @pytest.mark.parametrize("seed", range(4))

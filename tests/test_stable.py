@@ -87,6 +87,10 @@ def test_design_certifies_with_the_stable_gain_in_the_small_gain_bound():
     net2 = ps.Network(agents, net.L, name="with a stable part")
     d = ps.design(net2, search=False, throw=False)
     sg = d.certificate.small_gain
-    assert sg.gamma == pytest.approx(0.02 + new.stable.gain)
+    root = sg.per_component[0]  # agent 1 is in the root component
+    assert 1 in d.analysis.form.components[0]
+    assert root.gamma == pytest.approx(0.02 + new.stable.gain)
+    assert all(t.gamma == pytest.approx(0.02) for t in sg.per_component[1:])
+    assert sg.bound == pytest.approx(max(t.bound for t in sg.per_component))
     assert d.outcome is ps.Outcome.CERTIFIED and d.simulation.synchronized
     assert ps.loads_network(ps.dumps_network(net2)) == net2

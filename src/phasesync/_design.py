@@ -44,8 +44,8 @@ from ._loop import (
     RadiusResult,
     agent_side,
     component_loops,
+    component_small_gain_systems,
     disagreement_radius,
-    small_gain_system,
 )
 from ._network import Network
 from ._outcome import Outcome
@@ -59,7 +59,7 @@ from ._units import UnitScaling, unit_scaling
 from .errors import DesignError
 
 __all__ = ["interpolate_fir", "ConditionReport", "AlignerChoice", "GainChoice",
-           "SmallGain", "Certificate", "Design", "design", "check_conditions",
+           "ComponentGain", "SmallGain", "Certificate", "Design", "design", "check_conditions",
            "select_aligners", "tune", "polish", "certify", "settling_steps",
            "controller_radius"]
 
@@ -234,11 +234,42 @@ class GainChoice:
 
 
 @dataclass(frozen=True)
-class SmallGain:
-    """The small-gain certificate for the nonlinear parts (Lemma 1).
+class ComponentGain:
+    """The small-gain term of one strongly connected component ``j``: ``gamma_j`` (the
+    largest gain bound of its agents) and the bracket of ``||T_jj||_inf`` (its own loop,
+    :func:`phasesync._loop.component_small_gain_systems`); ``hinf`` is ``None`` for a
+    component without nonlinear parts (``gamma_j = 0``: nothing to bound)."""
 
-    ``holds`` is ``True`` when ``gamma * hinf.upper < 1`` (a proven upper bound),
-    ``False`` when ``gamma * hinf.lower >= 1``, ``None`` when not computed (``reason``).
+    component: int
+    agents: int
+    states: int
+    gamma: float
+    hinf: HinfBracket | None
+
+    @property
+    def bound(self) -> float:
+        """``gamma_j ||T_jj||_inf`` upper bound."""
+        return 0.0 if self.hinf is None else self.gamma * self.hinf.upper
+
+
+@dataclass(frozen=True)
+class SmallGain:
+    """The small-gain certificate for the nonlinear parts (Lemma 1), per component.
+
+    The map ``T`` from the nonlinear parts' outputs to their inputs is block lower
+    triangular in the Frobenius order, a cascade of the components' own loops ``T_jj``
+    coupled by stable blocks (the linear certificate). The loop with the block-diagonal
+    ``Delta`` is finite-gain stable when ``gamma_j ||T_jj||_inf < 1`` for every ``j``:
+    close the root's loop (small gain), then each follower's, driven by the stable
+    coupling of finite-gain signals. Lemma 1's whole-loop test ``max_i gamma_i
+    ||T||_inf < 1`` implies it (``T_jj`` is a compression of ``T`` and ``gamma_j <=
+    max_i gamma_i``), so it is never harder, and it costs a dense test per component
+    instead of one of the whole loop.
+
+    ``holds`` is ``True`` when every ``gamma_j * hinf_j.upper < 1`` (proven upper
+    bounds), ``False`` when some ``gamma_j * hinf_j.lower >= 1``, ``None`` when not
+    computed or undecided (``reason``). ``gamma`` and ``hinf`` are those of the binding
+    component (the largest ``gamma_j ||T_jj||_inf``), ``per_component`` all of them.
     """
 
     gamma: float
@@ -246,12 +277,14 @@ class SmallGain:
     holds: bool | None
     eps: float
     reason: str = ""
-    method: str = "hamiltonian bisection on the reduced loop (persistent modes removed)"
+    method: str = ("hamiltonian bisection per strongly connected component (cascade; the "
+                   "root's persistent modes removed)")
     tolerance: float = 1e-6
+    per_component: tuple[ComponentGain, ...] = ()
 
     @property
     def bound(self) -> float | None:
-        """``gamma ||T||_inf`` upper bound (``< 1`` certifies)."""
+        """``max_j gamma_j ||T_jj||_inf`` upper bound (``< 1`` certifies)."""
         return None if self.hinf is None else self.gamma * self.hinf.upper
 
 
@@ -271,7 +304,7 @@ class Certificate:
         if self.lowered_from is None:
             return ""
         b = ("" if self.bound_at_fastest is None
-             else f" (gamma ||T||_inf <= {self.bound_at_fastest:.4g})")
+             else f" (max_j gamma_j ||T_jj||_inf <= {self.bound_at_fastest:.4g})")
         if self.small_gain is None or not self.small_gain.holds:
             return (f"lowered from eps = {self.lowered_from:.6g}{b} by halvings without reaching "
                     "a small-gain certificate")
@@ -813,36 +846,68 @@ def polish(network: Network, side: AgentSide, cond: Conditions, gain: GainChoice
 
 
 # -- stage 4 ----------------------------------------------------------------------------
+def _gammas(network: Network) -> NDArray:
+    """Gain bound of every agent's stable part ``Delta_i`` (nonlinear plus linear: the
+    gain of a sum is at most the sum of the gains; 0 without either)."""
+    return np.array([(0.0 if a.nonlinear is None else a.nonlinear.gain_bound())
+                     + (0.0 if a.stable is None else a.stable.gain_bound())
+                     for a in network.agents])
+
+
 def _gamma(network: Network) -> float | None:
-    """``max_i gamma_i`` of the stable parts ``Delta_i`` (nonlinear plus linear: the gain of
-    a sum is at most the sum of the gains), ``None`` without any."""
-    g = [(0.0 if a.nonlinear is None else a.nonlinear.gain_bound())
-         + (0.0 if a.stable is None else a.stable.gain_bound())
-         for a in network.agents if a.nonlinear is not None or a.stable is not None]
-    return max(g) if g else None
+    """``max_i gamma_i`` of the stable parts ``Delta_i``, ``None`` without any."""
+    if not any(a.nonlinear is not None or a.stable is not None for a in network.agents):
+        return None
+    return float(_gammas(network).max())
 
 
 def _small_gain(network, side, ctrls, index, eps, gamma) -> SmallGain:
-    n_states = side.n * (side.p + (ctrls[0].taps.shape[0] - 1) * side.m)
-    if n_states > HINF_STATES:
+    """:class:`SmallGain` at gain ``eps``, one Hamiltonian bracket per component that
+    has nonlinear parts (each limited to ``HINF_STATES`` states)."""
+    per_agent = _gammas(network)
+    taps = ctrls[0].taps.shape[0]
+    todo = [(j, J) for j, J in enumerate(side.components) if per_agent[J].max() > 0]
+    sizes = {j: len(J) * (side.p + (taps - 1) * side.m) for j, J in todo}
+    big = [j for j in sizes if sizes[j] > HINF_STATES]
+    if big:
+        j = max(big, key=lambda k: sizes[k])
         return SmallGain(gamma, None, None, eps,
-                         f"not computed: the loop has {n_states} states (limit "
-                         f"{HINF_STATES}; the dense Hamiltonian test costs O(states^3))")
+                         f"not computed: component {j} ({len(side.components[j])} agents) "
+                         f"has a loop of {sizes[j]} states (limit {HINF_STATES} per "
+                         "component; the dense Hamiltonian test costs O(states^3))")
     residues = [np.stack(network.residues(w)) for w in network.omegas]
     applied = [FIRController(eps * c.taps) for c in ctrls]
-    A, B, C, D, leak = small_gain_system(side, applied, index, residues)
-    if leak > 1e-8:
-        return SmallGain(gamma, None, None, eps,
-                         f"synchronized subspace not unobservable (residual {leak:.1e})")
-    try:
-        hb = hinf_norm(A, B, C, D)
-    except Exception as exc:  # noqa: BLE001 - a failed norm is a missing certificate
-        return SmallGain(gamma, None, None, eps, f"H-infinity bound failed: {exc}")
-    if gamma * hb.upper < 1:
-        return SmallGain(gamma, hb, True, eps)
-    if gamma * hb.lower >= 1:
-        return SmallGain(gamma, hb, False, eps, "gamma ||T||_inf >= 1 at this gain")
-    return SmallGain(gamma, hb, None, eps, "the bracket of ||T||_inf straddles 1 / gamma")
+    want = {j for j, _ in todo}
+    terms = []
+    for j, J, (A, B, C, D, leak) in component_small_gain_systems(side, applied, index,
+                                                                   residues):
+        g = float(per_agent[J].max())
+        if j not in want:
+            terms.append(ComponentGain(j, len(J), A.shape[0], g, None))
+            continue
+        if leak > 1e-8:
+            return SmallGain(gamma, None, None, eps, f"component {j}: synchronized subspace "
+                             f"not unobservable (residual {leak:.1e})")
+        try:
+            hb = hinf_norm(A, B, C, D)
+        except Exception as exc:  # noqa: BLE001 - a failed norm is a missing certificate
+            return SmallGain(gamma, None, None, eps,
+                             f"component {j}: H-infinity bound failed: {exc}")
+        terms.append(ComponentGain(j, len(J), A.shape[0], g, hb))
+    bound = [t for t in terms if t.hinf is not None]
+    top = max(bound, key=lambda t: t.bound)
+    per = tuple(terms)
+    if all(t.bound < 1 for t in bound):
+        return SmallGain(top.gamma, top.hinf, True, eps, per_component=per)
+    worst = [t for t in bound if t.hinf is not None and t.gamma * t.hinf.lower >= 1]
+    if worst:
+        w = worst[0]
+        return SmallGain(w.gamma, w.hinf, False, eps,
+                         f"component {w.component}: gamma ||T_jj||_inf >= 1 at this gain",
+                         per_component=per)
+    w = next(t for t in bound if t.bound >= 1)
+    return SmallGain(w.gamma, w.hinf, None, eps, f"component {w.component}: the bracket "
+                     "of ||T_jj||_inf straddles 1 / gamma", per_component=per)
 
 
 def certify(network: Network, side: AgentSide, groups, gain: GainChoice) -> Certificate:
@@ -1020,9 +1085,14 @@ def _in_given_units(scaling: UnitScaling, gain: GainChoice, cert: Certificate,
     sg = cert.small_gain
     if sg is not None:
         hinf = sg.hinf
-        if hinf is not None:
-            hinf = replace(hinf, lower=hinf.lower / scaling.plant, upper=hinf.upper / scaling.plant)
-        sg = replace(sg, gamma=sg.gamma * scaling.plant, hinf=hinf, eps=e(sg.eps))
+        def unscale(h):
+            return None if h is None else replace(h, lower=h.lower / scaling.plant,
+                                                  upper=h.upper / scaling.plant)
+
+        per = tuple(replace(t, gamma=t.gamma * scaling.plant, hinf=unscale(t.hinf))
+                    for t in sg.per_component)
+        sg = replace(sg, gamma=sg.gamma * scaling.plant, hinf=unscale(hinf), eps=e(sg.eps),
+                     per_component=per)
     cert = replace(cert, eps=e(cert.eps), small_gain=sg,
                    lowered_from=None if cert.lowered_from is None else e(cert.lowered_from))
     aligners = replace(aligners, aligners={k: scaling.taps(K)
@@ -1045,7 +1115,8 @@ def _outcome_message(cert: Certificate, sim: SimulationResult) -> str:
     if sg is None:
         parts.append("no nonlinear parts")
     elif sg.holds:
-        parts.append(f"small-gain certificate holds (gamma ||T||_inf <= {sg.bound:.4g} < 1)")
+        parts.append("small-gain certificate holds (max_j gamma_j ||T_jj||_inf <= "
+                     f"{sg.bound:.4g} < 1)")
     else:
         parts.append("small-gain certificate " + ("fails" if sg.holds is False else
                                                   "not established") +

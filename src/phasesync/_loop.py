@@ -35,7 +35,8 @@ from ._network import Network
 from ._tolerances import is_real_mode
 
 __all__ = ["AgentSide", "agent_side", "ComponentLoop", "component_loops", "RadiusResult",
-           "disagreement_radius", "persistent_poles", "small_gain_system", "DENSE_STATES"]
+           "disagreement_radius", "persistent_poles", "small_gain_system",
+           "component_small_gain_systems", "DENSE_STATES"]
 
 #: Blocks up to this many states use dense eigenvalues (single-threaded, ~1 s at 1500).
 DENSE_STATES = 1500
@@ -304,15 +305,19 @@ def _agent_major_to_loop(v: NDArray, n: int, p: int, P: int) -> NDArray:
     return np.concatenate([v[:, :p].reshape(-1), v[:, p:].reshape(-1)])
 
 
-def small_gain_system(side: AgentSide, ctrls, index, residues: list[NDArray]):
-    """Stable realization ``(A, B, C, D)`` of the loop seen by the nonlinear parts.
+def small_gain_system(side: AgentSide, ctrls, index, residues: list[NDArray],
+                      reduce: bool = True):
+    """Stable realization ``(A, B, C, D)`` of the loop seen by the nonlinear parts, and
+    the residual ``max |C S|`` of the removed subspace (0 when nothing is removed).
 
     Injection ``delta`` at ``y`` (``e = -(L kron I)(y + delta)``), output ``u``:
     ``A`` the whole closed loop, ``B = [-B_x D_c L_k; -B_c L_k]``, ``C = [D_c E, C_c]``,
-    ``D = -D_c L_k`` (``L_k = L kron I_m``, ``E = -L_k blockdiag(C_i)``), dense. The
-    synchronized subspace ``S`` is invariant and unobservable (``C S = 0``); with ``Q``
-    an orthonormal basis of ``S^perp`` the realization ``(Q^T A Q, Q^T B, C Q, D)`` has the
-    same transfer function and no persistent mode (checked).
+    ``D = -D_c L_k`` (``L_k = L kron I_m``, ``E = -L_k blockdiag(C_i)``), dense. With
+    ``reduce`` (``L`` a Laplacian: ``L 1 = 0``) the synchronized subspace ``S`` is
+    invariant and unobservable (``C S = 0``); with ``Q`` an orthonormal basis of
+    ``S^perp`` the realization ``(Q^T A Q, Q^T B, C Q, D)`` has the same transfer function
+    and no persistent mode (checked). Without it (a follower block's grounded ``L_jj``,
+    whose loop has no persistent mode) the realization is returned as it is.
     """
     n, m = side.n, side.m
     index = np.asarray(index)
@@ -334,7 +339,29 @@ def small_gain_system(side: AgentSide, ctrls, index, residues: list[NDArray]):
         B = sp.vstack([-(Bx @ Dc @ Lk), -(Bc @ Lk)]).toarray()
         C = sp.hstack([Dc @ E, Cc]).toarray()
     D = (-(Dc @ Lk)).toarray()
+    if not reduce:
+        return A, B, C, D, 0.0
     S = synchronized_basis(side, residues, P)
     Qfull, _ = np.linalg.qr(np.column_stack([S, np.eye(A.shape[0])]))
     Q = Qfull[:, S.shape[1]:A.shape[0]]
     return Q.T @ A @ Q, Q.T @ B, C @ Q, D, float(np.abs(C @ S).max() if S.size else 0.0)
+
+
+def component_small_gain_systems(side: AgentSide, ctrls, index, residues: list[NDArray]):
+    """:func:`small_gain_system` of every strongly connected component's own loop.
+
+    In the Frobenius order the map ``T`` from the injections ``delta`` to the controller
+    outputs ``u`` is block lower triangular (``u_j`` reads the states of components
+    ``<= j`` through row ``j`` of ``L``, ``delta_j`` drives those of components
+    ``>= j``), and its diagonal block ``T_jj`` is the loop of component ``j`` alone, with
+    ``L_jj`` (grounded for a follower). Yields ``(j, agents, (A, B, C, D, leak))``; the
+    root's persistent modes are removed (``reduce``), a follower's loop is stable as it
+    is.
+    """
+    index = np.asarray(index)
+    for j, J in enumerate(side.components):
+        J = np.asarray(J, dtype=np.intp)
+        sub = AgentSide(side.A0, side.B0, side.C[J], sp.csr_matrix(side.L[J][:, J]),
+                        [np.arange(len(J))], side.omegas)
+        yield j, J, small_gain_system(sub, ctrls, index[J], [R[J] for R in residues],
+                                      reduce=(j == 0))

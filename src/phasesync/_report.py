@@ -112,7 +112,12 @@ def design_json(d: Design) -> dict:
             "gamma": sg.gamma, "hinf_lower": None if sg.hinf is None else sg.hinf.lower,
             "hinf_upper": None if sg.hinf is None else sg.hinf.upper,
             "bound": _f(sg.bound), "holds": sg.holds, "method": sg.method,
-            "tolerance": sg.tolerance, "reason": sg.reason},
+            "tolerance": sg.tolerance, "reason": sg.reason,
+            "per_component": [
+                {"component": t.component, "agents": t.agents, "states": t.states,
+                 "gamma": t.gamma, "hinf_lower": None if t.hinf is None else t.hinf.lower,
+                 "hinf_upper": None if t.hinf is None else t.hinf.upper,
+                 "bound": _f(t.bound)} for t in sg.per_component]},
         "nonlinear_simulation_synchronized": bool(sim.synchronized),
         "nonlinear_simulation_sync_step": sim.sync_step,
         "simulation_steps": int(sim.steps[-1] + 1),
@@ -293,10 +298,15 @@ def report_markdown(d: Design, figures: dict) -> str:
     if sg is None:
         L.append("- no nonlinear parts: no small-gain certificate needed")
     elif sg.hinf is not None:
-        L.append(f"- small-gain certificate (gamma = max gain bound = {sg.gamma:.4g}): "
-                 f"||T||_inf in [{sg.hinf.lower:.6g}, {sg.hinf.upper:.6g}] ({sg.method}, "
-                 f"relative tolerance {sg.tolerance:g}); gamma ||T||_inf <= {sg.bound:.4g}: "
+        L.append(f"- small-gain certificate ({sg.method}, relative tolerance "
+                 f"{sg.tolerance:g}): max_j gamma_j ||T_jj||_inf <= {sg.bound:.4g}: "
                  f"**{'holds' if sg.holds else 'does not hold'}**")
+        for t in sg.per_component:
+            L.append(f"  - component {t.component} ({t.agents} agents, {t.states} loop "
+                     "states): " + ("no nonlinear parts" if t.hinf is None else
+                                    f"gamma_j = {t.gamma:.4g}, ||T_jj||_inf in "
+                                    f"[{t.hinf.lower:.6g}, {t.hinf.upper:.6g}], bound "
+                                    f"{t.bound:.4g}"))
     else:
         L.append(f"- small-gain certificate: {sg.reason}")
     L.append(f"- nonlinear simulation ({int(sim.steps[-1]) + 1} steps, initial states from "
