@@ -210,3 +210,23 @@ def test_newton_level_and_closing_level():
     assert closing_level(0.5, 0.0, 0.0, 0.5 + 1e-7, tol) == pytest.approx(0.5 + 1e-7 - 9e-7)
     # a lower end already that close: a feasible solve at lo + 0.9 tol closes instead
     assert closing_level(0.5, 4e-7, 0.5 - 1e-7, 0.6, tol) == pytest.approx(0.5 - 1e-7 + 9e-7)
+
+
+def test_secant_level():
+    """The secant root of two same-sign, converging margins; ``None`` otherwise."""
+    from phasesync._sector import newton_level, secant_level
+
+    def margin(a):  # a margin whose slope differs from newton_level's model
+        return 3.0 * (a - 0.9) + 10.0 * (a - 0.9) ** 2
+
+    a0, a1 = 0.85, 0.89
+    s0, s1 = margin(a0), margin(a1)
+    pred = newton_level(a1, s1)
+    root = secant_level((a0, s0), (a1, s1), pred, 0.8, 1.0)
+    assert root is not None and abs(root - 0.9) < abs(pred - 0.9)
+    assert abs(root - 0.9) < 0.3 * abs(pred - 0.9)
+    assert secant_level(None, (a1, s1), pred, 0.8, 1.0) is None
+    assert secant_level((a0, -s0), (a1, s1), pred, 0.8, 1.0) is None  # signs differ
+    assert secant_level((a1, s1), (a0, s0), pred, 0.8, 1.0) is None  # not converging
+    assert secant_level((a0, s0), (a1, s1), pred, 0.8, 0.895) is None  # outside (lo, hi)
+    assert secant_level((a0, s0), (a1, s1), a1 - 0.01, 0.8, 1.0) is None  # other way

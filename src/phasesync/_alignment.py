@@ -605,16 +605,19 @@ class AlignmentProblem:
         if self.operator.d > DESCENT_MAX_D:
             # large K: one barrier solve near pi/2 (Re(c B) ~ Re B >= s N maximises the
             # normalised accretivity) gives an accretive start; the margin iteration
-            # does the descent (SLP steps cost an LP of d columns each)
-            prog = self.program if len(self.members) <= ACTIVE_INITIAL else BarrierProgram(
+            # does the descent (SLP steps cost an LP of d columns each). On every member
+            # when the margin iteration itself solves on all of them (up to d + 1: a
+            # start accretive on a subset only was no incumbent, and the first solves
+            # ran without one: m = 20, n = 100 took 12.8 s instead of 11.4 s)
+            full = len(self.members) <= max(ACTIVE_INITIAL, self.operator.d + 1)
+            prog = self.program if full else BarrierProgram(
                 self.operator.subset(self._start_masks(x0)),
                 [Ng[mk] for Ng, mk in zip(self._N, self._start_masks(x0), strict=True)
                  if mk.any()], self._E)
             prog.set_scaling(None)
             out = prog.solve(ALPHA_MAX, x0)
-            if out.x is not None and np.isfinite(worst_phase(self.program, out.x)):
-                return out.x, False
-            return x0, False
+            # not accretive on every member: still the better start for the first solve
+            return (x0 if out.x is None else out.x), False
         xa = accretive_point(self.operator, x0, self._E)
         if xa is None:
             return x0, False

@@ -909,6 +909,30 @@ def newton_error(alpha: float, pred: float, scaling_level: float) -> float:
     return NEWTON_C * step * max(step, abs(scaling_level - pred))
 
 
+def secant_level(prev: tuple[float, float] | None, cur: tuple[float, float], pred: float,
+                 lo: float, hi: float) -> float | None:
+    """The secant root of the margin through the last two reliable solves, or ``None``.
+
+    Near the optimum the margin's slope in the level differs from the first-order
+    model of :func:`newton_level` (whose scaling point is only near-optimal): measured
+    at m = 20, n = 100, a Newton step of 2.9e-4 was 9e-6 off, the secant 3e-7. It is
+    used when both margins have the same sign and the last is at most half the one
+    before (the iteration converges), and when the root moves from ``cur`` the way the
+    Newton step does and lies strictly inside ``(lo, hi)``; the distance between the
+    two predictions is then the error estimate. It only steers the next level: the
+    ends still move only by certificates and measured points.
+    """
+    if prev is None:
+        return None
+    (a0, s0), (a1, s1) = prev, cur
+    if a0 == a1 or s0 * s1 <= 0 or abs(s1) > 0.5 * abs(s0):
+        return None
+    root = a1 - s1 * (a1 - a0) / (s1 - s0)
+    if not (lo < root < hi) or (root - a1) * (pred - a1) <= 0:
+        return None
+    return float(root)
+
+
 def closing_level(pred: float, err: float, lo: float, hi: float, tol: float,
                   gap: float = 0.0) -> float:
     """A level at which one solve is expected to close the bracket ``[lo, hi]``.
@@ -998,6 +1022,7 @@ def minimize_sector(
         # near the rounding limit: the failures below lo bound nothing)
         return min((f for f in failed if f > lo), default=None)
 
+    last: tuple[float, float] | None = None  # (level, margin) of the last reliable solve
     gap = 0.0  # level minus certified level of the last certificate (its rounding margin)
     version = 0  # counts the changes of the program (scaling point, active set)
     seen: set[tuple[float, int]] = set()  # (level, version) of every solve
@@ -1098,6 +1123,10 @@ def minimize_sector(
             probing = False
             pred = newton_level(out.alpha, margin)
             err = newton_error(out.alpha, pred, hi_before)
+            sec = secant_level(last, (float(out.alpha), margin), pred, lo, hi)
+            if sec is not None:
+                pred, err = sec, abs(sec - pred)
+            last = (float(out.alpha), margin)
             if err <= tol:
                 alpha = closing_level(pred, err, lo, hi, tol, gap)
             else:
