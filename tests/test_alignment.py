@@ -541,3 +541,33 @@ def test_planted_brackets_of_large_members_contain_the_diversity(n, m, alpha, re
     assert AlignmentProblem(P.matrices).operator.d >= B.LAG_FROM
     d = diversity(P.matrices)
     check_contains(P, d)
+    # the upper end from the best-conditioned of the measured points: 0.9005 / 0.6012
+    # (from the last point only it was 0.9005 / 0.6378)
+    assert d.upper - alpha < 5e-3
+
+
+@pytest.mark.parametrize("m, real", [(8, False), (12, True)])
+def test_upper_end_is_the_best_rechecked_candidate(m, real):
+    """The margin iteration keeps its best measured points; the upper end is the lowest
+    rechecked one (measured phases widened by the rounding allowance), and it bounds the
+    phases of the aligner returned."""
+    from phasesync._alignment import ALPHA_MAX, AlignmentProblem
+    from phasesync._generate import planted_phase_set
+    from phasesync._sector import minimize_sector
+
+    P = planted_phase_set(3, m, 0.9, seed=1, real=real)
+    prob = AlignmentProblem(P.matrices)
+    x0, warm = prob.warm_start()
+    res = minimize_sector(prob.program, tol=1e-6, alpha_max=ALPHA_MAX, x0=x0,
+                          certify_first=warm, lower=prob.pair_bound(x0)[0])
+    assert res.candidates and res.candidates[0][1] is res.x
+    us = [u for u, _ in res.candidates]
+    assert us == sorted(us) and us[0] == res.upper
+    K, ph, measured, upper = prob._best_candidate(prob.program, res)
+    for _, x in res.candidates:
+        Kc = prob.K_from_x(x)
+        phc, worst = prob.recheck(Kc)
+        assert upper <= max(worst, prob.rounded_worst(Kc, phc))
+    d = prob.diversity(1e-6)
+    assert d.lower - 1e-12 <= 0.9 <= d.upper + 1e-12
+    assert d.upper >= max(max(abs(a), abs(b)) for a, b in d.phases)

@@ -773,6 +773,23 @@ class AlignmentProblem:
                         reason=(d.reason + "; " if d.reason else "") + note)
         return d
 
+    def _best_candidate(self, prog, res):
+        """``(K, phases, measured, upper)`` of the measured point of ``res`` with the lowest
+        upper end, the measured phases widened by the rounding allowance
+        (:meth:`rounded_worst`). Near the optimum an aligned block's rotated Hermitian
+        part nears singularity and the allowance grows: a point measured slightly higher
+        but better conditioned can give the lower upper end (planted 28 x 28 and
+        40 x 40 sets). Every candidate is rechecked from scratch."""
+        best = None
+        for _, x in res.candidates or ((res.upper, res.x),):
+            Kx = self.K_from_x(x)  # checked at the solver's scale; normalised for output
+            ph, worst = self.recheck(Kx)
+            measured = max(worst, worst_phase(prog, x))
+            upper = min(max(measured, self.rounded_worst(Kx, ph)), np.pi / 2)
+            if best is None or upper < best[3]:
+                best = (Kx, ph, measured, upper)
+        return best
+
     def _diversity(self, tol: float) -> Diversity:
         blocked = self.facial_obstruction()
         if blocked is not None:
@@ -814,10 +831,7 @@ class AlignmentProblem:
                 tol else "no strictly accretive aligner found; the bracket is unresolved"
             return Diversity(res.lower, float(np.pi / 2), None, [], res.n_solves, False, reason,
                              res.lower < ALPHA_MAX - tol, res.history, certificate)
-        Kx = self.K_from_x(res.x)  # checked at the solver's scale; normalised for output
-        ph, worst = self.recheck(Kx)
-        measured = max(worst, worst_phase(prog, res.x))
-        upper = min(max(measured, self.rounded_worst(Kx, ph)), np.pi / 2)
+        Kx, ph, measured, upper = self._best_candidate(prog, res)
         K = self.normalise(Kx)
         n_solves, history, lo = res.n_solves, res.history, res.lower
         slack = upper - measured  # what the rounding of the blocks may hide

@@ -31,7 +31,13 @@ from ._operators import ScalingOperator
 from ._outcome import Outcome
 from ._phase import phase_interval
 from ._sector import minimize_sector, worst_phase
-from ._threads import RowBlocks, parallel_matmul, parallel_products, single_threaded
+from ._threads import (
+    RowBlocks,
+    blas_threads_for,
+    parallel_matmul,
+    parallel_products,
+    single_threaded,
+)
 from ._validate import as_matrix
 from .errors import GraphError, SolverError
 
@@ -945,7 +951,6 @@ def _scaling_descent(A: NDArray, p0: NDArray, max_iter: int | None = None) -> ND
     return np.exp(q - q.max())
 
 
-@single_threaded
 def essential_phase_exact(M, tol: float = 1e-6, backend: str = "barrier") -> EssentialPhase:
     """Exact essential phase of a follower block: ``inf_{P > 0 diag} phi_max(L_jj P)``.
 
@@ -975,9 +980,14 @@ def essential_phase_exact(M, tol: float = 1e-6, backend: str = "barrier") -> Ess
     brackets it: ``upper`` is the recomputed phase of ``D^{-1} L_jj D`` at the returned
     ``D``; ``lower`` comes from a Farkas-checked dual or the eigenvalue angles.
     """
+    A = _check_follower(M)
+    with blas_threads_for(A.shape[0]):  # r x r factorizations in every barrier step
+        return _essential_phase_exact(A, tol, backend)
+
+
+def _essential_phase_exact(A: NDArray, tol: float, backend: str) -> EssentialPhase:
     from ._sector import BarrierProgram, ConicProgram
 
-    A = _check_follower(M)
     r = A.shape[0]
     b = essential_phase_bound(A)
     if r == 1 or b.value == 0.0:

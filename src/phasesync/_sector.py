@@ -851,6 +851,14 @@ class SectorResult:
     n_solves: int
     history: tuple
     unknown: bool
+    #: ``(measured level, point)`` of the best measured points (``x`` first), at most
+    #: ``CANDIDATES``: a caller whose upper end adds a conditioning-dependent allowance to
+    #: the measured phases may prefer a slightly worse but better-conditioned one
+    candidates: tuple = ()
+
+
+#: Measured points kept by :func:`minimize_sector` (:attr:`SectorResult.candidates`).
+CANDIDATES = 6
 
 
 def _segment_search(prog, xa: NDArray, xb: NDArray, iters: int = 24):
@@ -1023,6 +1031,7 @@ def minimize_sector(
         return min((f for f in failed if f > lo), default=None)
 
     last: tuple[float, float] | None = None  # (level, margin) of the last reliable solve
+    kept: list[tuple[float, NDArray]] = []  # the best measured points
     gap = 0.0  # level minus certified level of the last certificate (its rounding margin)
     version = 0  # counts the changes of the program (scaling point, active set)
     seen: set[tuple[float, int]] = set()  # (level, version) of every solve
@@ -1063,6 +1072,10 @@ def minimize_sector(
             lo = float(lower) if lower < u else 0.0
             failed.clear()
         seen.add((out.alpha, version))
+        if out.x is not None and np.isfinite(u):
+            kept.append((u, out.x))
+            kept.sort(key=lambda c: c[0])
+            del kept[CANDIDATES:]
         if u < hi:
             hi, x_best = u, out.x
             prog.set_scaling(x_best)
@@ -1149,4 +1162,7 @@ def minimize_sector(
         if hi - depth <= lo:
             break
         alpha = hi - depth
-    return SectorResult(lo, hi, x_best, prog.n_solves - start, tuple(hist), hi - lo > tol)
+    if x_best is not None and not any(c[1] is x_best for c in kept):
+        kept.insert(0, (hi, x_best))  # the start, never improved on
+    return SectorResult(lo, hi, x_best, prog.n_solves - start, tuple(hist), hi - lo > tol,
+                        tuple(kept[:CANDIDATES]))

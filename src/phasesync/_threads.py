@@ -24,8 +24,8 @@ import numpy as np
 import scipy.sparse as sp
 from threadpoolctl import threadpool_limits
 
-__all__ = ["single_threaded", "blas_single_thread", "RowBlocks", "parallel_products",
-           "parallel_matmul"]
+__all__ = ["single_threaded", "blas_single_thread", "blas_threads_for", "RowBlocks",
+           "parallel_products", "parallel_matmul"]
 
 #: Rows from which a sparse product is split across threads (below, thread hand-offs
 #: cost more than they save).
@@ -115,6 +115,21 @@ def parallel_products(mats: list[RowBlocks], X) -> list:
     for f in futures:
         f.result()
     return outs
+
+
+#: Matrix order from which dense factorizations get every worker as BLAS threads: at
+#: 1000 x 1000 two threads took 12 / 50 / 46 ms for a Cholesky / inverse / eigvalsh
+#: against 22 / 84 / 78 ms with one (quiet 2-core machine); below a few hundred the
+#: wake-ups cost more than they save.
+DENSE_PARALLEL = 500
+
+
+@contextmanager
+def blas_threads_for(n: int):
+    """Context: BLAS on every worker for dense work of order ``n >= DENSE_PARALLEL``,
+    on one thread below."""
+    with threadpool_limits(limits=workers() if n >= DENSE_PARALLEL else 1):
+        yield
 
 
 @contextmanager
