@@ -267,3 +267,27 @@ def test_threaded_products_match_serial(monkeypatch):
     assert threaded.lower == pytest.approx(serial.lower, abs=1e-10)
     assert threaded.upper == pytest.approx(serial.upper, abs=1e-10)
     assert threaded.lower - 1e-12 <= _dense_value(L).value <= threaded.upper + 1e-12
+
+
+def test_thread_pool_after_fork(monkeypatch):
+    """Threaded products in a forked child (Dask's process workers) run and agree (the
+    child keys a pool of its own by process id)."""
+    import multiprocessing as mp
+
+    import phasesync._threads as T
+
+    monkeypatch.setattr(T, "PARALLEL_ROWS", 10)
+    M = sp.random(200, 200, density=0.05, random_state=1, format="csr")
+    x = np.arange(200.0)
+    np.testing.assert_allclose(T.RowBlocks(M) @ x, M @ x)  # the parent's pool exists
+    ctx = mp.get_context("fork")
+    with ctx.Pool(1) as pool:
+        got = pool.apply_async(_child_product, (M, x)).get(timeout=60)
+    np.testing.assert_allclose(got, M @ x)
+
+
+def _child_product(M, x):
+    import phasesync._threads as T
+
+    T.PARALLEL_ROWS = 10
+    return T.RowBlocks(M) @ x

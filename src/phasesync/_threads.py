@@ -1,16 +1,18 @@
-"""BLAS threading for small dense work.
+"""Threads: BLAS for dense work, a pool for large sparse products.
 
 The numerical core runs long loops of small dense factorizations (``2 x 2`` to a few
 hundred), where OpenBLAS's thread wake-ups cost more than the work: measured here, a
 50 x 50 essential-phase descent took 2.1 s with the default two threads and 0.085 s with
-one, and even at 1000 x 1000 one thread was faster. :func:`single_threaded` limits BLAS
-to one thread around such work (``threadpoolctl``), and is a no-op when the caller has
-already set a limit.
+one, and on that busy machine even at 1000 x 1000 one thread was faster.
+:func:`single_threaded` limits BLAS to one thread around such work (``threadpoolctl``),
+and is a no-op when the caller has already set a limit.
 
 Large sparse products go the other way: :func:`parallel_products` cuts CSR matrices into
 row blocks and multiplies them on a small thread pool (scipy's sparse kernels release the
 GIL). At ``10^6`` rows and ``5 10^6`` entries, the pair ``A X``, ``A^T X`` with four
-columns took 83 ms serially and 45 ms on two threads here.
+columns took 107 ms serially and 51 ms as row blocks on two threads here. Dense
+factorizations of order ``DENSE_PARALLEL`` and more get every core as BLAS threads
+(:func:`blas_threads_for`), measured faster on a quiet machine.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ PARALLEL_ROWS = 100_000
 #: At most this many threads, and no more than the cores this process may use.
 MAX_WORKERS = 4
 
-_POOL: list[ThreadPoolExecutor] = []
+_POOL: dict[int, ThreadPoolExecutor] = {}  # by process id: a forked child makes its own
 
 
 def workers() -> int:
@@ -46,9 +48,12 @@ def workers() -> int:
 
 
 def _pool() -> ThreadPoolExecutor:
-    if not _POOL:
-        _POOL.append(ThreadPoolExecutor(workers(), thread_name_prefix="phasesync"))
-    return _POOL[0]
+    """The process's pool (a forked child does not reuse the parent's threads)."""
+    pid = os.getpid()
+    if pid not in _POOL:
+        _POOL.clear()
+        _POOL[pid] = ThreadPoolExecutor(workers(), thread_name_prefix="phasesync")
+    return _POOL[pid]
 
 
 class RowBlocks:
