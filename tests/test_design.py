@@ -325,3 +325,26 @@ def test_hinf_refuses_non_finite_input():
     with pytest.raises(errors.PhaseSyncError, match="finite"):
         hinf_norm(np.array([[np.nan, 0.0], [0.0, 0.5]]), np.ones((2, 1)), np.ones((1, 2)),
                   np.zeros((1, 1)))
+
+
+def test_small_gain_reports_the_largest_component_term_and_gain_zero():
+    """The binding term is the largest ``gamma_j ||T_jj||`` also when the certificate
+    fails (found by an independent tester: the first failing component was reported);
+    nonlinear parts of gain bound 0 leave nothing to bound (it crashed)."""
+    from phasesync._nonlinear import Saturation
+
+    base = ps.random_network(12, components=3, seed=1)
+    ag = list(base.agents)
+    ag[5] = dataclasses.replace(ag[5], nonlinear=Saturation(gain=1e9))
+    ag[9] = dataclasses.replace(ag[9], nonlinear=Saturation(gain=1e10))
+    d = design(Network(ag, base.L, name="h"), search=False, simulate_steps=50, throw=False)
+    sg = d.certificate.small_gain
+    assert sg.holds is False
+    assert sg.bound == pytest.approx(max(t.bound for t in sg.per_component))
+    zero = Network([dataclasses.replace(a, nonlinear=Saturation(gain=0.0))
+                    for a in base.agents], base.L, name="z")
+    d0 = design(zero, search=False, simulate_steps=50)
+    sg0 = d0.certificate.small_gain
+    assert sg0.holds and sg0.bound == 0.0
+    assert all(t.hinf is None and t.gamma == 0.0 for t in sg0.per_component)
+    assert d0.outcome is Outcome.CERTIFIED

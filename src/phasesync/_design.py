@@ -284,8 +284,11 @@ class SmallGain:
 
     @property
     def bound(self) -> float | None:
-        """``max_j gamma_j ||T_jj||_inf`` upper bound (``< 1`` certifies)."""
-        return None if self.hinf is None else self.gamma * self.hinf.upper
+        """``max_j gamma_j ||T_jj||_inf`` upper bound (``< 1`` certifies; 0 when every
+        gain bound is 0, ``None`` when not computed)."""
+        if self.hinf is None:
+            return 0.0 if self.holds else None
+        return self.gamma * self.hinf.upper
 
 
 @dataclass(frozen=True)
@@ -866,9 +869,9 @@ def _small_gain(network, side, ctrls, index, eps, gamma) -> SmallGain:
     has nonlinear parts (each limited to ``HINF_STATES`` states)."""
     per_agent = _gammas(network)
     taps = ctrls[0].taps.shape[0]
-    todo = [(j, J) for j, J in enumerate(side.components) if per_agent[J].max() > 0]
-    sizes = {j: len(J) * (side.p + (taps - 1) * side.m) for j, J in todo}
-    big = [j for j in sizes if sizes[j] > HINF_STATES]
+    sizes = [len(J) * (side.p + (taps - 1) * side.m) for J in side.components]
+    want = {j for j, J in enumerate(side.components) if per_agent[J].max() > 0}
+    big = [j for j in want if sizes[j] > HINF_STATES]
     if big:
         j = max(big, key=lambda k: sizes[k])
         return SmallGain(gamma, None, None, eps,
@@ -877,14 +880,10 @@ def _small_gain(network, side, ctrls, index, eps, gamma) -> SmallGain:
                          "component; the dense Hamiltonian test costs O(states^3))")
     residues = [np.stack(network.residues(w)) for w in network.omegas]
     applied = [FIRController(eps * c.taps) for c in ctrls]
-    want = {j for j, _ in todo}
-    terms = []
+    terms = {j: ComponentGain(j, len(J), sizes[j], 0.0, None)  # gamma_j = 0: nothing to bound
+             for j, J in enumerate(side.components) if j not in want}
     for j, J, (A, B, C, D, leak) in component_small_gain_systems(side, applied, index,
-                                                                   residues):
-        g = float(per_agent[J].max())
-        if j not in want:
-            terms.append(ComponentGain(j, len(J), A.shape[0], g, None))
-            continue
+                                                                   residues, want):
         if leak > 1e-8:
             return SmallGain(gamma, None, None, eps, f"component {j}: synchronized subspace "
                              f"not unobservable (residual {leak:.1e})")
@@ -893,21 +892,23 @@ def _small_gain(network, side, ctrls, index, eps, gamma) -> SmallGain:
         except Exception as exc:  # noqa: BLE001 - a failed norm is a missing certificate
             return SmallGain(gamma, None, None, eps,
                              f"component {j}: H-infinity bound failed: {exc}")
-        terms.append(ComponentGain(j, len(J), A.shape[0], g, hb))
-    bound = [t for t in terms if t.hinf is not None]
-    top = max(bound, key=lambda t: t.bound)
-    per = tuple(terms)
-    if all(t.bound < 1 for t in bound):
-        return SmallGain(top.gamma, top.hinf, True, eps, per_component=per)
-    worst = [t for t in bound if t.hinf is not None and t.gamma * t.hinf.lower >= 1]
-    if worst:
-        w = worst[0]
-        return SmallGain(w.gamma, w.hinf, False, eps,
-                         f"component {w.component}: gamma ||T_jj||_inf >= 1 at this gain",
+        terms[j] = ComponentGain(j, len(J), A.shape[0], float(per_agent[J].max()), hb)
+    per = tuple(terms[j] for j in sorted(terms))
+    bound = [t for t in per if t.hinf is not None]
+    if not bound:  # every gain bound is 0: the loop is linear, nothing to bound
+        return SmallGain(0.0, None, True, eps, "every gain bound is 0: nothing to bound",
                          per_component=per)
-    w = next(t for t in bound if t.bound >= 1)
-    return SmallGain(w.gamma, w.hinf, None, eps, f"component {w.component}: the bracket "
-                     "of ||T_jj||_inf straddles 1 / gamma", per_component=per)
+    top = max(bound, key=lambda t: t.bound)  # the binding component
+    if top.bound < 1:
+        return SmallGain(top.gamma, top.hinf, True, eps, per_component=per)
+    failed = [t for t in bound if t.hinf is not None and t.gamma * t.hinf.lower >= 1]
+    if failed:
+        w = max(failed, key=lambda t: t.bound)
+        return SmallGain(top.gamma, top.hinf, False, eps,
+                         f"component {w.component}: gamma_j ||T_jj||_inf >= 1 at this gain",
+                         per_component=per)
+    return SmallGain(top.gamma, top.hinf, None, eps, f"component {top.component}: the "
+                     "bracket of ||T_jj||_inf straddles 1 / gamma_j", per_component=per)
 
 
 def certify(network: Network, side: AgentSide, groups, gain: GainChoice) -> Certificate:

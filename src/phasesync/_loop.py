@@ -347,7 +347,8 @@ def small_gain_system(side: AgentSide, ctrls, index, residues: list[NDArray],
     return Q.T @ A @ Q, Q.T @ B, C @ Q, D, float(np.abs(C @ S).max() if S.size else 0.0)
 
 
-def component_small_gain_systems(side: AgentSide, ctrls, index, residues: list[NDArray]):
+def component_small_gain_systems(side: AgentSide, ctrls, index, residues: list[NDArray],
+                                 which=None):
     """:func:`small_gain_system` of every strongly connected component's own loop.
 
     In the Frobenius order the map ``T`` from the injections ``delta`` to the controller
@@ -356,10 +357,12 @@ def component_small_gain_systems(side: AgentSide, ctrls, index, residues: list[N
     ``>= j``), and its diagonal block ``T_jj`` is the loop of component ``j`` alone, with
     ``L_jj`` (grounded for a follower). Yields ``(j, agents, (A, B, C, D, leak))``; the
     root's persistent modes are removed (``reduce``), a follower's loop is stable as it
-    is.
+    is. ``which``: the components to build (all by default).
     """
     index = np.asarray(index)
     for j, J in enumerate(side.components):
+        if which is not None and j not in which:
+            continue
         J = np.asarray(J, dtype=np.intp)
         sub = AgentSide(side.A0, side.B0, side.C[J], sp.csr_matrix(side.L[J][:, J]),
                         [np.arange(len(J))], side.omegas)

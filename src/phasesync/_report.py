@@ -96,7 +96,8 @@ def design_json(d: Design) -> dict:
     out["epsilon"] = {"chosen": cert.eps, "searched": gain.eps,
                       "linear_max": _f(gain.linear_max), "fastest": gain.eps,
                       "small_gain_max": _f(cert.eps) if sg is not None and sg.holds else None,
-                      "gamma": None if sg is None else sg.gamma,
+                      "gamma": None if sg is None else max(
+                          [sg.gamma] + [t.gamma for t in sg.per_component]),
                       "small_gain_at_chosen": None if sg is None else _f(sg.bound),
                       "reason": cert.reason or gain.reason}
     out["verification"] = {
@@ -125,6 +126,10 @@ def design_json(d: Design) -> dict:
     if d.reference is not None:
         out["paper_comparison"] = d.reference
     return out
+
+
+def _holds(h: bool | None) -> str:
+    return "holds" if h else ("does not hold" if h is False else "undecided")
 
 
 _MD_SPECIAL = str.maketrans({c: "\\" + c for c in "\\`*_{}[]<>#|!~$"})
@@ -300,10 +305,11 @@ def report_markdown(d: Design, figures: dict) -> str:
     elif sg.hinf is not None:
         L.append(f"- small-gain certificate ({sg.method}, relative tolerance "
                  f"{sg.tolerance:g}): max_j gamma_j ||T_jj||_inf <= {sg.bound:.4g}: "
-                 f"**{'holds' if sg.holds else 'does not hold'}**")
+                 f"**{_holds(sg.holds)}**")
         for t in sg.per_component:
             L.append(f"  - component {t.component} ({t.agents} agents, {t.states} loop "
-                     "states): " + ("no nonlinear parts" if t.hinf is None else
+                     "states): " + ("gamma_j = 0 (no nonlinear part, or gain bounds 0): "
+                                    "nothing to bound" if t.hinf is None else
                                     f"gamma_j = {t.gamma:.4g}, ||T_jj||_inf in "
                                     f"[{t.hinf.lower:.6g}, {t.hinf.upper:.6g}], bound "
                                     f"{t.bound:.4g}"))
