@@ -608,7 +608,8 @@ class AlignmentProblem:
             # does the descent (SLP steps cost an LP of d columns each). On every member
             # when the margin iteration itself solves on all of them (up to d + 1: a
             # start accretive on a subset only was no incumbent, and the first solves
-            # ran without one: m = 20, n = 100 took 12.8 s instead of 11.4 s)
+            # ran without one: on the benchmark's m = 20, n = 100 set that change alone
+            # took it from 12.8 s to 11.4 s)
             full = len(self.members) <= max(ACTIVE_INITIAL, self.operator.d + 1)
             prog = self.program if full else BarrierProgram(
                 self.operator.subset(self._start_masks(x0)),
