@@ -291,3 +291,28 @@ def _child_product(M, x):
 
     T.PARALLEL_ROWS = 10
     return T.RowBlocks(M) @ x
+
+
+def test_blas_threads_for_large_dense_work(monkeypatch):
+    """Dense work of order DENSE_PARALLEL and more gets every worker as BLAS threads,
+    smaller work one thread (inside an outer single-thread limit too)."""
+    from threadpoolctl import threadpool_info
+
+    import phasesync._threads as T
+
+    monkeypatch.setattr(T, "workers", lambda: 2)
+
+    def blas_threads():
+        return {i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=2):
+        if blas_threads() != {2}:
+            pytest.skip("this BLAS does not run on two threads")
+    with T.blas_single_thread():
+        with T.blas_threads_for(T.DENSE_PARALLEL):
+            assert blas_threads() == {2}
+        with T.blas_threads_for(T.DENSE_PARALLEL - 1):
+            assert blas_threads() == {1}
+        assert blas_threads() == {1}
