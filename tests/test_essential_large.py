@@ -294,25 +294,26 @@ def _child_product(M, x):
 
 
 def test_blas_threads_for_large_dense_work(monkeypatch):
-    """Dense work of order DENSE_PARALLEL and more gets every worker as BLAS threads,
-    smaller work one thread (inside an outer single-thread limit too)."""
-    from threadpoolctl import threadpool_info
+    """Dense work of order DENSE_PARALLEL and more gets every worker as BLAS threads
+    (what a plain two-thread limit gives each loaded BLAS), smaller work one thread, also
+    inside an outer single-thread limit."""
+    from threadpoolctl import threadpool_info, threadpool_limits
 
     import phasesync._threads as T
 
     monkeypatch.setattr(T, "workers", lambda: 2)
 
     def blas_threads():
-        return {i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
-
-    from threadpoolctl import threadpool_limits
+        return {i["filepath"]: i["num_threads"] for i in threadpool_info()
+                if i["user_api"] == "blas"}
 
     with threadpool_limits(limits=2):
-        if blas_threads() != {2}:
-            pytest.skip("this BLAS does not run on two threads")
+        two = blas_threads()  # a BLAS loaded by another package may stay at 1
+    if 2 not in two.values():
+        pytest.skip("no BLAS here runs on two threads")
     with T.blas_single_thread():
         with T.blas_threads_for(T.DENSE_PARALLEL):
-            assert blas_threads() == {2}
+            assert blas_threads() == two
         with T.blas_threads_for(T.DENSE_PARALLEL - 1):
-            assert blas_threads() == {1}
-        assert blas_threads() == {1}
+            assert set(blas_threads().values()) == {1}
+        assert set(blas_threads().values()) == {1}
