@@ -348,3 +348,33 @@ def test_small_gain_reports_the_largest_component_term_and_gain_zero():
     assert sg0.holds and sg0.bound == 0.0
     assert all(t.hinf is None and t.gamma == 0.0 for t in sg0.per_component)
     assert d0.outcome is Outcome.CERTIFIED
+
+
+def test_small_gain_limit_is_stated_and_can_be_lifted(monkeypatch, tmp_path):
+    """Components above ``small_gain_states`` are not bounded, with the cost estimate and
+    how to lift the limit; a loop that cannot fit in memory is refused whatever the
+    limit; bad limits are refused (API and CLI)."""
+    import phasesync._design as D
+
+    net = paper_network()
+    full = design(net, search=False, simulate_steps=50)
+    sg = full.certificate.small_gain
+    assert sg.holds and full.outcome is Outcome.CERTIFIED
+    root = sg.per_component[0].states + 6  # the persistent modes removed from the root
+    exact = design(net, search=False, simulate_steps=50, small_gain_states=root)
+    assert exact.certificate.small_gain.holds
+    low = design(net, search=False, simulate_steps=50, small_gain_states=root - 1,
+                 throw=False)
+    sg = low.certificate.small_gain
+    assert sg.holds is None and "small-gain-states" in sg.reason
+    assert f"{root} states" in sg.reason and low.outcome is not Outcome.CERTIFIED
+    monkeypatch.setattr(D, "_physical_memory", lambda: 1e5)
+    tiny = design(net, search=False, simulate_steps=50, small_gain_states=10**6, throw=False)
+    assert tiny.certificate.small_gain.holds is None
+    assert "more than half this machine's memory" in tiny.certificate.small_gain.reason
+    for bad in (0, -3, 2.5, True, "100"):
+        with pytest.raises(errors.DesignError, match="small_gain_states"):
+            design(net, small_gain_states=bad)
+    with pytest.raises(SystemExit) as exit_:
+        main(["design", "--small-gain-states", "0", "--out", str(tmp_path / "o")])
+    assert exit_.value.code == 2 and not (tmp_path / "o").exists()

@@ -146,8 +146,10 @@ def _cmd_design(args) -> int:
         else:
             net = load_network(args.spec)
         embedded = args.spec is None
+        extra = {} if args.small_gain_states is None else {
+            "small_gain_states": args.small_gain_states}
         d = design(net, architecture=args.architecture, search=not args.no_search,
-                   throw=False, reference=paper_reference if embedded else None)
+                   throw=False, reference=paper_reference if embedded else None, **extra)
         log.info("writing design.json, report.md and figures to %s", args.out)
         paths = write_outputs(d, args.out, figures=not args.no_figures, inputs=inputs)
     print(f"network {net.name!r}: {net.n} agents, components "
@@ -195,6 +197,16 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"phasesync: error: {_line(message)} (see {hint})\n")
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1: {value}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``phasesync`` command."""
     from . import __version__
@@ -225,6 +237,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="one aligner candidate and a coarse gain search: faster, but the "
                         "design can converge much more slowly")
     d.add_argument("--no-figures", action="store_true", help="do not draw figures")
+    d.add_argument("--small-gain-states", type=_positive_int, default=None, metavar="N",
+                   help="bound ||T_jj||_inf (small-gain certificate) for components of up "
+                        "to N loop states (default 1500; the cost grows as N^3: about 8 s "
+                        "at 1000 states and 5 minutes at 3300)")
     d.set_defaults(func=_cmd_design, parser=d)
     g = sub.add_parser("generate", allow_abbrev=False,
                        help="write a seeded random network spec (TOML)",

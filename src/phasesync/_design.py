@@ -26,6 +26,7 @@
 from __future__ import annotations
 
 import logging
+import os
 import time
 from dataclasses import dataclass, field, replace
 
@@ -81,6 +82,13 @@ POLISH_SAFETY_S = 120.0
 #: Hamiltonian eigenproblem has twice as many; one norm, measured: 0.8 s at 444 states,
 #: 6.4 s at 994, 29 s at 1494).
 HINF_STATES = 1500
+#: Seconds per cubed state of one norm (8.2 s at 994 states, two Hamiltonian iterations,
+#: this 2-core machine): the estimate a refusal states.
+HINF_SECONDS = 8.3e-9
+#: Bytes per squared state the dense test holds at its peak (real ``2n x 2n``
+#: Hamiltonians and their eigenvalue workspace, the complex Schur form): a loop whose
+#: estimate exceeds half the physical memory is refused whatever the limit.
+HINF_BYTES = 192
 #: Blocks up to this many states use dense eigenvalues in the search (ARPACK above);
 #: the certificate uses dense ones up to ``phasesync._loop.DENSE_STATES``.
 SEARCH_DENSE = 300
@@ -864,20 +872,40 @@ def _gamma(network: Network) -> float | None:
     return float(_gammas(network).max())
 
 
-def _small_gain(network, side, ctrls, index, eps, gamma) -> SmallGain:
+def _physical_memory() -> float:
+    """Bytes of physical memory (``inf`` where the system does not say)."""
+    try:
+        return float(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):
+        return float("inf")
+
+
+def _small_gain(network, side, ctrls, index, eps, gamma,
+                limit: int | None = None) -> SmallGain:
     """:class:`SmallGain` at gain ``eps``, one Hamiltonian bracket per component that
-    has nonlinear parts (each limited to ``HINF_STATES`` states)."""
+    has nonlinear parts (each limited to ``limit`` states, and to half the physical
+    memory by :data:`HINF_BYTES`; ``None``: :data:`HINF_STATES`)."""
+    limit = HINF_STATES if limit is None else limit
     per_agent = _gammas(network)
     taps = ctrls[0].taps.shape[0]
     sizes = [len(J) * (side.p + (taps - 1) * side.m) for J in side.components]
     want = {j for j, J in enumerate(side.components) if per_agent[J].max() > 0}
-    big = [j for j in want if sizes[j] > HINF_STATES]
+    big = [j for j in want if sizes[j] > limit or HINF_BYTES * sizes[j] ** 2 >
+           0.5 * _physical_memory()]
     if big:
         j = max(big, key=lambda k: sizes[k])
+        n = sizes[j]
+        need = HINF_BYTES * n ** 2
+        if need > 0.5 * _physical_memory():
+            why = (f"it needs about {need / 2 ** 30:.0f} GiB, more than half this "
+                   "machine's memory")
+        else:
+            why = (f"limit {limit} per component: about {HINF_SECONDS * n ** 3:.2g} s per "
+                   "norm here, O(states^3); `--small-gain-states` or "
+                   "`design(small_gain_states=...)` lifts it")
         return SmallGain(gamma, None, None, eps,
                          f"not computed: component {j} ({len(side.components[j])} agents) "
-                         f"has a loop of {sizes[j]} states (limit {HINF_STATES} per "
-                         "component; the dense Hamiltonian test costs O(states^3))")
+                         f"has a loop of {n} states ({why})")
     residues = [np.stack(network.residues(w)) for w in network.omegas]
     applied = [FIRController(eps * c.taps) for c in ctrls]
     terms = {j: ComponentGain(j, len(J), sizes[j], 0.0, None)  # gamma_j = 0: nothing to bound
@@ -911,9 +939,11 @@ def _small_gain(network, side, ctrls, index, eps, gamma) -> SmallGain:
                      "bracket of ||T_jj||_inf straddles 1 / gamma_j", per_component=per)
 
 
-def certify(network: Network, side: AgentSide, groups, gain: GainChoice) -> Certificate:
+def certify(network: Network, side: AgentSide, groups, gain: GainChoice,
+            small_gain_states: int | None = None) -> Certificate:
     """Prove the design: exact radius, and the small-gain bound (lowering the gain by
-    halves, at most 12 times, until it holds; the radius is recomputed at the gain used).
+    halves, at most 12 times, until it holds; the radius is recomputed at the gain used;
+    components above ``small_gain_states`` loop states are not bounded).
     """
     index = np.zeros(network.n, dtype=int)
     for g, grp in enumerate(groups):
@@ -924,7 +954,7 @@ def certify(network: Network, side: AgentSide, groups, gain: GainChoice) -> Cert
     gamma = _gamma(network)
     if gamma is None or not rad.radius < 1:
         return Certificate(rad, None, eps)
-    sg = _small_gain(network, side, ctrls, index, eps, gamma)
+    sg = _small_gain(network, side, ctrls, index, eps, gamma, small_gain_states)
     if sg.holds is not False:
         return Certificate(rad, sg, eps)
     eps0, bound0 = eps, sg.bound
@@ -932,7 +962,7 @@ def certify(network: Network, side: AgentSide, groups, gain: GainChoice) -> Cert
     while sg.holds is False and tries < 12:
         eps *= 0.5
         tries += 1
-        sg = _small_gain(network, side, ctrls, index, eps, gamma)
+        sg = _small_gain(network, side, ctrls, index, eps, gamma, small_gain_states)
     if not sg.holds:
         logger.info("small-gain certificate not reached after %d halvings", tries)
         return Certificate(controller_radius(side, ctrls, index, eps), sg, eps, eps0, bound0)
@@ -941,7 +971,7 @@ def certify(network: Network, side: AgentSide, groups, gain: GainChoice) -> Cert
     best = (controller_radius(side, ctrls, index, lo), sg, lo)
     for _ in range(BISECT_STEPS):
         mid = float(np.sqrt(lo * hi))
-        s_mid = _small_gain(network, side, ctrls, index, mid, gamma)
+        s_mid = _small_gain(network, side, ctrls, index, mid, gamma, small_gain_states)
         if s_mid.holds:
             lo = mid
             r_mid = controller_radius(side, ctrls, index, mid)
@@ -957,7 +987,8 @@ def certify(network: Network, side: AgentSide, groups, gain: GainChoice) -> Cert
 @single_threaded
 def design(network: Network, architecture: str = "auto", clusters=None, tol: float = 1e-6,
            search: bool = True, simulate_steps: int | None = None, seed: int = 0,
-           throw: bool = True, reference=None, progress: bool = False) -> Design:
+           throw: bool = True, reference=None, progress: bool = False,
+           small_gain_states: int | None = None) -> Design:
     """From a network to certified synchronizing controllers (see the module notes).
 
     Parameters
@@ -986,6 +1017,12 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     progress : bool
         Log the stages to stderr with the elapsed time and show progress bars (see
         :func:`phasesync._progress.report_progress`; the logger is ``"phasesync"``).
+    small_gain_states : int, optional
+        Largest loop (states) of a component whose ``||T_jj||_inf`` is bounded by the
+        dense Hamiltonian test (default :data:`HINF_STATES`; its cost grows as the cube:
+        about 8 s at 1000 states and 5 minutes at 3300 here). Larger components get the
+        linear certificate only, and loops that would need more than half the physical
+        memory are refused whatever the limit.
 
     Returns
     -------
@@ -994,10 +1031,15 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     if progress:
         with report_progress():
             return design(network, architecture, clusters, tol, search, simulate_steps, seed,
-                          throw, reference, progress=False)
+                          throw, reference, progress=False,
+                          small_gain_states=small_gain_states)
     if architecture not in ("auto", "uniform", "component", "4c"):
         raise DesignError(f"unknown architecture {architecture!r}; use auto, uniform, "
                           "component or 4c")
+    if small_gain_states is not None and (isinstance(small_gain_states, bool) or not isinstance(
+            small_gain_states, (int, np.integer)) or small_gain_states < 1):
+        raise DesignError(f"small_gain_states must be a positive integer; got "
+                          f"{small_gain_states!r}")
     times = {}
     t0 = time.perf_counter()
     given = network
@@ -1045,7 +1087,8 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     times["tune"] = time.perf_counter() - t
     t = time.perf_counter()
     logger.info("certifying (spectral radius, small-gain bound)")
-    cert = certify(network, side, chosen.groups, gain)
+    cert = certify(network, side, chosen.groups, gain,
+                   None if small_gain_states is None else int(small_gain_states))
     times["certify"] = time.perf_counter() - t
     gain, cert, aligners = _in_given_units(scaling, gain, cert, aligners)
     network = given
