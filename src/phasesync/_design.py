@@ -82,9 +82,9 @@ POLISH_SAFETY_S = 120.0
 #: Hamiltonian eigenproblem has twice as many; one norm, measured: 0.8 s at 444 states,
 #: 6.4 s at 994, 29 s at 1494).
 HINF_STATES = 1500
-#: Seconds per cubed state of one norm (8.2 s at 994 states, two Hamiltonian iterations,
-#: this 2-core machine): the estimate a refusal states.
-HINF_SECONDS = 8.3e-9
+#: Seconds per cubed state of one norm, the estimate a refusal states (this 2-core
+#: machine: 8.2 s at 994 states with two Hamiltonian iterations, 485 s at 3334 with four).
+HINF_SECONDS = 1.3e-8
 #: Bytes per squared state the dense test holds at its peak (real ``2n x 2n``
 #: Hamiltonians and their eigenvalue workspace, the complex Schur form): a loop whose
 #: estimate exceeds half the physical memory is refused whatever the limit.
@@ -1020,7 +1020,7 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     small_gain_states : int, optional
         Largest loop (states) of a component whose ``||T_jj||_inf`` is bounded by the
         dense Hamiltonian test (default :data:`HINF_STATES`; its cost grows as the cube:
-        about 8 s at 1000 states and 5 minutes at 3300 here). Larger components get the
+        8 s at 994 states and 485 s at 3334, measured here). Larger components get the
         linear certificate only, and loops that would need more than half the physical
         memory are refused whatever the limit.
 
