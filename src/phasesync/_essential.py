@@ -239,6 +239,13 @@ class _PencilOps:
         self.mats = [RowBlocks(A), RowBlocks(A.T)]  # on threads when large
         self.calls = 0
 
+    def astype(self, dtype) -> _PencilOps:
+        """The same operator in ``dtype``, from this one's blocks (no second transpose)."""
+        out = object.__new__(_PencilOps)
+        out.dtype, out.n, out.calls = np.dtype(dtype), self.n, 0
+        out.mats = [M.astype(dtype) for M in self.mats]
+        return out
+
     def _pair(self, X: NDArray) -> tuple[NDArray, NDArray]:
         """``(A X, A^T X)``."""
         Y1, Y2 = parallel_products(self.mats, X)
@@ -584,7 +591,7 @@ def _root_pencil(M: sp.csr_matrix, *, width: float = PENCIL_WIDTH, maxiter: int 
     info: dict = {"steps": 0, "certified": 0}
     big = n > FLOAT32_ABOVE
     nvec = nvec or (2 if big else 3)
-    op = _PencilOps(Ms, np.float32) if big else op64
+    op = op64.astype(np.float32) if big else op64
     X = np.random.default_rng(0).standard_normal((n, 2 * nvec)).astype(op.dtype)
     theta = eps = None
     lo = up = 0.0

@@ -81,6 +81,15 @@ class RowBlocks:
     def __matmul__(self, X):
         return parallel_products([self], X)[0]
 
+    def astype(self, dtype) -> RowBlocks:
+        """The same blocks with their values cast (index arrays shared: no transpose or
+        slicing again)."""
+        out = object.__new__(RowBlocks)
+        out.shape, out.dtype, out.rows = self.shape, np.dtype(dtype), self.rows
+        out.blocks = [sp.csr_matrix((B.data.astype(dtype), B.indices, B.indptr),
+                                    shape=B.shape) for B in self.blocks]
+        return out
+
 
 def _cuts(n: int) -> list[tuple[int, int]]:
     """``[a, b)`` ranges cutting ``n`` into one piece per worker (one below
