@@ -146,10 +146,9 @@ def _cmd_design(args) -> int:
         else:
             net = load_network(args.spec)
         embedded = args.spec is None
-        extra = {} if args.small_gain_states is None else {
-            "small_gain_states": args.small_gain_states}
         d = design(net, architecture=args.architecture, search=not args.no_search,
-                   throw=False, reference=paper_reference if embedded else None, **extra)
+                   throw=False, reference=paper_reference if embedded else None,
+                   small_gain_states=args.small_gain_states)
         log.info("writing design.json, report.md and figures to %s", args.out)
         paths = write_outputs(d, args.out, figures=not args.no_figures, inputs=inputs)
     print(f"network {net.name!r}: {net.n} agents, components "

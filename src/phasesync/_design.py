@@ -890,13 +890,13 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
     taps = ctrls[0].taps.shape[0]
     sizes = [len(J) * (side.p + (taps - 1) * side.m) for J in side.components]
     want = {j for j, J in enumerate(side.components) if per_agent[J].max() > 0}
-    big = [j for j in want if sizes[j] > limit or HINF_BYTES * sizes[j] ** 2 >
-           0.5 * _physical_memory()]
+    room = 0.5 * _physical_memory()
+    big = [j for j in want if sizes[j] > limit or HINF_BYTES * sizes[j] ** 2 > room]
     if big:
         j = max(big, key=lambda k: sizes[k])
         n = sizes[j]
         need = HINF_BYTES * n ** 2
-        if need > 0.5 * _physical_memory():
+        if need > room:
             why = (f"it needs about {need / 2 ** 30:.0f} GiB, more than half this "
                    "machine's memory")
         else:
