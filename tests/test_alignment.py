@@ -571,3 +571,26 @@ def test_upper_end_is_the_best_rechecked_candidate(m, real):
     d = prob.diversity(1e-6)
     assert d.lower - 1e-12 <= 0.9 <= d.upper + 1e-12
     assert d.upper >= max(max(abs(a), abs(b)) for a, b in d.phases)
+
+
+@pytest.mark.slow
+def test_small_infeasible_margins_are_certified_by_refined_duals():
+    """The benchmark's m = 20, n = 100 set (``bench_diversity.py --large``): its fifth solve
+    ends at t ~ 1e11 with a margin of -1.4e-6 and duals whose residual is 6.5 times the
+    normalised gradient. Refined by least squares they kept a residual of 0.56 and
+    certified nothing (a sixth solve, 2.5 s, certified a level 8e-8 lower); by Cholesky
+    0.05, a certificate. Every decided negative margin is now certified."""
+    rng = np.random.default_rng(0)
+    for m, n in ((10, 2), (10, 10), (10, 100), (20, 2), (20, 10), (20, 100)):
+        K0 = rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m))
+        K0i = np.linalg.inv(K0)
+        mats = []
+        for _ in range(n):  # the benchmark's alignable_set, drawn in its order
+            T = rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m))
+            dg = np.exp(1j * rng.uniform(-1.0, 1.0, m)) * rng.uniform(0.5, 2, m)
+            mats.append(T.conj().T @ np.diag(dg) @ T @ K0i)
+    d = AlignmentProblem(mats).diversity(1e-6)
+    negative = [h for h in d.history if h.margin is not None and h.margin < 0]
+    assert negative and all(h.certified is not None for h in negative)
+    assert d.certificate == "lmi" and not d.unknown and d.upper - d.lower <= 1e-6
+    check_certificate(mats, d)

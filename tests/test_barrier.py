@@ -202,22 +202,56 @@ def test_curvature_is_the_quadratic_form(real):
 
 
 
-@pytest.mark.parametrize("large", [False, True])
-def test_dual_refinement_solve_handles_singular_systems(large, monkeypatch):
-    # refine_duals' Hessian solve: least squares for small systems, Cholesky regularised
-    # when singular for large ones (an SVD least squares took over 40 s at d = 5000);
+@pytest.mark.parametrize("method", ["cholesky", "lstsq"])
+def test_dual_refinement_solve_handles_singular_systems(method, monkeypatch):
+    # refine_duals' Hessian solve: Cholesky regularised when singular, or least squares
+    # (the fallback, up to LSTSQ_MAX_D unknowns: an SVD took over 40 s at d = 5000);
     # b in the range gives a y with Hs y ~ b
     import phasesync._sector as S
 
-    if large:
-        monkeypatch.setattr(S, "LSTSQ_MAX_D", 10)
     rng = np.random.default_rng(6)
     V = rng.standard_normal((30, 20))
     Hs = V @ V.T
     Hs /= np.sqrt(np.outer(np.diag(Hs), np.diag(Hs)))
     b = Hs @ rng.standard_normal(30)
-    y = S._psd_solve(Hs, b)
+    y = S._psd_solve(Hs, b, method)
     assert y is not None
     assert np.linalg.norm(Hs @ y - b) <= 1e-6 * np.linalg.norm(b)
     Hpd = Hs + np.eye(30)
-    np.testing.assert_allclose(S._psd_solve(Hpd, b), np.linalg.solve(Hpd, b), rtol=1e-10)
+    np.testing.assert_allclose(S._psd_solve(Hpd, b, method), np.linalg.solve(Hpd, b),
+                               rtol=1e-10)
+    monkeypatch.setattr(S, "LSTSQ_MAX_D", 10)
+    assert (S._psd_solve(Hpd, b, method) is None) == (method == "lstsq")
+
+
+def test_certify_refines_by_cholesky_then_least_squares_then_raw(monkeypatch):
+    # the certificate's fallbacks, in order, each tried only when the previous one
+    # certifies nothing; a certificate is a negative Farkas bound of the duals tried
+    import phasesync._sector as S
+
+    rng = np.random.default_rng(3)
+    mats = [rng.standard_normal((3, 3)) + 1j * rng.standard_normal((3, 3)) for _ in range(4)]
+    P = AlignmentProblem(mats)
+    prog = S.BarrierProgram(P.operator, P._N, P._E)
+    tried = []
+    raw = [np.zeros((2, 1, 3, 3))]
+
+    def refine(op, duals, c, alpha, E, method):
+        tried.append(method)
+        return [np.full((2, 1, 3, 3), {"cholesky": 1.0, "lstsq": 2.0}[method])]
+
+    def farkas(duals, alpha):
+        tried.append(("farkas", float(duals[0].flat[0])))
+        v = float(duals[0].flat[0])  # the raw duals certify only below the solve's level
+        return -1.0 if v == good and (v != 0.0 or alpha < 0.5) else 1.0
+
+    monkeypatch.setattr(S, "refine_duals", refine)
+    monkeypatch.setattr(prog, "farkas", farkas)
+    out = S.SolveOutcome(0.5, "decided", "barrier", -0.1, None, True, raw)
+    for good, order, level in ((1.0, ["cholesky"], 0.5), (2.0, ["cholesky", "lstsq"], 0.5),
+                               (0.0, ["cholesky", "lstsq"], 0.5 - 1e-6 / 16)):
+        tried.clear()
+        assert prog.certify(out, 1e-6) == level
+        assert [t for t in tried if isinstance(t, str)] == order
+    good = 7.0
+    assert prog.certify(out, 1e-6) is None

@@ -309,7 +309,8 @@ def farkas_bound(op: BlockOperator, duals: list[NDArray], norm: Normalization, a
 
 
 def refine_duals(op: BlockOperator, duals: list[NDArray], c_norm: NDArray, alpha: float,
-                 equalities: NDArray | None = None, steps: int = 3) -> list[NDArray] | None:
+                 equalities: NDArray | None = None, steps: int = 3,
+                 method: str = "cholesky") -> list[NDArray] | None:
     """Move candidate duals onto the dual-feasible affine space, staying PSD.
 
     The residual ``r`` of ``g = sum <Z, Re(c B(.))>`` off ``span(c_norm, E^T)`` is removed
@@ -318,7 +319,8 @@ def refine_duals(op: BlockOperator, duals: list[NDArray], c_norm: NDArray, alpha
     keeps ``Z`` positive semidefinite while ``||Z^{1/2} Re(c B(y)) Z^{1/2}|| < 1``),
     repeated ``steps`` times (iterative refinement: each pass computes the residual
     afresh). Whatever comes out is checked by :func:`farkas_bound`; this only makes a
-    good candidate exact enough to pass.
+    good candidate exact enough to pass. ``method``: how ``H_Z y = -r`` is solved
+    (:func:`_psd_solve`).
     """
 
     cs = lmi_sides(alpha, op.real)
@@ -336,7 +338,7 @@ def refine_duals(op: BlockOperator, duals: list[NDArray], c_norm: NDArray, alpha
         dH = np.diag(H)
         dg = np.where(dH > 0, np.sqrt(np.abs(dH)), 1.0)
         Hs = H / dg[:, None] / dg[None, :]
-        y = _psd_solve(Hs, -r / dg)
+        y = _psd_solve(Hs, -r / dg, method)
         if y is None:
             return None
         y = y / dg
@@ -350,19 +352,28 @@ def refine_duals(op: BlockOperator, duals: list[NDArray], c_norm: NDArray, alpha
     return Z
 
 
-#: Largest system solved by least squares (an SVD: at d = 5000 one took over 40 s, and
-#: dual refinement solves three); larger ones by Cholesky.
+#: Largest system that :func:`_psd_solve` may solve by least squares (an SVD: at d = 5000
+#: one took over 40 s, and dual refinement solves three).
 LSTSQ_MAX_D = 1500
 
 
-def _psd_solve(Hs: NDArray, b: NDArray) -> NDArray | None:
-    """``Hs y = b`` for a positive semidefinite ``Hs`` with unit diagonal: least squares
-    (cutoff ``1e-14``) up to :data:`LSTSQ_MAX_D` unknowns, Cholesky regularised up to
-    ``1e-8`` above; ``None`` when it fails. Any ``y`` serves (the result is checked)."""
+def _psd_solve(Hs: NDArray, b: NDArray, method: str = "cholesky") -> NDArray | None:
+    """``Hs y = b`` for a positive semidefinite ``Hs`` with unit diagonal; ``None`` when it
+    fails. Any ``y`` serves (the result is checked).
+
+    ``method``: ``"cholesky"``, regularised up to ``1e-8`` when singular (the default: on
+    duals of a solve at ``t ~ 1e11``, m = 20, n = 100, three refinements by Cholesky left a
+    residual of 0.05 and a certificate; by least squares 0.56 and none, the cutoff dropping
+    the directions the correction needs, and each took 0.4 s instead of 10 ms), or
+    ``"lstsq"``: least squares with cutoff ``1e-14``, up to :data:`LSTSQ_MAX_D` unknowns
+    (``None`` above), the fallback of :meth:`_ProgramBase.certify`.
+    """
     import scipy.linalg as sla
 
     n = Hs.shape[0]
-    if n <= LSTSQ_MAX_D:
+    if method == "lstsq":
+        if n > LSTSQ_MAX_D:
+            return None
         try:
             return sla.lstsq(Hs, b, cond=1e-14)[0]
         except (np.linalg.LinAlgError, ValueError):
@@ -545,17 +556,25 @@ class _ProgramBase:
                             self._gram_solve)
 
     def certify(self, out: SolveOutcome, tol: float) -> float | None:
-        """Highest level near ``out.alpha`` certified infeasible by ``out.duals`` (refined
-        onto the dual-feasible space first, :func:`refine_duals`)."""
+        """Highest level near ``out.alpha`` certified infeasible by ``out.duals``, or by
+        them refined onto the dual-feasible space (:func:`refine_duals`, by Cholesky and
+        then by least squares)."""
         if out.duals is None:
             return None
-        duals = out.duals
-        first = self.farkas(duals, out.alpha)
-        if first is None or first >= 0:
-            refined = refine_duals(self.op, duals, self.norm.c, out.alpha, self.E)
-            if refined is not None:
-                duals = refined
-        return certified_level(lambda a: self.farkas(duals, a), out.alpha, tol)
+        if not self._raw_cond <= SCALING_COND_MAX:
+            return None  # no Farkas bound is trusted (see farkas)
+        first = self.farkas(out.duals, out.alpha)
+        if first is not None and first < 0:
+            return certified_level(lambda a: self.farkas(out.duals, a), out.alpha, tol)
+        # refined by Cholesky, then by least squares where that fails, then as they are
+        for method in ("cholesky", "lstsq", None):
+            duals = out.duals if method is None else refine_duals(
+                self.op, out.duals, self.norm.c, out.alpha, self.E, method=method)
+            if duals is not None:
+                level = certified_level(lambda a, Z=duals: self.farkas(Z, a), out.alpha, tol)
+                if level is not None:
+                    return level
+        return None
 
     def expand(self, x, level=None, scores=None) -> int:
         """A program over every block never grows."""
