@@ -243,15 +243,17 @@ def test_certify_refines_by_cholesky_then_least_squares_then_raw(monkeypatch):
     def farkas(duals, alpha):
         tried.append(("farkas", float(duals[0].flat[0])))
         v = float(duals[0].flat[0])  # the raw duals certify only below the solve's level
-        return -1.0 if v == good and (v != 0.0 or alpha < 0.5) else 1.0
+        return -1.0 if v == state["good"] and (v != 0.0 or alpha < 0.5) else 1.0
 
     monkeypatch.setattr(S, "refine_duals", refine)
     monkeypatch.setattr(prog, "farkas", farkas)
     out = S.SolveOutcome(0.5, "decided", "barrier", -0.1, None, True, raw)
+    state = {}
     for good, order, level in ((1.0, ["cholesky"], 0.5), (2.0, ["cholesky", "lstsq"], 0.5),
                                (0.0, ["cholesky", "lstsq"], 0.5 - 1e-6 / 16)):
+        state["good"] = good
         tried.clear()
         assert prog.certify(out, 1e-6) == level
         assert [t for t in tried if isinstance(t, str)] == order
-    good = 7.0
+    state["good"] = 7.0
     assert prog.certify(out, 1e-6) is None
