@@ -395,10 +395,11 @@ def test_rounded_upper_end_covers_exact_phases(shear):
     mats = [T @ np.diag(np.exp(1j * rng.uniform(-0.6, 0.6, 3))) @ T.conj().T @ Ki
             for _ in range(3)]
     Q = AlignmentProblem(mats)
-    ph, worst = Q.recheck(K)
+    Kb = Q.balanced(K)  # the coordinates of the balanced members (exact)
+    ph, worst = Q.recheck(Kb)
     assert worst < 1.0  # sectorial as computed
     exact = max(max_abs_phase(_exact_product(A, K)) for A in mats)
-    widened = Q.rounded_worst(K, ph)
+    widened = Q.rounded_worst(Kb, ph)
     assert widened >= exact and widened >= worst
     assert widened - worst >= abs(worst - exact)
     assert widened - worst <= 1e-5
@@ -449,16 +450,26 @@ def test_diversity_logs_each_solve_and_announces_large_problems(caplog, monkeypa
     assert any("real unknowns" in m and "Hessian" in m for m in msgs)
 
 
-def _graded_family(seed, m=4, n=6, alpha=1e-3, spread=27):
+def _graded_family(seed, m=4, n=6, alpha=1e-3, spread=27, mixed=False):
     """Planted-type set with an ill-conditioned aligner: ``A_i = T* D_i T Ki`` with
     ``Ki`` a permutation scaled by powers of two (exact), ``cond(A_i)`` up to ~3e8;
     ``K0 = Ki^-1`` aligns it within ``alpha`` exactly (a hostile tester's family: it
-    once came out "certified" at 0.915, from a negative bound on ``||x||``)."""
+    once came out "certified" at 0.915, from a negative bound on ``||x||``). A column
+    scaling is undone by the balancing of the set (exactly); ``mixed``: ``Ki`` times a
+    rotation of its columns of the largest and smallest scale,
+    an ill-conditioning no diagonal scaling undoes
+    (then ``K0`` aligns within ``alpha`` up to the rounding of the products)."""
     rng = np.random.default_rng(seed)
     T = np.linalg.qr(rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m)))[0]
     ex = np.round(np.linspace(0, spread, m)).astype(int)
     rng.shuffle(ex)
     Ki = np.diag(2.0 ** -ex) @ np.eye(m)[rng.permutation(m)]
+    if mixed:  # rotate the columns of the largest and the smallest scale into each other
+        scale = np.abs(Ki).max(axis=0)
+        i, j = int(np.argmax(scale)), int(np.argmin(scale))
+        G = np.eye(m)
+        G[np.ix_([i, j], [i, j])] = [[0.6, -0.8], [0.8, 0.6]]
+        Ki = Ki @ G
     mats = []
     for i in range(n):
         phs = rng.uniform(-alpha, alpha, m)
@@ -523,7 +534,7 @@ def test_scalings_stay_factorable_under_mixed_powers_of_ten():
 def test_align_never_infeasible_from_tolerance_truncated_members():
     """Members of condition 2e9 are solved as rank-deficient; align() said "infeasible"
     at 0.7007 for a set aligned within 0.7 (margins -2e-10): it says "unknown" now."""
-    mats, alpha = _graded_family(522149, m=3, n=3, alpha=0.7, spread=31)
+    mats, alpha = _graded_family(522149, m=3, n=3, alpha=0.7, spread=31, mixed=True)
     Q = AlignmentProblem(mats)
     assert Q.truncated
     for a in (alpha + 7e-4, 0.75):
@@ -594,3 +605,51 @@ def test_small_infeasible_margins_are_certified_by_refined_duals():
     assert negative and all(h.certified is not None for h in negative)
     assert d.certificate == "lmi" and not d.unknown and d.upper - d.lower <= 1e-6
     check_certificate(mats, d)
+
+
+@pytest.mark.parametrize("m, n, alpha, seed, real", [(3, 5, 0.9, 1, False), (4, 20, 1.2, 2, False),
+                                                      (6, 10, 0.6, 3, False), (4, 8, 1.0, 5, True)])
+@pytest.mark.parametrize("decades", [4, 8])
+def test_diversity_does_not_depend_on_units(m, n, alpha, seed, real, decades):
+    """Outputs and inputs in other units (``S A_i W``, diagonal ``S``, ``W`` spanning
+    ``decades``): the diversity is the same (``A_i K`` and ``S A_i W K'`` with
+    ``K' = W^-1 K S`` are congruent). Before the balancing of the set, rows scaled over
+    4 decades gave unresolved brackets ([1.2, 1.2024] for 1.2) and over 8 decades
+    [0, pi/2] (members of condition 1e9 truncated)."""
+    from phasesync._generate import planted_phase_set
+
+    P = planted_phase_set(n, m, alpha, seed=seed, real=real)
+    rng = np.random.default_rng(seed)
+    S = np.diag(rng.permutation(np.logspace(0, decades, m)))
+    W = np.diag(rng.permutation(np.logspace(0, -decades, m)))
+    mats = [S @ A @ W for A in P.matrices]
+    d = diversity(mats)
+    assert d.lower <= P.diversity + 1e-12 <= d.upper + 2e-12
+    assert not d.unknown and d.upper - d.lower <= 1e-6
+    # the aligner is one of the members as given: S^-1 (A_i K) S^-1 (a congruence, so the
+    # same phases) is well scaled and its phases are within the upper end
+    Si = np.linalg.inv(S)
+    assert max(max_abs_phase(Si @ A @ d.K @ Si) for A in mats) <= d.upper + 1e-9
+    # Proposition 1's normalisation, for the members as given
+    for A in mats:
+        AK = Si @ A @ d.K @ Si
+        G = Si @ A @ A.conj().T @ Si
+        gap = np.linalg.eigvalsh((AK + AK.conj().T) / 2 - G)[0]
+        assert gap >= -1e-9 * np.linalg.norm(G, 2)
+    if real:
+        assert np.isrealobj(d.K)
+
+
+def test_well_scaled_sets_are_not_balanced():
+    from phasesync._alignment import _balance
+
+    rng = np.random.default_rng(0)
+    mats = [rng.standard_normal((5, 5)) for _ in range(4)]
+    r, c = _balance(mats)
+    assert not r.any() and not c.any()
+    # rows over 6 decades: balanced back to within a factor 2 of each other
+    S = np.diag(np.logspace(0, 6, 5))
+    r, c = _balance([S @ A for A in mats])
+    rows = np.abs(np.stack([np.ldexp(S @ A, r[:, None] + c[None, :]) for A in mats]))
+    rows = rows.max(axis=(0, 2))
+    assert rows.max() / rows.min() <= 4

@@ -114,6 +114,63 @@ def _as_matrix_set(mats) -> tuple[list[NDArray], bool]:
     return out, real
 
 
+#: Rows (columns) of the stacked members whose largest entries spread by more than this
+#: factor are balanced (:func:`_balance`); below, the set is solved as given.
+BALANCE_SPREAD = 16.0
+
+
+def _ldexp(A: NDArray, k) -> NDArray:
+    """``2^k A`` (exact), for real or complex ``A``; ``k`` broadcasts."""
+    if np.iscomplexobj(A):
+        return np.ldexp(A.real, k) + 1j * np.ldexp(A.imag, k)
+    return np.ldexp(A, k)
+
+
+def _balance(mats: list[NDArray], sweeps: int = 4) -> tuple[NDArray, NDArray]:
+    """Exponents ``(r, c)`` of the common diagonal scalings ``T = diag(2^r)``,
+    ``W = diag(2^c)`` that balance the rows and columns of the set ``{T A_i W}``.
+
+    The diversity is invariant under both: ``T A_i W`` is aligned by ``K'`` iff ``A_i`` is
+    by ``K = W K' T^{-1}``, because ``A_i K = T^{-1} (T A_i W K') T^{-1}`` is a congruence
+    (Lemma 1's invariance of the phases), so a change of the units of the outputs (rows)
+    or inputs (columns) changes nothing but the conditioning of the members. Powers of
+    two make the scaling exact in floating point, so a certificate for ``{T A_i W}`` is one
+    for ``{A_i}``. Alternating equilibration of the largest entries (each member first
+    scaled to a largest entry of 1, LAPACK ``geequ`` style), ``sweeps`` times; zero
+    exponents when the rows and columns already spread by less than
+    :data:`BALANCE_SPREAD`.
+    """
+    m = mats[0].shape[0]
+    mags = []
+    for A in mats:
+        a = np.abs(A)
+        top = float(a.max()) if a.size else 0.0
+        if top > 0 and np.isfinite(top):
+            mags.append(a / top)
+    r = np.zeros(m, dtype=int)
+    c = np.zeros(m, dtype=int)
+    if not mags:
+        return r, c
+    M = np.stack(mags)  # (n, m, m) magnitudes, each member's largest 1
+
+    def spread(v):
+        pos = v[v > 0]
+        return float(pos.max() / pos.min()) if pos.size else 1.0
+
+    rows0, cols0 = M.max(axis=(0, 2)), M.max(axis=(0, 1))
+    if spread(rows0) <= BALANCE_SPREAD and spread(cols0) <= BALANCE_SPREAD:
+        return r, c
+    for _ in range(sweeps):
+        S = np.ldexp(M, r[None, :, None] + c[None, None, :])
+        rows = S.max(axis=(0, 2))
+        r -= np.where(rows > 0, np.frexp(np.where(rows > 0, rows, 1.0))[1] - 1, 0)
+        S = np.ldexp(M, r[None, :, None] + c[None, None, :])
+        cols = S.max(axis=(0, 1))
+        c -= np.where(cols > 0, np.frexp(np.where(cols > 0, cols, 1.0))[1] - 1, 0)
+    shift = int(np.round(np.mean(r) - np.mean(c)) // 2)  # a common factor is arbitrary
+    return r - shift, c + shift
+
+
 def _power_of_two_scale(A: NDArray) -> int:
     """The exponent ``k`` with ``2^k max |a_ij|`` in ``[1, 2)`` (0 for a zero matrix)."""
     amax = float(np.abs(A).max()) if A.size else 0.0
@@ -316,13 +373,16 @@ class AlignmentProblem:
 
     def __init__(self, mats, complex_aligner: bool | None = None, backend: str = "barrier"):
         mats, self.real = _as_matrix_set(mats)
-        # each member times a power of two (exact): the phases of A K do not depend on a
-        # positive factor, so the diversity is unchanged, while products of members and
-        # aligners stay far from overflow (members scaled by 1e150 overflowed the norms of
-        # the rounding allowance); normalise() reports K for the members as given
-        self._exp = [_power_of_two_scale(A) for A in mats]
-        self.mats = [np.ldexp(A.real, k) + 1j * np.ldexp(A.imag, k) if np.iscomplexobj(A)
-                     else np.ldexp(A, k) for A, k in zip(mats, self._exp, strict=True)]
+        # rows and columns balanced by common powers of two (exact; a change of units of
+        # the outputs or inputs changes nothing, see _balance), then each member times a
+        # power of two (exact): the phases of A K do not depend on a positive factor, so
+        # the diversity is unchanged, while products of members and aligners stay far
+        # from overflow (members scaled by 1e150 overflowed the norms of the rounding
+        # allowance); normalise() reports K for the members as given
+        self._row, self._col = _balance(mats)
+        balanced = [_ldexp(A, self._row[:, None] + self._col[None, :]) for A in mats]
+        self._exp = [_power_of_two_scale(A) for A in balanced]
+        self.mats = [_ldexp(A, k) for A, k in zip(balanced, self._exp, strict=True)]
         m = self.m = self.mats[0].shape[0]
         self.complex_aligner = (not self.real) if complex_aligner is None else complex_aligner
         if backend not in ("barrier", "clarabel"):
@@ -351,7 +411,7 @@ class AlignmentProblem:
         self.Q0 = Q0.real.astype(complex) if np.allclose(Q0.imag, 0) else Q0
         keys = sorted({self.ranks[i] for i in self.members})
         self.group_index = [[i for i in self.members if ranks[i] == r] for r in keys]
-        Cs, Us, Ns, gains, Zs = [], [], [], [], []
+        Cs, Us, Ns, gains, Zs, Nout = [], [], [], [], [], []
         eq_rows: list[NDArray] = []
         for r, idx in zip(keys, self.group_index, strict=True):
             A = stack[idx]
@@ -365,6 +425,10 @@ class AlignmentProblem:
             Us.append(Ug)
             Zs.append(Zg)
             Ns.append(Cg @ np.swapaxes(Cg.conj(), -1, -2))
+            # Proposition 1's A_i A_i^* for the members as given, in the balanced
+            # coordinates: T A_i A_i^* T = B_i W^-2 B_i^* (B_i = T A_i W)
+            Cw = np.swapaxes(Ug.conj(), -1, -2) @ _ldexp(A, -self._col[None, None, :])
+            Nout.append(Cw @ np.swapaxes(Cw.conj(), -1, -2))
             gains.append(sv[idx, -1] if (r == m and self.nonsingular) else np.zeros(len(idx)))
             for Ci, Zi in zip(Cg, Zg, strict=True):
                 if Zi.shape[1]:
@@ -375,6 +439,7 @@ class AlignmentProblem:
                     else:
                         eq_rows += [M.real, M.imag]
         self._N = Ns
+        self._N_out = Nout
         self._Z = Zs
         self.operator = KroneckerOperator(Cs, Us, self.complex_aligner, real_blocks=self.real,
                                           gains=gains)
@@ -401,6 +466,12 @@ class AlignmentProblem:
     def K_from_x(self, x: NDArray) -> NDArray:
         """The aligner ``K = Q_0 X`` for the program variable ``x`` (before normalisation)."""
         return self.Q0 @ self.operator.X(x)
+
+    def balanced(self, K: NDArray) -> NDArray:
+        """The aligner ``W^{-1} K T`` of the balanced members (:func:`_balance`) for an
+        aligner ``K`` of the members as given (same phases, exactly): the coordinates of
+        :meth:`recheck`, :meth:`rounded_worst` and the program."""
+        return _ldexp(np.asarray(K), self._row[None, :] - self._col[:, None])
 
     def _grouped(self, K: NDArray) -> list[NDArray]:
         """``U_i* A_i K U_i`` for every nonzero member, one stack per rank group (the order
@@ -431,10 +502,12 @@ class AlignmentProblem:
         return worst
 
     def normalise(self, K: NDArray) -> NDArray:
-        """Scale ``K`` by the least ``mu > 0`` with ``Re(A_i mu K) >= A_i A_i^*`` (Prop. 1),
-        computed on the compressed blocks: ``mu = max_i lambda_max(Re(B_i)^{-1} N_i)``."""
+        """The aligner of the members as given for the balanced ``K`` (``W K T^{-1}``, see
+        :func:`_balance`), scaled by the least ``mu > 0`` with ``Re(A_i mu K) >= A_i A_i^*``
+        (Prop. 1), computed on the compressed blocks: ``mu = max_i lambda_max(Re(B_i)^{-1}
+        N_i)``."""
         mu = 0.0
-        for idx, Bg, Ng in zip(self.group_index, self._grouped(K), self._N, strict=True):
+        for idx, Bg, Ng in zip(self.group_index, self._grouped(K), self._N_out, strict=True):
             H = (Bg + np.swapaxes(Bg.conj(), -1, -2)) / 2
             ok = ~np.isnan(accretive_phases(Bg)).any(axis=1)  # Re B_i > 0: solvable
             if ok.any():
@@ -443,6 +516,7 @@ class AlignmentProblem:
                 w = _linalg.eigvals(np.linalg.solve(H[ok], Ng[ok])).real.max(axis=1)
                 mu = max(mu, float(np.max(np.ldexp(w, -k))))
         Kn = mu * K if mu > 0 else K
+        Kn = _ldexp(Kn, self._col[:, None] - self._row[None, :])  # W K T^{-1}
         return Kn.real if not self.complex_aligner else Kn
 
     def recheck(self, K: NDArray) -> tuple[list, float]:
