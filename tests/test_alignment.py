@@ -627,9 +627,13 @@ def test_diversity_does_not_depend_on_units(m, n, alpha, seed, real, decades):
     assert d.lower <= P.diversity + 1e-12 <= d.upper + 2e-12
     assert not d.unknown and d.upper - d.lower <= 1e-6
     # the aligner is one of the members as given: S^-1 (A_i K) S^-1 (a congruence, so the
-    # same phases) is well scaled and its phases are within the upper end
+    # same phases) is well scaled and its phases are within the upper end; so are those
+    # of A_i K balanced by powers of two
+    from phasesync._phase import congruence_balance
+
     Si = np.linalg.inv(S)
     assert max(max_abs_phase(Si @ A @ d.K @ Si) for A in mats) <= d.upper + 1e-9
+    assert max(max_abs_phase(congruence_balance(A @ d.K)) for A in mats) <= d.upper + 1e-9
     # Proposition 1's normalisation, for the members as given
     for A in mats:
         AK = Si @ A @ d.K @ Si

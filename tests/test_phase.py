@@ -218,3 +218,50 @@ def test_phases_memory_is_bounded():
     tracemalloc.stop()
     assert -1 <= lo < hi <= 1
     assert peak < 40 * m * m * 16  # a few dozen m x m complex arrays, not 256
+
+
+@pytest.mark.parametrize("decades", [4, 8, 12, 30])
+def test_phases_do_not_depend_on_units(decades):
+    """``D A D`` (rows and columns in other units, a congruence) has the phases of ``A``:
+    balanced first (:func:`congruence_balance`) they are recovered. As given, at 8
+    decades ``phases`` returns 2 wrong phases ([-0.6966, 0.4870] for [-0.7, 0.2, 1.1],
+    "quasi-sectorial", rank 2), at 12 one."""
+    from phasesync._phase import congruence_balance
+
+    rng = np.random.default_rng(1)
+    T = rng.standard_normal((3, 3)) + 1j * rng.standard_normal((3, 3))
+    ph = np.array([-0.7, 0.2, 1.1])
+    Y = T.conj().T @ np.diag(np.exp(1j * ph)) @ T
+    D = np.diag(rng.permutation(np.logspace(0, decades, 3)))
+    X = congruence_balance(D @ Y @ D)
+    np.testing.assert_allclose(phases(X), ph, atol=1e-9)
+    c = classify(X)
+    assert c.kind == "sectorial" and c.rank == 3
+    assert max_abs_phase(X) == pytest.approx(1.1, abs=1e-9)
+    # rank-deficient and semi-sectorial: the kernel and the nonzero phases are kept
+    Z = np.zeros((4, 4), dtype=complex)
+    Z[:3, :3] = Y
+    D4 = np.diag(np.r_[np.diag(D), 10.0 ** -decades])
+    np.testing.assert_allclose(phases(congruence_balance(D4 @ Z @ D4)), ph, atol=1e-9)
+
+
+def test_congruence_balance_is_exact_and_leaves_balanced_matrices_alone():
+    from phasesync._phase import congruence_balance
+
+    rng = np.random.default_rng(2)
+    A = rng.standard_normal((4, 4)) + 1j * rng.standard_normal((4, 4))
+    assert congruence_balance(A) is A
+    e = np.array([0, 20, -15, 40])
+    B = congruence_balance(np.ldexp(A.real, e[:, None] + e[None, :])
+                           + 1j * np.ldexp(A.imag, e[:, None] + e[None, :]))
+    # a congruence by powers of two: B = D A D exactly, with D = diag(2^d)
+    ratio = B.real / A.real
+    assert np.all(ratio > 0)
+    np.testing.assert_array_equal(B.imag, A.imag * ratio)
+    lg = np.log2(ratio)
+    assert np.all(lg == np.round(lg))  # powers of two: exact
+    g = lg[0, 0] / 2
+    d = lg[:, 0] - g
+    np.testing.assert_array_equal(lg, d[:, None] + d[None, :])  # D A D, one D
+    line = np.maximum(np.abs(B).max(axis=0), np.abs(B).max(axis=1))
+    assert line.max() / line.min() < 64

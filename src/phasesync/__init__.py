@@ -54,6 +54,7 @@ from ._nonlinear import register_nonlinearity as register_nonlinearity
 from ._outcome import Outcome as Outcome
 from ._phase import MatrixClass as MatrixClass
 from ._phase import classify as classify
+from ._phase import congruence_balance as congruence_balance
 from ._phase import max_abs_phase as max_abs_phase
 from ._phase import numerical_range as numerical_range
 from ._phase import phase_interval as phase_interval

@@ -11,6 +11,12 @@ Tolerances
 ----------
 All decisions are made relative to the scale ``||A||_2``: a quantity ``x`` counts as
 zero when ``|x| <= tol * ||A||_2`` with ``tol = DEFAULT_TOL = 1e-9`` unless given.
+For a matrix whose rows and columns are scaled over many orders of magnitude (other
+units: ``D A D`` with a positive diagonal ``D``, a congruence, has the phases of ``A``),
+``phases(congruence_balance(A))`` decides relative to the balanced matrix instead
+(:func:`congruence_balance`, exact). It is not applied by default: entries at the
+rounding level of a computed product (an ``A K`` whose exact block is zero) would be
+scaled up to the size of the rest and turn a semi-sectorial matrix indefinite.
 Phases of sectorial matrices are computed from a Hermitian generalized eigenproblem
 and are accurate to roughly machine precision times the condition number of
 ``Re(e^{-j theta} A)``.
@@ -33,6 +39,7 @@ __all__ = [
     "DEFAULT_TOL",
     "MatrixClass",
     "as_square_matrix",
+    "congruence_balance",
     "matrix_scale",
     "hermitian_parts",
     "numerical_range",
@@ -64,6 +71,55 @@ def as_square_matrix(A: ArrayLike, name: str = "A") -> NDArray[np.complex128]:
         If ``A`` is not a non-empty finite square numeric 2-D array.
     """
     return as_matrix(A, name, square=True)
+
+
+#: Rows and columns whose largest entries spread by more than this factor are balanced
+#: (:func:`congruence_balance`); below, the matrix is used as given.
+BALANCE_SPREAD = 1024.0
+
+
+def congruence_balance(M: NDArray, sweeps: int = 8) -> NDArray:
+    """``D M D`` with ``D = diag(2^e)`` balancing the rows and columns of ``M``.
+
+    A congruence by a positive diagonal keeps the numerical range's angular extent, the
+    rank, the kernel structure and so every phase (Lemma 1's invariance), so
+    ``phases(D M D) = phases(M)`` exactly; powers of two keep every entry exact. Symmetric
+    equilibration of the largest entries (Ruiz): ``e_k`` lowered by half the exponent of
+    the largest entry of row and column ``k``, ``sweeps`` times. ``M`` itself when its
+    rows and columns spread by less than :data:`BALANCE_SPREAD`, or when a scaled entry
+    would leave the normal floating-point range. Every entry is taken as exact: rounding
+    noise in a row that should be zero is scaled up with it (see the module notes).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> congruence_balance(np.diag([1.0, 2.0 ** -40])).diagonal().tolist()
+    [1.0, 1.0]
+    """
+    a = np.abs(M)
+    n = a.shape[0]
+    if n < 2 or not np.all(np.isfinite(a)):
+        return M
+    line = np.maximum(a.max(axis=1), a.max(axis=0))
+    pos = line[line > 0]
+    if pos.size < 2 or pos.max() <= BALANCE_SPREAD * pos.min():
+        return M
+    e = np.zeros(n, dtype=int)
+    for _ in range(sweeps):
+        b = np.ldexp(a, e[:, None] + e[None, :])
+        line = np.maximum(b.max(axis=1), b.max(axis=0))
+        k = np.where(line > 0, np.frexp(np.where(line > 0, line, 1.0))[1] - 1, 0)
+        step = k // 2
+        if not step.any():
+            break
+        e -= step
+    E = e[:, None] + e[None, :]
+    out = (np.ldexp(M.real, E) + 1j * np.ldexp(M.imag, E)) if np.iscomplexobj(M) \
+        else np.ldexp(M, E)
+    tiny = np.finfo(float).tiny
+    if not np.all(np.isfinite(out)) or np.any((a > 0) & (np.abs(out) < tiny)):
+        return M
+    return out
 
 
 def matrix_scale(M: NDArray) -> float:
