@@ -60,3 +60,61 @@ def test_unrepresentable_range_refused():
     with pytest.raises(ps.errors.PhaseSyncError, match="span"):
         unit_scaling(bad)
     assert MAX_SPREAD >= 1e12
+
+
+def _outputs_in(net, S):
+    """The network with output channel ``k`` in units ``1 / S_kk`` (rows of ``C_i`` and of
+    every residue times ``S``), linear parts only."""
+    agents = []
+    for a in net.agents:
+        p = a.persistent
+        pn = replace(p, C=S @ p.C, residues=[S @ N for N in p.residues])
+        agents.append(Agent(a.name, pn, None, None if a.x0 is None else a.x0))
+    return ps.Network(agents, net.L, net.clusters, name=net.name)
+
+
+@pytest.fixture(scope="module")
+def output_unit_designs():
+    net = ps.paper_network()
+    return {s: ps.design(_outputs_in(net, np.diag([1.0, s])), search=False, throw=False)
+            for s in (1.0, 1e3, 1e6, 1e-5)}
+
+
+@pytest.mark.parametrize("s", [1e3, 1e6, 1e-5])
+def test_outputs_in_other_units_per_channel(output_unit_designs, s):
+    """One output channel in other units (the second row of every residue times s).
+    Before the outputs were balanced, s = 1e3 gave r = 0.99999999808 (1.0 - 2e-9: no
+    convergence; 0.99928 as given) and s = 1e6 no design (an aligner's recomputed phase
+    of pi). Now every such change gives the same balanced design: the same radius, and
+    taps that differ by the units only (``C_k S^-1`` the same)."""
+    ref, d = output_unit_designs[1e3], output_unit_designs[s]
+    assert d.outcome is ps.Outcome.CERTIFIED
+    assert d.radius == pytest.approx(ref.radius, rel=1e-9)
+    assert 1 - d.radius > 0.5 * (1 - output_unit_designs[1.0].radius)
+    S = np.diag([1.0, s])
+    Sref = np.diag([1.0, 1e3])
+    np.testing.assert_allclose(d.taps_as_applied(0) @ S, ref.taps_as_applied(0) @ Sref,
+                               rtol=1e-7, atol=1e-12 * np.abs(ref.taps_as_applied(0) @ Sref).max())
+    assert d.simulation.synchronized
+    # the certificate was computed with the outputs as given: the closed loop of the
+    # recorded controllers has the recorded radius
+    from phasesync._loop import agent_side, component_loops, disagreement_radius
+
+    net = d.network
+    side = agent_side(net, d.analysis.form.components)
+    ctrls = d.controllers_as_applied()
+    index = np.zeros(net.n, dtype=int)
+    for g, grp in enumerate(d.groups):
+        index[list(grp.agents)] = g
+    loops = component_loops(side, [ctrls[g] for g in sorted(ctrls)], index)
+    r = disagreement_radius(loops, net.omegas, net.m, 1.0).radius
+    assert r == pytest.approx(d.radius, rel=1e-9)
+
+
+def test_output_balance_is_trivial_for_balanced_outputs():
+    from phasesync._units import output_balance
+
+    net = ps.paper_network()
+    assert output_balance(net).trivial
+    b = output_balance(_outputs_in(net, np.diag([1.0, 1e-4])))
+    assert not b.trivial and b.factors[0] == 1.0 and b.factors[1] > 1e3

@@ -56,7 +56,7 @@ from ._search import balanced_aligner, best_gain, max_phase, mode_spectrum_max
 from ._simulate import SimulationResult, simulate
 from ._threads import single_threaded
 from ._tolerances import is_real_mode
-from ._units import UnitScaling, unit_scaling
+from ._units import OutputBalance, UnitScaling, output_balance, unit_scaling
 from .errors import DesignError
 
 __all__ = ["interpolate_fir", "ConditionReport", "AlignerChoice", "GainChoice",
@@ -1045,6 +1045,9 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     given = network
     scaling = unit_scaling(network)
     network = scaling.normalize(network)
+    # the linear stages on outputs balanced per channel; certified as given (OutputBalance)
+    balance = output_balance(network)
+    unbalanced, network = network, balance.normalize(network)
     logger.info("analysing the graph (Frobenius form, essential phases)")
     analysis = analyze_graph(network.L)
     times["analysis"] = time.perf_counter() - t0
@@ -1086,6 +1089,10 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
             gain, aligners = pg, pa
     times["tune"] = time.perf_counter() - t
     t = time.perf_counter()
+    if not balance.trivial:
+        gain, aligners = _in_given_outputs(balance, gain, aligners)
+        network = unbalanced
+        side = agent_side(network, analysis.form.components)
     logger.info("certifying (spectral radius, small-gain bound)")
     cert = certify(network, side, chosen.groups, gain,
                    None if small_gain_states is None else int(small_gain_states))
@@ -1114,6 +1121,16 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
         times["reference"] = time.perf_counter() - t
         d = replace(d, reference=ref)
     return d
+
+
+def _in_given_outputs(balance: OutputBalance, gain: GainChoice, aligners: AlignerChoice):
+    """Controllers and aligners designed on balanced outputs, for the outputs as given
+    (``K_b D``, :meth:`phasesync._units.OutputBalance.taps`); the recorded phases are
+    those of the balanced residues ``N_b K_b``, the similar ``N K`` has the same loop."""
+    ctrls = tuple(FIRController(balance.taps(c.taps)) for c in gain.controllers)
+    return (replace(gain, controllers=ctrls),
+            replace(aligners, aligners={k: balance.taps(K)
+                                        for k, K in aligners.aligners.items()}))
 
 
 def _in_given_units(scaling: UnitScaling, gain: GainChoice, cert: Certificate,

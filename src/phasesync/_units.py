@@ -22,7 +22,8 @@ from ._agents import Agent
 from ._network import Network
 from .errors import PhaseSyncError
 
-__all__ = ["UnitScaling", "ScaledNonlinearity", "unit_scaling", "MAX_SPREAD"]
+__all__ = ["UnitScaling", "ScaledNonlinearity", "unit_scaling", "MAX_SPREAD",
+           "OutputBalance", "output_balance"]
 
 #: Largest ratio between the largest and the smallest nonzero weight (or residue norm)
 #: that a double-precision design can represent.
@@ -98,6 +99,80 @@ class UnitScaling:
     def taps(self, taps_normalized):
         """Controller taps for the plant as given: ``K_n / s_P``."""
         return np.asarray(taps_normalized) / self.plant
+
+
+#: Output channels whose residue rows spread by more than this factor are balanced
+#: (:func:`output_balance`); below, the outputs are used as given.
+OUTPUT_SPREAD = 16.0
+
+
+@dataclass(frozen=True)
+class OutputBalance:
+    """Outputs in balanced units ``y_b = D y``, ``D = diag(d)`` (one factor per output
+    channel: the largest residue entry of every channel made that of the largest).
+
+    Outputs measured in other units per channel (``y_k`` in mm, ``y_l`` in km) scale the
+    rows of every residue, ``N -> S N``. The diversity does not change (a common left
+    factor, :func:`phasesync._alignment._balance`), but the aligner that a design applies
+    as its controller does: the mode matrices ``L (x) N_i K`` are those of the balanced
+    outputs only for ``K = K_b D`` (``N K = D^{-1} (N_b K_b) D``, a similarity), while
+    ``N K`` for the congruent aligner has its eigenvalues spread by ``D^2``: the radius
+    went to 1 (0.99999999808 instead of 0.99928 with one output of the paper's network in
+    units 1000x smaller; at 10^6 no aligner passed its recheck). The closed loop in state
+    space is the same for ``(D C_i, K_b)`` and ``(C_i, K_b D)``, so the linear stages run
+    on the balanced outputs, the controllers and aligners are mapped back with
+    :meth:`taps`, and the certificates are computed with the outputs as given (the
+    rounding of ``D`` enters no certificate). Channels are balanced only when they
+    spread by more than :data:`OUTPUT_SPREAD`: every such change of units gives the
+    same balanced network, up to rounding.
+    """
+
+    factors: tuple
+
+    @property
+    def trivial(self) -> bool:
+        """No channel is rescaled."""
+        return all(f == 1.0 for f in self.factors)
+
+    def normalize(self, net: Network) -> Network:
+        """The network with balanced outputs: ``C_i -> D C_i``, residues ``D N``; the
+        nonlinear and stable parts are kept as they are (only the linear stages use it)."""
+        if self.trivial:
+            return net
+        d = np.asarray(self.factors, dtype=float)
+        agents = []
+        for a in net.agents:
+            p = a.persistent
+            pn = replace(p, C=d[:, None] * p.C, residues=[d[:, None] * N for N in p.residues])
+            agents.append(Agent(a.name, pn, a.nonlinear, a.x0, a.stable))
+        return Network(agents, net.L, net.clusters, name=net.name, meta=net.meta, dt=net.dt)
+
+    def taps(self, taps_balanced):
+        """Controller taps (or aligners) for the outputs as given: ``K_b D``."""
+        T = np.asarray(taps_balanced)
+        return T if self.trivial else T * np.asarray(self.factors, dtype=float)
+
+
+def output_balance(net: Network) -> OutputBalance:
+    """:class:`OutputBalance` equilibrating the largest residue entry of every output
+    channel over agents and modes; trivial when they spread by less than
+    :data:`OUTPUT_SPREAD` (a channel whose residues all vanish is kept as it is).
+
+    Examples
+    --------
+    >>> import phasesync as ps
+    >>> output_balance(ps.paper_network()).trivial
+    True
+    """
+    rows = np.zeros(net.m)
+    for a in net.agents:
+        for N in a.persistent.residues:
+            rows = np.maximum(rows, np.abs(N).max(axis=1))
+    pos = rows[rows > 0]
+    if pos.size < 2 or pos.max() <= OUTPUT_SPREAD * pos.min():
+        return OutputBalance(tuple(1.0 for _ in range(net.m)))
+    d = np.where(rows > 0, pos.max() / np.where(rows > 0, rows, 1.0), 1.0)
+    return OutputBalance(tuple(float(f) for f in d))
 
 
 def _spread(values: np.ndarray, what: str, name: str) -> float:
