@@ -96,6 +96,14 @@ def test_outputs_in_other_units_per_channel(output_unit_designs, s):
     np.testing.assert_allclose(d.taps_as_applied(0) @ S, ref.taps_as_applied(0) @ Sref,
                                rtol=1e-7, atol=1e-12 * np.abs(ref.taps_as_applied(0) @ Sref).max())
     assert d.simulation.synchronized
+    from phasesync._report import design_json
+
+    # D S, the balanced outputs in the units of the outputs as given, is the same up to a
+    # factor for every s (the channels' largest residue entries made equal)
+    bal = np.array(design_json(d)["units"]["output_balance"]) * [1.0, s]
+    ref_bal = np.array(ref.outputs.factors) * [1.0, 1e3]
+    np.testing.assert_allclose(bal / bal.max(), ref_bal / ref_bal.max(), rtol=1e-12)
+    assert design_json(output_unit_designs[1.0])["units"]["output_balance"] is None
     # the certificate was computed with the outputs as given: the closed loop of the
     # recorded controllers has the recorded radius
     from phasesync._loop import agent_side, component_loops, disagreement_radius

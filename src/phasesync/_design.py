@@ -352,6 +352,9 @@ class Design:
 
     ``outcome`` / ``message`` say how far it got; with ``throw=False`` a design whose
     conditions fail is returned with ``outcome = INFEASIBLE`` and only the first stages.
+    ``scaling``: the network's units (:class:`phasesync._units.UnitScaling`); ``outputs``:
+    the per-channel output balance the linear stages ran on, ``None`` when the outputs
+    were used as given (:class:`phasesync._units.OutputBalance`).
     """
 
     network: Network
@@ -369,6 +372,7 @@ class Design:
     seed: int = 0
     scaling: UnitScaling | None = None
     search: bool = True
+    outputs: OutputBalance | None = None
 
     # -- conveniences (read-only views of the records) --------------------------------
     @property
@@ -1059,7 +1063,8 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
         if throw:
             raise DesignError(msg.replace("\n", " | "))
         return Design(given, analysis, cond, None, None, None, None, None,
-                      Outcome.INFEASIBLE, msg, times, None, seed, scaling, search)
+                      Outcome.INFEASIBLE, msg, times, None, seed, scaling, search,
+                      None if balance.trivial else balance)
     chosen = cond.chosen
     logger.info("architecture: %s (%s)", chosen.architecture, chosen.theorem)
     t = time.perf_counter()
@@ -1114,7 +1119,7 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     outcome = cert.outcome
     msg = _outcome_message(cert, sim)
     d = Design(network, analysis, cond, aligners, gain, cert, sim, sim_lin, outcome, msg,
-               times, None, seed, scaling, search)
+               times, None, seed, scaling, search, None if balance.trivial else balance)
     if reference is not None:
         t = time.perf_counter()
         ref = reference(d)

@@ -58,8 +58,10 @@ def design_json(d: Design) -> dict:
         "seed": d.seed,
         "dt": net.dt,
         "search": d.search,
-        "units": None if d.scaling is None else {"laplacian_scale": d.scaling.laplacian,
-                                                 "plant_scale": d.scaling.plant},
+        "units": None if d.scaling is None else {
+            "laplacian_scale": d.scaling.laplacian, "plant_scale": d.scaling.plant,
+            # linear stages on outputs balanced per channel (y_b = D y), if any
+            "output_balance": None if d.outputs is None else list(d.outputs.factors)},
         "warning": usefulness_warning(d),
     }
     cl = d.conditions.clustering
