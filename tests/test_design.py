@@ -378,3 +378,27 @@ def test_small_gain_limit_is_stated_and_can_be_lifted(monkeypatch, tmp_path):
     with pytest.raises(SystemExit) as exit_:
         main(["design", "--small-gain-states", "0", "--out", str(tmp_path / "o")])
     assert exit_.value.code == 2 and not (tmp_path / "o").exists()
+
+
+def test_aligner_that_fails_its_recheck_is_a_failed_design(monkeypatch, tmp_path, capsys):
+    """A condition that holds while no aligner passes its recheck (rounding at the edge
+    of the sector; before the output balance, one output in units 10^6 smaller did it):
+    with ``throw=False`` a FAILED design with the reason, not an exception; the CLI
+    writes its report and exits 1."""
+    import phasesync._design as D
+
+    def refuse(network, cond, kind="balanced", margin=D.PHASE_MARGIN):
+        raise errors.DesignError("aligner for mode 1, all agents has phase 3.141593 >= "
+                                 "allowed 1.150262")
+
+    monkeypatch.setattr(D, "select_aligners", refuse)
+    net = ps.paper_network()
+    d = design(net, search=False, throw=False)
+    assert d.outcome is ps.Outcome.FAILED and d.gain is None
+    assert "has phase 3.141593" in d.message and d.conditions.chosen is not None
+    with pytest.raises(errors.DesignError, match="has phase"):
+        design(net, search=False)
+    rc = main(["design", "--out", str(tmp_path), "--no-search"])
+    out = capsys.readouterr().out
+    assert rc == 1 and "outcome: failed: no controller" in out
+    assert "has phase 3.141593" in (tmp_path / "report.md").read_text()

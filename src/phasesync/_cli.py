@@ -160,7 +160,9 @@ def _cmd_design(args) -> int:
               f"architecture, at least {cl.lower_bound} needed within components"
               + (" (minimal)" if cl.minimal else ""))
     if d.gain is None:
-        print(f"outcome: {d.outcome.label}: no architecture's condition holds")
+        why = ("no architecture's condition holds" if d.conditions.chosen is None
+               else "no controller")
+        print(f"outcome: {d.outcome.label}: {why}")
         print(d.message)
     else:
         print(f"architecture: {d.architecture} ({d.conditions.chosen.theorem}), "

@@ -1014,7 +1014,8 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
         Seed of the simulations' initial states.
     throw : bool
         Raise :class:`~phasesync.errors.DesignError` when no condition holds (default);
-        ``False`` returns a :class:`Design` with ``outcome = INFEASIBLE``.
+        ``False`` returns a :class:`Design` with ``outcome = INFEASIBLE``, or ``FAILED``
+        when a condition holds but no aligner passes its recheck.
     reference : callable, optional
         ``reference(design) -> dict``: a comparison stored in ``Design.reference`` (the
         embedded example compares with the paper's printed controller).
@@ -1073,7 +1074,17 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     # best balanced candidate (the kinds polish to the same optimum on the paper's network)
     small = side.n * (side.p + 3 * side.m) <= SMALL_LOOP
     kinds = ["balanced", "diversity"] if (search and not small) else ["balanced"]
-    choices = [select_aligners(network, chosen, k) for k in kinds]
+    try:
+        choices = [select_aligners(network, chosen, k) for k in kinds]
+    except DesignError as exc:
+        # the condition holds, but no aligner passed its recheck (rounding at the edge of
+        # the sector): a failed design, not an exception, when throw is False
+        if throw:
+            raise
+        msg = f"{chosen.architecture}: {exc}"
+        return Design(given, analysis, cond, None, None, None, None, None, Outcome.FAILED,
+                      msg, times, None, seed, scaling, search,
+                      None if balance.trivial else balance)
     times["aligners"] = time.perf_counter() - t
     t = time.perf_counter()
     baseline = None
