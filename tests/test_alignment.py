@@ -657,3 +657,25 @@ def test_well_scaled_sets_are_not_balanced():
     rows = np.abs(np.stack([np.ldexp(S @ A, r[:, None] + c[None, :]) for A in mats]))
     rows = rows.max(axis=(0, 2))
     assert rows.max() / rows.min() <= 4
+
+
+def test_sets_too_large_for_memory_are_refused_before_work(monkeypatch):
+    """The barrier Hessian has d^2 entries (d = 2 m^2 real unknowns for a complex K): two
+    150 x 150 complex members would need about 120 GiB; refused with the size, the need
+    and what the machine has, before any solve."""
+    import phasesync._alignment as AL
+
+    rng = np.random.default_rng(0)
+    big = [rng.standard_normal((150, 150)) + 1j * rng.standard_normal((150, 150))
+           for _ in range(2)]
+    with pytest.raises(errors.MatrixError, match=r"45000 real unknowns .* GiB"):
+        diversity(big)
+    small = [rng.standard_normal((4, 4)) for _ in range(3)]
+    monkeypatch.setattr(AL, "physical_memory", lambda: 1e4)
+    solves = []
+    monkeypatch.setattr(AL.AlignmentProblem, "warm_start",
+                        lambda self: solves.append(1) or (None, False))
+    for call in (lambda: diversity(small), lambda: align(small, 1.0)):
+        with pytest.raises(errors.MatrixError, match="more than half this machine's memory"):
+            call()
+    assert not solves

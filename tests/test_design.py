@@ -368,7 +368,7 @@ def test_small_gain_limit_is_stated_and_can_be_lifted(monkeypatch, tmp_path):
     sg = low.certificate.small_gain
     assert sg.holds is None and "small-gain-states" in sg.reason
     assert f"{root} states" in sg.reason and low.outcome is not Outcome.CERTIFIED
-    monkeypatch.setattr(D, "_physical_memory", lambda: 1e5)
+    monkeypatch.setattr(D, "physical_memory", lambda: 1e5)
     tiny = design(net, search=False, simulate_steps=50, small_gain_states=10**6, throw=False)
     assert tiny.certificate.small_gain.holds is None
     assert "more than half this machine's memory" in tiny.certificate.small_gain.reason

@@ -44,6 +44,7 @@ from numpy.typing import NDArray
 
 from . import _linalg
 from ._descent import accretive_point, local_descent
+from ._machine import physical_memory
 from ._operators import KroneckerOperator
 from ._outcome import Outcome
 from ._phase import accretive_phases, phase_interval
@@ -83,6 +84,9 @@ DESCENT_MAX_D = 200
 #: Unknowns from which :meth:`AlignmentProblem.diversity` announces its cost (logging),
 #: and the dense factorization rate (flop/s, one core) the estimate assumes.
 LARGE_D = 2000
+#: Peak memory of a diversity per squared unknown (the barrier's Hessian, its factor and
+#: its scaled copy, the complex Kronecker accumulators): 1.5 GB measured at d = 5000.
+DIVERSITY_BYTES = 64
 NEWTON_FLOPS = 1.5e10
 #: Entries (complex) of one batch of pair products in :meth:`AlignmentProblem.pair_bound`:
 #: a family of ``k`` matrices of size ``m`` costs ``k^2 m^2``, so the ``k`` worst-aligned
@@ -609,6 +613,7 @@ class AlignmentProblem:
         """Proposition 1 at ``alpha`` with the largest LMI margin."""
         if not 0 <= alpha < np.pi / 2:
             raise MatrixError(f"alpha must lie in [0, pi/2); got {alpha}")
+        self.check_size()
         prog = self.program
         prog.set_scaling(None)
         out = prog.solve(alpha, self.initial_point())
@@ -865,7 +870,29 @@ class AlignmentProblem:
                 best = (Kx, ph, measured, upper)
         return best
 
+    def check_size(self) -> None:
+        """Refuse, before any work, a set whose barrier Hessian (``d x d``, ``d`` the real
+        unknowns of ``K``) would need more than half the physical memory
+        (:data:`DIVERSITY_BYTES` per squared unknown).
+
+        Raises
+        ------
+        MatrixError
+            With the size, the memory it needs and what the machine has.
+        """
+        d = self.operator.d
+        need = DIVERSITY_BYTES * float(d) ** 2
+        room = 0.5 * physical_memory()
+        if need > room:
+            raise MatrixError(
+                f"{len(self.mats)} matrices of size {self.m} x {self.m}: the alignment LMI "
+                f"has {d} real unknowns and its barrier Hessian needs about "
+                f"{need / 2 ** 30:.1f} GiB, more than half this machine's memory "
+                f"({2 * room / 2 ** 30:.1f} GiB); each Newton step would also factor a "
+                f"{d} x {d} matrix (about {d ** 3 / 3 / NEWTON_FLOPS:.0f} s here)")
+
     def _diversity(self, tol: float) -> Diversity:
+        self.check_size()
         blocked = self.facial_obstruction()
         if blocked is not None:
             reason = (f"matrix {blocked}: under the kernel conditions that Proposition 1 "

@@ -26,7 +26,6 @@
 from __future__ import annotations
 
 import logging
-import os
 import time
 from dataclasses import dataclass, field, replace
 
@@ -48,6 +47,7 @@ from ._loop import (
     component_small_gain_systems,
     disagreement_radius,
 )
+from ._machine import physical_memory
 from ._network import Network
 from ._outcome import Outcome
 from ._progress import bar as progress_bar
@@ -876,14 +876,6 @@ def _gamma(network: Network) -> float | None:
     return float(_gammas(network).max())
 
 
-def _physical_memory() -> float:
-    """Bytes of physical memory (``inf`` where the system does not say)."""
-    try:
-        return float(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-    except (AttributeError, ValueError, OSError):
-        return float("inf")
-
-
 def _small_gain(network, side, ctrls, index, eps, gamma,
                 limit: int | None = None) -> SmallGain:
     """:class:`SmallGain` at gain ``eps``, one Hamiltonian bracket per component that
@@ -894,7 +886,7 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
     taps = ctrls[0].taps.shape[0]
     sizes = [len(J) * (side.p + (taps - 1) * side.m) for J in side.components]
     want = {j for j, J in enumerate(side.components) if per_agent[J].max() > 0}
-    room = 0.5 * _physical_memory()
+    room = 0.5 * physical_memory()
     big = [j for j in want if sizes[j] > limit or HINF_BYTES * sizes[j] ** 2 > room]
     if big:
         j = max(big, key=lambda k: sizes[k])
