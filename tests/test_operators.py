@@ -63,6 +63,37 @@ def test_kronecker_hessian_matches_dense_basis(complex_x, eye):
     assert np.array_equal(out, H)
 
 
+@pytest.mark.parametrize("eye", [True, False])
+def test_tiled_hessian_matches_dense_basis(eye, monkeypatch):
+    """The tiled real form (large p q) against the dense-basis reference, with tiles that
+    do not divide p (the tile rows lowered so that 4 x 4 has three tiles)."""
+    import phasesync._operators as O
+
+    monkeypatch.setattr(O, "TILED_FROM", 1)
+    tiled = O._real_form_tiled
+    monkeypatch.setattr(O, "_real_form_tiled", lambda Va, Vb, out=None: tiled(Va, Vb, out,
+                                                                             rows=6))
+    rng = np.random.default_rng(4)
+    op = _kron_op(rng, True, eye)
+    a = 1.2
+    c = np.array([np.sin(a) + 1j * np.cos(a), np.sin(a) - 1j * np.cos(a)])
+    Y = [_hermitian_stack(rng, (2, n, r, r)) for n, r in zip(op.counts, op.sizes,
+                                                              strict=True)]
+    out = np.full((op.d, op.d), np.nan)
+    H = op.hessian(Y, c, out=out)
+    ref = _reference_hessian(op, Y, c)
+    assert np.abs(H - ref).max() <= 1e-12 * np.abs(ref).max()
+    assert np.array_equal(H, H.T) and np.array_equal(out, H)
+    # p != q, a tile that does not divide p: the same matrix as the untiled real form
+    p, q = 7, 5
+    acc_a = rng.standard_normal((p * p, q * q)) + 1j * rng.standard_normal((p * p, q * q))
+    acc_b = rng.standard_normal((p * q, q * p)) + 1j * rng.standard_normal((p * q, q * p))
+    Va = acc_a.reshape(p, p, q, q).transpose(0, 3, 1, 2)
+    Vb = acc_b.reshape(q, p, q, p).transpose(1, 2, 3, 0)
+    plain = O._real_form(Va.reshape(p * q, p * q), Vb.reshape(p * q, p * q), True)
+    np.testing.assert_allclose(tiled(Va, Vb, rows=15), plain, rtol=0, atol=1e-14)
+
+
 def test_kronecker_hessian_one_sided_real():
     rng = np.random.default_rng(4)
     op = _kron_op(rng, False, True, real=True)

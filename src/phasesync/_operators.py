@@ -168,6 +168,55 @@ def _real_form(HA: NDArray, HB: NDArray, complex_x: bool, out: NDArray | None = 
     return H
 
 
+#: From this many complex unknowns ``p q`` on, the real Hessian of
+#: :meth:`KroneckerOperator.hessian` is formed tile by tile from strided views of its
+#: accumulators (:func:`_real_form_tiled`): at ``p = q = 50`` the transposed copies, the
+#: four quadrants and the symmetrization cost 0.65 s per Hessian, the tiles ~0.15 s.
+TILED_FROM = 1024
+
+
+def _real_form_tiled(Va: NDArray, Vb: NDArray, out: NDArray | None = None,
+                     rows: int = 384) -> NDArray:
+    """:func:`_real_form` for a complex ``x`` from 4-d views ``Va``, ``Vb`` of shape
+    ``(p, q, p, q)`` with ``HA[(c, e), (a, b)] = Va[c, e, a, b]`` (and ``HB`` likewise),
+    without forming ``HA``, ``HB`` or the unsymmetrized real form: every ``(I, J)`` tile
+    of each quadrant is computed with its transposed partner and written once, already
+    symmetric (``(X + X^T) / 4`` of the real form ``X``)."""
+    p, q = Va.shape[0], Va.shape[1]
+    n = p * q
+    H = np.empty((2 * n, 2 * n)) if out is None else out
+    tc = max(1, rows // q)
+    starts = list(range(0, p, tc))
+
+    def tile(V, c0, c1, a0, a1):
+        return V[c0:c1, :, a0:a1, :].reshape((c1 - c0) * q, (a1 - a0) * q)
+
+    for bi, c0 in enumerate(starts):
+        c1 = min(p, c0 + tc)
+        I = slice(c0 * q, c1 * q)  # noqa: E741
+        for a0 in starts[bi:]:
+            a1 = min(p, a0 + tc)
+            J = slice(a0 * q, a1 * q)
+            A_ij, B_ij = tile(Va, c0, c1, a0, a1), tile(Vb, c0, c1, a0, a1)
+            A_ji, B_ji = tile(Va, a0, a1, c0, c1).T, tile(Vb, a0, a1, c0, c1).T
+            # quadrants of X: [[Re(A+B), -Im(A+B)], [Im(A-B), Re(A-B)]]; H = (X + X^T)/4
+            t00 = 0.25 * ((A_ij.real + B_ij.real) + (A_ji.real + B_ji.real))
+            t11 = 0.25 * ((A_ij.real - B_ij.real) + (A_ji.real - B_ji.real))
+            # H01[I, J] = (X01[I, J] + X10[J, I]) / 4, H01[J, I] = (X01[J, I] + X10[I, J]) / 4
+            t01 = 0.25 * (-(A_ij.imag + B_ij.imag) + (A_ji.imag - B_ji.imag))
+            t01b = 0.25 * (-(A_ji.imag + B_ji.imag) + (A_ij.imag - B_ij.imag))
+            H[I, J] = t00
+            H[n + I.start:n + I.stop, n + J.start:n + J.stop] = t11
+            H[I, n + J.start:n + J.stop] = t01
+            H[J, n + I.start:n + I.stop] = t01b.T
+            H[n + J.start:n + J.stop, I] = t01.T
+            H[n + I.start:n + I.stop, J] = t01b
+            if a0 != c0:
+                H[J, I] = t00.T
+                H[n + J.start:n + J.stop, n + I.start:n + I.stop] = t11.T
+    return H
+
+
 def _symmetrize(H: NDArray, scale: float, bs: int = 256) -> None:
     """``H <- scale (H + H^T)`` in place, by square tiles: a transposed copy of a large
     matrix strides through memory (0.7 s for ``5000 x 5000``), a tile's fits in cache."""
@@ -285,10 +334,13 @@ class KroneckerOperator(BlockOperator):
             Tc = T.reshape(S * N, -1) * np.repeat(c, N)[:, None]
             acc_b += Tc.T @ Tc
         # HA[(c, e), (a, b)] = sum G1[c, a] G2^T[e, b] = sum G1[c, a] G2[b, e]
-        HA = acc_a.reshape(p, p, q, q).transpose(0, 3, 1, 2).reshape(p * q, p * q)
+        Va = acc_a.reshape(p, p, q, q).transpose(0, 3, 1, 2)
         # HB[(c, i), (a, b)] = sum T[i, a] T[b, c]
-        HB = acc_b.reshape(q, p, q, p).transpose(1, 2, 3, 0).reshape(p * q, p * q)
-        return _real_form(HA, HB, self.complex_x, out)
+        Vb = acc_b.reshape(q, p, q, p).transpose(1, 2, 3, 0)
+        if self.complex_x and p * q >= TILED_FROM:
+            return _real_form_tiled(Va, Vb, out)
+        return _real_form(Va.reshape(p * q, p * q), Vb.reshape(p * q, p * q),
+                          self.complex_x, out)
 
     def gram(self, W=None):  # noqa: D102
         # tr(W C X U W U* X* C*) = vec(X)* kron(C* W C, (U W U*)^T) vec(X) (row-major vec)
