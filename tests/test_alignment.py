@@ -585,14 +585,20 @@ def test_upper_end_is_the_best_rechecked_candidate(m, real):
 
 
 @pytest.mark.slow
-def test_small_infeasible_margins_are_certified_by_refined_duals():
-    """The benchmark's m = 20, n = 100 set (``bench_diversity.py --large``): its fifth solve
-    ends at t ~ 1e11 with a margin of -1.4e-6 and duals whose residual is 6.5 times the
-    normalised gradient. Refined by least squares they kept a residual of 0.56 and
-    certified nothing (a sixth solve, 2.5 s, certified a level 8e-8 lower); by Cholesky
-    0.05, a certificate. Every decided negative margin is now certified."""
-    rng = np.random.default_rng(0)
-    for m, n in ((10, 2), (10, 10), (10, 100), (20, 2), (20, 10), (20, 100)):
+@pytest.mark.parametrize("seed", [0, 1])
+def test_small_infeasible_margins_are_certified_by_refined_duals(seed):
+    """The benchmark's m = 20, n = 100 set (``bench_diversity.py --large``, seed 0): its
+    fifth solve ends at t ~ 1e11 with a margin of -1.4e-6 and duals whose residual is 6.5
+    times the normalised gradient. Refined by least squares they kept a residual of 0.56
+    and certified nothing (a sixth solve, 2.5 s, certified a level 8e-8 lower); by
+    Cholesky 0.05, a certificate. Seed 1 (a set drawn alone): two such failures after
+    the bracket had closed on the measured phases left it unresolved (width 1.006e-6, 9
+    solves); with the barrier parameter grown only as far as a small negative margin's
+    decision needs (``_barrier._next_t``) every certification succeeds (7 solves).
+    Every decided negative margin is now certified."""
+    rng = np.random.default_rng(seed)
+    for m, n in ((10, 2), (10, 10), (10, 100), (20, 2), (20, 10), (20, 100))[
+            (0 if seed == 0 else 5):]:
         K0 = rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m))
         K0i = np.linalg.inv(K0)
         mats = []

@@ -257,3 +257,16 @@ def test_certify_refines_by_cholesky_then_least_squares_then_raw(monkeypatch):
         assert [t for t in tried if isinstance(t, str)] == order
     state["good"] = 7.0
     assert prog.certify(out, 1e-6) is None
+
+
+def test_barrier_parameter_grows_only_as_far_as_a_small_margin_needs():
+    # x30 away from a decision; near one (small negative margin) no more than 1.1 times
+    # the t whose gap nu / t decides it, and at least doubled
+    nu = 4001.0
+    assert B._next_t(1e3, 0.2, nu) == 3e4
+    assert B._next_t(1e3, -0.2, nu) == 3e4
+    s = -1.4e-6
+    need = nu / (B.DECIDE_INFEASIBLE * abs(s))
+    t = need / 20
+    assert B._next_t(t, s, nu) == pytest.approx(1.1 * need)
+    assert B._next_t(need, s, nu) == 2 * need  # past it (not decided yet): doubled

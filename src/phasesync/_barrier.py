@@ -244,7 +244,7 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
             if decided or gap < 1e-11:
                 status = "decided" if decided and gap >= 1e-11 else "optimal"
                 break
-            t *= T_FACTOR
+            t = _next_t(t, s, nu)
     duals = None
     gap = np.inf
     if last_t is not None:
@@ -254,6 +254,25 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
               "regularised by %.0e; %d CG iterations), margin %.3g, gap %.3g", alpha, status,
               steps, newton.factors, REGULARISATIONS[newton.rung], newton.cg, s, gap)
     return BarrierResult(status, x, float(s), float(gap), duals, steps)
+
+
+#: Margins below this (in modulus, negative) are near the decision: the barrier
+#: parameter grows only as far as the infeasible decision needs (:func:`_next_t`).
+NEAR_DECISION = 1e-5
+
+
+def _next_t(t: float, s: float, nu: float) -> float:
+    """The next barrier parameter: ``T_FACTOR t``, or, for a small negative margin, no
+    more than 1.1 times what decides it (``gap = nu / t <= DECIDE_INFEASIBLE |s|``) and
+    at least ``2 t``: a x30 step from just below that ended at ``t ~ 1e11``, where the
+    Newton steps stall at rounding (decrement ~1e-8) and the duals' residual (7x the
+    normalised gradient) made the certificate fail; one more solve at a level 5e-8 lower
+    was then needed."""
+    grown = T_FACTOR * t
+    if -NEAR_DECISION < s < 0:
+        need = nu / (DECIDE_INFEASIBLE * abs(s))
+        grown = min(grown, max(2.0 * t, 1.1 * need))
+    return grown
 
 
 def _decrement(g: NDArray, dz: NDArray, curvature: float, inexact: bool) -> float:
