@@ -142,6 +142,10 @@ def test_small_gain_loop_is_a_cascade_of_component_loops(paper_design, net_kind)
             np.testing.assert_allclose(T[np.ix_(rows[a], rows[a])], Tjj, atol=1e-9 * scale)
             for b in range(a + 1, len(parts)):  # upstream does not read downstream
                 assert abs(T[np.ix_(rows[a], rows[b])]).max() <= 1e-10 * scale
+        # injections in other units (diag(d) delta): T diag(d) for every agent's channels
+        dsc = np.array([3.0, 0.25])[:m]
+        Ts = _transfer(small_gain_system(side, ctrls, index, res, injection_scale=dsc), z)
+        np.testing.assert_allclose(Ts, T * np.tile(dsc, net.n)[None, :], atol=1e-9 * scale)
     sg = d.certificate.small_gain
     assert sg.holds and len(sg.per_component) == len(parts)
     whole_norm = hinf_norm(*whole[:4]).upper

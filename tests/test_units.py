@@ -126,3 +126,28 @@ def test_output_balance_is_trivial_for_balanced_outputs():
     assert output_balance(net).trivial
     b = output_balance(_outputs_in(net, np.diag([1.0, 1e-4])))
     assert not b.trivial and b.factors[0] == 1.0 and b.factors[1] > 1e3
+
+
+def test_small_gain_on_balanced_outputs_with_injections_as_given():
+    """Nonlinear parts kept as they are (their outputs in the units as given), one output
+    channel 10^6 and 10^10 larger: the small-gain loop is bounded on the balanced outputs
+    with the injections scaled back (``small_gain_system(injection_scale=...)``). With
+    the loop formed in the units as given, 10^10 gave an unstable reduced realization
+    ("hinf_norm needs a stable A (spectral radius 4.4)") and no certificate."""
+    net = ps.random_network(8, components=2, seed=3)
+
+    def rescaled(f):
+        agents = []
+        for a in net.agents:
+            p = a.persistent
+            S = np.diag([1.0, f])
+            pn = replace(p, C=S @ p.C, residues=[S @ N for N in p.residues])
+            agents.append(Agent(a.name, pn, a.nonlinear, a.x0, a.stable))
+        return ps.Network(agents, net.L, net.clusters, name="rescaled")
+
+    a, b = (ps.design(rescaled(f), search=False, throw=False) for f in (1e6, 1e10))
+    for d in (a, b):
+        assert d.outcome is ps.Outcome.CERTIFIED and d.outputs is not None
+    assert b.radius == pytest.approx(a.radius, rel=1e-9)
+    assert b.certificate.small_gain.bound == pytest.approx(a.certificate.small_gain.bound,
+                                                           rel=1e-6)

@@ -877,10 +877,12 @@ def _gamma(network: Network) -> float | None:
 
 
 def _small_gain(network, side, ctrls, index, eps, gamma,
-                limit: int | None = None) -> SmallGain:
+                limit: int | None = None, injection_scale=None) -> SmallGain:
     """:class:`SmallGain` at gain ``eps``, one Hamiltonian bracket per component that
     has nonlinear parts (each limited to ``limit`` states, and to half the physical
-    memory by :data:`HINF_BYTES`; ``None``: :data:`HINF_STATES`)."""
+    memory by :data:`HINF_BYTES`; ``None``: :data:`HINF_STATES`). ``injection_scale``:
+    the output balance of ``side`` (the nonlinear parts' outputs are in the units as
+    given, :func:`phasesync._loop.small_gain_system`)."""
     limit = HINF_STATES if limit is None else limit
     per_agent = _gammas(network)
     taps = ctrls[0].taps.shape[0]
@@ -906,8 +908,8 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
     applied = [FIRController(eps * c.taps) for c in ctrls]
     terms = {j: ComponentGain(j, len(J), sizes[j], 0.0, None)  # gamma_j = 0: nothing to bound
              for j, J in enumerate(side.components) if j not in want}
-    for j, J, (A, B, C, D, leak) in component_small_gain_systems(side, applied, index,
-                                                                   residues, want):
+    for j, J, (A, B, C, D, leak) in component_small_gain_systems(
+            side, applied, index, residues, want, injection_scale):
         if leak > 1e-8:
             return SmallGain(gamma, None, None, eps, f"component {j}: synchronized subspace "
                              f"not unobservable (residual {leak:.1e})")
@@ -936,10 +938,13 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
 
 
 def certify(network: Network, side: AgentSide, groups, gain: GainChoice,
-            small_gain_states: int | None = None) -> Certificate:
+            small_gain_states: int | None = None,
+            injection_scale=None) -> Certificate:
     """Prove the design: exact radius, and the small-gain bound (lowering the gain by
     halves, at most 12 times, until it holds; the radius is recomputed at the gain used;
     components above ``small_gain_states`` loop states are not bounded).
+    ``injection_scale``: ``network``'s output balance, for nonlinear parts whose outputs
+    are in the units as given (:func:`_small_gain`).
     """
     index = np.zeros(network.n, dtype=int)
     for g, grp in enumerate(groups):
@@ -950,7 +955,8 @@ def certify(network: Network, side: AgentSide, groups, gain: GainChoice,
     gamma = _gamma(network)
     if gamma is None or not rad.radius < 1:
         return Certificate(rad, None, eps)
-    sg = _small_gain(network, side, ctrls, index, eps, gamma, small_gain_states)
+    sg = _small_gain(network, side, ctrls, index, eps, gamma, small_gain_states,
+                     injection_scale)
     if sg.holds is not False:
         return Certificate(rad, sg, eps)
     eps0, bound0 = eps, sg.bound
@@ -958,7 +964,8 @@ def certify(network: Network, side: AgentSide, groups, gain: GainChoice,
     while sg.holds is False and tries < 12:
         eps *= 0.5
         tries += 1
-        sg = _small_gain(network, side, ctrls, index, eps, gamma, small_gain_states)
+        sg = _small_gain(network, side, ctrls, index, eps, gamma, small_gain_states,
+                     injection_scale)
     if not sg.holds:
         logger.info("small-gain certificate not reached after %d halvings", tries)
         return Certificate(controller_radius(side, ctrls, index, eps), sg, eps, eps0, bound0)
@@ -967,7 +974,8 @@ def certify(network: Network, side: AgentSide, groups, gain: GainChoice,
     best = (controller_radius(side, ctrls, index, lo), sg, lo)
     for _ in range(BISECT_STEPS):
         mid = float(np.sqrt(lo * hi))
-        s_mid = _small_gain(network, side, ctrls, index, mid, gamma, small_gain_states)
+        s_mid = _small_gain(network, side, ctrls, index, mid, gamma, small_gain_states,
+                            injection_scale)
         if s_mid.holds:
             lo = mid
             r_mid = controller_radius(side, ctrls, index, mid)
@@ -1097,13 +1105,16 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
             gain, aligners = pg, pa
     times["tune"] = time.perf_counter() - t
     t = time.perf_counter()
+    logger.info("certifying (spectral radius, small-gain bound)")
+    # on the balanced outputs (the same state-space loop, better conditioned; measured
+    # with the outputs as given, one channel 1e10 larger made the reduced small-gain
+    # realization unstable), the nonlinear parts injecting in the units as given
+    cert = certify(network, side, chosen.groups, gain,
+                   None if small_gain_states is None else int(small_gain_states),
+                   None if balance.trivial else np.asarray(balance.factors))
     if not balance.trivial:
         gain, aligners = _in_given_outputs(balance, gain, aligners)
         network = unbalanced
-        side = agent_side(network, analysis.form.components)
-    logger.info("certifying (spectral radius, small-gain bound)")
-    cert = certify(network, side, chosen.groups, gain,
-                   None if small_gain_states is None else int(small_gain_states))
     times["certify"] = time.perf_counter() - t
     gain, cert, aligners = _in_given_units(scaling, gain, cert, aligners)
     network = given
