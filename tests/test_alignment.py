@@ -685,3 +685,53 @@ def test_sets_too_large_for_memory_are_refused_before_work(monkeypatch):
         with pytest.raises(errors.MatrixError, match="more than half this machine's memory"):
             call()
     assert not solves
+
+
+def test_truncated_members_give_no_bracket_they_cannot_prove():
+    """A tester's pair: rows and columns times powers of two (an exact change of units)
+    leaves members of condition 4e10-4e11, solved as rank-deficient. The truncated set's
+    bracket was [0, 6e-7] reported as certified, its aligner's exact products not
+    sectorial; the data's diversity is 0.490159 (300-bit pair bound). Now [0, pi/2],
+    flagged, with the truncated bracket in the reason."""
+    A0 = np.array([[0.6861655773809013, 2.830465480802022, -0.047166728560901684],
+                   [0.8818762388512997, 5.338117368238136, -4.963077395965136],
+                   [1.3874751687754296, 7.156453449446421, -4.227192602379929]])
+    A1 = np.array([[0.597698844546278, 2.88546427159518, -1.2521143918191322],
+                   [0.13987137457843085, 1.9440529084720661, -3.9495870547413343],
+                   [0.6790060571224531, 4.347238884344602, -4.503925334535489]])
+    r, w = np.array([18, 13, 12]), np.array([5, 5, 11])
+    B = [np.ldexp(X, r[:, None] + w[None, :]) for X in (A0, A1)]
+    P = AlignmentProblem(B)
+    assert P.truncated
+    d = P.diversity()
+    assert d.lower <= 0.490159 <= d.upper and d.unknown and d.certificate == "none"
+    assert "truncated set" in d.reason
+    d0 = diversity([A0, A1])  # as given (condition 9e8): a valid bracket too
+    assert d0.lower <= 0.490159 <= d0.upper
+
+
+@pytest.mark.parametrize("tol", [float("nan"), -1.0, 0.0, "a", None, True, float("inf")])
+def test_diversity_tolerance_is_validated(tol):
+    with pytest.raises(errors.MatrixError, match="tol must be a positive number"):
+        diversity([np.eye(2), np.diag([1.0, 2.0])], tol=tol)
+
+
+def test_balancing_never_worsens_the_members():
+    """Equilibrating the largest entries can raise a member's condition number (a tester's
+    2 x 2: 2.9 -> 553); then the set is kept as given."""
+    from phasesync._alignment import _balance, _ldexp, _worst_condition
+
+    rng = np.random.default_rng(0)
+    worse = 0
+    for t in range(400):
+        m = 2 + t % 3
+        mats = [rng.standard_normal((m, m)) * 10.0 ** rng.uniform(-4, 4, (m, m))
+                for _ in range(2)]
+        r, c = _balance(mats)
+        if _worst_condition([_ldexp(A, r[:, None] + c[None, :]) for A in mats]) > \
+                _worst_condition(mats):
+            worse += 1
+            P = AlignmentProblem(mats)
+            assert not P._row.any() and not P._col.any()
+            assert _worst_condition(P.mats) <= _worst_condition(mats) * (1 + 1e-12)
+    assert worse  # the case exists in this sample

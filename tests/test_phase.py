@@ -265,3 +265,22 @@ def test_congruence_balance_is_exact_and_leaves_balanced_matrices_alone():
     np.testing.assert_array_equal(lg, d[:, None] + d[None, :])  # D A D, one D
     line = np.maximum(np.abs(B).max(axis=0), np.abs(B).max(axis=1))
     assert line.max() / line.min() < 64
+
+
+def test_congruence_balance_decides_on_the_exponents():
+    """A tester's D0 Y D0 with D0 spanning only 275: the rows' largest entries spread
+    like the square root of that, and it was returned unbalanced (phases(M) gave 3
+    wrong phases for 4); bad input is a MatrixError."""
+    from phasesync._phase import congruence_balance
+
+    rng = np.random.default_rng(5)
+    T = rng.standard_normal((4, 4)) + 1j * rng.standard_normal((4, 4))
+    ph = np.array([-0.855, -0.204, 0.204, 0.855])
+    Y = T.conj().T @ np.diag(np.exp(1j * ph)) @ T
+    D0 = np.diag([1.0, 275.0, 1.0 / 275.0, 17.0])
+    X = congruence_balance(D0 @ Y @ D0)
+    assert X is not D0 @ Y @ D0
+    np.testing.assert_allclose(phases(X), ph, atol=1e-8)
+    for bad in ([1.0, 2.0], np.ones((2, 3)), [["a", "b"], ["c", "d"]]):
+        with pytest.raises(errors.MatrixError):
+            congruence_balance(bad)

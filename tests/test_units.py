@@ -151,3 +151,9 @@ def test_small_gain_on_balanced_outputs_with_injections_as_given():
     assert b.radius == pytest.approx(a.radius, rel=1e-9)
     assert b.certificate.small_gain.bound == pytest.approx(a.certificate.small_gain.bound,
                                                            rel=1e-6)
+
+
+def test_output_channels_beyond_double_precision_are_refused():
+    net = ps.paper_network()
+    with pytest.raises(ps.errors.PhaseSyncError, match="output channels"):
+        ps.design(_outputs_in(net, np.diag([1.0, 1e-200])), search=False)

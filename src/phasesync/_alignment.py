@@ -175,6 +175,19 @@ def _balance(mats: list[NDArray], sweeps: int = 4) -> tuple[NDArray, NDArray]:
     return r - shift, c + shift
 
 
+def _worst_condition(mats: list[NDArray]) -> float:
+    """The largest condition number (2-norm) of the nonzero members (``inf`` if one is
+    singular)."""
+    sv = np.linalg.svd(np.stack(mats), compute_uv=False)
+    top = sv[:, 0]
+    keep = top > 0
+    if not keep.any():
+        return 1.0
+    low = sv[keep, -1]
+    with np.errstate(divide="ignore"):
+        return float(np.max(np.where(low > 0, top[keep] / np.where(low > 0, low, 1.0), np.inf)))
+
+
 def _power_of_two_scale(A: NDArray) -> int:
     """The exponent ``k`` with ``2^k max |a_ij|`` in ``[1, 2)`` (0 for a zero matrix)."""
     amax = float(np.abs(A).max()) if A.size else 0.0
@@ -385,6 +398,13 @@ class AlignmentProblem:
         # allowance); normalise() reports K for the members as given
         self._row, self._col = _balance(mats)
         balanced = [_ldexp(A, self._row[:, None] + self._col[None, :]) for A in mats]
+        if (self._row.any() or self._col.any()) and _worst_condition(balanced) > \
+                _worst_condition(mats):
+            # equilibrating the largest entries can make a member worse conditioned (2.9
+            # -> 553 on a 2 x 2 found by a tester) and so truncate it: keep the set
+            self._row = np.zeros_like(self._row)
+            self._col = np.zeros_like(self._col)
+            balanced = list(mats)
         self._exp = [_power_of_two_scale(A) for A in balanced]
         self.mats = [_ldexp(A, k) for A, k in zip(balanced, self._exp, strict=True)]
         m = self.m = self.mats[0].shape[0]
@@ -839,18 +859,31 @@ class AlignmentProblem:
         """Certified bracket of the diversity (see :func:`diversity`).
 
         Members whose rank was decided by :data:`RANK_TOL` (nonsingular in floating point,
-        condition above ``1 / RANK_TOL``) are solved as rank-deficient: the lower end is
-        then that of the truncated matrices, not of the data, and is reported as 0
-        (flagged) unless it is 0 already.
+        condition above ``1 / RANK_TOL``) are solved as rank-deficient: the bracket is
+        then that of the truncated matrices, not of the data, and is reported as
+        ``[0, pi/2]`` (flagged unknown; the truncated set's bracket is in ``reason``,
+        its aligner in ``K``).
+
+        Raises
+        ------
+        MatrixError
+            ``tol`` is not a positive number.
         """
+        if not (isinstance(tol, (int, float, np.floating, np.integer))
+                and not isinstance(tol, bool) and np.isfinite(tol) and tol > 0):
+            raise MatrixError(f"tol must be a positive number; got {tol!r}")
         d = self._diversity(tol)
-        if self.truncated and d.lower > 0:
+        if self.truncated:
+            # neither end is the data's: the lower end is that of the truncated set, and
+            # the upper end was measured on compressed blocks of the truncated rank (a
+            # hostile tester found aligners of such sets whose exact products are not
+            # sectorial: upper ends below the diversity)
             note = (f"members {self.truncated} have condition above {1 / RANK_TOL:.0e} and "
-                    "were solved as rank-deficient: the lower end of the truncated set "
-                    f"({d.lower:.7f}) does not bound the data's diversity")
+                    "were solved as rank-deficient: the bracket of the truncated set "
+                    f"([{d.lower:.7f}, {d.upper:.7f}]) does not bound the data's diversity")
             logger.warning("diversity: %s", note)
-            d = replace(d, lower=0.0, certificate="none", unknown=True,
-                        reason=(d.reason + "; " if d.reason else "") + note)
+            d = replace(d, lower=0.0, upper=float(np.pi / 2), certificate="none",
+                        unknown=True, reason=(d.reason + "; " if d.reason else "") + note)
         return d
 
     def _best_candidate(self, prog, res):

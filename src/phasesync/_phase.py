@@ -73,9 +73,9 @@ def as_square_matrix(A: ArrayLike, name: str = "A") -> NDArray[np.complex128]:
     return as_matrix(A, name, square=True)
 
 
-#: Rows and columns whose largest entries spread by more than this factor are balanced
-#: (:func:`congruence_balance`); below, the matrix is used as given.
-BALANCE_SPREAD = 1024.0
+#: A matrix whose balancing exponents (:func:`congruence_balance`) spread by at most this
+#: many is used as given (the scaling of an index within a factor 2^4 of another's).
+BALANCE_EXPONENTS = 4
 
 
 def congruence_balance(M: NDArray, sweeps: int = 8) -> NDArray:
@@ -85,9 +85,11 @@ def congruence_balance(M: NDArray, sweeps: int = 8) -> NDArray:
     rank, the kernel structure and so every phase (Lemma 1's invariance), so
     ``phases(D M D) = phases(M)`` exactly; powers of two keep every entry exact. Symmetric
     equilibration of the largest entries (Ruiz): ``e_k`` lowered by half the exponent of
-    the largest entry of row and column ``k``, ``sweeps`` times. ``M`` itself when its
-    rows and columns spread by less than :data:`BALANCE_SPREAD`, or when a scaled entry
-    would leave the normal floating-point range. Every entry is taken as exact: rounding
+    the largest entry of row and column ``k``, ``sweeps`` times. ``M`` itself when the
+    exponents spread by at most :data:`BALANCE_EXPONENTS` (decided on the exponents:
+    the rows' largest entries spread only like the square root of the scaling, and a
+    spread of 275 in ``D`` went unbalanced), or when a scaled entry would leave the
+    normal floating-point range. Every entry is taken as exact: rounding
     noise in a row that should be zero is scaled up with it (see the module notes).
 
     Examples
@@ -96,13 +98,12 @@ def congruence_balance(M: NDArray, sweeps: int = 8) -> NDArray:
     >>> congruence_balance(np.diag([1.0, 2.0 ** -40])).diagonal().tolist()
     [1.0, 1.0]
     """
+    M = as_square_matrix(M) if not (isinstance(M, np.ndarray) and M.ndim == 2 and
+                                    M.shape[0] == M.shape[1] and M.dtype.kind in "fc") \
+        else M
     a = np.abs(M)
     n = a.shape[0]
     if n < 2 or not np.all(np.isfinite(a)):
-        return M
-    line = np.maximum(a.max(axis=1), a.max(axis=0))
-    pos = line[line > 0]
-    if pos.size < 2 or pos.max() <= BALANCE_SPREAD * pos.min():
         return M
     e = np.zeros(n, dtype=int)
     for _ in range(sweeps):
@@ -113,6 +114,8 @@ def congruence_balance(M: NDArray, sweeps: int = 8) -> NDArray:
         if not step.any():
             break
         e -= step
+    if int(e.max() - e.min()) <= BALANCE_EXPONENTS:
+        return M  # balanced already (within a factor 2^BALANCE_EXPONENTS per index)
     E = e[:, None] + e[None, :]
     out = (np.ldexp(M.real, E) + 1j * np.ldexp(M.imag, E)) if np.iscomplexobj(M) \
         else np.ldexp(M, E)

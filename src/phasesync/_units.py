@@ -102,8 +102,10 @@ class UnitScaling:
 
 
 #: Output channels whose residue rows spread by more than this factor are balanced
-#: (:func:`output_balance`); below, the outputs are used as given.
-OUTPUT_SPREAD = 16.0
+#: (:func:`output_balance`); below, the outputs are used as given. A tester found the
+#: paper's network (rows 24 and 34) slowed from r = 0.99928 to 0.99998 with one channel
+#: in units 22x smaller and unbalanced at 16: within a factor 2 that remains possible.
+OUTPUT_SPREAD = 2.0
 
 
 @dataclass(frozen=True)
@@ -122,9 +124,10 @@ class OutputBalance:
     space is the same for ``(D C_i, K_b)`` and ``(C_i, K_b D)``, so the linear stages run
     on the balanced outputs, the controllers and aligners are mapped back with
     :meth:`taps`, and the certificates are computed with the outputs as given (the
-    rounding of ``D`` enters no certificate). Channels are balanced only when they
-    spread by more than :data:`OUTPUT_SPREAD`: every such change of units gives the
-    same balanced network, up to rounding.
+    rounding of ``D`` enters no certificate; the small gain is bounded on the balanced
+    loop with the injections scaled back). Channels are balanced only when they spread
+    by more than :data:`OUTPUT_SPREAD`: every such change of units gives the same
+    balanced network, up to rounding.
     """
 
     factors: tuple
@@ -158,6 +161,11 @@ def output_balance(net: Network) -> OutputBalance:
     channel over agents and modes; trivial when they spread by less than
     :data:`OUTPUT_SPREAD` (a channel whose residues all vanish is kept as it is).
 
+    Raises
+    ------
+    PhaseSyncError
+        The channels span more than :data:`MAX_SPREAD` (no double-precision design).
+
     Examples
     --------
     >>> import phasesync as ps
@@ -169,6 +177,8 @@ def output_balance(net: Network) -> OutputBalance:
         for N in a.persistent.residues:
             rows = np.maximum(rows, np.abs(N).max(axis=1))
     pos = rows[rows > 0]
+    if pos.size >= 2:
+        _spread(pos, "output channels' largest residue entries", net.name)
     if pos.size < 2 or pos.max() <= OUTPUT_SPREAD * pos.min():
         return OutputBalance(tuple(1.0 for _ in range(net.m)))
     d = np.where(rows > 0, pos.max() / np.where(rows > 0, rows, 1.0), 1.0)
