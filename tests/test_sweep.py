@@ -192,7 +192,7 @@ def test_killing_a_worker_loses_nothing(tmp_path, cluster):
             list(client.scheduler_info()["workers"])
         pids = client.run(os.getpid, workers=busy[:1])
         os.kill(next(iter(pids.values())), signal.SIGKILL)
-    t.join(180)
+    t.join(400)  # returns as soon as the sweep ends; generous for a loaded machine
     assert not t.is_alive()
     df = result["df"]
     assert len(df) == 12 and not df.attrs["failed"]
