@@ -136,8 +136,9 @@ def _balance(mats: list[NDArray], sweeps: int = 4) -> tuple[NDArray, NDArray]:
 
     The diversity is invariant under both: ``T A_i W`` is aligned by ``K'`` iff ``A_i`` is
     by ``K = W K' T^{-1}``, because ``A_i K = T^{-1} (T A_i W K') T^{-1}`` is a congruence
-    (Lemma 1's invariance of the phases), so a change of the units of the outputs (rows)
-    or inputs (columns) changes nothing but the conditioning of the members. Powers of
+    (the phases are the angles of ``x* A x`` over ``x != 0``, Sec. IV-A, and ``x -> T x``
+    is onto), so a change of the units of the outputs (rows) or inputs (columns) changes
+    nothing but the conditioning of the members. Powers of
     two make the scaling exact in floating point, so a certificate for ``{T A_i W}`` is one
     for ``{A_i}``. Alternating equilibration of the largest entries (each member first
     scaled to a largest entry of 1, LAPACK ``geequ`` style), ``sweeps`` times; zero

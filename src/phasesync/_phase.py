@@ -82,8 +82,9 @@ def congruence_balance(M: NDArray, sweeps: int = 8) -> NDArray:
     """``D M D`` with ``D = diag(2^e)`` balancing the rows and columns of ``M``.
 
     A congruence by a positive diagonal keeps the numerical range's angular extent, the
-    rank, the kernel structure and so every phase (Lemma 1's invariance), so
-    ``phases(D M D) = phases(M)`` exactly; powers of two keep every entry exact. Symmetric
+    rank, the kernel structure and so every phase (the phases are the angles of
+    ``x* M x``, Sec. IV-A, and ``x -> D x`` is onto), so ``phases(D M D) = phases(M)``
+    exactly; powers of two keep every entry exact. Symmetric
     equilibration of the largest entries (Ruiz): ``e_k`` lowered by half the exponent of
     the largest entry of row and column ``k``, ``sweeps`` times. ``M`` itself when the
     exponents spread by at most :data:`BALANCE_EXPONENTS` (decided on the exponents:
