@@ -719,7 +719,8 @@ def test_diversity_tolerance_is_validated(tol):
 def test_balancing_never_worsens_the_members():
     """Equilibrating the largest entries can raise a member's condition number (a tester's
     2 x 2: 2.9 -> 553); then the set is kept as given."""
-    from phasesync._alignment import _balance, _ldexp, _worst_condition
+    from phasesync._alignment import _balance, _worst_condition
+    from phasesync._linalg import ldexp as _ldexp
 
     rng = np.random.default_rng(0)
     worse = 0

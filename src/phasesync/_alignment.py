@@ -123,13 +123,6 @@ def _as_matrix_set(mats) -> tuple[list[NDArray], bool]:
 BALANCE_SPREAD = 16.0
 
 
-def _ldexp(A: NDArray, k) -> NDArray:
-    """``2^k A`` (exact), for real or complex ``A``; ``k`` broadcasts."""
-    if np.iscomplexobj(A):
-        return np.ldexp(A.real, k) + 1j * np.ldexp(A.imag, k)
-    return np.ldexp(A, k)
-
-
 def _balance(mats: list[NDArray], sweeps: int = 4) -> tuple[NDArray, NDArray]:
     """Exponents ``(r, c)`` of the common diagonal scalings ``T = diag(2^r)``,
     ``W = diag(2^c)`` that balance the rows and columns of the set ``{T A_i W}``.
@@ -398,7 +391,7 @@ class AlignmentProblem:
         # from overflow (members scaled by 1e150 overflowed the norms of the rounding
         # allowance); normalise() reports K for the members as given
         self._row, self._col = _balance(mats)
-        balanced = [_ldexp(A, self._row[:, None] + self._col[None, :]) for A in mats]
+        balanced = [_linalg.ldexp(A, self._row[:, None] + self._col[None, :]) for A in mats]
         if (self._row.any() or self._col.any()) and _worst_condition(balanced) > \
                 _worst_condition(mats):
             # equilibrating the largest entries can make a member worse conditioned (2.9
@@ -407,7 +400,7 @@ class AlignmentProblem:
             self._col = np.zeros_like(self._col)
             balanced = list(mats)
         self._exp = [_power_of_two_scale(A) for A in balanced]
-        self.mats = [_ldexp(A, k) for A, k in zip(balanced, self._exp, strict=True)]
+        self.mats = [_linalg.ldexp(A, k) for A, k in zip(balanced, self._exp, strict=True)]
         m = self.m = self.mats[0].shape[0]
         self.complex_aligner = (not self.real) if complex_aligner is None else complex_aligner
         if backend not in ("barrier", "clarabel"):
@@ -451,9 +444,12 @@ class AlignmentProblem:
             Zs.append(Zg)
             Ns.append(Cg @ np.swapaxes(Cg.conj(), -1, -2))
             # Proposition 1's A_i A_i^* for the members as given, in the balanced
-            # coordinates: T A_i A_i^* T = B_i W^-2 B_i^* (B_i = T A_i W)
-            Cw = np.swapaxes(Ug.conj(), -1, -2) @ _ldexp(A, -self._col[None, None, :])
-            Nout.append(Cw @ np.swapaxes(Cw.conj(), -1, -2))
+            # coordinates: T A_i A_i^* T = B_i W^-2 B_i^* (B_i = T A_i W; N_i when W = I)
+            if self._col.any():
+                Cw = np.swapaxes(Ug.conj(), -1, -2) @ _linalg.ldexp(A, -self._col[None, None, :])
+                Nout.append(Cw @ np.swapaxes(Cw.conj(), -1, -2))
+            else:
+                Nout.append(Ns[-1])
             gains.append(sv[idx, -1] if (r == m and self.nonsingular) else np.zeros(len(idx)))
             for Ci, Zi in zip(Cg, Zg, strict=True):
                 if Zi.shape[1]:
@@ -496,7 +492,7 @@ class AlignmentProblem:
         """The aligner ``W^{-1} K T`` of the balanced members (:func:`_balance`) for an
         aligner ``K`` of the members as given (same phases, exactly): the coordinates of
         :meth:`recheck`, :meth:`rounded_worst` and the program."""
-        return _ldexp(np.asarray(K), self._row[None, :] - self._col[:, None])
+        return _linalg.ldexp(np.asarray(K), self._row[None, :] - self._col[:, None])
 
     def _grouped(self, K: NDArray) -> list[NDArray]:
         """``U_i* A_i K U_i`` for every nonzero member, one stack per rank group (the order
@@ -541,7 +537,7 @@ class AlignmentProblem:
                 w = _linalg.eigvals(np.linalg.solve(H[ok], Ng[ok])).real.max(axis=1)
                 mu = max(mu, float(np.max(np.ldexp(w, -k))))
         Kn = mu * K if mu > 0 else K
-        Kn = _ldexp(Kn, self._col[:, None] - self._row[None, :])  # W K T^{-1}
+        Kn = _linalg.ldexp(Kn, self._col[:, None] - self._row[None, :])  # W K T^{-1}
         return Kn.real if not self.complex_aligner else Kn
 
     def recheck(self, K: NDArray) -> tuple[list, float]:

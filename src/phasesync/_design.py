@@ -955,8 +955,12 @@ def certify(network: Network, side: AgentSide, groups, gain: GainChoice,
     gamma = _gamma(network)
     if gamma is None or not rad.radius < 1:
         return Certificate(rad, None, eps)
-    sg = _small_gain(network, side, ctrls, index, eps, gamma, small_gain_states,
-                     injection_scale)
+
+    def small_gain_at(e: float) -> SmallGain:
+        return _small_gain(network, side, ctrls, index, e, gamma, small_gain_states,
+                           injection_scale)
+
+    sg = small_gain_at(eps)
     if sg.holds is not False:
         return Certificate(rad, sg, eps)
     eps0, bound0 = eps, sg.bound
@@ -964,8 +968,7 @@ def certify(network: Network, side: AgentSide, groups, gain: GainChoice,
     while sg.holds is False and tries < 12:
         eps *= 0.5
         tries += 1
-        sg = _small_gain(network, side, ctrls, index, eps, gamma, small_gain_states,
-                     injection_scale)
+        sg = small_gain_at(eps)
     if not sg.holds:
         logger.info("small-gain certificate not reached after %d halvings", tries)
         return Certificate(controller_radius(side, ctrls, index, eps), sg, eps, eps0, bound0)
@@ -974,8 +977,7 @@ def certify(network: Network, side: AgentSide, groups, gain: GainChoice,
     best = (controller_radius(side, ctrls, index, lo), sg, lo)
     for _ in range(BISECT_STEPS):
         mid = float(np.sqrt(lo * hi))
-        s_mid = _small_gain(network, side, ctrls, index, mid, gamma, small_gain_states,
-                            injection_scale)
+        s_mid = small_gain_at(mid)
         if s_mid.holds:
             lo = mid
             r_mid = controller_radius(side, ctrls, index, mid)
@@ -1050,9 +1052,10 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     given = network
     scaling = unit_scaling(network)
     network = scaling.normalize(network)
-    # the linear stages on outputs balanced per channel; certified as given (OutputBalance)
+    # every stage on outputs balanced per channel (OutputBalance); the controllers are
+    # mapped back after the certificates
     balance = output_balance(network)
-    unbalanced, network = network, balance.normalize(network)
+    network = balance.normalize(network)
     logger.info("analysing the graph (Frobenius form, essential phases)")
     analysis = analyze_graph(network.L)
     times["analysis"] = time.perf_counter() - t0
@@ -1114,7 +1117,6 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
                    None if balance.trivial else np.asarray(balance.factors))
     if not balance.trivial:
         gain, aligners = _in_given_outputs(balance, gain, aligners)
-        network = unbalanced
     times["certify"] = time.perf_counter() - t
     gain, cert, aligners = _in_given_units(scaling, gain, cert, aligners)
     network = given

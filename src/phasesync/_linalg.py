@@ -5,6 +5,9 @@ LAPACK's ``zgeev`` can fail to converge on nearly scalar matrices (for example
 almost proportional residues). :func:`eig` and :func:`eigvals` retry the failing members
 shifted by their mean eigenvalue (``M - (tr M / m) I``: the same eigenvectors, the
 eigenvalues moved back exactly up to one rounding).
+
+:func:`ldexp` scales real or complex arrays by powers of two, exactly (the balancing of
+:mod:`phasesync._alignment` and :func:`phasesync._phase.congruence_balance`).
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["eig", "eigvals"]
+__all__ = ["eig", "eigvals", "ldexp"]
 
 
 def _shifted(M: NDArray, vectors: bool):
@@ -62,3 +65,11 @@ def eig(M: NDArray):
 def eigvals(M: NDArray):
     """``np.linalg.eigvals`` over a stack, robust to LAPACK non-convergence."""
     return _batched(np.asarray(M), False)
+
+
+def ldexp(A: NDArray, k) -> NDArray:
+    """``2^k A`` (exact in floating point, barring overflow and underflow), for real or
+    complex ``A``; ``k`` (integers) broadcasts against ``A``."""
+    if np.iscomplexobj(A):
+        return np.ldexp(A.real, k) + 1j * np.ldexp(A.imag, k)
+    return np.ldexp(A, k)

@@ -32,6 +32,7 @@ import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize_scalar
 
+from ._linalg import ldexp
 from ._validate import as_matrix
 from .errors import MatrixError, NoPhaseError
 
@@ -118,8 +119,7 @@ def congruence_balance(M: NDArray, sweeps: int = 8) -> NDArray:
     if int(e.max() - e.min()) <= BALANCE_EXPONENTS:
         return M  # balanced already (within a factor 2^BALANCE_EXPONENTS per index)
     E = e[:, None] + e[None, :]
-    out = (np.ldexp(M.real, E) + 1j * np.ldexp(M.imag, E)) if np.iscomplexobj(M) \
-        else np.ldexp(M, E)
+    out = ldexp(M, E)
     tiny = np.finfo(float).tiny
     if not np.all(np.isfinite(out)) or np.any((a > 0) & (np.abs(out) < tiny)):
         return M

@@ -121,11 +121,12 @@ class OutputBalance:
     ``N K`` for the congruent aligner has its eigenvalues spread by ``D^2``: the radius
     went to 1 (0.99999999808 instead of 0.99928 with one output of the paper's network in
     units 1000x smaller; at 10^6 no aligner passed its recheck). The closed loop in state
-    space is the same for ``(D C_i, K_b)`` and ``(C_i, K_b D)``, so the linear stages run
-    on the balanced outputs, the controllers and aligners are mapped back with
-    :meth:`taps`, and the certificates are computed with the outputs as given (the
-    rounding of ``D`` enters no certificate; the small gain is bounded on the balanced
-    loop with the injections scaled back). Channels are balanced only when they spread
+    space is the same for ``(D C_i, K_b)`` and ``(C_i, K_b D)``, so every stage runs on
+    the balanced outputs, the certificates included (the radius of that same loop; the
+    small gain with the nonlinear parts' injections scaled back to the units as given,
+    :func:`phasesync._loop.small_gain_system`), and the controllers and aligners are
+    mapped back with :meth:`taps` (a test recomputes the radius from the mapped
+    controllers on the network as given). Channels are balanced only when they spread
     by more than :data:`OUTPUT_SPREAD`: every such change of units gives the same
     balanced network, up to rounding.
     """
@@ -139,7 +140,8 @@ class OutputBalance:
 
     def normalize(self, net: Network) -> Network:
         """The network with balanced outputs: ``C_i -> D C_i``, residues ``D N``; the
-        nonlinear and stable parts are kept as they are (only the linear stages use it)."""
+        nonlinear and stable parts are kept as they are (their outputs stay in the units
+        as given: the small gain scales their injections, see the class notes)."""
         if self.trivial:
             return net
         d = np.asarray(self.factors, dtype=float)
