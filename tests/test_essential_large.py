@@ -269,6 +269,25 @@ def test_threaded_products_match_serial(monkeypatch):
     assert threaded.lower - 1e-12 <= _dense_value(L).value <= threaded.upper + 1e-12
 
 
+def test_lobpcg_on_row_pieces_in_float32(monkeypatch):
+    """The fused LOBPCG passes (residuals, deflation, projection, normalisation, the
+    pencil products) on three row pieces in float32, as at 10^6 nodes: the certified
+    bracket contains the dense value and meets the width, and equals one piece's."""
+    import phasesync._threads as T
+
+    monkeypatch.setattr(E, "FLOAT32_ABOVE", 100)
+    L = _ring_chords(1500, 6000, seed=5)
+    one = E.essential_phase_root(L)
+    monkeypatch.setattr(T, "PARALLEL_ROWS", 100)
+    monkeypatch.setattr(T, "workers", lambda: 3)
+    cut = E.essential_phase_root(L)
+    dense = _dense_value(L).value
+    for res in (one, cut):
+        assert res.lower - 1e-12 <= dense <= res.upper + 1e-12
+        assert not res.unknown and res.upper - res.lower <= E.PENCIL_WIDTH
+    assert cut.lower == pytest.approx(one.lower, abs=1e-6)
+
+
 def test_thread_pool_after_fork(monkeypatch):
     """Threaded products in a forked child (Dask's process workers) run and agree (the
     child keys a pool of its own by process id)."""

@@ -34,6 +34,7 @@ from ._sector import minimize_sector, worst_phase
 from ._threads import (
     RowBlocks,
     blas_threads_for,
+    on_cuts,
     parallel_matmul,
     parallel_products,
     single_threaded,
@@ -186,13 +187,18 @@ def left_null_vector(L, tol: float = 1e-14, max_iter: int = 100000) -> NDArray:
         dinv = 1.0 / d
         step = max(tol, 1e-11)
         pi = np.full(n, 1.0 / n)
+        x, gap = np.empty(n), np.empty(n)  # buffers: every step in place but the product
         for _ in range(max_iter):
-            new = pi - 0.9 * (LT @ (pi * dinv))
-            new /= new.sum()
-            if np.abs(new - pi).max() <= step * np.abs(new).max():
-                pi = new
-                break
+            np.multiply(pi, dinv, out=x)
+            new = LT @ x
+            new *= -0.9
+            new += pi
+            new *= 1.0 / new.sum()
+            np.subtract(new, pi, out=gap)
+            np.abs(gap, out=gap)
             pi = new
+            if gap.max() <= step * np.abs(pi).max():
+                break
         else:
             raise SolverError("left null vector: the power iteration did not converge "
                               f"in {max_iter} steps (a slowly mixing graph)")
@@ -271,16 +277,27 @@ class _PencilOps:
 
     def rows(self, Wt: NDArray, N_out: NDArray, S_out: NDArray) -> None:
         """``N W`` and ``S W`` for a block held as rows (``Wt = W^T``, ``(2b, n)``),
-        written as rows into ``N_out`` and ``S_out``."""
+        written as rows into ``N_out`` and ``S_out``; the transposes and combinations
+        run on the row blocks' threads, each on its own rows."""
         b = Wt.shape[0] // 2
-        Y1, Y2 = self._pair(np.ascontiguousarray(Wt.T))
+        X = np.empty((self.n, 2 * b), dtype=self.dtype)
+        on_cuts(lambda a, c: np.copyto(X[a:c], Wt[:, a:c].T), self.n)
         self.calls += 1
-        np.add(Y1.T, Y2.T, out=N_out)
-        N_out *= 0.5
-        Y1 -= Y2
-        Y1 *= 0.5
-        S_out[:b] = Y1[:, b:].T
-        np.negative(Y1[:, :b].T, out=S_out[b:])
+        A, AT = self.mats
+        piece = {r[0]: k for k, r in enumerate(A.rows)}
+
+        def work(a: int, c: int) -> None:
+            k = piece[a]
+            Y1, Y2 = A.blocks[k] @ X, AT.blocks[k] @ X
+            N = N_out[:, a:c]
+            np.add(Y1.T, Y2.T, out=N)
+            N *= 0.5
+            Y1 -= Y2
+            Y1 *= 0.5
+            S_out[:b, a:c] = Y1[:, b:].T
+            np.negative(Y1[:, :b].T, out=S_out[b:, a:c])
+
+        on_cuts(work, self.n)
 
 
 def _gram(A: NDArray, B: NDArray) -> NDArray:
@@ -310,6 +327,60 @@ def _complex_gram(G: NDArray, k: int, b: int) -> NDArray:
     G = np.asarray(G, dtype=np.float64).reshape(k, 2, b, k, 2, b)
     Gc = (G[:, 0, :, :, 0] + G[:, 1, :, :, 1]) + 1j * (G[:, 0, :, :, 1] - G[:, 1, :, :, 0])
     return Gc.reshape(k * b, k * b)
+
+
+def _residual_rows(theta: NDArray, NX: NDArray, SX: NDArray,
+                   u: NDArray | None, W: NDArray) -> tuple[NDArray, tuple]:
+    """Residuals ``W = S X - N X Theta`` of the Ritz block (rows, real form) written into
+    ``W`` on the row blocks' threads (one pass over the rows). Returns their norms (one
+    per complex vector) and the sums the next direction needs
+    (:func:`_next_direction`): ``(W u, N X W^T, N X u)``."""
+    b = theta.size
+    th = np.concatenate([theta, theta]).astype(W.dtype)[:, None]
+    found: dict = {}  # by piece: summed in a fixed order (reproducible rounding)
+
+    def work(a: int, c: int) -> None:
+        Wp = W[:, a:c]
+        np.multiply(NX[:, a:c], th, out=Wp)
+        np.subtract(SX[:, a:c], Wp, out=Wp)
+        q = np.einsum("ij,ij->i", Wp, Wp, dtype=np.float64)
+        g = NX[:, a:c] @ Wp.T
+        if u is None:
+            found[a] = (q, None, g, None)
+        else:
+            found[a] = (q, Wp @ u[a:c], g, NX[:, a:c] @ u[a:c])
+
+    on_cuts(work, W.shape[1])
+    parts = [found[a] for a in sorted(found)]
+    q = sum(p[0] for p in parts)
+    sums = (None if u is None else sum(p[1] for p in parts), sum(p[2] for p in parts),
+            None if u is None else sum(p[3] for p in parts))
+    return np.sqrt(q[:b] + q[b:]), sums
+
+
+def _next_direction(X: NDArray, sums: tuple, u: NDArray | None, W: NDArray) -> None:
+    """LOBPCG's next direction in place: the residuals ``W`` with the kernel ``u``
+    deflated and ``X`` projected out (``N``-orthogonally), normalised per complex
+    vector; from the sums :func:`_residual_rows` returned (no second pass for them)."""
+    b = W.shape[0] // 2
+    wu, g, xu = sums
+    if u is not None:  # N X (W - (W u) u^T)^T = N X W^T - (N X u)(W u)^T
+        g = g - np.outer(xu, wu)
+    Ct = _real_form(_complex_gram(g, 1, b), W.dtype).T
+    found: dict = {}
+
+    def work(a: int, c: int) -> None:
+        Wp = W[:, a:c]
+        if u is not None:
+            Wp -= wu.astype(W.dtype)[:, None] * u[None, a:c]
+        Wp -= Ct @ X[:, a:c]
+        found[a] = np.einsum("ij,ij->i", Wp, Wp, dtype=np.float64)
+
+    on_cuts(work, W.shape[1])
+    q = sum(found[a] for a in sorted(found))
+    nw = np.maximum(np.sqrt(q[:b] + q[b:]), 1e-30)
+    scale = (1.0 / np.concatenate([nw, nw])).astype(W.dtype)[:, None]
+    on_cuts(lambda a, c: np.multiply(W[:, a:c], scale, out=W[:, a:c]), W.shape[1])
 
 
 def _lobpcg(op, X: NDArray, kernel: NDArray | None, maxiter: int,
@@ -355,17 +426,11 @@ def _lobpcg(op, X: NDArray, kernel: NDArray | None, maxiter: int,
     del T0, N0, S0
     has_p = False
     for it in range(maxiter):
-        th = np.concatenate([theta, theta]).astype(dt)[:, None]
-        R = Im[1, :w] - th * Im[0, :w]
-        q = np.einsum("ij,ij->i", R, R)
-        if done(theta, np.sqrt(q[:b] + q[b:]), it):
+        W = V[2 * w:]
+        res, sums = _residual_rows(theta, Im[0, :w], Im[1, :w], u, W)
+        if done(theta, res, it):
             break
-        W = deflate(R)
-        W -= _real_form(_complex_gram(Im[0, :w] @ W.T, 1, b), dt).T @ V[:w]
-        q = np.einsum("ij,ij->i", W, W)
-        nw = np.maximum(np.sqrt(q[:b] + q[b:]), 1e-30)
-        W /= np.concatenate([nw, nw]).astype(dt)[:, None]
-        V[2 * w:] = W
+        _next_direction(V[:w], sums, u, W)
         op.rows(W, Im[0, 2 * w:], Im[1, 2 * w:])
         for k in ((3, 2) if has_p else (2,)):
             if k == 2:  # basis [X, W]: W into P's rows

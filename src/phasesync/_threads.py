@@ -27,7 +27,7 @@ import scipy.sparse as sp
 from threadpoolctl import threadpool_limits
 
 __all__ = ["single_threaded", "blas_single_thread", "blas_threads_for", "RowBlocks",
-           "parallel_products", "parallel_matmul"]
+           "parallel_products", "parallel_matmul", "on_cuts"]
 
 #: Rows from which a sparse product is split across threads (below, thread hand-offs
 #: cost more than they save).
@@ -99,16 +99,22 @@ def _cuts(n: int) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(c[:-1], c[1:], strict=True)]
 
 
+def on_cuts(fn, n: int) -> None:
+    """``fn(a, b)`` for every range ``[a, b)`` of :func:`_cuts` ``(n)``, on the pool
+    (serially when there is one range); ``fn`` must write disjoint pieces."""
+    cuts = _cuts(n)
+    if len(cuts) == 1:
+        fn(0, n)
+        return
+    futures = [_pool().submit(fn, a, b) for a, b in cuts]
+    for f in futures:
+        f.result()
+
+
 def parallel_matmul(T, V, out) -> None:
     """``out[...] = T @ V`` for a small ``T`` and a wide ``V`` (``(k, n)``), the columns
     cut across the pool (a BLAS thread limit stays in force for each piece)."""
-    cuts = _cuts(V.shape[1])
-    if len(cuts) == 1:
-        np.matmul(T, V, out=out)
-        return
-    futures = [_pool().submit(np.matmul, T, V[:, a:b], out=out[:, a:b]) for a, b in cuts]
-    for f in futures:
-        f.result()
+    on_cuts(lambda a, b: np.matmul(T, V[:, a:b], out=out[:, a:b]), V.shape[1])
 
 
 def parallel_products(mats: list[RowBlocks], X) -> list:
