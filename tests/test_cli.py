@@ -187,3 +187,140 @@ def test_every_numerical_range_is_drawn_segments_included(quick_paper_design):
         texts = " ".join(t.get_text() for t in ax.texts)
         assert "max |phase|" in texts and "allowed" in texts
     assert "\u03c0/4" in _plots.mode_text(np.pi / 4)
+
+
+# -- a tester's untuned inputs (generate options, names, encodings, graph errors) -----------
+@pytest.mark.parametrize("opts, says", [
+    (["--m", "0"], "--m = 0 is out of range"),
+    (["--m", "-2"], "--m = -2 is out of range"),
+    (["--seed", "-1"], "--seed = -1 is out of range"),
+    (["--m", "400"], "beyond the 64 MiB a spec may hold"),
+    (["--diversity", "nan"], "--diversity 'nan'"),
+    (["--diversity", "-1"], "--diversity '-1'"),
+    (["--diversity", "0.1,0.2,0.3"], "one per mode"),
+    (["--nonlinear", "saturation:inf"], "must be a finite number >= 0; got inf"),
+    (["--family", "tree", "--components", "3"], "a tree of 37 agents has 37 components"),
+])
+def test_generate_refuses_bad_options_as_bad_input(tmp_path, capsys, opts, says):
+    """Bad option values are input errors (exit 2, one line), never internal errors (exit
+    3: --m 0, --m -2 and --seed -1 were), and no spec is written; a size whose spec
+    the loader would refuse (--m 200 wrote 129 MB in 59 s) is refused before drawing."""
+    out = tmp_path / "g.toml"
+    assert main(["generate", "37", "--out", str(out)] + opts) == 2
+    err = capsys.readouterr().err
+    assert says in err and err.count("\n") == 1 and "internal" not in err
+    assert not out.exists()
+
+
+def test_generate_reports_the_components_it_made(tmp_path, capsys):
+    """A tree has one component per agent (it said 3 and named itself c3); a network of
+    fewer agents than the default 3 components gets one per agent instead of an error
+    about an option the user never gave."""
+    t = tmp_path / "t.toml"
+    assert main(["generate", "37", "--family", "tree", "--seed", "3", "--out", str(t)]) == 0
+    said = capsys.readouterr().out
+    net = ps.load_network(t)
+    n_comp = len(ps.analyze_graph(net.L).components)
+    assert n_comp == 37 and "37 component(s)" in said and net.name.endswith("-c37-s3")
+    one = tmp_path / "one.toml"
+    assert main(["generate", "1", "--out", str(one)]) == 0
+    assert ps.load_network(one).n == 1
+
+
+def test_names_must_be_visible_and_nonempty(tmp_path, capsys):
+    """An empty name showed as a blank in the report; 'P1' and 'P1' + U+200B passed as
+    distinct names that print alike; U+202E reversed the report's text."""
+    src = tmp_path / "s.toml"
+    assert main(["generate", "4", "--components", "1", "--out", str(src)]) == 0
+    text = src.read_text()
+    assert 'name = "P1"' in text
+    for bad, says in (("", "is empty or blank"), ("   ", "is empty or blank"),
+                      ("P1\u200b", "U+200B (ZERO WIDTH SPACE)"),
+                      ("a\u202eb", "U+202E (RIGHT-TO-LEFT OVERRIDE)"),
+                      ("x\u2028y", "U+2028")):
+        spec = tmp_path / "bad.toml"
+        spec.write_text(text.replace('name = "P1"', f'name = "{bad}"', 1), encoding="utf-8")
+        capsys.readouterr()
+        assert main(["analyze", str(spec)]) == 2
+        err = capsys.readouterr().err
+        assert "agents[0].name" in err and says in err and err.count("\n") == 1
+    ok = tmp_path / "ok.toml"  # visible unicode stays allowed
+    ok.write_text(text.replace('name = "P1"', 'name = "Über P1 \U0001F680"', 1), encoding="utf-8")
+    assert ps.load_network(ok).agents[0].name == "Über P1 \U0001F680"
+
+
+def test_byte_order_mark_is_not_part_of_the_toml(tmp_path):
+    """A spec saved with a UTF-8 byte-order mark failed as 'Invalid statement (at line 1,
+    column 1)', the mark being invisible to its author."""
+    src = tmp_path / "s.toml"
+    assert main(["generate", "4", "--components", "1", "--out", str(src)]) == 0
+    bom = tmp_path / "bom.toml"
+    bom.write_bytes(b"\xef\xbb\xbf" + src.read_bytes())
+    a, b = ps.load_network(src), ps.load_network(bom)
+    assert a.name == b.name and np.array_equal(a.L, b.L)
+
+
+def test_graph_errors_name_the_spec_file(tmp_path, capsys):
+    """A graph without a spanning tree, or weights spanning 1e30, is found by the analysis
+    and said without the file; now the spec's path leads the line (analyze and design)."""
+    import tomllib
+
+    src = tmp_path / "s.toml"
+    assert main(["generate", "6", "--components", "2", "--seed", "4", "--out", str(src)]) == 0
+    doc = tomllib.loads(src.read_text())
+    nospan = dict(doc, graph={"edges": [e for e in doc["graph"]["edges"]
+                                        if not (e[0] < 3 <= e[1])]})
+    huge = dict(doc, graph={"edges": [[*doc["graph"]["edges"][0][:2], 1e30]]
+                            + doc["graph"]["edges"][1:]})
+    for d, says, cmds in ((nospan, "graph has no spanning tree", ("analyze", "design")),
+                          (huge, "the edge weights span", ("design",))):
+        spec = tmp_path / "bad.toml"
+        ps.dump_network(ps.network_from_dict(d), spec)
+        for cmd in ([c, str(spec)] + (["--no-figures", "--out", str(tmp_path / "o")]
+                                      if c == "design" else []) for c in cmds):
+            capsys.readouterr()
+            assert main(cmd) == 2
+            err = capsys.readouterr().err.splitlines()[-1]  # after the progress lines
+            assert err.startswith(f"phasesync: error: {spec}: ") and says in err
+
+
+def test_chosen_architecture_named_when_its_condition_fails(tmp_path, capsys):
+    """--architecture uniform on a set too diverse for it said 'no architecture's
+    condition holds' though only uniform was tried."""
+    src = tmp_path / "s.toml"
+    assert main(["generate", "8", "--components", "1", "--diversity", "3.1",
+                 "--out", str(src)]) == 0
+    capsys.readouterr()
+    rc = main(["design", str(src), "--architecture", "uniform", "--no-figures",
+               "--no-search", "--out", str(tmp_path / "o")])
+    out = capsys.readouterr().out
+    assert rc == 1 and "outcome: infeasible: the uniform condition does not hold" in out
+
+
+def test_design_help_cites_the_right_theorems(capsys):
+    """uniform is Theorem 2 and component-wise Theorem 1 (the help said 1/2 and 2)."""
+    with pytest.raises(SystemExit):
+        main(["design", "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert "all agents (Theorem 2)" in out and "strongly connected component (Theorem 1)" in out
+
+
+def test_missing_glyphs_are_logged_not_warned(tmp_path, caplog):
+    """An emoji in a name printed matplotlib's 'Glyph ... missing from font' warning with
+    a source line on stderr; the figure is still written and the log says it once."""
+    import logging
+    import warnings
+
+    from phasesync import _plots
+
+    plt = _plots._plt()
+    fig, ax = plt.subplots()
+    ax.set_title("P1 \U0001F680")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # any warning left would fail here
+        with caplog.at_level(logging.INFO, logger="phasesync"):
+            _plots._save(fig, tmp_path / "f.png")
+    plt.close(fig)
+    assert (tmp_path / "f.png").stat().st_size > 0
+    assert any("no glyph in the font" in r.getMessage() and "f.png" in r.getMessage()
+               for r in caplog.records)

@@ -1,5 +1,6 @@
 import dataclasses
 import json
+import re
 
 import control
 import numpy as np
@@ -283,6 +284,25 @@ def test_sparse_radius_agrees_with_dense():
     lam = np.linalg.eigvals(control.feedback(sysall, F, sign=1).A)
     lam = lam[np.argsort(-np.abs(lam))]
     np.testing.assert_allclose(np.abs(lam[3 * m]), dense.radius, atol=1e-8)
+
+
+@pytest.mark.parametrize("kw, says", [
+    (dict(m=0), "m (inputs = outputs per agent) = 0"),
+    (dict(m=-2), "= -2 is out of range"),
+    (dict(m=2.0), "must be an integer"),
+    (dict(seed=-1), "seed = -1 is out of range"),
+    (dict(seed=None), "seed must be an integer"),
+    (dict(diversity=float("nan")), "in [0, pi); got nan"),
+    (dict(diversity=-1.0), "in [0, pi); got -1.0"),
+    (dict(diversity=[0.1, 4.0]), "diversity of mode 1"),
+    (dict(m=10**5), "GiB for their residues"),
+])
+def test_generators_refuse_bad_arguments(kw, says):
+    """The library generators: a ValueError from numpy (m = 0, a negative seed), a
+    diversity of -1 that behaved as 1, NaN blamed on an agent's residue, and sizes
+    beyond memory are all refused up front with a PhaseSyncError naming the argument."""
+    with pytest.raises(errors.PhaseSyncError, match=re.escape(says)):
+        random_network(5, **kw)
 
 
 def test_generators_are_reproducible_and_planted():

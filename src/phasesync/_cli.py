@@ -7,11 +7,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+from contextlib import contextmanager
 
 import numpy as np
 
 from ._outcome import Outcome
-from .errors import PhaseSyncError
+from .errors import PhaseSyncError, SpecError
 
 __all__ = ["main", "entry_point", "EXIT_OK", "EXIT_NOT_CERTIFIED", "EXIT_BAD_INPUT",
            "EXIT_INTERNAL"]
@@ -60,7 +61,8 @@ def _cmd_analyze(args) -> int:
         from ._spec import load_network
 
         net = load_network(args.spec)
-        a = analyze_graph(net.L)
+        with _about(args.spec):
+            a = analyze_graph(net.L)
         print(f"Graph analysis of {net.name!r} (agents numbered from 0)")
         for j, (comp, e) in enumerate(zip(a.components, a.essential, strict=True)):
             names = ", ".join(repr(net.agents[i].name)[:30] for i in comp[:8])
@@ -87,11 +89,25 @@ def _cmd_analyze(args) -> int:
     return 0
 
 
+@contextmanager
+def _about(spec):
+    """Errors the network's analysis or design raises (a graph with no spanning tree,
+    weights spanning too many decades) name the spec file they come from."""
+    try:
+        yield
+    except SpecError:
+        raise
+    except PhaseSyncError as exc:
+        if spec is None or str(exc).startswith(f"{spec}:"):
+            raise
+        raise type(exc)(f"{spec}: {exc}") from None
+
+
 def _cmd_generate(args) -> int:
     from pathlib import Path
 
     from ._generate import GRAPH_FAMILIES, random_network
-    from ._spec import dump_network
+    from ._spec import MAX_SPEC_BYTES, dumps_network
     from ._validate import as_count
 
     out = Path(args.out)
@@ -101,9 +117,26 @@ def _cmd_generate(args) -> int:
     if not out.parent.is_dir():
         raise PhaseSyncError(f"--out {str(out)!r}: the folder {str(out.parent)!r} does not exist")
     n = as_count(args.agents, "agents", low=1, high=100_000)
-    comps = as_count(args.components, "--components", low=1, high=n)
     if args.family not in GRAPH_FAMILIES:
         raise PhaseSyncError(f"--family {args.family!r}: use one of {', '.join(GRAPH_FAMILIES)}")
+    if args.family == "tree":  # a leader-follower tree: every agent is its own component
+        if args.components is not None and args.components != n:
+            raise PhaseSyncError(f"--components {args.components}: a tree of {n} agents has "
+                                 f"{n} components (every agent its own); leave it out")
+        comps = n
+    elif args.components is None:
+        comps = min(3, n)
+    else:
+        comps = as_count(args.components, "--components", low=1, high=n)
+    m = as_count(args.m, "--m", low=1)
+    seed = as_count(args.seed, "--seed", low=0)
+    # the spec must load again: refuse what would exceed the loader's size limit before
+    # drawing anything (about 44 bytes per residue entry as TOML, measured)
+    est = 44 * n * 2 * m * m
+    if est > MAX_SPEC_BYTES:
+        raise PhaseSyncError(f"{n} agents with --m {m}: the spec would take about "
+                             f"{est / 2**20:.0f} MiB, beyond the {MAX_SPEC_BYTES // 2**20} MiB "
+                             "a spec may hold: fewer agents or a smaller --m")
     nonlinear = None
     if args.nonlinear != "none":
         kind, _, gain = args.nonlinear.partition(":")
@@ -112,14 +145,26 @@ def _cmd_generate(args) -> int:
         except ValueError as exc:
             raise PhaseSyncError(f"--nonlinear {args.nonlinear!r}: use KIND[:GAIN], e.g. "
                                  "saturation:0.01, mixed:0.02 or none") from exc
-    div = [float(x) for x in args.diversity.split(",")]
+    try:
+        div = [float(x) for x in args.diversity.split(",")]
+    except ValueError:
+        raise PhaseSyncError(f"--diversity {args.diversity!r}: use a number in [0, pi) or "
+                             "two, 'a,b' (one per mode)") from None
+    if len(div) > 2 or not all(0 <= d < np.pi for d in div):
+        raise PhaseSyncError(f"--diversity {args.diversity!r}: the residues' phase spread, "
+                             "one number in [0, pi) or two, 'a,b' (one per mode)")
     omegas = [0.0, float(np.pi / 4)]
-    net = random_network(n, m=args.m, omegas=omegas, components=comps, graph=args.family,
-                         diversity=div if len(div) > 1 else div[0], seed=args.seed,
+    net = random_network(n, m=m, omegas=omegas, components=comps, graph=args.family,
+                         diversity=div if len(div) > 1 else div[0], seed=seed,
                          nonlinear=nonlinear)
-    dump_network(net, out)
+    text = dumps_network(net)
+    if len(text.encode("utf-8")) > MAX_SPEC_BYTES:
+        raise PhaseSyncError(f"the spec would take {len(text.encode('utf-8'))} bytes, beyond "
+                             f"the {MAX_SPEC_BYTES} a spec may hold: fewer agents or a "
+                             "smaller --m")
+    out.write_text(text, encoding="utf-8")
     print(f"wrote {out}: {net.name!r}, {net.n} agents, {comps} component(s), m = {net.m}, "
-          f"modes 1 and e^{{j pi/4}}, graph {args.family}, seed {args.seed}")
+          f"modes 1 and e^{{j pi/4}}, graph {args.family}, seed {seed}")
     return EXIT_OK
 
 
@@ -146,9 +191,10 @@ def _cmd_design(args) -> int:
         else:
             net = load_network(args.spec)
         embedded = args.spec is None
-        d = design(net, architecture=args.architecture, search=not args.no_search,
-                   throw=False, reference=paper_reference if embedded else None,
-                   small_gain_states=args.small_gain_states)
+        with _about(args.spec):
+            d = design(net, architecture=args.architecture, search=not args.no_search,
+                       throw=False, reference=paper_reference if embedded else None,
+                       small_gain_states=args.small_gain_states)
         log.info("writing design.json, report.md and figures to %s", args.out)
         paths = write_outputs(d, args.out, figures=not args.no_figures, inputs=inputs)
     print(f"network {net.name!r}: {net.n} agents, components "
@@ -160,8 +206,11 @@ def _cmd_design(args) -> int:
               f"architecture, at least {cl.lower_bound} needed within components"
               + (" (minimal)" if cl.minimal else ""))
     if d.gain is None:
-        why = ("no architecture's condition holds" if d.conditions.chosen is None
-               else "no controller")
+        arch = {"uniform": "uniform", "component": "component-wise",
+                "4c": "component-cluster (4C)"}.get(args.architecture)
+        why = ("no controller" if d.conditions.chosen is not None else
+               f"the {arch} condition does not hold" if arch else
+               "no architecture's condition holds")
         print(f"outcome: {d.outcome.label}: {why}")
         print(d.message)
     else:
@@ -182,8 +231,8 @@ def _cmd_design(args) -> int:
 _EPILOG = """exit status: 0 designed and certified; 1 the conditions fail or no certified
 design exists (the report is still written); 2 bad input or usage; 3 internal error."""
 
-_ARCH_HELP = """controller architecture: 'uniform' one controller for all agents (Theorem 1/2);
-'component' one per strongly connected component (Theorem 2); '4c' one per component
+_ARCH_HELP = """controller architecture: 'uniform' one controller for all agents (Theorem 2);
+'component' one per strongly connected component (Theorem 1); '4c' one per component
 and cluster (Theorem 3, component-cluster combined; clusters from the spec's
 network.clusters, or found automatically); 'auto' (default) takes the first of uniform,
 component and 4c whose condition is certified"""
@@ -248,10 +297,12 @@ def build_parser() -> argparse.ArgumentParser:
                        epilog=_EPILOG, formatter_class=fmt)
     g.add_argument("agents", type=int, help="number of agents")
     g.add_argument("--out", required=True, help="spec file to write (must not exist)")
-    g.add_argument("--components", type=int, default=3,
-                   help="strongly connected components (default: %(default)s)")
+    g.add_argument("--components", type=int, default=None,
+                   help="strongly connected components (default: 3, or the agents if fewer; "
+                        "a tree has one per agent)")
     g.add_argument("--family", default="ring_chords",
-                   help="graph family: ring_chords, erdos_renyi, small_world or tree")
+                   help="graph family: ring_chords, erdos_renyi, small_world or tree (a "
+                        "leader-follower tree: every agent its own component)")
     g.add_argument("--m", type=int, default=2, help="inputs = outputs per agent")
     g.add_argument("--diversity", default="0.3",
                    help="phase spread of the residues per mode (one value or 'a,b')")

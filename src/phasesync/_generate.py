@@ -6,12 +6,15 @@ reproducible from it.
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ._machine import physical_memory
 from ._tolerances import SPARSE_ABOVE, is_real_mode
+from ._validate import as_count
 from .errors import PhaseSyncError
 
 __all__ = [
@@ -28,10 +31,11 @@ __all__ = [
 
 
 def as_rng(seed) -> np.random.Generator:
-    """``numpy.random.default_rng(seed)``, or ``seed`` itself when it is a Generator."""
+    """``numpy.random.default_rng(seed)`` for a nonnegative integer ``seed``, or ``seed``
+    itself when it is a Generator."""
     if isinstance(seed, np.random.Generator):
         return seed
-    return np.random.default_rng(seed)
+    return np.random.default_rng(as_count(seed, "seed", low=0))
 
 
 @dataclass(frozen=True)
@@ -268,10 +272,22 @@ def random_agents(n: int, m: int = 2, omegas=(0.0, np.pi / 4), diversity=0.3, se
     from ._nonlinear import make_nonlinearity
 
     rng = as_rng(seed)
+    n = as_count(n, "n (agents)", low=1)
+    m = as_count(m, "m (inputs = outputs per agent)", low=1)
     om = [float(w) for w in omegas]
-    deltas = list(diversity) if np.ndim(diversity) else [float(diversity)] * len(om)
+    need = 64 * n * len(om) * m * m  # residues (complex) and their copies while built
+    if need > physical_memory() // 2:
+        raise PhaseSyncError(f"{n} agents with m = {m} and {len(om)} modes need about "
+                             f"{need / 2**30:.1f} GiB for their residues, more than half of "
+                             f"this machine's {physical_memory() / 2**30:.1f} GiB")
+    deltas = list(diversity) if np.ndim(diversity) else [diversity] * len(om)
     if len(deltas) != len(om):
         raise PhaseSyncError(f"diversity has {len(deltas)} values for {len(om)} modes")
+    for k, d in enumerate(deltas):
+        if isinstance(d, bool) or not isinstance(d, numbers.Real) or not 0 <= d < np.pi:
+            raise PhaseSyncError(f"diversity of mode {k}: the residues' phase spread must be "
+                                 f"a number in [0, pi); got {d!r}")
+    deltas = [float(d) for d in deltas]
     real_mode = [is_real_mode(w) for w in om]
     fam = []
     for real in real_mode:
@@ -321,7 +337,8 @@ def random_network(n: int, m: int = 2, omegas=(0.0, np.pi / 4), components: int 
     agents = random_agents(n, m, omegas, diversity, rng, nonlinear=nonlinear)
     L = laplacian_matrix(adjacency_from_edges([(u, v, w) for u, v, w in edges], n=n),
                          sparse=n > SPARSE_ABOVE)
-    label = name or f"random-{graph}-n{n}-c{components}-s{seed if isinstance(seed, int) else 0}"
+    comps = n if graph == "tree" else components  # a tree: every agent its own component
+    label = name or f"random-{graph}-n{n}-c{comps}-s{seed if isinstance(seed, int) else 0}"
     return Network(agents, L, name=label,
                    meta={"graph": {"edges": [[u, v, w] for u, v, w in edges]},
                          "source": "generated"})

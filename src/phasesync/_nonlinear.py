@@ -58,7 +58,8 @@ def _positive(name, value, kind, strict=True):
     except (TypeError, ValueError) as exc:
         raise NonlinearityError(f"{kind}: {name} must be a number; got {value!r}") from exc
     if not np.isfinite(v) or (v <= 0 if strict else v < 0):
-        raise NonlinearityError(f"{kind}: {name} must be {'>' if strict else '>='} 0; got {v}")
+        raise NonlinearityError(f"{kind}: {name} must be a finite number "
+                                f"{'>' if strict else '>='} 0; got {v}")
     return v
 
 

@@ -7,6 +7,10 @@ never claims what is not true: subtitles follow the results they show.
 
 from __future__ import annotations
 
+import logging
+import os
+import warnings
+
 import numpy as np
 
 from ._agents import mode_label
@@ -21,6 +25,8 @@ __all__ = [
 ]
 
 MAX_LABEL = 24  # characters of a user name shown in a figure
+
+log = logging.getLogger("phasesync")
 
 
 def _plt():
@@ -46,8 +52,19 @@ def mode_text(omega: float) -> str:
 
 
 def _save(fig, path):
+    """Save ``fig``; characters the font has no glyph for (an emoji in a name) print as
+    boxes, said once in the log rather than as matplotlib's warning with a source line."""
     if path is not None:
-        fig.savefig(path, dpi=100)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            fig.savefig(path, dpi=100)
+        glyphs = [w for w in caught if "missing from font" in str(w.message)]
+        if glyphs:
+            log.info("%s: %d character(s) of its text have no glyph in the font (drawn as "
+                     "boxes)", os.path.basename(os.fspath(path)), len(glyphs))
+        for w in caught:
+            if w not in glyphs:
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     return fig
 
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import unicodedata
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
@@ -23,6 +24,11 @@ __all__ = ["quote", "check", "SPEC", "MAX_NAME", "MAX_AGENTS", "MAX_ORDER", "MAX
 
 #: Longest agent or network name (characters).
 MAX_NAME = 200
+#: Unicode categories a name may not hold: controls (``Cc``), format characters (``Cf``:
+#: zero-width spaces and joiners, bidirectional overrides, byte-order marks), line and
+#: paragraph separators, unassigned code points and surrogates. Two names that print
+#: alike must be the same name, and a report must show what it says.
+INVISIBLE = frozenset({"Cc", "Cf", "Zl", "Zp", "Cn", "Cs"})
 #: Most agents a spec may hold.
 MAX_AGENTS = 100_000
 #: Largest dimension of a state-space matrix or a residue.
@@ -112,14 +118,22 @@ class String(Node):
     max_len: int = MAX_NAME
     choices: tuple | None = None
     printable: bool = True
+    nonempty: bool = True
 
     def check(self, x, path):
         if not isinstance(x, str):
             _fail(path, f"expected a string, got {_kind(x)}")
         if len(x) > self.max_len:
             _fail(path, f"{quote(x)} is {len(x)} characters long (at most {self.max_len})")
-        if self.printable and any(ord(c) < 32 or ord(c) == 127 for c in x):
-            _fail(path, f"{quote(x)} contains control characters")
+        if self.nonempty and not x.strip():
+            _fail(path, f"{quote(x)} is empty or blank")
+        if self.printable:
+            bad = next((c for c in x if unicodedata.category(c) in INVISIBLE), None)
+            if bad is not None:
+                kind = ("control characters" if unicodedata.category(bad) == "Cc" else
+                        f"an invisible character U+{ord(bad):04X} "
+                        f"({unicodedata.name(bad, 'unnamed')})")
+                _fail(path, f"{quote(x)} contains {kind}")
         if self.choices is not None and x not in self.choices:
             near = difflib.get_close_matches(x, self.choices, n=1)
             hint = f"; did you mean {near[0]!r}?" if near else ""

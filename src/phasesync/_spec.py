@@ -268,7 +268,8 @@ def load_network(path: str | os.PathLike) -> Network:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise SpecError(f"{p}: not UTF-8 text (byte {exc.start})") from None
-    return loads_network(text, source=str(p))
+    # a byte-order mark is how some editors mark UTF-8, not part of the TOML
+    return loads_network(text.removeprefix("\ufeff"), source=str(p))
 
 
 # -- writer (tomli-w) ---------------------------------------------------------------------
