@@ -288,6 +288,29 @@ def test_lobpcg_on_row_pieces_in_float32(monkeypatch):
     assert cut.lower == pytest.approx(one.lower, abs=1e-6)
 
 
+def test_pencil_rows_keep_their_pieces_when_the_cores_change(monkeypatch):
+    """The pencil operator works on the pieces it was cut into, also when the usable
+    cores change afterwards (``workers()`` follows the CPU affinity)."""
+    import phasesync._threads as T
+
+    L = _ring_chords(1500, 6000, seed=6)
+    Ms, _ = E._jacobi_scaled(L)
+    monkeypatch.setattr(T, "PARALLEL_ROWS", 100)
+    monkeypatch.setattr(T, "workers", lambda: 3)
+    op = E._PencilOps(Ms)
+    assert len(op.mats[0].blocks) == 3 and op.mats[0].rows == op.mats[1].rows
+    W = np.random.default_rng(1).standard_normal((4, 1500))
+    N1, S1 = np.empty_like(W), np.empty_like(W)
+    op.rows(W, N1, S1)
+    monkeypatch.setattr(T, "workers", lambda: 2)
+    N2, S2 = np.empty_like(W), np.empty_like(W)
+    op.rows(W, N2, S2)
+    NZ, SZ = op(np.ascontiguousarray(W.T))
+    for N, S in ((N1, S1), (N2, S2)):
+        np.testing.assert_allclose(N, NZ.T, rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(S, SZ.T, rtol=1e-13, atol=1e-13)
+
+
 def test_thread_pool_after_fork(monkeypatch):
     """Threaded products in a forked child (Dask's process workers) run and agree (the
     child keys a pool of its own by process id)."""

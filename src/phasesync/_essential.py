@@ -242,7 +242,8 @@ class _PencilOps:
         self.dtype = np.dtype(dtype)
         A = Ms if Ms.dtype == self.dtype else Ms.astype(self.dtype)
         self.n = Ms.shape[0]
-        self.mats = [RowBlocks(A), RowBlocks(A.T)]  # on threads when large
+        first = RowBlocks(A)  # on threads when large; A^T by the same row pieces
+        self.mats = [first, RowBlocks(A.T, rows=first.rows)]
         self.calls = 0
 
     def astype(self, dtype) -> _PencilOps:
@@ -297,7 +298,7 @@ class _PencilOps:
             S_out[:b, a:c] = Y1[:, b:].T
             np.negative(Y1[:, :b].T, out=S_out[b:, a:c])
 
-        on_cuts(work, self.n)
+        on_cuts(work, self.n, cuts=A.rows)  # the blocks' own cuts (workers() may change)
 
 
 def _gram(A: NDArray, B: NDArray) -> NDArray:

@@ -65,13 +65,16 @@ class RowBlocks:
     M : sparse matrix
         Converted to CSR (a CSC view such as ``A.T`` is transposed once here: a CSC
         product scatters into the whole output and cannot be split by rows).
+    rows : list of (int, int), optional
+        The row ranges (default :func:`_cuts`): another matrix's, to work on both by
+        the same pieces.
     """
 
-    def __init__(self, M):
+    def __init__(self, M, rows: list[tuple[int, int]] | None = None):
         M = sp.csr_matrix(M)
         self.shape = M.shape
         self.dtype = M.dtype
-        self.rows = _cuts(M.shape[0])
+        self.rows = _cuts(M.shape[0]) if rows is None else rows
         # views of M's arrays (only the row pointers are copied)
         ip, m = M.indptr, M.shape[1]
         self.blocks = [sp.csr_matrix((M.data[ip[a]:ip[b]], M.indices[ip[a]:ip[b]],
@@ -99,10 +102,11 @@ def _cuts(n: int) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(c[:-1], c[1:], strict=True)]
 
 
-def on_cuts(fn, n: int) -> None:
-    """``fn(a, b)`` for every range ``[a, b)`` of :func:`_cuts` ``(n)``, on the pool
-    (serially when there is one range); ``fn`` must write disjoint pieces."""
-    cuts = _cuts(n)
+def on_cuts(fn, n: int, cuts: list[tuple[int, int]] | None = None) -> None:
+    """``fn(a, b)`` for every range ``[a, b)`` of ``cuts`` (default :func:`_cuts` ``(n)``;
+    a :class:`RowBlocks`' ``rows`` for work on its blocks), on the pool (serially when
+    there is one range); ``fn`` must write disjoint pieces."""
+    cuts = _cuts(n) if cuts is None else cuts
     if len(cuts) == 1:
         fn(0, n)
         return
