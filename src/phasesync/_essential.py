@@ -113,8 +113,10 @@ def _symmetric_within(M, tol: float) -> bool:
     difference formed.
     """
     if sp.issparse(M) and M.shape[0] > DENSE_LIMIT:
-        M = sp.csr_matrix(M, dtype=float, copy=True)
-        M.sum_duplicates()  # max|M| over the stored pieces of an entry is not max|M|
+        M = sp.csr_matrix(M, dtype=float)
+        if not M.has_canonical_format:  # max|M| over the stored pieces of an entry is
+            M = M.copy()  # not max|M|: sum them (on a copy, the caller's stays as given)
+            M.sum_duplicates()
         n = M.shape[0]
         amax = float(np.abs(M.data).max()) if M.nnz else 0.0
         x = np.random.default_rng(0).uniform(1.0, 2.0, n)
@@ -488,14 +490,21 @@ class _FlowBound:
         par, child = T.row.astype(np.int64), T.col.astype(np.int64)
         w = -u[par] * T.data * u[child] / 2
         self.ok = bool(np.all(w > 0))
-        depth = np.zeros(n, np.int64)
-        for _ in range(self.MAX_DEPTH):  # depth by relaxation (the tree is shallow)
-            new = depth.copy()
-            new[child] = depth[par] + 1
-            if np.array_equal(new, depth):
+        # depth by pointer jumping (log2(depth) passes): up[v] is an ancestor of v and
+        # dist[v] its distance, until every up[v] is the root (then dist is the depth)
+        up = np.arange(n)
+        up[child] = par
+        depth = np.ones(n, np.int64)
+        depth[root] = 0
+        for _ in range(64):
+            if np.all(up == root):
                 break
-            depth = new
-        else:
+            depth += depth[up]
+            up = up[up]
+        else:  # not a tree (cannot happen for a BFS tree; never loop on it)
+            self.ok = False
+            return
+        if depth.max() > self.MAX_DEPTH:  # the flow is summed level by level below
             self.ok = False
             return
         # children grouped by depth, deepest first

@@ -153,14 +153,23 @@ def validate_laplacian(L, name: str = "L"):
     GraphError
     """
     M = as_matrix(L, name, real=True, square=True, sparse=True, error=GraphError)
-    off = M - sp.diags(M.diagonal()) if sp.issparse(M) else M - np.diag(np.diag(M))
-    if (off > 0).sum() if sp.issparse(off) else (off > 0).any():
-        i, j = _first_positive(off)
+    if sp.issparse(M):  # on the stored entries (no matrices formed: 10^6 nodes, 6 10^6 entries)
+        if not M.has_canonical_format:
+            M.sum_duplicates()  # M is as_matrix's copy: an entry is the sum of its pieces
+        rows = np.repeat(np.arange(M.shape[0]), np.diff(M.indptr))
+        pos = np.flatnonzero((M.data > 0) & (M.indices != rows))
+        first = (int(rows[pos[0]]), int(M.indices[pos[0]])) if pos.size else None
+        scale = max(float(np.abs(M.data).max()) if M.nnz else 0.0, 1.0)
+    else:
+        off = M - np.diag(np.diag(M))
+        first = _first_positive(off) if (off > 0).any() else None
+        scale = max(float(np.abs(M).max()), 1.0)
+    if first is not None:
+        i, j = first
         raise GraphError(
             f"{name}[{i},{j}] = {M[i, j]} > 0: off-diagonal entries of a Laplacian must be <= 0"
         )
     rs = np.asarray(M.sum(axis=1)).ravel()
-    scale = max(float(abs(M).max()), 1.0)
     bad = np.flatnonzero(np.abs(rs) > _ZERO_ROW_TOL * scale)
     if bad.size:
         raise GraphError(
@@ -170,10 +179,6 @@ def validate_laplacian(L, name: str = "L"):
 
 
 def _first_positive(off):
-    if sp.issparse(off):
-        C = sp.coo_matrix(off)
-        k = int(np.flatnonzero(C.data > 0)[0])
-        return int(C.row[k]), int(C.col[k])
     i, j = np.argwhere(off > 0)[0]
     return int(i), int(j)
 
