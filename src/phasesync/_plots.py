@@ -68,6 +68,16 @@ def _save(fig, path):
     return fig
 
 
+def _margins(fig, left: float = 0.75, right: float = 0.2, bottom: float = 0.55,
+             top: float = 0.4, **space) -> dict:
+    """Fixed margins in inches (tick labels, axis labels, a title), as figure fractions
+    for ``subplots_adjust`` or a grid spec. Constrained layout measured every text of a
+    figure at each save: 0.37 s of the 0.87 s the five figures of a design took."""
+    w, h = fig.get_size_inches()
+    return dict(left=left / w, right=1 - right / w, bottom=bottom / h, top=1 - top / h,
+                **space)
+
+
 def _ticks(ax):
     from matplotlib.ticker import MaxNLocator
 
@@ -93,8 +103,9 @@ def plot_outputs(result, output: int = 0, components=None, names=None, path=None
     names : list of str, optional
     """
     plt = _plt()
-    fig = plt.figure(figsize=(9, 5.8), layout="constrained")
-    gs = fig.add_gridspec(2, 2, height_ratios=[1.2, 1])
+    fig = plt.figure(figsize=(9, 5.8))
+    gs = fig.add_gridspec(2, 2, height_ratios=[1.2, 1],
+                          **_margins(fig, left=0.8, hspace=0.42, wspace=0.18))
     axes = [fig.add_subplot(gs[0, :]), fig.add_subplot(gs[1, 0]), fig.add_subplot(gs[1, 1])]
     n = result.y.shape[1]
     comp_of = np.zeros(n, dtype=int)
@@ -141,7 +152,8 @@ def plot_disagreement(results, labels=None, path=None, title="Disagreement",
     plt = _plt()
     if not isinstance(results, (list, tuple)):
         results = [results]
-    fig, ax = plt.subplots(figsize=(7.5, 3.8), layout="constrained")
+    fig, ax = plt.subplots(figsize=(7.5, 3.8))
+    fig.subplots_adjust(**_margins(fig))
     for k, r in enumerate(results):
         d = np.maximum(r.disagreement / max(float(np.max(r.disagreement)), 1e-300), 1e-300)
         ax.semilogy(r.steps, d, ["-", "--", ":", "-."][k % 4], lw=1.2 if k == 0 else 1.0,
@@ -188,7 +200,8 @@ def plot_graph(L, components, path=None, names=None, max_labels: int = 30):
     comp_of = np.zeros(n, dtype=int)
     for j, c in enumerate(components):
         comp_of[list(c)] = j
-    fig, ax = plt.subplots(figsize=(6, 4.8), layout="constrained")
+    fig, ax = plt.subplots(figsize=(6, 4.8))
+    fig.subplots_adjust(**_margins(fig, left=0.05, right=0.05, bottom=0.05, top=0.35))
     pos = nx.spring_layout(G, seed=1) if n > 8 else nx.circular_layout(G)
     cmap = plt.get_cmap("tab10")
     nx.draw_networkx_nodes(G, pos, node_color=[cmap(c % 10) for c in comp_of], ax=ax,
@@ -232,8 +245,8 @@ def plot_aligned_ranges(panels, path=None):
     k = len(panels)
     cols = min(k, 3)
     rows = int(np.ceil(k / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 4.0 * rows), squeeze=False,
-                             layout="constrained")
+    fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 4.0 * rows), squeeze=False)
+    fig.subplots_adjust(**_margins(fig, left=0.6, top=0.7, wspace=0.3, hspace=0.35))
     cmap = plt.get_cmap("tab10")
     for ax, pan in zip(axes.ravel(), panels, strict=False):
         rmax = 0.0
