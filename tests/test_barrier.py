@@ -270,3 +270,40 @@ def test_barrier_parameter_grows_only_as_far_as_a_small_margin_needs():
     t = need / 20
     assert B._next_t(t, s, nu) == pytest.approx(1.1 * need)
     assert B._next_t(need, s, nu) == 2 * need  # past it (not decided yet): doubled
+
+
+def test_final_centring_stops_at_the_rounding_floor(monkeypatch):
+    """The polish ran all six exact Newton steps although quadratic convergence reached
+    the rounding floor after one or two (decrements 2.7e-9, 6.4e-15, 2.3e-15, 4.4e-15,
+    ...), each a fresh Hessian and factor; it now stops there (at margins above
+    POLISH_STALL_MARGIN), with the same bracket."""
+    rng = np.random.default_rng(5)
+    mats = [rng.standard_normal((4, 4)) + 1j * rng.standard_normal((4, 4)) for _ in range(6)]
+    steps = []
+    polish, decrement = B._polish, B._decrement
+    inside = [False]
+
+    def counted_polish(*a, **k):
+        inside[0] = True
+        try:
+            return polish(*a, **k)
+        finally:
+            inside[0] = False
+
+    def counted_decrement(*a):
+        steps.append(inside[0])
+        return decrement(*a)
+
+    monkeypatch.setattr(B, "_polish", counted_polish)
+    monkeypatch.setattr(B, "_decrement", counted_decrement)
+    runs = {}
+    for stall in (np.inf, B.POLISH_STALL):  # inf: never stalls (every polish runs its steps)
+        monkeypatch.setattr(B, "POLISH_STALL", stall)
+        steps.clear()
+        d = AlignmentProblem(mats).diversity(tol=1e-6)
+        runs[stall] = (d.lower, d.upper, d.unknown, sum(steps))
+    full, stopped = runs[np.inf], runs[B.POLISH_STALL]
+    assert not full[2] and not stopped[2]
+    assert stopped[0] == pytest.approx(full[0], abs=1e-8)
+    assert stopped[1] == pytest.approx(full[1], abs=1e-8)
+    assert stopped[3] < full[3]

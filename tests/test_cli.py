@@ -195,6 +195,7 @@ def test_every_numerical_range_is_drawn_segments_included(quick_paper_design):
     (["--m", "-2"], "--m = -2 is out of range"),
     (["--seed", "-1"], "--seed = -1 is out of range"),
     (["--m", "400"], "beyond the 64 MiB a spec may hold"),
+    (["--m", "1"], None),  # a size the estimate allows
     (["--diversity", "nan"], "--diversity 'nan'"),
     (["--diversity", "-1"], "--diversity '-1'"),
     (["--diversity", "0.1,0.2,0.3"], "one per mode"),
@@ -206,10 +207,24 @@ def test_generate_refuses_bad_options_as_bad_input(tmp_path, capsys, opts, says)
     3: --m 0, --m -2 and --seed -1 were), and no spec is written; a size whose spec
     the loader would refuse (--m 200 wrote 129 MB in 59 s) is refused before drawing."""
     out = tmp_path / "g.toml"
+    if says is None:
+        assert main(["generate", "37", "--out", str(out)] + opts) == 0
+        return
     assert main(["generate", "37", "--out", str(out)] + opts) == 2
     err = capsys.readouterr().err
     assert says in err and err.count("\n") == 1 and "internal" not in err
     assert not out.exists()
+
+
+def test_generate_size_estimate_covers_the_written_spec(tmp_path):
+    """The estimate that refuses sizes before drawing must not be below the spec written
+    (44 bytes per residue entry was 2.6-7x low for small m: the per-agent part)."""
+    from phasesync import _cli
+
+    for n, m in ((200, 1), (200, 2), (30, 6)):
+        out = tmp_path / f"g{n}-{m}.toml"
+        assert main(["generate", str(n), "--m", str(m), "--out", str(out)]) == 0
+        assert out.stat().st_size <= _cli._spec_estimate(n, m)
 
 
 def test_generate_reports_the_components_it_made(tmp_path, capsys):
@@ -244,9 +259,22 @@ def test_names_must_be_visible_and_nonempty(tmp_path, capsys):
         assert main(["analyze", str(spec)]) == 2
         err = capsys.readouterr().err
         assert "agents[0].name" in err and says in err and err.count("\n") == 1
-    ok = tmp_path / "ok.toml"  # visible unicode stays allowed
-    ok.write_text(text.replace('name = "P1"', 'name = "Über P1 \U0001F680"', 1), encoding="utf-8")
-    assert ps.load_network(ok).agents[0].name == "Über P1 \U0001F680"
+    for good in ("Über P1 \U0001F680",  # visible unicode stays allowed, also
+                 "\U0001F468\u200d\U0001F469\u200d\U0001F467",  # joined emoji,
+                 "\U0001F468\U0001F3FB\u200d\u2695\ufe0f",  # with modifiers,
+                 "P \U0001FAE8"):  # and code points newer than this Python's tables
+        ok = tmp_path / "ok.toml"
+        ok.write_text(text.replace('name = "P1"', f'name = "{good}"', 1), encoding="utf-8")
+        assert ps.load_network(ok).agents[0].name == good
+    for bad in ("a\u200db", "P1\u200d"):  # a joiner between letters or at the end hides
+        spec = tmp_path / "bad.toml"
+        spec.write_text(text.replace('name = "P1"', f'name = "{bad}"', 1), encoding="utf-8")
+        with pytest.raises(ps.errors.SpecError, match="U\\+200D"):
+            ps.load_network(spec)
+    form = tmp_path / "form.toml"  # an empty choice still lists the valid ones
+    form.write_text(text.replace('form = "residues"', 'form = ""', 1), encoding="utf-8")
+    with pytest.raises(ps.errors.SpecError, match="unknown value '' \\(one of"):
+        ps.load_network(form)
 
 
 def test_byte_order_mark_is_not_part_of_the_toml(tmp_path):

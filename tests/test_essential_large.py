@@ -311,6 +311,59 @@ def test_pencil_rows_keep_their_pieces_when_the_cores_change(monkeypatch):
         np.testing.assert_allclose(S, SZ.T, rtol=1e-13, atol=1e-13)
 
 
+def test_sparse_bracket_has_the_same_bits_on_any_core_count(monkeypatch):
+    """The fused passes sum partial results over pieces: fixed pieces
+    (``_threads.reduction_cuts``), not one per usable core, so that the bracket is the
+    same to the bit with 1 to 4 cores (a reviewer found four different lower ends)."""
+    import phasesync._threads as T
+
+    monkeypatch.setattr(E, "FLOAT32_ABOVE", 100)
+    monkeypatch.setattr(T, "PARALLEL_ROWS", 100)
+    L = _ring_chords(1500, 6000, seed=5)
+    seen = set()
+    for p in (1, 2, 3, 4):
+        monkeypatch.setattr(T, "workers", lambda p=p: p)
+        r = E.essential_phase_root(L)
+        seen.add((r.lower, r.upper))
+    assert len(seen) == 1
+
+
+@pytest.mark.parametrize("dt", [np.float64, np.float32])
+@pytest.mark.parametrize("with_kernel", [False, True])
+def test_fused_lobpcg_passes_match_the_plain_formulas(monkeypatch, dt, with_kernel):
+    """``_residual_rows`` and ``_next_direction`` on 3 pieces against the formulas
+    written out: ``R = S X - N X Theta``, the kernel deflated, ``X`` projected out
+    ``N``-orthogonally, each complex vector normalised; the dtype is kept."""
+    import phasesync._threads as T
+
+    monkeypatch.setattr(T, "PARALLEL_ROWS", 10)
+    monkeypatch.setattr(T, "REDUCTION_PIECES", 3)
+    rng = np.random.default_rng(3)
+    n, b = 997, 3
+    theta = rng.standard_normal(b)
+    NX, SX, X = (rng.standard_normal((2 * b, n)).astype(dt) for _ in range(3))
+    u = None
+    if with_kernel:
+        u = rng.random(n)
+        u = (u / np.linalg.norm(u)).astype(dt)
+    th = np.concatenate([theta, theta])[:, None]
+    R = SX.astype(float) - th * NX.astype(float)
+    q = np.einsum("ij,ij->i", R, R)
+    W0 = R.copy()
+    if u is not None:
+        W0 -= (W0 @ u)[:, None] * u[None, :]
+    W0 -= E._real_form(E._complex_gram(NX.astype(float) @ W0.T, 1, b), float).T @ X
+    q0 = np.einsum("ij,ij->i", W0, W0)
+    W0 /= np.sqrt(np.concatenate([q0[:b] + q0[b:]] * 2))[:, None]
+    W = np.empty((2 * b, n), dtype=dt)
+    res, sums = E._residual_rows(theta, NX, SX, u, W)
+    E._next_direction(X, sums, u, W)
+    tol = 1e-12 if dt == np.float64 else 1e-4
+    assert W.dtype == dt
+    np.testing.assert_allclose(res, np.sqrt(q[:b] + q[b:]), rtol=tol)
+    np.testing.assert_allclose(W, W0, atol=tol)
+
+
 def test_thread_pool_after_fork(monkeypatch):
     """Threaded products in a forked child (Dask's process workers) run and agree (the
     child keys a pool of its own by process id)."""

@@ -53,6 +53,15 @@ def cluster():
 
 
 # -- the sweep file ------------------------------------------------------------------------
+def test_sweep_file_with_a_byte_order_mark_loads(tmp_path):
+    """As for network specs: the mark some editors write is not part of the TOML."""
+    src = os.path.join(os.path.dirname(__file__), "..", "examples", "sweep.toml")
+    bom = tmp_path / "bom.toml"
+    bom.write_bytes(b"\xef\xbb\xbf" + open(src, "rb").read())
+    assert [p["key"] for p in sw.load_sweep(bom).points()] == \
+        [p["key"] for p in sw.load_sweep(src).points()]
+
+
 def test_example_sweep_file_loads():
     spec = sw.load_sweep(os.path.join(os.path.dirname(__file__), "..", "examples",
                                       "sweep.toml"))

@@ -89,6 +89,13 @@ def _cmd_analyze(args) -> int:
     return 0
 
 
+def _spec_estimate(n: int, m: int) -> int:
+    """Bytes of a generated spec of ``n`` agents with ``m`` outputs and two modes, from
+    above (as TOML, measured: at most 44 bytes per residue entry, and 1000 per agent for
+    its name, nonlinear part and edges)."""
+    return n * (1000 + 44 * 2 * m * m)
+
+
 @contextmanager
 def _about(spec):
     """Errors the network's analysis or design raises (a graph with no spanning tree,
@@ -131,8 +138,8 @@ def _cmd_generate(args) -> int:
     m = as_count(args.m, "--m", low=1)
     seed = as_count(args.seed, "--seed", low=0)
     # the spec must load again: refuse what would exceed the loader's size limit before
-    # drawing anything (about 44 bytes per residue entry as TOML, measured)
-    est = 44 * n * 2 * m * m
+    # drawing anything
+    est = _spec_estimate(n, m)
     if est > MAX_SPEC_BYTES:
         raise PhaseSyncError(f"{n} agents with --m {m}: the spec would take about "
                              f"{est / 2**20:.0f} MiB, beyond the {MAX_SPEC_BYTES // 2**20} MiB "
@@ -157,12 +164,11 @@ def _cmd_generate(args) -> int:
     net = random_network(n, m=m, omegas=omegas, components=comps, graph=args.family,
                          diversity=div if len(div) > 1 else div[0], seed=seed,
                          nonlinear=nonlinear)
-    text = dumps_network(net)
-    if len(text.encode("utf-8")) > MAX_SPEC_BYTES:
-        raise PhaseSyncError(f"the spec would take {len(text.encode('utf-8'))} bytes, beyond "
-                             f"the {MAX_SPEC_BYTES} a spec may hold: fewer agents or a "
-                             "smaller --m")
-    out.write_text(text, encoding="utf-8")
+    data = dumps_network(net).encode("utf-8")
+    if len(data) > MAX_SPEC_BYTES:
+        raise PhaseSyncError(f"the spec would take {len(data)} bytes, beyond the "
+                             f"{MAX_SPEC_BYTES} a spec may hold: fewer agents or a smaller --m")
+    out.write_bytes(data)
     print(f"wrote {out}: {net.name!r}, {net.n} agents, {comps} component(s), m = {net.m}, "
           f"modes 1 and e^{{j pi/4}}, graph {args.family}, seed {seed}")
     return EXIT_OK

@@ -37,6 +37,7 @@ from ._threads import (
     on_cuts,
     parallel_matmul,
     parallel_products,
+    reduction_cuts,
     single_threaded,
 )
 from ._validate import as_matrix
@@ -246,6 +247,7 @@ class _PencilOps:
         self.n = Ms.shape[0]
         first = RowBlocks(A)  # on threads when large; A^T by the same row pieces
         self.mats = [first, RowBlocks(A.T, rows=first.rows)]
+        self._piece = {r[0]: k for k, r in enumerate(first.rows)}
         self.calls = 0
 
     def astype(self, dtype) -> _PencilOps:
@@ -253,6 +255,7 @@ class _PencilOps:
         out = object.__new__(_PencilOps)
         out.dtype, out.n, out.calls = np.dtype(dtype), self.n, 0
         out.mats = [M.astype(dtype) for M in self.mats]
+        out._piece = self._piece
         return out
 
     def _pair(self, X: NDArray) -> tuple[NDArray, NDArray]:
@@ -287,10 +290,9 @@ class _PencilOps:
         on_cuts(lambda a, c: np.copyto(X[a:c], Wt[:, a:c].T), self.n)
         self.calls += 1
         A, AT = self.mats
-        piece = {r[0]: k for k, r in enumerate(A.rows)}
 
         def work(a: int, c: int) -> None:
-            k = piece[a]
+            k = self._piece[a]
             Y1, Y2 = A.blocks[k] @ X, AT.blocks[k] @ X
             N = N_out[:, a:c]
             np.add(Y1.T, Y2.T, out=N)
@@ -335,12 +337,12 @@ def _complex_gram(G: NDArray, k: int, b: int) -> NDArray:
 def _residual_rows(theta: NDArray, NX: NDArray, SX: NDArray,
                    u: NDArray | None, W: NDArray) -> tuple[NDArray, tuple]:
     """Residuals ``W = S X - N X Theta`` of the Ritz block (rows, real form) written into
-    ``W`` on the row blocks' threads (one pass over the rows). Returns their norms (one
-    per complex vector) and the sums the next direction needs
+    ``W`` on the pool, by the fixed pieces of :func:`reduction_cuts` (one pass). Returns
+    their norms (one per complex vector) and the sums the next direction needs
     (:func:`_next_direction`): ``(W u, N X W^T, N X u)``."""
     b = theta.size
     th = np.concatenate([theta, theta]).astype(W.dtype)[:, None]
-    found: dict = {}  # by piece: summed in a fixed order (reproducible rounding)
+    found: dict = {}  # by piece, fixed pieces summed in order: the same bits on any machine
 
     def work(a: int, c: int) -> None:
         Wp = W[:, a:c]
@@ -353,7 +355,7 @@ def _residual_rows(theta: NDArray, NX: NDArray, SX: NDArray,
         else:
             found[a] = (q, Wp @ u[a:c], g, NX[:, a:c] @ u[a:c])
 
-    on_cuts(work, W.shape[1])
+    on_cuts(work, W.shape[1], cuts=reduction_cuts(W.shape[1]))
     parts = [found[a] for a in sorted(found)]
     q = sum(p[0] for p in parts)
     sums = (None if u is None else sum(p[1] for p in parts), sum(p[2] for p in parts),
@@ -379,7 +381,7 @@ def _next_direction(X: NDArray, sums: tuple, u: NDArray | None, W: NDArray) -> N
         Wp -= Ct @ X[:, a:c]
         found[a] = np.einsum("ij,ij->i", Wp, Wp, dtype=np.float64)
 
-    on_cuts(work, W.shape[1])
+    on_cuts(work, W.shape[1], cuts=reduction_cuts(W.shape[1]))
     q = sum(found[a] for a in sorted(found))
     nw = np.maximum(np.sqrt(q[:b] + q[b:]), 1e-30)
     scale = (1.0 / np.concatenate([nw, nw])).astype(W.dtype)[:, None]
@@ -491,7 +493,7 @@ class _FlowBound:
         w = -u[par] * T.data * u[child] / 2
         self.ok = bool(np.all(w > 0))
         # depth by pointer jumping (log2(depth) passes): up[v] is an ancestor of v and
-        # dist[v] its distance, until every up[v] is the root (then dist is the depth)
+        # depth[v] its distance from v, until every up[v] is the root (then the depth)
         up = np.arange(n)
         up[child] = par
         depth = np.ones(n, np.int64)
@@ -504,7 +506,7 @@ class _FlowBound:
         else:  # not a tree (cannot happen for a BFS tree; never loop on it)
             self.ok = False
             return
-        if depth.max() > self.MAX_DEPTH:  # the flow is summed level by level below
+        if depth.max() >= self.MAX_DEPTH:  # the flow is summed level by level below
             self.ok = False
             return
         # children grouped by depth, deepest first

@@ -284,7 +284,7 @@ def random_agents(n: int, m: int = 2, omegas=(0.0, np.pi / 4), diversity=0.3, se
     if len(deltas) != len(om):
         raise PhaseSyncError(f"diversity has {len(deltas)} values for {len(om)} modes")
     for k, d in enumerate(deltas):
-        if isinstance(d, bool) or not isinstance(d, numbers.Real) or not 0 <= d < np.pi:
+        if isinstance(d, bool) or not isinstance(d, numbers.Real) or not 0 <= float(d) < np.pi:
             raise PhaseSyncError(f"diversity of mode {k}: the residues' phase spread must be "
                                  f"a number in [0, pi); got {d!r}")
     deltas = [float(d) for d in deltas]

@@ -60,8 +60,8 @@ def _save(fig, path):
             fig.savefig(path, dpi=100)
         glyphs = [w for w in caught if "missing from font" in str(w.message)]
         if glyphs:
-            log.info("%s: %d character(s) of its text have no glyph in the font (drawn as "
-                     "boxes)", os.path.basename(os.fspath(path)), len(glyphs))
+            log.info("%s: some characters of its text have no glyph in the font (drawn as "
+                     "boxes)", os.path.basename(os.fspath(path)))
         for w in caught:
             if w not in glyphs:
                 warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)

@@ -26,9 +26,26 @@ __all__ = ["quote", "check", "SPEC", "MAX_NAME", "MAX_AGENTS", "MAX_ORDER", "MAX
 MAX_NAME = 200
 #: Unicode categories a name may not hold: controls (``Cc``), format characters (``Cf``:
 #: zero-width spaces and joiners, bidirectional overrides, byte-order marks), line and
-#: paragraph separators, unassigned code points and surrogates. Two names that print
-#: alike must be the same name, and a report must show what it says.
-INVISIBLE = frozenset({"Cc", "Cf", "Zl", "Zp", "Cn", "Cs"})
+#: paragraph separators and surrogates. Two names that print alike must be the same
+#: name, and a report must show what it says. (Unassigned code points are allowed: which
+#: are assigned depends on the Python version's Unicode tables.)
+INVISIBLE = frozenset({"Cc", "Cf", "Zl", "Zp", "Cs"})
+_ZWJ = "\u200d"
+
+
+def _invisible_at(x: str) -> int | None:
+    """Index of the first invisible character of ``x`` (:data:`INVISIBLE`), or ``None``.
+    A zero-width joiner inside an emoji sequence (between a symbol, its modifier or
+    variation selector, and a symbol: a family, a profession) is part of what prints."""
+    for k, c in enumerate(x):
+        if unicodedata.category(c) not in INVISIBLE:
+            continue
+        if (c == _ZWJ and 0 < k < len(x) - 1
+                and unicodedata.category(x[k - 1]) in ("So", "Sk", "Mn")
+                and unicodedata.category(x[k + 1]) == "So"):
+            continue
+        return k
+    return None
 #: Most agents a spec may hold.
 MAX_AGENTS = 100_000
 #: Largest dimension of a state-space matrix or a residue.
@@ -125,19 +142,23 @@ class String(Node):
             _fail(path, f"expected a string, got {_kind(x)}")
         if len(x) > self.max_len:
             _fail(path, f"{quote(x)} is {len(x)} characters long (at most {self.max_len})")
+        if self.choices is not None:
+            if x not in self.choices:
+                near = difflib.get_close_matches(x, self.choices, n=1)
+                hint = f"; did you mean {near[0]!r}?" if near else ""
+                _fail(path, f"unknown value {quote(x)} (one of {', '.join(self.choices)})"
+                      f"{hint}")
+            return
         if self.nonempty and not x.strip():
             _fail(path, f"{quote(x)} is empty or blank")
         if self.printable:
-            bad = next((c for c in x if unicodedata.category(c) in INVISIBLE), None)
-            if bad is not None:
-                kind = ("control characters" if unicodedata.category(bad) == "Cc" else
-                        f"an invisible character U+{ord(bad):04X} "
-                        f"({unicodedata.name(bad, 'unnamed')})")
+            k = _invisible_at(x)
+            if k is not None:
+                c = x[k]
+                kind = ("control characters" if unicodedata.category(c) == "Cc" else
+                        f"an invisible character U+{ord(c):04X} "
+                        f"({unicodedata.name(c, 'unnamed')})")
                 _fail(path, f"{quote(x)} contains {kind}")
-        if self.choices is not None and x not in self.choices:
-            near = difflib.get_close_matches(x, self.choices, n=1)
-            hint = f"; did you mean {near[0]!r}?" if near else ""
-            _fail(path, f"unknown value {quote(x)} (one of {', '.join(self.choices)}){hint}")
 
 
 @dataclass(frozen=True)

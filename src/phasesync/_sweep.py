@@ -341,7 +341,7 @@ def load_sweep(path) -> SweepSpec:
         raise SpecError(f"{p}: not UTF-8 text") from None
     except OSError as exc:
         raise SpecError(f"{p}: cannot read: {exc.strerror or exc}") from None
-    return loads_sweep(text, str(p))
+    return loads_sweep(text.removeprefix("\ufeff"), str(p))  # a byte-order mark is no TOML
 
 
 # -- one point -------------------------------------------------------------------------

@@ -27,7 +27,7 @@ import scipy.sparse as sp
 from threadpoolctl import threadpool_limits
 
 __all__ = ["single_threaded", "blas_single_thread", "blas_threads_for", "RowBlocks",
-           "parallel_products", "parallel_matmul", "on_cuts"]
+           "parallel_products", "parallel_matmul", "on_cuts", "reduction_cuts"]
 
 #: Rows from which a sparse product is split across threads (below, thread hand-offs
 #: cost more than they save).
@@ -92,6 +92,20 @@ class RowBlocks:
         out.blocks = [sp.csr_matrix((B.data.astype(dtype), B.indices, B.indptr),
                                     shape=B.shape) for B in self.blocks]
         return out
+
+
+#: Pieces of a reduction over rows (sums of per-piece partial results) from
+#: ``PARALLEL_ROWS`` rows on: fixed, whatever the cores, so that the rounding of such a
+#: sum, and every result computed from it, is the same on every machine.
+REDUCTION_PIECES = 4
+
+
+def reduction_cuts(n: int) -> list[tuple[int, int]]:
+    """``[a, b)`` ranges for a reduction over ``n`` rows: :data:`REDUCTION_PIECES` of
+    them from ``PARALLEL_ROWS`` on, one below (independent of :func:`workers`)."""
+    parts = REDUCTION_PIECES if n >= PARALLEL_ROWS else 1
+    c = np.linspace(0, n, parts + 1).astype(int)
+    return [(int(a), int(b)) for a, b in zip(c[:-1], c[1:], strict=True)]
 
 
 def _cuts(n: int) -> list[tuple[int, int]]:
