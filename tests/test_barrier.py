@@ -275,8 +275,8 @@ def test_barrier_parameter_grows_only_as_far_as_a_small_margin_needs():
 def test_final_centring_stops_at_the_rounding_floor(monkeypatch):
     """The polish ran all six exact Newton steps although quadratic convergence reached
     the rounding floor after one or two (decrements 2.7e-9, 6.4e-15, 2.3e-15, 4.4e-15,
-    ...), each a fresh Hessian and factor; it now stops there (at margins above
-    POLISH_STALL_MARGIN), with the same bracket."""
+    ...), each a fresh Hessian and factor; it now stops there at clearly infeasible
+    levels (margins below -POLISH_STALL_MARGIN), with the same bracket."""
     rng = np.random.default_rng(5)
     mats = [rng.standard_normal((4, 4)) + 1j * rng.standard_normal((4, 4)) for _ in range(6)]
     steps = []

@@ -337,17 +337,19 @@ def _assemble(op, R, cs, t, s, st):
 #: (decrements 2.7e-9, 6.4e-15, 2.3e-15, 4.4e-15, ... on an m = 20 set: every polish ran
 #: its six steps, each a fresh Hessian and factor: 42 of the 95 factors at m = 40).
 POLISH_STALL = 0.25
-#: ... for margins above this in modulus only: at small margins the duals' accuracy
-#: decides the certificate, and a set's level at margin -1.06e-6 (m = 20, n = 100)
-#: failed to certify without the jittering steps (two more solves).
+#: ... for margins below ``-POLISH_STALL_MARGIN`` only: at small margins the duals'
+#: accuracy decides the certificate (a set's level at margin -1.06e-6, m = 20, n = 100,
+#: failed to certify without the jittering steps: two more solves), and at feasible
+#: levels the point is the aligner whose measured phases give the upper end (a planted
+#: set near pi/2, |K| ~ 2e6, measured 1.5000019 for a diversity of 1.5 without them).
 POLISH_STALL_MARGIN = 1e-4
 
 
 def _polish(op, R, cs, newton, t, x, s, st, steps: int = 6):
     """Centre exactly at the final ``t`` (Newton converges quadratically there, to the
-    rounding floor: :data:`POLISH_STALL`) and return the duals ``Z = (Y - Y dS Y) / t``
-    corrected by the last Newton step ``dS`` (dual residual second order in the Newton
-    decrement)."""
+    rounding floor: :data:`POLISH_STALL` at clearly infeasible levels) and return the
+    duals ``Z = (Y - Y dS Y) / t`` corrected by the last Newton step ``dS`` (dual
+    residual second order in the Newton decrement)."""
     d = op.d
     dz = None
     newton.strict = True
@@ -361,7 +363,7 @@ def _polish(op, R, cs, newton, t, x, s, st, steps: int = 6):
         dec2 = _decrement(g, dz, dec2, newton.inexact)
         if not dec2 <= 0.25:
             break  # not in the quadratic region: keep the point
-        if dec2 > POLISH_STALL * last and abs(s) > POLISH_STALL_MARGIN:
+        if dec2 > POLISH_STALL * last and s < -POLISH_STALL_MARGIN:
             break  # at the rounding floor: further steps only jitter (module constant)
         last = dec2
         xn, sn = x + dz[:d], s + dz[d]
