@@ -161,10 +161,10 @@ def _balance(mats: list[NDArray], sweeps: int = 4) -> tuple[NDArray, NDArray]:
     for _ in range(sweeps):
         S = np.ldexp(M, r[None, :, None] + c[None, None, :])
         rows = S.max(axis=(0, 2))
-        r -= np.where(rows > 0, np.frexp(np.where(rows > 0, rows, 1.0))[1] - 1, 0)
+        r -= _linalg.exponent(rows)
         S = np.ldexp(M, r[None, :, None] + c[None, None, :])
         cols = S.max(axis=(0, 1))
-        c -= np.where(cols > 0, np.frexp(np.where(cols > 0, cols, 1.0))[1] - 1, 0)
+        c -= _linalg.exponent(cols)
     shift = int(np.round(np.mean(r) - np.mean(c)) // 2)  # a common factor is arbitrary
     return r - shift, c + shift
 
@@ -187,7 +187,7 @@ def _power_of_two_scale(A: NDArray) -> int:
     amax = float(np.abs(A).max()) if A.size else 0.0
     if amax == 0.0 or not np.isfinite(amax):
         return 0
-    return int(1 - np.frexp(amax)[1])
+    return int(-_linalg.exponent(amax))
 
 
 @dataclass(frozen=True)

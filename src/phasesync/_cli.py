@@ -113,7 +113,7 @@ def _about(spec):
 def _cmd_generate(args) -> int:
     from pathlib import Path
 
-    from ._generate import GRAPH_FAMILIES, random_network
+    from ._generate import GRAPH_FAMILIES, diversity_values, random_network
     from ._spec import MAX_SPEC_BYTES, dumps_network
     from ._validate import as_count
 
@@ -157,13 +157,11 @@ def _cmd_generate(args) -> int:
     except ValueError:
         raise PhaseSyncError(f"--diversity {args.diversity!r}: use a number in [0, pi) or "
                              "two, 'a,b' (one per mode)") from None
-    if len(div) > 2 or not all(0 <= d < np.pi for d in div):
-        raise PhaseSyncError(f"--diversity {args.diversity!r}: the residues' phase spread, "
-                             "one number in [0, pi) or two, 'a,b' (one per mode)")
     omegas = [0.0, float(np.pi / 4)]
+    deltas = diversity_values(div if len(div) > 1 else div[0], len(omegas),
+                              f"--diversity {args.diversity!r}")
     net = random_network(n, m=m, omegas=omegas, components=comps, graph=args.family,
-                         diversity=div if len(div) > 1 else div[0], seed=seed,
-                         nonlinear=nonlinear)
+                         diversity=deltas, seed=seed, nonlinear=nonlinear)
     data = dumps_network(net).encode("utf-8")
     if len(data) > MAX_SPEC_BYTES:
         raise PhaseSyncError(f"the spec would take {len(data)} bytes, beyond the "

@@ -1056,6 +1056,7 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     # mapped back after the certificates
     balance = output_balance(network)
     network = balance.normalize(network)
+    outputs = None if balance.trivial else balance  # as recorded in Design.outputs
     logger.info("analysing the graph (Frobenius form, essential phases)")
     analysis = analyze_graph(network.L)
     times["analysis"] = time.perf_counter() - t0
@@ -1068,7 +1069,7 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
             raise DesignError(msg.replace("\n", " | "))
         return Design(given, analysis, cond, None, None, None, None, None,
                       Outcome.INFEASIBLE, msg, times, None, seed, scaling, search,
-                      None if balance.trivial else balance)
+                      outputs)
     chosen = cond.chosen
     logger.info("architecture: %s (%s)", chosen.architecture, chosen.theorem)
     t = time.perf_counter()
@@ -1087,7 +1088,7 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
         msg = f"{chosen.architecture}: {exc}"
         return Design(given, analysis, cond, None, None, None, None, None, Outcome.FAILED,
                       msg, times, None, seed, scaling, search,
-                      None if balance.trivial else balance)
+                      outputs)
     times["aligners"] = time.perf_counter() - t
     t = time.perf_counter()
     baseline = None
@@ -1135,7 +1136,7 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     outcome = cert.outcome
     msg = _outcome_message(cert, sim)
     d = Design(network, analysis, cond, aligners, gain, cert, sim, sim_lin, outcome, msg,
-               times, None, seed, scaling, search, None if balance.trivial else balance)
+               times, None, seed, scaling, search, outputs)
     if reference is not None:
         t = time.perf_counter()
         ref = reference(d)

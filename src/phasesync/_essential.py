@@ -37,8 +37,8 @@ from ._threads import (
     on_cuts,
     parallel_matmul,
     parallel_products,
-    reduction_cuts,
     single_threaded,
+    summed_on_pieces,
 )
 from ._validate import as_matrix
 from .errors import GraphError, SolverError
@@ -337,30 +337,24 @@ def _complex_gram(G: NDArray, k: int, b: int) -> NDArray:
 def _residual_rows(theta: NDArray, NX: NDArray, SX: NDArray,
                    u: NDArray | None, W: NDArray) -> tuple[NDArray, tuple]:
     """Residuals ``W = S X - N X Theta`` of the Ritz block (rows, real form) written into
-    ``W`` on the pool, by the fixed pieces of :func:`reduction_cuts` (one pass). Returns
+    ``W`` on the pool, by the fixed pieces of :func:`summed_on_pieces` (one pass). Returns
     their norms (one per complex vector) and the sums the next direction needs
     (:func:`_next_direction`): ``(W u, N X W^T, N X u)``."""
     b = theta.size
     th = np.concatenate([theta, theta]).astype(W.dtype)[:, None]
-    found: dict = {}  # by piece, fixed pieces summed in order: the same bits on any machine
 
-    def work(a: int, c: int) -> None:
+    def piece(a: int, c: int) -> tuple:
         Wp = W[:, a:c]
         np.multiply(NX[:, a:c], th, out=Wp)
         np.subtract(SX[:, a:c], Wp, out=Wp)
         q = np.einsum("ij,ij->i", Wp, Wp, dtype=np.float64)
         g = NX[:, a:c] @ Wp.T
         if u is None:
-            found[a] = (q, None, g, None)
-        else:
-            found[a] = (q, Wp @ u[a:c], g, NX[:, a:c] @ u[a:c])
+            return q, None, g, None
+        return q, Wp @ u[a:c], g, NX[:, a:c] @ u[a:c]
 
-    on_cuts(work, W.shape[1], cuts=reduction_cuts(W.shape[1]))
-    parts = [found[a] for a in sorted(found)]
-    q = sum(p[0] for p in parts)
-    sums = (None if u is None else sum(p[1] for p in parts), sum(p[2] for p in parts),
-            None if u is None else sum(p[3] for p in parts))
-    return np.sqrt(q[:b] + q[b:]), sums
+    q, *sums = summed_on_pieces(piece, W.shape[1])
+    return np.sqrt(q[:b] + q[b:]), tuple(sums)
 
 
 def _next_direction(X: NDArray, sums: tuple, u: NDArray | None, W: NDArray) -> None:
@@ -372,17 +366,15 @@ def _next_direction(X: NDArray, sums: tuple, u: NDArray | None, W: NDArray) -> N
     if u is not None:  # N X (W - (W u) u^T)^T = N X W^T - (N X u)(W u)^T
         g = g - np.outer(xu, wu)
     Ct = _real_form(_complex_gram(g, 1, b), W.dtype).T
-    found: dict = {}
 
-    def work(a: int, c: int) -> None:
+    def piece(a: int, c: int) -> tuple:
         Wp = W[:, a:c]
         if u is not None:
             Wp -= wu.astype(W.dtype)[:, None] * u[None, a:c]
         Wp -= Ct @ X[:, a:c]
-        found[a] = np.einsum("ij,ij->i", Wp, Wp, dtype=np.float64)
+        return (np.einsum("ij,ij->i", Wp, Wp, dtype=np.float64),)
 
-    on_cuts(work, W.shape[1], cuts=reduction_cuts(W.shape[1]))
-    q = sum(found[a] for a in sorted(found))
+    (q,) = summed_on_pieces(piece, W.shape[1])
     nw = np.maximum(np.sqrt(q[:b] + q[b:]), 1e-30)
     scale = (1.0 / np.concatenate([nw, nw])).astype(W.dtype)[:, None]
     on_cuts(lambda a, c: np.multiply(W[:, a:c], scale, out=W[:, a:c]), W.shape[1])

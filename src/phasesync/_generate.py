@@ -23,6 +23,7 @@ __all__ = [
     "as_rng",
     "GRAPH_FAMILIES",
     "random_graph",
+    "diversity_values",
     "random_agents",
     "random_network",
     "planted_family_network",
@@ -247,6 +248,26 @@ def unitary_perturbation(m: int, delta: float, rng, real: bool) -> NDArray:
     return sla.expm(delta * S / max(w, 1e-300))
 
 
+def diversity_values(diversity, modes: int, name: str = "diversity") -> list[float]:
+    """The phase spread of the residues of each of ``modes`` modes (one number for all,
+    or one per mode), each in ``[0, pi)``.
+
+    Raises
+    ------
+    PhaseSyncError
+        Naming ``name`` (the argument, or the CLI option as given) and the mode.
+    """
+    deltas = list(diversity) if np.ndim(diversity) else [diversity] * modes
+    if len(deltas) != modes:
+        raise PhaseSyncError(f"{name} has {len(deltas)} values for {modes} modes (one per "
+                             "mode)")
+    for k, d in enumerate(deltas):
+        if isinstance(d, bool) or not isinstance(d, numbers.Real) or not 0 <= float(d) < np.pi:
+            raise PhaseSyncError(f"{name} of mode {k}: the residues' phase spread must be "
+                                 f"a number in [0, pi); got {d!r}")
+    return [float(d) for d in deltas]
+
+
 def random_agents(n: int, m: int = 2, omegas=(0.0, np.pi / 4), diversity=0.3, seed=0,
                   scale: tuple[float, float] = (0.5, 2.0), nonlinear=("saturation", 0.01),
                   names: str = "P{}", family_cond: float = 2.0):
@@ -280,14 +301,7 @@ def random_agents(n: int, m: int = 2, omegas=(0.0, np.pi / 4), diversity=0.3, se
         raise PhaseSyncError(f"{n} agents with m = {m} and {len(om)} modes need about "
                              f"{need / 2**30:.1f} GiB for their residues, more than half of "
                              f"this machine's {physical_memory() / 2**30:.1f} GiB")
-    deltas = list(diversity) if np.ndim(diversity) else [diversity] * len(om)
-    if len(deltas) != len(om):
-        raise PhaseSyncError(f"diversity has {len(deltas)} values for {len(om)} modes")
-    for k, d in enumerate(deltas):
-        if isinstance(d, bool) or not isinstance(d, numbers.Real) or not 0 <= float(d) < np.pi:
-            raise PhaseSyncError(f"diversity of mode {k}: the residues' phase spread must be "
-                                 f"a number in [0, pi); got {d!r}")
-    deltas = [float(d) for d in deltas]
+    deltas = diversity_values(diversity, len(om))
     real_mode = [is_real_mode(w) for w in om]
     fam = []
     for real in real_mode:

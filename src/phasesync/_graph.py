@@ -161,8 +161,8 @@ def validate_laplacian(L, name: str = "L"):
         first = (int(rows[pos[0]]), int(M.indices[pos[0]])) if pos.size else None
         scale = max(float(np.abs(M.data).max()) if M.nnz else 0.0, 1.0)
     else:
-        off = M - np.diag(np.diag(M))
-        first = _first_positive(off) if (off > 0).any() else None
+        off = np.argwhere(M - np.diag(np.diag(M)) > 0)
+        first = (int(off[0, 0]), int(off[0, 1])) if off.size else None
         scale = max(float(np.abs(M).max()), 1.0)
     if first is not None:
         i, j = first
@@ -176,11 +176,6 @@ def validate_laplacian(L, name: str = "L"):
             f"{name} row {bad[0]} sums to {rs[bad[0]]:.6g}; Laplacian rows must sum to 0"
         )
     return M
-
-
-def _first_positive(off):
-    i, j = np.argwhere(off > 0)[0]
-    return int(i), int(j)
 
 
 @dataclass(frozen=True)

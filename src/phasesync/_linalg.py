@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["eig", "eigvals", "ldexp"]
+__all__ = ["eig", "eigvals", "ldexp", "exponent"]
 
 
 def _shifted(M: NDArray, vectors: bool):
@@ -73,3 +73,11 @@ def ldexp(A: NDArray, k) -> NDArray:
     if np.iscomplexobj(A):
         return np.ldexp(A.real, k) + 1j * np.ldexp(A.imag, k)
     return np.ldexp(A, k)
+
+
+def exponent(v) -> NDArray:
+    """``floor(log2 v)`` entry by entry (``v`` an array or a number) for ``v > 0`` (exact,
+    from the floating-point exponent), ``0`` where ``v <= 0``: the power of two that
+    :func:`ldexp` divides out."""
+    v = np.asarray(v)
+    return np.where(v > 0, np.frexp(np.where(v > 0, v, 1.0))[1] - 1, 0)

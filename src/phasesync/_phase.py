@@ -32,7 +32,7 @@ import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize_scalar
 
-from ._linalg import ldexp
+from ._linalg import exponent, ldexp
 from ._validate import as_matrix
 from .errors import MatrixError, NoPhaseError
 
@@ -111,7 +111,7 @@ def congruence_balance(M: NDArray, sweeps: int = 8) -> NDArray:
     for _ in range(sweeps):
         b = np.ldexp(a, e[:, None] + e[None, :])
         line = np.maximum(b.max(axis=1), b.max(axis=0))
-        k = np.where(line > 0, np.frexp(np.where(line > 0, line, 1.0))[1] - 1, 0)
+        k = exponent(line)
         step = k // 2
         if not step.any():
             break

@@ -30,6 +30,16 @@ MAX_NAME = 200
 #: name, and a report must show what it says. (Unassigned code points are allowed: which
 #: are assigned depends on the Python version's Unicode tables.)
 INVISIBLE = frozenset({"Cc", "Cf", "Zl", "Zp", "Cs"})
+#: Most agents a spec may hold.
+MAX_AGENTS = 100_000
+#: Largest dimension of a state-space matrix or a residue.
+MAX_ORDER = 2_000
+#: Most entries of any one array.
+MAX_ITEMS = 5_000_000
+#: Largest magnitude of a number (beyond it no double-precision design is meaningful).
+MAX_ABS = 1e300
+
+
 _ZWJ = "\u200d"
 
 
@@ -46,14 +56,6 @@ def _invisible_at(x: str) -> int | None:
             continue
         return k
     return None
-#: Most agents a spec may hold.
-MAX_AGENTS = 100_000
-#: Largest dimension of a state-space matrix or a residue.
-MAX_ORDER = 2_000
-#: Most entries of any one array.
-MAX_ITEMS = 5_000_000
-#: Largest magnitude of a number (beyond it no double-precision design is meaningful).
-MAX_ABS = 1e300
 
 
 def quote(s, limit: int = 60) -> str:
@@ -130,12 +132,11 @@ class Integer(Node):
 
 @dataclass(frozen=True)
 class String(Node):
-    """A string of at most ``max_len`` characters, optionally one of ``choices``."""
+    """A string of at most ``max_len`` characters: one of ``choices``, or else a name,
+    not blank and without invisible characters (:data:`INVISIBLE`)."""
 
     max_len: int = MAX_NAME
     choices: tuple | None = None
-    printable: bool = True
-    nonempty: bool = True
 
     def check(self, x, path):
         if not isinstance(x, str):
@@ -149,16 +150,14 @@ class String(Node):
                 _fail(path, f"unknown value {quote(x)} (one of {', '.join(self.choices)})"
                       f"{hint}")
             return
-        if self.nonempty and not x.strip():
+        if not x.strip():
             _fail(path, f"{quote(x)} is empty or blank")
-        if self.printable:
-            k = _invisible_at(x)
-            if k is not None:
-                c = x[k]
-                kind = ("control characters" if unicodedata.category(c) == "Cc" else
-                        f"an invisible character U+{ord(c):04X} "
-                        f"({unicodedata.name(c, 'unnamed')})")
-                _fail(path, f"{quote(x)} contains {kind}")
+        k = _invisible_at(x)
+        if k is not None:
+            c = x[k]
+            kind = ("control characters" if unicodedata.category(c) == "Cc" else
+                    f"an invisible character U+{ord(c):04X} ({unicodedata.name(c, 'unnamed')})")
+            _fail(path, f"{quote(x)} contains {kind}")
 
 
 @dataclass(frozen=True)

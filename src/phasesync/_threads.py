@@ -27,7 +27,8 @@ import scipy.sparse as sp
 from threadpoolctl import threadpool_limits
 
 __all__ = ["single_threaded", "blas_single_thread", "blas_threads_for", "RowBlocks",
-           "parallel_products", "parallel_matmul", "on_cuts", "reduction_cuts"]
+           "parallel_products", "parallel_matmul", "on_cuts", "reduction_cuts",
+           "summed_on_pieces"]
 
 #: Rows from which a sparse product is split across threads (below, thread hand-offs
 #: cost more than they save).
@@ -100,20 +101,37 @@ class RowBlocks:
 REDUCTION_PIECES = 4
 
 
+def _ranges(n: int, parts: int) -> list[tuple[int, int]]:
+    """``[a, b)`` ranges cutting ``n`` into ``parts`` (one below ``PARALLEL_ROWS``)."""
+    c = np.linspace(0, n, (parts if n >= PARALLEL_ROWS else 1) + 1).astype(int)
+    return [(int(a), int(b)) for a, b in zip(c[:-1], c[1:], strict=True)]
+
+
 def reduction_cuts(n: int) -> list[tuple[int, int]]:
     """``[a, b)`` ranges for a reduction over ``n`` rows: :data:`REDUCTION_PIECES` of
     them from ``PARALLEL_ROWS`` on, one below (independent of :func:`workers`)."""
-    parts = REDUCTION_PIECES if n >= PARALLEL_ROWS else 1
-    c = np.linspace(0, n, parts + 1).astype(int)
-    return [(int(a), int(b)) for a, b in zip(c[:-1], c[1:], strict=True)]
+    return _ranges(n, REDUCTION_PIECES)
 
 
 def _cuts(n: int) -> list[tuple[int, int]]:
     """``[a, b)`` ranges cutting ``n`` into one piece per worker (one below
     ``PARALLEL_ROWS``)."""
-    parts = workers() if n >= PARALLEL_ROWS else 1
-    c = np.linspace(0, n, parts + 1).astype(int)
-    return [(int(a), int(b)) for a, b in zip(c[:-1], c[1:], strict=True)]
+    return _ranges(n, workers())
+
+
+def summed_on_pieces(fn, n: int) -> tuple:
+    """``fn(a, b)`` (a tuple of arrays, or of ``None``) on the fixed pieces of
+    :func:`reduction_cuts` ``(n)``, on the pool, summed entry by entry in the pieces'
+    order: the same bits whatever the cores."""
+    found: dict = {}
+
+    def work(a: int, b: int) -> None:
+        found[a] = fn(a, b)
+
+    on_cuts(work, n, cuts=reduction_cuts(n))
+    parts = [found[a] for a in sorted(found)]
+    return tuple(None if xs[0] is None else sum(xs[1:], xs[0])
+                 for xs in zip(*parts, strict=True))
 
 
 def on_cuts(fn, n: int, cuts: list[tuple[int, int]] | None = None) -> None:

@@ -81,16 +81,8 @@ class UnitScaling:
         """The network in its own units (``L / s_L``, outputs ``/ s_P``)."""
         if self.laplacian == 1.0 and self.plant == 1.0:
             return net
-        c = 1.0 / self.plant
-        agents = []
-        for a in net.agents:
-            p = a.persistent
-            pn = replace(p, C=p.C * c, residues=[N * c for N in p.residues])
-            nl = None if a.nonlinear is None else ScaledNonlinearity(a.nonlinear, c)
-            lin = None if a.stable is None else a.stable.scaled(c)
-            agents.append(Agent(a.name, pn, nl, a.x0, lin))
-        return Network(agents, net.L / self.laplacian, net.clusters, name=net.name,
-                       meta=net.meta, dt=net.dt)
+        return _with_outputs(net, np.full(net.m, 1.0 / self.plant), net.L / self.laplacian,
+                             whole=True)
 
     def eps(self, eps_normalized: float) -> float:
         """The gain for the network as given: ``eps_n / s_L``."""
@@ -99,6 +91,23 @@ class UnitScaling:
     def taps(self, taps_normalized):
         """Controller taps for the plant as given: ``K_n / s_P``."""
         return np.asarray(taps_normalized) / self.plant
+
+
+def _with_outputs(net: Network, d: np.ndarray, L, whole: bool) -> Network:
+    """``net`` with every agent's outputs scaled per channel (``C -> diag(d) C``, residues
+    ``diag(d) N``) and Laplacian ``L``; ``whole`` (one factor ``c`` for every channel):
+    the nonlinear and stable parts' outputs too (``c Delta``), which keeps the loop."""
+    c = float(d[0])
+    agents = []
+    for a in net.agents:
+        p = a.persistent
+        pn = replace(p, C=d[:, None] * p.C, residues=[d[:, None] * N for N in p.residues])
+        nl, lin = a.nonlinear, a.stable
+        if whole:
+            nl = None if nl is None else ScaledNonlinearity(nl, c)
+            lin = None if lin is None else lin.scaled(c)
+        agents.append(Agent(a.name, pn, nl, a.x0, lin))
+    return Network(agents, L, net.clusters, name=net.name, meta=net.meta, dt=net.dt)
 
 
 #: Output channels whose residue rows spread by more than this factor are balanced
@@ -144,13 +153,7 @@ class OutputBalance:
         as given: the small gain scales their injections, see the class notes)."""
         if self.trivial:
             return net
-        d = np.asarray(self.factors, dtype=float)
-        agents = []
-        for a in net.agents:
-            p = a.persistent
-            pn = replace(p, C=d[:, None] * p.C, residues=[d[:, None] * N for N in p.residues])
-            agents.append(Agent(a.name, pn, a.nonlinear, a.x0, a.stable))
-        return Network(agents, net.L, net.clusters, name=net.name, meta=net.meta, dt=net.dt)
+        return _with_outputs(net, np.asarray(self.factors, dtype=float), net.L, whole=False)
 
     def taps(self, taps_balanced):
         """Controller taps (or aligners) for the outputs as given: ``K_b D``."""
