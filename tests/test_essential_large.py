@@ -412,3 +412,44 @@ def test_blas_threads_for_large_dense_work(monkeypatch):
         with T.blas_threads_for(T.DENSE_PARALLEL - 1):
             assert set(blas_threads().values()) == {1}
         assert set(blas_threads().values()) == {1}
+
+
+def test_sparse_null_vector_on_pieces_has_the_same_bits_on_any_core_count(monkeypatch):
+    """The power iteration's two fused passes (product with update and partial sums;
+    normalisation with the step's change) run on the fixed pieces: the same bits for 1
+    to 4 cores, and the dense solve's vector to 1e-9."""
+    import phasesync._threads as T
+
+    monkeypatch.setattr(T, "PARALLEL_ROWS", 100)
+    L = _ring_chords(1500, 6000, seed=8)
+    dense = E._dense_null_vector(L.toarray())
+    dense /= dense.sum()
+    seen = set()
+    for p in (1, 2, 3, 4):
+        monkeypatch.setattr(T, "workers", lambda p=p: p)
+        v = E.left_null_vector(L)
+        seen.add(v.tobytes())
+        assert np.abs(v - dense).max() <= 1e-9 * dense.max()
+        assert np.abs(L.T @ v).max() <= 1e-10 * np.abs(L.diagonal()).max() * v.max()
+    assert len(seen) == 1
+
+
+def test_jacobi_scaling_of_a_row_scaled_matrix():
+    """``_jacobi_scaled(M, left=v)`` is the Jacobi scaling of ``diag(v) M`` (formed in
+    one pass, ``diag(v) M`` never built), duplicates summed, the caller's matrix kept."""
+    L = _ring_chords(600, 2000, seed=9)
+    v = np.random.default_rng(2).uniform(0.5, 2.0, 600)
+    B = v[:, None] * L.toarray()
+    h = np.diag(B)
+    expect = B / np.sqrt(np.outer(h, h))
+    Ms, hs = E._jacobi_scaled(L, left=v)
+    assert np.allclose(hs, h, rtol=1e-15) and np.allclose(Ms.toarray(), expect, rtol=1e-14, atol=0)
+    counts = np.diff(L.indptr)  # every entry stored twice, each piece half of it
+    rows = np.repeat(np.arange(600), counts)
+    order = np.argsort(np.r_[rows, rows], kind="stable")
+    twice = sp.csr_matrix((np.r_[L.data, L.data][order] / 2, np.r_[L.indices, L.indices][order],
+                           np.r_[0, np.cumsum(2 * counts)]), shape=L.shape)
+    assert not twice.has_canonical_format
+    nnz = twice.nnz
+    Ms2, _ = E._jacobi_scaled(twice, left=v)
+    assert twice.nnz == nnz and np.allclose(Ms2.toarray(), expect, rtol=1e-14, atol=0)

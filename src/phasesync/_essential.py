@@ -37,6 +37,7 @@ from ._threads import (
     on_cuts,
     parallel_matmul,
     parallel_products,
+    reduction_cuts,
     single_threaded,
     summed_on_pieces,
 )
@@ -186,21 +187,35 @@ def left_null_vector(L, tol: float = 1e-14, max_iter: int = 100000) -> NDArray:
         if np.any(d <= 0):
             raise GraphError("a node receives from no one: the block is not strongly connected")
         _check_strongly_connected(L)
-        LT = RowBlocks(L.T)  # row blocks on threads when large
+        # two fused passes per step on the fixed pieces of reduction_cuts (the same
+        # bits on any core count): the product with its update and partial sums, then
+        # the normalisation with the step's change and the next product's input
+        pieces = reduction_cuts(n)
+        LT = RowBlocks(L.T, rows=pieces)
+        at = {a: k for k, (a, _) in enumerate(pieces)}
         dinv = 1.0 / d
         step = max(tol, 1e-11)
-        pi = np.full(n, 1.0 / n)
-        x, gap = np.empty(n), np.empty(n)  # buffers: every step in place but the product
+        pi, new = np.full(n, 1.0 / n), np.empty(n)
+        x = pi * dinv
+        moved: dict = {}
+
+        def update(a: int, c: int) -> tuple:
+            y = LT.blocks[at[a]] @ x
+            np.multiply(y, -0.9, out=new[a:c])
+            new[a:c] += pi[a:c]
+            return (np.array([new[a:c].sum()]),)
+
+        def normalise(a: int, c: int) -> None:
+            p = new[a:c]
+            p *= scale
+            moved[a] = (float(np.abs(p - pi[a:c]).max()), float(np.abs(p).max()))
+            np.multiply(p, dinv[a:c], out=x[a:c])
+
         for _ in range(max_iter):
-            np.multiply(pi, dinv, out=x)
-            new = LT @ x
-            new *= -0.9
-            new += pi
-            new *= 1.0 / new.sum()
-            np.subtract(new, pi, out=gap)
-            np.abs(gap, out=gap)
-            pi = new
-            if gap.max() <= step * np.abs(pi).max():
+            scale = 1.0 / float(summed_on_pieces(update, n)[0][0])
+            on_cuts(normalise, n, cuts=pieces)
+            pi, new = new, pi
+            if max(g for g, _ in moved.values()) <= step * max(m for _, m in moved.values()):
                 break
         else:
             raise SolverError("left null vector: the power iteration did not converge "
@@ -263,11 +278,19 @@ class _PencilOps:
         Y1, Y2 = parallel_products(self.mats, X)
         return Y1, Y2
 
-    def sym(self, X: NDArray) -> NDArray:
-        """``N X`` for real ``X``."""
-        Y, Y2 = self._pair(np.ascontiguousarray(X, dtype=self.dtype))
-        Y += Y2
-        Y *= 0.5
+    def sym(self, X: NDArray, out: NDArray | None = None) -> NDArray:
+        """``N X`` for real ``X`` (into ``out`` when given), each row piece summed on
+        its own thread."""
+        X = np.ascontiguousarray(X, dtype=self.dtype)
+        Y = np.empty_like(X) if out is None else out
+        A, AT = self.mats
+
+        def work(a: int, c: int) -> None:
+            k = self._piece[a]
+            np.add(A.blocks[k] @ X, AT.blocks[k] @ X, out=Y[a:c])
+            Y[a:c] *= 0.5
+
+        on_cuts(work, self.n, cuts=A.rows)
         return Y
 
     def __call__(self, Z: NDArray) -> tuple[NDArray, NDArray]:
@@ -477,12 +500,14 @@ class _FlowBound:
         self.ground = ground
         root = int(np.argmax(ground)) if ground is not None else int(np.argmax(Ms.diagonal()))
         # BFS tree along stored entries (par, child) of Ms, with their values
-        T = csgraph.breadth_first_tree(Ms, root, directed=True).tocoo()
-        self.ok = T.nnz == n - 1
+        order, pred = csgraph.breadth_first_order(Ms, root, directed=True,
+                                                  return_predecessors=True)
+        self.ok = order.size == n
         if not self.ok:
             return
-        par, child = T.row.astype(np.int64), T.col.astype(np.int64)
-        w = -u[par] * T.data * u[child] / 2
+        child = order[1:].astype(np.int64)
+        par = pred[child].astype(np.int64)
+        w = -u[par] * np.asarray(Ms[par, child]).ravel() * u[child] / 2
         self.ok = bool(np.all(w > 0))
         # depth by pointer jumping (log2(depth) passes): up[v] is an ancestor of v and
         # depth[v] its distance from v, until every up[v] is the root (then the depth)
@@ -501,11 +526,14 @@ class _FlowBound:
         if depth.max() >= self.MAX_DEPTH:  # the flow is summed level by level below
             self.ok = False
             return
-        # children grouped by depth, deepest first
-        dc = depth[child]
-        srt = np.argsort(-dc, kind="stable")
+        # children grouped by depth, deepest first: the BFS order reversed (sorted
+        # should an implementation not visit level by level)
+        dc = depth[child[::-1]]
+        srt = np.arange(child.size)[::-1]
+        if np.any(np.diff(dc) > 0):
+            srt = srt[np.argsort(-dc, kind="stable")]
         self.child, self.par, self.w = child[srt], par[srt], w[srt]
-        self.cuts = np.flatnonzero(np.diff(dc[srt])) + 1
+        self.cuts = np.flatnonzero(np.diff(depth[self.child])) + 1
         self.root = root
 
     def energy_with(self, x: NDArray, Nx: NDArray, r: NDArray, u: NDArray) -> float:
@@ -570,21 +598,27 @@ def _certify(op64: _PencilOps, Z: NDArray, proj, flow: _FlowBound, u: NDArray,
 
 def _block_cg(op, R: NDArray, proj, steps: int) -> NDArray:
     """A few conjugate-gradient steps on ``N X = R``, all columns at once (one pair of
-    sparse products per step; scipy's ``cg`` takes one right-hand side). Any ``X`` gives
-    a valid flow bound (:meth:`_FlowBound.energy_with`); CG only makes it tight."""
+    sparse products per step; scipy's ``cg`` takes one right-hand side), in place on
+    preallocated blocks. Any ``X`` gives a valid flow bound
+    (:meth:`_FlowBound.energy_with`); CG only makes it tight. ``R`` is projected once:
+    the iterates then stay orthogonal to the kernel up to rounding, which only the
+    returned ``X`` is projected against."""
     dt = op.dtype
     B = proj(R.astype(dt))
     X = np.zeros_like(B)
-    Rk = B.copy()
-    P = Rk.copy()
+    Rk = B
+    P, NP, T = Rk.copy(), np.empty_like(B), np.empty_like(B)
     rr = np.einsum("ij,ij->j", Rk, Rk)
     for _ in range(steps):
-        NP = op.sym(P)
+        op.sym(P, out=NP)
         a = rr / np.maximum(np.einsum("ij,ij->j", P, NP), 1e-300)
-        X += P * a
-        Rk -= NP * a
+        np.multiply(P, a, out=T)
+        X += T
+        np.multiply(NP, a, out=T)
+        Rk -= T
         rn = np.einsum("ij,ij->j", Rk, Rk)
-        P = proj(Rk + P * (rn / np.maximum(rr, 1e-300)))
+        P *= rn / np.maximum(rr, 1e-300)
+        P += Rk
         rr = rn
     return proj(X).astype(np.float64)
 
@@ -615,26 +649,32 @@ def _converged(theta: NDArray, up: float, width: float) -> bool:
     return bool(_width(theta, up) <= width and up - theta[0] <= PENCIL_REL * abs(theta[0]))
 
 
-def _jacobi_scaled(M) -> tuple[sp.csr_matrix, NDArray]:
-    """``(diag(M)^{-1/2} M diag(M)^{-1/2}, diag(M))`` in CSR, scaled entry by entry (no
-    diagonal-matrix products); the pencil's ``N`` then has a unit diagonal."""
+def _jacobi_scaled(M, left: NDArray | None = None) -> tuple[sp.csr_matrix, NDArray]:
+    """``(diag(B)^{-1/2} B diag(B)^{-1/2}, diag(B))`` of ``B = diag(left) M`` (``B = M``
+    without ``left``) in CSR, scaled entry by entry in one pass (no diagonal-matrix
+    products, ``B`` itself never formed); the pencil's ``N`` then has a unit diagonal."""
     n = M.shape[0]
     M = sp.csr_matrix(M, dtype=float)
-    M.sum_duplicates()
-    M.sort_indices()
+    if not M.has_canonical_format:
+        M = M.copy()  # the caller's matrix stays as given
+        M.sum_duplicates()
     h = M.diagonal()
+    if left is not None:
+        h = h * left
     if np.any(h <= 0):
         raise SolverError("pencil: the Hermitian part has a non-positive diagonal")
     s = 1.0 / np.sqrt(h)
-    rows = np.repeat(np.arange(n), np.diff(M.indptr))
-    Ms = sp.csr_matrix((M.data * s[rows] * s[M.indices], M.indices, M.indptr), shape=(n, n))
-    return Ms, h
+    row = s if left is None else left * s
+    data = M.data * s[M.indices]
+    data *= np.repeat(row, np.diff(M.indptr))
+    return sp.csr_matrix((data, M.indices, M.indptr), shape=(n, n)), h
 
 
-def _root_pencil(M: sp.csr_matrix, *, width: float = PENCIL_WIDTH, maxiter: int = 400,
-                 nvec: int | None = None) -> tuple[float, float, dict]:
+def _root_pencil(Ms: sp.csr_matrix, h: NDArray, *, width: float = PENCIL_WIDTH,
+                 maxiter: int = 400, nvec: int | None = None) -> tuple[float, float, dict]:
     """Bracket ``[lower, upper]`` of ``lambda_max`` of ``(-j K, H)`` on ``1^perp`` for a
-    balanced ``M = V L`` (Lemma 6), sparse; see :func:`_max_pencil_sparse`.
+    balanced ``M = V L`` (Lemma 6), sparse, given as :func:`_jacobi_scaled` returns it
+    (``Ms, h = _jacobi_scaled(M)``); see :func:`_max_pencil_sparse`.
 
     Lean block LOBPCG (:func:`_lobpcg`, ``nvec`` vectors: 3, or 2 above
     ``FLOAT32_ABOVE`` nodes where the iteration runs in ``float32``) from a seeded random
@@ -643,8 +683,7 @@ def _root_pencil(M: sp.csr_matrix, *, width: float = PENCIL_WIDTH, maxiter: int 
     iteration resumes (up to ``maxiter`` steps in all) while it is wider than ``width``.
     ``info``: steps, Ritz values, residual bounds.
     """
-    n = M.shape[0]
-    Ms, h = _jacobi_scaled(M)
+    n = Ms.shape[0]
     u = np.sqrt(h)
     u0 = u / np.linalg.norm(u)  # kernel of N
 
@@ -776,7 +815,7 @@ def _max_pencil_sparse(Hm: sp.csr_matrix, Km: sp.csr_matrix,
     """
     M = sp.csr_matrix(Hm + Km)
     if on_ones_perp:
-        lo, up, _ = _root_pencil(M)
+        lo, up, _ = _root_pencil(*_jacobi_scaled(M))
     else:
         lo, up, _ = _definite_pencil(M)
     return lo, up - lo
@@ -814,14 +853,11 @@ def essential_phase_root(L) -> EssentialPhase:
     v = left_null_vector(L)
     d0 = 1 / np.sqrt(v)
     if sp.issparse(L) and r > DENSE_LIMIT:
-        # M = V L scaled row by row (no diagonal-matrix products, no transposes formed)
-        M = sp.csr_matrix(L, dtype=float, copy=True)
-        M.sum_duplicates()
-        M.sort_indices()
-        M.data *= np.repeat(v, np.diff(M.indptr))
-        if _symmetric_within(M, 2 * SYMMETRIC_TOL):
+        # M = V L Jacobi-scaled entry by entry (symmetric iff V L is; no matrix products)
+        Ms, h = _jacobi_scaled(L, left=v)
+        if _symmetric_within(Ms, 2 * SYMMETRIC_TOL):
             return EssentialPhase(0.0, 0.0, 0.0, d0, "symmetric")
-        ritz, up, info = _root_pencil(M)
+        ritz, up, info = _root_pencil(Ms, h)
         lo = float(np.arctan(max(ritz, 0.0)))
         val = float(max(np.arctan(max(up, 0.0)), lo))
         return EssentialPhase(val, lo, val, d0, "closed-form (sparse pencil bracket)",

@@ -26,6 +26,14 @@ from scipy.optimize import linprog
 
 __all__ = ["minimize_radius"]
 
+#: Fractions of an infeasible LP step tried before the trust region shrinks (the
+#: linearised phase condition overshoots its boundary; on the paper's network 181 of
+#: 564 steps were rejected so, and backing off took 321 steps to a lower radius).
+BACKTRACK = (0.5, 0.25)
+#: Stop when ``WINDOW`` accepted steps improved ``1 - radius`` by less than ``PROGRESS``.
+PROGRESS = 1e-3
+WINDOW = 50
+
 
 def _spectrum(A: NDArray, poles: list[complex]):
     """Eigenvalues, right and left eigenvectors, with the persistent ones removed."""
@@ -53,7 +61,7 @@ def _radius_only(A: NDArray, poles: list[complex]) -> float:
 
 def minimize_radius(A0: NDArray, basis: list[NDArray], theta0: NDArray, poles: list[complex],
                     feasible, max_iter: int = 200, budget_s: float = 3.0, cap: int = 40,
-                    constraints=None):
+                    constraints=None, progress: float = PROGRESS, window: int = WINDOW):
     """SLP on the spectral radius of ``A0 + sum theta_p basis[p]`` (module notes).
 
     Parameters
@@ -72,6 +80,11 @@ def minimize_radius(A0: NDArray, basis: list[NDArray], theta0: NDArray, poles: l
         so that steps along the boundary of the feasible set are proposed).
     budget_s : float
         Wall-clock budget.
+    progress, window : float, int
+        Stop when ``window`` accepted steps moved ``1 - radius`` (the settling rate)
+        by less than the fraction ``progress``: SLP crawls along a valley where fewer
+        eigenvalues tie than there are parameters (a 10-agent network spent 10 s on its
+        last 0.9 % of ``1 - radius``).
 
     Returns
     -------
@@ -91,6 +104,7 @@ def minimize_radius(A0: NDArray, basis: list[NDArray], theta0: NDArray, poles: l
 
     lam, vl, vr = evaluate(theta)
     r = float(np.abs(lam).max()) if lam.size else 0.0
+    gaps = [1.0 - r]  # after each accepted step
     delta = 0.05
     it = 0
     while it < max_iter and time.perf_counter() - t_start < budget_s and delta > 1e-10:
@@ -122,9 +136,19 @@ def minimize_radius(A0: NDArray, basis: list[NDArray], theta0: NDArray, poles: l
         step = lp.x[:d]
         predicted = r - float(lp.x[-1])
         trial = theta + step
-        if predicted <= 1e-14 or not feasible(trial):
+        if predicted <= 1e-14:
             delta /= 4
             continue
+        if not feasible(trial):
+            # the linearised phase condition overshoots: back along the step (the LP's
+            # direction still points downhill), the trust region following the length
+            for f in BACKTRACK:
+                if feasible(theta + f * step):
+                    break
+            else:
+                delta /= 4
+                continue
+            trial, predicted, delta = theta + f * step, f * predicted, f * delta
         rt = _radius_only(A0 + np.tensordot(trial, Ap, axes=1), poles)
         if rt >= r:
             delta /= 4
@@ -134,4 +158,7 @@ def minimize_radius(A0: NDArray, basis: list[NDArray], theta0: NDArray, poles: l
         actual = r - rt
         theta, lam, vl, vr, r = trial, lt, vlt, vrt, rt
         delta = min(2 * delta, 0.5) if actual > 0.5 * predicted else delta / 2
+        gaps.append(1.0 - r)
+        if len(gaps) > window and gaps[-1] < (1.0 + progress) * gaps[-1 - window]:
+            break  # crawling: the distance to the unit circle moved < progress in window
     return theta, r, it

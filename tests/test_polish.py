@@ -1,0 +1,52 @@
+"""SLP on the spectral radius of an affine family (:mod:`phasesync._polish`)."""
+
+import numpy as np
+import pytest
+
+import phasesync._polish as P
+
+
+def _radius(A, poles):
+    lam = list(np.linalg.eigvals(A))
+    for p in poles:
+        lam.pop(int(np.argmin([abs(x - p) for x in lam])))
+    return max(abs(x) for x in lam)
+
+
+def test_minimize_radius_returns_the_radius_of_its_point_and_skips_the_poles():
+    """A persistent eigenvalue 1 that no parameter moves is left out; the reported radius
+    is that of the returned parameters (recomputed here), below the start's, and at the
+    minimiser over a fine grid of this one-parameter family."""
+    A0 = np.array([[1.0, 0.0, 0.0], [0.0, 0.9, 0.3], [0.0, 0.0, 0.2]])
+    A1 = np.array([[0.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]])
+    theta, r, it = P.minimize_radius(A0, [A1], np.array([0.05]), [1.0], lambda th: True,
+                                     max_iter=300)
+    assert r == pytest.approx(_radius(A0 + theta[0] * A1, [1.0]), abs=1e-12)
+    assert r < _radius(A0 + 0.05 * A1, [1.0])
+    grid = min(_radius(A0 + t * A1, [1.0]) for t in np.linspace(0, 0.7, 70001))
+    assert r <= grid + 1e-6  # the two moduli tie at 0.55, theta = 0.35
+
+
+def test_an_infeasible_step_is_backed_off_not_dropped():
+    """The LP's full step (trust region 0.05 * 0.1) lands outside ``theta <= 0.103``; half
+    of it is feasible and taken in the first iteration (without the back-off the first
+    iteration only shrinks the trust region)."""
+    A0 = np.diag([0.9, 0.1])
+    A1 = np.diag([-1.0, 0.0])
+    theta, r, it = P.minimize_radius(A0, [A1], np.array([0.1]), [],
+                                     lambda th: th[0] <= 0.103, max_iter=1)
+    assert it == 1 and theta[0] == pytest.approx(0.1025, abs=1e-12)
+    assert r == pytest.approx(0.7975, abs=1e-12)
+
+
+def test_crawling_stops_after_the_progress_window(monkeypatch):
+    """With a progress fraction no step can reach (each step moves ``1 - r`` by far less
+    than 100x), the iteration stops after ``window`` accepted steps past the start."""
+    A0 = np.diag([0.9, 0.1])
+    A1 = np.diag([-1.0, 0.0])
+    _, _, it = P.minimize_radius(A0, [A1], np.array([0.1]), [], lambda th: True,
+                                 max_iter=100, progress=100.0, window=3)
+    assert it == 3
+    _, r, it = P.minimize_radius(A0, [A1], np.array([0.1]), [], lambda th: True,
+                                 max_iter=100, progress=0.0)
+    assert it > 3 and r == pytest.approx(0.1, abs=1e-6)  # |0.9 - theta| reaches 0.1
