@@ -426,3 +426,44 @@ def test_aligner_that_fails_its_recheck_is_a_failed_design(monkeypatch, tmp_path
     out = capsys.readouterr().out
     assert rc == 1 and "outcome: failed: no controller" in out
     assert "has phase 3.141593" in (tmp_path / "report.md").read_text()
+
+
+def test_gain_search_in_two_stages():
+    """``GainSearch``: the coarse grid at construction (7 evaluations), the golden-section
+    refinement after (8 more) near the minimiser of a unimodal radius in ``log eps``;
+    ``best_gain`` is the two stages together."""
+    from phasesync._search import GainSearch, best_gain
+
+    def f(e):
+        return 0.5 + (np.log(e) - np.log(0.3)) ** 2
+
+    gs = GainSearch(f, 0.01, 2.0, 7)
+    assert len(gs.log) == 7
+    gs.refine(8)
+    assert len(gs.log) == 15 and abs(np.log(gs.best[0]) - np.log(0.3)) < 0.1
+    e, r, lg = best_gain(f, 0.01, 2.0)
+    assert (e, r) == gs.best and lg == tuple(gs.log)
+
+
+def test_tune_refines_the_best_coarse_candidates_only():
+    """On the paper's network (18 candidates: 2 aligner kinds x 2 FIR lengths x 9 mode
+    scalings), ``REFINED_CANDIDATES`` get the golden-section steps, chosen by their coarse
+    radius; the design's controller is one of them."""
+    import collections
+
+    import phasesync._design as D
+
+    d = design(paper_network())
+    counts = collections.Counter(lab for lab, *_ in d.gain.search)
+    refined = {lab for lab, c in counts.items() if c == 15}
+    assert len(refined) == D.REFINED_CANDIDATES
+    assert sum(1 for c in counts.values() if c == 7) == 18 - D.REFINED_CANDIDATES
+    chosen = d.gain.search[-1][0].split(", polished")[0]
+    assert chosen in refined
+    # every refined candidate's coarse radius (its first 7 evaluations) is below every
+    # unrefined one's
+    labels = [lab for lab, c in counts.items() if c in (7, 15)]
+    first7 = {lab: min(r for _, _, r in [x for x in d.gain.search if x[0] == lab][:7])
+              for lab in labels}
+    assert max(first7[lab] for lab in refined) <= min(
+        first7[lab] for lab in labels if lab not in refined)

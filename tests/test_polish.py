@@ -50,3 +50,21 @@ def test_crawling_stops_after_the_progress_window(monkeypatch):
     _, r, it = P.minimize_radius(A0, [A1], np.array([0.1]), [], lambda th: True,
                                  max_iter=100, progress=0.0)
     assert it > 3 and r == pytest.approx(0.1, abs=1e-6)  # |0.9 - theta| reaches 0.1
+
+
+def test_sparse_family_matches_the_dense_sums():
+    """``_SparseFamily``: ``A(theta)`` and the sandwiches ``y_k^* A_p x_k`` (the SLP's
+    gradients) against the dense ``tensordot`` and ``einsum``."""
+    rng = np.random.default_rng(4)
+    n, d, k = 30, 5, 4
+    A0 = rng.standard_normal((n, n))
+    basis = [np.where(rng.random((n, n)) < 0.05, rng.standard_normal((n, n)), 0.0)
+             for _ in range(d)]
+    fam = P._SparseFamily(A0, basis)
+    th = rng.standard_normal(d)
+    Ap = np.stack(basis)
+    assert np.allclose(fam.matrix(th), A0 + np.tensordot(th, Ap, axes=1), rtol=0, atol=1e-13)
+    Y = rng.standard_normal((n, k)) + 1j * rng.standard_normal((n, k))
+    X = rng.standard_normal((n, k)) + 1j * rng.standard_normal((n, k))
+    want = np.einsum("ik,pij,jk->pk", Y.conj(), Ap, X)
+    assert np.allclose(fam.sandwich(Y, X), want, rtol=0, atol=1e-12)

@@ -52,7 +52,7 @@ from ._network import Network
 from ._outcome import Outcome
 from ._progress import bar as progress_bar
 from ._progress import report_progress
-from ._search import balanced_aligner, best_gain, max_phase, mode_spectrum_max
+from ._search import GainSearch, balanced_aligner, max_phase, mode_spectrum_max
 from ._simulate import SimulationResult, simulate
 from ._threads import single_threaded
 from ._tolerances import is_real_mode
@@ -90,8 +90,16 @@ HINF_SECONDS = 1.3e-8
 #: estimate exceeds half the physical memory is refused whatever the limit.
 HINF_BYTES = 192
 #: Blocks up to this many states use dense eigenvalues in the search (ARPACK above);
-#: the certificate uses dense ones up to ``phasesync._loop.DENSE_STATES``.
-SEARCH_DENSE = 300
+#: the certificate uses dense ones up to ``phasesync._loop.DENSE_STATES``. Small
+#: networks' searches (14 states per agent with the longer FIRs) cluster many eigenvalues
+#: near the radius, where ARPACK restarts for ~1400 products: at 350 and 490 states the
+#: dense solve made designs of 25 and 35 agents 20-30 % faster; at 550 (one component of
+#: 55 agents, 3-tap FIRs) ARPACK was faster (3.9 s against 5.9 s).
+SEARCH_DENSE = 500
+#: Candidates of the gain search whose coarse grid is refined (golden section), the best
+#: by their coarse radius: 36 candidates of a 35-agent network took 540 dense
+#: evaluations, 252 of them the coarse grids.
+REFINED_CANDIDATES = 6
 
 
 def settling_steps(r: float, level: float = SETTLE_LEVEL) -> float:
@@ -652,42 +660,44 @@ def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[Alig
     rel_grid = np.geomspace(0.1, 10.0, 9) if (search and small) else np.array([1.0])
     nonfirst = [w for w in network.omegas[1:]]
     grid = [(c, e, f) for c in kinds for e in extras for f in rel_grid]
+    coarse, refine = (7, 8) if search else (5, 4)
+    pending = []  # every candidate's coarse gain grid, per group when each has its block
     for ch, ex, rel in progress_bar(grid, "gain search (candidates)"):
         scales = dict(_mode_scales(network, side, cond, ch.aligners))
         for (w, g) in scales:
             if w in nonfirst:
                 scales[(w, g)] *= rel
-        if True:  # noqa: SIM108 - one candidate
-            ctrls = _controllers(network, cond, ch.aligners, scales, ex)
-            label = f"{ch.kind} aligners, {ctrls[0].taps.shape[0]}-tap FIR" + (
-                f", modes != 1 scaled x{rel:.3g}" if rel != 1.0 else "")
-            if per_block and len(cond.groups) > 1:
-                # each group acts on its own block: a gain per block, folded into K_g
-                gains, radii = [], []
-                for g in range(len(cond.groups)):
-                    loops = [lp for lp in component_loops(side, ctrls, index)
-                             if index[lp.agents[0]] == g]
-                    e, r, lg = best_gain(
-                        lambda x, loops=loops: disagreement_radius(
-                            loops, side.omegas, m, x, SEARCH_DENSE).radius, 0.01, 2.0,
-                        coarse=7 if search else 5, refine=8 if search else 4)
-                    gains.append(e)
-                    radii.append(r)
-                    log += [(f"{label}, group {g}", a, b) for a, b in lg]
-                eps0 = gains[0]
-                ctrls = tuple(FIRController(ctrls[g].taps * gains[g] / eps0)
-                              for g in range(len(ctrls)))
-                scales = {k: v * gains[k[1]] / eps0 for k, v in scales.items()}
-                cand = (max(radii), eps0, ctrls, label, scales, ch)
-            else:
-                loops = component_loops(side, ctrls, index)
-                e, r, lg = best_gain(
-                    lambda x, loops=loops: disagreement_radius(loops, side.omegas, m,
-                                                               x, SEARCH_DENSE).radius,
-                    0.01, 2.0, coarse=7 if search else 5, refine=8 if search else 4)
-                log += [(label, a, b) for a, b in lg]
-                cand = (r, e, ctrls, label, scales, ch)
-            cands.append(cand)
+        ctrls = _controllers(network, cond, ch.aligners, scales, ex)
+        label = f"{ch.kind} aligners, {ctrls[0].taps.shape[0]}-tap FIR" + (
+            f", modes != 1 scaled x{rel:.3g}" if rel != 1.0 else "")
+        split = per_block and len(cond.groups) > 1
+        # each group acts on its own block: a gain per block, folded into K_g
+        loops_all = component_loops(side, ctrls, index)
+        groups = ([[lp for lp in loops_all if index[lp.agents[0]] == g]
+                   for g in range(len(cond.groups))] if split else [loops_all])
+        searches = [GainSearch(lambda x, loops=loops: disagreement_radius(
+            loops, side.omegas, m, x, SEARCH_DENSE).radius, 0.01, 2.0, coarse)
+            for loops in groups]
+        pending.append((ch, scales, ctrls, label, split, searches))
+    # the golden-section refinement for the most promising candidates (by their coarse
+    # radius; the refinement moves a radius by less than the spread of the candidates)
+    score = [max(min(gs.vals) for gs in p[-1]) for p in pending]
+    for i in np.argsort(score, kind="stable")[:REFINED_CANDIDATES]:
+        for gs in pending[i][-1]:
+            gs.refine(refine)
+    for ch, scales, ctrls, label, split, searches in pending:
+        best = [gs.best for gs in searches]
+        if split:
+            log += [(f"{label}, group {g}", a, b) for g, gs in enumerate(searches)
+                    for a, b in gs.log]
+            eps0 = best[0][0]
+            ctrls = tuple(FIRController(ctrls[g].taps * best[g][0] / eps0)
+                          for g in range(len(ctrls)))
+            scales = {k: v * best[k[1]][0] / eps0 for k, v in scales.items()}
+            cands.append((max(r for _, r in best), eps0, ctrls, label, scales, ch))
+        else:
+            log += [(label, a, b) for a, b in searches[0].log]
+            cands.append((best[0][1], best[0][0], ctrls, label, scales, ch))
     if baseline is not None and len(baseline.controllers) == 1:
         # the coarser design, one copy per group
         ctrls = tuple(baseline.controllers[0] for _ in cond.groups)

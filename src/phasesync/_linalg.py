@@ -81,3 +81,18 @@ def exponent(v) -> NDArray:
     :func:`ldexp` divides out."""
     v = np.asarray(v)
     return np.where(v > 0, np.frexp(np.where(v > 0, v, 1.0))[1] - 1, 0)
+
+
+def match_poles(lam: NDArray, poles) -> tuple[NDArray, float]:
+    """Mask of ``lam`` without the eigenvalue nearest each of ``poles`` (each removed
+    once, in turn), and the largest of those distances (how far the persistent modes
+    moved)."""
+    keep = np.ones(lam.size, bool)
+    worst = 0.0
+    for p in poles:
+        d = np.abs(lam - p)
+        d[~keep] = np.inf
+        k = int(np.argmin(d))
+        worst = max(worst, float(d[k]))
+        keep[k] = False
+    return keep, worst

@@ -31,6 +31,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
+from ._linalg import match_poles
 from ._network import Network
 from ._tolerances import is_real_mode
 
@@ -214,24 +215,12 @@ class RadiusResult:
     converged: bool = True
 
 
-def _match_persistent(lam: NDArray, poles: list[complex]) -> tuple[NDArray, float]:
-    keep = np.ones(lam.size, bool)
-    worst = 0.0
-    for p in poles:
-        d = np.abs(lam - p)
-        d[~keep] = np.inf
-        k = int(np.argmin(d))
-        worst = max(worst, float(d[k]))
-        keep[k] = False
-    return keep, worst
-
-
 def _block_radius(loop: ComponentLoop, eps: float, poles, dense_limit: int):
     A = loop.matrix(eps)
     npers = loop.n_persistent
     if A.shape[0] <= dense_limit:
         lam = np.linalg.eigvals(A.toarray())
-        keep, worst = _match_persistent(lam, poles if loop.root else [])
+        keep, worst = match_poles(lam, poles if loop.root else [])
         rest = lam[keep]
         return (float(np.abs(rest).max()) if rest.size else 0.0), worst, 0.0, "dense", True
     k = min(A.shape[0] - 2, npers + 6)
@@ -246,7 +235,7 @@ def _block_radius(loop: ComponentLoop, eps: float, poles, dense_limit: int):
         lam, V, converged = exc.eigenvalues, exc.eigenvectors, False
         if lam.size <= npers:
             return float("nan"), float("nan"), float("inf"), "arpack", False
-    keep, worst = _match_persistent(lam, poles if loop.root else [])
+    keep, worst = match_poles(lam, poles if loop.root else [])
     res = np.linalg.norm(A @ V - V * lam[None, :], axis=0) / np.linalg.norm(V, axis=0)
     rest = np.flatnonzero(keep)
     top = rest[int(np.argmax(np.abs(lam[rest])))]

@@ -21,8 +21,11 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import scipy.sparse as sp
 from numpy.typing import NDArray
 from scipy.optimize import linprog
+
+from ._linalg import match_poles
 
 __all__ = ["minimize_radius"]
 
@@ -40,23 +43,44 @@ def _spectrum(A: NDArray, poles: list[complex]):
     import scipy.linalg as sla
 
     lam, vl, vr = sla.eig(A, left=True, right=True)
-    keep = np.ones(lam.size, bool)
-    for p in poles:
-        d = np.abs(lam - p)
-        d[~keep] = np.inf
-        keep[int(np.argmin(d))] = False
+    keep, _ = match_poles(lam, poles)
     return lam[keep], vl[:, keep], vr[:, keep]
 
 
 def _radius_only(A: NDArray, poles: list[complex]) -> float:
-    """The objective without eigenvectors (a trial step's test)."""
+    """The objective without eigenvectors."""
     lam = np.linalg.eigvals(A)
-    keep = np.ones(lam.size, bool)
-    for p in poles:
-        d = np.abs(lam - p)
-        d[~keep] = np.inf
-        keep[int(np.argmin(d))] = False
+    keep, _ = match_poles(lam, poles)
     return float(np.abs(lam[keep]).max()) if keep.any() else 0.0
+
+
+class _SparseFamily:
+    """``A(theta) = A_0 + sum_p theta_p A_p`` with the ``A_p`` held by their nonzero
+    entries (a closed loop's parameter touches about 1 % of it: at 350 states and 20
+    parameters the dense ``tensordot`` took 10 ms per matrix)."""
+
+    def __init__(self, A0: NDArray, basis: list[NDArray]):
+        self.A0 = np.asarray(A0)
+        self.n = self.A0.shape[0]
+        Ap = np.stack(basis) if basis else np.zeros((0,) + self.A0.shape)
+        self.p, self.i, self.j = np.nonzero(Ap)
+        self.vals = Ap[self.p, self.i, self.j]
+        self.d = Ap.shape[0]
+        self.flat = sp.csr_matrix((self.vals, (self.i * self.n + self.j, self.p)),
+                                  shape=(self.n * self.n, self.d))
+        self.stack = sp.csr_matrix((self.vals, (self.p * self.n + self.i, self.j)),
+                                   shape=(self.d * self.n, self.n))  # [A_1; ...; A_d]
+
+    def matrix(self, theta: NDArray) -> NDArray:
+        """``A(theta)``, dense."""
+        A = self.A0.astype(np.result_type(self.A0, self.vals, theta), copy=True)
+        A += (self.flat @ theta).reshape(self.n, self.n)
+        return A
+
+    def sandwich(self, Y: NDArray, X: NDArray) -> NDArray:
+        """``(d, k)`` array of ``Y[:, k]^* A_p X[:, k]``."""
+        AX = (self.stack @ X).reshape(self.d, self.n, X.shape[1])
+        return np.einsum("ik,pik->pk", Y.conj(), AX)
 
 
 def minimize_radius(A0: NDArray, basis: list[NDArray], theta0: NDArray, poles: list[complex],
@@ -93,14 +117,12 @@ def minimize_radius(A0: NDArray, basis: list[NDArray], theta0: NDArray, poles: l
     iterations : int
     """
     t_start = time.perf_counter()
-    Ap = np.stack(basis)  # (d, N, N)
+    fam = _SparseFamily(A0, basis)
     theta = np.asarray(theta0, dtype=float).copy()
     scale = max(float(np.abs(theta).max()), 1e-300)
 
     def evaluate(th):
-        A = A0 + np.tensordot(th, Ap, axes=1)
-        lam, vl, vr = _spectrum(A, poles)
-        return lam, vl, vr
+        return _spectrum(fam.matrix(th), poles)
 
     lam, vl, vr = evaluate(theta)
     r = float(np.abs(lam).max()) if lam.size else 0.0
@@ -113,9 +135,7 @@ def minimize_radius(A0: NDArray, basis: list[NDArray], theta0: NDArray, poles: l
         near = np.flatnonzero(mod >= r - 0.2 * max(1 - r, 1e-6) - 1e-12)
         near = near[np.argsort(-mod[near])][:cap]
         den = np.einsum("ik,ik->k", vl[:, near].conj(), vr[:, near])
-        # y* A_p x for every near eigenvalue and parameter: (d, k)
-        Ax = np.tensordot(Ap, vr[:, near], axes=([2], [0]))  # (d, N, k)
-        yAx = np.einsum("ik,pik->pk", vl[:, near].conj(), Ax)
+        yAx = fam.sandwich(vl[:, near], vr[:, near])  # y* A_p x: (d, k)
         g = (np.conj(lam[near])[None, :] * yAx / (den[None, :] * mod[near][None, :])).real.T
         d = theta.size
         c = np.zeros(d + 1)
@@ -149,12 +169,13 @@ def minimize_radius(A0: NDArray, basis: list[NDArray], theta0: NDArray, poles: l
                 delta /= 4
                 continue
             trial, predicted, delta = theta + f * step, f * predicted, f * delta
-        rt = _radius_only(A0 + np.tensordot(trial, Ap, axes=1), poles)
+        # one decomposition per trial: most trials are kept (eigenvalues alone first,
+        # then the vectors of a kept one, cost 1.7x as much)
+        lt, vlt, vrt = evaluate(trial)
+        rt = float(np.abs(lt).max()) if lt.size else 0.0
         if rt >= r:
             delta /= 4
             continue
-        lt, vlt, vrt = evaluate(trial)
-        rt = float(np.abs(lt).max()) if lt.size else 0.0
         actual = r - rt
         theta, lam, vl, vr, r = trial, lt, vlt, vrt, rt
         delta = min(2 * delta, 0.5) if actual > 0.5 * predicted else delta / 2

@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from ._phase import accretive_phases
 
-__all__ = ["balanced_aligner", "mode_spectrum_max", "best_gain", "max_phase"]
+__all__ = ["balanced_aligner", "mode_spectrum_max", "best_gain", "GainSearch", "max_phase"]
 
 
 def max_phase(N: NDArray, K: NDArray) -> float:
@@ -110,35 +110,52 @@ def mode_spectrum_max(N: NDArray, K: NDArray, L_block, m: int) -> float:
         raise
 
 
-def best_gain(radius, lo: float, hi: float, coarse: int = 7, refine: int = 8):
-    """``(eps, r)`` minimising ``radius(eps)`` on ``[lo, hi]`` (log scale), and the log.
+class GainSearch:
+    """A gain search on ``radius(eps)`` in two stages (:func:`best_gain` runs both): a
+    coarse geometric grid on ``[lo, hi]`` at construction, then :meth:`refine`,
+    golden-section steps in ``log eps`` between the neighbours of the best grid point.
+    ``radius`` returns the spectral radius of the disagreement dynamics at a gain (exact
+    evaluation: dense or ARPACK); ``log`` holds every ``(eps, r)`` evaluated."""
 
-    A coarse geometric grid, then golden-section steps in ``log eps`` between the
-    neighbours of the best grid point. ``radius`` returns the spectral radius of the
-    disagreement dynamics at a gain (exact evaluation: dense or ARPACK).
-    """
-    log = []
+    def __init__(self, radius, lo: float, hi: float, coarse: int = 7):
+        self.radius = radius
+        self.log: list[tuple[float, float]] = []
+        self.grid = np.geomspace(lo, hi, coarse)
+        self.vals = [self._f(e) for e in self.grid]
 
-    def f(e):
-        r = float(radius(e))
-        log.append((float(e), r))
+    def _f(self, e: float) -> float:
+        r = float(self.radius(e))
+        self.log.append((float(e), r))
         return r
 
-    grid = np.geomspace(lo, hi, coarse)
-    vals = [f(e) for e in grid]
-    k = int(np.argmin(vals))
-    a, b = np.log(grid[max(k - 1, 0)]), np.log(grid[min(k + 1, coarse - 1)])
-    g = (np.sqrt(5) - 1) / 2
-    c, d = b - g * (b - a), a + g * (b - a)
-    fc, fd = f(np.exp(c)), f(np.exp(d))
-    for _ in range(max(refine - 2, 0)):
-        if fc <= fd:
-            b, d, fd = d, c, fc
-            c = b - g * (b - a)
-            fc = f(np.exp(c))
-        else:
-            a, c, fc = c, d, fd
-            d = a + g * (b - a)
-            fd = f(np.exp(d))
-    e, r = min(log, key=lambda t: t[1])
-    return e, r, tuple(log)
+    def refine(self, steps: int = 8) -> None:
+        """``steps`` golden-section evaluations around the best grid point."""
+        k = int(np.argmin(self.vals))
+        last = len(self.grid) - 1
+        a, b = np.log(self.grid[max(k - 1, 0)]), np.log(self.grid[min(k + 1, last)])
+        g = (np.sqrt(5) - 1) / 2
+        c, d = b - g * (b - a), a + g * (b - a)
+        fc, fd = self._f(np.exp(c)), self._f(np.exp(d))
+        for _ in range(max(steps - 2, 0)):
+            if fc <= fd:
+                b, d, fd = d, c, fc
+                c = b - g * (b - a)
+                fc = self._f(np.exp(c))
+            else:
+                a, c, fc = c, d, fd
+                d = a + g * (b - a)
+                fd = self._f(np.exp(d))
+
+    @property
+    def best(self) -> tuple[float, float]:
+        """``(eps, r)`` of the least radius evaluated."""
+        return min(self.log, key=lambda t: t[1])
+
+
+def best_gain(radius, lo: float, hi: float, coarse: int = 7, refine: int = 8):
+    """``(eps, r)`` minimising ``radius(eps)`` on ``[lo, hi]`` (log scale), and the log
+    (:class:`GainSearch`, both stages)."""
+    search = GainSearch(radius, lo, hi, coarse)
+    search.refine(refine)
+    e, r = search.best
+    return e, r, tuple(search.log)
