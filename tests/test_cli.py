@@ -352,3 +352,21 @@ def test_missing_glyphs_are_logged_not_warned(tmp_path, caplog):
     assert (tmp_path / "f.png").stat().st_size > 0
     assert any("no glyph in the font" in r.getMessage() and "f.png" in r.getMessage()
                for r in caplog.records)
+
+
+def test_progress_bars_stay_out_of_a_log(tmp_path, monkeypatch, capsys):
+    """stderr that is not a terminal (a log file, a pipe) gets the stage log lines but no
+    tqdm bar: its carriage returns put a failure's line after the bar's text (a tester's
+    ``grep -v it/s`` hid the error)."""
+    import phasesync._design as D
+    from phasesync.errors import PhaseSyncError
+
+    def fail(*args, **kwargs):
+        raise PhaseSyncError("planted failure in the gain search")
+
+    monkeypatch.setattr(D, "_mode_scales", fail)
+    assert main(["design", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "tuning the controllers and the gain" in err  # the log is there
+    assert "\r" not in err and "it/s" not in err
+    assert err.splitlines()[-1] == "phasesync: error: planted failure in the gain search"

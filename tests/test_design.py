@@ -467,3 +467,60 @@ def test_tune_refines_the_best_coarse_candidates_only():
               for lab in labels}
     assert max(first7[lab] for lab in refined) <= min(
         first7[lab] for lab in labels if lab not in refined)
+
+
+def test_a_single_agent_designs_without_an_internal_error():
+    """One agent: the SLP polish divided by a zero modulus (nan in the LP, an internal
+    error); ``random_network(1)`` takes the CLI's default of min(3, n) components."""
+    d = design(random_network(1, seed=1))
+    assert d.radius == 0.0 and d.outcome.label == "certified"
+
+
+#: The nonzero entries of a generated follower block's mode matrix (18 x 18, 38 agents,
+#: m = 3, seed 23) on which LAPACK's zgeev does not converge: 1e-18 beside 0.1.
+_STIFF_ROWS = {
+    12: [(0, -0.1296247019280328), (1, 4.578371446199166e-18), (2, -5.280327635289787e-19),
+         (9, -0.14957092256644913), (10, 5.282876109833532e-18), (11, -6.092846996877919e-19),
+         (12, 0.27919562449448193), (13, -9.861247556032698e-18), (14, 1.1373174632167707e-18)],
+    13: [(0, 3.247212622316118e-18), (1, -0.1296247019280328), (2, -8.532396370399437e-18),
+         (9, 3.746882966480363e-18), (10, -0.14957092256644913), (11, -9.84533331873586e-18),
+         (12, -6.994095588796481e-18), (13, 0.27919562449448193), (14, 1.8377729689135295e-17)],
+    14: [(0, 7.464178999152848e-18), (1, -7.644846448784015e-18), (2, -0.1296247019280328),
+         (9, 8.612742189557678e-18), (10, -8.821210149114213e-18), (11, -0.14957092256644913),
+         (12, -1.6076921188710528e-17), (13, 1.6466056597898226e-17), (14, 0.27919562449448193)],
+}
+
+
+def test_eigenvalues_of_a_matrix_where_lapack_does_not_converge():
+    """``_linalg.eigvals`` / ``eig_left_right`` retry shifted where ``np.linalg.eigvals``
+    raises; the matrix is triangular up to 1e-17, so its eigenvalues are its diagonal
+    (0.2792 three times, 0 fifteen times)."""
+    from phasesync import _linalg
+
+    M = np.zeros((18, 18), dtype=complex)
+    for i, row in _STIFF_ROWS.items():
+        for j, v in row:
+            M[i, j] = v
+    try:
+        np.linalg.eigvals(M)
+        raw_fails = False
+    except np.linalg.LinAlgError:
+        raw_fails = True
+    lam = np.sort_complex(_linalg.eigvals(M))
+    want = np.sort_complex(np.diag(M))
+    assert np.allclose(lam, want, atol=1e-12)
+    lam2, vl, vr = _linalg.eig_left_right(M)
+    assert np.allclose(np.sort_complex(lam2), want, atol=1e-12)
+    assert np.allclose(M @ vr, vr * lam2[None, :], atol=1e-10)
+    if not raw_fails:  # another LAPACK may converge; the retry is then not exercised
+        pytest.skip("this LAPACK converges on the matrix")
+
+
+@pytest.mark.slow
+def test_the_generated_38_agent_network_designs(tmp_path):
+    """The generated spec that raised LinAlgError (exit 3) in the mode scaling."""
+    spec = tmp_path / "n38.toml"
+    assert main(["generate", "38", "--out", str(spec), "--m", "3", "--components", "6",
+                 "--seed", "23", "--diversity", "1.5,2.5"]) == 0
+    assert main(["design", str(spec), "--out", str(tmp_path / "o38"), "--no-search"]) == 0
+    assert "spectral radius" in (tmp_path / "o38" / "report.md").read_text()

@@ -68,3 +68,17 @@ def test_sparse_family_matches_the_dense_sums():
     X = rng.standard_normal((n, k)) + 1j * rng.standard_normal((n, k))
     want = np.einsum("ik,pij,jk->pk", Y.conj(), Ap, X)
     assert np.allclose(fam.sandwich(Y, X), want, rtol=0, atol=1e-12)
+
+
+def test_zero_moduli_have_no_gradient_and_a_zero_radius_stops():
+    """A family whose other eigenvalues are 0 (moduli without a gradient) gives finite LP
+    data, and a radius of 0 returns at once (a single agent's loop: nan in the LP was an
+    internal error)."""
+    A0 = np.diag([0.4, 0.0, 0.0])
+    A1 = np.diag([-1.0, 0.0, 0.0])
+    theta, r, it = P.minimize_radius(A0, [A1], np.array([0.1]), [], lambda th: True,
+                                     max_iter=50)
+    assert np.isfinite(r) and r < 0.3
+    theta, r, it = P.minimize_radius(np.zeros((2, 2)), [np.eye(2)], np.array([0.0]), [],
+                                     lambda th: True, max_iter=50)
+    assert r == 0.0 and it == 1 and theta[0] == 0.0

@@ -24,6 +24,7 @@ import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 
 from . import _tolerances as _tol
+from ._linalg import eig
 from ._tolerances import MODE_TOL, UNIT_TOL, is_real_mode, numerical_rank, snap_mode
 from ._validate import as_matrix
 from .errors import AgentError, ModeError
@@ -192,7 +193,7 @@ class PersistentPart:
         """
         Am, Bm, Cm = _realization(A, B, C, D, name)
         n, m = Am.shape[0], Bm.shape[1]
-        lam, V = np.linalg.eig(Am)
+        lam, V = eig(Am)
         off = np.abs(np.abs(lam) - 1) > UNIT_TOL
         if off.any():
             bad = lam[off][0]

@@ -678,7 +678,7 @@ class AlignmentProblem:
             return None
         A, B = (self.mats[i] for i in self.nonsingular)
         try:
-            lam, Q = np.linalg.eig(B @ np.linalg.inv(A))
+            lam, Q = _linalg.eig(B @ np.linalg.inv(A))
             K = np.linalg.solve(A, Q * (lam ** -0.5)[None, :] @ Q.conj().T)
         except np.linalg.LinAlgError:
             return None

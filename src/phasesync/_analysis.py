@@ -12,6 +12,7 @@ import numpy as np
 
 from ._essential import EssentialPhase, essential_phase
 from ._graph import FrobeniusForm, decompose
+from ._linalg import eigvals
 from ._threads import single_threaded
 from ._tolerances import SPARSE_ABOVE
 
@@ -48,7 +49,7 @@ class GraphAnalysis:
 
 
 def _eigen_angle(B) -> float:
-    w = np.linalg.eigvals(np.asarray(B, dtype=float))
+    w = eigvals(np.asarray(B, dtype=float))
     w = w[np.abs(w) > 1e-9 * max(1.0, np.abs(w).max())]
     return float(np.abs(np.angle(w)).max()) if w.size else 0.0
 

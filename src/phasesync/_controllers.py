@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ._linalg import eigvals
 from ._validate import as_matrix
 from .errors import ControllerError
 
@@ -143,7 +144,7 @@ def as_controller(obj, m: int, where: str = "controller"):
     if D.shape != (m, m) or B.shape[1] != m or C.shape[0] != m:
         raise ControllerError(f"{where}: must be {m}x{m} (m inputs and outputs, like the "
                               f"agents); got D of shape {D.shape}")
-    if A.size and np.max(np.abs(np.linalg.eigvals(A))) >= 1:
+    if A.size and np.max(np.abs(eigvals(A))) >= 1:
         raise ControllerError(f"{where}: controller is not stable (a pole on or outside the "
                               "unit circle); RH-infinity controllers are required")
     return ctrl

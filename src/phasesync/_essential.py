@@ -27,6 +27,7 @@ import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
 from ._graph import validate_laplacian
+from ._linalg import eigvals
 from ._operators import ScalingOperator
 from ._outcome import Outcome
 from ._phase import phase_interval
@@ -921,7 +922,7 @@ def eigen_angle(M) -> float:
     r = A.shape[0]
     if r == 1:
         return 0.0
-    w = np.linalg.eigvals(A)
+    w = eigvals(A)
     big = np.abs(w) > 1e-9 * max(1.0, np.abs(w).max())
     if not big.any():
         return 0.0

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ._linalg import eigvals
 from ._machine import physical_memory
 from ._tolerances import SPARSE_ABOVE, is_real_mode
 from ._validate import as_count
@@ -242,7 +243,7 @@ def unitary_perturbation(m: int, delta: float, rng, real: bool) -> NDArray:
     else:
         S = rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m))
         S = (S - S.conj().T) / 2
-    w = np.abs(np.linalg.eigvals(S)).max()
+    w = np.abs(eigvals(S)).max()
     import scipy.linalg as sla
 
     return sla.expm(delta * S / max(w, 1e-300))
@@ -330,12 +331,13 @@ def random_agents(n: int, m: int = 2, omegas=(0.0, np.pi / 4), diversity=0.3, se
     return agents
 
 
-def random_network(n: int, m: int = 2, omegas=(0.0, np.pi / 4), components: int = 3,
+def random_network(n: int, m: int = 2, omegas=(0.0, np.pi / 4), components: int | None = None,
                    graph: str = "ring_chords", diversity=0.3, seed=0,
                    weights: tuple[float, float] = (0.5, 2.0), chords: int = 2,
                    nonlinear=("saturation", 0.01), name: str | None = None):
     """A seeded random network like the paper's (see :func:`random_graph` and
     :func:`random_agents`; the graph and the agents draw from one generator).
+    ``components`` defaults to ``min(3, n)``, as ``phasesync generate`` does.
 
     Examples
     --------
@@ -347,6 +349,8 @@ def random_network(n: int, m: int = 2, omegas=(0.0, np.pi / 4), components: int 
     from ._network import Network
 
     rng = as_rng(seed)
+    if components is None:
+        components = min(3, as_count(n, "n", low=1))
     edges = random_graph(n, graph, components, rng, weights, chords)
     agents = random_agents(n, m, omegas, diversity, rng, nonlinear=nonlinear)
     L = laplacian_matrix(adjacency_from_edges([(u, v, w) for u, v, w in edges], n=n),

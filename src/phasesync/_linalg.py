@@ -2,9 +2,11 @@
 
 LAPACK's ``zgeev`` can fail to converge on nearly scalar matrices (for example
 ``[[a, -eps], [-eps, a]]`` with ``eps ~ 1e-16``, met when ``A_i^{-1} A_j`` is taken for two
-almost proportional residues). :func:`eig` and :func:`eigvals` retry the failing members
-shifted by their mean eigenvalue (``M - (tr M / m) I``: the same eigenvectors, the
-eigenvalues moved back exactly up to one rounding).
+almost proportional residues) and on nearly triangular ones with entries of ``1e-18``
+beside ``0.1`` (a generated follower block's mode matrix). :func:`eig`, :func:`eigvals`
+and :func:`eig_left_right` retry the failing members shifted by their mean eigenvalue
+(``M - (tr M / m) I``: the same eigenvectors, the eigenvalues moved back exactly up to
+one rounding).
 
 :func:`ldexp` scales real or complex arrays by powers of two, exactly (the balancing of
 :mod:`phasesync._alignment` and :func:`phasesync._phase.congruence_balance`).
@@ -15,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["eig", "eigvals", "ldexp", "exponent"]
+__all__ = ["eig", "eigvals", "eig_left_right", "ldexp", "exponent", "match_poles"]
 
 
 def _shifted(M: NDArray, vectors: bool):
@@ -65,6 +67,20 @@ def eig(M: NDArray):
 def eigvals(M: NDArray):
     """``np.linalg.eigvals`` over a stack, robust to LAPACK non-convergence."""
     return _batched(np.asarray(M), False)
+
+
+def eig_left_right(M: NDArray):
+    """``scipy.linalg.eig(M, left=True, right=True)`` of one matrix, retried shifted by
+    its mean eigenvalue when LAPACK does not converge (as :func:`eig`)."""
+    import scipy.linalg as sla
+
+    M = np.asarray(M)
+    try:
+        return sla.eig(M, left=True, right=True)
+    except np.linalg.LinAlgError:
+        s = np.trace(M) / M.shape[0]
+        lam, vl, vr = sla.eig(M - s * np.eye(M.shape[0]), left=True, right=True)
+        return lam + s, vl, vr
 
 
 def ldexp(A: NDArray, k) -> NDArray:

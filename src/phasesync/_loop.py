@@ -31,7 +31,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
-from ._linalg import match_poles
+from ._linalg import eigvals, match_poles
 from ._network import Network
 from ._tolerances import is_real_mode
 
@@ -219,7 +219,7 @@ def _block_radius(loop: ComponentLoop, eps: float, poles, dense_limit: int):
     A = loop.matrix(eps)
     npers = loop.n_persistent
     if A.shape[0] <= dense_limit:
-        lam = np.linalg.eigvals(A.toarray())
+        lam = eigvals(A.toarray())
         keep, worst = match_poles(lam, poles if loop.root else [])
         rest = lam[keep]
         return (float(np.abs(rest).max()) if rest.size else 0.0), worst, 0.0, "dense", True

@@ -32,7 +32,7 @@ import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize_scalar
 
-from ._linalg import exponent, ldexp
+from ._linalg import eigvals, exponent, ldexp
 from ._validate import as_matrix
 from .errors import MatrixError, NoPhaseError
 
@@ -220,7 +220,7 @@ def _cosquare_center(C: NDArray, tol: float = DEFAULT_TOL) -> float | None:
         return None
     if not np.all(np.isfinite(X)):
         return None
-    ang = np.sort(np.angle(np.linalg.eigvals(X)))
+    ang = np.sort(np.angle(eigvals(X)))
     gaps = np.diff(np.concatenate([ang, [ang[0] + 2 * np.pi]]))
     for k in np.argsort(-gaps):
         t0 = (ang[k] + gaps[k] / 2 - np.pi) / 2

@@ -14,6 +14,7 @@ import warnings
 import numpy as np
 
 from ._agents import mode_label
+from ._linalg import eigvals
 
 __all__ = [
     "literal",
@@ -256,7 +257,7 @@ def plot_aligned_ranges(panels, path=None):
             ax.fill(pts.real, pts.imag, alpha=0.25, color=c)
             ax.plot(np.append(pts.real, pts.real[0]), np.append(pts.imag, pts.imag[0]), "-",
                     color=c, lw=1.4, label=literal(label))
-            ev = np.linalg.eigvals(M)
+            ev = eigvals(M)
             ax.plot(ev.real, ev.imag, "o", color=c, ms=3)
             rmax = max(rmax, float(np.abs(pts).max()))
         rmax = rmax or 1.0

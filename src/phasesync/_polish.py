@@ -25,7 +25,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 from scipy.optimize import linprog
 
-from ._linalg import match_poles
+from ._linalg import eig_left_right, eigvals, match_poles
 
 __all__ = ["minimize_radius"]
 
@@ -40,16 +40,14 @@ WINDOW = 50
 
 def _spectrum(A: NDArray, poles: list[complex]):
     """Eigenvalues, right and left eigenvectors, with the persistent ones removed."""
-    import scipy.linalg as sla
-
-    lam, vl, vr = sla.eig(A, left=True, right=True)
+    lam, vl, vr = eig_left_right(A)
     keep, _ = match_poles(lam, poles)
     return lam[keep], vl[:, keep], vr[:, keep]
 
 
 def _radius_only(A: NDArray, poles: list[complex]) -> float:
     """The objective without eigenvectors."""
-    lam = np.linalg.eigvals(A)
+    lam = eigvals(A)
     keep, _ = match_poles(lam, poles)
     return float(np.abs(lam[keep]).max()) if keep.any() else 0.0
 
@@ -132,7 +130,11 @@ def minimize_radius(A0: NDArray, basis: list[NDArray], theta0: NDArray, poles: l
     while it < max_iter and time.perf_counter() - t_start < budget_s and delta > 1e-10:
         it += 1
         mod = np.abs(lam)
-        near = np.flatnonzero(mod >= r - 0.2 * max(1 - r, 1e-6) - 1e-12)
+        # the moduli within reach of the maximum; |lambda| has no gradient at 0 (a radius
+        # of 0 is the least there is: a single agent has no disagreement dynamics)
+        near = np.flatnonzero((mod >= r - 0.2 * max(1 - r, 1e-6) - 1e-12) & (mod > 0))
+        if near.size == 0:
+            break
         near = near[np.argsort(-mod[near])][:cap]
         den = np.einsum("ik,ik->k", vl[:, near].conj(), vr[:, near])
         yAx = fam.sandwich(vl[:, near], vr[:, near])  # y* A_p x: (d, k)

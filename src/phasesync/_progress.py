@@ -24,13 +24,15 @@ def enabled() -> bool:
 
 
 def bar(iterable: Iterable, desc: str, total: int | None = None) -> Iterable:
-    """``iterable`` wrapped in a tqdm bar when progress is on (unchanged otherwise)."""
+    """``iterable`` wrapped in a tqdm bar when progress is on (unchanged otherwise), on
+    a terminal only: in a log file a bar is carriage returns on the line of whatever
+    follows (a tester's ``grep -v it/s`` hid the error line)."""
     if not _STATE["bars"]:
         return iterable
     from tqdm import tqdm
 
     return tqdm(iterable, desc=desc, total=total, file=sys.stderr, leave=False,
-                mininterval=0.5, dynamic_ncols=True)
+                mininterval=0.5, dynamic_ncols=True, disable=None)
 
 
 @contextlib.contextmanager

@@ -30,6 +30,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
+from . import _linalg
 from ._phase import accretive_phases
 
 __all__ = ["balanced_aligner", "mode_spectrum_max", "best_gain", "GainSearch", "max_phase"]
@@ -99,7 +100,7 @@ def mode_spectrum_max(N: NDArray, K: NDArray, L_block, m: int) -> float:
     BD = sp.block_diag(list(N @ K), format="csr")
     Psi = (BD @ sp.kron(sp.csr_matrix(L_block), sp.eye(m), format="csr")).tocsr()
     if n * m <= 400:
-        return float(np.abs(np.linalg.eigvals(Psi.toarray())).max())
+        return float(np.abs(_linalg.eigvals(Psi.toarray())).max())
     try:
         v = spla.eigs(Psi, k=1, which="LM", tol=1e-6, return_eigenvectors=False,
                       maxiter=5000, v0=np.ones(n * m))

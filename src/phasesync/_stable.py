@@ -16,6 +16,7 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
+from ._linalg import eigvals
 from ._tolerances import UNIT_TOL
 from .errors import AgentError, ModeError, PhaseSyncError
 
@@ -78,7 +79,7 @@ class LinearStablePart:
         from ._hinf import hinf_norm
 
         A, B, C = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (A, B, C))
-        rho = float(np.abs(np.linalg.eigvals(A)).max()) if A.size else 0.0
+        rho = float(np.abs(eigvals(A)).max()) if A.size else 0.0
         if rho >= 1 - UNIT_TOL:
             raise ModeError(f"{name}: the stable part has spectral radius {rho:.6g} >= 1")
         try:
@@ -100,7 +101,7 @@ def split_state_space(A, B, C, name: str = "agent"):
         An eigenvalue outside the closed unit disk.
     """
     A = np.asarray(A, dtype=float)
-    lam = np.linalg.eigvals(A)
+    lam = eigvals(A)
     mod = np.abs(lam)
     if np.any(mod > 1 + UNIT_TOL):
         bad = lam[np.argmax(mod)]
