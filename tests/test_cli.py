@@ -370,3 +370,22 @@ def test_progress_bars_stay_out_of_a_log(tmp_path, monkeypatch, capsys):
     assert "tuning the controllers and the gain" in err  # the log is there
     assert "\r" not in err and "it/s" not in err
     assert err.splitlines()[-1] == "phasesync: error: planted failure in the gain search"
+
+
+def test_disagreement_legend_leaves_the_decay_visible():
+    """A decaying disagreement keeps its legend in the lower left, which the decay
+    leaves free (upper middle, where "best" put it among the reference lines, it
+    covered the curves); a flat one lets matplotlib choose."""
+    from types import SimpleNamespace
+
+    import matplotlib.pyplot as plt
+
+    from phasesync._plots import plot_disagreement
+
+    t = np.arange(400)
+    decaying = SimpleNamespace(steps=t, disagreement=0.98 ** t, sync_step=342)
+    flat = SimpleNamespace(steps=t, disagreement=1.0 + 0.1 * np.sin(t), sync_step=None)
+    for res, loc in ((decaying, 3), (flat, 0)):  # matplotlib's codes: 3 lower left, 0 best
+        fig = plot_disagreement(res, labels=["nonlinear"], radius=0.98, level=1e-3)
+        assert fig.axes[0].get_legend()._loc == loc
+        plt.close(fig)
