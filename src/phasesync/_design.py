@@ -90,12 +90,14 @@ HINF_SECONDS = 1.3e-8
 #: estimate exceeds half the physical memory is refused whatever the limit.
 HINF_BYTES = 192
 #: Blocks up to this many states use dense eigenvalues in the search (ARPACK above);
-#: the certificate uses dense ones up to ``phasesync._loop.DENSE_STATES``. Small
-#: networks' searches (14 states per agent with the longer FIRs) cluster many eigenvalues
-#: near the radius, where ARPACK restarts for ~1400 products: at 350 and 490 states the
-#: dense solve made designs of 25 and 35 agents 20-30 % faster; at 550 (one component of
-#: 55 agents, 3-tap FIRs) ARPACK was faster (3.9 s against 5.9 s).
-SEARCH_DENSE = 500
+#: the certificate uses dense ones up to ``phasesync._loop.DENSE_STATES``.
+SEARCH_DENSE = 300
+#: The same for the full search of small networks (longer FIRs, 14 states per agent):
+#: their loops cluster many eigenvalues near the radius, where ARPACK restarted for ~1400
+#: products, and dense solves made designs of 25 and 35 agents 20-30 % faster. On the
+#: 3-tap loops of larger networks ARPACK stays faster (blocks of 333-500 states: 100
+#: and 150 agents took 0.6 and 1.3 s longer with dense solves up to 500).
+SMALL_SEARCH_DENSE = 500
 #: Candidates of the gain search whose coarse grid is refined (golden section), the best
 #: by their coarse radius: 36 candidates of a 35-agent network took 540 dense
 #: evaluations, 252 of them the coarse grids.
@@ -661,6 +663,7 @@ def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[Alig
     nonfirst = [w for w in network.omegas[1:]]
     grid = [(c, e, f) for c in kinds for e in extras for f in rel_grid]
     coarse, refine = (7, 8) if search else (5, 4)
+    dense = SMALL_SEARCH_DENSE if search and small else SEARCH_DENSE
     pending = []  # every candidate's coarse gain grid, per group when each has its block
     for ch, ex, rel in progress_bar(grid, "gain search (candidates)"):
         scales = dict(_mode_scales(network, side, cond, ch.aligners))
@@ -676,7 +679,7 @@ def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[Alig
         groups = ([[lp for lp in loops_all if index[lp.agents[0]] == g]
                    for g in range(len(cond.groups))] if split else [loops_all])
         searches = [GainSearch(lambda x, loops=loops: disagreement_radius(
-            loops, side.omegas, m, x, SEARCH_DENSE).radius, 0.01, 2.0, coarse)
+            loops, side.omegas, m, x, dense).radius, 0.01, 2.0, coarse)
             for loops in groups]
         pending.append((ch, scales, ctrls, label, split, searches))
     # the golden-section refinement for the most promising candidates (by their coarse
