@@ -641,8 +641,9 @@ def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[Alig
     choices : list of AlignerChoice
         Aligner candidates (e.g. balanced and diversity-optimal).
     search : bool
-        Also try longer FIRs (+2 taps) and keep every candidate's gain search; without
-        it one candidate and a coarse gain search.
+        Also try longer FIRs (+2 taps), the other aligner kinds and mode scalings: every
+        candidate's gain on a coarse grid, the :data:`REFINED_CANDIDATES` best refined
+        by golden section. Without it one candidate and a shorter gain search.
     baseline : GainChoice, optional
         A coarser architecture's design (uniform for component-wise): its controllers,
         replicated per group, are a candidate too, so the result is never slower.
@@ -653,12 +654,12 @@ def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[Alig
         index[list(grp.agents)] = g
     blocks = _blocks_of_groups(side, cond)
     per_block = all(len(b) == 1 for b in blocks) and len(cond.groups) == len(blocks)
+    small = side.n * 10 <= SMALL_LOOP
     # longer FIRs for small loops: their free taps are what :func:`polish` tunes
-    extras = (0, 2) if search and side.n * 10 <= SMALL_LOOP else (0,)
+    extras = (0, 2) if search and small else (0,)
     kinds = choices if search else choices[:1]
     log = []
     cands = []
-    small = side.n * 10 <= SMALL_LOOP
     rel_grid = np.geomspace(0.1, 10.0, 9) if (search and small) else np.array([1.0])
     nonfirst = [w for w in network.omegas[1:]]
     grid = [(c, e, f) for c in kinds for e in extras for f in rel_grid]
