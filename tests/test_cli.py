@@ -97,7 +97,7 @@ def test_exit_codes_certified_infeasible_bad_input_internal(tmp_path, capsys, mo
 
 def test_names_are_data_in_report_and_figures(tmp_path):
     net = ps.paper_network()
-    odd = ["$\\alpha$|x", "new\nline", "*bold*", "<b>", "`tick`"]
+    odd = ["$\\alpha$|x", "new line", "*bold*", "<b>", "`tick`"]
     agents = [ps.Agent(nm, a.persistent, a.nonlinear, a.x0) for nm, a in zip(odd, net.agents,
                                                                                strict=True)]
     d = ps.design(ps.Network(agents, net.L, name="paper-section-vi"), search=False,
@@ -106,7 +106,7 @@ def test_names_are_data_in_report_and_figures(tmp_path):
     paths = _report.write_outputs(d, tmp_path / "o")
     text = (tmp_path / "o" / "report.md").read_text()
     row = next(ln for ln in text.splitlines() if ln.startswith("| 1 | new"))
-    assert row.startswith("| 1 | new line | 6 |")  # the newline did not break the table row
+    assert row.startswith("| 1 | new line | 6 |")
     assert "\\$\\\\alpha\\$\\|x" in text and "\\*bold\\*" in text and "\\<b\\>" in text
     assert all(p.exists() for p in paths.values())
     data = json.loads((tmp_path / "o" / "design.json").read_text())
@@ -389,3 +389,38 @@ def test_disagreement_legend_leaves_the_decay_visible():
         fig = plot_disagreement(res, labels=["nonlinear"], radius=0.98, level=1e-3)
         assert fig.axes[0].get_legend()._loc == loc
         plt.close(fig)
+
+
+@pytest.mark.parametrize("names, where", [
+    (["P1", "P1", "P3", "P4", "P5"], "agents[1].name: 'P1' is also the name of agents[0]"),
+    (["P1", "new\nline", "P3", "P4", "P5"], "agents[1].name: 'new\\nline' contains control"),
+    (["P1", "P2", "  ", "P4", "P5"], "agents[2].name: '  ' is empty or blank"),
+    (["P1", "P2", "P3", "P\u200b4", "P5"], "agents[3].name: 'P\\u200b4' contains an invisible"),
+    (["P1", "P2", "P3", "P4", "x" * 300], "agents[4].name: 'xxx"),
+])
+def test_python_networks_take_the_names_a_spec_takes(names, where):
+    """A network built from Python refuses the names a spec refuses (a tester dumped such
+    networks, and their specs did not load again): one line naming the agent."""
+    net = ps.paper_network()
+    agents = [ps.Agent(nm, a.persistent, a.nonlinear, a.x0) for nm, a in zip(names, net.agents,
+                                                                             strict=True)]
+    with pytest.raises(ps.errors.AgentError) as exc:
+        ps.Network(agents, net.L)
+    assert str(exc.value).startswith(where) and "\n" not in str(exc.value)
+
+
+def test_a_state_space_agent_with_a_stable_part_round_trips_its_initial_state():
+    """``x0`` of a state-space agent with a stable part is written in the coordinates of
+    the realization as given (the persistent state alone was written: the spec did not
+    load, and the stable part's state was lost); a stable part no spec form carries is
+    refused rather than dropped."""
+    a = ps.Agent.from_state_space("s", np.diag([1.0, 0.3]), [[1.0], [1.0]], [[2.0, 1.0]],
+                                  x0=[0.5, 0.2])
+    b = ps.Agent("r", ps.PersistentPart.from_residues({0.0: [[1.0]]}))
+    net = ps.Network([a, b], [[1.0, -1.0], [-1.0, 1.0]])
+    back = ps.loads_network(ps.dumps_network(net)).agents[0]
+    assert np.allclose(back.x0, a.x0, rtol=0, atol=1e-15)
+    assert np.allclose(back.stable.x0, a.stable.x0, rtol=0, atol=1e-15)
+    odd = ps.Agent("odd", b.persistent, stable=a.stable)
+    with pytest.raises(ps.errors.SpecError, match="'odd': a stable linear part beside"):
+        ps.dumps_network(ps.Network([odd, b], net.L))

@@ -15,10 +15,27 @@ from numpy.typing import NDArray
 
 from ._agents import MODE_TOL, Agent, mode_label
 from ._graph import validate_laplacian
+from ._schema import check_name, quote
 from ._validate import as_labels
-from .errors import GraphError, ModeError, PhaseSyncError
+from .errors import AgentError, GraphError, ModeError, PhaseSyncError, SpecError
 
 __all__ = ["Network"]
+
+
+def _check_names(agents) -> None:
+    """Agent names as a spec allows them (unique, visible, not blank, at most
+    ``MAX_NAME`` characters), so that every network a user builds can be written as a
+    spec and loaded again: ``AgentError`` naming the agent."""
+    seen: dict[str, int] = {}
+    for i, a in enumerate(agents):
+        try:
+            check_name(a.name, f"agents[{i}].name")
+        except SpecError as exc:
+            raise AgentError(str(exc)) from None
+        if a.name in seen:
+            raise AgentError(f"agents[{i}].name: {quote(a.name)} is also the name of "
+                             f"agents[{seen[a.name]}] (names must be unique)")
+        seen[a.name] = i
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,6 +75,7 @@ class Network:
         object.__setattr__(self, "agents", agents)
         if not agents:
             raise PhaseSyncError("a network needs at least one agent")
+        _check_names(agents)
         import networkx as nx
 
         if isinstance(self.L, nx.Graph):

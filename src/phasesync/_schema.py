@@ -20,7 +20,8 @@ from dataclasses import dataclass, field
 
 from .errors import SpecError
 
-__all__ = ["quote", "check", "SPEC", "MAX_NAME", "MAX_AGENTS", "MAX_ORDER", "MAX_ITEMS"]
+__all__ = ["quote", "check", "check_name", "SPEC", "MAX_NAME", "MAX_AGENTS", "MAX_ORDER",
+           "MAX_ITEMS"]
 
 #: Longest agent or network name (characters).
 MAX_NAME = 200
@@ -158,6 +159,13 @@ class String(Node):
             kind = ("control characters" if unicodedata.category(c) == "Cc" else
                     f"an invisible character U+{ord(c):04X} ({unicodedata.name(c, 'unnamed')})")
             _fail(path, f"{quote(x)} contains {kind}")
+
+
+def check_name(x, path: str) -> None:
+    """The spec's rules for a name (:class:`String`: a string of at most
+    :data:`MAX_NAME` characters, not blank, nothing invisible), for names given from
+    Python; ``SpecError`` naming ``path``."""
+    String().check(x, path)
 
 
 @dataclass(frozen=True)

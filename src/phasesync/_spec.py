@@ -285,6 +285,34 @@ def _plain(x):
     return np.asarray(x).tolist() if isinstance(x, np.ndarray) else x
 
 
+def _spec_x0(a, form: str, src: dict):
+    """The ``x0`` a spec holds for agent ``a``: the persistent part's state, or for a
+    state-space agent with a stable part the state of the realization as given,
+    ``T [x0_stable; x0_persistent]`` (the split of :meth:`Agent.from_state_space`; the
+    persistent state alone was written, which the loader refused and which lost the
+    stable part's state). ``SpecError`` for a stable part no spec form carries."""
+    from ._stable import split_state_space
+
+    stable = a.stable
+    if stable is not None and form == "residues":
+        raise SpecError(f"agent {quote(a.name)}: a stable linear part beside a persistent part "
+                        "given by residues cannot be written in a spec (give the agent as "
+                        "state space or transfer-function terms)")
+    if stable is None or form != "state_space":
+        if stable is not None and np.any(np.asarray(stable.x0) != 0):
+            raise SpecError(f"agent {quote(a.name)}: the stable part's initial state cannot be "
+                            "written with transfer-function terms (they start at rest)")
+        return None if a.x0 is None else np.asarray(a.x0, dtype=float)
+    zs = np.zeros(stable.order) if stable.x0 is None or np.size(stable.x0) == 0 \
+        else np.asarray(stable.x0, dtype=float)
+    zp = np.zeros(a.persistent.order) if a.x0 is None else np.asarray(a.x0, dtype=float)
+    if a.x0 is None and not np.any(zs):
+        return None
+    A, B, C = (np.asarray(src[k], dtype=float) for k in ("A", "B", "C"))
+    T, k = split_state_space(A, B, C, a.name)
+    return T @ np.concatenate([zs, zp])
+
+
 def _agent_doc(a) -> dict:
     src = a.persistent.source
     form = src.get("form", "state_space")
@@ -297,8 +325,9 @@ def _agent_doc(a) -> dict:
     else:
         pers["terms"] = [{"num": _plain(t["num"]), "den": _plain(t["den"])} for t in src["terms"]]
     doc: dict = {"name": a.name}
-    if a.x0 is not None:
-        doc["x0"] = np.asarray(a.x0, dtype=float).tolist()
+    x0 = _spec_x0(a, form, src)
+    if x0 is not None:
+        doc["x0"] = x0.tolist()
     doc["persistent"] = pers
     if a.nonlinear is not None:
         doc["nonlinear"] = {"kind": a.nonlinear.kind,
