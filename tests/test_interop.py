@@ -124,3 +124,18 @@ def test_sampling_time_from_the_spec(tmp_path):
     assert d.closed_loop().dt == 0.25 and d.closed_loop(dt=2.0).dt == 2.0
     with pytest.raises(ps.errors.SpecError, match="network.dt"):
         ps.loads_network(text.replace("dt = 0.25", "dt = -1.0"))
+
+
+def test_networkx_node_labels_come_back():
+    """A network built from a digraph with labels 'a', 'b', 'c' gives those labels back
+    from ``to_networkx`` (they came back as 0, 1, 2), edges and weights included."""
+    import networkx as nx
+
+    net0 = ps.paper_network()
+    G = nx.DiGraph()
+    G.add_weighted_edges_from([("a", "b", 2.0), ("b", "c", 0.5), ("c", "a", 1.5)])
+    agents = list(net0.agents[:3])
+    back = ps.Network(agents, G).to_networkx()
+    assert sorted(back.nodes) == ["a", "b", "c"]
+    assert {(u, v, d["weight"]) for u, v, d in back.edges(data=True)} == {
+        ("a", "b", 2.0), ("b", "c", 0.5), ("c", "a", 1.5)}

@@ -113,3 +113,14 @@ def test_agent_permutation_invariance():
     perm_net = Network([net.agents[i] for i in p], L)
     res = simulate(perm_net, taps, 60, x0=x0[p])
     np.testing.assert_allclose(res.y, ref.y[:, p], atol=1e-12)
+
+
+def test_simulation_result_repr_is_one_short_line():
+    """The repr states sizes and outcome, not the trajectories (a tester's console filled
+    with arrays)."""
+    import phasesync as ps
+
+    r = ps.simulate(ps.paper_network(), np.zeros((1, 2, 2)), 300, seed=1)
+    text = repr(r)
+    assert "\n" not in text and len(text) < 200
+    assert text.startswith("SimulationResult(300 steps stored, 5 agents, m = 2")

@@ -204,7 +204,7 @@ def test_killing_a_worker_loses_nothing(tmp_path, cluster):
     t.join(400)  # returns as soon as the sweep ends; generous for a loaded machine
     assert not t.is_alive()
     df = result["df"]
-    assert len(df) == 12 and not df.attrs["failed"]
+    assert len(df) == 12 and not df.attrs["failed"], (len(df), df.attrs["failed"])
     assert sw.finished_keys(out) == {p["key"] for p in sw.load_sweep(spec).points()}
     for name, data in before.items():
         assert (store / name).read_bytes() == data
@@ -243,3 +243,30 @@ def test_missing_optional_packages_give_the_install_command(monkeypatch):
     with pytest.raises(ps.errors.PhaseSyncError, match=r"phasesync\[sweep\]") as info:
         require_sweep_packages()
     assert "pandas" in str(info.value) and "\n" not in str(info.value)
+
+
+def test_a_point_lost_once_is_run_again_and_a_point_lost_twice_is_reported(tmp_path,
+                                                                           monkeypatch):
+    """A point whose task comes back without its row (its worker died as it sent the
+    result, or dask's own retries ran out) is submitted once more under a new task key;
+    lost again, it is reported in ``failed`` and left out of the store (a rerun resumes
+    it). An in-process cluster runs a stand-in ``run_point``."""
+    log = tmp_path / "calls.txt"  # the task is pickled: count its calls in a file
+
+    def flaky(p):
+        with open(log, "a") as f:
+            f.write(p["key"] + "\n")
+        if p["key"] == "b" or (p["key"] == "a" and log.read_text().split().count("a") == 1):
+            raise OSError("connection to the worker closed")
+        return {"key": p["key"], "value": 1.0}
+
+    monkeypatch.setattr(sw, "run_point", flaky)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=":0") as c, \
+            distributed.Client(c) as client:
+        failed = sw._execute(client, [{"key": k} for k in ("a", "b", "c")], tmp_path / "o",
+                             0, False)
+    calls = log.read_text().split()
+    assert {k: calls.count(k) for k in "abc"} == {"a": 2, "b": 2, "c": 1}
+    assert [k for k, _ in failed] == ["b"] and "connection to the worker closed" in failed[0][1]
+    assert sw.finished_keys(tmp_path / "o") == {"a", "c"}

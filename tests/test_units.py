@@ -157,3 +157,22 @@ def test_output_channels_beyond_double_precision_are_refused():
     net = ps.paper_network()
     with pytest.raises(ps.errors.PhaseSyncError, match="output channels"):
         ps.design(_outputs_in(net, np.diag([1.0, 1e-200])), search=False)
+
+
+def test_a_residue_in_other_units_per_channel_is_not_rank_deficient():
+    """The residue rank is judged in balanced channel units: ``diag(1, 1e-9)`` is the
+    identity with its second output in other units (it was refused as "rank 1"), while
+    ``[[1, 1], [1, 1 + 1e-9]]`` (condition 4e9 in any units) is still refused. A channel
+    in units 1e6 or 1e9 smaller gives the same design (the outputs are balanced)."""
+    ps.PersistentPart.from_residues({0.0: np.diag([1.0, 1e-9])})
+    with pytest.raises(ps.errors.ModeError, match="rank 1 < m = 2"):
+        ps.PersistentPart.from_residues({0.0: np.array([[1.0, 1.0], [1.0, 1.0 + 1e-9]])})
+    net = ps.paper_network()
+    radii = []
+    for c in (1e6, 1e9):
+        S = np.diag([1.0, c])
+        agents = [ps.Agent(a.name, ps.PersistentPart.from_residues(
+            {float(w): S @ a.persistent.residue(w) for w in a.persistent.omegas}), a.nonlinear)
+            for a in net.agents]
+        radii.append(ps.design(ps.Network(agents, net.L), search=False).radius)
+    assert radii[0] == pytest.approx(radii[1], rel=0, abs=1e-10)

@@ -24,7 +24,7 @@ import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 
 from . import _tolerances as _tol
-from ._linalg import eig
+from ._linalg import eig, equilibrated
 from ._tolerances import MODE_TOL, UNIT_TOL, is_real_mode, numerical_rank, snap_mode
 from ._validate import as_matrix
 from .errors import AgentError, ModeError
@@ -265,8 +265,9 @@ class PersistentPart:
             if real_pole and np.any(np.abs(Nm.imag) > 0):
                 raise AgentError(f"{name}: modes[{k}].residue: the residue at "
                                  f"{mode_label(w)} must be real")
-            if _rank(Nm) < m:
-                raise ModeError(f"{name}: modes[{k}].residue: rank {_rank(Nm)} < m = "
+            rank = _rank(equilibrated(Nm))  # in balanced units of the channels
+            if rank < m:
+                raise ModeError(f"{name}: modes[{k}].residue: rank {rank} < m = "
                                 f"{m}: the mode would not have multiplicity m")
             angles.append(snap_mode(w))
             res.append(Nm)

@@ -309,7 +309,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "leader-follower tree: every agent its own component)")
     g.add_argument("--m", type=int, default=2, help="inputs = outputs per agent")
     g.add_argument("--diversity", default="0.3",
-                   help="phase spread of the residues per mode (one value or 'a,b')")
+                   help="phase spread of the residues per mode (one value or 'a,b') in "
+                        "[0, pi): an upper bound of the diversity; from pi/2 on no single "
+                        "aligner aligns the agents (sets for clustering and 4C; sweeps take "
+                        "[0, pi/2))")
     g.add_argument("--nonlinear", default="saturation:0.01",
                    help="KIND[:GAIN] of every agent's nonlinear part, 'mixed:GAIN', or none")
     g.add_argument("--seed", type=int, default=0)

@@ -159,15 +159,19 @@ def laplacian_from_networkx(G, weight: str = "weight"):
 
 def network_to_networkx(net):
     """The network's digraph: node ``i`` (attribute ``name``), edge ``j -> i`` with
-    ``weight = a_ij``; graph attribute ``name``."""
+    ``weight = a_ij``; graph attribute ``name``. A network built from a networkx graph
+    gets that graph's node labels back (``meta["nodes"]``, :func:`laplacian_from_networkx`);
+    a spec keeps the agents' names, not such labels."""
     import networkx as nx
     import scipy.sparse as sp
 
     L = sp.coo_matrix(net.laplacian(dense=False))
     G = nx.DiGraph(name=net.name)
+    given = net.meta.get("nodes")
+    label = list(given) if given is not None and len(given) == net.n else list(range(net.n))
     for i, a in enumerate(net.agents):
-        G.add_node(i, name=a.name)
+        G.add_node(label[i], name=a.name)
     for i, j, v in zip(L.row, L.col, L.data, strict=True):
         if i != j and v != 0:
-            G.add_edge(int(j), int(i), weight=float(-v))
+            G.add_edge(label[int(j)], label[int(i)], weight=float(-v))
     return G

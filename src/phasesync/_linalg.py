@@ -17,7 +17,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["eig", "eigvals", "eig_left_right", "ldexp", "exponent", "match_poles"]
+__all__ = ["eig", "eigvals", "eig_left_right", "ldexp", "exponent", "match_poles",
+           "equilibrated"]
 
 
 def _shifted(M: NDArray, vectors: bool):
@@ -112,3 +113,17 @@ def match_poles(lam: NDArray, poles) -> tuple[NDArray, float]:
         worst = max(worst, float(d[k]))
         keep[k] = False
     return keep, worst
+
+
+def equilibrated(M: NDArray, sweeps: int = 4) -> NDArray:
+    """``D_1 M D_2`` with power-of-two diagonals (exact) that bring every row and column
+    norm of ``M`` near 1, a few alternating sweeps: what a rank or a conditioning looks
+    like in balanced units (``diag(1, 1e-9)`` is the identity in other units of its
+    second channel, not a rank-one matrix)."""
+    A = np.array(M, copy=True)
+    for _ in range(sweeps):
+        rows = np.linalg.norm(A, axis=1)
+        A = ldexp(A, -exponent(rows)[:, None])
+        cols = np.linalg.norm(A, axis=0)
+        A = ldexp(A, -exponent(cols)[None, :])
+    return A

@@ -68,6 +68,15 @@ class SimulationResult:
     sync_step: int | None
     sync_tol: float = SYNC_TOL
 
+    def __repr__(self) -> str:
+        """One line: the sizes and the outcome (the trajectories are arrays of ``T n m``
+        numbers, which the dataclass's repr printed whole)."""
+        T, n, m = self.y.shape
+        sync = (f"synchronized from step {self.sync_step}" if self.synchronized
+                else "not synchronized")
+        return (f"SimulationResult({T} steps stored, {n} agents, m = {m}, {sync} "
+                f"(relative disagreement <= {self.sync_tol:g}))")
+
     def plot_outputs(self, **kw):
         """Outputs per component (see :func:`phasesync._plots.plot_outputs`)."""
         from ._plots import plot_outputs

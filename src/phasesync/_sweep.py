@@ -602,10 +602,14 @@ def _execute(client, todo: list[dict], out, retries: int, progress: bool) -> lis
     run = uuid.uuid4().hex[:8]  # task keys unique to this run: a shared scheduler may still
     # hold the tasks of an earlier run of the same points
 
-    def submit(p):
-        f = client.submit(run_point, p, key=f"phasesync-sweep-{p['key']}-{run}",
-                          retries=retries, pure=False)
+    point_of: dict = {}
+    resubmitted: set = set()
+
+    def submit(p, again: bool = False):
+        f = client.submit(run_point, p, key=f"phasesync-sweep-{p['key']}-{run}"
+                          + ("-again" if again else ""), retries=retries, pure=False)
         keys[f.key] = p["key"]
+        point_of[f.key] = p
         return f
 
     # results travel with the completion (no later fetch from a worker that may be gone)
@@ -616,7 +620,16 @@ def _execute(client, todo: list[dict], out, retries: int, progress: bool) -> lis
               file=sys.stderr) as bar:
         for fut, row in ac:
             if fut.status != "finished" or not isinstance(row, dict):
-                failed.append((keys[fut.key], f"{type(row).__name__}: {row}"[:300]))
+                key = keys[fut.key]
+                if key not in resubmitted:
+                    # lost with its worker (killed, its connection closed while it sent
+                    # the result): once more under a new task key, then it counts as
+                    # failed (a rerun of the sweep resumes it)
+                    resubmitted.add(key)
+                    ac.add(submit(point_of[fut.key], again=True))
+                    fut.release()
+                    continue
+                failed.append((key, f"{type(row).__name__}: {row}"[:300]))
             else:
                 write_point(out, row)
             fut.release()
