@@ -139,3 +139,20 @@ def test_networkx_node_labels_come_back():
     assert sorted(back.nodes) == ["a", "b", "c"]
     assert {(u, v, d["weight"]) for u, v, d in back.edges(data=True)} == {
         ("a", "b", 2.0), ("b", "c", 0.5), ("c", "a", 1.5)}
+
+
+def test_agent_from_control_splits_off_the_stable_poles():
+    """``Agent.from_control`` of ``1/(z-1) + 0.3/(z-0.5)``: the pole 0.5 becomes the
+    stable linear part (gain 0.3 / 0.5), the mode 1 the persistent part (it failed with
+    "terms[0]: pole 0.5 ..."); a state-space system is split the same way, and a purely
+    persistent transfer function keeps its own realization."""
+    z = control.tf([1, 0], [1], True)
+    a = ps.Agent.from_control(1 / (z - 1) + 0.3 / (z - 0.5), "a")
+    assert a.persistent.omegas.tolist() == [0.0] and a.stable.order == 1
+    assert a.stable.gain == pytest.approx(0.6, rel=1e-5)
+    assert np.allclose(a.persistent.residue(0.0), [[1.0]])
+    s = control.ss(1 / (z - 1) + 0.3 / (z - 0.5))
+    b = ps.Agent.from_control(s, "b")
+    assert b.stable.order == 1 and np.allclose(b.persistent.residue(0.0), [[1.0]])
+    c = ps.Agent.from_control(1 / (z - 1), "c")
+    assert c.stable is None and np.allclose(c.persistent.residue(0.0), [[1.0]])

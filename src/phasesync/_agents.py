@@ -501,8 +501,34 @@ class Agent:
 
     @classmethod
     def from_control(cls, sys, name: str = "agent", nonlinear=None, x0=None) -> Agent:
-        """An agent whose persistent part is a python-control discrete-time system."""
-        return cls(name, PersistentPart.from_control(sys, name=name), nonlinear, x0)
+        """An agent from a python-control discrete-time system, its poles inside the unit
+        disk split off as a stable linear part (as :meth:`from_state_space` does): a
+        ``StateSpace`` directly, a ``TransferFunction`` with such poles through its
+        realization (``control.ss``; ``x0`` is then that realization's state). Without
+        them, or where python-control cannot realize it (MIMO without Slycot), the
+        transfer function is read term by term (:meth:`PersistentPart.from_control`).
+
+        Examples
+        --------
+        >>> import control
+        >>> z = control.tf([1, 0], [1], True)
+        >>> a = Agent.from_control(1 / (z - 1) + 0.3 / (z - 0.5), "a")
+        >>> a.persistent.omegas.tolist(), a.stable.order
+        ([0.0], 1)
+        """
+        import control
+
+        if not control.isdtime(sys, strict=True):
+            raise AgentError(f"{name}: the system must be discrete-time (dt=True or dt>0)")
+        if isinstance(sys, control.TransferFunction):
+            inside = np.abs(np.asarray(sys.poles())) < 1 - UNIT_TOL
+            try:
+                if not inside.any():  # persistent only: x0 in the terms' own realization
+                    raise ValueError
+                sys = control.ss(sys)
+            except Exception:  # noqa: BLE001 - python-control's MIMO realization needs Slycot
+                return cls(name, PersistentPart.from_control(sys, name=name), nonlinear, x0)
+        return cls.from_state_space(name, sys.A, sys.B, sys.C, sys.D, nonlinear, x0)
 
     @property
     def m(self) -> int:
