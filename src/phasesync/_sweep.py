@@ -589,7 +589,9 @@ def _client(scheduler, workers):
 
 
 def _execute(client, todo: list[dict], out, retries: int, progress: bool) -> list:
-    """Submit the points (a window at a time), write each result as it finishes."""
+    """Submit the points (a window at a time), write each result as it finishes; a
+    point whose task comes back without its row is submitted once more (a new task key),
+    lost again it is returned in the failures ``(key, error)``."""
     import uuid
 
     from distributed import as_completed
@@ -598,17 +600,15 @@ def _execute(client, todo: list[dict], out, retries: int, progress: bool) -> lis
     n_workers = max(1, len(client.scheduler_info().get("workers", {})))
     window = max(16, 4 * n_workers)
     pending = iter(todo)
-    keys = {}
     run = uuid.uuid4().hex[:8]  # task keys unique to this run: a shared scheduler may still
     # hold the tasks of an earlier run of the same points
 
-    point_of: dict = {}
+    point_of: dict = {}  # task key -> its point
     resubmitted: set = set()
 
     def submit(p, again: bool = False):
         f = client.submit(run_point, p, key=f"phasesync-sweep-{p['key']}-{run}"
                           + ("-again" if again else ""), retries=retries, pure=False)
-        keys[f.key] = p["key"]
         point_of[f.key] = p
         return f
 
@@ -620,7 +620,7 @@ def _execute(client, todo: list[dict], out, retries: int, progress: bool) -> lis
               file=sys.stderr) as bar:
         for fut, row in ac:
             if fut.status != "finished" or not isinstance(row, dict):
-                key = keys[fut.key]
+                key = point_of[fut.key]["key"]
                 if key not in resubmitted:
                     # lost with its worker (killed, its connection closed while it sent
                     # the result): once more under a new task key, then it counts as
