@@ -53,14 +53,14 @@ def test_crawling_stops_after_the_progress_window(monkeypatch):
 
 
 def test_sparse_family_matches_the_dense_sums():
-    """``_SparseFamily``: ``A(theta)`` and the sandwiches ``y_k^* A_p x_k`` (the SLP's
+    """``AffineFamily``: ``A(theta)`` and the sandwiches ``y_k^* A_p x_k`` (the SLP's
     gradients) against the dense ``tensordot`` and ``einsum``."""
     rng = np.random.default_rng(4)
     n, d, k = 30, 5, 4
     A0 = rng.standard_normal((n, n))
     basis = [np.where(rng.random((n, n)) < 0.05, rng.standard_normal((n, n)), 0.0)
              for _ in range(d)]
-    fam = P._SparseFamily(A0, basis)
+    fam = P.AffineFamily(A0, basis)
     th = rng.standard_normal(d)
     Ap = np.stack(basis)
     assert np.allclose(fam.matrix(th), A0 + np.tensordot(th, Ap, axes=1), rtol=0, atol=1e-13)

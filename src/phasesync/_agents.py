@@ -521,13 +521,15 @@ class Agent:
         if not control.isdtime(sys, strict=True):
             raise AgentError(f"{name}: the system must be discrete-time (dt=True or dt>0)")
         if isinstance(sys, control.TransferFunction):
-            inside = np.abs(np.asarray(sys.poles())) < 1 - UNIT_TOL
-            try:
-                if not inside.any():  # persistent only: x0 in the terms' own realization
-                    raise ValueError
-                sys = control.ss(sys)
-            except Exception:  # noqa: BLE001 - python-control's MIMO realization needs Slycot
+            realized = None
+            if np.any(np.abs(np.asarray(sys.poles())) < 1 - UNIT_TOL):
+                try:
+                    realized = control.ss(sys)
+                except Exception:  # noqa: BLE001 - a MIMO realization needs Slycot
+                    realized = None
+            if realized is None:  # persistent only (x0 in the terms' own realization)
                 return cls(name, PersistentPart.from_control(sys, name=name), nonlinear, x0)
+            sys = realized
         return cls.from_state_space(name, sys.A, sys.B, sys.C, sys.D, nonlinear, x0)
 
     @property

@@ -145,10 +145,9 @@ def _balance(mats: list[NDArray], sweeps: int = 4) -> tuple[NDArray, NDArray]:
         top = float(a.max()) if a.size else 0.0
         if top > 0 and np.isfinite(top):
             mags.append(a / top)
-    r = np.zeros(m, dtype=int)
-    c = np.zeros(m, dtype=int)
+    zero = np.zeros(m, dtype=int)
     if not mags:
-        return r, c
+        return zero, zero.copy()
     M = np.stack(mags)  # (n, m, m) magnitudes, each member's largest 1
 
     def spread(v):
@@ -157,14 +156,8 @@ def _balance(mats: list[NDArray], sweeps: int = 4) -> tuple[NDArray, NDArray]:
 
     rows0, cols0 = M.max(axis=(0, 2)), M.max(axis=(0, 1))
     if spread(rows0) <= BALANCE_SPREAD and spread(cols0) <= BALANCE_SPREAD:
-        return r, c
-    for _ in range(sweeps):
-        S = np.ldexp(M, r[None, :, None] + c[None, None, :])
-        rows = S.max(axis=(0, 2))
-        r -= _linalg.exponent(rows)
-        S = np.ldexp(M, r[None, :, None] + c[None, None, :])
-        cols = S.max(axis=(0, 1))
-        c -= _linalg.exponent(cols)
+        return zero, zero.copy()
+    r, c = _linalg.balance_exponents(M, sweeps)
     shift = int(np.round(np.mean(r) - np.mean(c)) // 2)  # a common factor is arbitrary
     return r - shift, c + shift
 

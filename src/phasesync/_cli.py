@@ -113,7 +113,7 @@ def _about(spec):
 def _cmd_generate(args) -> int:
     from pathlib import Path
 
-    from ._generate import GRAPH_FAMILIES, diversity_values, random_network
+    from ._generate import GRAPH_FAMILIES, default_components, diversity_values, random_network
     from ._spec import MAX_SPEC_BYTES, dumps_network
     from ._validate import as_count
 
@@ -132,7 +132,7 @@ def _cmd_generate(args) -> int:
                                  f"{n} components (every agent its own); leave it out")
         comps = n
     elif args.components is None:
-        comps = min(3, n)
+        comps = default_components(n)
     else:
         comps = as_count(args.components, "--components", low=1, high=n)
     m = as_count(args.m, "--m", low=1)

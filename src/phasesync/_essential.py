@@ -193,7 +193,6 @@ def left_null_vector(L, tol: float = 1e-14, max_iter: int = 100000) -> NDArray:
         # the normalisation with the step's change and the next product's input
         pieces = reduction_cuts(n)
         LT = RowBlocks(L.T, rows=pieces)
-        at = {a: k for k, (a, _) in enumerate(pieces)}
         dinv = 1.0 / d
         step = max(tol, 1e-11)
         pi, new = np.full(n, 1.0 / n), np.empty(n)
@@ -201,7 +200,7 @@ def left_null_vector(L, tol: float = 1e-14, max_iter: int = 100000) -> NDArray:
         moved: dict = {}
 
         def update(a: int, c: int) -> tuple:
-            y = LT.blocks[at[a]] @ x
+            y = LT.at(a) @ x
             np.multiply(y, -0.9, out=new[a:c])
             new[a:c] += pi[a:c]
             return (np.array([new[a:c].sum()]),)
@@ -263,7 +262,6 @@ class _PencilOps:
         self.n = Ms.shape[0]
         first = RowBlocks(A)  # on threads when large; A^T by the same row pieces
         self.mats = [first, RowBlocks(A.T, rows=first.rows)]
-        self._piece = {r[0]: k for k, r in enumerate(first.rows)}
         self.calls = 0
 
     def astype(self, dtype) -> _PencilOps:
@@ -271,7 +269,6 @@ class _PencilOps:
         out = object.__new__(_PencilOps)
         out.dtype, out.n, out.calls = np.dtype(dtype), self.n, 0
         out.mats = [M.astype(dtype) for M in self.mats]
-        out._piece = self._piece
         return out
 
     def _pair(self, X: NDArray) -> tuple[NDArray, NDArray]:
@@ -287,8 +284,7 @@ class _PencilOps:
         A, AT = self.mats
 
         def work(a: int, c: int) -> None:
-            k = self._piece[a]
-            np.add(A.blocks[k] @ X, AT.blocks[k] @ X, out=Y[a:c])
+            np.add(A.at(a) @ X, AT.at(a) @ X, out=Y[a:c])
             Y[a:c] *= 0.5
 
         on_cuts(work, self.n, cuts=A.rows)
@@ -316,8 +312,7 @@ class _PencilOps:
         A, AT = self.mats
 
         def work(a: int, c: int) -> None:
-            k = self._piece[a]
-            Y1, Y2 = A.blocks[k] @ X, AT.blocks[k] @ X
+            Y1, Y2 = A.at(a) @ X, AT.at(a) @ X
             N = N_out[:, a:c]
             np.add(Y1.T, Y2.T, out=N)
             N *= 0.5
@@ -527,12 +522,8 @@ class _FlowBound:
         if depth.max() >= self.MAX_DEPTH:  # the flow is summed level by level below
             self.ok = False
             return
-        # children grouped by depth, deepest first: the BFS order reversed (sorted
-        # should an implementation not visit level by level)
-        dc = depth[child[::-1]]
-        srt = np.arange(child.size)[::-1]
-        if np.any(np.diff(dc) > 0):
-            srt = srt[np.argsort(-dc, kind="stable")]
+        # children grouped by depth, deepest first
+        srt = np.argsort(-depth[child], kind="stable")
         self.child, self.par, self.w = child[srt], par[srt], w[srt]
         self.cuts = np.flatnonzero(np.diff(depth[self.child])) + 1
         self.root = root

@@ -27,6 +27,7 @@ __all__ = [
     "diversity_values",
     "random_agents",
     "random_network",
+    "default_components",
     "planted_family_network",
     "unitary_perturbation",
 ]
@@ -331,6 +332,12 @@ def random_agents(n: int, m: int = 2, omegas=(0.0, np.pi / 4), diversity=0.3, se
     return agents
 
 
+def default_components(n: int) -> int:
+    """Strongly connected components of a generated network unless told: 3, or ``n``
+    when there are fewer agents (:func:`random_network`, ``phasesync generate``)."""
+    return min(3, n)
+
+
 def random_network(n: int, m: int = 2, omegas=(0.0, np.pi / 4), components: int | None = None,
                    graph: str = "ring_chords", diversity=0.3, seed=0,
                    weights: tuple[float, float] = (0.5, 2.0), chords: int = 2,
@@ -350,7 +357,7 @@ def random_network(n: int, m: int = 2, omegas=(0.0, np.pi / 4), components: int 
 
     rng = as_rng(seed)
     if components is None:
-        components = min(3, as_count(n, "n", low=1))
+        components = default_components(as_count(n, "n", low=1))
     edges = random_graph(n, graph, components, rng, weights, chords)
     agents = random_agents(n, m, omegas, diversity, rng, nonlinear=nonlinear)
     L = laplacian_matrix(adjacency_from_edges([(u, v, w) for u, v, w in edges], n=n),

@@ -18,15 +18,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["eig", "eigvals", "eig_left_right", "ldexp", "exponent", "match_poles",
-           "equilibrated"]
+           "balance_exponents", "equilibrated"]
 
 
-def _shifted(M: NDArray, vectors: bool):
+def _shifted(M: NDArray, fn):
+    """``fn`` (an eigen-decomposition of one matrix: eigenvalues, or eigenvalues first in
+    a tuple) of ``M`` shifted by its mean eigenvalue, the eigenvalues moved back."""
     m = M.shape[-1]
     s = np.trace(M) / m
-    out = np.linalg.eig(M - s * np.eye(m)) if vectors else np.linalg.eigvals(M - s * np.eye(m))
-    if vectors:
-        return out[0] + s, out[1]
+    out = fn(M - s * np.eye(m))
+    if isinstance(out, tuple):
+        return (out[0] + s, *out[1:])
     return out + s
 
 
@@ -36,7 +38,7 @@ def _batched(M: NDArray, vectors: bool):
         return fn(M)
     except np.linalg.LinAlgError:
         if M.ndim == 2:
-            return _shifted(M, vectors)
+            return _shifted(M, fn)
     flat = M.reshape(-1, *M.shape[-2:])
     lam = np.empty(flat.shape[:-1], dtype=complex)
     V = np.empty(flat.shape, dtype=complex)
@@ -44,7 +46,7 @@ def _batched(M: NDArray, vectors: bool):
         try:
             r = fn(flat[t])
         except np.linalg.LinAlgError:
-            r = _shifted(flat[t], vectors)
+            r = _shifted(flat[t], fn)
         if vectors:
             lam[t], V[t] = r
         else:
@@ -75,13 +77,14 @@ def eig_left_right(M: NDArray):
     its mean eigenvalue when LAPACK does not converge (as :func:`eig`)."""
     import scipy.linalg as sla
 
+    def fn(A):
+        return sla.eig(A, left=True, right=True)
+
     M = np.asarray(M)
     try:
-        return sla.eig(M, left=True, right=True)
+        return fn(M)
     except np.linalg.LinAlgError:
-        s = np.trace(M) / M.shape[0]
-        lam, vl, vr = sla.eig(M - s * np.eye(M.shape[0]), left=True, right=True)
-        return lam + s, vl, vr
+        return _shifted(M, fn)
 
 
 def ldexp(A: NDArray, k) -> NDArray:
@@ -115,15 +118,22 @@ def match_poles(lam: NDArray, poles) -> tuple[NDArray, float]:
     return keep, worst
 
 
-def equilibrated(M: NDArray, sweeps: int = 4) -> NDArray:
-    """``D_1 M D_2`` with power-of-two diagonals (exact) that bring every row and column
-    norm of ``M`` near 1, a few alternating sweeps: what a rank or a conditioning looks
-    like in balanced units (``diag(1, 1e-9)`` is the identity in other units of its
-    second channel, not a rank-one matrix)."""
-    A = np.array(M, copy=True)
+def balance_exponents(S: NDArray, sweeps: int = 4) -> tuple[NDArray, NDArray]:
+    """Exponents ``(r, c)`` of ``diag(2^r) S_i diag(2^c)`` that equilibrate the largest
+    entries of the rows and columns of a stack ``S`` (``(k, m, m)`` magnitudes) by
+    alternating sweeps (LAPACK ``geequ`` style), exact in floating point."""
+    m = S.shape[-1]
+    r = np.zeros(m, dtype=int)
+    c = np.zeros(m, dtype=int)
     for _ in range(sweeps):
-        rows = np.linalg.norm(A, axis=1)
-        A = ldexp(A, -exponent(rows)[:, None])
-        cols = np.linalg.norm(A, axis=0)
-        A = ldexp(A, -exponent(cols)[None, :])
-    return A
+        r -= exponent(np.ldexp(S, r[None, :, None] + c[None, None, :]).max(axis=(0, 2)))
+        c -= exponent(np.ldexp(S, r[None, :, None] + c[None, None, :]).max(axis=(0, 1)))
+    return r, c
+
+
+def equilibrated(M: NDArray, sweeps: int = 4) -> NDArray:
+    """``D_1 M D_2`` with the power-of-two diagonals of :func:`balance_exponents`: what a
+    rank or a conditioning looks like in balanced units (``diag(1, 1e-9)`` is the
+    identity in other units of its second channel, not a rank-one matrix)."""
+    r, c = balance_exponents(np.abs(np.asarray(M))[None], sweeps)
+    return ldexp(np.asarray(M), r[:, None] + c[None, :])

@@ -27,7 +27,7 @@ from scipy.optimize import linprog
 
 from ._linalg import eig_left_right, eigvals, match_poles
 
-__all__ = ["minimize_radius"]
+__all__ = ["minimize_radius", "AffineFamily"]
 
 #: Fractions of an infeasible LP step tried before the trust region shrinks (the
 #: linearised phase condition overshoots its boundary; on the paper's network 181 of
@@ -52,7 +52,7 @@ def _radius_only(A: NDArray, poles: list[complex]) -> float:
     return float(np.abs(lam[keep]).max()) if keep.any() else 0.0
 
 
-class _SparseFamily:
+class AffineFamily:
     """``A(theta) = A_0 + sum_p theta_p A_p`` with the ``A_p`` held by their nonzero
     entries (a closed loop's parameter touches about 1 % of it: at 350 states and 20
     parameters the dense ``tensordot`` took 10 ms per matrix)."""
@@ -115,7 +115,7 @@ def minimize_radius(A0: NDArray, basis: list[NDArray], theta0: NDArray, poles: l
     iterations : int
     """
     t_start = time.perf_counter()
-    fam = _SparseFamily(A0, basis)
+    fam = AffineFamily(A0, basis)
     theta = np.asarray(theta0, dtype=float).copy()
     scale = max(float(np.abs(theta).max()), 1e-300)
 

@@ -81,15 +81,22 @@ class RowBlocks:
         self.blocks = [sp.csr_matrix((M.data[ip[a]:ip[b]], M.indices[ip[a]:ip[b]],
                                       ip[a:b + 1] - ip[a]), shape=(b - a, m))
                        for a, b in self.rows] if len(self.rows) > 1 else [M]
+        self._start = {a: k for k, (a, _) in enumerate(self.rows)}
 
     def __matmul__(self, X):
         return parallel_products([self], X)[0]
+
+    def at(self, a: int):
+        """The block whose rows start at ``a`` (work on the pieces of :func:`on_cuts`
+        with ``cuts=self.rows`` finds its block so)."""
+        return self.blocks[self._start[a]]
 
     def astype(self, dtype) -> RowBlocks:
         """The same blocks with their values cast (index arrays shared: no transpose or
         slicing again)."""
         out = object.__new__(RowBlocks)
         out.shape, out.dtype, out.rows = self.shape, np.dtype(dtype), self.rows
+        out._start = self._start
         out.blocks = [sp.csr_matrix((B.data.astype(dtype), B.indices, B.indptr),
                                     shape=B.shape) for B in self.blocks]
         return out

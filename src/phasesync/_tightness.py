@@ -40,7 +40,7 @@ from ._controllers import FIRController
 from ._design import controller_radius, interpolate_fir
 from ._loop import AgentSide, agent_side, component_loops, persistent_poles
 from ._network import Network
-from ._polish import _radius_only, minimize_radius
+from ._polish import AffineFamily, _radius_only, minimize_radius
 from ._search import best_gain, mode_spectrum_max
 from ._threads import blas_single_thread
 from ._tolerances import is_real_mode
@@ -155,8 +155,9 @@ def _theorem_taps(network: Network, side: AgentSide, J: NDArray, structure: str,
     return np.stack(out)  # (n_ctrl, n_taps, m, m)
 
 
-def _local(A_a, Ap, basis, theta0, poles, method, iterations):
-    """One local search; returns ``(theta, radius, evaluations)``."""
+def _local(A_a, fam, basis, theta0, poles, method, iterations):
+    """One local search; returns ``(theta, radius, evaluations)`` (``fam``: the
+    :class:`phasesync._polish.AffineFamily` of ``A_a`` and ``basis``)."""
     if method == "slp":
         theta, r, it = minimize_radius(A_a, basis, theta0, poles, lambda t: True,
                                        max_iter=iterations, budget_s=float("inf"))
@@ -164,7 +165,7 @@ def _local(A_a, Ap, basis, theta0, poles, method, iterations):
     from scipy.optimize import minimize
 
     def f(th):
-        return _radius_only(A_a + np.tensordot(th, Ap, axes=1), poles)
+        return _radius_only(fam.matrix(th), poles)
 
     res = minimize(f, theta0, method="Nelder-Mead",
                    options={"maxfev": iterations, "xatol": 1e-10, "fatol": 1e-12,
@@ -257,10 +258,10 @@ def _search(network, side, structure, starts, iterations, method, seed, aligners
             continue
         poles = poles_all if j == 0 else []
         A_a, basis = _block_family(side, J, n_ctrl, nt)
-        Ap = np.stack(basis)
+        fam = AffineFamily(A_a, basis)
 
-        def radius(th, A_a=A_a, Ap=Ap, poles=poles):
-            return _radius_only(A_a + np.tensordot(th, Ap, axes=1), poles)
+        def radius(th, fam=fam, poles=poles):
+            return _radius_only(fam.matrix(th), poles)
 
         al = {w: K for (jj, w), K in aligners.items() if jj == j}
         unit = _theorem_taps(network, side, J, structure, al).ravel()
@@ -280,7 +281,7 @@ def _search(network, side, structure, starts, iterations, method, seed, aligners
                 r = radius(th0)
                 th = th0
             else:
-                th, r, k = _local(A_a, Ap, basis, th0, poles, method, iterations)
+                th, r, k = _local(A_a, fam, basis, th0, poles, method, iterations)
                 evals += k
             if r < best[0]:
                 best = (float(r), th)
