@@ -307,3 +307,41 @@ def test_final_centring_stops_at_the_rounding_floor(monkeypatch):
     assert stopped[0] == pytest.approx(full[0], abs=1e-8)
     assert stopped[1] == pytest.approx(full[1], abs=1e-8)
     assert stopped[3] < full[3]
+
+
+def _planted(n, m, rng):
+    """``A_i = T_i* D_i T_i K0^-1`` with unimodular-ish ``D_i`` (alignable by ``K0``)."""
+    a0 = rng.uniform(0.2, 1.4)
+    K0i = np.linalg.inv(rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m)))
+    out = []
+    for _ in range(n):
+        T = rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m))
+        d = np.exp(1j * rng.uniform(-a0, a0, m)) * rng.uniform(0.5, 2, m)
+        out.append(T.conj().T @ np.diag(d) @ T @ K0i)
+    return out
+
+
+def test_an_elongated_centering_ends_as_stalled(monkeypatch):
+    # a planted 6 x 6 set (n = 30) one of whose centerings crawls: 307 Newton steps in
+    # all without the cap, 235 with it, the same certified bracket
+    from phasesync import _sector
+
+    steps = []
+    solve = _sector.solve_margin
+
+    def counted(*args, **kwargs):
+        res = solve(*args, **kwargs)
+        steps.append(res.newton_steps)
+        return res
+
+    monkeypatch.setattr(_sector, "solve_margin", counted)
+    out = {}
+    for cap in (10 ** 6, B.CENTERING_STEPS):
+        monkeypatch.setattr(B, "CENTERING_STEPS", cap)
+        steps.clear()
+        d = AlignmentProblem(_planted(30, 6, np.random.default_rng(4))).diversity(1e-6)
+        assert d.outcome.label == "certified"
+        out[cap] = (sum(steps), max(steps), d.lower, d.upper)
+    uncapped, capped = out[10 ** 6], out[B.CENTERING_STEPS]
+    assert capped[0] < 0.85 * uncapped[0]
+    assert capped[2:] == pytest.approx(uncapped[2:], abs=2e-7)

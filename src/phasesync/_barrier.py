@@ -64,6 +64,16 @@ DECIDE_INFEASIBLE = 0.5
 T_FACTOR = 30.0
 #: Newton decrement (squared) below which a point counts as centred for a given ``t``.
 CENTER_DEC2 = 1e-3
+#: Newton steps at one ``t`` after which the solve ends as ``"stalled"``. A centering
+#: takes 4-15 steps (over 95 % of 400 measured on planted sets, m = 8..20, n = 10..1000).
+#: A scaling taken at a barely accretive point (the warm start's: worst phase 1.5635,
+#: scaling condition 5e7, on a planted m = 20, n = 100 set) makes the centering problem so
+#: elongated that full Newton steps keep a constant decrement (~6.5, as along a
+#: logarithmic recession direction) while the margin creeps by 1e-4 per step: 290 of 300
+#: steps, 25 s of a 41 s diversity, went there, and the next solve (scaled at the stalled
+#: point) decided in 24. On 34 planted sets (m = 6..20) every bracket stayed certified
+#: (one end moved by 1e-7) and the Newton steps fell by 0-47 %.
+CENTERING_STEPS = 25
 
 
 def _sides(alpha: float, real: bool) -> NDArray:
@@ -211,8 +221,10 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
     steps = 0
     status = "stalled"
     last_t = None
-    while steps < max_newton:
+    at_t = 0  # Newton steps at the current t
+    while steps < max_newton and at_t < CENTERING_STEPS:
         steps += 1
+        at_t += 1
         # gradient and Hessian of -t s - sum log det S - log(1 - s) in z = (x, s)
         g, hessian = _assemble(op, R, cs, t, s, st)
         hv = _ExactHessian(op, R, cs, s, st)
@@ -245,6 +257,7 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
                 status = "decided" if decided and gap >= 1e-11 else "optimal"
                 break
             t = _next_t(t, s, nu)
+            at_t = 0
     duals = None
     gap = np.inf
     if last_t is not None:
