@@ -345,3 +345,19 @@ def test_an_elongated_centering_ends_as_stalled(monkeypatch):
     uncapped, capped = out[10 ** 6], out[B.CENTERING_STEPS]
     assert capped[0] < 0.85 * uncapped[0]
     assert capped[2:] == pytest.approx(uncapped[2:], abs=2e-7)
+
+
+def test_an_accretive_start_stops_at_the_first_positive_margin():
+    # the warm start of large sets needs a strictly feasible point only
+    from phasesync._alignment import ALPHA_MAX
+    from phasesync._sector import BarrierProgram, worst_phase
+
+    P = AlignmentProblem(_planted(12, 5, np.random.default_rng(3)))
+    prog = BarrierProgram(P.operator, P._N, P._E)
+    x0 = P.initial_point()
+    runs = {flag: B.solve_margin(prog.op, prog._R, prog.norm.c, ALPHA_MAX, x0, prog.E,
+                                 accretive=flag) for flag in (False, True)}
+    full, first = runs[False], runs[True]
+    assert first.status == "decided" and 0 < first.s <= full.s + full.gap
+    assert first.newton_steps < full.newton_steps
+    assert worst_phase(prog, first.x) < np.pi / 2  # strictly accretive on every member

@@ -169,7 +169,7 @@ def _objective(t, s, st):
 
 def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: float,
                  x0: NDArray, E: NDArray | None = None, s_decide: float = 1e-7,
-                 max_newton: int = 300) -> BarrierResult:
+                 max_newton: int = 300, accretive: bool = False) -> BarrierResult:
     """Maximise the margin ``s`` at ``alpha`` (see the module notes).
 
     Parameters
@@ -187,6 +187,9 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
         Equalities ``E x = 0``.
     s_decide : float
         A margin counts as decided when ``|s| > s_decide`` with 5 % relative accuracy.
+    accretive : bool
+        Stop at the first central point with a positive margin (``"decided"``): a
+        strictly feasible point is all the caller needs (a start).
     """
     d = op.d
     cs = _sides(alpha, op.real)
@@ -251,7 +254,7 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
             last_t = t
             gap = nu / t
             decided = abs(s) > s_decide and (
-                (s > 0 and gap <= DECIDE_FEASIBLE * s) or
+                (s > 0 and (accretive or gap <= DECIDE_FEASIBLE * s)) or
                 (s + gap < 0 and gap <= DECIDE_INFEASIBLE * abs(s)))
             if decided or gap < 1e-11:
                 status = "decided" if decided and gap >= 1e-11 else "optimal"

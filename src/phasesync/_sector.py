@@ -602,11 +602,13 @@ class BarrierProgram(_ProgramBase):
 
     solver_name = "barrier"
 
-    def solve(self, alpha: float, start: NDArray | None = None) -> SolveOutcome:
-        """Maximise the margin at ``alpha`` from the scaling point (or ``start``)."""
+    def solve(self, alpha: float, start: NDArray | None = None,
+              accretive: bool = False) -> SolveOutcome:
+        """Maximise the margin at ``alpha`` from the scaling point (or ``start``);
+        ``accretive``: only as far as a positive margin (a strictly feasible point)."""
         self.n_solves += 1
         res = solve_margin(self.op, self._R, self.norm.c, alpha, self._start(start), self.E,
-                           s_decide=MARGIN_TOL)
+                           s_decide=MARGIN_TOL, accretive=accretive)
         if res.status == "error" or res.x is None:
             return SolveOutcome(alpha, "error: barrier method failed", self.solver_name, None,
                                 None, False, None)
