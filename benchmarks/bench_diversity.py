@@ -9,6 +9,8 @@ Run:  python benchmarks/bench_diversity.py [--quick]
       python benchmarks/bench_diversity.py --large [--no-m50]  (m = 10, 20, 50; n = 2, 10,
       100: time, peak memory and solves; targets m = 20, n = 100 < 10 s and m = 50,
       n = 10 < 60 s, both within 2 GB; m = 50, n = 10 takes about 4-5 minutes here)
+      python benchmarks/bench_diversity.py --others  (four more planted m = 20, n = 100
+      sets: time, solves, barrier Newton steps)
 """
 
 from __future__ import annotations
@@ -117,9 +119,38 @@ def large() -> None:
                   flush=True)
 
 
+def others() -> None:
+    """Four more planted m = 20, n = 100 sets (seeds 1-4, levels 0.2-1.2): time, solves,
+    barrier Newton steps (the benchmark's own set is one draw; these vary 2x)."""
+    from phasesync import _sector
+
+    steps = [0]
+    solve = _sector.solve_margin
+
+    def counted(*args, **kwargs):
+        res = solve(*args, **kwargs)
+        steps[0] += res.newton_steps
+        return res
+
+    _sector.solve_margin = counted
+    for seed in (1, 2, 3, 4):
+        rng = np.random.default_rng(seed)
+        mats = alignable_set(100, 20, rng.uniform(0.2, 1.2), rng)
+        steps[0] = 0
+        t = time.perf_counter()
+        d = AlignmentProblem(mats).diversity(1e-6)
+        print(f"m= 20 n= 100 (seed {seed}): {time.perf_counter() - t:7.2f} s, solves "
+              f"{d.n_solves}, Newton steps {steps[0]}, bracket [{d.lower:.7f}, "
+              f"{d.upper:.7f}] ({d.outcome.label})", flush=True)
+    _sector.solve_margin = solve
+
+
 if __name__ == "__main__":
     if "--large" in sys.argv:
         large()
+        sys.exit(0)
+    if "--others" in sys.argv:
+        others()
         sys.exit(0)
     quick = "--quick" in sys.argv
     rng = np.random.default_rng(0)
