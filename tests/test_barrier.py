@@ -309,22 +309,11 @@ def test_final_centring_stops_at_the_rounding_floor(monkeypatch):
     assert stopped[3] < full[3]
 
 
-def _planted(n, m, rng):
-    """``A_i = T_i* D_i T_i K0^-1`` with unimodular-ish ``D_i`` (alignable by ``K0``)."""
-    a0 = rng.uniform(0.2, 1.4)
-    K0i = np.linalg.inv(rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m)))
-    out = []
-    for _ in range(n):
-        T = rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m))
-        d = np.exp(1j * rng.uniform(-a0, a0, m)) * rng.uniform(0.5, 2, m)
-        out.append(T.conj().T @ np.diag(d) @ T @ K0i)
-    return out
-
-
 def test_an_elongated_centering_ends_as_stalled(monkeypatch):
-    # a planted 6 x 6 set (n = 30) one of whose centerings crawls: 307 Newton steps in
-    # all without the cap, 235 with it, the same certified bracket
+    # a planted 8 x 8 set (n = 20, diversity 1) one of whose centerings crawls: 353
+    # Newton steps in all without the cap, 107 with it; both brackets hold the diversity
     from phasesync import _sector
+    from phasesync._generate import planted_phase_set
 
     steps = []
     solve = _sector.solve_margin
@@ -335,24 +324,25 @@ def test_an_elongated_centering_ends_as_stalled(monkeypatch):
         return res
 
     monkeypatch.setattr(_sector, "solve_margin", counted)
+    planted = planted_phase_set(20, 8, 1.0, seed=3)
     out = {}
     for cap in (10 ** 6, B.CENTERING_STEPS):
         monkeypatch.setattr(B, "CENTERING_STEPS", cap)
         steps.clear()
-        d = AlignmentProblem(_planted(30, 6, np.random.default_rng(4))).diversity(1e-6)
+        d = AlignmentProblem(planted.matrices).diversity(1e-6)
         assert d.outcome.label == "certified"
-        out[cap] = (sum(steps), max(steps), d.lower, d.upper)
-    uncapped, capped = out[10 ** 6], out[B.CENTERING_STEPS]
-    assert capped[0] < 0.85 * uncapped[0]
-    assert capped[2:] == pytest.approx(uncapped[2:], abs=2e-7)
+        assert d.lower - 1e-9 <= planted.diversity <= d.upper + 1e-9
+        out[cap] = sum(steps)
+    assert out[B.CENTERING_STEPS] < 0.5 * out[10 ** 6]
 
 
 def test_an_accretive_start_stops_at_the_first_positive_margin():
     # the warm start of large sets needs a strictly feasible point only
     from phasesync._alignment import ALPHA_MAX
+    from phasesync._generate import planted_phase_set
     from phasesync._sector import BarrierProgram, worst_phase
 
-    P = AlignmentProblem(_planted(12, 5, np.random.default_rng(3)))
+    P = AlignmentProblem(planted_phase_set(12, 5, 1.1, seed=3).matrices)
     prog = BarrierProgram(P.operator, P._N, P._E)
     x0 = P.initial_point()
     runs = {flag: B.solve_margin(prog.op, prog._R, prog.norm.c, ALPHA_MAX, x0, prog.E,
