@@ -736,3 +736,22 @@ def test_balancing_never_worsens_the_members():
             assert not P._row.any() and not P._col.any()
             assert _worst_condition(P.mats) <= _worst_condition(mats) * (1 + 1e-12)
     assert worse  # the case exists in this sample
+
+
+def test_descent_start_meets_the_kernel_conditions_exactly():
+    # a tester's planted set (m = 6, n = 10, diversity 0.5; members 0, 3, 6, 9 of rank
+    # 4): the bracket closed on the descent's point, whose LP steps met E x = 0 only to
+    # 6.5e-10; A_3 K leaked 1.3e-9 off R(A_3)^perp and the upper end was pi/2
+    from pathlib import Path
+
+    mats = list(np.load(Path(__file__).parent / "data" / "singular_members_m6.npy"))
+    assert [np.linalg.matrix_rank(A) for A in mats[::3]] == [4, 4, 4, 4]
+    d = diversity(mats)
+    assert d.outcome.label == "certified"
+    assert d.lower <= 0.5 + 1e-9 and d.upper - d.lower <= 1e-6
+    P = AlignmentProblem(mats)
+    for i in (0, 3, 6, 9):
+        AK = mats[i] @ d.K
+        assert max(abs(v) for v in d.phases[i]) <= d.upper + 1e-12
+        assert max_abs_phase(AK) <= d.upper + 1e-7
+    assert P.kernel_residual(d.K) <= 1e-12

@@ -284,3 +284,17 @@ def test_congruence_balance_decides_on_the_exponents():
     for bad in ([1.0, 2.0], np.ones((2, 3)), [["a", "b"], ["c", "d"]]):
         with pytest.raises(errors.MatrixError):
             congruence_balance(bad)
+
+
+def test_sectorial_within_the_tolerance_only_as_given_is_decided_balanced():
+    # T* D T with T's columns in units 1e4 apart: condition 6e8, phases +-0.9 exactly;
+    # lambda_min(Re C) = 6.7e-10 ||C|| is below the tolerance as given, which made its
+    # phases t +- pi/2 (a span of pi) before the balanced fallback (tester's case)
+    rng = np.random.default_rng(0)
+    m = 5
+    T = (rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m))) @ np.diag(
+        10.0 ** np.linspace(-2, 2, m))
+    D = np.diag(np.exp(1j * np.array([0.9, -0.9, 0.9, -0.9, 0.9])))
+    C = T.conj().T @ D @ T
+    np.testing.assert_allclose(phases(C), [-0.9, -0.9, 0.9, 0.9, 0.9], atol=1e-7)
+    assert max_abs_phase(C) == pytest.approx(0.9, abs=1e-7)

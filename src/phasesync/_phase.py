@@ -14,9 +14,11 @@ zero when ``|x| <= tol * ||A||_2`` with ``tol = DEFAULT_TOL = 1e-9`` unless give
 For a matrix whose rows and columns are scaled over many orders of magnitude (other
 units: ``D A D`` with a positive diagonal ``D``, a congruence, has the phases of ``A``),
 ``phases(congruence_balance(A))`` decides relative to the balanced matrix instead
-(:func:`congruence_balance`, exact). It is not applied by default: entries at the
+(:func:`congruence_balance`, exact). It is not applied up front: entries at the
 rounding level of a computed product (an ``A K`` whose exact block is zero) would be
-scaled up to the size of the rest and turn a semi-sectorial matrix indefinite.
+scaled up to the size of the rest and turn a semi-sectorial matrix indefinite. It is
+the fallback of :func:`phases` when the nonsingular part (after the rank decision) is
+sectorial only within the tolerance as given: then the balanced matrix decides.
 Phases of sectorial matrices are computed from a Hermitian generalized eigenproblem
 and are accurate to roughly machine precision times the condition number of
 ``Re(e^{-j theta} A)``.
@@ -369,9 +371,23 @@ def _range_basis(M: NDArray, tol: float) -> NDArray:
     return _range_split(M, tol)[0]
 
 
-def _nonsingular_phases(C: NDArray, tol: float) -> NDArray:
-    """Phases of a nonsingular ``C`` (already scaled to ``||C|| ~ 1``); see :func:`phases`."""
+def _nonsingular_phases(C: NDArray, tol: float, balanced: bool = False) -> NDArray:
+    """Phases of a nonsingular ``C`` (already scaled to ``||C|| ~ 1``); see :func:`phases`.
+
+    When no rotation makes ``Re(e^{-jt} C)`` positive definite with a margin above
+    ``tol`` (relative to ``||C||``), the balanced ``congruence_balance(C)`` is tried before
+    ``C`` is taken for a boundary case: a congruence by a positive diagonal keeps every
+    phase, and ``T* D T`` with ``T``'s columns in units 1e4 apart (condition 6e8, phases
+    +-0.9) had ``lambda_min(Re C) = 6.7e-10 ||C||``, which made its phases ``t +- pi/2``.
+    The fallback only runs where the decision failed (a rounding-level block that
+    balancing would scale up was already removed by the rank decision)."""
     t = _cosquare_center(C, tol)
+    if t is None and not balanced:
+        Cb = congruence_balance(C)
+        if Cb is not C:
+            Cb = Cb / matrix_scale(Cb)
+            if _cosquare_center(Cb, tol) is not None:
+                return _nonsingular_phases(Cb, tol, balanced=True)
     degenerate = False
     if t is None:
         H, S = hermitian_parts(C)
