@@ -250,6 +250,7 @@ def test_names_must_be_visible_and_nonempty(tmp_path, capsys):
     text = src.read_text()
     assert 'name = "P1"' in text
     for bad, says in (("", "is empty or blank"), ("   ", "is empty or blank"),
+                      ("P1 ", "begins or ends with whitespace"),
                       ("P1\u200b", "U+200B (ZERO WIDTH SPACE)"),
                       ("a\u202eb", "U+202E (RIGHT-TO-LEFT OVERRIDE)"),
                       ("x\u2028y", "U+2028")):
@@ -395,6 +396,7 @@ def test_disagreement_legend_leaves_the_decay_visible():
     (["P1", "P1", "P3", "P4", "P5"], "agents[1].name: 'P1' is also the name of agents[0]"),
     (["P1", "new\nline", "P3", "P4", "P5"], "agents[1].name: 'new\\nline' contains control"),
     (["P1", "P2", "  ", "P4", "P5"], "agents[2].name: '  ' is empty or blank"),
+    (["P1", "P2", " P3", "P4", "P5"], "agents[2].name: ' P3' begins or ends with whitespace"),
     (["P1", "P2", "P3", "P\u200b4", "P5"], "agents[3].name: 'P\\u200b4' contains an invisible"),
     (["P1", "P2", "P3", "P4", "x" * 300], "agents[4].name: 'xxx"),
 ])

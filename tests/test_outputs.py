@@ -54,9 +54,12 @@ def test_foreign_folder_is_not_overwritten(tmp_path):
     out = tmp_path / "mine"
     out.mkdir()
     (out / "notes.txt").write_text("precious")
-    with pytest.raises(OutputError, match="did not write"):
+    with pytest.raises(OutputError, match=r"did not write \('notes.txt'\)"):
         check_out_dir(out)
     assert (out / "notes.txt").read_text() == "precious"
+    (out / "a.txt").write_text("")
+    with pytest.raises(OutputError, match=r"\('a.txt' and 1 more\)"):
+        check_out_dir(out)
 
 
 def test_failure_mid_write_keeps_previous_folder(tmp_path):

@@ -57,6 +57,10 @@ def test_transfer_function_stable_terms_and_errors():
         ps.Agent.from_transfer_function("t", [([[[1.0]]], [1.0, -0.5])])
     with pytest.raises(ModeError, match="outside the unit circle"):
         ps.Agent.from_state_space("s", np.diag([1.0, 1.5]), np.ones((2, 1)), np.ones((1, 2)))
+    # the message shows how far outside (it printed |lambda| = 1 for 1.0000001)
+    with pytest.raises(ModeError, match=r"\|lambda\| = 1\.0000001\)"):
+        ps.Agent.from_state_space("s", np.diag([1.0, 1.0000001]), np.ones((2, 1)),
+                                  np.ones((1, 2)))
 
 
 def test_simulation_includes_the_stable_part_exactly():

@@ -57,7 +57,7 @@ def check_out_dir(out, inputs=()) -> Path:
         entries = [e.name for e in p.iterdir()]
         if entries and MARKER not in entries:
             raise OutputError(f"--out {str(p)!r} already holds files that phasesync did not "
-                              f"write ({entries[0]!r}, ...): choose an empty or new folder")
+                              f"write ({_holds(entries)}): choose an empty or new folder")
     parent = p.parent
     if not parent.is_dir():
         raise OutputError(f"--out {str(p)!r}: the folder {str(parent)!r} does not exist")
@@ -103,3 +103,9 @@ def output_folder(out, inputs=()) -> Iterator[Path]:
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def _holds(entries: list[str]) -> str:
+    """``'a'``, or ``'a' and 2 more`` for the refusal of a foreign output folder."""
+    first = repr(sorted(entries)[0])
+    return first if len(entries) == 1 else f"{first} and {len(entries) - 1} more"

@@ -153,6 +153,9 @@ class String(Node):
             return
         if not x.strip():
             _fail(path, f"{quote(x)} is empty or blank")
+        if x != x.strip():
+            # "P1 " beside "P1" passed as another name and read as a duplicate in reports
+            _fail(path, f"{quote(x)} begins or ends with whitespace")
         k = _invisible_at(x)
         if k is not None:
             c = x[k]

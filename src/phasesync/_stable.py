@@ -105,8 +105,8 @@ def split_state_space(A, B, C, name: str = "agent"):
     mod = np.abs(lam)
     if np.any(mod > 1 + UNIT_TOL):
         bad = lam[np.argmax(mod)]
-        raise ModeError(f"{name}: eigenvalue {bad:.6g} of A lies outside the unit circle "
-                        f"(|lambda| = {abs(bad):.6g}): the agent is not stable apart from "
+        raise ModeError(f"{name}: eigenvalue {bad:.12g} of A lies outside the unit circle "
+                        f"(|lambda| = {abs(bad):.12g}): the agent is not stable apart from "
                         "its persistent modes")
     k = int(np.sum(mod < 1 - UNIT_TOL))
     n = A.shape[0]
