@@ -51,7 +51,7 @@ class FIRController:
     def evaluate(self, z: complex) -> NDArray:
         """``C(z)``."""
         zi = 1.0 / z
-        return sum(T * zi**k for k, T in enumerate(self.taps))
+        return np.asarray(sum(T * zi**k for k, T in enumerate(self.taps)))
 
     def scaled(self, eps: float) -> FIRController:
         """``eps * C(z)``."""
