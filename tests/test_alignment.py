@@ -755,3 +755,33 @@ def test_descent_start_meets_the_kernel_conditions_exactly():
         assert max(abs(v) for v in d.phases[i]) <= d.upper + 1e-12
         assert max_abs_phase(AK) <= d.upper + 1e-7
     assert P.kernel_residual(d.K) <= 1e-12
+
+
+def test_large_warm_start_scales_its_solve_uniformly(monkeypatch):
+    # d > DESCENT_MAX_D: one barrier solve near pi/2 gives the start; scaled by the mean
+    # eigenvalue of each N_k (N_k = A_k A_k* has condition 1e12 on planted sets, whose
+    # start then had a worst phase of 1.26-1.40 instead of 0.42-1.16 at m = 20, n = 100)
+    from phasesync._alignment import DESCENT_MAX_D
+    from phasesync._generate import planted_phase_set
+    from phasesync._sector import BarrierProgram, worst_phase
+
+    P = AlignmentProblem(planted_phase_set(8, 11, 0.8, seed=1).matrices)
+    assert P.operator.d > DESCENT_MAX_D
+    seen = []
+    solve = BarrierProgram.solve
+
+    def spy(self, alpha, start=None, accretive=False):
+        seen.append((accretive, [np.array(R) for R in self._R]))
+        return solve(self, alpha, start, accretive)
+
+    monkeypatch.setattr(BarrierProgram, "solve", spy)
+    x, _ = P.warm_start()
+    accretive, R = seen[0]
+    assert accretive and len(seen) == 1
+    for Rg, Ng in zip(R, P._N, strict=True):
+        mean = np.trace(Ng, axis1=-2, axis2=-1).real / Ng.shape[-1]
+        np.testing.assert_allclose(Rg, mean[:, None, None] * np.eye(Ng.shape[-1]), rtol=1e-12)
+    assert worst_phase(P.program, x) < np.pi / 2
+    # the program is left with its initial scalings
+    for Rg, Ng in zip(P.program._R, P._N, strict=True):
+        np.testing.assert_allclose(Rg, (Ng + np.swapaxes(Ng.conj(), -1, -2)) / 2)

@@ -705,11 +705,12 @@ class AlignmentProblem:
                 self.operator.subset(self._start_masks(x0)),
                 [Ng[mk] for Ng, mk in zip(self._N, self._start_masks(x0), strict=True)
                  if mk.any()], self._E)
-            prog.set_scaling(None)
+            prog.set_scaling(None, uniform=True)
             # a positive margin is all a start needs: the solve stops at the first one
             # (54 -> 33 Newton steps on a planted m = 20, n = 100 set)
             out = (prog.solve(ALPHA_MAX, x0, accretive=True)
                    if isinstance(prog, BarrierProgram) else prog.solve(ALPHA_MAX, x0))
+            prog.set_scaling(None)
             # not accretive on every member: still the better start for the first solve
             return (x0 if out.x is None else out.x), False
         xa = accretive_point(self.operator, x0, self._E)

@@ -466,11 +466,15 @@ class _ProgramBase:
         """The matrices ``B_k(x)``, one stack per group."""
         return self.op.blocks(x)
 
-    def set_scaling(self, x: NDArray | None = None) -> None:
+    def set_scaling(self, x: NDArray | None = None, uniform: bool = False) -> None:
         """Scale the margin by ``R_k = Re B_k(x)`` (Dinkelbach step; ``x`` must make every
-        block strictly accretive) or, with ``x=None``, by the initial scalings."""
+        block strictly accretive) or, with ``x=None``, by the initial scalings (with
+        ``uniform``: by ``tr(N_k) / r_k I``, their mean eigenvalue, see
+        :meth:`phasesync._alignment.AlignmentProblem.warm_start`)."""
         if x is None:
-            R = self._Ninit
+            R = self._Ninit if not uniform else [
+                np.eye(Ng.shape[-1]) * (np.trace(Ng, axis1=-2, axis2=-1).real
+                                        / Ng.shape[-1])[:, None, None] for Ng in self._Ninit]
             self._xs = None
         else:
             R = [hermitian_parts(B)[0] for B in self.blocks(x)]
@@ -661,8 +665,8 @@ class ConicProgram(_ProgramBase):
         self.problem = cp.Problem(cp.Maximize(self.s), cons)
         super().__init__(op, scalings, equalities)
 
-    def set_scaling(self, x=None):  # noqa: D102
-        super().set_scaling(x)
+    def set_scaling(self, x=None, uniform=False):  # noqa: D102
+        super().set_scaling(x, uniform)
         for Rp, Rg in zip(self._Rp, self._R, strict=True):
             Rp.value = embed_real(np.asarray(Rg, dtype=complex)).reshape(-1)
         self.c.value = self.norm.c
