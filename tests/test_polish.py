@@ -82,3 +82,56 @@ def test_zero_moduli_have_no_gradient_and_a_zero_radius_stops():
     theta, r, it = P.minimize_radius(np.zeros((2, 2)), [np.eye(2)], np.array([0.0]), [],
                                      lambda th: True, max_iter=50)
     assert r == 0.0 and it == 1 and theta[0] == 0.0
+
+
+def test_sparse_basis_family_matches_the_dense_one():
+    rng = np.random.default_rng(5)
+    n = 7
+    A0 = rng.standard_normal((n, n))
+    dense = [np.where(rng.random((n, n)) < 0.2, rng.standard_normal((n, n)), 0.0)
+             for _ in range(4)]
+    import scipy.sparse as sp
+
+    a, b = P.AffineFamily(A0, dense), P.AffineFamily(A0, [sp.csr_matrix(D) for D in dense])
+    theta = rng.standard_normal(4)
+    np.testing.assert_array_equal(a.matrix(theta), b.matrix(theta))
+    X, Y = rng.standard_normal((n, 3)), rng.standard_normal((n, 3))
+    np.testing.assert_allclose(a.sandwich(Y, X), b.sandwich(Y, X), rtol=1e-14)
+
+
+def test_polish_basis_builds_only_the_touched_components(monkeypatch):
+    # a parameter moves one group's controller: its A_p is that group's components'
+    # loops only (a 20-agent tree built all 20 loops per parameter: 33 s and 600 MB)
+    import scipy.linalg as sla
+
+    import phasesync as ps
+    from phasesync import _design, _loop
+    from phasesync._controllers import FIRController
+
+    net = ps.random_network(9, components=3, seed=2)
+    side = _loop.agent_side(net)
+    index = np.zeros(net.n, dtype=int)
+    for g, J in enumerate(side.components):
+        index[J] = g
+    G, K, m = len(side.components), 3, net.m
+
+    def taps_of(theta):
+        T = theta.reshape(G, K, m, m)
+        return [FIRController(T[g]) for g in range(G)]
+
+    d = G * K * m * m
+    calls = []
+    loops = _loop.component_loops
+
+    def counted(side_, ctrls, index_, which=None):
+        calls.append(None if which is None else len(which))
+        return loops(side_, ctrls, index_, which)
+
+    monkeypatch.setattr(_design, "component_loops", counted)
+    basis = _design._parameter_basis(side, taps_of, index, d, np.repeat(np.arange(G), K * m * m))
+    assert calls.count(1) == d  # one component per parameter (each group is one)
+    for p in (0, d // 2, d - 1):
+        e = np.zeros(d)
+        e[p] = 1.0
+        want = sla.block_diag(*[lp.A_b.toarray() for lp in loops(side, taps_of(e), index)])
+        np.testing.assert_array_equal(basis[p].toarray(), want)

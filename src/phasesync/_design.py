@@ -30,6 +30,7 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from ._agents import mode_label
@@ -809,12 +810,8 @@ def polish(network: Network, side: AgentSide, cond: Conditions, gain: GainChoice
         F0.append(np.einsum("tk,tij->kij", Nul, padded - base))
     theta0 = np.concatenate(parts + [np.stack(F0).ravel()])
     A_a, _ = dense_loop(theta0)
-    zero = np.zeros_like(theta0)
-    basis = []
-    for p in range(theta0.size):
-        e = zero.copy()
-        e[p] = 1.0
-        basis.append(dense_loop(e)[1])
+    basis = _parameter_basis(side, taps_of, index, theta0.size, np.concatenate(
+        [np.full(sizes[k], k[1]) for k in keys] + [np.repeat(np.arange(G), nf * m * m)]))
     stacks = {k: np.stack([network.agents[i].persistent.residue(k[0])
                            for i in cond.groups[k[1]].agents]) for k in keys}
     beta = {k: np.pi / 2 - cond.groups[k[1]].phi_ess - margin for k in keys}
@@ -872,6 +869,37 @@ def polish(network: Network, side: AgentSide, cond: Conditions, gain: GainChoice
     log = gain.search + ((label, gain.eps, r),)
     return (GainChoice(gain.eps, ctrls, float(r), label, {k: 1.0 for k in keys}, lin, log,
                        gain.reason), new_al)
+
+
+def _parameter_basis(side, taps_of, index, d: int, group_of: NDArray) -> list:
+    """``A_p``, the loop's matrix per unit of parameter ``p`` (its taps are linear in the
+    parameters), sparse: parameter ``p`` moves only the controller of group
+    ``group_of[p]``, so only the loops of the components holding that group's agents
+    are built, placed at their offsets of the block-diagonal loop. (Every parameter
+    built every component's loop, dense: a 20-agent tree of 20 components took 33 s and
+    600 MB in this basis alone.)"""
+    index = np.asarray(index)
+    sizes = [lp.size for lp in component_loops(side, taps_of(np.zeros(d)), index)]
+    start = np.concatenate([[0], np.cumsum(sizes)])
+    N = int(start[-1])
+    touched = {int(g): [j for j, J in enumerate(side.components) if np.any(index[J] == g)]
+               for g in np.unique(group_of)}
+    basis = []
+    for p in range(d):
+        e = np.zeros(d)
+        e[p] = 1.0
+        comps = touched[int(group_of[p])]
+        rows, cols, vals = [], [], []
+        for j, lp in zip(comps, component_loops(side, taps_of(e), index, set(comps)),
+                         strict=True):
+            C = lp.A_b.tocoo()
+            rows.append(C.row + start[j])
+            cols.append(C.col + start[j])
+            vals.append(C.data)
+        basis.append(sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows),
+                                                           np.concatenate(cols))),
+                                   shape=(N, N)))
+    return basis
 
 
 # -- stage 4 ----------------------------------------------------------------------------

@@ -150,7 +150,7 @@ class ComponentLoop:
         return self.A_a.shape[0]
 
 
-def component_loops(side: AgentSide, ctrls, index) -> list[ComponentLoop]:
+def component_loops(side: AgentSide, ctrls, index, which=None) -> list[ComponentLoop]:
     """The diagonal blocks of the closed loop (see the module notes).
 
     Parameters
@@ -160,11 +160,15 @@ def component_loops(side: AgentSide, ctrls, index) -> list[ComponentLoop]:
         Objects with ``state_space()`` (:mod:`phasesync._controllers`), one per group.
     index : (n,) int array_like
         Controller group of every agent.
+    which : collection of int, optional
+        Only these components (in order; all by default).
     """
     m = side.m
     index = np.asarray(index)
     out = []
     for j, J in enumerate(side.components):
+        if which is not None and j not in which:
+            continue
         nj = len(J)
         Ljj = side.L[J][:, J]
         Cy = sp.block_diag(list(side.C[J]), format="csr")

@@ -52,18 +52,32 @@ def _radius_only(A: NDArray, poles: list[complex]) -> float:
     return float(np.abs(lam[keep]).max()) if keep.any() else 0.0
 
 
+def _joined(parts: list, dtype) -> NDArray:
+    return np.concatenate(parts) if parts else np.zeros(0, dtype)
+
+
 class AffineFamily:
     """``A(theta) = A_0 + sum_p theta_p A_p`` with the ``A_p`` held by their nonzero
     entries (a closed loop's parameter touches about 1 % of it: at 350 states and 20
     parameters the dense ``tensordot`` took 10 ms per matrix)."""
 
-    def __init__(self, A0: NDArray, basis: list[NDArray]):
+    def __init__(self, A0: NDArray, basis: list):
         self.A0 = np.asarray(A0)
         self.n = self.A0.shape[0]
-        Ap = np.stack(basis) if basis else np.zeros((0,) + self.A0.shape)
-        self.p, self.i, self.j = np.nonzero(Ap)
-        self.vals = Ap[self.p, self.i, self.j]
-        self.d = Ap.shape[0]
+        # each A_p by its nonzero entries (dense or scipy.sparse: a stack of dense A_p was
+        # 400 x 200 x 200 for a 20-agent tree, 600 MB peak)
+        ps_, is_, js_, vs_ = [], [], [], []
+        for k, Ap in enumerate(basis):
+            C = sp.coo_matrix(Ap)
+            keep = C.data != 0
+            is_.append(C.row[keep])
+            js_.append(C.col[keep])
+            vs_.append(C.data[keep])
+            ps_.append(np.full(int(keep.sum()), k))
+        self.p, self.i, self.j = (_joined(ps_, np.intp), _joined(is_, np.intp),
+                                  _joined(js_, np.intp))
+        self.vals = _joined(vs_, float)
+        self.d = len(basis)
         self.flat = sp.csr_matrix((self.vals, (self.i * self.n + self.j, self.p)),
                                   shape=(self.n * self.n, self.d))
         self.stack = sp.csr_matrix((self.vals, (self.p * self.n + self.i, self.j)),
@@ -81,7 +95,7 @@ class AffineFamily:
         return np.einsum("ik,pik->pk", Y.conj(), AX)
 
 
-def minimize_radius(A0: NDArray, basis: list[NDArray], theta0: NDArray, poles: list[complex],
+def minimize_radius(A0: NDArray, basis: list, theta0: NDArray, poles: list[complex],
                     feasible, max_iter: int = 200, budget_s: float = 3.0, cap: int = 40,
                     constraints=None, progress: float = PROGRESS, window: int = WINDOW):
     """SLP on the spectral radius of ``A0 + sum theta_p basis[p]`` (module notes).
@@ -89,7 +103,7 @@ def minimize_radius(A0: NDArray, basis: list[NDArray], theta0: NDArray, poles: l
     Parameters
     ----------
     A0 : (N, N) ndarray
-    basis : list of (N, N) ndarrays
+    basis : list of (N, N) ndarrays or scipy.sparse matrices
     theta0 : (d,) ndarray
         A feasible start.
     poles : list of complex
