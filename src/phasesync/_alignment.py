@@ -705,9 +705,11 @@ class AlignmentProblem:
                 self.operator.subset(self._start_masks(x0)),
                 [Ng[mk] for Ng, mk in zip(self._N, self._start_masks(x0), strict=True)
                  if mk.any()], self._E)
+            # scaled by each N_k's mean eigenvalue times I (N_k = A_k A_k* had condition
+            # 1e12 on planted sets: the start's worst phase was 1.26-1.40, now 0.42-1.16),
+            # and stopped at the first positive margin, all a start needs (34-64 Newton
+            # steps on planted m = 20, n = 100 sets before both, 21-24 now)
             prog.set_scaling(None, uniform=True)
-            # a positive margin is all a start needs: the solve stops at the first one
-            # (54 -> 33 Newton steps on a planted m = 20, n = 100 set)
             out = (prog.solve(ALPHA_MAX, x0, accretive=True)
                    if isinstance(prog, BarrierProgram) else prog.solve(ALPHA_MAX, x0))
             prog.set_scaling(None)
