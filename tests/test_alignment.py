@@ -785,3 +785,19 @@ def test_large_warm_start_scales_its_solve_uniformly(monkeypatch):
     # the program is left with its initial scalings
     for Rg, Ng in zip(P.program._R, P._N, strict=True):
         np.testing.assert_allclose(Rg, (Ng + np.swapaxes(Ng.conj(), -1, -2)) / 2)
+
+
+def test_descent_steps_keep_the_equalities_to_rounding():
+    # the LP solver meets E dx = 0 to its feasibility tolerance only; the steps are
+    # projected, so local_descent keeps its promise E x = 0
+    from pathlib import Path
+
+    from phasesync._descent import accretive_point, local_descent
+
+    mats = list(np.load(Path(__file__).parent / "data" / "singular_members_m6.npy"))
+    P = AlignmentProblem(mats)
+    xa = accretive_point(P.operator, P.initial_point(), P._E)
+    x, _, steps, _ = local_descent(P.operator, xa, P._E)
+    assert steps > 0
+    for v in (xa, x):
+        assert np.linalg.norm(P._E @ v) <= 1e-13 * np.linalg.norm(v)

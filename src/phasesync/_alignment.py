@@ -719,18 +719,7 @@ class AlignmentProblem:
         if xa is None:
             return x0, False
         x, _, _, converged = local_descent(self.operator, xa, self._E)
-        return self._on_kernel_conditions(x), converged
-
-    def _on_kernel_conditions(self, x: NDArray) -> NDArray:
-        """``x`` projected onto ``E x = 0`` (the rows of ``E`` are orthonormal). The LP
-        steps of the descent meet the equalities only to the LP solver's feasibility
-        tolerance: a planted set with four rank-4 members (m = 6) kept the descent's
-        point, ``|E x| = 6.5e-10 |x|``, whose ``A_i K`` then leaked 1.3e-9 off
-        ``R(A_i)^perp``, and :meth:`recheck` rightly reported ``(-pi, pi)`` and an upper
-        end of pi/2 for a diversity of 0.5."""
-        if self._E is None:
-            return x
-        return x - self._E.T @ (self._E @ x)
+        return x, converged
 
     def _start_masks(self, x0: NDArray) -> list[NDArray]:
         """The ``ACTIVE_INITIAL`` worst blocks at ``x0``, as masks per group."""

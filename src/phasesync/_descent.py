@@ -88,7 +88,16 @@ def _trust_lp(val, grad, x, delta, plane, E, nn, cap=400):
                  bounds=bounds, method="highs")
     if lp.status != 0:
         return None
-    return lp.x[:d], float(lp.x[-1])
+    dx = lp.x[:d]
+    if E is not None:
+        # HiGHS meets E dx = 0 only to its feasibility tolerance (|E x| reached 6.5e-10
+        # |x| over a descent, and A_i K then leaked off R(A_i)^perp: an upper end of
+        # pi/2): the step is projected onto null(E) (least-norm correction), unless that
+        # would break a sign bound
+        fixed = dx - np.linalg.lstsq(E, E @ dx, rcond=None)[0]
+        if nn is None or np.all(x[nn] + fixed[nn] >= 0):
+            dx = fixed
+    return dx, float(lp.x[-1])
 
 
 def _defects(op, x, norms):
