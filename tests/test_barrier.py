@@ -310,10 +310,29 @@ def test_final_centring_stops_at_the_rounding_floor(monkeypatch):
 
 
 def test_an_elongated_centering_ends_as_stalled(monkeypatch):
-    # a planted 8 x 8 set (n = 20, diversity 1) one of whose centerings crawls: 353
-    # Newton steps in all without the cap, 107 with it; both brackets hold the diversity
-    from phasesync import _sector
+    # the mechanism, on a solve whose centerings take 6-20 steps each (39 in all at
+    # level 1.2): with the cap lowered to 5 the solve ends as stalled, early
+    from phasesync._alignment import ALPHA_MAX
     from phasesync._generate import planted_phase_set
+    from phasesync._sector import BarrierProgram
+
+    P = AlignmentProblem(planted_phase_set(12, 5, 1.1, seed=3).matrices)
+    prog = BarrierProgram(P.operator, P._N, P._E)
+    x0 = P.initial_point()
+    runs = {}
+    for cap in (10 ** 6, 5):
+        monkeypatch.setattr(B, "CENTERING_STEPS", cap)
+        runs[cap] = B.solve_margin(prog.op, prog._R, prog.norm.c, 1.2, x0, prog.E)
+    assert runs[10 ** 6].status == "decided" and runs[10 ** 6].s > 0
+    assert runs[5].status == "stalled"
+    assert runs[5].newton_steps < runs[10 ** 6].newton_steps
+    assert ALPHA_MAX > 1.2
+
+    # and a whole diversity: a planted 8 x 8 set (n = 20, diversity 1) one of whose
+    # centerings crawled on one machine (353 Newton steps in all without the cap, 107
+    # with it; the path, and so the step counts, depend on the rounding of the BLAS
+    # kernels: 103 and 99 on another): never more steps, both brackets hold the diversity
+    from phasesync import _sector
 
     steps = []
     solve = _sector.solve_margin
@@ -326,14 +345,14 @@ def test_an_elongated_centering_ends_as_stalled(monkeypatch):
     monkeypatch.setattr(_sector, "solve_margin", counted)
     planted = planted_phase_set(20, 8, 1.0, seed=3)
     out = {}
-    for cap in (10 ** 6, B.CENTERING_STEPS):
+    for cap in (10 ** 6, 25):
         monkeypatch.setattr(B, "CENTERING_STEPS", cap)
         steps.clear()
         d = AlignmentProblem(planted.matrices).diversity(1e-6)
         assert d.outcome.label == "certified"
         assert d.lower - 1e-9 <= planted.diversity <= d.upper + 1e-9
         out[cap] = sum(steps)
-    assert out[B.CENTERING_STEPS] < 0.5 * out[10 ** 6]
+    assert out[25] <= out[10 ** 6]
 
 
 def test_an_accretive_start_stops_at_the_first_positive_margin():

@@ -254,7 +254,7 @@ def test_threaded_products_match_serial(monkeypatch):
     monkeypatch.setattr(T, "PARALLEL_ROWS", 100)
     monkeypatch.setattr(T, "workers", lambda: 3)
     R = T.RowBlocks(L.T)
-    assert len(R.blocks) == 3
+    assert len(R.blocks) == T.REDUCTION_PIECES  # fixed pieces, not one per worker
     np.testing.assert_allclose(R @ X, L.T @ X, rtol=1e-14, atol=1e-13)
     Y1, Y2 = T.parallel_products([T.RowBlocks(L), R], X[:, 0])
     np.testing.assert_allclose(Y1, L @ X[:, 0], rtol=1e-14, atol=1e-13)
@@ -298,7 +298,8 @@ def test_pencil_rows_keep_their_pieces_when_the_cores_change(monkeypatch):
     monkeypatch.setattr(T, "PARALLEL_ROWS", 100)
     monkeypatch.setattr(T, "workers", lambda: 3)
     op = E._PencilOps(Ms)
-    assert len(op.mats[0].blocks) == 3 and op.mats[0].rows == op.mats[1].rows
+    assert len(op.mats[0].blocks) == T.REDUCTION_PIECES and op.mats[0].rows == op.mats[1].rows
+    assert op.mats[0].rows == T._cuts(1500)
     W = np.random.default_rng(1).standard_normal((4, 1500))
     N1, S1 = np.empty_like(W), np.empty_like(W)
     op.rows(W, N1, S1)

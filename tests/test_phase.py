@@ -298,3 +298,19 @@ def test_sectorial_within_the_tolerance_only_as_given_is_decided_balanced():
     C = T.conj().T @ D @ T
     np.testing.assert_allclose(phases(C), [-0.9, -0.9, 0.9, 0.9, 0.9], atol=1e-7)
     assert max_abs_phase(C) == pytest.approx(0.9, abs=1e-7)
+
+
+@pytest.mark.skipif(np.finfo(np.longdouble).eps >= np.finfo(float).eps,
+                    reason="long double is plain double on this platform")
+def test_extended_product_keeps_a_cancelling_sum():
+    # 2^60 + 1 - 2^60: 0 in double, 1 in 64-bit long double (the aligner's blocks near
+    # the optimum cancel so, and the diversity's rounding allowance follows their precision)
+    from phasesync import _linalg
+
+    a = np.array([[1.0, 1.0, 1.0]])
+    b = np.array([[2.0 ** 60], [1.0], [-(2.0 ** 60)]])
+    assert (a @ b)[0, 0] == 0.0
+    assert _linalg.extended_product(a, b)[0, 0] == 1.0
+    z = _linalg.extended_product(a * 1j, b.astype(complex))
+    assert z.dtype == np.complex128 and z[0, 0] == 1j
+    assert _linalg.EXTENDED_ROUNDOFF < np.finfo(float).eps / 2

@@ -490,11 +490,14 @@ class AlignmentProblem:
 
     def _grouped(self, K: NDArray) -> list[NDArray]:
         """``U_i* A_i K U_i`` for every nonzero member, one stack per rank group (the order
-        of :attr:`group_index`), computed from ``K`` itself (no kernel condition assumed)."""
+        of :attr:`group_index`), computed from ``K`` itself (no kernel condition assumed),
+        in extended precision (:func:`phasesync._linalg.extended_product`): near the
+        optimum a large aligner's blocks cancel, and the rounding allowance of
+        :meth:`rounded_worst` is set by the precision of these products."""
         out = []
         for idx, Ug in zip(self.group_index, self.operator.U, strict=True):
             A = np.stack([self.mats[i] for i in idx])
-            out.append(np.swapaxes(Ug.conj(), -1, -2) @ A @ K @ Ug)
+            out.append(_linalg.extended_product(np.swapaxes(Ug.conj(), -1, -2), A, K, Ug))
         return out
 
     def blocks_of(self, K: NDArray) -> list[NDArray]:
@@ -570,10 +573,15 @@ class AlignmentProblem:
     def rounded_worst(self, K: NDArray, phases: list) -> float:
         """``max_i max|Phi(A_i K)|`` widened by what the rounding of the blocks may hide.
 
-        The computed block ``B~ = fl(U* A K U)`` differs from the exact one by at most
-        ``e = 3 (m + 2) u || |U*| |A| |K| |U| ||_F`` (``u`` the unit roundoff; three
-        products, then the Hermitian part and its eigenvalues; Higham, *Accuracy and
-        Stability*, Sec. 3.5): large only where the products cancel. With ``c`` the centre of
+        The computed block ``B~ = fl(U* A K U)`` (three products in extended precision,
+        :meth:`_grouped`) and the phases computed from it are those of a block within
+        ``e = 3 (m + 2) (u_x || |U*| |A| |K| |U| ||_F + u ||B~||_F)`` of the exact one
+        (``u_x`` the products' unit roundoff, ``u`` the double's: the final rounding, then
+        the Hermitian part and its eigenvalues; Higham, *Accuracy and Stability*,
+        Sec. 3.5): the first term is large only where the products cancel. A planted
+        8 x 8 set's last barrier point (aligner of condition 5e7, measured at the
+        diversity) had ``e / mu = 9e-6`` with double products, ``2e-7`` in extended
+        precision. With ``c`` the centre of
         the computed phase interval and ``mu = lambda_min(Re(e^{-jc} B~)) - e > 0``,
         every point ``w`` of the exact ``W(B)`` lies within ``e`` of one of ``W(B~)``, of
         modulus at least ``mu``: its angle moves by at most ``arcsin(e / mu)``, and so do
@@ -596,7 +604,8 @@ class AlignmentProblem:
             open_ = ext >= np.pi / 2 - 1e-15  # leaked or rank lost: already the extreme
             aU = np.abs(Ug)
             P = np.swapaxes(aU, -1, -2) @ np.abs(np.stack([self.mats[i] for i in idx])) @ aK @ aU
-            e = 3 * (m + 2) * u * kmax * np.linalg.norm(P, axis=(1, 2))
+            e = 3 * (m + 2) * (_linalg.EXTENDED_ROUNDOFF * kmax * np.linalg.norm(P, axis=(1, 2))
+                               + u * np.linalg.norm(Bg, axis=(1, 2)))
             Rb = np.exp(-0.5j * (lo + hi))[:, None, None] * Bg
             mu = np.linalg.eigvalsh((Rb + np.swapaxes(Rb.conj(), -1, -2)) / 2)[:, 0] - e
             delta = np.where(mu > 0, np.arcsin(np.minimum(1.0, e / np.maximum(mu, 1e-300))),

@@ -8,6 +8,10 @@ and :func:`eig_left_right` retry the failing members shifted by their mean eigen
 (``M - (tr M / m) I``: the same eigenvectors, the eigenvalues moved back exactly up to
 one rounding).
 
+:func:`extended_product` forms a product of a few matrices in the platform's extended
+precision (``long double``: 64 significant bits on x86, unit roundoff
+:data:`EXTENDED_ROUNDOFF`), rounded once at the end.
+
 :func:`ldexp` scales real or complex arrays by powers of two, exactly (the balancing of
 :mod:`phasesync._alignment` and :func:`phasesync._phase.congruence_balance`).
 """
@@ -18,7 +22,30 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["eig", "eigvals", "eig_left_right", "ldexp", "exponent", "match_poles",
-           "balance_exponents", "equilibrated"]
+           "balance_exponents", "equilibrated", "extended_product", "EXTENDED_ROUNDOFF"]
+
+#: Unit roundoff of :func:`extended_product`'s arithmetic: ``2^-64`` where ``long double``
+#: is the x87 80-bit format, the double's ``2^-53`` where it is plain double (then the
+#: products are those of BLAS, up to the order of the sums).
+EXTENDED_ROUNDOFF = float(np.finfo(np.longdouble).eps) / 2
+
+
+def extended_product(*mats: NDArray) -> NDArray:
+    """``mats[0] @ mats[1] @ ...`` (stacks broadcast as in ``np.matmul``) computed in
+    ``long double`` and rounded once to the inputs' double type.
+
+    The computed product differs from the exact one of the (double) inputs by at most
+    ``(k - 1) u_x |M_1| ... |M_k|`` to first order (``u_x`` :data:`EXTENDED_ROUNDOFF`, ``k``
+    factors; Higham, *Accuracy and Stability of Numerical Algorithms*, Sec. 3.5) plus the
+    final rounding, ``u |M_1 ... M_k|`` entry by entry: a cancelling product (a large
+    aligner whose blocks are small) keeps 11 more bits than in double.
+    """
+    out_type = np.result_type(*mats)
+    wide = np.clongdouble if np.iscomplexobj(np.empty(0, out_type)) else np.longdouble
+    acc = np.asarray(mats[0], dtype=wide)
+    for M in mats[1:]:
+        acc = acc @ np.asarray(M, dtype=wide)
+    return acc.astype(out_type)
 
 
 def _shifted(M: NDArray, fn):

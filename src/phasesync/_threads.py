@@ -58,7 +58,7 @@ def _pool() -> ThreadPoolExecutor:
 
 
 class RowBlocks:
-    """A CSR matrix held as row blocks, one per worker when it is large
+    """A CSR matrix held as row blocks, fixed pieces when it is large
     (``PARALLEL_ROWS``), for :func:`parallel_products`.
 
     Parameters
@@ -121,9 +121,12 @@ def reduction_cuts(n: int) -> list[tuple[int, int]]:
 
 
 def _cuts(n: int) -> list[tuple[int, int]]:
-    """``[a, b)`` ranges cutting ``n`` into one piece per worker (one below
-    ``PARALLEL_ROWS``)."""
-    return _ranges(n, workers())
+    """``[a, b)`` ranges for work on disjoint pieces: the fixed pieces of
+    :func:`reduction_cuts`, not one per worker. The bits of a piece's product can
+    depend on its shape (OpenBLAS picks kernels by size: on an AMD EPYC, pieces cut
+    per worker gave four different brackets for 1 to 4 cores), so no piece depends on
+    the cores."""
+    return reduction_cuts(n)
 
 
 def summed_on_pieces(fn, n: int) -> tuple:
