@@ -370,3 +370,31 @@ def test_an_accretive_start_stops_at_the_first_positive_margin():
     assert first.status == "decided" and 0 < first.s <= full.s + full.gap
     assert first.newton_steps < full.newton_steps
     assert worst_phase(prog, first.x) < np.pi / 2  # strictly accretive on every member
+
+
+def test_a_level_decided_feasible_is_not_polished(monkeypatch):
+    # its point is all the caller uses; the polish (exact centering for the duals) cost
+    # half the Hessian factors at m = 50
+    from phasesync._generate import planted_phase_set
+    from phasesync._sector import BarrierProgram, worst_phase
+
+    P = AlignmentProblem(planted_phase_set(12, 5, 1.1, seed=3).matrices)
+    prog = BarrierProgram(P.operator, P._N, P._E)
+    x0 = P.initial_point()
+    calls = []
+    polish = B._polish
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return polish(*args, **kwargs)
+
+    monkeypatch.setattr(B, "_polish", counted)
+    feasible = B.solve_margin(prog.op, prog._R, prog.norm.c, 1.2, x0, prog.E)
+    assert feasible.status == "decided" and feasible.s > 0 and feasible.duals is None
+    assert not calls
+    assert worst_phase(prog, feasible.x) < 1.2  # the point is strictly inside the sector
+    infeasible = B.solve_margin(prog.op, prog._R, prog.norm.c, 1.0, x0, prog.E)
+    assert infeasible.s <= 0 and infeasible.duals is not None and calls
+    # and the whole diversity still closes, certified, on the planted value
+    d = P.diversity(1e-6)
+    assert not d.unknown and d.lower - 1e-9 <= 1.1 <= d.upper + 1e-9

@@ -45,7 +45,8 @@ log = logging.getLogger("phasesync")
 
 class BarrierResult:
     """Raw outcome of :func:`solve_margin` (``status``: ``"optimal"``, ``"decided"``,
-    ``"stalled"`` or ``"error"``)."""
+    ``"stalled"`` or ``"error"``; ``duals`` ``None`` for a level decided feasible, which
+    is not polished)."""
 
     def __init__(self, status, x, s, gap, duals, newton_steps):
         self.status = status
@@ -264,7 +265,11 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
     duals = None
     gap = np.inf
     if last_t is not None:
-        x, s, st, duals = _polish(op, R, cs, newton, t, x, s, st)
+        # a level decided feasible needs its point only (its measured phases, the next
+        # scaling): no duals, no polish. Its exact centering took 20 of 41 factors of
+        # the 5000 x 5000 Hessian at m = 50, n = 10 (105.6 -> 74.7 s, same bracket)
+        if not (status == "decided" and s > 0):
+            x, s, st, duals = _polish(op, R, cs, newton, t, x, s, st)
         gap = nu / last_t
     log.debug("barrier at %.9f: %s after %d Newton steps (%d factored Hessians, the last "
               "regularised by %.0e; %d CG iterations), margin %.3g, gap %.3g", alpha, status,
