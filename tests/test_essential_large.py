@@ -398,6 +398,7 @@ def test_blas_threads_for_large_dense_work(monkeypatch):
     import phasesync._threads as T
 
     monkeypatch.setattr(T, "workers", lambda: 2)
+    monkeypatch.setattr(T, "cores_idle", lambda: True)
 
     def blas_threads():
         return {i["filepath"]: i["num_threads"] for i in threadpool_info()
@@ -413,6 +414,28 @@ def test_blas_threads_for_large_dense_work(monkeypatch):
         with T.blas_threads_for(T.DENSE_PARALLEL - 1):
             assert set(blas_threads().values()) == {1}
         assert set(blas_threads().values()) == {1}
+        # beside another job (the load average says the cores are taken): one thread
+        monkeypatch.setattr(T, "cores_idle", lambda: False)
+        with T.blas_threads_for(T.DENSE_PARALLEL):
+            assert set(blas_threads().values()) == {1}
+
+
+def test_cores_idle_reads_the_load_average(monkeypatch):
+    import os
+
+    import phasesync._threads as T
+
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    monkeypatch.setattr(os, "getloadavg", lambda: (1.0, 1.0, 1.0))
+    assert T.cores_idle()  # this process alone on two cores
+    monkeypatch.setattr(os, "getloadavg", lambda: (2.3, 2.0, 2.0))
+    assert not T.cores_idle()  # another job holds the second core
+
+    def unknown():
+        raise OSError("no load average")
+
+    monkeypatch.setattr(os, "getloadavg", unknown)
+    assert not T.cores_idle()
 
 
 def test_sparse_null_vector_on_pieces_has_the_same_bits_on_any_core_count(monkeypatch):

@@ -12,7 +12,8 @@ row blocks and multiplies them on a small thread pool (scipy's sparse kernels re
 GIL). At ``10^6`` rows and ``5 10^6`` entries, the pair ``A X``, ``A^T X`` with four
 columns took 107 ms serially and 51 ms as row blocks on two threads here. Dense
 factorizations of order ``DENSE_PARALLEL`` and more get every core as BLAS threads
-(:func:`blas_threads_for`), measured faster on a quiet machine.
+while the machine is otherwise idle (:func:`blas_threads_for`): faster on a quiet
+machine, twice as slow beside another job.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ import numpy as np
 import scipy.sparse as sp
 from threadpoolctl import threadpool_limits
 
-__all__ = ["single_threaded", "blas_single_thread", "blas_threads_for", "RowBlocks",
+__all__ = ["single_threaded", "blas_single_thread", "blas_threads_for", "cores_idle", "RowBlocks",
            "parallel_products", "parallel_matmul", "on_cuts", "reduction_cuts",
            "summed_on_pieces"]
 
@@ -183,18 +184,33 @@ def parallel_products(mats: list[RowBlocks], X) -> list:
     return outs
 
 
-#: Matrix order from which dense factorizations get every worker as BLAS threads: at
-#: 1000 x 1000 two threads took 12 / 50 / 46 ms for a Cholesky / inverse / eigvalsh
-#: against 22 / 84 / 78 ms with one (quiet 2-core machine); below a few hundred the
-#: wake-ups cost more than they save.
+#: Matrix order from which dense factorizations get every worker as BLAS threads when
+#: the cores are idle: at 1000 x 1000 two threads took 12 / 50 / 46 ms for a Cholesky /
+#: inverse / eigvalsh against 22 / 84 / 78 ms with one (quiet 2-core machine); below a
+#: few hundred the wake-ups cost more than they save.
 DENSE_PARALLEL = 500
+
+
+def cores_idle() -> bool:
+    """Whether the usable cores beside this process's own are idle: the one-minute load
+    average below ``cores - 0.5`` (this process counts about 1). Threads on a core that
+    another job holds wait for it: the exact follower phase of 1000 agents took 300 s on
+    two BLAS threads beside another job and 137 s on one (110 s and 116-120 s quiet).
+    ``False`` where the load is unknown."""
+    try:
+        load = os.getloadavg()[0]
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return False
+    return load < cores - 0.5
 
 
 @contextmanager
 def blas_threads_for(n: int):
-    """Context: BLAS on every worker for dense work of order ``n >= DENSE_PARALLEL``,
-    on one thread below."""
-    with threadpool_limits(limits=workers() if n >= DENSE_PARALLEL else 1):
+    """Context: BLAS on every worker for dense work of order ``n >= DENSE_PARALLEL``
+    while the cores are idle (:func:`cores_idle`), on one thread otherwise."""
+    many = n >= DENSE_PARALLEL and workers() > 1 and cores_idle()
+    with threadpool_limits(limits=workers() if many else 1):
         yield
 
 
