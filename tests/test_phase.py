@@ -314,3 +314,23 @@ def test_extended_product_keeps_a_cancelling_sum():
     z = _linalg.extended_product(a * 1j, b.astype(complex))
     assert z.dtype == np.complex128 and z[0, 0] == 1j
     assert _linalg.EXTENDED_ROUNDOFF < np.finfo(float).eps / 2
+
+
+def test_a_boundary_case_at_minus_the_tolerance_gets_its_phases():
+    # a tester's matrix (met while minimizing over aligners): margin -0.99999999 tol,
+    # where Hr + tol I was still indefinite by rounding and eigh's Cholesky failed
+    from phasesync import classify, max_abs_phase, phase_interval, phases
+
+    h = [[("-0x1.f8aaee2a685a8p-8", "-0x1.60bd560ec5630p-6"),
+          ("0x1.63ce3eee6c0d2p-2", "0x1.907a6832ff191p-1")],
+         [("0x1.95a7db08d6455p-2", "0x1.6c1b60e9bc2b6p-1"),
+          ("-0x1.f8e8066d28bc8p-5", "-0x1.e6fea7cb814a1p-2")]]
+    M = np.array([[complex(float.fromhex(a), float.fromhex(b)) for a, b in r] for r in h])
+    c = classify(M)
+    assert c.semi_sectorial and not c.sectorial and -1e-9 <= c.margin < 0
+    ph = phases(M)
+    # 0 on the boundary of W(M): the phases span pi around the support angle
+    assert ph[0] == pytest.approx(c.theta - np.pi / 2, abs=1e-9)
+    assert ph[-1] == pytest.approx(c.theta + np.pi / 2, abs=1e-9)
+    assert phase_interval(M) == pytest.approx((ph[0], ph[-1]))
+    assert max_abs_phase(M) == pytest.approx(max(abs(ph[0]), abs(ph[-1])))

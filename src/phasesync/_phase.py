@@ -389,6 +389,7 @@ def _nonsingular_phases(C: NDArray, tol: float, balanced: bool = False) -> NDArr
             if _cosquare_center(Cb, tol) is not None:
                 return _nonsingular_phases(Cb, tol, balanced=True)
     degenerate = False
+    shift = 0.0
     if t is None:
         H, S = hermitian_parts(C)
         t, margin = _support_angle(H, S)
@@ -398,10 +399,23 @@ def _nonsingular_phases(C: NDArray, tol: float, balanced: bool = False) -> NDArr
                 f"range (largest rotated Re-part minimum eigenvalue {margin:.3e} < 0)"
             )
         degenerate = margin <= tol
+        # the pencil's Re part shifted positive definite: by tol above its minimum even
+        # when that is negative within the tolerance (a margin of -0.99999999 tol left
+        # Hr + tol I indefinite by rounding, and eigh's Cholesky failed)
+        shift = tol + 2 * max(0.0, -margin)
     Hr, Sr = hermitian_parts(np.exp(-1j * t) * C)
-    if degenerate:
-        Hr = Hr + tol * np.eye(Hr.shape[0])
-    w = sla.eigh(Sr, Hr, eigvals_only=True)
+    for _ in range(4):
+        try:
+            w = sla.eigh(Sr, Hr + shift * np.eye(Hr.shape[0]) if degenerate else Hr,
+                         eigvals_only=True)
+            break
+        except np.linalg.LinAlgError:
+            # not positive definite after all (rounding of the rotation): a larger shift
+            # only moves the middle phases of a boundary case, whose ends are set below
+            degenerate, shift = True, 10 * max(shift, tol)
+    else:
+        raise NoPhaseError("the rotated Hermitian part could not be made positive "
+                           "definite within the tolerance (a boundary case)")
     ph = t + np.arctan(w)
     if degenerate:
         ph[0], ph[-1] = t - np.pi / 2, t + np.pi / 2
