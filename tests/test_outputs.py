@@ -96,3 +96,20 @@ def test_symlink_inside_output_is_not_followed(tmp_path, quick_paper_design):
     _report.write_outputs(d, out, figures=False)
     assert victim.read_text() == "untouched"
     assert not (out / "report.md").is_symlink()
+
+
+def test_the_output_folder_gets_the_umask_mode(tmp_path):
+    import os
+    import stat
+
+    old = os.umask(0o022)
+    try:
+        with output_folder(tmp_path / "run") as tmp:
+            (tmp / "a.txt").write_text("x")
+        assert stat.S_IMODE((tmp_path / "run").stat().st_mode) == 0o755  # not mkdtemp's 0700
+        os.umask(0o077)
+        with output_folder(tmp_path / "run2"):
+            pass
+        assert stat.S_IMODE((tmp_path / "run2").stat().st_mode) == 0o700
+    finally:
+        os.umask(old)

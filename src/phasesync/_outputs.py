@@ -91,6 +91,9 @@ def output_folder(out, inputs=()) -> Iterator[Path]:
         raise OutputError(f"--out {str(target)!r}: cannot create a folder in "
                           f"{str(target.parent)!r} ({exc.strerror})") from None
     try:
+        # mkdtemp makes it private (0700); the folder the user asked for gets the mode
+        # any new folder gets under their umask
+        os.chmod(tmp, 0o777 & ~_umask())
         (tmp / MARKER).write_text("written by phasesync; a later run replaces this folder\n")
         yield tmp
         old = None
@@ -103,6 +106,13 @@ def output_folder(out, inputs=()) -> Iterator[Path]:
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def _umask() -> int:
+    """The process's umask (read by setting it and putting it back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def _holds(entries: list[str]) -> str:
