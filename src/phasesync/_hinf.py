@@ -92,6 +92,52 @@ def _omega_to_theta(w: float) -> float:
     return float(2 * np.arctan(w))
 
 
+def _bilinear(A: NDArray, B: NDArray, C: NDArray, D: NDArray):
+    """``(A_s, B_s, C_s, D_s)`` of the module notes (checked finite; ``A + I``
+    invertible)."""
+    n = A.shape[0]
+    try:
+        Ai = np.linalg.inv(A + np.eye(n))
+    except np.linalg.LinAlgError:
+        raise PhaseSyncError("hinf_norm needs a stable A (an eigenvalue at -1)") from None
+    return (Ai @ (A - np.eye(n)), np.sqrt(2.0) * Ai @ B, np.sqrt(2.0) * C @ Ai,
+            D - C @ Ai @ B)
+
+
+def _checked(A, B, C, D):
+    A, B, C, D = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (A, B, C, D))
+    if not all(np.all(np.isfinite(M)) for M in (A, B, C, D)):
+        raise PhaseSyncError("hinf_norm needs finite A, B, C, D (a NaN or inf entry)")
+    return A, B, C, D
+
+
+def _stable_radius(lam: NDArray) -> float:
+    """``rho(A)`` from the eigenvalues ``mu`` of ``A_s``: ``lambda = (1 + mu) / (1 - mu)``
+    (``mu = 1`` would be ``lambda = inf``, which a finite ``A`` does not have); raises
+    unless ``rho(A) < 1``."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rho = float(np.max(np.abs((1 + lam) / (1 - lam)))) if lam.size else 0.0
+    if not np.isfinite(rho) or rho >= 1:
+        raise PhaseSyncError(f"hinf_norm needs a stable A (spectral radius {rho:.6g} >= 1)")
+    return rho
+
+
+def _axis_frequencies(As, Bs, Cs, Ds, gamma: float) -> NDArray:
+    """Frequencies ``w >= 0`` of the eigenvalues of ``H(gamma)`` within the tolerance of
+    the imaginary axis (:data:`IMAG_TOL`), ``gamma > sigma_max(D_s)``: one dense real
+    eigenvalue problem of order ``2n``."""
+    R = gamma ** 2 * np.eye(Ds.shape[1]) - Ds.T @ Ds
+    S = gamma ** 2 * np.eye(Ds.shape[0]) - Ds @ Ds.T
+    Ri = np.linalg.inv(R)
+    F = As + Bs @ Ri @ Ds.T @ Cs
+    H = np.block([[F, gamma * Bs @ Ri @ Bs.T],
+                  [-gamma * Cs.T @ np.linalg.solve(S, Cs), -F.T]])
+    ev = sla.eigvals(H, overwrite_a=True, check_finite=False)
+    floor = 1e3 * np.finfo(float).eps * max(np.abs(H).sum(axis=1).max(), 1e-300)
+    near = np.abs(ev.real) <= np.maximum(IMAG_TOL * np.abs(ev), floor)
+    return np.unique(np.round(np.abs(ev[near].imag), 14))
+
+
 def hinf_norm(A: NDArray, B: NDArray, C: NDArray, D: NDArray, tol: float = 1e-6,
               max_iter: int = 40) -> HinfBracket:
     """Bracket ``||C (zI - A)^{-1} B + D||_inf`` for a stable discrete-time system.
@@ -120,29 +166,15 @@ def hinf_norm(A: NDArray, B: NDArray, C: NDArray, D: NDArray, tol: float = 1e-6,
     >>> round(b.upper, 4)   # the peak 1 / (1 - 0.5) at z = 1
     2.0
     """
-    A, B, C, D = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (A, B, C, D))
-    if not all(np.all(np.isfinite(M)) for M in (A, B, C, D)):
-        raise PhaseSyncError("hinf_norm needs finite A, B, C, D (a NaN or inf entry)")
+    A, B, C, D = _checked(A, B, C, D)
     n = A.shape[0]
     if n == 0:
         s = float(np.linalg.svd(D, compute_uv=False)[0]) if D.size else 0.0
         return HinfBracket(s, s, 0.0, 0)
-    try:
-        Ai = np.linalg.inv(A + np.eye(n))
-    except np.linalg.LinAlgError:
-        raise PhaseSyncError("hinf_norm needs a stable A (an eigenvalue at -1)") from None
-    As = Ai @ (A - np.eye(n))
-    Bs = np.sqrt(2.0) * Ai @ B
-    Cs = np.sqrt(2.0) * C @ Ai
-    Ds = D - C @ Ai @ B
+    As, Bs, Cs, Ds = _bilinear(A, B, C, D)
     res = _Resolvent(As, Bs, Cs, Ds)
-    # eigenvalues of A from those of A_s: lambda = (1 + mu) / (1 - mu) (mu = 1 would be
-    # lambda = inf, which a finite A does not have)
     lam = res.poles
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rho = float(np.max(np.abs((1 + lam) / (1 - lam))))
-    if not np.isfinite(rho) or rho >= 1:
-        raise PhaseSyncError(f"hinf_norm needs a stable A (spectral radius {rho:.6g} >= 1)")
+    _stable_radius(lam)
     # lower bound: D_s (theta = pi), theta = 0, and the frequencies of the least damped
     # poles of A_s (the iteration below does not depend on this choice, only its speed)
     damping = np.abs(lam.real) / np.maximum(np.abs(lam), 1e-300)
@@ -161,16 +193,7 @@ def hinf_norm(A: NDArray, B: NDArray, C: NDArray, D: NDArray, tol: float = 1e-6,
         gamma = (1 + 2 * rel) * lower
         if gamma <= sd:
             gamma = sd * (1 + 2 * tol)
-        R = gamma ** 2 * np.eye(Ds.shape[1]) - Ds.T @ Ds
-        S = gamma ** 2 * np.eye(Ds.shape[0]) - Ds @ Ds.T
-        Ri = np.linalg.inv(R)
-        F = As + Bs @ Ri @ Ds.T @ Cs
-        H = np.block([[F, gamma * Bs @ Ri @ Bs.T],
-                      [-gamma * Cs.T @ np.linalg.solve(S, Cs), -F.T]])
-        ev = sla.eigvals(H)
-        floor = 1e3 * np.finfo(float).eps * max(np.abs(H).sum(axis=1).max(), 1e-300)
-        near = np.abs(ev.real) <= np.maximum(IMAG_TOL * np.abs(ev), floor)
-        ws = np.unique(np.round(np.abs(ev[near].imag), 14))
+        ws = _axis_frequencies(As, Bs, Cs, Ds, gamma)
         # an eigenvalue j w of H(gamma) makes gamma a singular value of G(j w): a flagged
         # frequency where sigma_max stays below gamma is not on the axis (rounding)
         sig = {float(w): res.sigma(float(w)) for w in ws}

@@ -21,8 +21,9 @@ class Outcome(enum.Enum):
     ``UNRESOLVED``
         A valid result that is looser than asked (a certified bracket wider than ``tol``).
     ``INFEASIBLE``
-        Proven impossible (a certificate of infeasibility: not alignable, conditions that
-        fail).
+        Proven not to hold (a certificate of infeasibility: not alignable, conditions
+        that fail; for a design the condition is sufficient only, so other controllers
+        may still synchronize the network).
     ``NOT_CERTIFIED``
         A candidate that works numerically but lacks a certificate (a design whose
         small-gain certificate fails or was not computed).
@@ -33,7 +34,9 @@ class Outcome(enum.Enum):
     CERTIFIED = ("certified", "proven within the stated tolerance")
     UNRESOLVED = ("unresolved", "valid, but the certified bracket is wider than the "
                                 "tolerance asked for")
-    INFEASIBLE = ("infeasible", "proven impossible; the certificate is attached")
+    INFEASIBLE = ("infeasible", "proven not to hold, the certificate attached (for a "
+                                "design: the theorem's condition, which is sufficient, "
+                                "not necessary, for synchronization)")
     NOT_CERTIFIED = ("not certified", "a candidate that works numerically, without a "
                                       "complete certificate")
     FAILED = ("failed", "no usable answer")
