@@ -124,3 +124,36 @@ def test_simulation_result_repr_is_one_short_line():
     text = repr(r)
     assert "\n" not in text and len(text) < 200
     assert text.startswith("SimulationResult(300 steps stored, 5 agents, m = 2")
+
+
+def test_large_initial_states_keep_the_disagreement_finite():
+    # a tester's spec: x0 = 1e160 is allowed; the squares of the norm overflowed (numpy
+    # warnings, "did not synchronize"); a linear network's verdict does not depend on scale
+    import warnings
+
+    n = 6
+    L = laplacian_matrix([(i, (i + 1) % n, 1.0 + i) for i in range(n)] + [(0, 3, 2.0)])
+    agent = PersistentPart.from_residues({0.0: [[1.0]]})
+    net = Network([Agent(f"a{i}", agent) for i in range(n)], L)
+    x0 = np.random.default_rng(0).standard_normal((n, 1))
+    ref = simulate(net, [[[0.05]]], 80, x0=x0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        big = simulate(net, [[[0.05]]], 80, x0=1e160 * x0)
+    assert big.synchronized and big.sync_step == ref.sync_step and big.overflow is None
+    np.testing.assert_allclose(big.disagreement, 1e160 * ref.disagreement, rtol=1e-12)
+
+
+def test_an_overflowing_simulation_says_so():
+    n = 4
+    L = laplacian_matrix([(i, (i + 1) % n, 1.0) for i in range(n)])
+    agent = PersistentPart.from_residues({0.0: [[1.0]]})
+    net = Network([Agent(f"a{i}", agent) for i in range(n)], L)
+    x0 = np.array([[1e308], [-1e308], [1e308], [-1e308]])
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = simulate(net, [[[3.0]]], 40, x0=x0)  # gain 3: unstable, |y| grows past 1e308
+    assert res.overflow is not None and not res.synchronized
+    assert np.isinf(res.disagreement[res.steps >= res.overflow]).all()

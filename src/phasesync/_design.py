@@ -1246,7 +1246,10 @@ def _outcome_message(cert: Certificate, sim: SimulationResult) -> str:
         parts.append("small-gain certificate " + ("fails" if sg.holds is False else
                                                   "not established") +
                      (f" ({sg.reason})" if sg.reason else ""))
-    if not sim.synchronized:
+    if sim.overflow is not None:
+        parts.append(f"the nonlinear simulation overflowed at step {sim.overflow} (initial "
+                     "states too large for floating point)")
+    elif not sim.synchronized:
         parts.append("the nonlinear simulation did not synchronize within its length")
     return "; ".join(parts)
 

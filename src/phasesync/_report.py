@@ -122,6 +122,7 @@ def design_json(d: Design) -> dict:
                  "hinf_upper": None if t.hinf is None else t.hinf.upper,
                  "bound": _f(t.bound)} for t in sg.per_component]},
         "nonlinear_simulation_synchronized": bool(sim.synchronized),
+        "nonlinear_simulation_overflow_step": sim.overflow,
         "nonlinear_simulation_sync_step": sim.sync_step,
         "simulation_steps": int(sim.steps[-1] + 1),
     }
@@ -182,7 +183,10 @@ def usefulness_warning(d: Design) -> str | None:
         why.append(f"it converges very slowly (r = {d.radius:.7f}, about {d.settling:.3g} steps "
                    "to reduce the disagreement 1000-fold)")
     sim = d.simulation
-    if sim is not None and not sim.synchronized:
+    if sim is not None and sim.overflow is not None:
+        why.append(f"the nonlinear simulation overflowed at step {sim.overflow} (outputs "
+                   "beyond the floating-point range: initial states too large)")
+    elif sim is not None and not sim.synchronized:
         why.append("the nonlinear simulation did not synchronize within its "
                    f"{int(sim.steps[-1]) + 1} steps")
     if not why:
@@ -320,7 +324,9 @@ def report_markdown(d: Design, figures: dict) -> str:
     L.append(f"- nonlinear simulation ({int(sim.steps[-1]) + 1} steps, initial states from "
              f"seed {d.seed}): synchronized: {_yes(sim.synchronized)}"
              + (f"; relative disagreement <= {sim.sync_tol:g} from step {sim.sync_step} on"
-                if sim.sync_step is not None else "; the relative disagreement never stayed "
+                if sim.sync_step is not None else
+                f"; the outputs left the floating-point range at step {sim.overflow}"
+                if sim.overflow is not None else "; the relative disagreement never stayed "
                 f"below {sim.sync_tol:g}"))
     if "printed_controller_spectral_radius" in ref:
         L.append("\n## Comparison with the controller printed in Sec. VI\n")

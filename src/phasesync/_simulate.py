@@ -58,6 +58,9 @@ class SimulationResult:
         The relative disagreement ``d(t) / max d`` is ``<= sync_tol`` from ``sync_step``
         to the end.
     sync_step : int or None
+    overflow : int or None
+        The first stored step whose outputs left the floating-point range (then
+        ``synchronized`` is ``False``), ``None`` when every one is finite.
     """
 
     steps: NDArray
@@ -67,6 +70,7 @@ class SimulationResult:
     synchronized: bool
     sync_step: int | None
     sync_tol: float = SYNC_TOL
+    overflow: int | None = None
 
     def __repr__(self) -> str:
         """One line: the sizes and the outcome (the trajectories are arrays of ``T n m``
@@ -231,6 +235,7 @@ def _base(op):
     return op.base if isinstance(op, ScaledNonlinearity) else op
 
 
+@np.errstate(over="ignore", invalid="ignore")  # an overflow is reported (``overflow``)
 def simulate(
     network: Network,
     controllers,
@@ -349,13 +354,27 @@ def simulate(
             Xs = (np.einsum("akl,al->ak", lin_A, Xs)
                   + np.einsum("akj,aj->ak", lin_B, U[lin_idx]))
     stored = np.arange(0, steps, store_every)
-    ybar = Ys.mean(axis=1)
-    d = np.linalg.norm(Ys - ybar[:, None, :], axis=(1, 2))
-    ref = d.max() if d.size and d.max() > 0 else 1.0
-    ok = d / ref <= sync_tol
+    finite = np.isfinite(Ys).all(axis=(1, 2))
+    overflow = None if finite.all() else int(stored[np.argmin(finite)])
+    with np.errstate(over="ignore", invalid="ignore"):
+        ybar = Ys.mean(axis=1)
+        d = _scaled_norms(Ys - ybar[:, None, :])
+    d[~finite] = np.inf
+    ref = d[finite].max() if finite.any() and d[finite].max() > 0 else 1.0
+    ok = (d / ref <= sync_tol) & finite
     sync_step = None
     if ok[-1]:
         bad = np.flatnonzero(~ok)
         first = 0 if bad.size == 0 else bad[-1] + 1
         sync_step = int(stored[first])
-    return SimulationResult(stored, Ys, d, ybar, bool(ok[-1]), sync_step, sync_tol)
+    return SimulationResult(stored, Ys, d, ybar, bool(ok[-1]), sync_step, sync_tol,
+                            overflow)
+
+
+def _scaled_norms(dev: NDArray) -> NDArray:
+    """``||dev[t]||_F`` for every ``t`` without overflow of the squares (scaled by each
+    step's largest entry: outputs of 1e160, which the spec allows, have squares beyond
+    the floating-point range)."""
+    big = np.abs(dev).max(axis=(1, 2)) if dev.size else np.zeros(len(dev))
+    scale = np.where(np.isfinite(big) & (big > 0), big, 1.0)
+    return scale * np.linalg.norm(dev / scale[:, None, None], axis=(1, 2))
