@@ -15,7 +15,7 @@ from phasesync._design import design, interpolate_fir
 from phasesync._examples import paper_network, paper_reference
 from phasesync._generate import random_network
 from phasesync._graph import laplacian_matrix
-from phasesync._hinf import hinf_norm
+from phasesync._hinf import hinf_below, hinf_norm
 from phasesync._loop import agent_side, component_loops, disagreement_radius, small_gain_system
 from phasesync._network import Network
 from phasesync._outcome import Outcome
@@ -365,6 +365,11 @@ def test_small_gain_reports_the_largest_component_term_and_gain_zero():
     sg = d.certificate.small_gain
     assert sg.holds is False
     assert sg.bound == pytest.approx(max(t.bound for t in sg.per_component))
+    # no gain certifies: the fastest linear design is kept (not one 4096 times slower),
+    # and the reason names the agent whose gain bound binds
+    assert d.certificate.halvings == 12 and d.certificate.lowered_from is None
+    assert d.eps == pytest.approx(d.gain.eps) and "kept at the fastest eps" in d.certificate.reason
+    assert ag[9].name in sg.reason and "gain bound" in sg.reason
     zero = Network([dataclasses.replace(a, nonlinear=Saturation(gain=0.0))
                     for a in base.agents], base.L, name="z")
     d0 = design(zero, search=False, simulate_steps=50)
@@ -524,3 +529,46 @@ def test_the_generated_38_agent_network_designs(tmp_path):
                  "--seed", "23", "--diversity", "1.5,2.5"]) == 0
     assert main(["design", str(spec), "--out", str(tmp_path / "o38"), "--no-search"]) == 0
     assert "spectral radius" in (tmp_path / "o38" / "report.md").read_text()
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_one_level_hinf_test_agrees_with_the_bracket(seed):
+    # a level above the norm is proven (the bracket [lower, level] holds the norm), one
+    # below it is refused, also within 1e-4 of the norm on either side
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(3, 30))
+    A = rng.standard_normal((n, n))
+    A = rng.uniform(0.9, 0.995) * A / np.abs(np.linalg.eigvals(A)).max()
+    p, q = int(rng.integers(1, 4)), int(rng.integers(1, 4))
+    B, C = rng.standard_normal((n, p)), rng.standard_normal((q, n))
+    D = 0.3 * rng.standard_normal((q, p))
+    ref = hinf_norm(A, B, C, D)
+    for factor in (1.5, 1 + 1e-4):
+        b = hinf_below(A, B, C, D, factor * ref.upper)
+        assert b is not None and b.upper == factor * ref.upper
+        assert b.lower <= ref.upper * (1 + 1e-9)
+        assert "one level" in b.method
+    for factor in (0.7, 1 - 1e-4):
+        assert hinf_below(A, B, C, D, factor * ref.lower) is None
+    with pytest.raises(errors.PhaseSyncError, match="stable"):
+        hinf_below(1.01 * np.eye(2), np.ones((2, 1)), np.ones((1, 2)), np.zeros((1, 1)), 1.0)
+
+
+def test_large_loops_are_certified_by_a_one_level_test(monkeypatch):
+    # loops above BISECTION_STATES: one Hamiltonian test at LEVEL_FRACTION / gamma_j; the
+    # same verdict as the bisection, the level as the proven upper end
+    import phasesync._design as D
+
+    net = random_network(12, components=3, seed=1)
+    full = design(net, search=False, simulate_steps=50)
+    monkeypatch.setattr(D, "BISECTION_STATES", 0)
+    level = design(net, search=False, simulate_steps=50)
+    a, b = full.certificate.small_gain, level.certificate.small_gain
+    assert a.holds and b.holds and level.outcome is Outcome.CERTIFIED
+    for s, t in zip(a.per_component, b.per_component, strict=True):
+        if t.hinf is None:
+            continue
+        assert "one level" in t.hinf.method
+        assert t.bound == pytest.approx(D.LEVEL_FRACTION)
+        assert t.hinf.lower <= s.hinf.upper * (1 + 1e-9)
+    assert level.radius == pytest.approx(full.radius, abs=1e-12)

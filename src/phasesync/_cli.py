@@ -119,8 +119,8 @@ def _cmd_generate(args) -> int:
 
     out = Path(args.out)
     if out.exists() or out.is_symlink():
-        raise PhaseSyncError(f"--out {str(out)!r} exists; a generated spec never overwrites a "
-                             "file: choose a new name")
+        raise PhaseSyncError(f"--out {str(out)!r} exists; a generated spec is written to a "
+                             "new path only (it never overwrites): choose a new name")
     if not out.parent.is_dir():
         raise PhaseSyncError(f"--out {str(out)!r}: the folder {str(out.parent)!r} does not exist")
     n = as_count(args.agents, "agents", low=1, high=100_000)
@@ -199,7 +199,8 @@ def _cmd_design(args) -> int:
             d = design(net, architecture=args.architecture, search=not args.no_search,
                        throw=False, reference=paper_reference if embedded else None,
                        small_gain_states=args.small_gain_states)
-        log.info("writing design.json, report.md and figures to %s", args.out)
+        log.info("writing design.json, report.md%s to %s",
+                 "" if args.no_figures else " and figures", args.out)
         paths = write_outputs(d, args.out, figures=not args.no_figures, inputs=inputs)
     print(f"network {net.name!r}: {net.n} agents, components "
           f"{[len(c) for c in d.analysis.components]} agents each, essential phases "
@@ -222,8 +223,10 @@ def _cmd_design(args) -> int:
               f"{len(d.groups)} controller(s); eps = {d.eps:.6g}")
         print(f"outcome: {d.outcome.label}: {d.message}")
         if d.reference and "settling_ratio_printed_over_designed" in d.reference:
-            print(f"vs the controller printed in the paper: "
-                  f"{d.reference['settling_ratio_printed_over_designed']:.2f}x faster settling")
+            ratio = d.reference["settling_ratio_printed_over_designed"]
+            print("vs the controller printed in the paper: " +
+                  (f"{ratio:.2f}x faster settling" if ratio >= 1 else
+                   f"{1 / ratio:.2f}x slower settling"))
     warn = usefulness_warning(d)
     if warn:
         print(f"phasesync: warning: {warn}", file=sys.stderr)
@@ -234,6 +237,8 @@ def _cmd_design(args) -> int:
 
 _EPILOG = """exit status: 0 designed and certified; 1 the conditions fail or no certified
 design exists (the report is still written); 2 bad input or usage; 3 internal error."""
+_EPILOG_OTHER = """exit status: 0 done; 2 bad input or usage; 3 internal error; 130
+interrupted."""
 
 _ARCH_HELP = """controller architecture: 'uniform' one controller for all agents (Theorem 2);
 'component' one per strongly connected component (Theorem 1); '4c' one per component
@@ -274,7 +279,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     a = sub.add_parser("analyze", allow_abbrev=False,
                        help="components and essential phases (default: the paper's)",
-                       epilog=_EPILOG, formatter_class=fmt)
+                       epilog=_EPILOG_OTHER, formatter_class=fmt)
     a.add_argument("spec", nargs="?", default=None, help="network spec (TOML)")
     a.set_defaults(func=_cmd_analyze, parser=a)
     d = sub.add_parser("design", allow_abbrev=False,
@@ -294,11 +299,12 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--small-gain-states", type=_positive_int, default=None, metavar="N",
                    help="bound ||T_jj||_inf (small-gain certificate) for components of up "
                         "to N loop states (default 1500; the cost grows as N^3: 8 s at 994 "
-                        "states and 8 minutes at 3334 on a 2-core machine)")
+                        "states; above 1500 one Hamiltonian test at the level the "
+                        "certificate needs, about 2 minutes at 3334 on a 2-core machine)")
     d.set_defaults(func=_cmd_design, parser=d)
     g = sub.add_parser("generate", allow_abbrev=False,
                        help="write a seeded random network spec (TOML)",
-                       epilog=_EPILOG, formatter_class=fmt)
+                       epilog=_EPILOG_OTHER, formatter_class=fmt)
     g.add_argument("agents", type=int, help="number of agents")
     g.add_argument("--out", required=True, help="spec file to write (must not exist)")
     g.add_argument("--components", type=int, default=None,

@@ -38,7 +38,7 @@ from ._analysis import GraphAnalysis, analyze_graph
 from ._clustering import ClusterCheck, Clustering
 from ._conditions import Conditions, evaluate_conditions
 from ._controllers import FIRController
-from ._hinf import HinfBracket, hinf_norm
+from ._hinf import HinfBracket, hinf_below, hinf_norm
 from ._loop import (
     DENSE_STATES,
     AgentSide,
@@ -86,6 +86,16 @@ HINF_STATES = 1500
 #: Seconds per cubed state of one norm, the estimate a refusal states (this 2-core
 #: machine: 8.2 s at 994 states with two Hamiltonian iterations, 485 s at 3334 with four).
 HINF_SECONDS = 1.3e-8
+#: Loops above this many states (within the limit) are tested at the one level
+#: ``LEVEL_FRACTION / gamma_j`` (:func:`phasesync._hinf.hinf_below`: one Hamiltonian
+#: eigenproblem, no Schur form, no bisection) instead of bracketed to 1e-6; the bracket
+#: follows only when the test fails.
+BISECTION_STATES = 1500
+#: ``gamma_j`` times the level of that test: the bound it proves, ``< 1``.
+LEVEL_FRACTION = 0.999
+#: Seconds per cubed state of the one-level test (this 2-core machine: 122-124 s at
+#: 3330-3334 states, the system's construction included).
+LEVEL_SECONDS = 3.4e-9
 #: Bytes per squared state the dense test holds at its peak (real ``2n x 2n``
 #: Hamiltonians and their eigenvalue workspace, the complex Schur form): a loop whose
 #: estimate exceeds half the physical memory is refused whatever the limit.
@@ -319,10 +329,15 @@ class Certificate:
     eps: float
     lowered_from: float | None = None  # the search's eps, when the small gain needed less
     bound_at_fastest: float | None = None  # gamma ||T||_inf upper bound there
+    halvings: int = 0  # gains tried below eps without a certificate (eps kept)
 
     @property
     def reason(self) -> str:
-        """Why ``eps`` differs from the gain search's (empty when it does not)."""
+        """Why ``eps`` differs from the gain search's (empty when it does not), or that
+        no lower gain certified it."""
+        if self.halvings:
+            return (f"kept at the fastest eps: {self.halvings} halvings of it reached no "
+                    "small-gain certificate either")
         if self.lowered_from is None:
             return ""
         b = ("" if self.bound_at_fastest is None
@@ -918,6 +933,11 @@ def _gamma(network: Network) -> float | None:
     return float(_gammas(network).max())
 
 
+def _norm_seconds(n: int) -> float:
+    """Estimated seconds of the small-gain test of a loop of ``n`` states."""
+    return (LEVEL_SECONDS if n > BISECTION_STATES else HINF_SECONDS) * float(n) ** 3
+
+
 def _small_gain(network, side, ctrls, index, eps, gamma,
                 limit: int | None = None, injection_scale=None) -> SmallGain:
     """:class:`SmallGain` at gain ``eps``, one Hamiltonian bracket per component that
@@ -940,7 +960,7 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
             why = (f"it needs about {need / 2 ** 30:.0f} GiB, more than half this "
                    "machine's memory")
         else:
-            why = (f"limit {limit} per component: about {HINF_SECONDS * n ** 3:.2g} s per "
+            why = (f"limit {limit} per component: about {_norm_seconds(n):.2g} s per "
                    "norm here, O(states^3); `--small-gain-states` or "
                    "`design(small_gain_states=...)` lifts it")
         return SmallGain(gamma, None, None, eps,
@@ -956,7 +976,14 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
             return SmallGain(gamma, None, None, eps, f"component {j}: synchronized subspace "
                              f"not unobservable (residual {leak:.1e})")
         try:
-            hb = hinf_norm(A, B, C, D)
+            hb = None
+            if A.shape[0] > BISECTION_STATES:
+                logger.info("small gain: component %d (%d states): one Hamiltonian test at "
+                            "gamma_j ||T_jj||_inf < %g (about %.0f s)", j, A.shape[0],
+                            LEVEL_FRACTION, _norm_seconds(A.shape[0]))
+                hb = hinf_below(A, B, C, D, LEVEL_FRACTION / float(per_agent[J].max()))
+            if hb is None:
+                hb = hinf_norm(A, B, C, D)
         except Exception as exc:  # noqa: BLE001 - a failed norm is a missing certificate
             return SmallGain(gamma, None, None, eps,
                              f"component {j}: H-infinity bound failed: {exc}")
@@ -972,9 +999,14 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
     failed = [t for t in bound if t.hinf is not None and t.gamma * t.hinf.lower >= 1]
     if failed:
         w = max(failed, key=lambda t: t.bound)
+        J = side.components[w.component]
+        strongest = [network.agents[i].name for i in J if per_agent[i] == per_agent[J].max()]
+        who = ", ".join(strongest[:3]) + (f" and {len(strongest) - 3} more"
+                                          if len(strongest) > 3 else "")
         return SmallGain(top.gamma, top.hinf, False, eps,
-                         f"component {w.component}: gamma_j ||T_jj||_inf >= 1 at this gain",
-                         per_component=per)
+                         f"component {w.component}: gamma_j ||T_jj||_inf >= 1 at this gain "
+                         f"(gamma_j = {w.gamma:.4g}, the gain bound of agent(s) {who}: a "
+                         "smaller bound, or a lower gain, would help)", per_component=per)
     return SmallGain(top.gamma, top.hinf, None, eps, f"component {top.component}: the "
                      "bracket of ||T_jj||_inf straddles 1 / gamma_j", per_component=per)
 
@@ -1005,15 +1037,17 @@ def certify(network: Network, side: AgentSide, groups, gain: GainChoice,
     sg = small_gain_at(eps)
     if sg.holds is not False:
         return Certificate(rad, sg, eps)
-    eps0, bound0 = eps, sg.bound
+    eps0, bound0, rad0, sg0 = eps, sg.bound, rad, sg
     tries = 0
     while sg.holds is False and tries < 12:
         eps *= 0.5
         tries += 1
         sg = small_gain_at(eps)
     if not sg.holds:
+        # no certified gain: keep the fastest linear design (a gain 4096 times lower
+        # converges far slower and certifies nothing either), with its failed test
         logger.info("small-gain certificate not reached after %d halvings", tries)
-        return Certificate(controller_radius(side, ctrls, index, eps), sg, eps, eps0, bound0)
+        return Certificate(rad0, sg0, eps0, None, bound0, halvings=tries)
     # the largest certified gain between the last halving and the one before it
     lo, hi = eps, 2 * eps
     best = (controller_radius(side, ctrls, index, lo), sg, lo)

@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from .errors import PhaseSyncError
 
-__all__ = ["HinfBracket", "hinf_norm"]
+__all__ = ["HinfBracket", "hinf_norm", "hinf_below"]
 
 #: An eigenvalue ``lambda`` of ``H`` is a candidate for the imaginary axis when
 #: ``|Re lambda| <= max(IMAG_TOL |lambda|, 1000 eps ||H||)``; a candidate counts only if
@@ -215,3 +215,89 @@ def hinf_norm(A: NDArray, B: NDArray, C: NDArray, D: NDArray, tol: float = 1e-6,
             rel *= 2  # keep the lower bound a measured one; test a larger gamma
     raise PhaseSyncError(f"hinf_norm did not converge in {max_iter} iterations "
                          f"(bracket [{lower:.6g}, {(1 + 2 * tol) * lower:.6g}])")
+
+
+class _DenseResolvent:
+    """``sigma_max(G_s(j w))`` by one complex LU of ``j w I - A_s`` per frequency
+    (``O(n^3)``, no Schur form: for the few frequencies of :func:`hinf_below`)."""
+
+    def __init__(self, As, Bs, Cs, Ds):
+        self.As, self.Bs, self.Cs, self.Ds = As, Bs, Cs, Ds
+
+    def sigma(self, w: float) -> float:
+        if not np.isfinite(w):
+            return float(np.linalg.svd(self.Ds, compute_uv=False)[0]) if self.Ds.size else 0.0
+        M = -self.As.astype(complex)
+        M[np.diag_indices_from(M)] += 1j * w
+        G = self.Cs @ np.linalg.solve(M, self.Bs) + self.Ds
+        return float(np.linalg.svd(G, compute_uv=False)[0])
+
+
+#: Least damped poles whose frequencies give :func:`hinf_below` its lower end.
+LEVEL_POLES = 2
+
+
+def hinf_below(A: NDArray, B: NDArray, C: NDArray, D: NDArray,
+               level: float) -> HinfBracket | None:
+    """Decide ``||C (zI - A)^{-1} B + D||_inf < level`` with one Hamiltonian test.
+
+    The test of :func:`hinf_norm` at the one ``gamma = level`` (no bisection, no Schur
+    form): ``H(level)`` without an eigenvalue on the imaginary axis (candidates within
+    :data:`IMAG_TOL` confirmed by evaluating ``sigma_max`` there) proves the norm below
+    ``level``. Costs one real eigenvalue problem of order ``n`` (the stability of ``A``)
+    and one of order ``2n``, and ``LEVEL_POLES + 1`` frequency evaluations for the lower
+    end: for a small-gain certificate of a large loop whose norm is far below the level
+    it needs (``1 / gamma_j``), where :func:`hinf_norm`'s bracket would cost several
+    times as much.
+
+    Returns
+    -------
+    HinfBracket or None
+        ``[lower, level]`` (``lower`` measured at the frequency ``0`` and those of the
+        least damped poles), or ``None`` when the norm reaches ``level`` (a measured
+        ``sigma_max >= level``, or an imaginary-axis eigenvalue confirmed): then only
+        :func:`hinf_norm` can bracket it.
+
+    Raises
+    ------
+    PhaseSyncError
+        If ``A`` is not stable or an entry is not finite.
+
+    Examples
+    --------
+    >>> b = hinf_below(np.array([[0.5]]), np.array([[1.0]]), np.array([[1.0]]),
+    ...                np.array([[0.0]]), level=3.0)
+    >>> round(b.lower, 6), b.upper   # the peak 2 at z = 1 lies below 3
+    (2.0, 3.0)
+    >>> hinf_below(np.array([[0.5]]), np.array([[1.0]]), np.array([[1.0]]),
+    ...            np.array([[0.0]]), level=1.5) is None
+    True
+    """
+    A, B, C, D = _checked(A, B, C, D)
+    if not level > 0:
+        raise PhaseSyncError(f"hinf_below needs a positive level (got {level!r})")
+    method = "hamiltonian test at one level (bilinear transform)"
+    n = A.shape[0]
+    sd = float(np.linalg.svd(D, compute_uv=False)[0]) if D.size else 0.0
+    if n == 0:
+        return HinfBracket(sd, level, 0.0, 0, method) if sd < level else None
+    As, Bs, Cs, Ds = _bilinear(A, B, C, D)
+    lam = sla.eigvals(As, check_finite=False)
+    _stable_radius(lam)
+    res = _DenseResolvent(As, Bs, Cs, Ds)
+    damping = np.abs(lam.real) / np.maximum(np.abs(lam), 1e-300)
+    cands = [np.inf, 0.0] + sorted({abs(float(lam[k].imag))
+                                    for k in np.argsort(damping)[:LEVEL_POLES]})
+    lower, w_best = 0.0, np.inf
+    for w in cands:
+        sv = res.sigma(w)
+        if sv > lower:
+            lower, w_best = sv, w
+    if lower >= level:  # (the frequency inf gives sigma_max(D_s))
+        return None
+    for w in _axis_frequencies(As, Bs, Cs, Ds, level):
+        if res.sigma(float(w)) >= level * (1 - 1e-9):
+            return None  # a confirmed crossing: the norm reaches the level
+    theta = _omega_to_theta(w_best) if np.isfinite(w_best) else np.pi
+    return HinfBracket(lower, level, abs(theta), 1, method)
+

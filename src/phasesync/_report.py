@@ -97,7 +97,10 @@ def design_json(d: Design) -> dict:
     sg = cert.small_gain
     out["epsilon"] = {"chosen": cert.eps, "searched": gain.eps,
                       "linear_max": _f(gain.linear_max), "fastest": gain.eps,
-                      "small_gain_max": _f(cert.eps) if sg is not None and sg.holds else None,
+                      # the gain at which the small-gain certificate holds (not a maximum:
+                      # the certificate is checked at the chosen gain, lowered until it holds)
+                      "small_gain_certified_at": _f(cert.eps) if sg is not None and sg.holds
+                      else None,
                       "gamma": None if sg is None else max(
                           [sg.gamma] + [t.gamma for t in sg.per_component]),
                       "small_gain_at_chosen": None if sg is None else _f(sg.bound),
@@ -120,6 +123,7 @@ def design_json(d: Design) -> dict:
                 {"component": t.component, "agents": t.agents, "states": t.states,
                  "gamma": t.gamma, "hinf_lower": None if t.hinf is None else t.hinf.lower,
                  "hinf_upper": None if t.hinf is None else t.hinf.upper,
+                 "hinf_method": None if t.hinf is None else t.hinf.method,
                  "bound": _f(t.bound)} for t in sg.per_component]},
         "nonlinear_simulation_synchronized": bool(sim.synchronized),
         "nonlinear_simulation_overflow_step": sim.overflow,
@@ -318,7 +322,10 @@ def report_markdown(d: Design, figures: dict) -> str:
                                     "nothing to bound" if t.hinf is None else
                                     f"gamma_j = {t.gamma:.4g}, ||T_jj||_inf in "
                                     f"[{t.hinf.lower:.6g}, {t.hinf.upper:.6g}], bound "
-                                    f"{t.bound:.4g}"))
+                                    f"{t.bound:.4g}" + ("" if t.hinf.method.startswith(
+                                        "hamiltonian bisection") else
+                                        f" ({t.hinf.method}: the upper end is the level "
+                                        "proven, not the norm)")))
     else:
         L.append(f"- small-gain certificate: {sg.reason}")
     L.append(f"- nonlinear simulation ({int(sim.steps[-1]) + 1} steps, initial states from "
