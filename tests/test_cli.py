@@ -272,6 +272,11 @@ def test_names_must_be_visible_and_nonempty(tmp_path, capsys):
         spec.write_text(text.replace('name = "P1"', f'name = "{bad}"', 1), encoding="utf-8")
         with pytest.raises(ps.errors.SpecError, match="U\\+200D"):
             ps.load_network(spec)
+    twin = tmp_path / "twin.toml"  # the same name, composed and decomposed (NFC): refused
+    twin.write_text(text.replace('name = "P1"', 'name = "\u00e9"', 1)
+                    .replace('name = "P2"', 'name = "e\u0301"', 1), encoding="utf-8")
+    with pytest.raises(ps.errors.SpecError, match="is also the name of agents\\[0\\]"):
+        ps.load_network(twin)
     form = tmp_path / "form.toml"  # an empty choice still lists the valid ones
     form.write_text(text.replace('form = "residues"', 'form = ""', 1), encoding="utf-8")
     with pytest.raises(ps.errors.SpecError, match="unknown value '' \\(one of"):
@@ -394,6 +399,8 @@ def test_disagreement_legend_leaves_the_decay_visible():
 
 @pytest.mark.parametrize("names, where", [
     (["P1", "P1", "P3", "P4", "P5"], "agents[1].name: 'P1' is also the name of agents[0]"),
+    (["\u00e9", "e\u0301", "P3", "P4", "P5"], "agents[1].name: 'e\u0301' is also the name "
+     "of agents[0]"),  # the same letter, composed and decomposed (NFC)
     (["P1", "new\nline", "P3", "P4", "P5"], "agents[1].name: 'new\\nline' contains control"),
     (["P1", "P2", "  ", "P4", "P5"], "agents[2].name: '  ' is empty or blank"),
     (["P1", "P2", " P3", "P4", "P5"], "agents[2].name: ' P3' begins or ends with whitespace"),

@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from ._agents import MODE_TOL, Agent, mode_label
 from ._graph import validate_laplacian
-from ._schema import check_name, quote
+from ._schema import check_name, name_key, quote
 from ._validate import as_labels
 from .errors import AgentError, GraphError, ModeError, PhaseSyncError, SpecError
 
@@ -32,10 +32,12 @@ def _check_names(agents) -> None:
             check_name(a.name, f"agents[{i}].name")
         except SpecError as exc:
             raise AgentError(str(exc)) from None
-        if a.name in seen:
+        key = name_key(a.name)
+        if key in seen:
             raise AgentError(f"agents[{i}].name: {quote(a.name)} is also the name of "
-                             f"agents[{seen[a.name]}] (names must be unique)")
-        seen[a.name] = i
+                             f"agents[{seen[key]}] (names must be unique, compared in "
+                             "Unicode NFC form)")
+        seen[key] = i
 
 
 @dataclass(frozen=True, eq=False)

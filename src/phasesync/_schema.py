@@ -164,6 +164,12 @@ class String(Node):
             _fail(path, f"{quote(x)} contains {kind}")
 
 
+def name_key(name: str) -> str:
+    """The key under which two names count as the same: their Unicode NFC form ("é"
+    written as one character or as "e" and a combining accent look the same)."""
+    return unicodedata.normalize("NFC", name)
+
+
 def check_name(x, path: str) -> None:
     """The spec's rules for a name (:class:`String`: a string of at most
     :data:`MAX_NAME` characters, not blank, nothing invisible), for names given from

@@ -39,7 +39,7 @@ from ._agents import Agent, PersistentPart
 from ._graph import adjacency_from_edges, laplacian_matrix, validate_laplacian
 from ._network import Network
 from ._nonlinear import make_nonlinearity
-from ._schema import MAX_NAME, SPEC, check, quote
+from ._schema import MAX_NAME, SPEC, check, name_key, quote
 from ._tolerances import SPARSE_ABOVE
 from .errors import PhaseSyncError, SpecError
 
@@ -192,10 +192,12 @@ def _build(doc: dict, src: str) -> Network:
     for i, at in enumerate(doc["agents"]):
         name = at.get("name", f"agent{i}")
         where = f"agents[{i}]"
-        if name in names:
+        key = name_key(name)
+        if key in names:
             raise SpecError(f"{where}.name: {quote(name)} is also the name of "
-                            f"agents[{names[name]}] (names must be unique)")
-        names[name] = i
+                            f"agents[{names[key]}] (names must be unique, compared in "
+                            "Unicode NFC form)")
+        names[key] = i
         who = f" (agent {quote(name)})"
         pt = at["persistent"]
         x0 = np.asarray(at["x0"], dtype=float) if "x0" in at else None
