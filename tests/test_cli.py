@@ -433,3 +433,24 @@ def test_a_state_space_agent_with_a_stable_part_round_trips_its_initial_state():
     odd = ps.Agent("odd", b.persistent, stable=a.stable)
     with pytest.raises(ps.errors.SpecError, match="'odd': a stable linear part beside"):
         ps.dumps_network(ps.Network([odd, b], net.L))
+
+
+def test_subnormal_weights_are_refused_where_they_are_given(tmp_path, capsys):
+    # 5e-324 (one bit) made the analysis fail with 'left null vector is not positive',
+    # naming no field; 1e-310 passed analyze and design then said 'weights span inf'
+    src = tmp_path / "s.toml"
+    assert main(["generate", "4", "--components", "1", "--out", str(src)]) == 0
+    net = ps.load_network(src)
+    for w in ("5e-324", "1e-310"):
+        spec = tmp_path / f"w{w}.toml"
+        edges = ", ".join(f"[{i}, {(i + 1) % 4}, {w if i == 2 else 1.0}]" for i in range(4))
+        text = src.read_text()
+        start = text.index("[graph]")
+        end = text.index("\n[", start + 1)
+        spec.write_text(text[:start] + f"[graph]\nedges = [{edges}]\n" + text[end:])
+        capsys.readouterr()
+        assert main(["analyze", str(spec)]) == 2
+        err = capsys.readouterr().err
+        assert "graph.edges[2]" in err and "smallest normal double" in err
+        assert err.count("\n") == 1
+    assert net.n == 4

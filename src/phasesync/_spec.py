@@ -119,6 +119,12 @@ def _graph(tbl: dict, n: int):
                     raise SpecError(f"{where}[{k}]: self-loop at agent {e[0]}")
                 if (e[0], e[1]) in seen:
                     raise SpecError(f"{where}[{k}]: edge {e[0]} -> {e[1]} is listed twice")
+                if len(e) > 2 and 0 < abs(e[2]) < np.finfo(float).tiny:
+                    # a subnormal weight has lost its precision (5e-324 is a single bit):
+                    # the analysis failed on it with a message that named no field
+                    raise SpecError(f"{where}[{k}]: weight {e[2]!r} is below the smallest "
+                                    "normal double (2.2e-308) and keeps no precision: rescale "
+                                    "the weights")
                 seen.add((e[0], e[1]))
             A = adjacency_from_edges([tuple(e) for e in val], n=n)
             return laplacian_matrix(A, sparse=n > SPARSE_ABOVE), {"edges": val}
@@ -126,6 +132,11 @@ def _graph(tbl: dict, n: int):
         if M.shape != (n, n):
             raise SpecError(f"{where}: expected {n} x {n} (one row per agent); got "
                             f"{M.shape[0]} x {M.shape[1]}")
+        tiny = np.argwhere((M != 0) & (np.abs(M) < np.finfo(float).tiny))
+        if tiny.size:
+            i, j = (int(v) for v in tiny[0])
+            raise SpecError(f"{where}[{i}][{j}]: {M[i, j]!r} is below the smallest normal "
+                            "double (2.2e-308) and keeps no precision: rescale the weights")
         if key == "adjacency":
             return laplacian_matrix(M), {"adjacency": val}
         return validate_laplacian(M, name="L"), {"laplacian": val}
