@@ -572,3 +572,24 @@ def test_large_loops_are_certified_by_a_one_level_test(monkeypatch):
         assert t.bound == pytest.approx(D.LEVEL_FRACTION)
         assert t.hinf.lower <= s.hinf.upper * (1 + 1e-9)
     assert level.radius == pytest.approx(full.radius, abs=1e-12)
+
+
+def test_component_loops_build_the_agents_blocks_once():
+    # the polish evaluates the radius of ~100 controllers: the controller-free blocks are
+    # built once per side (half its time went to sparse Kronecker products); a side with
+    # other components starts afresh
+    net = random_network(9, components=3, seed=2)
+    side = agent_side(net)
+    ctrls = [FIRController(np.stack([np.eye(2), 0.5 * np.eye(2)]))]
+    index = np.zeros(net.n, dtype=int)
+    first = component_loops(side, ctrls, index)
+    assert sorted(side._agent_blocks) == list(range(len(side.components)))
+    cached = {j: b[0] for j, b in side._agent_blocks.items()}
+    again = component_loops(side, [FIRController(2 * ctrls[0].taps)], index)
+    assert all(side._agent_blocks[j][0] is cached[j] for j in cached)
+    for a, b in zip(first, again, strict=True):
+        assert (a.A_a != b.A_a).nnz == 0  # the agents' part: the same
+        np.testing.assert_allclose(b.A_b.toarray(), 2 * a.A_b.toarray())  # linear in taps
+    other = dataclasses.replace(side, components=[np.arange(net.n)])
+    assert other._agent_blocks == {} and component_loops(other, ctrls, index)[0].size == \
+        sum(lp.size for lp in first)

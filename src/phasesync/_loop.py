@@ -79,6 +79,10 @@ class AgentSide:
     L: sp.csr_matrix
     components: list
     omegas: NDArray
+    #: per component ``j``: its controller-free blocks ``(E, A_x, B_x)`` of
+    #: :func:`component_loops`, built once (the polish evaluates the radius of a hundred
+    #: controllers: the sparse Kronecker products were half of its time)
+    _agent_blocks: dict = field(default_factory=dict, init=False, compare=False, repr=False)
 
     @property
     def n(self) -> int:
@@ -169,13 +173,16 @@ def component_loops(side: AgentSide, ctrls, index, which=None) -> list[Component
     for j, J in enumerate(side.components):
         if which is not None and j not in which:
             continue
-        nj = len(J)
-        Ljj = side.L[J][:, J]
-        Cy = sp.block_diag(list(side.C[J]), format="csr")
-        E = -(sp.kron(Ljj, sp.eye(m), format="csr") @ Cy)
-        I = sp.eye(nj, format="csr")  # noqa: E741
-        Ax = sp.kron(I, side.A0, format="csr")
-        Bx = sp.kron(I, side.B0, format="csr")
+        blocks = side._agent_blocks.get(j)
+        if blocks is None:
+            nj = len(J)
+            Ljj = side.L[J][:, J]
+            Cy = sp.block_diag(list(side.C[J]), format="csr")
+            I = sp.eye(nj, format="csr")  # noqa: E741
+            blocks = side._agent_blocks[j] = (
+                -(sp.kron(Ljj, sp.eye(m), format="csr") @ Cy),
+                sp.kron(I, side.A0, format="csr"), sp.kron(I, side.B0, format="csr"))
+        E, Ax, Bx = blocks
         Ac, Bc, Cc, Dc = _controller_blocks(ctrls, index[J])
         if Ac is None:
             A_a, A_b = Ax, Bx @ Dc @ E
