@@ -312,7 +312,6 @@ def test_final_centring_stops_at_the_rounding_floor(monkeypatch):
 def test_an_elongated_centering_ends_as_stalled(monkeypatch):
     # the mechanism, on a solve whose centerings take 6-20 steps each (39 in all at
     # level 1.2): with the cap lowered to 5 the solve ends as stalled, early
-    from phasesync._alignment import ALPHA_MAX
     from phasesync._generate import planted_phase_set
     from phasesync._sector import BarrierProgram
 
@@ -326,7 +325,6 @@ def test_an_elongated_centering_ends_as_stalled(monkeypatch):
     assert runs[10 ** 6].status == "decided" and runs[10 ** 6].s > 0
     assert runs[5].status == "stalled"
     assert runs[5].newton_steps < runs[10 ** 6].newton_steps
-    assert ALPHA_MAX > 1.2
 
     # and a whole diversity: a planted 8 x 8 set (n = 20, diversity 1) one of whose
     # centerings crawled on one machine (353 Newton steps in all without the cap, 107

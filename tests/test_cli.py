@@ -440,7 +440,6 @@ def test_subnormal_weights_are_refused_where_they_are_given(tmp_path, capsys):
     # naming no field; 1e-310 passed analyze and design then said 'weights span inf'
     src = tmp_path / "s.toml"
     assert main(["generate", "4", "--components", "1", "--out", str(src)]) == 0
-    net = ps.load_network(src)
     for w in ("5e-324", "1e-310"):
         spec = tmp_path / f"w{w}.toml"
         edges = ", ".join(f"[{i}, {(i + 1) % 4}, {w if i == 2 else 1.0}]" for i in range(4))
@@ -453,4 +452,3 @@ def test_subnormal_weights_are_refused_where_they_are_given(tmp_path, capsys):
         err = capsys.readouterr().err
         assert "graph.edges[2]" in err and "smallest normal double" in err
         assert err.count("\n") == 1
-    assert net.n == 4

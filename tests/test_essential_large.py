@@ -299,7 +299,7 @@ def test_pencil_rows_keep_their_pieces_when_the_cores_change(monkeypatch):
     monkeypatch.setattr(T, "workers", lambda: 3)
     op = E._PencilOps(Ms)
     assert len(op.mats[0].blocks) == T.REDUCTION_PIECES and op.mats[0].rows == op.mats[1].rows
-    assert op.mats[0].rows == T._cuts(1500)
+    assert op.mats[0].rows == T.reduction_cuts(1500)
     W = np.random.default_rng(1).standard_normal((4, 1500))
     N1, S1 = np.empty_like(W), np.empty_like(W)
     op.rows(W, N1, S1)

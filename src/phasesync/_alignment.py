@@ -719,8 +719,7 @@ class AlignmentProblem:
             # and stopped at the first positive margin, all a start needs (34-64 Newton
             # steps on planted m = 20, n = 100 sets before both, 21-24 now)
             prog.set_scaling(None, uniform=True)
-            out = (prog.solve(ALPHA_MAX, x0, accretive=True)
-                   if isinstance(prog, BarrierProgram) else prog.solve(ALPHA_MAX, x0))
+            out = prog.solve(ALPHA_MAX, x0, accretive=True)
             prog.set_scaling(None)
             # not accretive on every member: still the better start for the first solve
             return (x0 if out.x is None else out.x), False

@@ -87,6 +87,13 @@ class _Resolvent:
 START_POLES = 64
 
 
+def _least_damped(lam: NDArray, k: int) -> list[float]:
+    """Frequencies ``|Im mu|`` of the ``k`` least damped eigenvalues ``mu`` of ``A_s``,
+    sorted (the peaks of ``sigma_max`` sit near them)."""
+    damping = np.abs(lam.real) / np.maximum(np.abs(lam), 1e-300)
+    return sorted({abs(float(lam[i].imag)) for i in np.argsort(damping)[:k]})
+
+
 def _omega_to_theta(w: float) -> float:
     """Angle of ``z = (1 + j w) / (1 - j w)`` (``w = tan(theta / 2)``)."""
     return float(2 * np.arctan(w))
@@ -177,9 +184,7 @@ def hinf_norm(A: NDArray, B: NDArray, C: NDArray, D: NDArray, tol: float = 1e-6,
     _stable_radius(lam)
     # lower bound: D_s (theta = pi), theta = 0, and the frequencies of the least damped
     # poles of A_s (the iteration below does not depend on this choice, only its speed)
-    damping = np.abs(lam.real) / np.maximum(np.abs(lam), 1e-300)
-    order = np.argsort(damping)[:START_POLES]
-    cands = [0.0] + sorted({abs(float(lam[k].imag)) for k in order})
+    cands = [0.0] + _least_damped(lam, START_POLES)
     lower, w_best = float(np.linalg.svd(Ds, compute_uv=False)[0]), np.inf
     for w in cands:
         s = res.sigma(w)
@@ -235,6 +240,8 @@ class _DenseResolvent:
 
 #: Least damped poles whose frequencies give :func:`hinf_below` its lower end.
 LEVEL_POLES = 2
+#: The ``method`` of a :func:`hinf_below` bracket: its upper end is the level proven.
+LEVEL_METHOD = "hamiltonian test at one level (bilinear transform)"
 
 
 def hinf_below(A: NDArray, B: NDArray, C: NDArray, D: NDArray,
@@ -276,7 +283,7 @@ def hinf_below(A: NDArray, B: NDArray, C: NDArray, D: NDArray,
     A, B, C, D = _checked(A, B, C, D)
     if not level > 0:
         raise PhaseSyncError(f"hinf_below needs a positive level (got {level!r})")
-    method = "hamiltonian test at one level (bilinear transform)"
+    method = LEVEL_METHOD
     n = A.shape[0]
     sd = float(np.linalg.svd(D, compute_uv=False)[0]) if D.size else 0.0
     if n == 0:
@@ -285,9 +292,7 @@ def hinf_below(A: NDArray, B: NDArray, C: NDArray, D: NDArray,
     lam = sla.eigvals(As, check_finite=False)
     _stable_radius(lam)
     res = _DenseResolvent(As, Bs, Cs, Ds)
-    damping = np.abs(lam.real) / np.maximum(np.abs(lam), 1e-300)
-    cands = [np.inf, 0.0] + sorted({abs(float(lam[k].imag))
-                                    for k in np.argsort(damping)[:LEVEL_POLES]})
+    cands = [np.inf, 0.0] + _least_damped(lam, LEVEL_POLES)
     lower, w_best = 0.0, np.inf
     for w in cands:
         sv = res.sigma(w)

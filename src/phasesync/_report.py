@@ -12,6 +12,7 @@ import numpy as np
 
 from ._agents import mode_label
 from ._design import Design
+from ._hinf import LEVEL_METHOD
 from ._outputs import output_folder
 
 __all__ = ["design_json", "write_outputs", "report_markdown"]
@@ -322,10 +323,10 @@ def report_markdown(d: Design, figures: dict) -> str:
                                     "nothing to bound" if t.hinf is None else
                                     f"gamma_j = {t.gamma:.4g}, ||T_jj||_inf in "
                                     f"[{t.hinf.lower:.6g}, {t.hinf.upper:.6g}], bound "
-                                    f"{t.bound:.4g}" + ("" if t.hinf.method.startswith(
-                                        "hamiltonian bisection") else
-                                        f" ({t.hinf.method}: the upper end is the level "
-                                        "proven, not the norm)")))
+                                    f"{t.bound:.4g}" + (
+                                        f" ({LEVEL_METHOD}: the upper end is the level "
+                                        "proven, not the norm)"
+                                        if t.hinf.method == LEVEL_METHOD else "")))
     else:
         L.append(f"- small-gain certificate: {sg.reason}")
     L.append(f"- nonlinear simulation ({int(sim.steps[-1]) + 1} steps, initial states from "

@@ -435,8 +435,10 @@ class SectorProgram(Protocol):
     def set_scaling(self, x: NDArray | None) -> None:
         """Margin scalings ``R_k = Re B_k(x)`` (``None``: the initial ones)."""
 
-    def solve(self, alpha: float, start: NDArray | None = None) -> SolveOutcome:
-        """Maximise the margin at ``alpha``."""
+    def solve(self, alpha: float, start: NDArray | None = None,
+              accretive: bool = False) -> SolveOutcome:
+        """Maximise the margin at ``alpha`` (``accretive``: a backend may stop at the first
+        positive margin)."""
 
     def certify(self, out: SolveOutcome, tol: float) -> float | None:
         """The level certified as infeasible by ``out``'s duals (or ``None``)."""
@@ -685,8 +687,10 @@ class ConicProgram(_ProgramBase):
             out.append(np.stack(sides))
         return out
 
-    def solve(self, alpha: float, start: NDArray | None = None) -> SolveOutcome:
-        """Maximise the margin at ``alpha``; try the solver chain until one answers."""
+    def solve(self, alpha: float, start: NDArray | None = None,
+              accretive: bool = False) -> SolveOutcome:
+        """Maximise the margin at ``alpha``; try the solver chain until one answers (a
+        conic solve runs to the optimum: ``accretive`` changes nothing here)."""
         cp = self._cp
         self.sin.value = float(np.sin(alpha))
         self.cos.value = float(np.cos(alpha))
@@ -799,9 +803,10 @@ class ActiveSetProgram:
         self._scaling_x = None if x is None else np.asarray(x, dtype=float)
         self.inner.set_scaling(self._scaling_x)
 
-    def solve(self, alpha: float, start: NDArray | None = None) -> SolveOutcome:
+    def solve(self, alpha: float, start: NDArray | None = None,
+              accretive: bool = False) -> SolveOutcome:
         """Margin solve on the active set."""
-        return self.inner.solve(alpha, start)
+        return self.inner.solve(alpha, start, accretive)
 
     def certify(self, out: SolveOutcome, tol: float) -> float | None:
         """A subset's certificate holds for all blocks."""

@@ -356,9 +356,8 @@ def simulate(
     stored = np.arange(0, steps, store_every)
     finite = np.isfinite(Ys).all(axis=(1, 2))
     overflow = None if finite.all() else int(stored[np.argmin(finite)])
-    with np.errstate(over="ignore", invalid="ignore"):
-        ybar = Ys.mean(axis=1)
-        d = _scaled_norms(Ys - ybar[:, None, :])
+    ybar = Ys.mean(axis=1)
+    d = _scaled_norms(Ys - ybar[:, None, :])
     d[~finite] = np.inf
     ref = d[finite].max() if finite.any() and d[finite].max() > 0 else 1.0
     ok = (d / ref <= sync_tol) & finite

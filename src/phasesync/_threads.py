@@ -40,13 +40,17 @@ MAX_WORKERS = 4
 _POOL: dict[int, ThreadPoolExecutor] = {}  # by process id: a forked child makes its own
 
 
+def _usable_cores() -> int:
+    """The cores this process may use (its CPU affinity; the CPU count off Linux)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
 def workers() -> int:
     """Threads for large sparse products: the usable cores, at most ``MAX_WORKERS``."""
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        cores = os.cpu_count() or 1
-    return max(1, min(MAX_WORKERS, cores))
+    return max(1, min(MAX_WORKERS, _usable_cores()))
 
 
 def _pool() -> ThreadPoolExecutor:
@@ -68,7 +72,7 @@ class RowBlocks:
         Converted to CSR (a CSC view such as ``A.T`` is transposed once here: a CSC
         product scatters into the whole output and cannot be split by rows).
     rows : list of (int, int), optional
-        The row ranges (default :func:`_cuts`): another matrix's, to work on both by
+        The row ranges (default :func:`reduction_cuts`): another matrix's, to work on both by
         the same pieces.
     """
 
@@ -76,7 +80,7 @@ class RowBlocks:
         M = sp.csr_matrix(M)
         self.shape = M.shape
         self.dtype = M.dtype
-        self.rows = _cuts(M.shape[0]) if rows is None else rows
+        self.rows = reduction_cuts(M.shape[0]) if rows is None else rows
         # views of M's arrays (only the row pointers are copied)
         ip, m = M.indptr, M.shape[1]
         self.blocks = [sp.csr_matrix((M.data[ip[a]:ip[b]], M.indices[ip[a]:ip[b]],
@@ -116,18 +120,12 @@ def _ranges(n: int, parts: int) -> list[tuple[int, int]]:
 
 
 def reduction_cuts(n: int) -> list[tuple[int, int]]:
-    """``[a, b)`` ranges for a reduction over ``n`` rows: :data:`REDUCTION_PIECES` of
-    them from ``PARALLEL_ROWS`` on, one below (independent of :func:`workers`)."""
+    """``[a, b)`` ranges for work on ``n`` rows, reductions and disjoint pieces alike:
+    :data:`REDUCTION_PIECES` of them from ``PARALLEL_ROWS`` on, one below (independent
+    of :func:`workers`). Not one per worker: the bits of a piece's product can depend on
+    its shape (OpenBLAS picks kernels by size; on an AMD EPYC, pieces cut per worker
+    gave four different brackets for 1 to 4 cores)."""
     return _ranges(n, REDUCTION_PIECES)
-
-
-def _cuts(n: int) -> list[tuple[int, int]]:
-    """``[a, b)`` ranges for work on disjoint pieces: the fixed pieces of
-    :func:`reduction_cuts`, not one per worker. The bits of a piece's product can
-    depend on its shape (OpenBLAS picks kernels by size: on an AMD EPYC, pieces cut
-    per worker gave four different brackets for 1 to 4 cores), so no piece depends on
-    the cores."""
-    return reduction_cuts(n)
 
 
 def summed_on_pieces(fn, n: int) -> tuple:
@@ -146,10 +144,10 @@ def summed_on_pieces(fn, n: int) -> tuple:
 
 
 def on_cuts(fn, n: int, cuts: list[tuple[int, int]] | None = None) -> None:
-    """``fn(a, b)`` for every range ``[a, b)`` of ``cuts`` (default :func:`_cuts` ``(n)``;
+    """``fn(a, b)`` for every range ``[a, b)`` of ``cuts`` (default :func:`reduction_cuts` ``(n)``;
     a :class:`RowBlocks`' ``rows`` for work on its blocks), on the pool (serially when
     there is one range); ``fn`` must write disjoint pieces."""
-    cuts = _cuts(n) if cuts is None else cuts
+    cuts = reduction_cuts(n) if cuts is None else cuts
     if len(cuts) == 1:
         fn(0, n)
         return
@@ -199,10 +197,9 @@ def cores_idle() -> bool:
     ``False`` where the load is unknown."""
     try:
         load = os.getloadavg()[0]
-        cores = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
         return False
-    return load < cores - 0.5
+    return load < _usable_cores() - 0.5
 
 
 @contextmanager
