@@ -114,7 +114,7 @@ def test_regularised_factor_is_refined_to_the_exact_step():
 
     newton = B._Newton(A, None, n - 1)
     newton.strict = True  # exact steps (the polish); the centering stops CG earlier
-    dz, dec2 = newton.step(g, lambda: Hf, _Dense(H))
+    dz, dec2 = newton.step(g, lambda *_: Hf, _Dense(H))
     assert newton.rung > 0 and B.REGULARISATIONS[newton.rung] >= B.REFINE_FROM
     err = np.sqrt((dz - exact) @ H @ (dz - exact) / (exact @ H @ exact))
     assert err < 1e-5
@@ -127,7 +127,7 @@ def test_regularised_factor_is_refined_to_the_exact_step():
     B_saved = B.REFINE_FROM
     try:
         B.REFINE_FROM = np.inf
-        dz0, _ = unrefined.step(g, lambda: Hf, _Dense(H))
+        dz0, _ = unrefined.step(g, lambda *_: Hf, _Dense(H))
     finally:
         B.REFINE_FROM = B_saved
     err0 = np.sqrt((dz0 - exact) @ H @ (dz0 - exact) / (exact @ H @ exact))
@@ -144,10 +144,10 @@ def test_kept_factor_preconditions_the_next_step():
     g = rng.standard_normal(n)
     newton = B._Newton(A, None, B.LAG_FROM)  # large problem: keeps its factor
     assert newton.lag
-    newton.step(g, lambda: H0, _Dense(H0))
+    newton.step(g, lambda *_: H0, _Dense(H0))
     assert newton.factors == 1
 
-    def never():
+    def never(*_):
         raise AssertionError("the kept factor should have been used")
 
     newton.strict = True
@@ -158,7 +158,7 @@ def test_kept_factor_preconditions_the_next_step():
     assert err < 1e-4
     # a Hessian far from the kept factor: CG does not converge, a new factor is made
     H2 = _spd(rng, n, 1e6)
-    dz2, _ = newton.step(g, lambda: H2, _Dense(H2))
+    dz2, _ = newton.step(g, lambda *_: H2, _Dense(H2))
     assert newton.factors == 2
     np.testing.assert_allclose(dz2, _kkt_solution(H2, g, A), rtol=1e-6,
                                atol=1e-8 * np.abs(dz2).max())
@@ -174,7 +174,7 @@ def test_equality_constrained_step_matches_the_kkt_solution():
     import scipy.linalg as sla
     newton = B._Newton(A, sla.null_space(E), n)
     g = rng.standard_normal(n + 1)
-    dz, dec2 = newton.step(g, lambda: H, _Dense(H))
+    dz, dec2 = newton.step(g, lambda *_: H, _Dense(H))
     exact = _kkt_solution(H, g, A)
     np.testing.assert_allclose(dz, exact, rtol=1e-8, atol=1e-10 * np.abs(exact).max())
     assert dec2 == pytest.approx(exact @ H @ exact, rel=1e-8)
@@ -396,3 +396,88 @@ def test_a_level_decided_feasible_is_not_polished(monkeypatch):
     # and the whole diversity still closes, certified, on the planted value
     d = P.diversity(1e-6)
     assert not d.unknown and d.lower - 1e-9 <= 1.1 <= d.upper + 1e-9
+
+
+@pytest.mark.parametrize("lower", [False, True])
+def test_cholesky_solve_matches_scipy(lower):
+    """The two-triangular-solve path for vectors (BLAS dtrsv) gives cho_solve's answer,
+    for either triangle, and leaves the right-hand side alone; matrices go to cho_solve."""
+    import scipy.linalg as sla
+
+    from phasesync._linalg import cholesky_solve
+
+    rng = np.random.default_rng(5)
+    H = _spd(rng, 30, 1e3)
+    cf = sla.cho_factor(H, lower=lower)
+    b = rng.standard_normal(30)
+    b0 = b.copy()
+    x = cholesky_solve(cf, b)
+    np.testing.assert_array_equal(b, b0)
+    np.testing.assert_allclose(x, sla.cho_solve(cf, b), rtol=1e-12)
+    np.testing.assert_allclose(H @ x, b, rtol=1e-9, atol=1e-9 * np.abs(b).max())
+    Bm = rng.standard_normal((30, 3))
+    np.testing.assert_allclose(cholesky_solve(cf, Bm), sla.cho_solve(cf, Bm), rtol=1e-12)
+
+
+def test_regularised_cholesky_into_a_buffer_keeps_its_input():
+    """Factoring into a kept buffer gives the same factor as a fresh copy, also after a
+    failed rung (the input is restored and copied again), and the input is unchanged."""
+    import scipy.linalg as sla
+
+    rng = np.random.default_rng(6)
+    n = 25
+    Q = np.linalg.qr(rng.standard_normal((n, n)))[0]
+    Hs = (Q * np.r_[-1e-10, np.geomspace(1.0, 1e-3, n - 1)]) @ Q.T  # indefinite by 1e-10
+    Hs = (Hs + Hs.T) / 2
+    H0 = Hs.copy()
+    regs = (0.0, 1e-8)
+    fresh, i0 = B.regularised_cholesky(Hs, regs)
+    buf = np.empty((n, n), order="F")
+    kept, i1 = B.regularised_cholesky(Hs, regs, into=buf)
+    assert i0 == i1 == 1
+    np.testing.assert_array_equal(Hs, H0)
+    assert kept[0] is buf
+    up = np.triu if not kept[1] else np.tril
+    np.testing.assert_allclose(up(kept[0]), up(fresh[0]), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(sla.cho_solve(kept, H0[:, 0]), sla.cho_solve(fresh, H0[:, 0]),
+                               rtol=1e-10)
+
+
+def test_kept_buffers_give_the_same_steps(monkeypatch):
+    """A large problem's Newton keeps its Hessian, scaled copy and factor buffers from step
+    to step; the steps are those of fresh arrays (to rounding: the buffer is factored from
+    the transposed copy, the same numbers up to the order of the Jacobi scaling), also
+    across a new factor that overwrites the buffer of the one CG was preconditioned by,
+    and the same bits run to run."""
+    rng = np.random.default_rng(7)
+    n = 60
+    H0 = _spd(rng, n, 1e4)
+    W = H0 @ rng.standard_normal((n, 3)) * 0.3
+    H1 = H0 + W @ W.T
+    H2 = _spd(rng, n, 1e6)
+    A = rng.standard_normal((2, n))
+    g = rng.standard_normal(n)
+
+    def run():
+        newton = B._Newton(A, None, B.LAG_FROM)
+        newton.strict = True
+        steps = []
+        for H in (H0, H1, H2, H1):
+            def hessian(out=None, work=None, H=H):
+                if out is None:
+                    return H.copy()
+                out[...] = H
+                return out
+            steps.append(newton.step(g, hessian, _Dense(H))[0].copy())
+        return steps, newton
+
+    kept, newton = run()
+    assert set(newton._buffers) >= {"H", "Hs", "factor"} and newton.factors >= 2
+    again, _ = run()
+    monkeypatch.setattr(B._Newton, "workspace", lambda self, *a, **k: None)
+    fresh, _ = run()
+    for a, b, c in zip(kept, again, fresh, strict=True):
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_allclose(a, c, rtol=1e-9, atol=1e-12 * np.abs(c).max())
+    np.testing.assert_allclose(kept[2], _kkt_solution(H2, g, A), rtol=1e-6,
+                               atol=1e-8 * np.abs(kept[2]).max())

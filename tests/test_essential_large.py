@@ -477,3 +477,39 @@ def test_jacobi_scaling_of_a_row_scaled_matrix():
     nnz = twice.nnz
     Ms2, _ = E._jacobi_scaled(twice, left=v)
     assert twice.nnz == nnz and np.allclose(Ms2.toarray(), expect, rtol=1e-14, atol=0)
+
+
+def test_pinned_dense_threads_decide_once(monkeypatch):
+    """Inside a pin (every single_threaded entry point) the idle-cores decision taken on
+    entry holds for all large dense work, whatever the load says later: a run's own
+    threads raise the load average, and a count that flipped mid-run changed the rounding
+    and the path of one diversity."""
+    import phasesync._threads as T
+
+    monkeypatch.setattr(T, "workers", lambda: 2)
+    idle = [True]
+    monkeypatch.setattr(T, "cores_idle", lambda: idle[0])
+    with T.pinned_dense_threads():
+        assert T.dense_threads(T.DENSE_PARALLEL) == 2
+        idle[0] = False  # the load rose (our own threads)
+        assert T.dense_threads(T.DENSE_PARALLEL) == 2
+        assert T.dense_threads(T.DENSE_PARALLEL - 1) == 1  # small work: one thread
+        with T.pinned_dense_threads():  # an inner pin keeps the outer decision
+            assert T.dense_threads(T.DENSE_PARALLEL) == 2
+    assert T.dense_threads(T.DENSE_PARALLEL) == 1  # unpinned: decided now, busy
+    with T.pinned_dense_threads():
+        idle[0] = True
+        assert T.dense_threads(T.DENSE_PARALLEL) == 1
+
+    seen = []
+
+    @T.single_threaded
+    def entry():
+        idle[0] = not idle[0]
+        seen.append(T.dense_threads(T.DENSE_PARALLEL))
+        idle[0] = not idle[0]
+        seen.append(T.dense_threads(T.DENSE_PARALLEL))
+
+    idle[0] = True
+    entry()
+    assert seen == [2, 2]

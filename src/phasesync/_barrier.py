@@ -36,7 +36,9 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
+from ._linalg import cholesky_solve
 from ._operators import BlockOperator, hermitian_times_real
+from ._threads import blas_threads_for
 
 __all__ = ["BarrierResult", "solve_margin"]
 
@@ -343,10 +345,10 @@ def _assemble(op, R, cs, t, s, st):
     trYR = sum(float(np.trace(YRg, axis1=-2, axis2=-1).real.sum()) for YRg in YR)
     gs = -t + trYR + 1.0 / (1.0 - s)
 
-    def hessian():
+    def hessian(out: NDArray | None = None, work: dict | None = None):
         trYRYR = sum(float(np.einsum("akij,akji->", YRg, YRg).real) for YRg in YR)
-        H = np.empty((d + 1, d + 1))
-        op.hessian(st.Y, cs, out=H[:d, :d])
+        H = np.empty((d + 1, d + 1)) if out is None else out
+        op.hessian(st.Y, cs, out=H[:d, :d], work=work)
         H[:d, d] = H[d, :d] = -op.adjoint_products(YR, st.Y, cs)
         H[d, d] = trYRYR + 1.0 / (1.0 - s) ** 2
         return H
@@ -536,6 +538,20 @@ class _Newton:
         self.inexact = False  # the last step was an inexact (forcing-term) CG step
         self.factors = 0
         self.cg = 0
+        self._buffers: dict = {}
+
+    def workspace(self, name: str, shape: tuple, order: str = "C") -> NDArray | None:
+        """A float buffer kept for the whole run (``None`` below :data:`LAG_FROM`
+        unknowns): the Hessian, its scaled copy and the factor are ``(d + 1)^2`` each,
+        and freshly allocated ones cost their page faults at every factor (200 MB at
+        d = 5000: 0.1 s each, about as much as the Hessian's products). The operator
+        keeps its accumulators in the same dict."""
+        if not self.lag:
+            return None
+        buf = self._buffers.get(name)
+        if buf is None or buf.shape != shape:
+            buf = self._buffers[name] = np.empty(shape, order=order)
+        return buf
 
     def step(self, g: NDArray, hessian, hv, fresh: bool = False
              ) -> tuple[NDArray | None, float]:
@@ -547,6 +563,7 @@ class _Newton:
         when no step can be computed."""
         strict = self.strict or fresh
         self.inexact = False
+        full = len(g)
         Nz = self.Nz
         hv_z = hv
         if Nz is not None:
@@ -559,8 +576,11 @@ class _Newton:
                 self.inexact = True
                 dz = dz if Nz is None else Nz @ dz
                 return dz, hv_z.curvature(dz)
-        H = hessian()
-        out = _projector(H if Nz is None else Nz.T @ H @ Nz, self.A, self)
+        # assembly (matrix products) and factor are compute-bound: every idle core
+        with blas_threads_for(len(g)):
+            H = hessian(self.workspace("H", (full, full)), self._buffers if self.lag else None)
+            self.project = None  # its factor's buffer is about to be overwritten
+            out = _projector(H if Nz is None else Nz.T @ H @ Nz, self.A, self)
         if out is None:
             return None, float("nan")
         self.factors += 1
@@ -579,9 +599,12 @@ class _Newton:
         return dz, hv_z.curvature(dz)
 
 
-def regularised_cholesky(Hs: NDArray, regs) -> tuple[tuple | None, int]:
+def regularised_cholesky(Hs: NDArray, regs, into: NDArray | None = None
+                         ) -> tuple[tuple | None, int]:
     """``(cho_factor(Hs + reg I), index of reg)`` for the first of ``regs`` under which
-    ``Hs`` factors (regularised in place and restored), or ``(None, len(regs))``."""
+    the symmetric ``Hs`` factors (regularised in place and restored), or
+    ``(None, len(regs))``. The factor is a copy (``Hs`` is kept), written into ``into``
+    when given (a Fortran-ordered buffer of ``Hs``'s shape)."""
     diag = np.einsum("ii->i", Hs)  # a view
     added = 0.0
     try:
@@ -589,7 +612,10 @@ def regularised_cholesky(Hs: NDArray, regs) -> tuple[tuple | None, int]:
             diag += reg - added
             added = reg
             try:
-                return sla.cho_factor(Hs, check_finite=False), i  # a copy: Hs is kept
+                if into is None:
+                    return sla.cho_factor(Hs, check_finite=False), i
+                np.copyto(into.T, Hs)  # symmetric: a contiguous copy fills the F order
+                return sla.cho_factor(into, overwrite_a=True, check_finite=False), i
             except (np.linalg.LinAlgError, ValueError):
                 continue
         return None, len(regs)
@@ -611,16 +637,18 @@ def _projector(H, A, newton: _Newton | None):
     """
     dH = np.diag(H)
     dg = np.where(dH > 0, np.sqrt(np.abs(dH)), 1.0)
-    Hs = H / dg[:, None]
+    ws = (None, None) if newton is None else (newton.workspace("Hs", H.shape),
+                                               newton.workspace("factor", H.shape, "F"))
+    Hs = np.divide(H, dg[:, None], out=ws[0])
     Hs /= dg[None, :]
     As = A / dg[None, :]
-    cf, rung = regularised_cholesky(Hs, REGULARISATIONS)
+    cf, rung = regularised_cholesky(Hs, REGULARISATIONS, into=ws[1])
     added = REGULARISATIONS[rung] if cf is not None else 0.0
     if cf is not None and newton is not None:
         newton.rung = rung
     if cf is not None:
         def inv(b):
-            return sla.cho_solve(cf, b, check_finite=False)
+            return cholesky_solve(cf, b)
     else:
         w, V = np.linalg.eigh(Hs)
         keep = w > 1e-12 * max(w.max(), 1e-300)

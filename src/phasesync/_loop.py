@@ -31,7 +31,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
-from ._linalg import eigvals, match_poles
+from ._linalg import eigvals, match_poles, sparse_block_diag
 from ._network import Network
 from ._tolerances import is_real_mode
 
@@ -121,11 +121,9 @@ def agent_side(network: Network, components=None) -> AgentSide:
 def _controller_blocks(ctrls, index):
     """Block-diagonal ``(A_c, B_c, C_c, D_c)`` over the agents ``index`` (sparse)."""
     mats = [c.state_space() for c in ctrls]
-    Ac = sp.block_diag([mats[g][0] for g in index], format="csr") if mats[0][0].size else None
-    Bc = sp.block_diag([mats[g][1] for g in index], format="csr") if mats[0][0].size else None
-    Cc = sp.block_diag([mats[g][2] for g in index], format="csr") if mats[0][0].size else None
-    Dc = sp.block_diag([mats[g][3] for g in index], format="csr")
-    return Ac, Bc, Cc, Dc
+    if not mats[0][0].size:
+        return None, None, None, sparse_block_diag([mats[g][3] for g in index])
+    return tuple(sparse_block_diag([mats[g][k] for g in index]) for k in range(4))
 
 
 @dataclass(frozen=True)
@@ -177,7 +175,7 @@ def component_loops(side: AgentSide, ctrls, index, which=None) -> list[Component
         if blocks is None:
             nj = len(J)
             Ljj = side.L[J][:, J]
-            Cy = sp.block_diag(list(side.C[J]), format="csr")
+            Cy = sparse_block_diag(side.C[J])
             I = sp.eye(nj, format="csr")  # noqa: E741
             blocks = side._agent_blocks[j] = (
                 -(sp.kron(Ljj, sp.eye(m), format="csr") @ Cy),
@@ -327,7 +325,7 @@ def small_gain_system(side: AgentSide, ctrls, index, residues: list[NDArray],
     n, m = side.n, side.m
     index = np.asarray(index)
     Lk = sp.kron(side.L, sp.eye(m), format="csr")
-    Cy = sp.block_diag(list(side.C), format="csr")
+    Cy = sparse_block_diag(side.C)
     E = -(Lk @ Cy)
     I = sp.eye(n, format="csr")  # noqa: E741
     Ax = sp.kron(I, side.A0, format="csr")

@@ -97,10 +97,11 @@ class BlockOperator:
         return self.adjoint([np.einsum("a,akij->kij", c, Pg @ Qg)
                              for Pg, Qg in zip(P, Q, strict=True)])
 
-    def hessian(self, Y: list[NDArray], c: NDArray,
-                out: NDArray | None = None) -> NDArray:  # pragma: no cover
+    def hessian(self, Y: list[NDArray], c: NDArray, out: NDArray | None = None,
+                work: dict | None = None) -> NDArray:  # pragma: no cover
         """``sum_{a,k} tr(Y_ak Re(c_a B_k(e_p)) Y_ak Re(c_a B_k(e_q)))`` as ``(d, d)``
-        (written into ``out`` when given)."""
+        (written into ``out`` when given; ``work``: a dict in which an implementation may
+        keep its large intermediate arrays from one call to the next)."""
         raise NotImplementedError
 
     def subset(self, masks: list[NDArray]) -> BlockOperator:  # pragma: no cover
@@ -173,6 +174,19 @@ def _real_form(HA: NDArray, HB: NDArray, complex_x: bool, out: NDArray | None = 
 #: accumulators (:func:`_real_form_tiled`): at ``p = q = 50`` the transposed copies, the
 #: four quadrants and the symmetrization cost 0.65 s per Hessian, the tiles ~0.15 s.
 TILED_FROM = 1024
+
+
+def _zeroed(work: dict | None, name: str, shape: tuple) -> NDArray:
+    """A zero complex array of ``shape``: ``work[name]`` refilled when it has that shape
+    (a fresh 100 MB array costs its page faults at every Hessian), a new one otherwise."""
+    if work is None:
+        return np.zeros(shape, dtype=complex)
+    buf = work.get(name)
+    if buf is None or buf.shape != shape:
+        buf = work[name] = np.zeros(shape, dtype=complex)
+    else:
+        buf.fill(0)
+    return buf
 
 
 def _real_form_tiled(Va: NDArray, Vb: NDArray, out: NDArray | None = None,
@@ -310,11 +324,11 @@ class KroneckerOperator(BlockOperator):
         G = np.swapaxes(self.U[g][index] @ W @ self.C[g][index], -1, -2)
         return self._grad(G)
 
-    def hessian(self, Y, c, out=None):  # noqa: D102
+    def hessian(self, Y, c, out=None, work=None):  # noqa: D102
         p, q = self.p, self.q
         c = np.asarray(c, dtype=complex)
-        acc_a = np.zeros((p * p, q * q), dtype=complex)
-        acc_b = np.zeros((p * q, q * p), dtype=complex)
+        acc_a = _zeroed(work, "kron_a", (p * p, q * q))
+        acc_b = _zeroed(work, "kron_b", (p * q, q * p))
         for g, (Cg, Ug, Yg) in enumerate(zip(self.C, self.U, Y, strict=True)):
             if not Yg.shape[1]:
                 continue
@@ -417,7 +431,7 @@ class ScalingOperator(BlockOperator):
         self._ym = (Y, T)
         return T
 
-    def hessian(self, Y, c, out=None):  # noqa: D102
+    def hessian(self, Y, c, out=None, work=None):  # noqa: D102
         H = np.zeros((self.d, self.d))
         for Ya, Ta, ca in zip(Y[0], self._YM(Y[0]), np.asarray(c, dtype=complex),
                               strict=True):
@@ -485,7 +499,7 @@ class DenseOperator(BlockOperator):
     def adjoint_each(self, g, W, index):  # noqa: D102
         return np.einsum("kij,kpji->kp", W, self.basis[g][index]).real
 
-    def hessian(self, Y, c, out=None):  # noqa: D102
+    def hessian(self, Y, c, out=None, work=None):  # noqa: D102
         H = np.zeros((self.d, self.d))
         for b, Yg in zip(self.basis, Y, strict=True):
             if not Yg.shape[1]:

@@ -97,7 +97,7 @@ def mode_spectrum_max(N: NDArray, K: NDArray, L_block, m: int) -> float:
     Dense below 400 rows, ARPACK (largest magnitude) above.
     """
     n = N.shape[0]
-    BD = sp.block_diag(list(N @ K), format="csr")
+    BD = _linalg.sparse_block_diag(N @ K)
     Psi = (BD @ sp.kron(sp.csr_matrix(L_block), sp.eye(m), format="csr")).tocsr()
     if n * m <= 400:
         return float(np.abs(_linalg.eigvals(Psi.toarray())).max())

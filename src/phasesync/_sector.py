@@ -46,8 +46,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._barrier import regularised_cholesky, solve_margin
+from ._linalg import cholesky_solve
 from ._operators import BlockOperator
 from ._phase import accretive_phases, hermitian_parts
+from ._threads import blas_threads_for
 from .errors import SolverError
 
 logger = logging.getLogger("phasesync")
@@ -334,11 +336,12 @@ def refine_duals(op: BlockOperator, duals: list[NDArray], c_norm: NDArray, alpha
         r = g - Q @ (Q.T @ g)
         if np.linalg.norm(r) <= 1e-15 * max(float(np.linalg.norm(g)), 1e-300):
             break
-        H = op.hessian(Z, cs)
-        dH = np.diag(H)
-        dg = np.where(dH > 0, np.sqrt(np.abs(dH)), 1.0)
-        Hs = H / dg[:, None] / dg[None, :]
-        y = _psd_solve(Hs, -r / dg, method)
+        with blas_threads_for(op.d):  # products and a factor of order d
+            H = op.hessian(Z, cs)
+            dH = np.diag(H)
+            dg = np.where(dH > 0, np.sqrt(np.abs(dH)), 1.0)
+            Hs = H / dg[:, None] / dg[None, :]
+            y = _psd_solve(Hs, -r / dg, method)
         if y is None:
             return None
         y = y / dg
@@ -379,7 +382,7 @@ def _psd_solve(Hs: NDArray, b: NDArray, method: str = "cholesky") -> NDArray | N
         except (np.linalg.LinAlgError, ValueError):
             return None
     cf, _ = regularised_cholesky(np.array(Hs, dtype=float), (0.0, 1e-12, 1e-10, 1e-8))
-    return None if cf is None else sla.cho_solve(cf, b, check_finite=False)
+    return None if cf is None else cholesky_solve(cf, b)
 
 
 def certified_level(bound, alpha: float, tol: float) -> float | None:
@@ -522,14 +525,15 @@ class _ProgramBase:
 
         key = id(self.norm)
         if self._gram_key != key:
-            G = self.op.gram(self.norm.Rinv)
-            NE = self._null_E()
-            Gr = G if NE is None else NE.T @ G @ NE
-            dg = np.sqrt(np.maximum(np.diag(Gr), 1e-300))
-            try:
-                cf = sla.cho_factor(Gr / dg[:, None] / dg[None, :], check_finite=False)
-            except (np.linalg.LinAlgError, ValueError):
-                cf = None
+            with blas_threads_for(self.op.d):  # products and a factor of order d
+                G = self.op.gram(self.norm.Rinv)
+                NE = self._null_E()
+                Gr = G if NE is None else NE.T @ G @ NE
+                dg = np.sqrt(np.maximum(np.diag(Gr), 1e-300))
+                try:
+                    cf = sla.cho_factor(Gr / dg[:, None] / dg[None, :], check_finite=False)
+                except (np.linalg.LinAlgError, ValueError):
+                    cf = None
             self._gram = (cf, NE, Gr, dg)
             self._gram_key = key
         assert self._gram is not None
@@ -537,7 +541,7 @@ class _ProgramBase:
         if cf is None:
             return None
         rr = r if NE is None else NE.T @ r
-        y = sla.cho_solve(cf, rr / dg, check_finite=False) / dg
+        y = cholesky_solve(cf, rr / dg) / dg
         if np.linalg.norm(Gr @ y - rr) > 1e-8 * max(float(np.linalg.norm(rr)), 1e-300):
             return None
         return y if NE is None else NE @ y

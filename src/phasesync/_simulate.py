@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 
 from ._agents import _realization_from_residues
 from ._controllers import as_controller
+from ._linalg import sparse_block_diag
 from ._network import Network
 from ._tolerances import is_real_mode
 from ._validate import as_count
@@ -314,7 +315,7 @@ def simulate(
     Xd = [np.zeros((idx.size, m, ns)) for idx, _, _, ns in nl]
     W = None if bias is None else np.broadcast_to(np.asarray(bias, float), (steps, n, m))
     A0T, B0T = A0.T.copy(), B0.T.copy()
-    Cbig = sp.block_diag(list(Cag), format="csr")  # y = blockdiag(C_i) x: one sparse matvec
+    Cbig = sparse_block_diag(Cag)  # y = blockdiag(C_i) x: one sparse matvec
     n_store = (steps - 1) // store_every + 1
     Ys = np.empty((n_store, n, m))
     V = np.empty((n, m))

@@ -22,12 +22,14 @@ import functools
 import os
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
+from contextvars import ContextVar
 
 import numpy as np
 import scipy.sparse as sp
 from threadpoolctl import threadpool_limits
 
-__all__ = ["single_threaded", "blas_single_thread", "blas_threads_for", "cores_idle", "RowBlocks",
+__all__ = ["single_threaded", "blas_single_thread", "blas_threads_for", "dense_threads",
+           "pinned_dense_threads", "cores_idle", "RowBlocks",
            "parallel_products", "parallel_matmul", "on_cuts", "reduction_cuts",
            "summed_on_pieces"]
 
@@ -202,12 +204,44 @@ def cores_idle() -> bool:
     return load < _usable_cores() - 0.5
 
 
+#: The BLAS threads of large dense work fixed by :func:`pinned_dense_threads` (``None``:
+#: decided at each :func:`blas_threads_for` by the load).
+_PINNED: ContextVar[int | None] = ContextVar("phasesync_dense_threads", default=None)
+
+
+def dense_threads(n: int) -> int:
+    """BLAS threads for dense work of order ``n``: every worker from ``DENSE_PARALLEL``
+    on while the cores are idle (:func:`cores_idle`), as pinned by an enclosing
+    :func:`pinned_dense_threads`; one below ``DENSE_PARALLEL``."""
+    if n < DENSE_PARALLEL or workers() == 1:
+        return 1
+    pinned = _PINNED.get()
+    if pinned is not None:
+        return pinned
+    return workers() if cores_idle() else 1
+
+
+@contextmanager
+def pinned_dense_threads():
+    """Context: the idle-cores decision of :func:`dense_threads` taken once, on entry, for
+    every :func:`blas_threads_for` inside. A long computation's own threads raise the load
+    average: decided at each factor, the count flipped within one diversity, and with it
+    the rounding and the path (4 or 5 solves of an m = 50 set, 53 or 73 s). An enclosing
+    pin is kept."""
+    if _PINNED.get() is not None:
+        yield
+        return
+    token = _PINNED.set(workers() if workers() > 1 and cores_idle() else 1)
+    try:
+        yield
+    finally:
+        _PINNED.reset(token)
+
+
 @contextmanager
 def blas_threads_for(n: int):
-    """Context: BLAS on every worker for dense work of order ``n >= DENSE_PARALLEL``
-    while the cores are idle (:func:`cores_idle`), on one thread otherwise."""
-    many = n >= DENSE_PARALLEL and workers() > 1 and cores_idle()
-    with threadpool_limits(limits=workers() if many else 1):
+    """Context: BLAS on :func:`dense_threads` ``(n)`` threads."""
+    with threadpool_limits(limits=dense_threads(n)):
         yield
 
 
@@ -219,11 +253,13 @@ def blas_single_thread():
 
 
 def single_threaded(func):
-    """Decorator: run ``func`` with one BLAS thread (see the module notes)."""
+    """Decorator: run ``func`` with one BLAS thread (see the module notes), its large
+    dense work (:func:`blas_threads_for`) on threads decided once, on entry
+    (:func:`pinned_dense_threads`)."""
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
-        with threadpool_limits(limits=1):
+        with pinned_dense_threads(), threadpool_limits(limits=1):
             return func(*args, **kwargs)
 
     return wrapper
