@@ -513,3 +513,31 @@ def test_pinned_dense_threads_decide_once(monkeypatch):
     idle[0] = True
     entry()
     assert seen == [2, 2]
+
+
+def test_blas_threads_for_a_product_by_its_size(monkeypatch):
+    """A product of PRODUCT_PARALLEL multiply-adds or more gets every idle core, a
+    smaller one one thread, inside an outer single-thread limit."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    import phasesync._threads as T
+
+    monkeypatch.setattr(T, "workers", lambda: 2)
+    monkeypatch.setattr(T, "cores_idle", lambda: True)
+
+    def threads():
+        return {i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+
+    with threadpool_limits(limits=2):
+        if 2 not in threads():
+            pytest.skip("no BLAS here runs on two threads")
+    big = round(T.PRODUCT_PARALLEL ** (1 / 3)) + 1
+    with T.blas_single_thread():
+        with T.blas_threads_for_product(big, big, big):
+            assert 2 in threads()
+        with T.blas_threads_for_product(400, 20, 400):
+            assert threads() == {1}
+        assert threads() == {1}
+        monkeypatch.setattr(T, "cores_idle", lambda: False)
+        with T.blas_threads_for_product(big, big, big):
+            assert threads() == {1}

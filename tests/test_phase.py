@@ -316,6 +316,55 @@ def test_extended_product_keeps_a_cancelling_sum():
     assert _linalg.EXTENDED_ROUNDOFF < np.finfo(float).eps / 2
 
 
+@pytest.mark.parametrize("dtype", [float, complex])
+def test_add_product_accumulates_in_place_for_every_layout(dtype):
+    """C += A @ B by scipy's gemm: C-, Fortran-ordered and transposed-view operands,
+    real and complex, the sum written into C itself."""
+    from phasesync._linalg import add_product
+
+    rng = np.random.default_rng(2)
+
+    def draw(shape, order):
+        X = rng.standard_normal(shape).astype(dtype)
+        if dtype is complex:
+            X = X + 1j * rng.standard_normal(shape)
+        return np.asarray(X, order=order)
+
+    for co in "CF":
+        for ao in "CF":
+            for bo in "CF":
+                C, A, B = draw((5, 7), co), draw((5, 3), ao), draw((3, 7), bo)
+                ref = C + A @ B
+                before = C.__array_interface__["data"][0]
+                add_product(C, A, B)
+                assert C.__array_interface__["data"][0] == before
+                np.testing.assert_allclose(C, ref, rtol=1e-13, atol=1e-13)
+    T = draw((6, 4), "C")
+    C = np.zeros((4, 4), dtype=dtype)
+    add_product(C, T.T, T)  # the barrier's T^T T (no conjugate)
+    np.testing.assert_allclose(C, T.T @ T, rtol=1e-13, atol=1e-13)
+    S = draw((8, 8), "C")[::2, ::2]  # neither order: numpy's product
+    C = np.ones((4, 4), dtype=dtype)
+    add_product(C, S, S)
+    np.testing.assert_allclose(C, 1 + S @ S, rtol=1e-13, atol=1e-13)
+
+
+def test_sparse_block_diag_matches_scipy():
+    import scipy.sparse as sp
+
+    from phasesync._linalg import sparse_block_diag
+
+    rng = np.random.default_rng(3)
+    same = [rng.standard_normal((2, 3)) * (rng.random((2, 3)) > 0.3) for _ in range(6)]
+    mixed = [rng.standard_normal((2, 2)), rng.standard_normal((1, 3))]
+    for blocks in (same, mixed, list(np.zeros((4, 2, 0))), list(np.ones((3, 1, 1)) * 1j)):
+        M = sparse_block_diag(blocks)
+        ref = sp.block_diag(blocks, format="csr")
+        assert sp.isspmatrix_csr(M) and M.shape == ref.shape
+        np.testing.assert_array_equal(M.toarray(), ref.toarray())
+        assert M.nnz == sp.csr_matrix(ref.toarray()).nnz  # explicit zeros dropped
+
+
 def test_a_boundary_case_at_minus_the_tolerance_gets_its_phases():
     # a tester's matrix (met while minimizing over aligners): margin -0.99999999 tol,
     # where Hr + tol I was still indefinite by rounding and eigh's Cholesky failed

@@ -576,11 +576,9 @@ class _Newton:
                 self.inexact = True
                 dz = dz if Nz is None else Nz @ dz
                 return dz, hv_z.curvature(dz)
-        # assembly (matrix products) and factor are compute-bound: every idle core
-        with blas_threads_for(len(g)):
-            H = hessian(self.workspace("H", (full, full)), self._buffers if self.lag else None)
-            self.project = None  # its factor's buffer is about to be overwritten
-            out = _projector(H if Nz is None else Nz.T @ H @ Nz, self.A, self)
+        H = hessian(self.workspace("H", (full, full)), self._buffers if self.lag else None)
+        self.project = None  # its factor's buffer is about to be overwritten
+        out = _projector(H if Nz is None else Nz.T @ H @ Nz, self.A, self)
         if out is None:
             return None, float("nan")
         self.factors += 1
@@ -612,10 +610,13 @@ def regularised_cholesky(Hs: NDArray, regs, into: NDArray | None = None
             diag += reg - added
             added = reg
             try:
-                if into is None:
-                    return sla.cho_factor(Hs, check_finite=False), i
-                np.copyto(into.T, Hs)  # symmetric: a contiguous copy fills the F order
-                return sla.cho_factor(into, overwrite_a=True, check_finite=False), i
+                # compute-bound: every idle core (only the factor: the small products
+                # around it took twice as long on two threads at d = 800)
+                with blas_threads_for(Hs.shape[0]):
+                    if into is None:
+                        return sla.cho_factor(Hs, check_finite=False), i
+                    np.copyto(into.T, Hs)  # symmetric: a contiguous copy fills the F order
+                    return sla.cho_factor(into, overwrite_a=True, check_finite=False), i
             except (np.linalg.LinAlgError, ValueError):
                 continue
         return None, len(regs)

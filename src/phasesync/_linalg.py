@@ -22,8 +22,9 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-__all__ = ["sparse_block_diag", "cholesky_solve", "eig", "eigvals", "eig_left_right", "ldexp",
-           "exponent", "match_poles", "balance_exponents", "equilibrated", "extended_product",
+__all__ = ["sparse_block_diag", "cholesky_solve", "add_product", "eig", "eigvals",
+           "eig_left_right", "ldexp", "exponent", "match_poles", "balance_exponents",
+           "equilibrated", "extended_product",
            "EXTENDED_ROUNDOFF"]
 
 #: Unit roundoff of :func:`extended_product`'s arithmetic: ``2^-64`` where ``long double``
@@ -84,6 +85,38 @@ def cholesky_solve(cf: tuple, b: NDArray) -> NDArray:
     if lower:  # H = L L^T
         return blas.dtrsv(c, blas.dtrsv(c, b, lower=1), lower=1, trans=1)
     return blas.dtrsv(c, blas.dtrsv(c, b, trans=1))  # H = U^T U
+
+
+def _operand(M: NDArray, transposed: bool) -> tuple[NDArray, int]:
+    """``(array, trans flag)`` passing ``M`` (or ``M^T``) to a BLAS ``gemm`` without a
+    copy: a C-ordered matrix is the transpose of its Fortran-ordered ``.T``."""
+    if M.flags.c_contiguous and not M.flags.f_contiguous:
+        return M.T, 0 if transposed else 1
+    return (M if M.flags.f_contiguous else np.asfortranarray(M)), 1 if transposed else 0
+
+
+def add_product(C: NDArray, A: NDArray, B: NDArray) -> None:
+    """``C += A @ B`` in place by scipy's BLAS ``gemm`` (``C`` float64 or complex128,
+    C- or Fortran-ordered; no temporary product).
+
+    scipy and numpy each bundle an OpenBLAS with its own thread pool; threaded work goes
+    through scipy's alone (this and the Cholesky factors of :mod:`phasesync._barrier`):
+    with numpy's ``matmul`` on two threads beside scipy's factor on two, the idle
+    threads of one pool held the core the other's needed, and the barrier steps of an
+    m = 20, n = 100 set took 1.8x as long as on one thread."""
+    from scipy.linalg import blas
+
+    gemm = blas.zgemm if np.iscomplexobj(C) else blas.dgemm
+    if C.flags.f_contiguous:
+        (a, ta), (b, tb), out = _operand(A, False), _operand(B, False), C
+    elif C.flags.c_contiguous:  # C^T += B^T A^T
+        (a, ta), (b, tb), out = _operand(B, True), _operand(A, True), C.T
+    else:
+        C += A @ B
+        return
+    res = gemm(1.0, a, b, beta=1.0, c=out, trans_a=ta, trans_b=tb, overwrite_c=1)
+    if res is not out and not np.shares_memory(res, out):  # a cast copy: write it back
+        out[...] = res
 
 
 def _shifted(M: NDArray, fn):

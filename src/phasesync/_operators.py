@@ -31,6 +31,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from ._linalg import add_product
+from ._threads import blas_threads_for_product
+
 __all__ = ["BlockOperator", "KroneckerOperator", "ScalingOperator", "DenseOperator",
            "hermitian_times_real", "real_times"]
 
@@ -344,9 +347,10 @@ class KroneckerOperator(BlockOperator):
             w = np.abs(c) ** 2
             if np.any(np.abs(w - 1.0) > 4 * np.finfo(float).eps):  # |c| = 1 for the sides
                 G1f = G1f * np.repeat(w, N)
-            acc_a += G1f @ G2.reshape(S * N, -1)
             Tc = T.reshape(S * N, -1) * np.repeat(c, N)[:, None]
-            acc_b += Tc.T @ Tc
+            with blas_threads_for_product(p * q, S * N, p * q):  # the two large products
+                add_product(acc_a, G1f, G2.reshape(S * N, -1))
+                add_product(acc_b, Tc.T, Tc)
         # HA[(c, e), (a, b)] = sum G1[c, a] G2^T[e, b] = sum G1[c, a] G2[b, e]
         Va = acc_a.reshape(p, p, q, q).transpose(0, 3, 1, 2)
         # HB[(c, i), (a, b)] = sum T[i, a] T[b, c]

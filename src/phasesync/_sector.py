@@ -336,12 +336,11 @@ def refine_duals(op: BlockOperator, duals: list[NDArray], c_norm: NDArray, alpha
         r = g - Q @ (Q.T @ g)
         if np.linalg.norm(r) <= 1e-15 * max(float(np.linalg.norm(g)), 1e-300):
             break
-        with blas_threads_for(op.d):  # products and a factor of order d
-            H = op.hessian(Z, cs)
-            dH = np.diag(H)
-            dg = np.where(dH > 0, np.sqrt(np.abs(dH)), 1.0)
-            Hs = H / dg[:, None] / dg[None, :]
-            y = _psd_solve(Hs, -r / dg, method)
+        H = op.hessian(Z, cs)
+        dH = np.diag(H)
+        dg = np.where(dH > 0, np.sqrt(np.abs(dH)), 1.0)
+        Hs = H / dg[:, None] / dg[None, :]
+        y = _psd_solve(Hs, -r / dg, method)
         if y is None:
             return None
         y = y / dg
@@ -525,15 +524,15 @@ class _ProgramBase:
 
         key = id(self.norm)
         if self._gram_key != key:
-            with blas_threads_for(self.op.d):  # products and a factor of order d
-                G = self.op.gram(self.norm.Rinv)
-                NE = self._null_E()
-                Gr = G if NE is None else NE.T @ G @ NE
-                dg = np.sqrt(np.maximum(np.diag(Gr), 1e-300))
-                try:
+            G = self.op.gram(self.norm.Rinv)
+            NE = self._null_E()
+            Gr = G if NE is None else NE.T @ G @ NE
+            dg = np.sqrt(np.maximum(np.diag(Gr), 1e-300))
+            try:
+                with blas_threads_for(len(dg)):  # a factor of order d: every idle core
                     cf = sla.cho_factor(Gr / dg[:, None] / dg[None, :], check_finite=False)
-                except (np.linalg.LinAlgError, ValueError):
-                    cf = None
+            except (np.linalg.LinAlgError, ValueError):
+                cf = None
             self._gram = (cf, NE, Gr, dg)
             self._gram_key = key
         assert self._gram is not None

@@ -26,9 +26,10 @@ from contextvars import ContextVar
 
 import numpy as np
 import scipy.sparse as sp
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController, threadpool_limits
 
-__all__ = ["single_threaded", "blas_single_thread", "blas_threads_for", "dense_threads",
+__all__ = ["single_threaded", "blas_single_thread", "blas_threads_for",
+           "blas_threads_for_product", "dense_threads",
            "pinned_dense_threads", "cores_idle", "RowBlocks",
            "parallel_products", "parallel_matmul", "on_cuts", "reduction_cuts",
            "summed_on_pieces"]
@@ -209,16 +210,43 @@ def cores_idle() -> bool:
 _PINNED: ContextVar[int | None] = ContextVar("phasesync_dense_threads", default=None)
 
 
-def dense_threads(n: int) -> int:
-    """BLAS threads for dense work of order ``n``: every worker from ``DENSE_PARALLEL``
-    on while the cores are idle (:func:`cores_idle`), as pinned by an enclosing
-    :func:`pinned_dense_threads`; one below ``DENSE_PARALLEL``."""
-    if n < DENSE_PARALLEL or workers() == 1:
+#: Multiply-adds from which one matrix product gets every idle core
+#: (:func:`blas_threads_for_product`): ``(400 x 200) @ (200 x 400)`` complex took 5.8 ms
+#: on one thread and 3.4 ms on two, ``(400 x 20) @ (20 x 400)`` 0.8 and 1.0 ms (AMD
+#: EPYC, 2 cores).
+PRODUCT_PARALLEL = 10_000_000
+
+
+def _idle_threads() -> int:
+    """Every worker while the cores are idle (:func:`cores_idle`), or as pinned by an
+    enclosing :func:`pinned_dense_threads`; else one."""
+    if workers() == 1:
         return 1
     pinned = _PINNED.get()
     if pinned is not None:
         return pinned
     return workers() if cores_idle() else 1
+
+
+def dense_threads(n: int) -> int:
+    """BLAS threads for dense work of order ``n``: :func:`_idle_threads` from
+    ``DENSE_PARALLEL`` on, one below."""
+    return 1 if n < DENSE_PARALLEL else _idle_threads()
+
+
+_CONTROLLER: dict[int, ThreadpoolController] = {}  # by process id
+
+
+def _controller() -> ThreadpoolController:
+    """The process's threadpool controller, made on first use (a context of
+    ``threadpool_limits`` scans the loaded libraries: 0.25 ms, against 9 us for a kept
+    controller's ``limit``; libraries loaded later keep the enclosing limit)."""
+    pid = os.getpid()
+    ctl = _CONTROLLER.get(pid)
+    if ctl is None:
+        _CONTROLLER.clear()
+        ctl = _CONTROLLER[pid] = ThreadpoolController()
+    return ctl
 
 
 @contextmanager
@@ -241,7 +269,18 @@ def pinned_dense_threads():
 @contextmanager
 def blas_threads_for(n: int):
     """Context: BLAS on :func:`dense_threads` ``(n)`` threads."""
-    with threadpool_limits(limits=dense_threads(n)):
+    with _controller().limit(limits=dense_threads(n)):
+        yield
+
+
+@contextmanager
+def blas_threads_for_product(m: int, k: int, n: int):
+    """Context for one ``(m x k) @ (k x n)`` product: :func:`_idle_threads` BLAS threads
+    from ``PRODUCT_PARALLEL`` multiply-adds on, one below (the small products around
+    it stay on one thread: at d = 800 the barrier's assembly took twice as long with
+    all of them on two)."""
+    with _controller().limit(limits=_idle_threads() if m * k * n >= PRODUCT_PARALLEL
+                             else 1):
         yield
 
 
