@@ -57,6 +57,42 @@ def test_exact_products_match_the_assembled_hessian_of_a_scaling_operator():
                                atol=1e-12 * np.abs(H).max() * np.abs(v).max() * r)
 
 
+def test_a_sparse_scaling_operator_assembles_the_dense_hessian(monkeypatch):
+    """A graph's Laplacian block (sparse) multiplies the inverse slacks as a sparse
+    matrix, and so does a margin scaling with its pattern; gradient and Hessian are those
+    of the dense products."""
+    import phasesync._operators as O
+    from phasesync._generate import random_graph
+    from phasesync._graph import laplacian_matrix
+
+    r = O.SPARSE_FROM + 20
+    L = laplacian_matrix(random_graph(r, "ring_chords", components=1, seed=2))
+    L = L.toarray() if hasattr(L, "toarray") else np.asarray(L)
+    rng = np.random.default_rng(3)
+    M = L + np.diag(rng.uniform(0.5, 2.0, r) * (rng.random(r) < 0.3))
+    p = rng.uniform(0.5, 2.0, r)
+    Rs = (M * p[None, :] + (M * p[None, :]).T) / 2 + 4 * np.diag(np.abs(M).sum(1))
+    R = [Rs[None]]
+
+    def assembled(op):
+        cs = B._sides(1.1, op.real)
+        st = B._State(op, R, cs, p, -1e3)
+        assert st.ok
+        g, hessian = B._assemble(op, R, cs, 1.0, -1e3, st)
+        return g, hessian()
+
+    sparse = O.ScalingOperator(M)
+    assert sparse._MT is not None and O.sparse_form(Rs) is not None
+    g_s, H_s = assembled(sparse)
+    dense = O.ScalingOperator(M)
+    dense._MT = None
+    monkeypatch.setattr(B, "sparse_form", lambda M: None)
+    B._SPARSE_SCALING[:] = [None, None]
+    g_d, H_d = assembled(dense)
+    np.testing.assert_allclose(g_s, g_d, rtol=1e-11, atol=1e-12 * np.abs(g_d).max())
+    np.testing.assert_allclose(H_s, H_d, rtol=1e-10, atol=1e-12 * np.abs(H_d).max())
+
+
 class _Dense:
     """Exact products of an explicit Hessian, with the interface of
     :class:`phasesync._barrier._ExactHessian`."""

@@ -37,7 +37,7 @@ import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from ._linalg import cholesky_solve
-from ._operators import BlockOperator, hermitian_times_real
+from ._operators import BlockOperator, hermitian_times_real, sparse_form, sparse_times
 from ._threads import blas_threads_for
 
 __all__ = ["BarrierResult", "solve_margin"]
@@ -329,10 +329,25 @@ def _line_search(op, R, cs, t, x, s, st, g, dz):
     return None, x, s
 
 
-def _times(Y: NDArray, R: NDArray) -> NDArray:
-    """``Y @ R`` for Hermitian ``Y``; a real ``R`` without upcasting it
-    (:func:`phasesync._operators.hermitian_times_real`)."""
-    return Y @ R if np.iscomplexobj(R) else hermitian_times_real(Y, R)
+#: The last margin scaling :func:`_times` met and its sparse form (a solve's scalings
+#: are fixed: formed once per solve, not at every step).
+_SPARSE_SCALING: list = [None, None]
+
+
+def _times(Y: NDArray, Rg: NDArray) -> NDArray:
+    """``Y @ Rg`` for the Hermitian ``(sides, N, r, r)`` stack ``Y`` and one group's
+    ``(N, r, r)`` scalings; a real ``Rg`` without upcasting it
+    (:func:`phasesync._operators.hermitian_times_real`), a single sparse one (the
+    essential phase's ``Re(M diag(p))`` of a graph) as a sparse product."""
+    if np.iscomplexobj(Rg):
+        return Y @ Rg[None]
+    if Rg.shape[0] == 1:
+        if _SPARSE_SCALING[0] is not Rg:
+            _SPARSE_SCALING[:] = [Rg, sparse_form(Rg[0].T)]
+        RT = _SPARSE_SCALING[1]
+        if RT is not None:  # Y R = (R^T conj(Y))^T, as hermitian_times_real
+            return np.swapaxes(sparse_times(RT, Y.conj()), -1, -2)
+    return hermitian_times_real(Y, Rg[None])
 
 
 def _assemble(op, R, cs, t, s, st):
@@ -341,7 +356,7 @@ def _assemble(op, R, cs, t, s, st):
     d = op.d
     Wg = [np.einsum("a,akij->kij", cs, Yg) for Yg in st.Y]
     gx = -op.adjoint(Wg)
-    YR = [_times(Yg, Rg[None]) for Yg, Rg in zip(st.Y, R, strict=True)]  # (sides, N, r, r)
+    YR = [_times(Yg, Rg) for Yg, Rg in zip(st.Y, R, strict=True)]  # (sides, N, r, r)
     trYR = sum(float(np.trace(YRg, axis1=-2, axis2=-1).real.sum()) for YRg in YR)
     gs = -t + trYR + 1.0 / (1.0 - s)
 

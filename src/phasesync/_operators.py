@@ -29,13 +29,20 @@ essential phase, ``phi(D^{-1} M D) = phi(M D^2)``), ``O(r^3)`` per step.
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from ._linalg import add_product
 from ._threads import blas_threads_for_product
 
 __all__ = ["BlockOperator", "KroneckerOperator", "ScalingOperator", "DenseOperator",
-           "hermitian_times_real", "real_times"]
+           "hermitian_times_real", "real_times", "sparse_times", "sparse_form"]
+
+
+#: Real matrices of this order and more, with at most this fraction of their entries
+#: nonzero, multiply the dense inverse slacks as sparse matrices (:func:`sparse_form`).
+SPARSE_FROM = 200
+SPARSE_DENSITY = 0.05
 
 
 def real_times(Rm: NDArray, Z: NDArray) -> NDArray:
@@ -43,6 +50,26 @@ def real_times(Rm: NDArray, Z: NDArray) -> NDArray:
     ``Z`` (real and imaginary parts interleaved: no upcast of ``Rm``, no split of ``Z``)."""
     Zf = np.ascontiguousarray(Z, dtype=complex).view(np.float64)
     return np.ascontiguousarray(Rm @ Zf).view(np.complex128)
+
+
+def sparse_times(S, Z: NDArray) -> NDArray:
+    """``S @ Z`` for a real sparse ``S`` and a complex matrix or stack ``Z``, each member
+    as one sparse product on its float view (as :func:`real_times`)."""
+    Z = np.ascontiguousarray(Z, dtype=complex)
+    flat = Z.reshape((-1,) + Z.shape[-2:])
+    out = np.empty(flat.shape[:1] + (S.shape[0], flat.shape[-1]), dtype=complex)
+    for k, Zk in enumerate(flat):
+        out[k] = np.asarray(S @ Zk.view(np.float64)).view(np.complex128)
+    return out.reshape(Z.shape[:-2] + out.shape[-2:])
+
+
+def sparse_form(M: NDArray):
+    """CSR of a real square ``M`` of order :data:`SPARSE_FROM` or more with at most
+    :data:`SPARSE_DENSITY` of its entries nonzero (a graph's Laplacian block, or a
+    scaling with its pattern), else ``None``."""
+    if np.iscomplexobj(M) or M.ndim != 2 or M.shape[0] < SPARSE_FROM:
+        return None
+    return sp.csr_matrix(M) if np.count_nonzero(M) <= SPARSE_DENSITY * M.size else None
 
 
 def hermitian_times_real(Y: NDArray, Rm: NDArray) -> NDArray:
@@ -408,6 +435,10 @@ class ScalingOperator(BlockOperator):
         self.M = np.asarray(M, dtype=float)
         self._ym: tuple[NDArray, NDArray] | None = None
         r = self.M.shape[0]
+        # a graph's Laplacian block is sparse: its products by the dense r x r inverse
+        # slacks then cost nnz r, not r^3 (at 1000 agents, 4 entries a row: 0.06 s each
+        # on two threads as a dense product, 31 of the 108 s of an exact phase)
+        self._MT = sparse_form(self.M.T)
         self.d = r
         self.sizes = [r]
         self.counts = [1]
@@ -431,16 +462,24 @@ class ScalingOperator(BlockOperator):
         which the Hessian and its margin column (:meth:`adjoint_products`) share."""
         if self._ym is not None and self._ym[0] is Y:
             return self._ym[1]
-        T = hermitian_times_real(Y, self.M)
+        # Y M = (M^T conj(Y))^T (Y^T = conj(Y)), as hermitian_times_real
+        T = np.swapaxes(self._mt_times(Y.conj()), -1, -2)
         self._ym = (Y, T)
         return T
+
+    def _mt_times(self, Z: NDArray) -> NDArray:
+        """``M^T Z`` for complex ``Z`` (a matrix or a stack): sparse when ``M`` is
+        (:data:`SPARSE_DENSITY`), else one real product (:func:`real_times`)."""
+        if self._MT is None:
+            return real_times(self.M.T, Z)
+        return sparse_times(self._MT, Z)
 
     def hessian(self, Y, c, out=None, work=None):  # noqa: D102
         H = np.zeros((self.d, self.d))
         for Ya, Ta, ca in zip(Y[0], self._YM(Y[0]), np.asarray(c, dtype=complex),
                               strict=True):
             for Yk, T in zip(Ya, Ta, strict=True):
-                G1 = real_times(self.M.T, T)  # M^T Y M
+                G1 = self._mt_times(T)  # M^T Y M
                 H += 0.5 * (ca ** 2 * T * T.T + abs(ca) ** 2 * G1 * Yk.T).real
         return _symmetrized(H, out)
 
