@@ -8,9 +8,12 @@ problem of Proposition 1 at every step.
 Run:  python benchmarks/bench_diversity.py [--quick]
       python benchmarks/bench_diversity.py --large [--no-m50]  (m = 10, 20, 50; n = 2, 10,
       100: time, peak memory and solves; targets m = 20, n = 100 < 10 s and m = 50,
-      n = 10 < 60 s, both within 2 GB; m = 50, n = 10 takes about 4-5 minutes here)
+      n = 10 < 60 s, both within 2 GB; m = 50, n = 10 takes about a minute here)
       python benchmarks/bench_diversity.py --others  (four more planted m = 20, n = 100
       sets: time, solves, barrier Newton steps)
+      python benchmarks/bench_diversity.py --m50  (m = 50, n = 10 drawn alone,
+      alignable_set(10, 50, 1.0, default_rng(0)), and two more draws: seeds 1 and 2,
+      levels uniform in [0.4, 1.2]; about a minute each)
 """
 
 from __future__ import annotations
@@ -145,7 +148,25 @@ def others() -> None:
     _sector.solve_margin = solve
 
 
+def m50_draws() -> None:
+    """m = 50, n = 10: the set drawn alone and two more draws (time, solves, bracket)."""
+    import resource
+
+    for seed in (0, 1, 2):
+        rng = np.random.default_rng(seed)
+        mats = alignable_set(10, 50, rng.uniform(0.4, 1.2) if seed else 1.0, rng)
+        t = time.perf_counter()
+        d = AlignmentProblem(mats).diversity(1e-6)
+        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        print(f"m= 50 n=  10 (draw {seed}): {time.perf_counter() - t:7.2f} s, solves "
+              f"{d.n_solves}, bracket [{d.lower:.7f}, {d.upper:.7f}] ({d.outcome.label}), "
+              f"peak RSS {rss:.0f} MB", flush=True)
+
+
 if __name__ == "__main__":
+    if "--m50" in sys.argv:
+        m50_draws()
+        sys.exit(0)
     if "--large" in sys.argv:
         large()
         sys.exit(0)

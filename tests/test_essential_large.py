@@ -420,22 +420,47 @@ def test_blas_threads_for_large_dense_work(monkeypatch):
             assert set(blas_threads().values()) == {1}
 
 
-def test_cores_idle_reads_the_load_average(monkeypatch):
+def test_cores_idle_reads_the_cpu_counters_then_the_load_average(monkeypatch):
     import os
 
     import phasesync._threads as T
 
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    monkeypatch.setattr(T, "IDLE_SAMPLE", 0.0)
+    ticks = []
+    monkeypatch.setattr(T, "_cpu_ticks", lambda cpus: ticks.pop(0))
+    ticks[:] = [(100, 200), (118, 220)]  # 2 of 20 ticks busy: 0.2 of a core
+    assert T.cores_idle()
+    ticks[:] = [(100, 200), (108, 220)]  # 12 of 20 busy: another job holds a core
+    assert not T.cores_idle()
+    # no counters (not Linux): the load average, this process counting about 1
+    ticks[:] = [None]
     monkeypatch.setattr(os, "getloadavg", lambda: (1.0, 1.0, 1.0))
-    assert T.cores_idle()  # this process alone on two cores
+    assert T.cores_idle()
+    ticks[:] = [None]
     monkeypatch.setattr(os, "getloadavg", lambda: (2.3, 2.0, 2.0))
-    assert not T.cores_idle()  # another job holds the second core
+    assert not T.cores_idle()
 
     def unknown():
         raise OSError("no load average")
 
+    ticks[:] = [None]
     monkeypatch.setattr(os, "getloadavg", unknown)
     assert not T.cores_idle()
+
+
+def test_cpu_ticks_read_this_machine():
+    """On Linux the counters exist and grow; the affinity set selects the cores."""
+    import os
+
+    import phasesync._threads as T
+
+    if not hasattr(os, "sched_getaffinity") or not os.path.exists("/proc/stat"):
+        pytest.skip("no /proc/stat here")
+    cpus = set(os.sched_getaffinity(0))
+    a = T._cpu_ticks(cpus)
+    assert a is not None and 0 <= a[0] <= a[1]
+    assert T._cpu_ticks({10 ** 6}) is None  # no such cpu: nothing counted
 
 
 def test_sparse_null_vector_on_pieces_has_the_same_bits_on_any_core_count(monkeypatch):
@@ -488,16 +513,25 @@ def test_pinned_dense_threads_decide_once(monkeypatch):
 
     monkeypatch.setattr(T, "workers", lambda: 2)
     idle = [True]
-    monkeypatch.setattr(T, "cores_idle", lambda: idle[0])
+    asked = []
+
+    def cores_idle():
+        asked.append(idle[0])
+        return idle[0]
+
+    monkeypatch.setattr(T, "cores_idle", cores_idle)
     with T.pinned_dense_threads():
-        assert T.dense_threads(T.DENSE_PARALLEL) == 2
-        idle[0] = False  # the load rose (our own threads)
-        assert T.dense_threads(T.DENSE_PARALLEL) == 2
         assert T.dense_threads(T.DENSE_PARALLEL - 1) == 1  # small work: one thread
+        assert asked == []  # ... and no sample taken
+        assert T.dense_threads(T.DENSE_PARALLEL) == 2
+        idle[0] = False  # the machine got busy (or our own threads show)
+        assert T.dense_threads(T.DENSE_PARALLEL) == 2
         with T.pinned_dense_threads():  # an inner pin keeps the outer decision
             assert T.dense_threads(T.DENSE_PARALLEL) == 2
+        assert len(asked) == 1
     assert T.dense_threads(T.DENSE_PARALLEL) == 1  # unpinned: decided now, busy
     with T.pinned_dense_threads():
+        assert T.dense_threads(T.DENSE_PARALLEL) == 1  # decided at the first large work
         idle[0] = True
         assert T.dense_threads(T.DENSE_PARALLEL) == 1
 
@@ -505,13 +539,12 @@ def test_pinned_dense_threads_decide_once(monkeypatch):
 
     @T.single_threaded
     def entry():
-        idle[0] = not idle[0]
         seen.append(T.dense_threads(T.DENSE_PARALLEL))
         idle[0] = not idle[0]
         seen.append(T.dense_threads(T.DENSE_PARALLEL))
 
     idle[0] = True
-    entry()
+    entry()  # every entry point pins
     assert seen == [2, 2]
 
 

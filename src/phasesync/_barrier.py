@@ -31,6 +31,7 @@ that check (lower ends) or a measurement of the phases (upper ends).
 from __future__ import annotations
 
 import logging
+from typing import Literal
 
 import numpy as np
 import scipy.linalg as sla
@@ -555,7 +556,8 @@ class _Newton:
         self.cg = 0
         self._buffers: dict = {}
 
-    def workspace(self, name: str, shape: tuple, order: str = "C") -> NDArray | None:
+    def workspace(self, name: str, shape: tuple,
+                  order: Literal["C", "F"] = "C") -> NDArray | None:
         """A float buffer kept for the whole run (``None`` below :data:`LAG_FROM`
         unknowns): the Hessian, its scaled copy and the factor are ``(d + 1)^2`` each,
         and freshly allocated ones cost their page faults at every factor (200 MB at

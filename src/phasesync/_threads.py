@@ -192,12 +192,35 @@ def parallel_products(mats: list[RowBlocks], X) -> list:
 DENSE_PARALLEL = 500
 
 
-def cores_idle() -> bool:
-    """Whether the usable cores beside this process's own are idle: the one-minute load
-    average below ``cores - 0.5`` (this process counts about 1). Threads on a core that
-    another job holds wait for it: the exact follower phase of 1000 agents took 300 s on
-    two BLAS threads beside another job and 137 s on one (110 s and 116-120 s quiet).
-    ``False`` where the load is unknown."""
+#: Seconds over which :func:`cores_idle` samples the kernel's CPU counters while this
+#: thread sleeps (the counters tick at 100 Hz: 10 ticks on two cores).
+IDLE_SAMPLE = 0.05
+
+
+def _cpu_ticks(cpus: set[int]) -> tuple[int, int] | None:
+    """``(idle, total)`` clock ticks summed over ``cpus`` (``/proc/stat``; ``None``
+    elsewhere)."""
+    try:
+        with open("/proc/stat") as f:
+            lines = f.read().splitlines()
+    except OSError:
+        return None
+    idle = total = 0
+    for line in lines:
+        name, _, rest = line.partition(" ")
+        if not (name.startswith("cpu") and name[3:].isdigit() and int(name[3:]) in cpus):
+            continue
+        ticks = [int(v) for v in rest.split()[:8]]  # user .. steal
+        if len(ticks) < 5:
+            return None
+        idle += ticks[3] + ticks[4]  # idle, iowait
+        total += sum(ticks)
+    return (idle, total) if total else None
+
+
+def _load_says_idle() -> bool:
+    """The one-minute load average below ``cores - 0.5`` (this process counting about 1;
+    a run that just ended counts too); ``False`` where it is unknown."""
     try:
         load = os.getloadavg()[0]
     except (AttributeError, OSError):
@@ -205,9 +228,34 @@ def cores_idle() -> bool:
     return load < _usable_cores() - 0.5
 
 
-#: The BLAS threads of large dense work fixed by :func:`pinned_dense_threads` (``None``:
-#: decided at each :func:`blas_threads_for` by the load).
-_PINNED: ContextVar[int | None] = ContextVar("phasesync_dense_threads", default=None)
+def cores_idle() -> bool:
+    """Whether the usable cores are idle but for this process: other work took less than
+    half a core over :data:`IDLE_SAMPLE` seconds during which this thread slept (the
+    kernel's counters), or, without them, by the load average (which also counts this
+    process's own recent threads: back-to-back runs read as busy). Threads on a core that
+    another job holds wait for it: the exact follower phase of 1000 agents took 300 s on
+    two BLAS threads beside another job and 137 s on one (110 s and 116-120 s quiet)."""
+    import time
+
+    try:
+        cpus = set(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return _load_says_idle()
+    first = _cpu_ticks(cpus)
+    if first is None:
+        return _load_says_idle()
+    time.sleep(IDLE_SAMPLE)
+    second = _cpu_ticks(cpus)
+    if second is None or second[1] <= first[1]:
+        return _load_says_idle()
+    busy = 1.0 - (second[0] - first[0]) / (second[1] - first[1])  # fraction, all cpus
+    return busy * len(cpus) < 0.5
+
+
+#: The BLAS threads of large dense work fixed by :func:`pinned_dense_threads`: a one-item
+#: list, empty until the first large work inside asks (``None`` outside any pin: decided
+#: at each :func:`blas_threads_for`).
+_PINNED: ContextVar[list | None] = ContextVar("phasesync_dense_threads", default=None)
 
 
 #: Multiply-adds from which one matrix product gets every idle core
@@ -223,9 +271,11 @@ def _idle_threads() -> int:
     if workers() == 1:
         return 1
     pinned = _PINNED.get()
-    if pinned is not None:
-        return pinned
-    return workers() if cores_idle() else 1
+    if pinned is None:
+        return workers() if cores_idle() else 1
+    if not pinned:
+        pinned.append(workers() if cores_idle() else 1)
+    return pinned[0]
 
 
 def dense_threads(n: int) -> int:
@@ -251,15 +301,16 @@ def _controller() -> ThreadpoolController:
 
 @contextmanager
 def pinned_dense_threads():
-    """Context: the idle-cores decision of :func:`dense_threads` taken once, on entry, for
-    every :func:`blas_threads_for` inside. A long computation's own threads raise the load
-    average: decided at each factor, the count flipped within one diversity, and with it
-    the rounding and the path (4 or 5 solves of an m = 50 set, 53 or 73 s). An enclosing
-    pin is kept."""
+    """Context: the idle-cores decision of :func:`dense_threads` taken once, when the first
+    large work inside asks (small problems never sample), for every
+    :func:`blas_threads_for` inside. Decided at each factor by the load average, the count
+    flipped within one diversity (its own threads raised the load), and with it the
+    rounding and the path (4 or 5 solves of an m = 50 set, 53 or 73 s). An enclosing pin
+    is kept."""
     if _PINNED.get() is not None:
         yield
         return
-    token = _PINNED.set(workers() if workers() > 1 and cores_idle() else 1)
+    token = _PINNED.set([])
     try:
         yield
     finally:
