@@ -87,7 +87,7 @@ def test_a_sparse_scaling_operator_assembles_the_dense_hessian(monkeypatch):
     dense = O.ScalingOperator(M)
     dense._MT = None
     monkeypatch.setattr(B, "sparse_form", lambda M: None)
-    B._SPARSE_SCALING[:] = [None, None]
+    B._SPARSE_SCALING[:] = [None]
     g_d, H_d = assembled(dense)
     np.testing.assert_allclose(g_s, g_d, rtol=1e-11, atol=1e-12 * np.abs(g_d).max())
     np.testing.assert_allclose(H_s, H_d, rtol=1e-10, atol=1e-12 * np.abs(H_d).max())

@@ -574,3 +574,25 @@ def test_blas_threads_for_a_product_by_its_size(monkeypatch):
         monkeypatch.setattr(T, "cores_idle", lambda: False)
         with T.blas_threads_for_product(big, big, big):
             assert threads() == {1}
+
+
+def test_exact_follower_phase_samples_the_cores_once(monkeypatch):
+    """The exact follower phase pins its thread decision: one idle-cores sample for the
+    whole computation, not one (50 ms) per barrier factor."""
+    import phasesync._threads as T
+    from phasesync._essential import essential_phase_exact
+    from phasesync._generate import random_graph
+    from phasesync._graph import laplacian_matrix
+
+    monkeypatch.setattr(T, "workers", lambda: 2)
+    monkeypatch.setattr(T, "DENSE_PARALLEL", 10)
+    calls = []
+    monkeypatch.setattr(T, "cores_idle", lambda: calls.append(1) or False)
+    n = 30
+    L = laplacian_matrix(random_graph(n, "ring_chords", components=1, seed=4))
+    L = L.toarray() if hasattr(L, "toarray") else np.asarray(L)
+    g = np.zeros(n)
+    g[:5] = 1.0
+    e = essential_phase_exact(L + np.diag(g))
+    assert not e.unknown and e.upper - e.lower <= 1e-6
+    assert len(calls) == 1

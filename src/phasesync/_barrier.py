@@ -330,9 +330,9 @@ def _line_search(op, R, cs, t, x, s, st, g, dz):
     return None, x, s
 
 
-#: The last margin scaling :func:`_times` met and its sparse form (a solve's scalings
-#: are fixed: formed once per solve, not at every step).
-_SPARSE_SCALING: list = [None, None]
+#: ``(scaling, its sparse form)`` for the last single margin scaling :func:`_times` met
+#: (a solve's scalings are fixed: formed once per solve, not at every step).
+_SPARSE_SCALING: list = [None]
 
 
 def _times(Y: NDArray, Rg: NDArray) -> NDArray:
@@ -343,9 +343,10 @@ def _times(Y: NDArray, Rg: NDArray) -> NDArray:
     if np.iscomplexobj(Rg):
         return Y @ Rg[None]
     if Rg.shape[0] == 1:
-        if _SPARSE_SCALING[0] is not Rg:
-            _SPARSE_SCALING[:] = [Rg, sparse_form(Rg[0].T)]
-        RT = _SPARSE_SCALING[1]
+        cached = _SPARSE_SCALING[0]  # one read: another thread may replace it
+        if cached is None or cached[0] is not Rg:
+            cached = _SPARSE_SCALING[0] = (Rg, sparse_form(Rg[0].T))
+        RT = cached[1]
         if RT is not None:  # Y R = (R^T conj(Y))^T, as hermitian_times_real
             return np.swapaxes(sparse_times(RT, Y.conj()), -1, -2)
     return hermitian_times_real(Y, Rg[None])

@@ -38,6 +38,7 @@ from ._threads import (
     on_cuts,
     parallel_matmul,
     parallel_products,
+    pinned_dense_threads,
     reduction_cuts,
     single_threaded,
     summed_on_pieces,
@@ -1085,7 +1086,8 @@ def essential_phase_exact(M, tol: float = 1e-6, backend: str = "barrier") -> Ess
     ``D``; ``lower`` comes from a Farkas-checked dual or the eigenvalue angles.
     """
     A = _check_follower(M)
-    with blas_threads_for(A.shape[0]):  # r x r factorizations in every barrier step
+    # r x r factorizations in every barrier step; the thread count decided once
+    with pinned_dense_threads(), blas_threads_for(A.shape[0]):
         return _essential_phase_exact(A, tol, backend)
 
 
