@@ -427,24 +427,29 @@ def test_cores_idle_reads_the_cpu_counters_then_the_load_average(monkeypatch):
 
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
     monkeypatch.setattr(T, "IDLE_SAMPLE", 0.0)
-    ticks = []
+    monkeypatch.setattr(T, "_tick_rate", lambda: 100.0)
+    ticks, own = [], []
     monkeypatch.setattr(T, "_cpu_ticks", lambda cpus: ticks.pop(0))
-    ticks[:] = [(100, 200), (118, 220)]  # 2 of 20 ticks busy: 0.2 of a core
+    monkeypatch.setattr(T, "_own_seconds", lambda: own.pop(0))
+    ticks[:], own[:] = [(100, 200), (118, 220)], [5.0, 5.0]  # 2 of 20 ticks busy
     assert T.cores_idle()
-    ticks[:] = [(100, 200), (108, 220)]  # 12 of 20 busy: another job holds a core
+    ticks[:], own[:] = [(100, 200), (108, 220)], [5.0, 5.0]  # 12 of 20: another job
     assert not T.cores_idle()
+    # 12 busy, 10 of them this process's own (its BLAS threads spinning): idle
+    ticks[:], own[:] = [(100, 200), (108, 220)], [5.0, 5.1]
+    assert T.cores_idle()
     # no counters (not Linux): the load average, this process counting about 1
-    ticks[:] = [None]
+    ticks[:], own[:] = [None], [0.0]
     monkeypatch.setattr(os, "getloadavg", lambda: (1.0, 1.0, 1.0))
     assert T.cores_idle()
-    ticks[:] = [None]
+    ticks[:], own[:] = [None], [0.0]
     monkeypatch.setattr(os, "getloadavg", lambda: (2.3, 2.0, 2.0))
     assert not T.cores_idle()
 
     def unknown():
         raise OSError("no load average")
 
-    ticks[:] = [None]
+    ticks[:], own[:] = [None], [0.0]
     monkeypatch.setattr(os, "getloadavg", unknown)
     assert not T.cores_idle()
 

@@ -218,6 +218,22 @@ def _cpu_ticks(cpus: set[int]) -> tuple[int, int] | None:
     return (idle, total) if total else None
 
 
+def _own_seconds() -> float:
+    """CPU seconds this process (all its threads) has used."""
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return ru.ru_utime + ru.ru_stime
+
+
+def _tick_rate() -> float:
+    """Clock ticks per second of ``/proc/stat``."""
+    try:
+        return float(os.sysconf("SC_CLK_TCK"))
+    except (AttributeError, ValueError, OSError):
+        return 100.0
+
+
 def _load_says_idle() -> bool:
     """The one-minute load average below ``cores - 0.5`` (this process counting about 1;
     a run that just ended counts too); ``False`` where it is unknown."""
@@ -229,9 +245,10 @@ def _load_says_idle() -> bool:
 
 
 def cores_idle() -> bool:
-    """Whether the usable cores are idle but for this process: other work took less than
-    half a core over :data:`IDLE_SAMPLE` seconds during which this thread slept (the
-    kernel's counters), or, without them, by the load average (which also counts this
+    """Whether the usable cores are idle but for this process: other processes took less
+    than half a core over :data:`IDLE_SAMPLE` seconds during which this thread slept (the
+    kernel's counters, less this process's own use: its BLAS threads spin for a while
+    after a threaded call), or, without them, by the load average (which also counts this
     process's own recent threads: back-to-back runs read as busy). Threads on a core that
     another job holds wait for it: the exact follower phase of 1000 agents took 300 s on
     two BLAS threads beside another job and 137 s on one (110 s and 116-120 s quiet)."""
@@ -241,15 +258,18 @@ def cores_idle() -> bool:
         cpus = set(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
         return _load_says_idle()
-    first = _cpu_ticks(cpus)
+    first, own = _cpu_ticks(cpus), _own_seconds()
     if first is None:
         return _load_says_idle()
     time.sleep(IDLE_SAMPLE)
-    second = _cpu_ticks(cpus)
+    second, own = _cpu_ticks(cpus), _own_seconds() - own
     if second is None or second[1] <= first[1]:
         return _load_says_idle()
-    busy = 1.0 - (second[0] - first[0]) / (second[1] - first[1])  # fraction, all cpus
-    return busy * len(cpus) < 0.5
+    # ticks the other processes used: all busy ticks less this process's own (its BLAS
+    # threads spin for a while after a threaded call: counted, they read as another job)
+    per_cpu = (second[1] - first[1]) / len(cpus)
+    others = (second[1] - first[1]) - (second[0] - first[0]) - own * _tick_rate()
+    return others < 0.5 * per_cpu
 
 
 #: The BLAS threads of large dense work fixed by :func:`pinned_dense_threads`: a one-item
