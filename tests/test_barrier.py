@@ -57,7 +57,7 @@ def test_exact_products_match_the_assembled_hessian_of_a_scaling_operator():
                                atol=1e-12 * np.abs(H).max() * np.abs(v).max() * r)
 
 
-def test_a_sparse_scaling_operator_assembles_the_dense_hessian(monkeypatch):
+def test_a_sparse_scaling_operator_assembles_the_dense_hessian():
     """A graph's Laplacian block (sparse) multiplies the inverse slacks as a sparse
     matrix, and so does a margin scaling with its pattern; gradient and Hessian are those
     of the dense products."""
@@ -74,21 +74,20 @@ def test_a_sparse_scaling_operator_assembles_the_dense_hessian(monkeypatch):
     Rs = (M * p[None, :] + (M * p[None, :]).T) / 2 + 4 * np.diag(np.abs(M).sum(1))
     R = [Rs[None]]
 
-    def assembled(op):
+    def assembled(op, RT):
         cs = B._sides(1.1, op.real)
         st = B._State(op, R, cs, p, -1e3)
         assert st.ok
-        g, hessian = B._assemble(op, R, cs, 1.0, -1e3, st)
+        g, hessian = B._assemble(op, R, cs, 1.0, -1e3, st, RT)
         return g, hessian()
 
     sparse = O.ScalingOperator(M)
-    assert sparse._MT is not None and O.sparse_form(Rs) is not None
-    g_s, H_s = assembled(sparse)
+    RT = B._sparse_scalings(R)
+    assert sparse._MT is not None and RT[0] is not None
+    g_s, H_s = assembled(sparse, RT)
     dense = O.ScalingOperator(M)
     dense._MT = None
-    monkeypatch.setattr(B, "sparse_form", lambda M: None)
-    B._SPARSE_SCALING[:] = [None]
-    g_d, H_d = assembled(dense)
+    g_d, H_d = assembled(dense, None)
     np.testing.assert_allclose(g_s, g_d, rtol=1e-11, atol=1e-12 * np.abs(g_d).max())
     np.testing.assert_allclose(H_s, H_d, rtol=1e-10, atol=1e-12 * np.abs(H_d).max())
 

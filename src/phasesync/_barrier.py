@@ -37,8 +37,8 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
-from ._linalg import cholesky_solve
-from ._operators import BlockOperator, hermitian_times_real, sparse_form, sparse_times
+from ._linalg import cholesky_solve, kept_buffer
+from ._operators import BlockOperator, hermitian_times_real, sparse_form
 from ._threads import blas_threads_for
 
 __all__ = ["BarrierResult", "solve_margin"]
@@ -225,6 +225,7 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
     if not st.ok:
         return BarrierResult("error", None, None, np.inf, None, 0)
     newton = _Newton(Az, NE, d)
+    RT = _sparse_scalings(R)
     steps = 0
     status = "stalled"
     last_t = None
@@ -233,7 +234,7 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
         steps += 1
         at_t += 1
         # gradient and Hessian of -t s - sum log det S - log(1 - s) in z = (x, s)
-        g, hessian = _assemble(op, R, cs, t, s, st)
+        g, hessian = _assemble(op, R, cs, t, s, st, RT)
         hv = _ExactHessian(op, R, cs, s, st)
         dz, dec2 = newton.step(g, hessian, hv)
         if dz is None or not np.isfinite(dec2):
@@ -272,7 +273,7 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
         # scaling): no duals, no polish. Its exact centering took 20 of 41 factors of
         # the 5000 x 5000 Hessian at m = 50, n = 10 (105.6 -> 74.7 s, same bracket)
         if not (status == "decided" and s > 0):
-            x, s, st, duals = _polish(op, R, cs, newton, t, x, s, st)
+            x, s, st, duals = _polish(op, R, RT, cs, newton, t, x, s, st)
         gap = nu / last_t
     log.debug("barrier at %.9f: %s after %d Newton steps (%d factored Hessians, the last "
               "regularised by %.0e; %d CG iterations), margin %.3g, gap %.3g", alpha, status,
@@ -330,35 +331,34 @@ def _line_search(op, R, cs, t, x, s, st, g, dz):
     return None, x, s
 
 
-#: ``(scaling, its sparse form)`` for the last single margin scaling :func:`_times` met
-#: (a solve's scalings are fixed: formed once per solve, not at every step).
-_SPARSE_SCALING: list = [None]
+def _sparse_scalings(R: list[NDArray]) -> list:
+    """For each group's real ``(N, r, r)`` scalings, ``R^T`` as a sparse matrix where
+    there is one and it is sparse (:func:`phasesync._operators.sparse_form`: the essential
+    phase's ``Re(M diag(p))`` of a graph), else ``None``; formed once per solve."""
+    return [sparse_form(Rg[0].T) if Rg.shape[0] == 1 and not np.iscomplexobj(Rg) else None
+            for Rg in R]
 
 
-def _times(Y: NDArray, Rg: NDArray) -> NDArray:
+def _times(Y: NDArray, Rg: NDArray, RT=None) -> NDArray:
     """``Y @ Rg`` for the Hermitian ``(sides, N, r, r)`` stack ``Y`` and one group's
     ``(N, r, r)`` scalings; a real ``Rg`` without upcasting it
-    (:func:`phasesync._operators.hermitian_times_real`), a single sparse one (the
-    essential phase's ``Re(M diag(p))`` of a graph) as a sparse product."""
+    (:func:`phasesync._operators.hermitian_times_real`; by sparse products with ``RT``,
+    its :func:`_sparse_scalings` entry, when given)."""
     if np.iscomplexobj(Rg):
         return Y @ Rg[None]
-    if Rg.shape[0] == 1:
-        cached = _SPARSE_SCALING[0]  # one read: another thread may replace it
-        if cached is None or cached[0] is not Rg:
-            cached = _SPARSE_SCALING[0] = (Rg, sparse_form(Rg[0].T))
-        RT = cached[1]
-        if RT is not None:  # Y R = (R^T conj(Y))^T, as hermitian_times_real
-            return np.swapaxes(sparse_times(RT, Y.conj()), -1, -2)
-    return hermitian_times_real(Y, Rg[None])
+    return hermitian_times_real(Y, Rg[None], RT)
 
 
-def _assemble(op, R, cs, t, s, st):
+def _assemble(op, R, cs, t, s, st, RT=None):
     """Gradient of the centering objective at ``(x, s)``, and a function that assembles
-    its Hessian (formed only when a step needs a new factor, see :class:`_Newton`)."""
+    its Hessian (formed only when a step needs a new factor, see :class:`_Newton`);
+    ``RT``: :func:`_sparse_scalings` ``(R)``, or ``None`` for dense products."""
     d = op.d
     Wg = [np.einsum("a,akij->kij", cs, Yg) for Yg in st.Y]
     gx = -op.adjoint(Wg)
-    YR = [_times(Yg, Rg) for Yg, Rg in zip(st.Y, R, strict=True)]  # (sides, N, r, r)
+    RT = [None] * len(R) if RT is None else RT
+    YR = [_times(Yg, Rg, RTg)  # (sides, N, r, r)
+          for Yg, Rg, RTg in zip(st.Y, R, RT, strict=True)]
     trYR = sum(float(np.trace(YRg, axis1=-2, axis2=-1).real.sum()) for YRg in YR)
     gs = -t + trYR + 1.0 / (1.0 - s)
 
@@ -385,7 +385,7 @@ POLISH_STALL = 0.25
 POLISH_STALL_MARGIN = 1e-4
 
 
-def _polish(op, R, cs, newton, t, x, s, st, steps: int = 6):
+def _polish(op, R, RT, cs, newton, t, x, s, st, steps: int = 6):
     """Centre exactly at the final ``t`` (Newton converges quadratically there, to the
     rounding floor: :data:`POLISH_STALL` at clearly infeasible levels) and return the
     duals ``Z = (Y - Y dS Y) / t`` corrected by the last Newton step ``dS`` (dual
@@ -395,7 +395,7 @@ def _polish(op, R, cs, newton, t, x, s, st, steps: int = 6):
     newton.strict = True
     last = np.inf
     for _ in range(steps):
-        g, hessian = _assemble(op, R, cs, t, s, st)
+        g, hessian = _assemble(op, R, cs, t, s, st, RT)
         hv = _ExactHessian(op, R, cs, s, st)
         dz, dec2 = newton.step(g, hessian, hv)
         if dz is None:
@@ -415,7 +415,7 @@ def _polish(op, R, cs, newton, t, x, s, st, steps: int = 6):
             break
     duals = [Yg / t for Yg in st.Y]
     if dz is not None:
-        g, hessian = _assemble(op, R, cs, t, s, st)
+        g, hessian = _assemble(op, R, cs, t, s, st, RT)
         hv = _ExactHessian(op, R, cs, s, st)
         dz, dec2 = newton.step(g, hessian, hv)
         if dz is not None and _decrement(g, dz, dec2, newton.inexact) < 0.25:
@@ -564,12 +564,7 @@ class _Newton:
         and freshly allocated ones cost their page faults at every factor (200 MB at
         d = 5000: 0.1 s each, about as much as the Hessian's products). The operator
         keeps its accumulators in the same dict."""
-        if not self.lag:
-            return None
-        buf = self._buffers.get(name)
-        if buf is None or buf.shape != shape:
-            buf = self._buffers[name] = np.empty(shape, order=order)
-        return buf
+        return kept_buffer(self._buffers, name, shape, float, order) if self.lag else None
 
     def step(self, g: NDArray, hessian, hv, fresh: bool = False
              ) -> tuple[NDArray | None, float]:

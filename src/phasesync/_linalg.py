@@ -22,7 +22,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-__all__ = ["sparse_block_diag", "cholesky_solve", "add_product", "eig", "eigvals",
+__all__ = ["sparse_block_diag", "cholesky_solve", "add_product", "kept_buffer", "eig", "eigvals",
            "eig_left_right", "ldexp", "exponent", "match_poles", "balance_exponents",
            "equilibrated", "extended_product",
            "EXTENDED_ROUNDOFF"]
@@ -49,6 +49,16 @@ def extended_product(*mats: NDArray) -> NDArray:
     for M in mats[1:]:
         acc = acc @ np.asarray(M, dtype=wide)
     return acc.astype(out_type)
+
+
+def kept_buffer(work: dict, name: str, shape: tuple, dtype=float, order="C") -> NDArray:
+    """``work[name]``, made anew (uninitialised) unless it has this shape and dtype: large
+    arrays reused from one Newton step to the next (a fresh 200 MB array costs its page
+    faults at every use: 0.1-0.2 s at order 5000)."""
+    buf = work.get(name)
+    if buf is None or buf.shape != shape or buf.dtype != np.dtype(dtype):
+        buf = work[name] = np.empty(shape, dtype=dtype, order=order)
+    return buf
 
 
 def sparse_block_diag(blocks) -> sp.csr_matrix:

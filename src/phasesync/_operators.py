@@ -32,7 +32,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from ._linalg import add_product
+from ._linalg import add_product, kept_buffer
 from ._threads import blas_threads_for_product
 
 __all__ = ["BlockOperator", "KroneckerOperator", "ScalingOperator", "DenseOperator",
@@ -72,9 +72,12 @@ def sparse_form(M: NDArray):
     return sp.csr_matrix(M) if np.count_nonzero(M) <= SPARSE_DENSITY * M.size else None
 
 
-def hermitian_times_real(Y: NDArray, Rm: NDArray) -> NDArray:
+def hermitian_times_real(Y: NDArray, Rm: NDArray, sparse_T=None) -> NDArray:
     """``Y @ Rm`` for Hermitian ``Y`` (stacks) and real ``Rm``: the transpose of
-    ``Rm^T conj(Y)`` (``Y^T = conj(Y)``), one real product (:func:`real_times`)."""
+    ``Rm^T conj(Y)`` (``Y^T = conj(Y)``), one real product (:func:`real_times`), or
+    sparse products by ``sparse_T`` (``Rm^T`` as :func:`sparse_form` gives it) when given."""
+    if sparse_T is not None:
+        return np.swapaxes(sparse_times(sparse_T, Y.conj()), -1, -2)
     return np.swapaxes(real_times(np.swapaxes(Rm, -1, -2), Y.conj()), -1, -2)
 
 
@@ -207,15 +210,12 @@ TILED_FROM = 1024
 
 
 def _zeroed(work: dict | None, name: str, shape: tuple) -> NDArray:
-    """A zero complex array of ``shape``: ``work[name]`` refilled when it has that shape
-    (a fresh 100 MB array costs its page faults at every Hessian), a new one otherwise."""
+    """A zero complex array of ``shape``, kept in ``work`` when given
+    (:func:`phasesync._linalg.kept_buffer`)."""
     if work is None:
         return np.zeros(shape, dtype=complex)
-    buf = work.get(name)
-    if buf is None or buf.shape != shape:
-        buf = work[name] = np.zeros(shape, dtype=complex)
-    else:
-        buf.fill(0)
+    buf = kept_buffer(work, name, shape, complex)
+    buf.fill(0)
     return buf
 
 
@@ -462,8 +462,7 @@ class ScalingOperator(BlockOperator):
         which the Hessian and its margin column (:meth:`adjoint_products`) share."""
         if self._ym is not None and self._ym[0] is Y:
             return self._ym[1]
-        # Y M = (M^T conj(Y))^T (Y^T = conj(Y)), as hermitian_times_real
-        T = np.swapaxes(self._mt_times(Y.conj()), -1, -2)
+        T = hermitian_times_real(Y, self.M, self._MT)
         self._ym = (Y, T)
         return T
 

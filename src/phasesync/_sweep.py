@@ -577,9 +577,9 @@ def _client(scheduler, workers):
         finally:
             client.close()
         return
-    n = int(workers) if workers is not None else (len(os.sched_getaffinity(0))
-                                                    if hasattr(os, "sched_getaffinity")
-                                                    else os.cpu_count() or 1)
+    from ._threads import usable_cores
+
+    n = int(workers) if workers is not None else usable_cores()
     if n < 1:
         raise PhaseSyncError(f"workers must be >= 1; got {n}")
     one = {k: "1" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}

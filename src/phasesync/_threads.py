@@ -30,7 +30,7 @@ from threadpoolctl import ThreadpoolController, threadpool_limits
 
 __all__ = ["single_threaded", "blas_single_thread", "blas_threads_for",
            "blas_threads_for_product", "dense_threads",
-           "pinned_dense_threads", "cores_idle", "RowBlocks",
+           "pinned_dense_threads", "cores_idle", "usable_cores", "RowBlocks",
            "parallel_products", "parallel_matmul", "on_cuts", "reduction_cuts",
            "summed_on_pieces"]
 
@@ -43,17 +43,23 @@ MAX_WORKERS = 4
 _POOL: dict[int, ThreadPoolExecutor] = {}  # by process id: a forked child makes its own
 
 
-def _usable_cores() -> int:
-    """The cores this process may use (its CPU affinity; the CPU count off Linux)."""
+def _usable_cpus() -> set[int] | None:
+    """The CPUs this process may use (its affinity), ``None`` off Linux."""
     try:
-        return len(os.sched_getaffinity(0))
+        return set(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
+        return None
+
+
+def usable_cores() -> int:
+    """How many cores this process may use (the CPU count off Linux)."""
+    cpus = _usable_cpus()
+    return len(cpus) if cpus is not None else os.cpu_count() or 1
 
 
 def workers() -> int:
     """Threads for large sparse products: the usable cores, at most ``MAX_WORKERS``."""
-    return max(1, min(MAX_WORKERS, _usable_cores()))
+    return max(1, min(MAX_WORKERS, usable_cores()))
 
 
 def _pool() -> ThreadPoolExecutor:
@@ -241,7 +247,7 @@ def _load_says_idle() -> bool:
         load = os.getloadavg()[0]
     except (AttributeError, OSError):
         return False
-    return load < _usable_cores() - 0.5
+    return load < usable_cores() - 0.5
 
 
 def cores_idle() -> bool:
@@ -254,9 +260,8 @@ def cores_idle() -> bool:
     two BLAS threads beside another job and 137 s on one (110 s and 116-120 s quiet)."""
     import time
 
-    try:
-        cpus = set(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
+    cpus = _usable_cpus()
+    if cpus is None:
         return _load_says_idle()
     first, own = _cpu_ticks(cpus), _own_seconds()
     if first is None:
