@@ -310,8 +310,9 @@ def test_barrier_parameter_grows_only_as_far_as_a_small_margin_needs():
 def test_final_centring_stops_at_the_rounding_floor(monkeypatch):
     """The polish ran all six exact Newton steps although quadratic convergence reached
     the rounding floor after one or two (decrements 2.7e-9, 6.4e-15, 2.3e-15, 4.4e-15,
-    ...), each a fresh Hessian and factor; it now stops there at clearly infeasible
-    levels (margins below -POLISH_STALL_MARGIN), with the same bracket."""
+    ...), each a fresh Hessian and factor; it now stops there at infeasible levels
+    (margins below -POLISH_STALL_MARGIN), with the same bracket. (Every infeasible level
+    is polished here: UNPOLISHED_MARGIN = inf.)"""
     rng = np.random.default_rng(5)
     mats = [rng.standard_normal((4, 4)) + 1j * rng.standard_normal((4, 4)) for _ in range(6)]
     steps = []
@@ -331,6 +332,7 @@ def test_final_centring_stops_at_the_rounding_floor(monkeypatch):
 
     monkeypatch.setattr(B, "_polish", counted_polish)
     monkeypatch.setattr(B, "_decrement", counted_decrement)
+    monkeypatch.setattr(B, "UNPOLISHED_MARGIN", np.inf)
     runs = {}
     for stall in (np.inf, B.POLISH_STALL):  # inf: never stalls (every polish runs its steps)
         monkeypatch.setattr(B, "POLISH_STALL", stall)

@@ -347,6 +347,21 @@ def test_add_product_accumulates_in_place_for_every_layout(dtype):
     C = np.ones((4, 4), dtype=dtype)
     add_product(C, S, S)
     np.testing.assert_allclose(C, 1 + S @ S, rtol=1e-13, atol=1e-13)
+    # beta = 0: C is overwritten, its contents (NaN here: an unzeroed buffer) never read;
+    # beta = 2: scaled first
+    for co in "CF":
+        C, A, B = draw((5, 7), co), draw((5, 3), "C"), draw((3, 7), "F")
+        ref = 2 * C + A @ B
+        add_product(C, A, B, beta=2.0)
+        np.testing.assert_allclose(C, ref, rtol=1e-13, atol=1e-13)
+        C[...] = np.nan
+        add_product(C, A, B, beta=0.0)
+        np.testing.assert_allclose(C, A @ B, rtol=1e-13, atol=1e-13)
+    for beta in (0.0, 2.0):
+        C = np.full((4, 4), np.nan if beta == 0 else 1.0, dtype=dtype)
+        add_product(C, S, S, beta=beta)
+        np.testing.assert_allclose(C, (0 if beta == 0 else 2) + S @ S, rtol=1e-13,
+                                   atol=1e-13)
 
 
 def test_sparse_block_diag_matches_scipy():

@@ -41,7 +41,7 @@ from ._linalg import cholesky_solve, kept_buffer
 from ._operators import BlockOperator, hermitian_times_real, sparse_form
 from ._threads import blas_threads_for
 
-__all__ = ["BarrierResult", "solve_margin"]
+__all__ = ["BarrierResult", "solve_margin", "eigen_duals"]
 
 log = logging.getLogger("phasesync")
 
@@ -49,15 +49,16 @@ log = logging.getLogger("phasesync")
 class BarrierResult:
     """Raw outcome of :func:`solve_margin` (``status``: ``"optimal"``, ``"decided"``,
     ``"stalled"`` or ``"error"``; ``duals`` ``None`` for a level decided feasible, which
-    is not polished)."""
+    is not polished; ``t`` the barrier parameter of the duals, ``None`` without them)."""
 
-    def __init__(self, status, x, s, gap, duals, newton_steps):
+    def __init__(self, status, x, s, gap, duals, newton_steps, t=None):
         self.status = status
         self.x = x
         self.s = s
         self.gap = gap
         self.duals = duals
         self.newton_steps = newton_steps
+        self.t = t
 
 
 #: Relative accuracy of a decided margin: feasible (it steers the next level) and
@@ -267,20 +268,32 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
             t = _next_t(t, s, nu)
             at_t = 0
     duals = None
+    t_duals = None
     gap = np.inf
     if last_t is not None:
         # a level decided feasible needs its point only (its measured phases, the next
         # scaling): no duals, no polish. Its exact centering took 20 of 41 factors of
         # the 5000 x 5000 Hessian at m = 50, n = 10 (105.6 -> 74.7 s, same bracket)
-        if not (status == "decided" and s > 0):
+        if status == "decided" and s < -UNPOLISHED_MARGIN:
+            duals, t_duals = [Yg / t for Yg in st.Y], t
+        elif not (status == "decided" and s > 0):
             x, s, st, duals = _polish(op, R, RT, cs, newton, t, x, s, st)
+            t_duals = t
         gap = nu / last_t
     log.debug("barrier at %.9f: %s after %d Newton steps (%d factored Hessians, the last "
               "regularised by %.0e; %d CG iterations), margin %.3g, gap %.3g", alpha, status,
               steps, newton.factors, REGULARISATIONS[newton.rung], newton.cg, s, gap)
-    return BarrierResult(status, x, float(s), float(gap), duals, steps)
+    return BarrierResult(status, x, float(s), float(gap), duals, steps, t_duals)
 
 
+#: A level decided infeasible by a margin below ``-UNPOLISHED_MARGIN`` returns the duals
+#: ``Y / t`` of its last central point without the final centring of :func:`_polish`:
+#: the certificate has room there (m = 50, n = 10: margins -0.024 and -0.25 gave Farkas
+#: bounds of -116 unpolished, as polished), and the polish took 4-5 fresh factors of the
+#: 5000 x 5000 Hessian (11-13 s -> 7 s per solve). Where they do not certify,
+#: :meth:`phasesync._sector.BarrierProgram.certify` rebuilds them (:func:`eigen_duals`)
+#: and refines them.
+UNPOLISHED_MARGIN = 1e-3
 #: Margins below this (in modulus, negative) are near the decision: the barrier
 #: parameter grows only as far as the infeasible decision needs (:func:`_next_t`).
 NEAR_DECISION = 1e-5
@@ -377,12 +390,15 @@ def _assemble(op, R, cs, t, s, st, RT=None):
 #: (decrements 2.7e-9, 6.4e-15, 2.3e-15, 4.4e-15, ... on an m = 20 set: every polish ran
 #: its six steps, each a fresh Hessian and factor: 42 of the 95 factors at m = 40).
 POLISH_STALL = 0.25
-#: ... for margins below ``-POLISH_STALL_MARGIN`` only: at small margins the duals'
-#: accuracy decides the certificate (a set's level at margin -1.06e-6, m = 20, n = 100,
-#: failed to certify without the jittering steps: two more solves), and at feasible
-#: levels the point is the aligner whose measured phases give the upper end (a planted
-#: set near pi/2, |K| ~ 2e6, measured 1.5000019 for a diversity of 1.5 without them).
-POLISH_STALL_MARGIN = 1e-4
+#: ... for margins below ``-POLISH_STALL_MARGIN`` only: at feasible levels the point is
+#: the aligner whose measured phases give the upper end (a planted set near pi/2,
+#: |K| ~ 2e6, measured 1.5000019 for a diversity of 1.5 without the further steps). At
+#: small negative margins the further steps used to decide whether the duals certified
+#: (a level at margin -1.06e-6, m = 20, n = 100, failed without them), by the rounding of
+#: the inverse slacks; :func:`eigen_duals` rebuilds those duals without it, and the
+#: steps (a fresh factor each from d = 1500: up to 6 of the 7 factors of an m = 50
+#: closing solve, 6 s) are no longer taken there.
+POLISH_STALL_MARGIN = 0.0
 
 
 def _polish(op, R, RT, cs, newton, t, x, s, st, steps: int = 6):
@@ -732,3 +748,129 @@ def _pcg(g, project, hv, tol, maxit, newton: _Newton | None = None, forcing: boo
         p = -z + (rz_new / rz) * p
         rz = rz_new
     return best, False
+
+
+#: A slack's eigenvalues below the largest ratio between consecutive ones are its
+#: near-singular directions in :func:`eigen_duals` when that ratio is at least this (at
+#: m = 50 the slacks of a level 6e-7 below the optimum had eigenvalues 1e-9..3e-7 and
+#: then 2e-3 and up).
+FACE_GAP = 100.0
+#: Largest number of face unknowns of :func:`eigen_duals`, as a multiple of ``d`` (its
+#: least-squares matrix is ``d x T``).
+FACE_MAX = 1.0
+
+
+def _hermitian_basis(r: int, real: bool) -> NDArray:
+    """An orthonormal basis ``(T, r, r)`` of the Hermitian (real symmetric when ``real``)
+    ``r x r`` matrices in the trace inner product; the first ``r`` are ``e_i e_i^T``."""
+    iu, ju = np.triu_indices(r, 1)
+    n_off = iu.size
+    B = np.zeros((r + n_off * (1 if real else 2), r, r), dtype=complex)
+    B[np.arange(r), np.arange(r), np.arange(r)] = 1.0
+    k = r + np.arange(n_off)
+    B[k, iu, ju] = B[k, ju, iu] = np.sqrt(0.5)
+    if not real:
+        k = r + n_off + np.arange(n_off)
+        B[k, iu, ju] = 1j * np.sqrt(0.5)
+        B[k, ju, iu] = -1j * np.sqrt(0.5)
+    return B
+
+
+def eigen_duals(op: BlockOperator, R: list[NDArray], cs: NDArray, x: NDArray, s: float,
+                t: float, c_norm: NDArray, E: NDArray | None = None) -> list[NDArray] | None:
+    """The central-path duals ``Z = S^{-1} / t`` rebuilt from the slacks' eigenvalues, with
+    their near-singular part re-solved onto the dual-feasible space.
+
+    Parameters
+    ----------
+    op, R, cs
+        The operator, margin scalings and LMI sides of the solve.
+    x, s, t
+        The solve's final point, margin and barrier parameter (:attr:`BarrierResult.t`).
+    c_norm : (d,) ndarray
+        The normalisation; ``E`` the equalities, as in :func:`solve_margin`.
+
+    Returns
+    -------
+    list of (sides, N_g, r_g, r_g) ndarrays or None
+        Candidate duals for :func:`phasesync._sector.farkas_bound` (which checks them);
+        ``None`` when the point is not interior or the problem is too large.
+
+    Notes
+    -----
+    Near the optimum a Farkas certificate must resolve ``<Z, Re(c B(.))>`` to a relative
+    accuracy of about the margin (2e-7 at m = 50, margin -9e-7), while ``S^{-1}``
+    computed at a slack of condition ``kappa ~ 1e9`` is accurate to ``eps kappa ~ 3e-7``:
+    whether the barrier's duals certify is a matter of rounding (the same solve
+    certified on two BLAS threads and not on one). The eigenvectors of ``S`` are
+    accurate to ``eps |S| / gap`` (1e-13) even where ``1 / lambda`` is not. With
+    ``S = V diag(lambda) V*`` split at :data:`FACE_GAP` into near-singular ``V_a`` and
+    the rest ``V_i``, ``Z = V_i diag(1 / (t lambda_i)) V_i* + U_a W U_a*`` with
+    ``U_a = V_a diag(t lambda_a)^{-1/2}``: the exact central dual has ``W = I``, and
+    ``W = I + Delta`` is chosen by least squares so that the dual residual off
+    ``span(c_norm, E^T)`` vanishes (minimum-norm ``Delta``: the rounding of the
+    ``lambda_a``). Measured on that solve: residual 2.1e-7 -> 3.9e-13, ``|Delta|``
+    1e-6 of ``|W|``, Farkas bound -116 where the barrier's duals gave +335 (one thread)
+    or -109 (two); 2 s for 1597 face unknowns against 15 s for the solve a failed
+    certificate costs.
+    """
+    if t is None or not (np.isfinite(t) and t > 0):
+        return None
+    d = op.d
+    Zs: list[NDArray] = []
+    faces = []
+    for g, (Bg, Rg) in enumerate(zip(op.blocks(x), R, strict=True)):
+        Sg = np.stack([_herm(c * Bg) - s * Rg for c in cs])  # (sides, N, r, r)
+        Zg = np.zeros(Sg.shape, dtype=complex)
+        if not Sg.shape[1]:
+            Zs.append(Zg)
+            continue
+        real = not np.any(Sg.imag)  # real slacks: real symmetric duals
+        w, V = np.linalg.eigh(Sg.real if real else Sg)
+        if not np.all(w > 0):
+            return None  # not interior
+        for a, k in np.ndindex(*Sg.shape[:2]):
+            wk, Vk = w[a, k], V[a, k]
+            ratio = wk[1:] / wk[:-1]
+            j = int(np.argmax(ratio)) if ratio.size else 0
+            r = j + 1 if ratio.size and ratio[j] >= FACE_GAP else 0
+            Vi = Vk[:, r:]
+            Zg[a, k] = (Vi / (t * wk[r:])) @ Vi.conj().T
+            if r:
+                faces.append((g, a, k, Vk[:, :r] / np.sqrt(t * wk[:r]), real))
+        Zs.append(Zg)
+    sizes = [r * (r + 1) // 2 if real else r * r
+             for r, real in ((U.shape[1], real) for *_, U, real in faces)]
+    T = int(sum(sizes))
+    if T == 0 or T > FACE_MAX * d:
+        return None
+    Mt = np.empty((d, T))
+    w0 = np.zeros(T)
+    col = 0
+    for (g, a, k, U, real), n_t in zip(faces, sizes, strict=True):
+        r, n = U.shape[1], U.shape[0]
+        Bs = _hermitian_basis(r, real)
+        w0[col:col + r] = 1.0  # W = I
+        step = max(1, int(4e6 // (n * n)))  # basis matrices per chunk (64 MB)
+        for i in range(0, n_t, step):
+            F = U[None] @ Bs[i:i + step] @ U.conj().T[None]  # (chunk, n, n)
+            Mt[:, col + i:col + i + len(F)] = op.adjoint_each(
+                g, cs[a] * F, np.full(len(F), k)).T
+        col += n_t
+    basis = c_norm[:, None] if E is None else np.column_stack([c_norm, np.asarray(E).T])
+    Q = np.linalg.qr(basis)[0]
+    Mt -= Q @ (Q.T @ Mt)  # the face map off span(c_norm, E^T)
+    gi = op.adjoint([np.einsum("a,akij->kij", cs, Zg) for Zg in Zs])
+    r0 = gi - Q @ (Q.T @ gi) + Mt @ w0
+    try:
+        with blas_threads_for(T):
+            delta = sla.lstsq(Mt, -r0, lapack_driver="gelsy", check_finite=False)[0]
+    except (np.linalg.LinAlgError, ValueError):
+        return None
+    wv = w0 + delta
+    col = 0
+    for (g, a, k, U, real), n_t in zip(faces, sizes, strict=True):
+        W = np.einsum("t,tij->ij", wv[col:col + n_t], _hermitian_basis(U.shape[1], real))
+        Zs[g][a, k] += U @ W @ U.conj().T
+        col += n_t
+    return Zs

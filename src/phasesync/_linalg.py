@@ -105,9 +105,10 @@ def _operand(M: NDArray, transposed: bool) -> tuple[NDArray, int]:
     return (M if M.flags.f_contiguous else np.asfortranarray(M)), 1 if transposed else 0
 
 
-def add_product(C: NDArray, A: NDArray, B: NDArray) -> None:
-    """``C += A @ B`` in place by scipy's BLAS ``gemm`` (``C`` float64 or complex128,
-    C- or Fortran-ordered; no temporary product).
+def add_product(C: NDArray, A: NDArray, B: NDArray, beta: float = 1.0) -> None:
+    """``C <- A @ B + beta C`` in place by scipy's BLAS ``gemm`` (``C`` float64 or
+    complex128, C- or Fortran-ordered; no temporary product). With ``beta = 0`` the
+    contents of ``C`` are not read (a kept buffer needs no zeroing first).
 
     scipy and numpy each bundle an OpenBLAS with its own thread pool; threaded work goes
     through scipy's alone (this and the Cholesky factors of :mod:`phasesync._barrier`):
@@ -122,9 +123,13 @@ def add_product(C: NDArray, A: NDArray, B: NDArray) -> None:
     elif C.flags.c_contiguous:  # C^T += B^T A^T
         (a, ta), (b, tb), out = _operand(B, True), _operand(A, True), C.T
     else:
-        C += A @ B
+        if beta == 0:
+            C[...] = A @ B
+        else:
+            C *= beta
+            C += A @ B
         return
-    res = gemm(1.0, a, b, beta=1.0, c=out, trans_a=ta, trans_b=tb, overwrite_c=1)
+    res = gemm(1.0, a, b, beta=beta, c=out, trans_a=ta, trans_b=tb, overwrite_c=1)
     if res is not out and not np.shares_memory(res, out):  # a cast copy: write it back
         out[...] = res
 

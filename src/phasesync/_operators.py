@@ -209,14 +209,13 @@ def _real_form(HA: NDArray, HB: NDArray, complex_x: bool, out: NDArray | None = 
 TILED_FROM = 1024
 
 
-def _zeroed(work: dict | None, name: str, shape: tuple) -> NDArray:
-    """A zero complex array of ``shape``, kept in ``work`` when given
-    (:func:`phasesync._linalg.kept_buffer`)."""
+def _accumulator(work: dict | None, name: str, shape: tuple) -> NDArray:
+    """A complex array of ``shape`` to be overwritten, kept in ``work`` when given
+    (:func:`phasesync._linalg.kept_buffer`; zeroing a kept 100 MB accumulator before
+    each Hessian cost 0.03 s, its first product now writes it with ``beta = 0``)."""
     if work is None:
-        return np.zeros(shape, dtype=complex)
-    buf = kept_buffer(work, name, shape, complex)
-    buf.fill(0)
-    return buf
+        return np.empty(shape, dtype=complex)
+    return kept_buffer(work, name, shape, complex)
 
 
 def _real_form_tiled(Va: NDArray, Vb: NDArray, out: NDArray | None = None,
@@ -357,8 +356,9 @@ class KroneckerOperator(BlockOperator):
     def hessian(self, Y, c, out=None, work=None):  # noqa: D102
         p, q = self.p, self.q
         c = np.asarray(c, dtype=complex)
-        acc_a = _zeroed(work, "kron_a", (p * p, q * q))
-        acc_b = _zeroed(work, "kron_b", (p * q, q * p))
+        acc_a = _accumulator(work, "kron_a", (p * p, q * q))
+        acc_b = _accumulator(work, "kron_b", (p * q, q * p))
+        beta = 0.0  # the first product overwrites the accumulators (no zeroing pass)
         for g, (Cg, Ug, Yg) in enumerate(zip(self.C, self.U, Y, strict=True)):
             if not Yg.shape[1]:
                 continue
@@ -376,8 +376,12 @@ class KroneckerOperator(BlockOperator):
                 G1f = G1f * np.repeat(w, N)
             Tc = T.reshape(S * N, -1) * np.repeat(c, N)[:, None]
             with blas_threads_for_product(p * q, S * N, p * q):  # the two large products
-                add_product(acc_a, G1f, G2.reshape(S * N, -1))
-                add_product(acc_b, Tc.T, Tc)
+                add_product(acc_a, G1f, G2.reshape(S * N, -1), beta)
+                add_product(acc_b, Tc.T, Tc, beta)
+            beta = 1.0
+        if beta == 0.0:  # no block: a zero Hessian
+            acc_a.fill(0)
+            acc_b.fill(0)
         # HA[(c, e), (a, b)] = sum G1[c, a] G2^T[e, b] = sum G1[c, a] G2[b, e]
         Va = acc_a.reshape(p, p, q, q).transpose(0, 3, 1, 2)
         # HB[(c, i), (a, b)] = sum T[i, a] T[b, c]

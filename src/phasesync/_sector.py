@@ -36,16 +36,18 @@ Clarabel, then SCS; MOSEK first when installed), compiled once per active set.
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 import warnings
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ._barrier import regularised_cholesky, solve_margin
+from ._barrier import eigen_duals, regularised_cholesky, solve_margin
 from ._linalg import cholesky_solve
 from ._operators import BlockOperator
 from ._phase import accretive_phases, hermitian_parts
@@ -135,6 +137,10 @@ class SolveOutcome:
         The backend claims ``margin`` to its stated accuracy.
     duals : list of (sides, N_g, r_g, r_g) ndarrays or None
         Dual matrices (checked by :func:`farkas_bound`).
+    rebuild : callable or None
+        ``() -> duals or None``: other candidate duals of the same solve, computed on
+        demand when ``duals`` do not certify (the barrier's
+        :func:`phasesync._barrier.eigen_duals`).
     """
 
     alpha: float
@@ -144,6 +150,7 @@ class SolveOutcome:
     x: NDArray | None
     accurate: bool = True
     duals: list | None = field(default=None, repr=False)
+    rebuild: Callable[[], list | None] | None = field(default=None, repr=False)
 
 
 @dataclass(frozen=True)
@@ -575,6 +582,13 @@ class _ProgramBase:
         first = self.farkas(out.duals, out.alpha)
         if first is not None and first < 0:
             return certified_level(lambda a: self.farkas(out.duals, a), out.alpha, tol)
+        # rebuilt from the slacks' eigenvalues (the barrier's; near the optimum the
+        # inverse slacks are at the rounding limit of a certificate)
+        rebuilt = out.rebuild() if out.rebuild is not None else None
+        if rebuilt is not None:
+            level = certified_level(lambda a: self.farkas(rebuilt, a), out.alpha, tol)
+            if level is not None:
+                return level
         # refined by Cholesky, then by least squares where that fails, then as they are
         for method in ("cholesky", "lstsq", None):
             duals = out.duals if method is None else refine_duals(
@@ -622,8 +636,11 @@ class BarrierProgram(_ProgramBase):
             return SolveOutcome(alpha, "error: barrier method failed", self.solver_name, None,
                                 None, False, None)
         margin = res.s if res.s > 0 else res.s + 0.5 * min(res.gap, abs(res.s))
+        rebuild = None if res.duals is None else functools.partial(
+            eigen_duals, self.op, self._R, lmi_sides(alpha, self.op.real), res.x, res.s,
+            res.t, self.norm.c, self.E)
         return SolveOutcome(alpha, res.status, self.solver_name, float(margin), res.x,
-                            res.status in ("optimal", "decided"), res.duals)
+                            res.status in ("optimal", "decided"), res.duals, rebuild)
 
 
 class ConicProgram(_ProgramBase):
@@ -1091,8 +1108,7 @@ def minimize_sector(
             # so search the segment to the incumbent (phase evaluations only)
             xs, us = _segment_search(prog, x_best, out.x)
             if us < u:
-                out = SolveOutcome(out.alpha, out.status, out.solver, out.margin, xs,
-                                   out.accurate, out.duals)
+                out = replace(out, x=xs)
                 u = us
         cert = prog.certify(out, tol) if (out.margin is None or out.margin < 0) else None
         if cert is not None and (cert >= hi or u <= cert):
