@@ -509,7 +509,9 @@ def test_kept_buffers_give_the_same_steps(monkeypatch):
         return steps, newton
 
     kept, newton = run()
-    assert set(newton._buffers) >= {"H", "Hs", "factor"} and newton.factors >= 2
+    # the scaled copy is made only for a factor that fails (none here)
+    assert set(newton._buffers) >= {"H", "factor"} and "Hs" not in newton._buffers
+    assert newton.factors >= 2
     again, _ = run()
     monkeypatch.setattr(B._Newton, "workspace", lambda self, *a, **k: None)
     fresh, _ = run()
@@ -518,3 +520,32 @@ def test_kept_buffers_give_the_same_steps(monkeypatch):
         np.testing.assert_allclose(a, c, rtol=1e-9, atol=1e-12 * np.abs(c).max())
     np.testing.assert_allclose(kept[2], _kkt_solution(H2, g, A), rtol=1e-6,
                                atol=1e-8 * np.abs(kept[2]).max())
+
+
+def test_a_failed_factor_in_the_buffer_retries_regularised(monkeypatch):
+    """A large problem's Hessian is scaled and factored in the factor's buffer; one that
+    does not factor there (indefinite by rounding) is retried regularised from a scaled
+    copy: the same step as without buffers, and the rung that factored is recorded."""
+    rng = np.random.default_rng(8)
+    n = 40
+    H = _spd(rng, n, 1e3)
+    w, V = np.linalg.eigh(H)
+    H = H - 2 * w[0] * np.outer(V[:, 0], V[:, 0])  # indefinite: no unregularised factor
+    A = rng.standard_normal((1, n))
+    g = rng.standard_normal(n)
+
+    def step(buffered):
+        newton = B._Newton(A, None, B.LAG_FROM if buffered else 2)
+        newton.strict = True
+
+        def hessian(out=None, work=None):
+            if out is None:
+                return H.copy()
+            out[...] = H
+            return out
+        return newton.step(g, hessian, _Dense(H))[0], newton
+
+    kept, newton = step(True)
+    fresh, plain = step(False)
+    assert "Hs" in newton._buffers and newton.rung > 0 and newton.rung == plain.rung
+    np.testing.assert_allclose(kept, fresh, rtol=1e-9, atol=1e-12 * np.abs(fresh).max())

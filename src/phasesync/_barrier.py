@@ -667,12 +667,26 @@ def _projector(H, A, newton: _Newton | None):
     """
     dH = np.diag(H)
     dg = np.where(dH > 0, np.sqrt(np.abs(dH)), 1.0)
-    ws = (None, None) if newton is None else (newton.workspace("Hs", H.shape),
-                                               newton.workspace("factor", H.shape, "F"))
-    Hs = np.divide(H, dg[:, None], out=ws[0])
-    Hs /= dg[None, :]
+    F = None if newton is None else newton.workspace("factor", H.shape, "F")
     As = A / dg[None, :]
-    cf, rung = regularised_cholesky(Hs, REGULARISATIONS, into=ws[1])
+    cf, rung, Hs = None, 0, None
+    if F is not None:
+        # large: scaled straight into the factor's buffer and factored there (a scaled
+        # copy kept for the regularised retries cost one more pass over 200 MB at
+        # d = 5000, 0.06 s per factor); the copy is made only when that factor fails
+        Ft = F.T  # C-ordered view: H is symmetric, so F holds the scaled H
+        np.divide(H, dg[:, None], out=Ft)
+        Ft /= dg[None, :]
+        try:
+            with blas_threads_for(F.shape[0]):
+                cf = sla.cho_factor(F, overwrite_a=True, check_finite=False)
+        except (np.linalg.LinAlgError, ValueError):
+            cf = None
+    if cf is None:
+        Hs = np.divide(H, dg[:, None], out=None if newton is None else
+                       newton.workspace("Hs", H.shape))
+        Hs /= dg[None, :]
+        cf, rung = regularised_cholesky(Hs, REGULARISATIONS, into=F)
     added = REGULARISATIONS[rung] if cf is not None else 0.0
     if cf is not None and newton is not None:
         newton.rung = rung
@@ -680,6 +694,7 @@ def _projector(H, A, newton: _Newton | None):
         def inv(b):
             return cholesky_solve(cf, b)
     else:
+        assert Hs is not None
         w, V = np.linalg.eigh(Hs)
         keep = w > 1e-12 * max(w.max(), 1e-300)
         if not keep.any():
