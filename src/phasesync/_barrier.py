@@ -288,12 +288,13 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
 
 #: A level decided infeasible by a margin below ``-UNPOLISHED_MARGIN`` returns the duals
 #: ``Y / t`` of its last central point without the final centring of :func:`_polish`:
-#: the certificate has room there (m = 50, n = 10: margins -0.024 and -0.25 gave Farkas
-#: bounds of -116 unpolished, as polished), and the polish took 4-5 fresh factors of the
-#: 5000 x 5000 Hessian (11-13 s -> 7 s per solve). Where they do not certify,
+#: the certificate has room there (m = 50, n = 10: margins -1e-4, -0.024 and -0.25 gave
+#: Farkas bounds of -112, -116, -116 unpolished, as polished; at -1e-5 +273, which the
+#: rebuilt duals certify), and the polish took 2-5 fresh factors of the 5000 x 5000
+#: Hessian (11-13 s -> 7 s per solve at the larger margins). Where they do not certify,
 #: :meth:`phasesync._sector.BarrierProgram.certify` rebuilds them (:func:`eigen_duals`)
 #: and refines them.
-UNPOLISHED_MARGIN = 1e-3
+UNPOLISHED_MARGIN = 3e-5
 #: Margins below this (in modulus, negative) are near the decision: the barrier
 #: parameter grows only as far as the infeasible decision needs (:func:`_next_t`).
 NEAR_DECISION = 1e-5
