@@ -11,9 +11,9 @@ Run:  python benchmarks/bench_diversity.py [--quick]
       n = 10 < 60 s, both within 2 GB; m = 50, n = 10 takes about a minute here)
       python benchmarks/bench_diversity.py --others  (four more planted m = 20, n = 100
       sets: time, solves, barrier Newton steps)
-      python benchmarks/bench_diversity.py --m50  (m = 50, n = 10 drawn alone,
-      alignable_set(10, 50, 1.0, default_rng(0)), and two more draws: seeds 1 and 2,
-      levels uniform in [0.4, 1.2]; about a minute each)
+      python benchmarks/bench_diversity.py --m50 [--draws K]  (m = 50, n = 10 drawn
+      alone, alignable_set(10, 50, 1.0, default_rng(0)), and K - 1 more draws (default
+      K = 3): seeds 1, 2, ..., levels uniform in [0.4, 1.2]; about a minute each)
 """
 
 from __future__ import annotations
@@ -148,11 +148,11 @@ def others() -> None:
     _sector.solve_margin = solve
 
 
-def m50_draws() -> None:
-    """m = 50, n = 10: the set drawn alone and two more draws (time, solves, bracket)."""
+def m50_draws(draws: int = 3) -> None:
+    """m = 50, n = 10: the set drawn alone and ``draws - 1`` more (time, solves, bracket)."""
     import resource
 
-    for seed in (0, 1, 2):
+    for seed in range(draws):
         rng = np.random.default_rng(seed)
         mats = alignable_set(10, 50, rng.uniform(0.4, 1.2) if seed else 1.0, rng)
         t = time.perf_counter()
@@ -165,7 +165,8 @@ def m50_draws() -> None:
 
 if __name__ == "__main__":
     if "--m50" in sys.argv:
-        m50_draws()
+        k = sys.argv.index("--draws") + 1 if "--draws" in sys.argv else 0
+        m50_draws(int(sys.argv[k]) if k else 3)
         sys.exit(0)
     if "--large" in sys.argv:
         large()
