@@ -26,20 +26,15 @@ import cvxpy as cp
 import numpy as np
 
 from phasesync._alignment import AlignmentProblem
+from phasesync._generate import congruent_phase_set
 from phasesync._phase import max_abs_phase
 
 warnings.simplefilter("ignore")
 
 
 def alignable_set(n: int, m: int, a0: float, rng) -> list[np.ndarray]:
-    K0 = rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m))
-    K0i = np.linalg.inv(K0)
-    out = []
-    for _ in range(n):
-        T = rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m))
-        d = np.exp(1j * rng.uniform(-a0, a0, m)) * rng.uniform(0.5, 2, m)
-        out.append(T.conj().T @ np.diag(d) @ T @ K0i)
-    return out
+    """:func:`phasesync._generate.congruent_phase_set` drawn from ``rng``."""
+    return congruent_phase_set(n, m, a0, rng)
 
 
 def bisection_rebuild(mats, tol=1e-6):

@@ -13,6 +13,7 @@ import pytest
 from phasesync import _barrier as B
 from phasesync import _sector as S
 from phasesync._alignment import AlignmentProblem
+from phasesync._generate import congruent_phase_set
 
 
 def _residual(prog, duals, alpha):
@@ -26,25 +27,10 @@ def _residual(prog, duals, alpha):
     return float(np.linalg.norm(g - Q @ (Q.T @ g)) / np.linalg.norm(g))
 
 
-def _congruent_set(n, m, a0, seed):
-    """``A_i = T_i* D_i T_i K0^{-1}`` with a congruence of its own per member (the
-    diversity benchmark's family: alignable below ``a0``, diversity not known exactly,
-    a margin that grows linearly below it, unlike planted sets whose margin is flat)."""
-    rng = np.random.default_rng(seed)
-    K0 = rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m))
-    K0i = np.linalg.inv(K0)
-    out = []
-    for _ in range(n):
-        T = rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m))
-        d = np.exp(1j * rng.uniform(-a0, a0, m)) * rng.uniform(0.5, 2, m)
-        out.append(T.conj().T @ np.diag(d) @ T @ K0i)
-    return out
-
-
 def _near_optimal_solve(n, m, a0, seed, below):
     """A bracket, then a solve ``below`` its certified lower end with the margin scaled
     at the incumbent (the closing solve of the margin iteration)."""
-    P = AlignmentProblem(_congruent_set(n, m, a0, seed))
+    P = AlignmentProblem(congruent_phase_set(n, m, a0, seed))
     d = P.diversity(tol=1e-6)
     assert not d.unknown
     prog = P.program  # scaled at the incumbent by the bracket's last improvement
@@ -92,9 +78,7 @@ def test_eigen_duals_refuse_what_they_cannot_rebuild(monkeypatch):
 
 
 def test_certify_tries_the_rebuilt_duals_before_refining(monkeypatch):
-    rng = np.random.default_rng(3)
-    mats = [rng.standard_normal((3, 3)) + 1j * rng.standard_normal((3, 3)) for _ in range(4)]
-    P = AlignmentProblem(mats)
+    P = AlignmentProblem(congruent_phase_set(4, 3, 1.0, seed=3))
     prog = S.BarrierProgram(P.operator, P._N, P._E)
     refined = []
 
@@ -120,7 +104,7 @@ def test_certify_tries_the_rebuilt_duals_before_refining(monkeypatch):
 def test_clearly_infeasible_levels_are_not_polished(monkeypatch):
     # margins below -UNPOLISHED_MARGIN return the last central point's duals: no polish,
     # and they still certify; the diversity is the same bracket either way
-    mats = _congruent_set(10, 5, 1.0, 6)
+    mats = congruent_phase_set(10, 5, 1.0, 6)
     P = AlignmentProblem(mats)
     polished = []
     polish = B._polish
@@ -145,3 +129,18 @@ def test_clearly_infeasible_levels_are_not_polished(monkeypatch):
     assert not unknown and not unknown2 and hi - lo <= 1e-6 and hi2 - lo2 <= 1e-6
     assert max(lo, lo2) <= min(hi, hi2)  # both brackets hold the diversity
     assert runs[default][3] < runs[np.inf][3]
+
+
+def test_congruent_sets_are_reproducible_and_aligned_within_their_level():
+    from phasesync._phase import max_abs_phase
+
+    a = congruent_phase_set(5, 4, 0.9, seed=11)
+    b = congruent_phase_set(5, 4, 0.9, seed=11)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    assert not np.array_equal(a[0], congruent_phase_set(5, 4, 0.9, seed=12)[0])
+    # K0 (drawn first from the seed) aligns every member within the level
+    rng = np.random.default_rng(11)
+    K0 = rng.standard_normal((4, 4)) + 1j * rng.standard_normal((4, 4))
+    assert max(max_abs_phase(A @ K0) for A in a) <= 0.9 + 1e-9
+    d = AlignmentProblem(a).diversity(tol=1e-6)
+    assert not d.unknown and d.lower <= 0.9 + 1e-9

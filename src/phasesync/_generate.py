@@ -21,6 +21,7 @@ from .errors import PhaseSyncError
 __all__ = [
     "PlantedSet",
     "planted_phase_set",
+    "congruent_phase_set",
     "as_rng",
     "GRAPH_FAMILIES",
     "random_graph",
@@ -137,6 +138,27 @@ def planted_phase_set(n: int, m: int, alpha: float, seed=0, real: bool = False,
         mats.append(T.conj().T @ D @ T @ Ki)
     perm = rng.permutation(n)
     return PlantedSet([mats[p] for p in perm], float(alpha), K0)
+
+
+def congruent_phase_set(n: int, m: int, alpha: float, seed=0) -> list[NDArray]:
+    """Complex matrices ``A_i = T_i* D_i T_i K0^{-1}``, a congruence ``T_i`` of their own.
+
+    ``D_i`` diagonal with phases uniform in ``[-alpha, alpha]`` and moduli in ``[0.5, 2]``,
+    ``T_i`` and ``K0`` with standard complex Gaussian entries. ``K0`` aligns the set within
+    ``alpha`` (``A_i K0`` is congruent to ``D_i``), so its diversity is at most ``alpha``;
+    it is not known exactly (unlike :func:`planted_phase_set`, whose shared ``T`` makes it
+    exact), and the margin of the LMI grows linearly below it, as on sets met in practice.
+    The diversity benchmark's family (``benchmarks/bench_diversity.py``).
+    """
+    rng = as_rng(seed)
+    K0 = rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m))
+    K0i = np.linalg.inv(K0)
+    out = []
+    for _ in range(n):
+        T = rng.standard_normal((m, m)) + 1j * rng.standard_normal((m, m))
+        d = np.exp(1j * rng.uniform(-alpha, alpha, m)) * rng.uniform(0.5, 2, m)
+        out.append(T.conj().T @ np.diag(d) @ T @ K0i)
+    return out
 
 
 # -- random networks -------------------------------------------------------------------
