@@ -24,8 +24,10 @@ Outcome. ``s`` is a lower bound on the optimum (a primal point) and ``s + nu/t``
 soon as the sign of the optimum is decided with a relative accuracy of 5 %, or the gap
 is below ``1e-11``. The dual matrices ``Z_k = S_k^{-1} / t`` are positive definite by
 construction and are returned for the independent Farkas check of
-:func:`phasesync._sector.farkas_bound`; nothing this solver reports is trusted without
-that check (lower ends) or a measurement of the phases (upper ends).
+:func:`phasesync._sector.farkas_bound`; near the optimum, where their rounding decides
+that check, :func:`eigen_duals` rebuilds them from the slacks' eigenvectors. Nothing this
+solver reports is trusted without that check (lower ends) or a measurement of the phases
+(upper ends).
 """
 
 from __future__ import annotations

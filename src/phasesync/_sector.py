@@ -572,9 +572,10 @@ class _ProgramBase:
                             self._gram_solve)
 
     def certify(self, out: SolveOutcome, tol: float) -> float | None:
-        """Highest level near ``out.alpha`` certified infeasible by ``out.duals``, or by
-        them refined onto the dual-feasible space (:func:`refine_duals`, by Cholesky and
-        then by least squares)."""
+        """Highest level near ``out.alpha`` certified infeasible by ``out.duals``, by the
+        rebuilt duals of ``out.rebuild`` (:func:`phasesync._barrier.eigen_duals`), or by
+        the duals refined onto the dual-feasible space (:func:`refine_duals`, by Cholesky
+        and then by least squares); each candidate is checked by :meth:`farkas`."""
         if out.duals is None:
             return None
         if not self._raw_cond <= SCALING_COND_MAX:
