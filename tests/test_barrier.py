@@ -21,7 +21,7 @@ def _point(real, m=3, n=4, seed=1):
             for _ in range(n)]
     P = AlignmentProblem(mats)
     op, R = P.operator, P._N
-    cs = B._sides(0.9, op.real)
+    cs = B.lmi_sides(0.9, op.real)
     x = rng.standard_normal(op.d)
     s = -1e3  # deep inside: every slack positive definite
     st = B._State(op, R, cs, x, s)
@@ -47,7 +47,7 @@ def test_exact_products_match_the_assembled_hessian_of_a_scaling_operator():
     r = 6
     op = ScalingOperator(rng.standard_normal((r, r)) + 3 * np.eye(r))
     R = [np.eye(r)[None]]
-    cs = B._sides(1.1, op.real)
+    cs = B.lmi_sides(1.1, op.real)
     s = -1e3
     st = B._State(op, R, cs, rng.uniform(0.5, 2.0, r), s)
     assert st.ok
@@ -75,7 +75,7 @@ def test_a_sparse_scaling_operator_assembles_the_dense_hessian():
     R = [Rs[None]]
 
     def assembled(op, RT):
-        cs = B._sides(1.1, op.real)
+        cs = B.lmi_sides(1.1, op.real)
         st = B._State(op, R, cs, p, -1e3)
         assert st.ok
         g, hessian = B._assemble(op, R, cs, 1.0, -1e3, st, RT)

@@ -21,9 +21,7 @@ def _residual(prog, duals, alpha):
     cs = S.lmi_sides(alpha, prog.op.real)
     Zs = S._hermitian_duals(duals, cs.size)
     g = prog.op.adjoint([np.einsum("a,akij->kij", cs, Zg) for Zg in Zs])
-    basis = prog.norm.c[:, None] if prog.E is None else np.column_stack(
-        [prog.norm.c, prog.E.T])
-    Q = np.linalg.qr(basis)[0]
+    Q = B.normal_space(prog.norm.c, prog.E)
     return float(np.linalg.norm(g - Q @ (Q.T @ g)) / np.linalg.norm(g))
 
 

@@ -43,7 +43,7 @@ from ._linalg import cholesky_solve, kept_buffer
 from ._operators import BlockOperator, hermitian_times_real, sparse_form
 from ._threads import blas_threads_for
 
-__all__ = ["BarrierResult", "solve_margin", "eigen_duals"]
+__all__ = ["BarrierResult", "solve_margin", "eigen_duals", "lmi_sides", "normal_space"]
 
 log = logging.getLogger("phasesync")
 
@@ -83,11 +83,18 @@ CENTER_DEC2 = 1e-3
 CENTERING_STEPS = 25
 
 
-def _sides(alpha: float, real: bool) -> NDArray:
-    """``c`` of each LMI side: ``Re(c B) = sin a Re B - cos a Im B`` (and ``+`` when the
-    blocks are not real)."""
+def lmi_sides(alpha: float, real: bool) -> NDArray:
+    """``c`` of each side of Lemma 2's LMI pair, ``Re(c B) = sin a Re B -+ cos a Im B``
+    (one side when every block is real: its phase interval is symmetric)."""
     c = np.sin(alpha) + 1j * np.cos(alpha)
     return np.array([c]) if real else np.array([c, np.conj(c)])
+
+
+def normal_space(c_norm: NDArray, E: NDArray | None = None) -> NDArray:
+    """An orthonormal basis ``(d, 1 + q)`` of ``span(c_norm, E^T)``: the directions a dual
+    functional may have (normalisation and equalities); its residual is what is off it."""
+    basis = c_norm[:, None] if E is None else np.column_stack([c_norm, np.asarray(E).T])
+    return np.linalg.qr(basis)[0]
 
 
 def _herm(X):
@@ -199,7 +206,7 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
         strictly feasible point is all the caller needs (a start).
     """
     d = op.d
-    cs = _sides(alpha, op.real)
+    cs = lmi_sides(alpha, op.real)
     A = c_norm[None, :] if E is None else np.vstack([c_norm[None, :], E])
     Az = np.hstack([A, np.zeros((A.shape[0], 1))])  # constraints on z = (x, s)
     NE = None
@@ -837,8 +844,10 @@ def eigen_duals(op: BlockOperator, R: list[NDArray], cs: NDArray, x: NDArray, s:
     d = op.d
     Zs: list[NDArray] = []
     faces = []
-    for g, (Bg, Rg) in enumerate(zip(op.blocks(x), R, strict=True)):
-        Sg = np.stack([_herm(c * Bg) - s * Rg for c in cs])  # (sides, N, r, r)
+    st = _State(op, R, cs, x, s)
+    if not st.ok:
+        return None  # not interior
+    for g, Sg in enumerate(st.S):  # (sides, N, r, r)
         Zg = np.zeros(Sg.shape, dtype=complex)
         if not Sg.shape[1]:
             Zs.append(Zg)
@@ -846,7 +855,7 @@ def eigen_duals(op: BlockOperator, R: list[NDArray], cs: NDArray, x: NDArray, s:
         real = not np.any(Sg.imag)  # real slacks: real symmetric duals
         w, V = np.linalg.eigh(Sg.real if real else Sg)
         if not np.all(w > 0):
-            return None  # not interior
+            return None  # not interior to the rounding of the eigenvalues
         for a, k in np.ndindex(*Sg.shape[:2]):
             wk, Vk = w[a, k], V[a, k]
             ratio = wk[1:] / wk[:-1]
@@ -855,19 +864,18 @@ def eigen_duals(op: BlockOperator, R: list[NDArray], cs: NDArray, x: NDArray, s:
             Vi = Vk[:, r:]
             Zg[a, k] = (Vi / (t * wk[r:])) @ Vi.conj().T
             if r:
-                faces.append((g, a, k, Vk[:, :r] / np.sqrt(t * wk[:r]), real))
+                faces.append((g, a, k, Vk[:, :r] / np.sqrt(t * wk[:r]),
+                              _hermitian_basis(r, real)))
         Zs.append(Zg)
-    sizes = [r * (r + 1) // 2 if real else r * r
-             for r, real in ((U.shape[1], real) for *_, U, real in faces)]
+    sizes = [len(Bs) for *_, Bs in faces]
     T = int(sum(sizes))
     if T == 0 or T > FACE_MAX * d:
         return None
     Mt = np.empty((d, T))
     w0 = np.zeros(T)
     col = 0
-    for (g, a, k, U, real), n_t in zip(faces, sizes, strict=True):
+    for (g, a, k, U, Bs), n_t in zip(faces, sizes, strict=True):
         r, n = U.shape[1], U.shape[0]
-        Bs = _hermitian_basis(r, real)
         w0[col:col + r] = 1.0  # W = I
         step = max(1, int(4e6 // (n * n)))  # basis matrices per chunk (64 MB)
         for i in range(0, n_t, step):
@@ -875,8 +883,7 @@ def eigen_duals(op: BlockOperator, R: list[NDArray], cs: NDArray, x: NDArray, s:
             Mt[:, col + i:col + i + len(F)] = op.adjoint_each(
                 g, cs[a] * F, np.full(len(F), k)).T
         col += n_t
-    basis = c_norm[:, None] if E is None else np.column_stack([c_norm, np.asarray(E).T])
-    Q = np.linalg.qr(basis)[0]
+    Q = normal_space(c_norm, E)
     Mt -= Q @ (Q.T @ Mt)  # the face map off span(c_norm, E^T)
     gi = op.adjoint([np.einsum("a,akij->kij", cs, Zg) for Zg in Zs])
     r0 = gi - Q @ (Q.T @ gi) + Mt @ w0
@@ -887,8 +894,8 @@ def eigen_duals(op: BlockOperator, R: list[NDArray], cs: NDArray, x: NDArray, s:
         return None
     wv = w0 + delta
     col = 0
-    for (g, a, k, U, real), n_t in zip(faces, sizes, strict=True):
-        W = np.einsum("t,tij->ij", wv[col:col + n_t], _hermitian_basis(U.shape[1], real))
+    for (g, a, k, U, Bs), n_t in zip(faces, sizes, strict=True):
+        W = np.einsum("t,tij->ij", wv[col:col + n_t], Bs)
         Zs[g][a, k] += U @ W @ U.conj().T
         col += n_t
     return Zs

@@ -47,7 +47,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from ._barrier import eigen_duals, regularised_cholesky, solve_margin
+from ._barrier import eigen_duals, lmi_sides, normal_space, regularised_cholesky, solve_margin
 from ._linalg import cholesky_solve
 from ._operators import BlockOperator
 from ._phase import accretive_phases, hermitian_parts
@@ -109,13 +109,6 @@ def embed_real(Z: NDArray) -> NDArray:
     top = np.concatenate([Z.real, -Z.imag], axis=-1)
     bot = np.concatenate([Z.imag, Z.real], axis=-1)
     return np.concatenate([top, bot], axis=-2)
-
-
-def lmi_sides(alpha: float, real: bool) -> NDArray:
-    """``c`` of each side of Lemma 2's LMI pair, ``Re(c B) = sin a Re B -+ cos a Im B``
-    (one side when every block is real: its phase interval is symmetric)."""
-    c = np.sin(alpha) + 1j * np.cos(alpha)
-    return np.array([c]) if real else np.array([c, np.conj(c)])
 
 
 @dataclass(frozen=True)
@@ -336,8 +329,7 @@ def refine_duals(op: BlockOperator, duals: list[NDArray], c_norm: NDArray, alpha
     Z = _hermitian_duals(duals, cs.size)
     if Z is None:
         return None
-    basis = c_norm[:, None] if equalities is None else np.column_stack([c_norm, equalities.T])
-    Q = np.linalg.qr(basis)[0]
+    Q = normal_space(c_norm, equalities)
     for _ in range(steps):
         g = op.adjoint([np.einsum("a,akij->kij", cs, Zg) for Zg in Z])
         r = g - Q @ (Q.T @ g)

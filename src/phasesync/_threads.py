@@ -297,10 +297,15 @@ def _idle_threads() -> int:
         return 1
     pinned = _PINNED.get()
     if pinned is None:
-        return workers() if cores_idle() else 1
+        return _threads_now()
     if not pinned:
-        pinned.append(workers() if cores_idle() else 1)
+        pinned.append(_threads_now())
     return pinned[0]
+
+
+def _threads_now() -> int:
+    """Every usable core when they are idle (:func:`cores_idle`), else one."""
+    return workers() if cores_idle() else 1
 
 
 def dense_threads(n: int) -> int:
