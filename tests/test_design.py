@@ -554,26 +554,6 @@ def test_one_level_hinf_test_agrees_with_the_bracket(seed):
         hinf_below(1.01 * np.eye(2), np.ones((2, 1)), np.ones((1, 2)), np.zeros((1, 1)), 1.0)
 
 
-def test_large_loops_are_certified_by_a_one_level_test(monkeypatch):
-    # loops above BISECTION_STATES: one Hamiltonian test at LEVEL_FRACTION / gamma_j; the
-    # same verdict as the bisection, the level as the proven upper end
-    import phasesync._design as D
-
-    net = random_network(12, components=3, seed=1)
-    full = design(net, search=False, simulate_steps=50)
-    monkeypatch.setattr(D, "BISECTION_STATES", 0)
-    level = design(net, search=False, simulate_steps=50)
-    a, b = full.certificate.small_gain, level.certificate.small_gain
-    assert a.holds and b.holds and level.outcome is Outcome.CERTIFIED
-    for s, t in zip(a.per_component, b.per_component, strict=True):
-        if t.hinf is None:
-            continue
-        assert "one level" in t.hinf.method
-        assert t.bound == pytest.approx(D.LEVEL_FRACTION)
-        assert t.hinf.lower <= s.hinf.upper * (1 + 1e-9)
-    assert level.radius == pytest.approx(full.radius, abs=1e-12)
-
-
 def test_component_loops_build_the_agents_blocks_once():
     # the polish evaluates the radius of ~100 controllers: the controller-free blocks are
     # built once per side (half its time went to sparse Kronecker products); a side with

@@ -35,10 +35,11 @@ from numpy.typing import NDArray
 
 from ._agents import mode_label
 from ._analysis import GraphAnalysis, analyze_graph
+from ._arcs import ARC_CENTRES, hinf_arcs, loop_transfer
 from ._clustering import ClusterCheck, Clustering
 from ._conditions import Conditions, evaluate_conditions
 from ._controllers import FIRController
-from ._hinf import HinfBracket, hinf_below, hinf_norm
+from ._hinf import HinfBracket, hinf_norm
 from ._loop import (
     DENSE_STATES,
     AgentSide,
@@ -79,27 +80,31 @@ BISECT_STEPS = 6
 POLISH_ITERATIONS = 1000
 #: A safety limit on the polish's wall-clock time (seconds), far above its usual few.
 POLISH_SAFETY_S = 120.0
-#: The small-gain certificate is computed for loops up to this many states (the dense
-#: Hamiltonian eigenproblem has twice as many; one norm, measured: 0.8 s at 444 states,
-#: 6.4 s at 994, 29 s at 1494).
-HINF_STATES = 1500
-#: Seconds per cubed state of one norm, the estimate a refusal states (this 2-core
-#: machine: 8.2 s at 994 states with two Hamiltonian iterations, 485 s at 3334 with four).
+#: The small-gain certificate is computed for loops up to this many states per
+#: component by default (``small_gain_states`` lifts it): up to
+#: :data:`BISECTION_STATES` by a dense Hamiltonian bracket, above by frequency arcs.
+HINF_STATES = 6000
+#: Seconds per cubed state of one Hamiltonian bracket, the estimate a refusal states
+#: (this 2-core machine: 0.8 s at 444 states, 6.4-8.2 s at 994, 29 s at 1494).
 HINF_SECONDS = 1.3e-8
-#: Loops above this many states (within the limit) are tested at the one level
-#: ``LEVEL_FRACTION / gamma_j`` (:func:`phasesync._hinf.hinf_below`: one Hamiltonian
-#: eigenproblem, no Schur form, no bisection) instead of bracketed to 1e-6; the bracket
-#: follows only when the test fails.
+#: Loops up to this many states are bracketed to 1e-6 (Hamiltonian bisection); larger
+#: ones are tested at the one level ``LEVEL_FRACTION / gamma_j`` by frequency arcs
+#: (:func:`phasesync._arcs.hinf_arcs`), whose cost grows with the cube of the
+#: component's injection channels ``n_j m`` (five times fewer than its states for the
+#: paper's agents with 3-tap controllers) instead of the states: 122 s per component of
+#: 3330 states by the one-level Hamiltonian test, 25-30 s by the arcs.
 BISECTION_STATES = 1500
 #: ``gamma_j`` times the level of that test: the bound it proves, ``< 1``.
 LEVEL_FRACTION = 0.999
-#: Seconds per cubed state of the one-level test (this 2-core machine: 122-124 s at
-#: 3330-3334 states, the system's construction included).
-LEVEL_SECONDS = 3.4e-9
-#: Bytes per squared state the dense test holds at its peak (real ``2n x 2n``
-#: Hamiltonians and their eigenvalue workspace, the complex Schur form): a loop whose
-#: estimate exceeds half the physical memory is refused whatever the limit.
+#: Seconds per cubed channel of an arc sweep (this 2-core machine: about 250 arcs of
+#: one complex inverse each, 26-31 s at 666-668 channels).
+ARC_SECONDS = 1e-7
+#: Bytes per squared state the dense Hamiltonian bracket holds at its peak (real
+#: ``2n x 2n`` Hamiltonians and their eigenvalue workspace, the complex Schur form), and
+#: per squared channel an arc sweep holds (a dozen complex ``n_j m`` squares): a loop
+#: whose estimate exceeds half the physical memory is refused whatever the limit.
 HINF_BYTES = 192
+ARC_BYTES = 200
 #: Blocks up to this many states use dense eigenvalues in the search (ARPACK above);
 #: the certificate uses dense ones up to ``phasesync._loop.DENSE_STATES``.
 SEARCH_DENSE = 300
@@ -306,8 +311,9 @@ class SmallGain:
     holds: bool | None
     eps: float
     reason: str = ""
-    method: str = ("hamiltonian bisection per strongly connected component (cascade; the "
-                   "root's persistent modes removed)")
+    method: str = ("per strongly connected component (cascade): Hamiltonian bisection up "
+                   f"to {BISECTION_STATES} loop states (the root's persistent modes "
+                   "removed), frequency arcs at the level above")
     tolerance: float = 1e-6
     per_component: tuple[ComponentGain, ...] = ()
 
@@ -933,35 +939,55 @@ def _gamma(network: Network) -> float | None:
     return float(_gammas(network).max())
 
 
-def _norm_seconds(n: int) -> float:
-    """Estimated seconds of the small-gain test of a loop of ``n`` states."""
-    return (LEVEL_SECONDS if n > BISECTION_STATES else HINF_SECONDS) * float(n) ** 3
+def _uses_arcs(states: int) -> bool:
+    """Loops above :data:`BISECTION_STATES` are bounded by frequency arcs."""
+    return states > BISECTION_STATES
+
+
+def _norm_seconds(states: int, inputs: int) -> float:
+    """Estimated seconds of the small-gain test of a loop of ``states`` states and
+    ``inputs`` injection channels."""
+    if _uses_arcs(states):
+        return ARC_SECONDS * float(inputs) ** 3
+    return HINF_SECONDS * float(states) ** 3
+
+
+def _norm_bytes(states: int, inputs: int) -> float:
+    """Estimated peak bytes of the same test."""
+    return ARC_BYTES * float(inputs) ** 2 if _uses_arcs(states) else \
+        HINF_BYTES * float(states) ** 2
 
 
 def _small_gain(network, side, ctrls, index, eps, gamma,
                 limit: int | None = None, injection_scale=None) -> SmallGain:
-    """:class:`SmallGain` at gain ``eps``, one Hamiltonian bracket per component that
-    has nonlinear parts (each limited to ``limit`` states, and to half the physical
-    memory by :data:`HINF_BYTES`; ``None``: :data:`HINF_STATES`). ``injection_scale``:
-    the output balance of ``side`` (the nonlinear parts' outputs are in the units as
-    given, :func:`phasesync._loop.small_gain_system`)."""
+    """:class:`SmallGain` at gain ``eps``, one bound per component that has nonlinear
+    parts (each limited to ``limit`` states, and to half the physical memory; ``None``:
+    :data:`HINF_STATES`): a Hamiltonian bracket (:func:`phasesync._hinf.hinf_norm`) up to
+    :data:`BISECTION_STATES` states, above them frequency arcs at the level
+    ``LEVEL_FRACTION / gamma_j`` (:func:`phasesync._arcs.hinf_arcs`: ``O((n_j m)^3)`` per
+    arc instead of ``O(states^3)``; the supremum on the circle is the norm because
+    :func:`certify` proves the loop stable at the same gain). ``injection_scale``: the
+    output balance of ``side`` (the nonlinear parts' outputs are in the units as given,
+    :func:`phasesync._loop.small_gain_system`)."""
     limit = HINF_STATES if limit is None else limit
     per_agent = _gammas(network)
     taps = ctrls[0].taps.shape[0]
     sizes = [len(J) * (side.p + (taps - 1) * side.m) for J in side.components]
+    ios = [len(J) * side.m for J in side.components]
     want = {j for j, J in enumerate(side.components) if per_agent[J].max() > 0}
     room = 0.5 * physical_memory()
-    big = [j for j in want if sizes[j] > limit or HINF_BYTES * sizes[j] ** 2 > room]
+    big = [j for j in want
+           if sizes[j] > limit or _norm_bytes(sizes[j], ios[j]) > room]
     if big:
         j = max(big, key=lambda k: sizes[k])
         n = sizes[j]
-        need = HINF_BYTES * n ** 2
+        need = _norm_bytes(n, ios[j])
         if need > room:
             why = (f"it needs about {need / 2 ** 30:.0f} GiB, more than half this "
                    "machine's memory")
         else:
-            why = (f"limit {limit} per component: about {_norm_seconds(n):.2g} s per "
-                   "norm here, O(states^3); `--small-gain-states` or "
+            why = (f"limit {limit} per component: about {_norm_seconds(n, ios[j]):.2g} s "
+                   "per norm here; `--small-gain-states` or "
                    "`design(small_gain_states=...)` lifts it")
         return SmallGain(gamma, None, None, eps,
                          f"not computed: component {j} ({len(side.components[j])} agents) "
@@ -970,20 +996,29 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
     applied = [FIRController(eps * c.taps) for c in ctrls]
     terms = {j: ComponentGain(j, len(J), sizes[j], 0.0, None)  # gamma_j = 0: nothing to bound
              for j, J in enumerate(side.components) if j not in want}
+    arcs = {j for j in want if _uses_arcs(sizes[j])}
+    for j in sorted(arcs):
+        J = side.components[j]
+        level = LEVEL_FRACTION / float(per_agent[J].max())
+        logger.info("small gain: component %d (%d states, %d channels): frequency arcs "
+                    "at gamma_j ||T_jj||_inf < %g (about %.0f s)", j, sizes[j], ios[j],
+                    LEVEL_FRACTION, _norm_seconds(sizes[j], ios[j]))
+        try:
+            hb = hinf_arcs(loop_transfer(side, applied, index, j, injection_scale), level)
+        except Exception as exc:  # noqa: BLE001 - a failed norm is a missing certificate
+            return SmallGain(gamma, None, None, eps,
+                             f"component {j}: H-infinity bound failed: {exc}")
+        if hb is None:
+            return SmallGain(gamma, None, None, eps, f"component {j}: the frequency-arc "
+                             f"sweep did not close in {ARC_CENTRES} arcs")
+        terms[j] = ComponentGain(j, len(J), sizes[j], float(per_agent[J].max()), hb)
     for j, J, (A, B, C, D, leak) in component_small_gain_systems(
-            side, applied, index, residues, want, injection_scale):
+            side, applied, index, residues, want - arcs, injection_scale):
         if leak > 1e-8:
             return SmallGain(gamma, None, None, eps, f"component {j}: synchronized subspace "
                              f"not unobservable (residual {leak:.1e})")
         try:
-            hb = None
-            if A.shape[0] > BISECTION_STATES:
-                logger.info("small gain: component %d (%d states): one Hamiltonian test at "
-                            "gamma_j ||T_jj||_inf < %g (about %.0f s)", j, A.shape[0],
-                            LEVEL_FRACTION, _norm_seconds(A.shape[0]))
-                hb = hinf_below(A, B, C, D, LEVEL_FRACTION / float(per_agent[J].max()))
-            if hb is None:
-                hb = hinf_norm(A, B, C, D)
+            hb = hinf_norm(A, B, C, D)
         except Exception as exc:  # noqa: BLE001 - a failed norm is a missing certificate
             return SmallGain(gamma, None, None, eps,
                              f"component {j}: H-infinity bound failed: {exc}")
@@ -1101,11 +1136,12 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
         Log the stages to stderr with the elapsed time and show progress bars (see
         :func:`phasesync._progress.report_progress`; the logger is ``"phasesync"``).
     small_gain_states : int, optional
-        Largest loop (states) of a component whose ``||T_jj||_inf`` is bounded by the
-        dense Hamiltonian test (default :data:`HINF_STATES`; its cost grows as the cube:
-        8 s at 994 states and 485 s at 3334, measured here). Larger components get the
-        linear certificate only, and loops that would need more than half the physical
-        memory are refused whatever the limit.
+        Largest loop (states) of a component whose ``||T_jj||_inf`` is bounded
+        (default :data:`HINF_STATES`): by the dense Hamiltonian bracket up to
+        :data:`BISECTION_STATES` (8 s at 994 states here), by frequency arcs above (the
+        cube of the component's channels: 25-30 s at 3330 states, 666 channels).
+        Larger components get the linear certificate only, and loops that would need
+        more than half the physical memory are refused whatever the limit.
 
     Returns
     -------

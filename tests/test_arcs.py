@@ -1,0 +1,174 @@
+"""The frequency-arc bound of ||T_jj||_inf (phasesync._arcs): its Laurent form of the
+loop against the state space, its bracket against the dense Hamiltonian bracket, and
+its use by the certificate for loops above BISECTION_STATES."""
+
+import numpy as np
+import pytest
+
+import phasesync._arcs as AR
+import phasesync._design as D
+from phasesync import Outcome, design, errors
+from phasesync._controllers import FIRController
+from phasesync._generate import random_network
+from phasesync._hinf import hinf_norm
+from phasesync._loop import agent_side, component_small_gain_systems
+from phasesync._report import report_markdown
+
+
+def _captured(net, monkeypatch):
+    """The arguments of the certificate's first small-gain call on ``net``'s design."""
+    calls = []
+    orig = D._small_gain
+
+    def wrap(network, side, ctrls, index, eps, gamma, limit=None, injection_scale=None):
+        calls.append((network, side, ctrls, np.asarray(index), eps, injection_scale))
+        return orig(network, side, ctrls, index, eps, gamma, limit, injection_scale)
+
+    monkeypatch.setattr(D, "_small_gain", wrap)
+    design(net, search=False, simulate_steps=0)
+    monkeypatch.setattr(D, "_small_gain", orig)
+    network, side, ctrls, index, eps, scale = calls[0]
+    _captured.raw = calls[0]
+    return network, side, [FIRController(eps * c.taps) for c in ctrls], index, scale
+
+
+def _state_space(network, side, ctrls, index, j, scale):
+    residues = [np.stack(network.residues(w)) for w in network.omegas]
+    _, _, (A, B, C, Dm, leak) = next(component_small_gain_systems(
+        side, ctrls, index, residues, {j}, scale))
+    assert leak < 1e-8
+    return A, B, C, Dm
+
+
+def _response(A, B, C, Dm, theta):
+    z = np.exp(1j * theta)
+    return C @ np.linalg.solve(z * np.eye(A.shape[0]) - A, B) + Dm
+
+
+@pytest.mark.parametrize("m, omegas, taps, groups", [
+    (2, (0.0, np.pi / 4), 3, 1),
+    (3, (0.0, np.pi / 3, 2.0), 2, 3),
+    (2, (np.pi, 1.0), 5, 2),
+])
+def test_laurent_form_is_the_loop_transfer_function(m, omegas, taps, groups):
+    # T_jj(e^{j theta}) = -q K W~^{-1} L D equals C (zI - A)^{-1} B + D of the state
+    # space (root: persistent modes removed; followers as they are), for other modes, m,
+    # tap counts, several controllers and a channel scale of the injection
+    rng = np.random.default_rng(7)
+    net = random_network(14, m=m, omegas=omegas, components=3, seed=3)
+    side = agent_side(net)
+    ctrls = [FIRController(0.05 * rng.standard_normal((taps, m, m))) for _ in range(groups)]
+    index = rng.integers(0, groups, net.n)
+    scale = rng.uniform(0.5, 2.0, m)
+    for j in range(len(side.components)):
+        tf = AR.loop_transfer(side, ctrls, index, j, scale)
+        assert (tf.ell is not None) == (j == 0) and tf.n == len(side.components[j]) * m
+        A, B, C, Dm = _state_space(net, side, ctrls, index, j, scale)
+        for theta in (0.0, 0.37, omegas[1] + 1e-5, 2.9, np.pi):
+            try:
+                ref = _response(A, B, C, Dm, theta)
+            except np.linalg.LinAlgError:  # a persistent pole of a follower's realization
+                continue
+            got = tf.evaluate(theta)
+            assert np.abs(got - ref).max() <= 1e-9 * (1 + np.abs(ref).max())
+
+
+@pytest.mark.parametrize("seed, m, omegas", [(1, 2, (0.0, np.pi / 4)), (4, 2, (0.0, 1.2)),
+                                             (2, 3, (0.0, np.pi / 4))])
+def test_arcs_bracket_the_dense_norm(seed, m, omegas, monkeypatch):
+    # on designed (stable) loops: a level above the norm is proven with the dense norm
+    # inside [lower, level]; a level below it is never proven (the sweep raises it)
+    net = random_network(16, m=m, omegas=omegas, components=3, seed=seed)
+    network, side, ctrls, index, scale = _captured(net, monkeypatch)
+    for j in range(len(side.components)):
+        ref = hinf_norm(*_state_space(network, side, ctrls, index, j, scale))
+        tf = AR.loop_transfer(side, ctrls, index, j, scale)
+        above = AR.hinf_arcs(tf, 3.0 * ref.upper)
+        assert above is not None and above.upper == 3.0 * ref.upper
+        assert above.method == AR.ARC_METHOD and above.iterations > 1
+        assert ref.lower * (1 - 1e-3) <= above.upper
+        assert above.lower <= ref.upper * (1 + 1e-9)
+        assert 0.0 <= above.frequency <= np.pi
+        below = AR.hinf_arcs(tf, 0.5 * ref.lower)
+        assert below is not None and below.upper >= ref.lower * (1 - 1e-9)
+        assert below.lower <= ref.upper * (1 + 1e-9)
+
+
+def test_arcs_refuse_bad_levels_and_stop_at_their_limit(monkeypatch):
+    net = random_network(9, components=3, seed=2)
+    network, side, ctrls, index, scale = _captured(net, monkeypatch)
+    tf = AR.loop_transfer(side, ctrls, index, 1, scale)
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(errors.PhaseSyncError, match="positive level"):
+            AR.hinf_arcs(tf, bad)
+    assert AR.hinf_arcs(tf, 1e6, max_centres=3) is None
+
+
+def test_inverse_norms_are_upper_bounds_and_close(monkeypatch):
+    # the Cholesky-checked norms of W~^{-1} and W~^{-1} W~': never below the SVD's,
+    # within 10 % of them; the sparse Grams and the derivative are those of the dense W~
+    import scipy.linalg as sla
+
+    net = random_network(12, components=3, seed=5)
+    network, side, ctrls, index, scale = _captured(net, monkeypatch)
+    for j in range(3):
+        tf = AR.loop_transfer(side, ctrls, index, j, scale)
+        for theta in (0.0, 0.01, 0.8, 3.0):
+            W, _ = tf._at(theta)
+            np.testing.assert_allclose(tf.gram(theta), W.conj().T @ W, atol=1e-12)
+            np.testing.assert_allclose(tf.gram(theta, outer=True), W @ W.conj().T,
+                                       atol=1e-12)
+            h = 1e-6
+            fd = (tf._at(theta + h)[0] - tf._at(theta - h)[0]) / (2 * h)
+            dW = tf._sparse(theta, derivative=True).toarray()
+            assert np.abs(dW - fd).max() <= 1e-6 * (1 + np.abs(fd).max())
+            X = np.linalg.inv(W)
+            nX, nM, _ = AR._inverse_norms(tf, theta, sla.lu_factor(W), (None, None))
+            exact_X, exact_M = np.linalg.norm(X, 2), np.linalg.norm(X @ dW, 2)
+            assert exact_X <= nX <= 1.1 * exact_X
+            assert exact_M <= nM <= 1.1 * exact_M
+
+
+def test_large_loops_are_certified_by_frequency_arcs(monkeypatch):
+    # loops above BISECTION_STATES: arcs at LEVEL_FRACTION / gamma_j, the same verdict as
+    # the bisection and the level as the proven upper end, no state space built
+    net = random_network(12, components=3, seed=1)
+    full = design(net, search=False, simulate_steps=50)
+    monkeypatch.setattr(D, "BISECTION_STATES", 0)
+    monkeypatch.setattr(D, "component_small_gain_systems",
+                        lambda *a, **k: iter(()) if not a[4] else pytest.fail("built"))
+    arcs = design(net, search=False, simulate_steps=50)
+    a, b = full.certificate.small_gain, arcs.certificate.small_gain
+    assert a.holds and b.holds and arcs.outcome is Outcome.CERTIFIED
+    for s, t in zip(a.per_component, b.per_component, strict=True):
+        if t.hinf is None:
+            continue
+        assert t.hinf.method == AR.ARC_METHOD
+        assert t.bound == pytest.approx(D.LEVEL_FRACTION)
+        assert s.hinf.lower * (1 - 1e-9) <= t.hinf.upper
+        assert t.hinf.lower <= s.hinf.upper * (1 + 1e-9)
+    assert arcs.radius == pytest.approx(full.radius, abs=1e-12)
+    assert "arcs: the upper end is the level proven" in report_markdown(arcs, {})
+
+
+def test_arcs_that_reach_the_level_bracket_from_above(monkeypatch):
+    # a level below the loop's norm: the arcs raise it, their bracket lies above the
+    # norm's lower end, and the certificate holds only where gamma_j times that upper end
+    # is below 1; with gain bounds ten times 1 / ||T_jj|| it fails (the gain is lowered)
+    net = random_network(12, components=3, seed=1)
+    network, side, ctrls, index, scale = _captured(net, monkeypatch)
+    _, _, raw, _, eps, _ = _captured.raw
+    refs = [hinf_norm(*_state_space(network, side, ctrls, index, j, scale))
+            for j in range(3)]
+    gamma = D._gamma(network)
+    monkeypatch.setattr(D, "BISECTION_STATES", 0)
+    monkeypatch.setattr(D, "LEVEL_FRACTION", 0.5 * gamma * max(r.lower for r in refs))
+    sg = D._small_gain(network, side, raw, index, eps, gamma, None, scale)
+    top = max(sg.per_component, key=lambda t: t.bound)
+    assert top.hinf.upper >= refs[top.component].lower * (1 - 1e-9) > 0
+    assert top.bound > D.LEVEL_FRACTION and sg.holds is (top.bound < 1)
+    strong = 10.0 / min(r.lower for r in refs)
+    monkeypatch.setattr(D, "_gammas", lambda net: np.full(net.n, strong))
+    monkeypatch.setattr(D, "LEVEL_FRACTION", 0.999)
+    failed = D._small_gain(network, side, raw, index, eps, strong, None, scale)
+    assert failed.holds is False and "gamma_j ||T_jj||_inf >= 1" in failed.reason
