@@ -172,3 +172,21 @@ def test_arcs_that_reach_the_level_bracket_from_above(monkeypatch):
     monkeypatch.setattr(D, "LEVEL_FRACTION", 0.999)
     failed = D._small_gain(network, side, raw, index, eps, strong, None, scale)
     assert failed.holds is False and "gamma_j ||T_jj||_inf >= 1" in failed.reason
+
+
+def test_component_sweeps_on_threads_give_the_serial_brackets(monkeypatch):
+    # one sweep per idle core: the same brackets bit for bit as one after another, and
+    # the process's BLAS limit as it was before
+    from threadpoolctl import threadpool_info
+
+    net = random_network(15, components=3, seed=4)
+    monkeypatch.setattr(D, "BISECTION_STATES", 0)
+    before = [i["num_threads"] for i in threadpool_info()]
+    runs = {}
+    for threads in (1, 2):
+        monkeypatch.setattr(D, "_threads_now", lambda t=threads: t)
+        d = design(net, search=False, simulate_steps=0)
+        runs[threads] = [(t.hinf.lower, t.hinf.upper, t.hinf.iterations)
+                         for t in d.certificate.small_gain.per_component]
+    assert runs[1] == runs[2] and len(runs[1]) == 3
+    assert [i["num_threads"] for i in threadpool_info()] == before

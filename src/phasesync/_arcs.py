@@ -462,7 +462,6 @@ def _arc_radius(nT, nA, nB, nX, nM, w1, w2, k1, k2, eW, level) -> float:
     return lo
 
 
-@single_threaded
 def hinf_arcs(tf: LoopTransfer, level: float, max_centres: int = ARC_CENTRES
               ) -> HinfBracket | None:
     """Prove ``sup_theta ||T_jj(e^{j theta})|| < level`` by overlapping arcs (module notes).
@@ -485,6 +484,15 @@ def hinf_arcs(tf: LoopTransfer, level: float, max_centres: int = ARC_CENTRES
     HinfBracket or None
         ``iterations`` counts the centres; ``frequency`` is the angle of ``lower``.
     """
+    return _single(tf, level, max_centres)
+
+
+def sweep(tf: LoopTransfer, level: float, max_centres: int = ARC_CENTRES
+          ) -> HinfBracket | None:
+    """:func:`hinf_arcs` on the BLAS threads as they are (for callers that run several
+    sweeps on threads of their own inside one ``threadpool_limits``: the limit is
+    process-wide, and nested limits on concurrent threads would restore it out of
+    order)."""
     if not level > 0:
         raise PhaseSyncError(f"hinf_arcs needs a positive level (got {level!r})")
     Ldense_norm = float(np.sqrt(abs(tf.L).sum(axis=0).max() * abs(tf.L).sum(axis=1).max()))
@@ -540,3 +548,6 @@ def hinf_arcs(tf: LoopTransfer, level: float, max_centres: int = ARC_CENTRES
             lower, w_low = s, theta_peak
     angle = math.remainder(w_low, 2 * math.pi)  # the sweep's last centre may pass pi
     return HinfBracket(lower, max(cur, lower), abs(angle), centres, ARC_METHOD)
+
+
+_single = single_threaded(sweep)

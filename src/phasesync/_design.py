@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import logging
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -35,7 +36,7 @@ from numpy.typing import NDArray
 
 from ._agents import mode_label
 from ._analysis import GraphAnalysis, analyze_graph
-from ._arcs import ARC_CENTRES, hinf_arcs, loop_transfer
+from ._arcs import ARC_CENTRES, loop_transfer, sweep
 from ._clustering import ClusterCheck, Clustering
 from ._conditions import Conditions, evaluate_conditions
 from ._controllers import FIRController
@@ -56,7 +57,7 @@ from ._progress import bar as progress_bar
 from ._progress import report_progress
 from ._search import GainSearch, balanced_aligner, max_phase, mode_spectrum_max
 from ._simulate import SimulationResult, simulate
-from ._threads import single_threaded
+from ._threads import _threads_now, blas_single_thread, single_threaded
 from ._tolerances import is_real_mode
 from ._units import OutputBalance, UnitScaling, output_balance, unit_scaling
 from .errors import DesignError
@@ -87,18 +88,19 @@ HINF_STATES = 6000
 #: Seconds per cubed state of one Hamiltonian bracket, the estimate a refusal states
 #: (this 2-core machine: 0.8 s at 444 states, 6.4-8.2 s at 994, 29 s at 1494).
 HINF_SECONDS = 1.3e-8
-#: Loops up to this many states are bracketed to 1e-6 (Hamiltonian bisection); larger
-#: ones are tested at the one level ``LEVEL_FRACTION / gamma_j`` by frequency arcs
-#: (:func:`phasesync._arcs.hinf_arcs`), whose cost grows with the cube of the
-#: component's injection channels ``n_j m`` (five times fewer than its states for the
-#: paper's agents with 3-tap controllers) instead of the states: 122 s per component of
-#: 3330 states by the one-level Hamiltonian test, 25-30 s by the arcs.
-BISECTION_STATES = 1500
+#: Loops up to this many states are bracketed to 1e-6 (Hamiltonian bisection, 1.3 s at
+#: 334 states); larger ones are tested at the one level ``LEVEL_FRACTION / gamma_j`` by
+#: frequency arcs (:func:`phasesync._arcs.hinf_arcs`), whose cost grows with the cube of
+#: the component's injection channels ``n_j m`` (five times fewer than its states for
+#: the paper's agents with 3-tap controllers) instead of the states: at 1000 states 13 s
+#: by the bisection, about 1 s by the arcs; at 3330, 122 s by the one-level Hamiltonian
+#: test, 8.5-8.9 s by the arcs (this 2-core machine).
+BISECTION_STATES = 400
 #: ``gamma_j`` times the level of that test: the bound it proves, ``< 1``.
 LEVEL_FRACTION = 0.999
-#: Seconds per cubed channel of an arc sweep (this 2-core machine: about 250 arcs of
-#: one complex inverse each, 26-31 s at 666-668 channels).
-ARC_SECONDS = 1e-7
+#: Seconds per cubed channel of an arc sweep (this 2-core machine: 84-106 arcs, 8.5-8.9
+#: s at 666-668 channels).
+ARC_SECONDS = 3e-8
 #: Bytes per squared state the dense Hamiltonian bracket holds at its peak (real
 #: ``2n x 2n`` Hamiltonians and their eigenvalue workspace, the complex Schur form), and
 #: per squared channel an arc sweep holds (a dozen complex ``n_j m`` squares): a loop
@@ -114,6 +116,10 @@ SEARCH_DENSE = 300
 #: 3-tap loops of larger networks ARPACK stays faster (blocks of 333-500 states: 100
 #: and 150 agents took 0.6 and 1.3 s longer with dense solves up to 500).
 SMALL_SEARCH_DENSE = 500
+#: ARPACK's relative tolerance in the gain search (the certificate's radius uses 1e-12):
+#: the search compares radii that differ by 1e-6 and more; at N = 1000 its 30 radii took
+#: 111,000 Arnoldi steps at 1e-12 (clustered moduli near the radius).
+SEARCH_TOL = 1e-9
 #: Candidates of the gain search whose coarse grid is refined (golden section), the best
 #: by their coarse radius: 36 candidates of a 35-agent network took 540 dense
 #: evaluations, 252 of them the coarse grids.
@@ -702,7 +708,7 @@ def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[Alig
         groups = ([[lp for lp in loops_all if index[lp.agents[0]] == g]
                    for g in range(len(cond.groups))] if split else [loops_all])
         searches = [GainSearch(lambda x, loops=loops: disagreement_radius(
-            loops, side.omegas, m, x, dense).radius, 0.01, 2.0, coarse)
+            loops, side.omegas, m, x, dense, SEARCH_TOL).radius, 0.01, 2.0, coarse)
             for loops in groups]
         pending.append((ch, scales, ctrls, label, split, searches))
     # the golden-section refinement for the most promising candidates (by their coarse
@@ -996,24 +1002,38 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
     applied = [FIRController(eps * c.taps) for c in ctrls]
     terms = {j: ComponentGain(j, len(J), sizes[j], 0.0, None)  # gamma_j = 0: nothing to bound
              for j, J in enumerate(side.components) if j not in want}
-    arcs = {j for j in want if _uses_arcs(sizes[j])}
-    for j in sorted(arcs):
-        J = side.components[j]
-        level = LEVEL_FRACTION / float(per_agent[J].max())
+    arcs = sorted(j for j in want if _uses_arcs(sizes[j]))
+
+    def arc_bound(j: int):
+        level = LEVEL_FRACTION / float(per_agent[side.components[j]].max())
         logger.info("small gain: component %d (%d states, %d channels): frequency arcs "
                     "at gamma_j ||T_jj||_inf < %g (about %.0f s)", j, sizes[j], ios[j],
                     LEVEL_FRACTION, _norm_seconds(sizes[j], ios[j]))
         try:
-            hb = hinf_arcs(loop_transfer(side, applied, index, j, injection_scale), level)
+            return sweep(loop_transfer(side, applied, index, j, injection_scale), level)
         except Exception as exc:  # noqa: BLE001 - a failed norm is a missing certificate
+            return exc
+
+    # the components' sweeps are independent: one per idle core, one BLAS thread each
+    # (the limit set once here: concurrent nested limits would restore it out of order)
+    with blas_single_thread():
+        threads = min(len(arcs), _threads_now()) if len(arcs) > 1 else 1
+        if threads > 1:
+            with ThreadPoolExecutor(threads, thread_name_prefix="phasesync-arcs") as pool:
+                found = list(pool.map(arc_bound, arcs))
+        else:
+            found = [arc_bound(j) for j in arcs]
+    for j, hb in zip(arcs, found, strict=True):
+        J = side.components[j]
+        if isinstance(hb, Exception):
             return SmallGain(gamma, None, None, eps,
-                             f"component {j}: H-infinity bound failed: {exc}")
+                             f"component {j}: H-infinity bound failed: {hb}")
         if hb is None:
             return SmallGain(gamma, None, None, eps, f"component {j}: the frequency-arc "
                              f"sweep did not close in {ARC_CENTRES} arcs")
         terms[j] = ComponentGain(j, len(J), sizes[j], float(per_agent[J].max()), hb)
     for j, J, (A, B, C, D, leak) in component_small_gain_systems(
-            side, applied, index, residues, want - arcs, injection_scale):
+            side, applied, index, residues, want - set(arcs), injection_scale):
         if leak > 1e-8:
             return SmallGain(gamma, None, None, eps, f"component {j}: synchronized subspace "
                              f"not unobservable (residual {leak:.1e})")
@@ -1138,8 +1158,8 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     small_gain_states : int, optional
         Largest loop (states) of a component whose ``||T_jj||_inf`` is bounded
         (default :data:`HINF_STATES`): by the dense Hamiltonian bracket up to
-        :data:`BISECTION_STATES` (8 s at 994 states here), by frequency arcs above (the
-        cube of the component's channels: 25-30 s at 3330 states, 666 channels).
+        :data:`BISECTION_STATES` (1.3 s at 334 states here), by frequency arcs above (the
+        cube of the component's channels: 9 s at 3330 states, 666 channels).
         Larger components get the linear certificate only, and loops that would need
         more than half the physical memory are refused whatever the limit.
 

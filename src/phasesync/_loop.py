@@ -224,7 +224,8 @@ class RadiusResult:
     converged: bool = True
 
 
-def _block_radius(loop: ComponentLoop, eps: float, poles, dense_limit: int):
+def _block_radius(loop: ComponentLoop, eps: float, poles, dense_limit: int,
+                  tol: float = 1e-12):
     A = loop.matrix(eps)
     npers = loop.n_persistent
     if A.shape[0] <= dense_limit:
@@ -239,7 +240,7 @@ def _block_radius(loop: ComponentLoop, eps: float, poles, dense_limit: int):
     if v0 is None:
         v0 = np.ones(A.shape[0])
     try:
-        lam, V = spla.eigs(A, k=k, which="LM", tol=1e-12, ncv=ncv, maxiter=50000, v0=v0)
+        lam, V = spla.eigs(A, k=k, which="LM", tol=tol, ncv=ncv, maxiter=50000, v0=v0)
     except spla.ArpackNoConvergence as exc:
         lam, V, converged = exc.eigenvalues, exc.eigenvectors, False
         if lam.size <= npers:
@@ -254,12 +255,14 @@ def _block_radius(loop: ComponentLoop, eps: float, poles, dense_limit: int):
 
 
 def disagreement_radius(loops: list[ComponentLoop], omegas, m: int, eps: float = 1.0,
-                        dense_limit: int = DENSE_STATES) -> RadiusResult:
-    """Spectral radius of the disagreement dynamics at gain ``eps`` (module notes)."""
+                        dense_limit: int = DENSE_STATES, tol: float = 1e-12) -> RadiusResult:
+    """Spectral radius of the disagreement dynamics at gain ``eps`` (module notes);
+    ``tol``: ARPACK's relative tolerance of the Ritz values (blocks above
+    ``dense_limit``)."""
     poles = persistent_poles(omegas, m)
     radii, worst, ritz, methods, conv = [], 0.0, 0.0, set(), True
     for loop in loops:
-        r, w, res, meth, ok = _block_radius(loop, eps, poles, dense_limit)
+        r, w, res, meth, ok = _block_radius(loop, eps, poles, dense_limit, tol)
         radii.append(r)
         worst = max(worst, w)
         ritz = max(ritz, res)
