@@ -506,7 +506,8 @@ def sweep(tf: LoopTransfer, level: float, max_centres: int = ARC_CENTRES
     LDn = Ldense_norm * float(np.abs(tf.inject).max())
     cur = float(level)
     lower, w_low, peak_ub, theta_peak = 0.0, 0.0, 0.0, 0.0
-    covered, theta, step, centres = -1.0, 0.0, 1e-3, 0
+    # [0, covered] is proven (the loop is real: |T(e^{-j theta})| = |T(e^{j theta})|)
+    covered, theta, step, centres = 0.0, 0.0, 1e-3, 0
     vX = (None, None)
     while covered < math.pi:
         if centres >= max_centres:
