@@ -20,9 +20,10 @@ def _captured(net, monkeypatch):
     calls = []
     orig = D._small_gain
 
-    def wrap(network, side, ctrls, index, eps, gamma, limit=None, injection_scale=None):
+    def wrap(network, side, ctrls, index, eps, gamma, limit=None, injection_scale=None,
+             hints=None):
         calls.append((network, side, ctrls, np.asarray(index), eps, injection_scale))
-        return orig(network, side, ctrls, index, eps, gamma, limit, injection_scale)
+        return orig(network, side, ctrls, index, eps, gamma, limit, injection_scale, hints)
 
     monkeypatch.setattr(D, "_small_gain", wrap)
     design(net, search=False, simulate_steps=0)
@@ -151,10 +152,11 @@ def test_large_loops_are_certified_by_frequency_arcs(monkeypatch):
     assert "arcs: the upper end is the level proven" in report_markdown(arcs, {})
 
 
-def test_arcs_that_reach_the_level_bracket_from_above(monkeypatch):
-    # a level below the loop's norm: the arcs raise it, their bracket lies above the
-    # norm's lower end, and the certificate holds only where gamma_j times that upper end
-    # is below 1; with gain bounds ten times 1 / ||T_jj|| it fails (the gain is lowered)
+def test_arcs_that_reach_the_level_stop_and_the_gain_is_lowered(monkeypatch):
+    # a level below the loop's norm: the sweep stops at a measured norm within its band
+    # ([lower, inf]); the small gain is undecided, and the certificate lowers the gain;
+    # with gain bounds ten times 1 / ||T_jj|| as well (the sweep stops at the first
+    # centre that reaches the level: a failure, not the norm)
     net = random_network(12, components=3, seed=1)
     network, side, ctrls, index, scale = _captured(net, monkeypatch)
     _, _, raw, _, eps, _ = _captured.raw
@@ -163,15 +165,34 @@ def test_arcs_that_reach_the_level_bracket_from_above(monkeypatch):
     gamma = D._gamma(network)
     monkeypatch.setattr(D, "BISECTION_STATES", 0)
     monkeypatch.setattr(D, "LEVEL_FRACTION", 0.5 * gamma * max(r.lower for r in refs))
-    sg = D._small_gain(network, side, raw, index, eps, gamma, None, scale)
+    hints: dict = {}
+    sg = D._small_gain(network, side, raw, index, eps, gamma, None, scale, hints)
     top = max(sg.per_component, key=lambda t: t.bound)
-    assert top.hinf.upper >= refs[top.component].lower * (1 - 1e-9) > 0
-    assert top.bound > D.LEVEL_FRACTION and sg.holds is (top.bound < 1)
+    level = D.LEVEL_FRACTION / gamma
+    # the failing angle is kept and measured first next time: it decides, no arc at all
+    assert hints[top.component] == top.hinf.frequency
+    monkeypatch.setattr(D, "sweep", lambda *a, **k: pytest.fail("swept"))
+    again = D._small_gain(network, side, raw, index, eps, gamma, None, scale, hints)
+    (first,) = again.per_component
+    assert first.component in hints and first.hinf.iterations == 0
+    assert first.hinf.upper == np.inf and again.holds is not True
+    assert "previous gain" in again.reason and D._lowering_helps(again)
+    monkeypatch.undo()
+    monkeypatch.setattr(D, "BISECTION_STATES", 0)
+    monkeypatch.setattr(D, "LEVEL_FRACTION", 0.5 * gamma * max(r.lower for r in refs))
+    assert top.hinf.upper == np.inf and level * (1 - AR.LEVEL_BAND) <= top.hinf.lower
+    assert top.hinf.lower <= refs[top.component].upper * (1 + 1e-9)
+    assert sg.holds is None and "frequency-arc test" in sg.reason
+    assert D._lowering_helps(sg)
+    lowered = design(net, search=False, simulate_steps=0, throw=False)
+    cert = lowered.certificate
+    assert cert.lowered_from is not None or cert.halvings > 0
     strong = 10.0 / min(r.lower for r in refs)
     monkeypatch.setattr(D, "_gammas", lambda net: np.full(net.n, strong))
     monkeypatch.setattr(D, "LEVEL_FRACTION", 0.999)
     failed = D._small_gain(network, side, raw, index, eps, strong, None, scale)
-    assert failed.holds is False and "gamma_j ||T_jj||_inf >= 1" in failed.reason
+    assert failed.holds is not True and D._lowering_helps(failed)
+    assert all(t.hinf.upper == np.inf for t in failed.per_component)
 
 
 def test_component_sweeps_on_threads_give_the_serial_brackets(monkeypatch):

@@ -66,7 +66,7 @@ from ._loop import AgentSide, persistent_poles
 from ._threads import single_threaded
 from .errors import PhaseSyncError
 
-__all__ = ["LoopTransfer", "loop_transfer", "hinf_arcs", "ARC_METHOD"]
+__all__ = ["LoopTransfer", "loop_transfer", "hinf_arcs", "sweep", "probe", "ARC_METHOD"]
 
 logger = logging.getLogger("phasesync")
 
@@ -77,9 +77,9 @@ ARC_CENTRES = 20000
 #: The 2-norm of ``T_0`` by SVD (not the cheap upper bound) once the cheap bound passes
 #: this fraction of the level.
 EXACT_FRACTION = 0.25
-#: A centre whose measured norm comes within this fraction of the level gives the level
-#: up (it is raised to twice that norm): the arcs shrink with the margin left, and the
-#: sweep would creep towards a frequency where the norm meets the level.
+#: A centre whose measured norm comes within this fraction of the level ends the sweep:
+#: the test fails there (the arcs shrink with the margin left, and the sweep would creep
+#: towards a frequency where the norm meets the level).
 LEVEL_BAND = 1e-3
 #: Below this fraction of the level, ``||T_0||`` is bounded by ``||qK_0|| ||X_0|| ||L D||``
 #: without forming the products (most centres: near the persistent modes ``T`` is small
@@ -462,14 +462,14 @@ def _arc_radius(nT, nA, nB, nX, nM, w1, w2, k1, k2, eW, level) -> float:
     return lo
 
 
-def hinf_arcs(tf: LoopTransfer, level: float, max_centres: int = ARC_CENTRES
-              ) -> HinfBracket | None:
+def hinf_arcs(tf: LoopTransfer, level: float, max_centres: int = ARC_CENTRES,
+              probes=(math.pi,)) -> HinfBracket | None:
     """Prove ``sup_theta ||T_jj(e^{j theta})|| < level`` by overlapping arcs (module notes).
 
-    A centre whose response comes within :data:`LEVEL_BAND` of the level raises it (to
-    twice that norm) and the sweep goes on, so the result is always a proven bracket:
-    ``upper`` the level reached (``level`` itself when the test passes), ``lower`` the
-    largest norm measured (a 2-norm by SVD at the centre of the largest bound).
+    The result is a proven bracket: ``[lower, level]`` when the test passes (``lower``
+    the largest norm measured, a 2-norm by SVD at the centre of the largest bound), and
+    ``[lower, inf]`` as soon as a centre's measured norm ``lower`` comes within
+    :data:`LEVEL_BAND` of the level (the test fails: no upper bound is computed).
 
     Parameters
     ----------
@@ -478,17 +478,21 @@ def hinf_arcs(tf: LoopTransfer, level: float, max_centres: int = ARC_CENTRES
         Positive.
     max_centres : int
         The sweep gives up (returns ``None``) after this many centres.
+    probes : sequence of float
+        Angles measured first (a 2-norm by SVD each): one at the level ends the test at
+        once (the frequency of a previous failure, ``pi`` where the loops of the
+        benchmarks peak), before the sweep from ``0``.
 
     Returns
     -------
     HinfBracket or None
         ``iterations`` counts the centres; ``frequency`` is the angle of ``lower``.
     """
-    return _single(tf, level, max_centres)
+    return _single(tf, level, max_centres, probes)
 
 
-def sweep(tf: LoopTransfer, level: float, max_centres: int = ARC_CENTRES
-          ) -> HinfBracket | None:
+def sweep(tf: LoopTransfer, level: float, max_centres: int = ARC_CENTRES,
+          probes=(math.pi,)) -> HinfBracket | None:
     """:func:`hinf_arcs` on the BLAS threads as they are (for callers that run several
     sweeps on threads of their own inside one ``threadpool_limits``: the limit is
     process-wide, and nested limits on concurrent threads would restore it out of
@@ -504,8 +508,11 @@ def sweep(tf: LoopTransfer, level: float, max_centres: int = ARC_CENTRES
                         zip(tf.qk_pow, tf.qk, strict=True))).max(), 0.0))
     dq = np.arange(len(tf.q)) * tf.q
     LDn = Ldense_norm * float(np.abs(tf.inject).max())
-    cur = float(level)
-    lower, w_low, peak_ub, theta_peak = 0.0, 0.0, 0.0, 0.0
+    level = float(level)
+    failed, lower, w_low = probe(tf, level, probes)
+    if failed is not None:
+        return failed
+    peak_ub, theta_peak = 0.0, 0.0
     # [0, covered] is proven (the loop is real: |T(e^{-j theta})| = |T(e^{j theta})|)
     covered, theta, step, centres = 0.0, 0.0, 1e-3, 0
     vX = (None, None)
@@ -516,25 +523,23 @@ def sweep(tf: LoopTransfer, level: float, max_centres: int = ARC_CENTRES
             return None
         centres += 1
         z = np.exp(1j * theta)
-        c, vX = _centre(tf, theta, cur, vX, LDn)
+        c, vX = _centre(tf, theta, level, vX, LDn)
         nT, lb, nA, nB, nX, nM, eW = c.nT, c.lb, c.nA, c.nB, c.nX, c.nM, c.eW
         if lb > lower:
             lower, w_low = lb, theta
         if nT > peak_ub:
             peak_ub, theta_peak = nT, theta
-        if lb >= cur * (1 - LEVEL_BAND):
-            cur = 2.0 * lb  # the level is reached: bracket from above instead
+        if lb >= level * (1 - LEVEL_BAND):  # the level is reached: the test fails
+            return HinfBracket(lb, math.inf, _angle(theta), centres, ARC_METHOD)
         zp = z ** tf.nk_pow
         w1 = float(abs(np.polyval(dq[::-1][:-1], z)) if len(dq) > 1 else 0.0) + \
             Ldense_norm * _block_max(np.tensordot(tf.nk_pow * zp, tf.nk, axes=1))
         k1 = _block_max(np.tensordot(tf.qk_pow * z ** tf.qk_pow, tf.qk, axes=1))
-        r = _arc_radius(nT, nA, nB, nX, nM, w1, w2, k1, k2, eW, cur * (1 - ROUNDING))
-        if r <= 0:
-            if nX * eW >= 0.5:  # W~ numerically singular: a pole on the circle
-                logger.info("hinf_arcs: W~ singular at theta = %.6g", theta)
-                return None
-            cur = 2.0 * max(nT, lower)  # the bound cannot close here: raise the level
-            continue
+        r = _arc_radius(nT, nA, nB, nX, nM, w1, w2, k1, k2, eW, level * (1 - ROUNDING))
+        if r <= 0:  # W~ numerically singular (a pole on the circle), or no margin left
+            logger.info("hinf_arcs: no arc at theta = %.6g (||X_0|| <= %.3g, ||T_0|| <= "
+                        "%.6g of a level %.6g)", theta, nX, nT, level)
+            return None
         if theta - r <= covered:
             covered = theta + r
             step = r
@@ -547,8 +552,28 @@ def sweep(tf: LoopTransfer, level: float, max_centres: int = ARC_CENTRES
         s = float(np.linalg.svd(T, compute_uv=False)[0])
         if s > lower:
             lower, w_low = s, theta_peak
-    angle = math.remainder(w_low, 2 * math.pi)  # the sweep's last centre may pass pi
-    return HinfBracket(lower, max(cur, lower), abs(angle), centres, ARC_METHOD)
+    return HinfBracket(lower, level, _angle(w_low), centres, ARC_METHOD)
+
+
+def probe(tf: LoopTransfer, level: float, angles) -> tuple:
+    """Measure ``||T_jj(e^{j theta})||`` (SVD) at ``angles``: ``(bracket, lower, angle)``
+    with ``bracket = [norm, inf]`` at the first angle whose norm comes within
+    :data:`LEVEL_BAND` of ``level`` (the arc test fails there), else ``None``, and the
+    largest norm measured with its angle."""
+    lower, w_low = 0.0, 0.0
+    for theta in angles:
+        s = float(np.linalg.svd(tf.evaluate(theta), compute_uv=False)[0]) / (
+            1 + INVERSE_ROUNDING)
+        if s >= level * (1 - LEVEL_BAND):
+            return HinfBracket(s, math.inf, _angle(theta), 0, ARC_METHOD), s, theta
+        if s > lower:
+            lower, w_low = s, float(theta)
+    return None, lower, w_low
+
+
+def _angle(theta: float) -> float:
+    """``theta`` in ``[0, pi]`` (the sweep's last centre may pass ``pi``)."""
+    return abs(math.remainder(theta, 2 * math.pi))
 
 
 _single = single_threaded(sweep)

@@ -298,9 +298,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--no-figures", action="store_true", help="do not draw figures")
     d.add_argument("--small-gain-states", type=_positive_int, default=None, metavar="N",
                    help="bound ||T_jj||_inf (small-gain certificate) for components of up "
-                        "to N loop states (default 6000: a Hamiltonian bracket up to 400 "
+                        "to N loop states (default 8000: a Hamiltonian bracket up to 400 "
                         "states, 1.3 s at 334; above, frequency arcs at the level the "
-                        "certificate needs, 9 s at 3330 states on a 2-core machine)")
+                        "certificate needs, 5 s at 3330 states on a 2-core machine)")
     d.set_defaults(func=_cmd_design, parser=d)
     g = sub.add_parser("generate", allow_abbrev=False,
                        help="write a seeded random network spec (TOML)",

@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 
 from ._agents import mode_label
 from ._analysis import GraphAnalysis, analyze_graph
-from ._arcs import ARC_CENTRES, loop_transfer, sweep
+from ._arcs import ARC_CENTRES, loop_transfer, probe, sweep
 from ._clustering import ClusterCheck, Clustering
 from ._conditions import Conditions, evaluate_conditions
 from ._controllers import FIRController
@@ -84,7 +84,7 @@ POLISH_SAFETY_S = 120.0
 #: The small-gain certificate is computed for loops up to this many states per
 #: component by default (``small_gain_states`` lifts it): up to
 #: :data:`BISECTION_STATES` by a dense Hamiltonian bracket, above by frequency arcs.
-HINF_STATES = 6000
+HINF_STATES = 8000
 #: Seconds per cubed state of one Hamiltonian bracket, the estimate a refusal states
 #: (this 2-core machine: 0.8 s at 444 states, 6.4-8.2 s at 994, 29 s at 1494).
 HINF_SECONDS = 1.3e-8
@@ -94,13 +94,13 @@ HINF_SECONDS = 1.3e-8
 #: the component's injection channels ``n_j m`` (five times fewer than its states for
 #: the paper's agents with 3-tap controllers) instead of the states: at 1000 states 13 s
 #: by the bisection, about 1 s by the arcs; at 3330, 122 s by the one-level Hamiltonian
-#: test, 8.5-8.9 s by the arcs (this 2-core machine).
+#: test, 4.7-5.8 s by the arcs (this 2-core machine, one BLAS thread).
 BISECTION_STATES = 400
 #: ``gamma_j`` times the level of that test: the bound it proves, ``< 1``.
 LEVEL_FRACTION = 0.999
-#: Seconds per cubed channel of an arc sweep (this 2-core machine: 84-106 arcs, 8.5-8.9
-#: s at 666-668 channels).
-ARC_SECONDS = 3e-8
+#: Seconds per cubed channel of an arc sweep (this 2-core machine: 43-60 arcs, 4.7-5.8 s
+#: at 666-668 channels).
+ARC_SECONDS = 1.7e-8
 #: Bytes per squared state the dense Hamiltonian bracket holds at its peak (real
 #: ``2n x 2n`` Hamiltonians and their eigenvalue workspace, the complex Schur form), and
 #: per squared channel an arc sweep holds (a dozen complex ``n_j m`` squares): a loop
@@ -965,7 +965,8 @@ def _norm_bytes(states: int, inputs: int) -> float:
 
 
 def _small_gain(network, side, ctrls, index, eps, gamma,
-                limit: int | None = None, injection_scale=None) -> SmallGain:
+                limit: int | None = None, injection_scale=None,
+                hints: dict | None = None) -> SmallGain:
     """:class:`SmallGain` at gain ``eps``, one bound per component that has nonlinear
     parts (each limited to ``limit`` states, and to half the physical memory; ``None``:
     :data:`HINF_STATES`): a Hamiltonian bracket (:func:`phasesync._hinf.hinf_norm`) up to
@@ -974,8 +975,10 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
     arc instead of ``O(states^3)``; the supremum on the circle is the norm because
     :func:`certify` proves the loop stable at the same gain). ``injection_scale``: the
     output balance of ``side`` (the nonlinear parts' outputs are in the units as given,
-    :func:`phasesync._loop.small_gain_system`)."""
+    :func:`phasesync._loop.small_gain_system`). ``hints``: per component, the angle
+    where an earlier arc test failed (measured first; updated here)."""
     limit = HINF_STATES if limit is None else limit
+    hints = {} if hints is None else hints
     per_agent = _gammas(network)
     taps = ctrls[0].taps.shape[0]
     sizes = [len(J) * (side.p + (taps - 1) * side.m) for J in side.components]
@@ -1010,10 +1013,29 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
                     "at gamma_j ||T_jj||_inf < %g (about %.0f s)", j, sizes[j], ios[j],
                     LEVEL_FRACTION, _norm_seconds(sizes[j], ios[j]))
         try:
-            return sweep(loop_transfer(side, applied, index, j, injection_scale), level)
+            probes = ((hints[j],) if j in hints else ()) + (np.pi,)
+            return sweep(loop_transfer(side, applied, index, j, injection_scale), level,
+                         probes=probes)
         except Exception as exc:  # noqa: BLE001 - a failed norm is a missing certificate
             return exc
 
+    # a component that failed at the previous gain is measured there first: failing
+    # again, it decides this gain (the others are not swept; a failed gain's result is
+    # not kept by certify, which keeps the first, complete one)
+    for j in (j for j in arcs if j in hints):
+        level = LEVEL_FRACTION / float(per_agent[side.components[j]].max())
+        try:
+            hb = probe(loop_transfer(side, applied, index, j, injection_scale), level,
+                       (hints[j],))[0]
+        except Exception:  # noqa: BLE001 - the sweep below reports it
+            hb = None
+        if hb is not None:
+            J = side.components[j]
+            t = ComponentGain(j, len(J), sizes[j], float(per_agent[J].max()), hb)
+            return SmallGain(t.gamma, hb, False if t.gamma * hb.lower >= 1 else None, eps,
+                             f"component {j}: ||T_jj||_inf >= {hb.lower:.6g} where the "
+                             "test failed at the previous gain (the other components "
+                             "not tested at this gain)", per_component=(t,))
     # the components' sweeps are independent: one per idle core, one BLAS thread each
     # (the limit set once here: concurrent nested limits would restore it out of order)
     with blas_single_thread():
@@ -1031,6 +1053,8 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
         if hb is None:
             return SmallGain(gamma, None, None, eps, f"component {j}: the frequency-arc "
                              f"sweep did not close in {ARC_CENTRES} arcs")
+        if not np.isfinite(hb.upper):
+            hints[j] = hb.frequency
         terms[j] = ComponentGain(j, len(J), sizes[j], float(per_agent[J].max()), hb)
     for j, J, (A, B, C, D, leak) in component_small_gain_systems(
             side, applied, index, residues, want - set(arcs), injection_scale):
@@ -1062,8 +1086,20 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
                          f"component {w.component}: gamma_j ||T_jj||_inf >= 1 at this gain "
                          f"(gamma_j = {w.gamma:.4g}, the gain bound of agent(s) {who}: a "
                          "smaller bound, or a lower gain, would help)", per_component=per)
+    if not np.isfinite(top.hinf.upper):  # the frequency-arc test failed at its level
+        return SmallGain(top.gamma, top.hinf, None, eps, f"component {top.component}: "
+                         f"||T_jj||_inf >= {top.hinf.lower:.6g}, at the level "
+                         f"{LEVEL_FRACTION:g} / gamma_j of the frequency-arc test or above "
+                         "(not proven below 1 / gamma_j)", per_component=per)
     return SmallGain(top.gamma, top.hinf, None, eps, f"component {top.component}: the "
                      "bracket of ||T_jj||_inf straddles 1 / gamma_j", per_component=per)
+
+
+def _lowering_helps(sg: SmallGain) -> bool:
+    """A lower gain may certify: the test failed (``holds`` False) or was undecided with
+    a bracket computed (not a size limit or a failed computation, which a gain does not
+    change)."""
+    return sg.holds is False or (sg.holds is None and sg.hinf is not None)
 
 
 def certify(network: Network, side: AgentSide, groups, gain: GainChoice,
@@ -1085,16 +1121,19 @@ def certify(network: Network, side: AgentSide, groups, gain: GainChoice,
     if gamma is None or not rad.radius < 1:
         return Certificate(rad, None, eps)
 
+    hints: dict = {}  # where the arc tests failed, measured first at the next gain
+
     def small_gain_at(e: float) -> SmallGain:
         return _small_gain(network, side, ctrls, index, e, gamma, small_gain_states,
-                           injection_scale)
+                           injection_scale, hints)
 
     sg = small_gain_at(eps)
-    if sg.holds is not False:
+    if not _lowering_helps(sg):
         return Certificate(rad, sg, eps)
-    eps0, bound0, rad0, sg0 = eps, sg.bound, rad, sg
+    bound0 = sg.bound if sg.bound is not None and np.isfinite(sg.bound) else None
+    eps0, rad0, sg0 = eps, rad, sg
     tries = 0
-    while sg.holds is False and tries < 12:
+    while _lowering_helps(sg) and tries < 12:
         eps *= 0.5
         tries += 1
         sg = small_gain_at(eps)
@@ -1159,7 +1198,7 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
         Largest loop (states) of a component whose ``||T_jj||_inf`` is bounded
         (default :data:`HINF_STATES`): by the dense Hamiltonian bracket up to
         :data:`BISECTION_STATES` (1.3 s at 334 states here), by frequency arcs above (the
-        cube of the component's channels: 9 s at 3330 states, 666 channels).
+        cube of the component's channels: 5 s at 3330 states, 666 channels).
         Larger components get the linear certificate only, and loops that would need
         more than half the physical memory are refused whatever the limit.
 

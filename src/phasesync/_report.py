@@ -118,13 +118,13 @@ def design_json(d: Design) -> dict:
         "certified_for_nonlinear_parts": d.certified_nonlinear,
         "small_gain": None if sg is None else {
             "gamma": sg.gamma, "hinf_lower": None if sg.hinf is None else sg.hinf.lower,
-            "hinf_upper": None if sg.hinf is None else sg.hinf.upper,
+            "hinf_upper": None if sg.hinf is None else _f(sg.hinf.upper),
             "bound": _f(sg.bound), "holds": sg.holds, "method": sg.method,
             "tolerance": sg.tolerance, "reason": sg.reason,
             "per_component": [
                 {"component": t.component, "agents": t.agents, "states": t.states,
                  "gamma": t.gamma, "hinf_lower": None if t.hinf is None else t.hinf.lower,
-                 "hinf_upper": None if t.hinf is None else t.hinf.upper,
+                 "hinf_upper": None if t.hinf is None else _f(t.hinf.upper),
                  "hinf_method": None if t.hinf is None else t.hinf.method,
                  "bound": _f(t.bound)} for t in sg.per_component]},
         "nonlinear_simulation_synchronized": bool(sim.synchronized),
