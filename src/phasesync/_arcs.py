@@ -501,11 +501,8 @@ def sweep(tf: LoopTransfer, level: float, max_centres: int = ARC_CENTRES,
         raise PhaseSyncError(f"hinf_arcs needs a positive level (got {level!r})")
     Ldense_norm = float(np.sqrt(abs(tf.L).sum(axis=0).max() * abs(tf.L).sum(axis=1).max()))
     k2q = np.abs(np.arange(len(tf.q))) ** 2 @ np.abs(tf.q)
-    w2 = float(k2q + Ldense_norm * max(
-        (sum(float(p * p) * np.linalg.norm(c, 2, axis=(1, 2)) for p, c in
-             zip(tf.nk_pow, tf.nk, strict=True))).max(), 0.0))
-    k2 = float(max((sum(float(p * p) * np.linalg.norm(c, 2, axis=(1, 2)) for p, c in
-                        zip(tf.qk_pow, tf.qk, strict=True))).max(), 0.0))
+    w2 = float(k2q + Ldense_norm * _second_order(tf.nk, tf.nk_pow))
+    k2 = _second_order(tf.qk, tf.qk_pow)
     dq = np.arange(len(tf.q)) * tf.q
     LDn = Ldense_norm * float(np.abs(tf.inject).max())
     level = float(level)
@@ -569,6 +566,16 @@ def probe(tf: LoopTransfer, level: float, angles) -> tuple:
         if s > lower:
             lower, w_low = s, float(theta)
     return None, lower, w_low
+
+
+def _second_order(coefs: NDArray, pows: NDArray) -> float:
+    """``max_i sum_k k^2 ||C_{i,k}||``: the second-order constant of a Laurent polynomial
+    of blocks on the unit circle (``|e^{jk(t+h)} - e^{jkt} - jk h e^{jkt}| <= k^2 h^2 /
+    2``)."""
+    total = np.zeros(coefs.shape[1])
+    for p, c in zip(pows, coefs, strict=True):
+        total += float(p * p) * np.linalg.norm(c, 2, axis=(1, 2))
+    return float(total.max()) if total.size else 0.0
 
 
 def _angle(theta: float) -> float:

@@ -1086,9 +1086,10 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
                          f"component {w.component}: gamma_j ||T_jj||_inf >= 1 at this gain "
                          f"(gamma_j = {w.gamma:.4g}, the gain bound of agent(s) {who}: a "
                          "smaller bound, or a lower gain, would help)", per_component=per)
-    if not np.isfinite(top.hinf.upper):  # the frequency-arc test failed at its level
-        return SmallGain(top.gamma, top.hinf, None, eps, f"component {top.component}: "
-                         f"||T_jj||_inf >= {top.hinf.lower:.6g}, at the level "
+    hb = top.hinf
+    if hb is not None and not np.isfinite(hb.upper):  # the arc test failed at its level
+        return SmallGain(top.gamma, hb, None, eps, f"component {top.component}: "
+                         f"||T_jj||_inf >= {hb.lower:.6g}, at the level "
                          f"{LEVEL_FRACTION:g} / gamma_j of the frequency-arc test or above "
                          "(not proven below 1 / gamma_j)", per_component=per)
     return SmallGain(top.gamma, top.hinf, None, eps, f"component {top.component}: the "
