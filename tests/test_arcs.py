@@ -211,3 +211,23 @@ def test_component_sweeps_on_threads_give_the_serial_brackets(monkeypatch):
                          for t in d.certificate.small_gain.per_component]
     assert runs[1] == runs[2] and len(runs[1]) == 3
     assert [i["num_threads"] for i in threadpool_info()] == before
+
+
+@pytest.mark.slow
+def test_arcs_agree_with_the_bisection_at_the_benchmark_scale():
+    # N = 150 (components of 500 loop states: the arcs by default): the same verdict and
+    # radius as with the Hamiltonian bisection, each bracket holding the other's ends
+    net = random_network(150, components=3, seed=1)
+    arcs = design(net, search=False, simulate_steps=0)
+    mp = pytest.MonkeyPatch()
+    mp.setattr(D, "BISECTION_STATES", 10**6)
+    try:
+        ham = design(net, search=False, simulate_steps=0)
+    finally:
+        mp.undo()
+    a, h = arcs.certificate.small_gain, ham.certificate.small_gain
+    assert a.holds and h.holds and arcs.radius == pytest.approx(ham.radius, abs=1e-12)
+    for s, t in zip(h.per_component, a.per_component, strict=True):
+        assert t.hinf.method == AR.ARC_METHOD and t.states > 400
+        assert s.hinf.lower * (1 - 1e-9) <= t.hinf.upper
+        assert t.hinf.lower <= s.hinf.upper * (1 + 1e-9)
