@@ -43,9 +43,9 @@ exact (checked against the state space in the tests). The bound is the supremum 
 unit circle: it is ``||T_jj||_inf`` because the poles of ``T_jj`` are eigenvalues of the
 disagreement dynamics, which the radius certificate at the same gain puts inside the
 disk (:func:`phasesync._design.certify` proves both). Cost per centre: one complex LU of
-order ``n_j m``, two Cholesky factorizations, a few dozen triangular solves; about 100
-centres per component of the benchmark's networks (85 ms each at ``n_j m = 666``, one
-BLAS thread, this 2-core machine).
+order ``n_j m``, two Cholesky factorizations, a few dozen triangular solves; 43-60
+centres per component of the N = 1000 benchmark (about 100 ms each at ``n_j m = 666``,
+one BLAS thread, this 2-core machine).
 """
 
 from __future__ import annotations
