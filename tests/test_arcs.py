@@ -124,7 +124,8 @@ def test_inverse_norms_are_upper_bounds_and_close(monkeypatch):
             dW = tf._sparse(theta, derivative=True).toarray()
             assert np.abs(dW - fd).max() <= 1e-6 * (1 + np.abs(fd).max())
             X = np.linalg.inv(W)
-            nX, nM, _ = AR._inverse_norms(tf, theta, sla.lu_factor(W), (None, None))
+            nX, nM, _ = AR._inverse_norms(tf, theta, sla.lu_factor(W), (None, None),
+                                          tf._sparse(theta), tf._sparse(theta, True))
             exact_X, exact_M = np.linalg.norm(X, 2), np.linalg.norm(X @ dW, 2)
             assert exact_X <= nX <= 1.1 * exact_X
             assert exact_M <= nM <= 1.1 * exact_M
@@ -205,7 +206,7 @@ def test_component_sweeps_on_threads_give_the_serial_brackets(monkeypatch):
     before = [i["num_threads"] for i in threadpool_info()]
     runs = {}
     for threads in (1, 2):
-        monkeypatch.setattr(D, "_threads_now", lambda t=threads: t)
+        monkeypatch.setattr(D, "threads_now", lambda t=threads: t)
         d = design(net, search=False, simulate_steps=0)
         runs[threads] = [(t.hinf.lower, t.hinf.upper, t.hinf.iterations)
                          for t in d.certificate.small_gain.per_component]

@@ -133,26 +133,15 @@ class LoopTransfer:
         """Inputs (= outputs) of ``T_jj``: ``n_j m``."""
         return self.L.shape[0] * self.m
 
-    @cached_property
-    def _dense(self):
-        """Dense ``L_jj`` and the root's correction (built once per loop)."""
-        nj, m = self.L.shape[0], self.m
-        corr = None if self.ell is None else \
-            self.c * np.kron(np.outer(np.ones(nj), self.ell), np.eye(m))
-        return self.L.toarray(), corr
-
-    def _at(self, theta: float):
-        """``(W~, (qK) blocks)`` at ``z = e^{j theta}``."""
+    def _at(self, theta: float, S: sp.csr_matrix | None = None):
+        """``(W~, (qK) blocks)`` at ``z = e^{j theta}``: ``W~`` dense, from its sparse part
+        ``S`` (:meth:`_sparse`, built here if not given) and the root's correction."""
         z = np.exp(1j * theta)
-        nj, m = self.L.shape[0], self.m
-        nk = np.tensordot(z ** self.nk_pow, self.nk, axes=1)
         qk = np.tensordot(z ** self.qk_pow, self.qk, axes=1)
-        qz = complex(np.polyval(self.q[::-1], z))
-        Ld, corr = self._dense
-        W = np.einsum("ab,bjl->ajbl", Ld, nk).reshape(nj * m, nj * m)
-        if corr is not None:
-            W += corr
-        W[np.diag_indices_from(W)] += qz
+        W = (self._sparse(theta) if S is None else S).toarray()
+        UV = self._pattern[4]
+        if UV is not None:
+            W += UV[0] @ UV[1].T
         return W, qk
 
     @cached_property
@@ -174,42 +163,44 @@ class LoopTransfer:
         """The sparse part ``q I + L N K`` of ``W~`` at ``theta`` (without the root's
         rank-``m`` correction), or its derivative ``dW~ / dtheta`` (the correction is
         constant)."""
-        z = np.exp(1j * theta)
-        n = self.n
+        return self._assemble(*self._blocks(theta, derivative))
+
+    def _assemble(self, qz: complex, nk: NDArray) -> sp.csr_matrix:
+        """``qz I + (L kron I) blockdiag(nk)``, sparse."""
         rows, cols, bcol, vals, _ = self._pattern
+        n = self.n
+        return sp.csr_matrix(((vals[:, None, None] * nk[bcol]).ravel(), (rows, cols)),
+                             shape=(n, n)) + qz * sp.eye(n, format="csr")
+
+    def _blocks(self, theta: float, derivative: bool = False):
+        """``(q, N K blocks)`` at ``theta``, or their derivatives in ``theta``."""
+        z = np.exp(1j * theta)
         if derivative:
             nk = np.tensordot(1j * self.nk_pow * z ** self.nk_pow, self.nk, axes=1)
             dq = np.arange(len(self.q)) * self.q
             qz = 1j * z * complex(np.polyval(dq[::-1][:-1], z)) if len(dq) > 1 else 0j
-        else:
-            nk = np.tensordot(z ** self.nk_pow, self.nk, axes=1)
-            qz = complex(np.polyval(self.q[::-1], z))
-        return sp.csr_matrix(((vals[:, None, None] * nk[bcol]).ravel(), (rows, cols)),
-                             shape=(n, n)) + qz * sp.eye(n, format="csr")
+            return qz, nk
+        return complex(np.polyval(self.q[::-1], z)), np.tensordot(z ** self.nk_pow,
+                                                                     self.nk, axes=1)
 
-    def gram(self, theta: float, outer: bool = False) -> NDArray:
+    def derivative(self, theta: float, L_norm: float):
+        """``dW~ / dtheta`` at ``theta`` (sparse) and the bound ``|q'| + ||L|| max_i
+        ||(N K)_i'||`` of its norm (``L_norm`` a bound of ``||L_jj||``), from one
+        evaluation of the blocks."""
+        qz, nk = self._blocks(theta, derivative=True)
+        return self._assemble(qz, nk), abs(qz) + L_norm * _block_max(nk)
+
+    def gram(self, theta: float, outer: bool = False, S: sp.csr_matrix | None = None
+             ) -> NDArray:
         """``W~^* W~`` (``outer``: ``W~ W~^*``) at ``theta``, dense, from the sparse part
-        ``S`` and the root's correction ``U V^T`` (``O(nnz)`` products instead of a dense
-        ``n^3`` one)."""
-        S = self._sparse(theta)
+        ``S`` (built here if not given) and the root's correction ``U V^T`` (``O(nnz)``
+        products instead of a dense ``n^3`` one): the inner Gram is the outer one of
+        ``W~^* = S^* + V U^T``."""
+        S = self._sparse(theta) if S is None else S
         UV = self._pattern[4]
         if outer:
-            G = (S @ S.conj().T).toarray()
-            if UV is not None:
-                U, V = UV
-                SV = S @ V  # (n, m)
-                G += SV @ U.T
-                G += U @ SV.conj().T
-                G += (U * float(V[:, 0] @ V[:, 0])) @ U.T  # V^T V = |l|^2 I
-            return G
-        G = (S.conj().T @ S).toarray()
-        if UV is not None:
-            U, V = UV
-            SU = S.conj().T @ U  # S^* U, (n, m)
-            G += SU @ V.T
-            G += V @ SU.conj().T
-            G += (V * float(U[:, 0] @ U[:, 0])) @ V.T  # U^T U = (c^2 n_j) I
-        return G
+            return _outer_gram(S, UV)
+        return _outer_gram(S.conj().T.tocsr(), None if UV is None else UV[::-1])
 
     def _times_LD(self, X: NDArray) -> NDArray:
         """``X (L kron I) D`` for a dense ``X`` with ``n`` columns (sparse ``L``)."""
@@ -228,6 +219,19 @@ class LoopTransfer:
         """``T_jj(e^{j theta})``, ``(n, n)`` (dense; for checks and the sweep)."""
         W, qk = self._at(theta)
         return -self._blocks_times(qk, self._times_LD(np.linalg.inv(W)))
+
+
+def _outer_gram(S: sp.csr_matrix, UV) -> NDArray:
+    """``(S + U V^T)(S + U V^T)^*`` dense, for a sparse ``S`` and real ``(n, m)`` factors
+    ``UV = (U, V)`` (or ``None``)."""
+    G = (S @ S.conj().T).toarray()
+    if UV is not None:
+        U, V = UV
+        SV = S @ V  # (n, m)
+        G += SV @ U.T
+        G += U @ SV.conj().T
+        G += (U @ (V.T @ V)) @ U.T
+    return G
 
 
 def _laurent(coefs_a, pows_a, coefs_b, pows_b):
@@ -365,9 +369,11 @@ def _proven_norm(s: float, G: NDArray, Gd: NDArray | None, g: float, gd: float):
     return None
 
 
-def _inverse_norms(tf: LoopTransfer, theta: float, lu, subspaces):
+def _inverse_norms(tf: LoopTransfer, theta: float, lu, subspaces, S: sp.csr_matrix,
+                   dW: sp.csr_matrix):
     """Upper bounds of ``||X_0||`` and ``||X_0 W~'||`` (``X_0 = W~_0^{-1}`` by its LU
-    factors, ``W~' = dW~/dtheta`` sparse) and their subspaces. With ``G = W~ W~^*`` and
+    factors, ``W~' = dW~/dtheta`` sparse, ``S`` the sparse part of ``W~``) and their
+    subspaces. With ``G = W~ W~^*`` and
     ``G' = W~' W~'^*`` (sparse products), ``t^2 G - I > 0`` proves ``||X_0|| < t`` and
     ``t^2 G - G' > 0`` proves ``||X_0 W~'|| < t`` (``||M|| = ||M^*||``, and ``W~'^*
     X_0^* y = W~'^* w`` for ``y = W~^* w``): one Cholesky each at estimates from
@@ -375,12 +381,11 @@ def _inverse_norms(tf: LoopTransfer, theta: float, lu, subspaces):
     a test fails."""
     n = tf.n
     solve = partial(sla.lu_solve, lu, check_finite=False)
-    dW = tf._sparse(theta, derivative=True)
     dWh = dW.conj().T.tocsr()
     VX, VM = subspaces
     sX, VX = _estimate(solve, lambda Y: solve(Y, trans=2), n, VX)
     sM, VM = _estimate(lambda V: solve(dW @ V), lambda Y: dWh @ solve(Y, trans=2), n, VM)
-    G = tf.gram(theta, outer=True)
+    G = tf.gram(theta, outer=True, S=S)
     Gd = (dW @ dWh).toarray()
     g, gd = float(np.abs(G).sum(axis=1).max()), float(np.abs(Gd).sum(axis=1).max())
     nX = _proven_norm(sX, G, None, g, 1.0) if sX > 0 else None
@@ -403,19 +408,23 @@ class _Centre:
     nX: float
     nM: float
     eW: float
+    w1: float
 
 
-def _centre(tf: LoopTransfer, theta: float, level: float, V, LDn: float):
+def _centre(tf: LoopTransfer, theta: float, level: float, V, LDn: float, L_norm: float):
     """:class:`_Centre` at ``theta`` and the subspace of ``||X_0||``. One complex LU of
-    ``W~_0``; the products ``A``, ``B``, ``T_0`` are bounded by norms (``||qK_0|| ||X_0||``
-    ...) and formed (one more ``n^3`` solve) only when that bound of ``||T_0||`` passes
-    :data:`CRUDE_FRACTION` of the level."""
+    ``W~_0`` (its sparse part built once, for the LU and the Gram); the products ``A``,
+    ``B``, ``T_0`` are bounded by norms (``||qK_0|| ||X_0||`` ...) and formed (one more
+    ``n^3`` solve) only when that bound of ``||T_0||`` passes :data:`CRUDE_FRACTION` of
+    the level."""
     n = tf.n
     u = np.finfo(float).eps
-    W, qk = tf._at(theta)
+    S = tf._sparse(theta)
+    W, qk = tf._at(theta, S)
+    dW, w1 = tf.derivative(theta, L_norm)
     eW = 10 * n * u * float(np.sqrt((np.abs(W) ** 2).sum()))
     lu = sla.lu_factor(W, overwrite_a=True, check_finite=False)
-    nX, nM, V = _inverse_norms(tf, theta, lu, V)
+    nX, nM, V = _inverse_norms(tf, theta, lu, V, S, dW)
     nq = _block_max(qk)
     nA, nB = nq * nX, nX * LDn
     nT, lb = nq * nB, 0.0
@@ -430,7 +439,7 @@ def _centre(tf: LoopTransfer, theta: float, level: float, V, LDn: float):
         if nT > EXACT_FRACTION * level:
             sv = float(np.linalg.svd(T, compute_uv=False)[0])
             nT, lb = min(nT, up * sv), sv / up
-    return _Centre(nT, lb, nA, nB, nX, nM, eW), V
+    return _Centre(nT, lb, nA, nB, nX, nM, eW, w1), V
 
 
 def _arc_radius(nT, nA, nB, nX, nM, w1, w2, k1, k2, eW, level) -> float:
@@ -462,6 +471,7 @@ def _arc_radius(nT, nA, nB, nX, nM, w1, w2, k1, k2, eW, level) -> float:
     return lo
 
 
+@single_threaded
 def hinf_arcs(tf: LoopTransfer, level: float, max_centres: int = ARC_CENTRES,
               probes=(math.pi,)) -> HinfBracket | None:
     """Prove ``sup_theta ||T_jj(e^{j theta})|| < level`` by overlapping arcs (module notes).
@@ -488,7 +498,7 @@ def hinf_arcs(tf: LoopTransfer, level: float, max_centres: int = ARC_CENTRES,
     HinfBracket or None
         ``iterations`` counts the centres; ``frequency`` is the angle of ``lower``.
     """
-    return _single(tf, level, max_centres, probes)
+    return sweep(tf, level, max_centres, probes)
 
 
 def sweep(tf: LoopTransfer, level: float, max_centres: int = ARC_CENTRES,
@@ -503,7 +513,6 @@ def sweep(tf: LoopTransfer, level: float, max_centres: int = ARC_CENTRES,
     k2q = np.abs(np.arange(len(tf.q))) ** 2 @ np.abs(tf.q)
     w2 = float(k2q + Ldense_norm * _second_order(tf.nk, tf.nk_pow))
     k2 = _second_order(tf.qk, tf.qk_pow)
-    dq = np.arange(len(tf.q)) * tf.q
     LDn = Ldense_norm * float(np.abs(tf.inject).max())
     level = float(level)
     failed, lower, w_low = probe(tf, level, probes)
@@ -520,17 +529,14 @@ def sweep(tf: LoopTransfer, level: float, max_centres: int = ARC_CENTRES,
             return None
         centres += 1
         z = np.exp(1j * theta)
-        c, vX = _centre(tf, theta, level, vX, LDn)
-        nT, lb, nA, nB, nX, nM, eW = c.nT, c.lb, c.nA, c.nB, c.nX, c.nM, c.eW
+        c, vX = _centre(tf, theta, level, vX, LDn, Ldense_norm)
+        nT, lb, nA, nB, nX, nM, eW, w1 = c.nT, c.lb, c.nA, c.nB, c.nX, c.nM, c.eW, c.w1
         if lb > lower:
             lower, w_low = lb, theta
         if nT > peak_ub:
             peak_ub, theta_peak = nT, theta
         if lb >= level * (1 - LEVEL_BAND):  # the level is reached: the test fails
             return HinfBracket(lb, math.inf, _angle(theta), centres, ARC_METHOD)
-        zp = z ** tf.nk_pow
-        w1 = float(abs(np.polyval(dq[::-1][:-1], z)) if len(dq) > 1 else 0.0) + \
-            Ldense_norm * _block_max(np.tensordot(tf.nk_pow * zp, tf.nk, axes=1))
         k1 = _block_max(np.tensordot(tf.qk_pow * z ** tf.qk_pow, tf.qk, axes=1))
         r = _arc_radius(nT, nA, nB, nX, nM, w1, w2, k1, k2, eW, level * (1 - ROUNDING))
         if r <= 0:  # W~ numerically singular (a pole on the circle), or no margin left
@@ -582,5 +588,3 @@ def _angle(theta: float) -> float:
     """``theta`` in ``[0, pi]`` (the sweep's last centre may pass ``pi``)."""
     return abs(math.remainder(theta, 2 * math.pi))
 
-
-_single = single_threaded(sweep)

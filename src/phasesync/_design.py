@@ -57,7 +57,7 @@ from ._progress import bar as progress_bar
 from ._progress import report_progress
 from ._search import GainSearch, balanced_aligner, max_phase, mode_spectrum_max
 from ._simulate import SimulationResult, simulate
-from ._threads import _threads_now, blas_single_thread, single_threaded
+from ._threads import blas_single_thread, single_threaded, threads_now
 from ._tolerances import is_real_mode
 from ._units import OutputBalance, UnitScaling, output_balance, unit_scaling
 from .errors import DesignError
@@ -1007,26 +1007,20 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
              for j, J in enumerate(side.components) if j not in want}
     arcs = sorted(j for j in want if _uses_arcs(sizes[j]))
 
-    def arc_bound(j: int):
-        level = LEVEL_FRACTION / float(per_agent[side.components[j]].max())
-        logger.info("small gain: component %d (%d states, %d channels): frequency arcs "
-                    "at gamma_j ||T_jj||_inf < %g (about %.0f s)", j, sizes[j], ios[j],
-                    LEVEL_FRACTION, _norm_seconds(sizes[j], ios[j]))
+    levels = {j: LEVEL_FRACTION / float(per_agent[side.components[j]].max()) for j in arcs}
+    transfers = {}
+    for j in arcs:
         try:
-            probes = ((hints[j],) if j in hints else ()) + (np.pi,)
-            return sweep(loop_transfer(side, applied, index, j, injection_scale), level,
-                         probes=probes)
+            transfers[j] = loop_transfer(side, applied, index, j, injection_scale)
         except Exception as exc:  # noqa: BLE001 - a failed norm is a missing certificate
-            return exc
-
+            return SmallGain(gamma, None, None, eps,
+                             f"component {j}: H-infinity bound failed: {exc}")
     # a component that failed at the previous gain is measured there first: failing
     # again, it decides this gain (the others are not swept; a failed gain's result is
     # not kept by certify, which keeps the first, complete one)
     for j in (j for j in arcs if j in hints):
-        level = LEVEL_FRACTION / float(per_agent[side.components[j]].max())
         try:
-            hb = probe(loop_transfer(side, applied, index, j, injection_scale), level,
-                       (hints[j],))[0]
+            hb = probe(transfers[j], levels[j], (hints[j],))[0]
         except Exception:  # noqa: BLE001 - the sweep below reports it
             hb = None
         if hb is not None:
@@ -1036,10 +1030,20 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
                              f"component {j}: ||T_jj||_inf >= {hb.lower:.6g} where the "
                              "test failed at the previous gain (the other components "
                              "not tested at this gain)", per_component=(t,))
+
+    def arc_bound(j: int):
+        logger.info("small gain: component %d (%d states, %d channels): frequency arcs "
+                    "at gamma_j ||T_jj||_inf < %g (about %.0f s)", j, sizes[j], ios[j],
+                    LEVEL_FRACTION, _norm_seconds(sizes[j], ios[j]))
+        try:  # (a hint was measured above)
+            return sweep(transfers[j], levels[j], probes=(np.pi,))
+        except Exception as exc:  # noqa: BLE001 - a failed norm is a missing certificate
+            return exc
+
     # the components' sweeps are independent: one per idle core, one BLAS thread each
     # (the limit set once here: concurrent nested limits would restore it out of order)
     with blas_single_thread():
-        threads = min(len(arcs), _threads_now()) if len(arcs) > 1 else 1
+        threads = min(len(arcs), threads_now()) if len(arcs) > 1 else 1
         if threads > 1:
             with ThreadPoolExecutor(threads, thread_name_prefix="phasesync-arcs") as pool:
                 found = list(pool.map(arc_bound, arcs))

@@ -13,7 +13,6 @@ import numpy as np
 from ._agents import mode_label
 from ._arcs import ARC_METHOD
 from ._design import Design
-from ._hinf import LEVEL_METHOD
 from ._outputs import output_folder
 
 __all__ = ["design_json", "write_outputs", "report_markdown"]
@@ -325,12 +324,12 @@ def report_markdown(d: Design, figures: dict) -> str:
                                     f"gamma_j = {t.gamma:.4g}, ||T_jj||_inf in "
                                     f"[{t.hinf.lower:.6g}, {t.hinf.upper:.6g}], bound "
                                     f"{t.bound:.4g}" + (
-                                        f" ({t.hinf.method}, {t.hinf.iterations} arcs: the "
-                                        "upper end is the level proven, not the norm)"
-                                        if t.hinf.method == ARC_METHOD else
-                                        f" ({LEVEL_METHOD}: the upper end is the level "
-                                        "proven, not the norm)"
-                                        if t.hinf.method == LEVEL_METHOD else "")))
+                                        f" ({t.hinf.method}, {t.hinf.iterations} arcs: " + (
+                                            "the upper end is the level proven, not the "
+                                            "norm)" if np.isfinite(t.hinf.upper) else
+                                            "stopped where a measured norm reached the "
+                                            "level: no upper end)")
+                                        if t.hinf.method == ARC_METHOD else "")))
     else:
         L.append(f"- small-gain certificate: {sg.reason}")
     L.append(f"- nonlinear simulation ({int(sim.steps[-1]) + 1} steps, initial states from "

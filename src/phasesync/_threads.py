@@ -28,7 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 from threadpoolctl import ThreadpoolController, threadpool_limits
 
-__all__ = ["single_threaded", "blas_single_thread", "blas_threads_for",
+__all__ = ["single_threaded", "blas_single_thread", "blas_threads_for", "threads_now",
            "blas_threads_for_product", "dense_threads",
            "pinned_dense_threads", "cores_idle", "usable_cores", "RowBlocks",
            "parallel_products", "parallel_matmul", "on_cuts", "reduction_cuts",
@@ -297,13 +297,13 @@ def _idle_threads() -> int:
         return 1
     pinned = _PINNED.get()
     if pinned is None:
-        return _threads_now()
+        return threads_now()
     if not pinned:
-        pinned.append(_threads_now())
+        pinned.append(threads_now())
     return pinned[0]
 
 
-def _threads_now() -> int:
+def threads_now() -> int:
     """Every usable core when they are idle (:func:`cores_idle`), else one."""
     return workers() if cores_idle() else 1
 
