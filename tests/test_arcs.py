@@ -105,6 +105,39 @@ def test_arcs_refuse_bad_levels_and_stop_at_their_limit(monkeypatch):
     assert AR.hinf_arcs(tf, 1e6, max_centres=3) is None
 
 
+def test_probe_refined_to_the_peak_near_an_angle(monkeypatch):
+    # an angle off a peak of ||T_jj|| by a third of the search's half-width: the refined
+    # probe measures the peak (to 1e-6 of the fine grid's maximum), the plain probe less;
+    # a level between the two is reached only by the refined probe ([norm, inf] there)
+    # (1.5 times the designed gain: a resonance of width 0.013 rad at theta = 2.137)
+    net = random_network(12, components=3, seed=2)
+    network, side, ctrls, index, scale = _captured(net, monkeypatch)
+    tf = AR.loop_transfer(side, [FIRController(1.5 * c.taps) for c in ctrls], index, 0,
+                          scale)
+
+    def norm(t):
+        return np.linalg.svd(tf.evaluate(t), compute_uv=False)[0] / (1 + AR.INVERSE_ROUNDING)
+
+    coarse = np.linspace(0.05, np.pi - 0.05, 300)
+    t0 = coarse[int(np.argmax([norm(t) for t in coarse]))]
+    fine = np.linspace(t0 - 0.02, t0 + 0.02, 801)
+    vals = np.array([norm(t) for t in fine])
+    peak, t_peak = vals.max(), fine[int(np.argmax(vals))]
+    w = AR.PEAK_WIDTH
+    start = t_peak + w / 3
+    assert norm(start) < peak * (1 - 1e-3)  # the peak is sharper than the offset
+    big = 10 * peak
+    hb, lower, where = AR.probe(tf, big, (start,), width=w)
+    assert hb is None and lower >= peak * (1 - 1e-6) and abs(where - t_peak) < w / 3
+    plain = AR.probe(tf, big, (start,))
+    assert plain[0] is None and plain[1] == pytest.approx(norm(start), rel=1e-12)
+    level = 0.5 * (peak + norm(start)) / (1 - AR.LEVEL_BAND)
+    assert AR.probe(tf, level, (start,))[0] is None
+    hb, lower, where = AR.probe(tf, level, (start,), width=w)
+    assert hb is not None and hb.upper == np.inf and hb.lower == lower
+    assert level * (1 - AR.LEVEL_BAND) <= lower <= peak * (1 + 1e-9)
+
+
 def test_inverse_norms_are_upper_bounds_and_close(monkeypatch):
     # the Cholesky-checked norms of W~^{-1} and W~^{-1} W~': never below the SVD's,
     # within 10 % of them; the sparse Grams and the derivative are those of the dense W~
@@ -171,13 +204,13 @@ def test_arcs_that_reach_the_level_stop_and_the_gain_is_lowered(monkeypatch):
     top = max(sg.per_component, key=lambda t: t.bound)
     level = D.LEVEL_FRACTION / gamma
     # the failing angle is kept and measured first next time: it decides, no arc at all
-    assert hints[top.component] == top.hinf.frequency
+    assert hints[top.component] == [top.hinf.frequency]
     monkeypatch.setattr(D, "sweep", lambda *a, **k: pytest.fail("swept"))
     again = D._small_gain(network, side, raw, index, eps, gamma, None, scale, hints)
     (first,) = again.per_component
     assert first.component in hints and first.hinf.iterations == 0
     assert first.hinf.upper == np.inf and again.holds is not True
-    assert "previous gain" in again.reason and D._lowering_helps(again)
+    assert "another gain" in again.reason and D._lowering_helps(again)
     monkeypatch.undo()
     monkeypatch.setattr(D, "BISECTION_STATES", 0)
     monkeypatch.setattr(D, "LEVEL_FRACTION", 0.5 * gamma * max(r.lower for r in refs))
@@ -232,3 +265,51 @@ def test_arcs_agree_with_the_bisection_at_the_benchmark_scale():
         assert t.hinf.method == AR.ARC_METHOD and t.states > 400
         assert s.hinf.lower * (1 - 1e-9) <= t.hinf.upper
         assert t.hinf.lower <= s.hinf.upper * (1 + 1e-9)
+
+
+def test_screened_gain_search_sweeps_only_where_it_ends(monkeypatch):
+    # the gain lowered for the small gain: the lower gains are screened at the peaks near
+    # the frequencies where arc tests failed, and a full test (a sweep per component)
+    # runs only where the screened halvings and bisection end. The gain kept holds its
+    # full test; the last gain the search excluded, one bisection step or less above,
+    # fails a full test run from scratch (no hints); the search that tests every gain in
+    # full keeps a gain within a step of it, with more sweeps
+    net = random_network(12, components=3, seed=1)
+    network, side, ctrls, index, scale = _captured(net, monkeypatch)
+    refs = [hinf_norm(*_state_space(network, side, ctrls, index, j, scale))
+            for j in range(3)]
+    gamma = D._gamma(network)
+    monkeypatch.setattr(D, "BISECTION_STATES", 0)
+    monkeypatch.setattr(D, "LEVEL_FRACTION", 0.5 * gamma * max(r.lower for r in refs))
+    orig, orig_sweep = D._small_gain, D.sweep
+    calls, sweeps = [], []
+
+    def wrap(*a, **k):
+        out = orig(*a, **k)
+        calls.append((a, bool(k.get("screen")), out))
+        return out
+
+    monkeypatch.setattr(D, "_small_gain", wrap)
+    monkeypatch.setattr(D, "sweep", lambda *a, **k: sweeps.append(a[1]) or orig_sweep(*a, **k))
+    cert = design(net, search=False, simulate_steps=0, throw=False).certificate
+    assert cert.screened and cert.small_gain.holds and "screened" in cert.reason
+    assert cert.lowered_from is not None and cert.eps < cert.lowered_from
+    assert cert.radius.radius < 1
+    full = [(a, out) for a, screen, out in calls if not screen]
+    kept, eps0 = full[-1][0][4], full[0][0][4]  # the design's units
+    assert full[-1][1].holds and kept / eps0 == pytest.approx(cert.eps / cert.lowered_from)
+    assert all(not out.holds for _, out in full[:-1])
+    step = 2 ** (1 / 2 ** D.BISECT_STEPS)
+    excluded = [a for a, _, out in calls if out is not None and not out.holds
+                and kept < a[4] <= kept * step * (1 + 1e-12)]
+    assert excluded
+    a = excluded[0]
+    fresh = orig(*a[:7], a[7] if len(a) > 7 else None)  # no hints: a sweep from scratch
+    assert not fresh.holds
+    screened_sweeps = len(sweeps)
+    sweeps.clear()
+    monkeypatch.setattr(D, "_screened_gain", lambda *a, **k: None)
+    classic = design(net, search=False, simulate_steps=0, throw=False).certificate
+    assert not classic.screened and classic.small_gain.holds
+    assert cert.eps / step ** 2 <= classic.eps <= cert.eps * step ** 2
+    assert screened_sweeps < len(sweeps)

@@ -66,7 +66,8 @@ from ._loop import AgentSide, persistent_poles
 from ._threads import single_threaded
 from .errors import PhaseSyncError
 
-__all__ = ["LoopTransfer", "loop_transfer", "hinf_arcs", "sweep", "probe", "ARC_METHOD"]
+__all__ = ["LoopTransfer", "loop_transfer", "hinf_arcs", "sweep", "probe", "ARC_METHOD",
+           "PEAK_WIDTH"]
 
 logger = logging.getLogger("phasesync")
 
@@ -92,6 +93,12 @@ INVERSE_ROUNDING = 1e-6
 #: must stay below ``level (1 - ROUNDING)``; LU with partial pivoting is backward stable
 #: to ``~ n eps``).
 ROUNDING = 1e-9
+#: Half-width (rad) of the interval :func:`probe` searches around an angle where a test
+#: failed, and the norms it measures there: on a 300-agent network with m = 3 the
+#: resonance that failed stayed at theta = 1.7298 from 0.95 to 1.0 times the gain, its
+#: half-width (2 % below the peak) 0.016 to 0.002 rad.
+PEAK_WIDTH = 0.02
+PEAK_EVALUATIONS = 16
 
 
 @dataclass(frozen=True)
@@ -558,20 +565,50 @@ def sweep(tf: LoopTransfer, level: float, max_centres: int = ARC_CENTRES,
     return HinfBracket(lower, level, _angle(w_low), centres, ARC_METHOD)
 
 
-def probe(tf: LoopTransfer, level: float, angles) -> tuple:
+def probe(tf: LoopTransfer, level: float, angles, width: float = 0.0,
+          evaluations: int = PEAK_EVALUATIONS) -> tuple:
     """Measure ``||T_jj(e^{j theta})||`` (SVD) at ``angles``: ``(bracket, lower, angle)``
     with ``bracket = [norm, inf]`` at the first angle whose norm comes within
     :data:`LEVEL_BAND` of ``level`` (the arc test fails there), else ``None``, and the
-    largest norm measured with its angle."""
+    largest norm measured with its angle.
+
+    With ``width > 0`` each angle is refined to a local maximum of the measured norm in
+    ``[theta - width, theta + width]`` (bounded Brent search, at most ``evaluations``
+    norms, stopped by the first one at the level): a resonance of the loop stays where
+    it was as the gain is lowered, and its peak sharpens as the gain grows, so a failed
+    test's angle measured alone misses the peak that moved by a fraction of its width.
+    """
+    from scipy.optimize import minimize_scalar
+
     lower, w_low = 0.0, 0.0
-    for theta in angles:
-        s = float(np.linalg.svd(tf.evaluate(theta), compute_uv=False)[0]) / (
-            1 + INVERSE_ROUNDING)
-        if s >= level * (1 - LEVEL_BAND):
+    for theta0 in angles:
+        seen: list = []
+
+        def minus_norm(theta: float, seen: list = seen) -> float:
+            s = float(np.linalg.svd(tf.evaluate(theta), compute_uv=False)[0]) / (
+                1 + INVERSE_ROUNDING)
+            seen.append((s, float(theta)))
+            if s >= level * (1 - LEVEL_BAND):
+                raise _LevelReached
+            return -s
+
+        try:
+            minus_norm(theta0)
+            if width > 0:
+                minimize_scalar(minus_norm, bounds=(theta0 - width, theta0 + width),
+                                method="bounded",
+                                options={"xatol": 1e-3 * width, "maxiter": evaluations})
+        except _LevelReached:
+            s, theta = seen[-1]
             return HinfBracket(s, math.inf, _angle(theta), 0, ARC_METHOD), s, theta
+        s, theta = max(seen)
         if s > lower:
-            lower, w_low = s, float(theta)
+            lower, w_low = s, theta
     return None, lower, w_low
+
+
+class _LevelReached(Exception):
+    """A measured norm reached the level (ends :func:`probe`'s search)."""
 
 
 def _second_order(coefs: NDArray, pows: NDArray) -> float:

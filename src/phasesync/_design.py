@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 
 from ._agents import mode_label
 from ._analysis import GraphAnalysis, analyze_graph
-from ._arcs import ARC_CENTRES, loop_transfer, probe, sweep
+from ._arcs import ARC_CENTRES, PEAK_WIDTH, loop_transfer, probe, sweep
 from ._clustering import ClusterCheck, Clustering
 from ._conditions import Conditions, evaluate_conditions
 from ._controllers import FIRController
@@ -342,6 +342,7 @@ class Certificate:
     lowered_from: float | None = None  # the search's eps, when the small gain needed less
     bound_at_fastest: float | None = None  # gamma ||T||_inf upper bound there
     halvings: int = 0  # gains tried below eps without a certificate (eps kept)
+    screened: bool = False  # the lower gains screened at the frequencies of failed tests
 
     @property
     def reason(self) -> str:
@@ -357,9 +358,11 @@ class Certificate:
         if self.small_gain is None or not self.small_gain.holds:
             return (f"lowered from eps = {self.lowered_from:.6g}{b} by halvings without reaching "
                     "a small-gain certificate")
+        how = (" (each gain screened at the frequencies where the frequency-arc test "
+               "had failed, the full test at the gain kept)" if self.screened else "")
         return (f"lowered from the fastest eps = {self.lowered_from:.6g}, where the small-gain "
                 f"bound does not certify{b}, to the fastest certified gain found by halving "
-                f"and {BISECT_STEPS} bisection steps")
+                f"and {BISECT_STEPS} bisection steps{how}")
 
     @property
     def synchronizes(self) -> bool:
@@ -966,7 +969,7 @@ def _norm_bytes(states: int, inputs: int) -> float:
 
 def _small_gain(network, side, ctrls, index, eps, gamma,
                 limit: int | None = None, injection_scale=None,
-                hints: dict | None = None) -> SmallGain:
+                hints: dict | None = None, screen: bool = False) -> SmallGain | None:
     """:class:`SmallGain` at gain ``eps``, one bound per component that has nonlinear
     parts (each limited to ``limit`` states, and to half the physical memory; ``None``:
     :data:`HINF_STATES`): a Hamiltonian bracket (:func:`phasesync._hinf.hinf_norm`) up to
@@ -975,8 +978,10 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
     arc instead of ``O(states^3)``; the supremum on the circle is the norm because
     :func:`certify` proves the loop stable at the same gain). ``injection_scale``: the
     output balance of ``side`` (the nonlinear parts' outputs are in the units as given,
-    :func:`phasesync._loop.small_gain_system`). ``hints``: per component, the angle
-    where an earlier arc test failed (measured first; updated here)."""
+    :func:`phasesync._loop.small_gain_system`). ``hints``: per component, the angles
+    where earlier arc tests failed (each refined to the local peak of the measured norm
+    first; updated here). ``screen``: only that measurement: the failed test it decides,
+    or ``None`` when no hinted peak reaches its level (nothing swept)."""
     limit = HINF_STATES if limit is None else limit
     hints = {} if hints is None else hints
     per_agent = _gammas(network)
@@ -1009,7 +1014,7 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
 
     levels = {j: LEVEL_FRACTION / float(per_agent[side.components[j]].max()) for j in arcs}
     transfers = {}
-    for j in arcs:
+    for j in (j for j in arcs if not screen or hints.get(j)):
         try:
             transfers[j] = loop_transfer(side, applied, index, j, injection_scale)
         except Exception as exc:  # noqa: BLE001 - a failed norm is a missing certificate
@@ -1018,18 +1023,21 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
     # a component that failed at the previous gain is measured there first: failing
     # again, it decides this gain (the others are not swept; a failed gain's result is
     # not kept by certify, which keeps the first, complete one)
-    for j in (j for j in arcs if j in hints):
+    for j in (j for j in arcs if hints.get(j)):
         try:
-            hb = probe(transfers[j], levels[j], (hints[j],))[0]
+            hb, _, where = probe(transfers[j], levels[j], hints[j], width=PEAK_WIDTH)
         except Exception:  # noqa: BLE001 - the sweep below reports it
             hb = None
         if hb is not None:
+            _add_hint(hints, j, where)
             J = side.components[j]
             t = ComponentGain(j, len(J), sizes[j], float(per_agent[J].max()), hb)
             return SmallGain(t.gamma, hb, False if t.gamma * hb.lower >= 1 else None, eps,
-                             f"component {j}: ||T_jj||_inf >= {hb.lower:.6g} where the "
-                             "test failed at the previous gain (the other components "
-                             "not tested at this gain)", per_component=(t,))
+                             f"component {j}: ||T_jj||_inf >= {hb.lower:.6g} near a "
+                             "frequency where the test failed at another gain (the other "
+                             "components not tested at this gain)", per_component=(t,))
+    if screen:
+        return None
 
     def arc_bound(j: int):
         logger.info("small gain: component %d (%d states, %d channels): frequency arcs "
@@ -1058,7 +1066,7 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
             return SmallGain(gamma, None, None, eps, f"component {j}: the frequency-arc "
                              f"sweep did not close in {ARC_CENTRES} arcs")
         if not np.isfinite(hb.upper):
-            hints[j] = hb.frequency
+            _add_hint(hints, j, hb.frequency)
         terms[j] = ComponentGain(j, len(J), sizes[j], float(per_agent[J].max()), hb)
     for j, J, (A, B, C, D, leak) in component_small_gain_systems(
             side, applied, index, residues, want - set(arcs), injection_scale):
@@ -1100,6 +1108,17 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
                      "bracket of ||T_jj||_inf straddles 1 / gamma_j", per_component=per)
 
 
+#: Angles kept per component where its arc test failed (the latest first).
+HINTS_KEPT = 6
+
+
+def _add_hint(hints: dict, j: int, theta: float) -> None:
+    """Keep ``theta`` first among component ``j``'s failed angles (one per peak: an
+    angle within :data:`PEAK_WIDTH` of it is replaced)."""
+    kept = [t for t in hints.get(j, ()) if abs(t - theta) > PEAK_WIDTH]
+    hints[j] = [float(theta), *kept][:HINTS_KEPT]
+
+
 def _lowering_helps(sg: SmallGain) -> bool:
     """A lower gain may certify: the test failed (``holds`` False) or was undecided with
     a bracket computed (not a size limit or a failed computation, which a gain does not
@@ -1132,11 +1151,22 @@ def certify(network: Network, side: AgentSide, groups, gain: GainChoice,
         return _small_gain(network, side, ctrls, index, e, gamma, small_gain_states,
                            injection_scale, hints)
 
+    def screen(e: float) -> bool:
+        """Not excluded by the hints: no hinted peak reaches its level at gain ``e``."""
+        return _small_gain(network, side, ctrls, index, e, gamma, small_gain_states,
+                           injection_scale, hints, screen=True) is None
+
     sg = small_gain_at(eps)
     if not _lowering_helps(sg):
         return Certificate(rad, sg, eps)
     bound0 = sg.bound if sg.bound is not None and np.isfinite(sg.bound) else None
     eps0, rad0, sg0 = eps, rad, sg
+    if hints:
+        found = _screened_gain(eps0, small_gain_at, screen, hints)
+        if found is not None:
+            e, sg = found
+            return Certificate(controller_radius(side, ctrls, index, e), sg, e, eps0,
+                               bound0, screened=True)
     tries = 0
     while _lowering_helps(sg) and tries < 12:
         eps *= 0.5
@@ -1162,6 +1192,51 @@ def certify(network: Network, side: AgentSide, groups, gain: GainChoice,
             hi = mid
     rad, sg, eps = best
     return Certificate(rad, sg, eps, eps0, bound0)
+
+
+#: Full small-gain tests the screened search runs before it leaves the gain to the
+#: search that tests every gain.
+SCREENED_TESTS = 4
+
+
+def _screened_gain(eps0: float, small_gain_at, screen, hints: dict):
+    """The largest certified gain below ``eps0`` with few full tests: ``(eps, SmallGain)``,
+    or ``None`` (the caller then tests every gain of its halvings and bisection).
+
+    The same halvings (at most 12) and :data:`BISECT_STEPS` bisection steps as
+    :func:`certify`'s search, but each gain is first screened (``screen``: the peaks
+    near the frequencies where arc tests failed, measured, at a fraction of a sweep's
+    cost); a screen at the level excludes the gain (a measured norm: the arc test fails
+    there), and the full test (:func:`_small_gain`) runs only at the gain the screened
+    search ends on, where it is the certificate. A full test that fails there adds its
+    frequency to ``hints``, and the search goes on below that gain; one that fails with
+    no new frequency (a failure the hints cannot screen: a Hamiltonian bracket, a failed
+    computation) or :data:`SCREENED_TESTS` failures end it (``None``).
+    """
+    hi = eps0  # not certified
+    for _ in range(SCREENED_TESTS):
+        a = hi
+        while True:
+            a *= 0.5
+            if a < eps0 / 2 ** 12:
+                return None
+            if screen(a):
+                break
+        b = min(2 * a, hi)
+        for _ in range(BISECT_STEPS):
+            mid = float(np.sqrt(a * b))
+            if screen(mid):
+                a = mid
+            else:
+                b = mid
+        known = sum(len(v) for v in hints.values())
+        sg = small_gain_at(a)
+        if sg.holds:
+            return a, sg
+        if not _lowering_helps(sg) or sum(len(v) for v in hints.values()) == known:
+            return None
+        hi = a
+    return None
 
 
 # -- the pipeline -------------------------------------------------------------------------
