@@ -29,6 +29,7 @@ import logging
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
+from typing import cast
 
 import numpy as np
 import scipy.sparse as sp
@@ -1148,8 +1149,8 @@ def certify(network: Network, side: AgentSide, groups, gain: GainChoice,
     hints: dict = {}  # where the arc tests failed, measured first at the next gain
 
     def small_gain_at(e: float) -> SmallGain:
-        return _small_gain(network, side, ctrls, index, e, gamma, small_gain_states,
-                           injection_scale, hints)
+        return cast(SmallGain, _small_gain(  # None only from a screen
+            network, side, ctrls, index, e, gamma, small_gain_states, injection_scale, hints))
 
     def screen(e: float) -> bool:
         """Not excluded by the hints: no hinted peak reaches its level at gain ``e``."""
