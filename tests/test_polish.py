@@ -135,3 +135,30 @@ def test_polish_basis_builds_only_the_touched_components(monkeypatch):
         e[p] = 1.0
         want = sla.block_diag(*[lp.A_b.toarray() for lp in loops(side, taps_of(e), index)])
         np.testing.assert_array_equal(basis[p].toarray(), want)
+
+
+def test_step_lp_matches_scipy_linprog_and_reports_infeasible():
+    # the SLP's LP on HiGHS directly: the optimum of scipy's linprog(method="highs") on
+    # random trust-region LPs (value to 1e-12, a feasible point), None when infeasible
+    from scipy.optimize import linprog
+
+    from phasesync._polish import _StepLP
+
+    rng = np.random.default_rng(5)
+    lp = _StepLP()
+    for trial in range(20):
+        d, m = int(rng.integers(2, 30)), int(rng.integers(1, 25))
+        c = np.zeros(d + 1)
+        c[-1] = 1.0
+        A = np.hstack([rng.standard_normal((m, d)), -np.ones((m, 1))])
+        b = -rng.uniform(0.5, 1.0, m)
+        box = np.append(np.full(d, rng.uniform(1e-4, 0.5)), np.inf)
+        x = lp.solve(c, A, b, -box, box)
+        ref = linprog(c, A_ub=A, b_ub=b, bounds=list(zip(-box, box)), method="highs",
+                      options={"presolve": False})
+        assert ref.status == 0 and x is not None
+        assert x[-1] == pytest.approx(ref.fun, abs=1e-12)
+        assert np.all(A @ x <= b + 1e-9) and np.all(np.abs(x[:d]) <= box[:d] + 1e-12)
+    # x_0 <= -1 and x_0 >= 0: infeasible
+    assert lp.solve(np.array([1.0]), np.array([[1.0]]), np.array([-1.0]), np.zeros(1),
+                    np.ones(1)) is None

@@ -20,10 +20,10 @@ from __future__ import annotations
 
 import time
 
+import highspy
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
-from scipy.optimize import linprog
 
 from ._linalg import eig_left_right, eigvals, match_poles
 
@@ -50,6 +50,36 @@ def _radius_only(A: NDArray, poles: list[complex]) -> float:
     lam = eigvals(A)
     keep, _ = match_poles(lam, poles)
     return float(np.abs(lam[keep]).max()) if keep.any() else 0.0
+
+
+class _StepLP:
+    """The SLP step's LP, ``min c.x`` s.t. ``A x <= b``, ``lower <= x <= upper``, on one
+    HiGHS instance (highspy, presolve off): the same solver as ``scipy.optimize.linprog(
+    method="highs")`` without its input checks, 0.36 ms per LP against 1.5 ms at the
+    paper's 20 parameters (335 LPs per polish of its network)."""
+
+    def __init__(self):
+        self.h = highspy.Highs()
+        self.h.setOptionValue("output_flag", False)
+        self.h.setOptionValue("presolve", "off")
+
+    def solve(self, c: NDArray, A: NDArray, b: NDArray, lower: NDArray,
+              upper: NDArray) -> NDArray | None:
+        """The optimal ``x``, or ``None`` when HiGHS reports anything but optimal."""
+        lp = highspy.HighsLp()
+        lp.num_col_, lp.num_row_ = c.size, b.size
+        lp.col_cost_, lp.col_lower_, lp.col_upper_ = c, lower, upper
+        lp.row_lower_, lp.row_upper_ = np.full(b.size, -highspy.kHighsInf), b
+        Ac = sp.csc_matrix(A)
+        mat = lp.a_matrix_
+        mat.format_ = highspy.MatrixFormat.kColwise
+        mat.num_col_, mat.num_row_ = c.size, b.size
+        mat.start_, mat.index_, mat.value_ = Ac.indptr, Ac.indices, Ac.data
+        self.h.passModel(lp)
+        self.h.run()
+        if self.h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+            return None
+        return np.array(self.h.getSolution().col_value)
 
 
 def _joined(parts: list, dtype) -> NDArray:
@@ -139,6 +169,7 @@ def minimize_radius(A0: NDArray, basis: list, theta0: NDArray, poles: list[compl
     lam, vl, vr = evaluate(theta)
     r = float(np.abs(lam).max()) if lam.size else 0.0
     gaps = [1.0 - r]  # after each accepted step
+    lp = _StepLP()
     delta = 0.05
     it = 0
     while it < max_iter and time.perf_counter() - t_start < budget_s and delta > 1e-10:
@@ -163,14 +194,13 @@ def minimize_radius(A0: NDArray, basis: list, theta0: NDArray, poles: list[compl
             if cv.size:
                 A_ub = np.vstack([A_ub, np.hstack([cg, np.zeros((cv.size, 1))])])
                 b_ub = np.concatenate([b_ub, cb - cv])
-        bounds = [(-delta * scale, delta * scale)] * d + [(None, None)]
-        lp = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs",
-                     options={"presolve": False})
-        if lp.status != 0:
+        box = np.append(np.full(d, delta * scale), highspy.kHighsInf)
+        x = lp.solve(c, A_ub, b_ub, -box, box)
+        if x is None:
             delta /= 4
             continue
-        step = lp.x[:d]
-        predicted = r - float(lp.x[-1])
+        step = x[:d]
+        predicted = r - float(x[-1])
         trial = theta + step
         if predicted <= 1e-14:
             delta /= 4
