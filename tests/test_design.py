@@ -45,6 +45,64 @@ def test_interpolation_conditions(seed):
         interpolate_fir(om, al, n_taps=4)
 
 
+ILL_CONDITIONED = """
+[network]
+name = "ill"
+[graph]
+edges = [[0, 1, 1.0], [1, 0, 2.0], [1, 2, 1.5]]
+[[agents]]
+name = "a"
+[agents.persistent]
+form = "residues"
+[[agents.persistent.modes]]
+omega = 0.0
+residue = [[1.0, 0.0], [0.0, 1e-9]]
+[[agents.persistent.modes]]
+omega = 0.7853981633974483
+residue = { re = [[1.0, 0.0], [0.0, 1.0]], im = [[0.5, 0.0], [0.0, 0.5]] }
+[[agents]]
+name = "b"
+[agents.persistent]
+form = "residues"
+[[agents.persistent.modes]]
+omega = 0.0
+residue = [[2.0, 0.0], [0.1, 1.0]]
+[[agents.persistent.modes]]
+omega = 0.7853981633974483
+residue = { re = [[1.0, 0.3], [0.0, 1.0]], im = [[0.2, 0.0], [0.0, 0.5]] }
+[[agents]]
+name = "c"
+[agents.persistent]
+form = "residues"
+[[agents.persistent.modes]]
+omega = 0.0
+residue = [[1.5, 0.0], [0.0, 1.5]]
+[[agents.persistent.modes]]
+omega = 0.7853981633974483
+residue = { re = [[1.2, 0.0], [0.1, 0.9]], im = [[0.3, 0.1], [0.0, 0.2]] }
+"""
+
+
+def test_interpolation_of_aligners_of_very_different_sizes(tmp_path, capsys):
+    # a residue of condition 1e9 asks for an aligner 1e9 times another's: the FIR meets
+    # every target to 1e-8 of the largest (the solve's accuracy), and the design of such a
+    # network runs to its outcome (exit 1 here: it does not synchronize), not to a
+    # "bad input" exit 2 from the interpolation check
+    om = [0.0, np.pi / 4]
+    al = {0.0: np.diag([1.0, 1e9]), np.pi / 4: np.eye(2) * (1 + 0.5j)}
+    K = interpolate_fir(om, al)
+    for w in om:
+        p = np.exp(1j * w)
+        assert np.abs(K.evaluate(p) - p * al[w]).max() <= 1e-8 * 1e9
+    spec = tmp_path / "ill.toml"
+    spec.write_text(ILL_CONDITIONED)
+    rc = main(["design", str(spec), "--out", str(tmp_path / "out"), "--no-figures"])
+    err = capsys.readouterr().err
+    assert rc == 1 and "error" not in err
+    data = json.loads((tmp_path / "out" / "design.json").read_text())
+    assert data["outcome"] != "certified"
+
+
 def test_paper_design_certificates(paper_design):
     d = paper_design
     assert d.outcome is Outcome.CERTIFIED and d.architecture == "uniform"

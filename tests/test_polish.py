@@ -146,7 +146,7 @@ def test_step_lp_matches_scipy_linprog_and_reports_infeasible():
 
     rng = np.random.default_rng(5)
     lp = _StepLP()
-    for trial in range(20):
+    for _ in range(20):
         d, m = int(rng.integers(2, 30)), int(rng.integers(1, 25))
         c = np.zeros(d + 1)
         c[-1] = 1.0
@@ -154,7 +154,7 @@ def test_step_lp_matches_scipy_linprog_and_reports_infeasible():
         b = -rng.uniform(0.5, 1.0, m)
         box = np.append(np.full(d, rng.uniform(1e-4, 0.5)), np.inf)
         x = lp.solve(c, A, b, -box, box)
-        ref = linprog(c, A_ub=A, b_ub=b, bounds=list(zip(-box, box)), method="highs",
+        ref = linprog(c, A_ub=A, b_ub=b, bounds=list(zip(-box, box, strict=True)), method="highs",
                       options={"presolve": False})
         assert ref.status == 0 and x is not None
         assert x[-1] == pytest.approx(ref.fun, abs=1e-12)

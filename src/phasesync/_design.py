@@ -61,7 +61,7 @@ from ._simulate import SimulationResult, simulate
 from ._threads import blas_single_thread, single_threaded, threads_now
 from ._tolerances import is_real_mode
 from ._units import OutputBalance, UnitScaling, output_balance, unit_scaling
-from .errors import DesignError
+from .errors import DesignError, SolverError
 
 __all__ = ["interpolate_fir", "ConditionReport", "AlignerChoice", "GainChoice",
            "ComponentGain", "SmallGain", "Certificate", "Design", "design", "check_conditions",
@@ -187,9 +187,17 @@ def interpolate_fir(omegas, aligners: dict, n_taps: int | None = None) -> FIRCon
     if np.abs(C.imag).max() > 1e-8 * max(1.0, np.abs(C).max()):
         raise DesignError("interpolation produced complex taps (nodes not conjugate-closed)")
     fir = FIRController(C.real)
+    # the solve's error is relative to the largest target: aligners of very different
+    # sizes across the modes (a residue of condition 1e9 asks for an aligner 1e9 times
+    # another's) meet the small ones to 1e-8 of the largest, not of their own size
+    scale = max(1.0, float(np.abs(T).max()))
     for zi, Ti in zip(z, T, strict=True):
-        if np.abs(fir.evaluate(zi) - Ti).max() > 1e-8 * max(1.0, np.abs(Ti).max()):
-            raise DesignError("interpolation check failed")
+        err = float(np.abs(fir.evaluate(zi) - Ti).max())
+        if err > 1e-8 * scale:
+            raise SolverError(
+                f"FIR interpolation of the aligners: the controller misses its target at "
+                f"the mode {mode_label(abs(float(np.angle(zi))))} by {err:.3g} (targets up to "
+                f"{scale:.3g}; {nt} taps)")
     return fir
 
 
