@@ -452,3 +452,16 @@ def test_subnormal_weights_are_refused_where_they_are_given(tmp_path, capsys):
         err = capsys.readouterr().err
         assert "graph.edges[2]" in err and "smallest normal double" in err
         assert err.count("\n") == 1
+
+
+def test_design_summary_line_shortens_long_lists(tmp_path, capsys):
+    # a 15-agent tree has 15 components: the summary shows ten sizes and phases and the
+    # count, not every one (a 300-agent tree printed 600 numbers on one line)
+    spec = tmp_path / "tree.toml"
+    assert main(["generate", "15", "--family", "tree", "--seed", "2", "--out", str(spec)]) == 0
+    capsys.readouterr()
+    assert main(["design", str(spec), "--out", str(tmp_path / "o"), "--no-figures",
+                 "--no-search"]) == 0
+    line = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("network"))
+    assert line.count("... 15 in all]") == 2
+    assert "[1, 1, 1, 1, 1, 1, 1, 1, 1, 1, ... 15 in all]" in line

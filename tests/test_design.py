@@ -631,3 +631,47 @@ def test_component_loops_build_the_agents_blocks_once():
     other = dataclasses.replace(side, components=[np.arange(net.n)])
     assert other._agent_blocks == {} and component_loops(other, ctrls, index)[0].size == \
         sum(lp.size for lp in first)
+
+
+def test_aligned_ranges_figure_shows_the_least_margins_when_there_are_many(
+        quick_paper_design, tmp_path, monkeypatch):
+    # one panel per (mode, controller) up to MAX_RANGE_PANELS (a 4C design of 173
+    # controllers drew 346 panels, 46400 pixels tall): above it the least margins to the
+    # allowed sector, the title saying how many of how many
+    from phasesync import _plots, _report
+
+    seen = {}
+    orig = _plots.plot_aligned_ranges
+
+    def spy(panels, path=None, of=None):
+        seen.update(panels=panels, of=of)
+        return orig(panels, path, of)
+
+    monkeypatch.setattr(_plots, "plot_aligned_ranges", spy)
+    _report.write_outputs(quick_paper_design, tmp_path / "all")
+    full = seen["panels"]
+    assert len(full) == 2 and seen["of"] == 2
+    monkeypatch.setattr(_report, "MAX_RANGE_PANELS", 1)
+    _report.write_outputs(quick_paper_design, tmp_path / "one")
+    (kept,) = seen["panels"]
+    assert seen["of"] == 2
+    assert kept["beta"] - kept["max_phase"] == min(p["beta"] - p["max_phase"] for p in full)
+    fig = orig(seen["panels"], None, 2)
+    assert "1 of 2 (mode, controller) panels" in fig._suptitle.get_text()
+
+
+def test_api_arguments_checked_with_the_projects_errors():
+    # bad arguments from Python get phasesync's errors naming the argument, not numpy's
+    # or an AttributeError; a network name follows the loader's rules (dumps load back)
+    net = random_network(5, components=1, seed=0)
+    with pytest.raises(errors.PhaseSyncError, match="chords"):
+        random_network(5, chords=-1)
+    with pytest.raises(errors.DesignError, match="seed"):
+        design(net, seed=-1)
+    with pytest.raises(errors.DesignError, match="simulate_steps"):
+        design(net, simulate_steps=-5)
+    with pytest.raises(errors.DesignError, match="takes a Network.*load_network"):
+        design("spec.toml")
+    for bad in (" x", "a\u200bb", "x" * 300):
+        with pytest.raises(errors.SpecError, match="network.name"):
+            random_network(5, name=bad)

@@ -203,8 +203,8 @@ def _cmd_design(args) -> int:
                  "" if args.no_figures else " and figures", args.out)
         paths = write_outputs(d, args.out, figures=not args.no_figures, inputs=inputs)
     print(f"network {net.name!r}: {net.n} agents, components "
-          f"{[len(c) for c in d.analysis.components]} agents each, essential phases "
-          f"{[round(x, 6) for x in d.analysis.essential_phases]}")
+          f"{_head([len(c) for c in d.analysis.components])} agents each, essential "
+          f"phases {_head([round(x, 6) for x in d.analysis.essential_phases])}")
     if d.conditions.clustering is not None:
         cl = d.conditions.clustering
         print(f"4C clusters found automatically: {cl.n_controllers} controller(s) for the 4C "
@@ -328,6 +328,13 @@ def build_parser() -> argparse.ArgumentParser:
     add_sweep_parser(sub)
     p.set_defaults(parser=p)
     return p
+
+
+def _head(items: list, shown: int = 10) -> str:
+    """A list for the summary line: the first ``shown`` items and how many in all."""
+    if len(items) <= shown:
+        return str(items)
+    return str(items[:shown])[:-1] + f", ... {len(items)} in all]"
 
 
 def _line(msg) -> str:

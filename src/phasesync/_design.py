@@ -26,6 +26,7 @@
 from __future__ import annotations
 
 import logging
+import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
@@ -61,6 +62,7 @@ from ._simulate import SimulationResult, simulate
 from ._threads import blas_single_thread, single_threaded, threads_now
 from ._tolerances import is_real_mode
 from ._units import OutputBalance, UnitScaling, output_balance, unit_scaling
+from ._validate import as_count
 from .errors import DesignError, SolverError
 
 __all__ = ["interpolate_fir", "ConditionReport", "AlignerChoice", "GainChoice",
@@ -1270,7 +1272,8 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
         Try several aligner kinds and FIR lengths (``False``: one balanced candidate and a
         coarse gain search, faster).
     simulate_steps : int, optional
-        Length of the simulations (default ``min(20000, max(200, 3 * settling))``).
+        Length of the simulations (``None`` or ``0``: the default ``min(20000, max(200,
+        3 * settling))``).
     seed : int
         Seed of the simulations' initial states.
     throw : bool
@@ -1300,9 +1303,16 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
             return design(network, architecture, clusters, tol, search, simulate_steps, seed,
                           throw, reference, progress=False,
                           small_gain_states=small_gain_states)
+    if not isinstance(network, Network):
+        hint = (" (load a spec first: phasesync.load_network(path))"
+                if isinstance(network, (str, os.PathLike)) else "")
+        raise DesignError(f"design() takes a Network; got {type(network).__name__}{hint}")
     if architecture not in ("auto", "uniform", "component", "4c"):
         raise DesignError(f"unknown architecture {architecture!r}; use auto, uniform, "
                           "component or 4c")
+    seed = as_count(seed, "seed", low=0, error=DesignError)
+    if simulate_steps is not None:
+        simulate_steps = as_count(simulate_steps, "simulate_steps", low=0, error=DesignError)
     if small_gain_states is not None and (isinstance(small_gain_states, bool) or not isinstance(
             small_gain_states, (int, np.integer)) or small_gain_states < 1):
         raise DesignError(f"small_gain_states must be a positive integer; got "

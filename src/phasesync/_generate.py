@@ -234,6 +234,12 @@ def random_graph(n: int, family: str = "ring_chords", components: int = 1, seed=
         ``u -> v`` with weight ``w`` (``v`` receives from ``u``), 0-based agents.
     """
     rng = as_rng(seed)
+    chords = as_count(chords, "chords", low=0)
+    k = as_count(k, "k", low=1)
+    if p is not None and not (isinstance(p, (int, float)) and 0 <= p <= 1):
+        raise PhaseSyncError(f"p (edge probability) must be in [0, 1]; got {p!r}")
+    if not (isinstance(upstream, (int, float)) and 0 <= upstream <= 1):
+        raise PhaseSyncError(f"upstream must be a fraction in [0, 1]; got {upstream!r}")
     lo, hi = weights
     if not (0 < lo <= hi) or not np.isfinite(hi):
         raise PhaseSyncError(f"weights must satisfy 0 < low <= high < inf; got {weights}")

@@ -78,6 +78,7 @@ class Network:
         if not agents:
             raise PhaseSyncError("a network needs at least one agent")
         _check_names(agents)
+        check_name(self.name, "network.name")  # as the loader does: dumps load back
         import networkx as nx
 
         if isinstance(self.L, nx.Graph):

@@ -229,7 +229,7 @@ def plot_graph(L, components, path=None, names=None, max_labels: int = 30):
     return _save(fig, path)
 
 
-def plot_aligned_ranges(panels, path=None):
+def plot_aligned_ranges(panels, path=None, of: int | None = None):
     """Numerical ranges of aligned residues ``N_li K_l`` against the allowed sector.
 
     Segments and points (Hermitian-like or scalar residues) are drawn as lines and
@@ -241,6 +241,9 @@ def plot_aligned_ranges(panels, path=None):
     panels : list of dict
         Each with ``title``, ``matrices`` (list of (label, matrix)), ``beta`` (the
         allowed half-angle ``pi/2 - phi_ess``) and optionally ``max_phase``.
+    of : int, optional
+        The number of panels there were, when ``panels`` shows a selection (said in
+        the title).
     """
     from ._phase import numerical_range
 
@@ -248,8 +251,14 @@ def plot_aligned_ranges(panels, path=None):
     k = len(panels)
     cols = min(k, 3)
     rows = int(np.ceil(k / cols))
+    title = ("Numerical ranges of aligned residues N K; dashed: allowed sector, dotted: "
+             "largest phase, dots: eigenvalues")
+    if of is not None and of > k:
+        title += f"\n{k} of {of} (mode, controller) panels: those of least margin"
     fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 4.0 * rows), squeeze=False)
-    fig.subplots_adjust(**_margins(fig, left=0.6, top=0.7, wspace=0.3, hspace=0.35))
+    # the panel titles below the figure's (one or two lines)
+    fig.subplots_adjust(**_margins(fig, left=0.6, top=0.75 + 0.15 * title.count("\n"),
+                                   wspace=0.3, hspace=0.35))
     cmap = plt.get_cmap("tab10")
     for ax, pan in zip(axes.ravel(), panels, strict=False):
         rmax = 0.0
@@ -285,6 +294,5 @@ def plot_aligned_ranges(panels, path=None):
         ax.legend(fontsize=6, loc="upper left")
     for ax in axes.ravel()[k:]:
         ax.axis("off")
-    fig.suptitle("Numerical ranges of aligned residues N K; dashed: allowed sector, dotted: "
-                 "largest phase, dots: eigenvalues", fontsize=9)
+    fig.suptitle(title, fontsize=9)
     return _save(fig, path)

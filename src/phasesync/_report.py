@@ -363,6 +363,11 @@ def report_markdown(d: Design, figures: dict) -> str:
     return "\n".join(L) + "\n"
 
 
+#: Panels of ``aligned_ranges.png`` at most (one per mode and controller: a 4C design of
+#: 173 controllers drew 346 panels, 1320 x 46400 pixels in 46 s); the least margins shown.
+MAX_RANGE_PANELS = 12
+
+
 def write_outputs(d: Design, out_dir, figures: bool = True, inputs=()) -> dict:
     """Write design.json, report.md and the figures to ``out_dir``; return the paths.
 
@@ -395,8 +400,14 @@ def _write_all(d: Design, out: Path, figures: bool) -> dict:
                                             for i in grp.agents[:20]],
                                "beta": np.pi / 2 - grp.phi_ess,
                                "max_phase": al.max_phase[(w, g)]})
+        shown = panels
+        if len(panels) > MAX_RANGE_PANELS:  # the least margin to the allowed sector
+            shown = sorted(panels, key=lambda p: p["beta"] - (
+                np.inf if p["max_phase"] is None else p["max_phase"]))[
+                :MAX_RANGE_PANELS]
         figs["aligned numerical ranges"] = out / "aligned_ranges.png"
-        plots.plot_aligned_ranges(panels, figs["aligned numerical ranges"])
+        plots.plot_aligned_ranges(shown, figs["aligned numerical ranges"],
+                                  of=len(panels))
         for k in range(d.network.m):
             key = f"trajectories of output {k + 1} (nonlinear network)"
             figs[key] = out / f"trajectories_output{k + 1}.png"
