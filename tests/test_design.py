@@ -675,3 +675,21 @@ def test_api_arguments_checked_with_the_projects_errors():
     for bad in (" x", "a\u200bb", "x" * 300):
         with pytest.raises(errors.SpecError, match="network.name"):
             random_network(5, name=bad)
+
+
+def test_report_says_where_the_initial_states_came_from():
+    # the spec's x0 (every agent, or some and the seed for the others), or the seed
+    from phasesync._report import report_markdown
+
+    net = random_network(4, components=1, seed=0)
+
+    def line(agents):
+        d = design(Network(agents, net.L, name="x0net"), search=False)
+        return next(x for x in report_markdown(d, {}).splitlines() if "initial states" in x)
+
+    some = [dataclasses.replace(a, x0=np.full(6, 0.1)) if i < 2 else a
+            for i, a in enumerate(net.agents)]
+    every = [dataclasses.replace(a, x0=np.full(6, 0.1)) for a in net.agents]
+    assert "from seed 0)" in line(list(net.agents))
+    assert "from the spec's x0 for 2 agents, seed 0 for the others)" in line(some)
+    assert "from the spec's x0)" in line(every)

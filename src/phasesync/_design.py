@@ -1011,8 +1011,9 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
             why = (f"it needs about {need / 2 ** 30:.0f} GiB, more than half this "
                    "machine's memory")
         else:
+            per = " (50 arcs; near the level, hundreds)" if _uses_arcs(n) else ""
             why = (f"limit {limit} per component: about {_norm_seconds(n, ios[j]):.2g} s "
-                   "per norm here; `--small-gain-states` or "
+                   f"per norm here{per}; `--small-gain-states` or "
                    "`design(small_gain_states=...)` lifts it")
         return SmallGain(gamma, None, None, eps,
                          f"not computed: component {j} ({len(side.components[j])} agents) "
@@ -1052,8 +1053,9 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
 
     def arc_bound(j: int):
         logger.info("small gain: component %d (%d states, %d channels): frequency arcs "
-                    "at gamma_j ||T_jj||_inf < %g (about %.0f s)", j, sizes[j], ios[j],
-                    LEVEL_FRACTION, _norm_seconds(sizes[j], ios[j]))
+                    "at gamma_j ||T_jj||_inf < %g (about %.2g s per 50 arcs; a norm near "
+                    "the level needs hundreds)", j, sizes[j], ios[j], LEVEL_FRACTION,
+                    _norm_seconds(sizes[j], ios[j]))
         try:  # (a hint was measured above)
             return sweep(transfers[j], levels[j], probes=(np.pi,))
         except Exception as exc:  # noqa: BLE001 - a failed norm is a missing certificate

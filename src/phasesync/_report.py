@@ -332,8 +332,11 @@ def report_markdown(d: Design, figures: dict) -> str:
                                         if t.hinf.method == ARC_METHOD else "")))
     else:
         L.append(f"- small-gain certificate: {sg.reason}")
+    given = sum(a.x0 is not None for a in d.network.agents)
+    start = (f"seed {d.seed}" if not given else "the spec's x0" if given == d.network.n
+             else f"the spec's x0 for {given} agents, seed {d.seed} for the others")
     L.append(f"- nonlinear simulation ({int(sim.steps[-1]) + 1} steps, initial states from "
-             f"seed {d.seed}): synchronized: {_yes(sim.synchronized)}"
+             f"{start}): synchronized: {_yes(sim.synchronized)}"
              + (f"; relative disagreement <= {sim.sync_tol:g} from step {sim.sync_step} on"
                 if sim.sync_step is not None else
                 f"; the outputs left the floating-point range at step {sim.overflow}"
