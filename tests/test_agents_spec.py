@@ -161,3 +161,9 @@ def test_bad_spec_gives_its_own_clear_error(path):
     assert expect in msg, msg
     assert str(path) in msg  # names the file
     assert "\n" not in msg  # one line
+
+
+def test_residues_of_one_agent_of_different_sizes_name_both_modes():
+    with pytest.raises(errors.AgentError, match=r"modes\[1\]\.residue: is \(2, 2\) but "
+                       r"modes\[0\]\.residue is \(1, 1\)"):
+        PersistentPart.from_residues({0.0: [[1.0]], 1.0: np.eye(2) * (1 + 1j)}, name="b")

@@ -483,6 +483,8 @@ def test_aligner_that_fails_its_recheck_is_a_failed_design(monkeypatch, tmp_path
     d = design(net, search=False, throw=False)
     assert d.outcome is ps.Outcome.FAILED and d.gain is None
     assert "has phase 3.141593" in d.message and d.conditions.chosen is not None
+    assert "its condition holds, but no aligner passed the recheck" in d.message
+    assert "a residue of condition" not in d.message  # the paper's are well conditioned
     with pytest.raises(errors.DesignError, match="has phase"):
         design(net, search=False)
     rc = main(["design", "--out", str(tmp_path), "--no-search"])
@@ -693,3 +695,38 @@ def test_report_says_where_the_initial_states_came_from():
     assert "from seed 0)" in line(list(net.agents))
     assert "from the spec's x0 for 2 agents, seed 0 for the others)" in line(some)
     assert "from the spec's x0)" in line(every)
+
+
+def test_auto_designs_finer_architectures_when_the_first_is_too_slow():
+    # one agent's outputs 1e12 times the others' (in its own units): the uniform
+    # condition holds but its design settles in ~1e13 steps; auto then designs the finer
+    # architectures and keeps the fastest (here one controller per component, 60 steps),
+    # saying why; a network whose first design is fast keeps it (the paper's: uniform)
+    w = np.pi / 4
+    res = {"a": ([[1.0, 0.2], [0.0, 1.0]], np.eye(2) * (1 + 0.5j)),
+           "b": (1e12 * np.array([[2.0, 0.0], [0.1, 1.0]]),
+                 1e12 * np.array([[1.0 + 0.2j, 0.3], [0.0, 1.0 + 0.5j]])),
+           "c": ([[1.5, 0.0], [0.0, 1.5]], np.array([[1.2 + 0.3j, 0.1j], [0.1, 0.9 + 0.2j]]))}
+    agents = [Agent(k, PersistentPart.from_residues({0.0: np.asarray(a), w: b}))
+              for k, (a, b) in res.items()]
+    from phasesync._graph import adjacency_from_edges
+
+    L = laplacian_matrix(adjacency_from_edges([(0, 1, 1.0), (1, 0, 2.0), (1, 2, 1.5)], n=3))
+    net = Network(agents, L, name="one-agent-in-other-units")
+    from phasesync._design import SLOW_RADIUS
+
+    uniform = design(net, architecture="uniform", simulate_steps=50)
+    assert uniform.radius > SLOW_RADIUS
+    d = design(net, simulate_steps=50)
+    assert d.architecture != "uniform" and d.radius < 0.95
+    assert d.outcome is Outcome.CERTIFIED
+    assert "converges too slowly" in d.conditions.reason and "auto:" in d.message
+
+
+def test_usefulness_warning_says_the_simulation_was_shorter_than_settling():
+    from phasesync._report import usefulness_warning
+
+    d = design(paper_network(), search=False, simulate_steps=20)
+    assert not d.simulation.synchronized and d.settling > 20
+    warn = usefulness_warning(d)
+    assert f"within its 20 steps, fewer than the settling time ({d.settling:.0f} steps)" in warn

@@ -260,7 +260,8 @@ class PersistentPart:
             if m is None:
                 m = Nm.shape[0]
             elif Nm.shape[0] != m:
-                raise AgentError(f"{name}: modes[{k}].residue: is {Nm.shape}, expected ({m}, {m})")
+                raise AgentError(f"{name}: modes[{k}].residue: is {Nm.shape} but modes[0]."
+                                 f"residue is ({m}, {m}) (an agent's residues share one size)")
             real_pole = is_real_mode(w)
             if real_pole and np.any(np.abs(Nm.imag) > 0):
                 raise AgentError(f"{name}: modes[{k}].residue: the residue at "

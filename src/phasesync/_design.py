@@ -1319,6 +1319,60 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
             small_gain_states, (int, np.integer)) or small_gain_states < 1):
         raise DesignError(f"small_gain_states must be a positive integer; got "
                           f"{small_gain_states!r}")
+    d = _pipeline(network, architecture, clusters, tol, search, simulate_steps, seed, throw,
+                  reference, small_gain_states)
+    if architecture != "auto" or d.gain is None or not _too_slow(d.radius):
+        return d
+    # "auto" took the first architecture whose condition holds; its design converges too
+    # slowly to be of use (one agent's outputs 1e12 times the others' gave r = 1 - 5e-14
+    # with one controller, 0.89 with 4C): the finer architectures are designed too, and
+    # the fastest kept
+    order = ["uniform", "component", "4c"]
+    first = d.conditions.chosen.architecture
+    for arch in order[order.index(first) + 1:]:
+        if any(c.architecture == arch and not c.holds for c in d.conditions.all):
+            continue  # evaluated for the report and fails (4C without labels is not)
+        slow = _radius_text(d.radius)
+        logger.info("the %s design converges very slowly (r = %s): designing %s too",
+                    first, slow, arch)
+        other = _pipeline(network, arch, clusters, tol, search, simulate_steps, seed, False,
+                          reference, small_gain_states)
+        if other.gain is not None and (_rank(other.outcome), -other.radius) > (
+                _rank(d.outcome), -d.radius):
+            why = (f"auto: {first} is the first architecture whose condition is certified, "
+                   f"but its design converges too slowly (r = {slow}); {arch}'s condition "
+                   "holds too and its design is faster")
+            d = replace(other, conditions=replace(other.conditions, reason=why),
+                        message=other.message + f" (auto: the {first} design converged "
+                        f"more slowly, r = {slow})")
+        if not _too_slow(d.radius):
+            break
+    return d
+
+
+def _radius_text(r: float) -> str:
+    """A spectral radius near 1 as ``1 - gap`` (``0.9999999999999`` reads as 1)."""
+    return f"1 - {1 - r:.3g}" if 0.9999 < r < 1 else f"{r:.6g}"
+
+
+#: A design with a larger spectral radius (1000-fold in over 6.9e4 steps) is too slow to
+#: be of use: ``auto`` then designs the finer architectures too.
+SLOW_RADIUS = 0.9999
+
+
+def _too_slow(radius: float) -> bool:
+    return bool(radius > SLOW_RADIUS)
+
+
+def _rank(outcome: Outcome) -> int:
+    """Outcomes ordered for ``auto``'s choice: certified, then linear only, then failed."""
+    return {Outcome.CERTIFIED: 2, Outcome.NOT_CERTIFIED: 1}.get(outcome, 0)
+
+
+def _pipeline(network: Network, architecture: str, clusters, tol: float, search: bool,
+              simulate_steps: int | None, seed: int, throw: bool, reference,
+              small_gain_states: int | None) -> Design:
+    """:func:`design` for one architecture request (arguments checked)."""
     times = {}
     t0 = time.perf_counter()
     given = network
@@ -1357,7 +1411,12 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
         # the sector): a failed design, not an exception, when throw is False
         if throw:
             raise
-        msg = f"{chosen.architecture}: {exc}"
+        worst = max(float(np.linalg.cond(network.agents[i].persistent.residue(w)))
+                    for w in network.omegas for i in range(network.n))
+        msg = (f"{chosen.architecture}: its condition holds, but no aligner passed the "
+               f"recheck of its phases: {exc}" + (
+                   f" (a residue of condition {worst:.2g}: rounding at that scale)"
+                   if worst > 1e8 else ""))
         return Design(given, analysis, cond, None, None, None, None, None, Outcome.FAILED,
                       msg, times, None, seed, scaling, search,
                       outputs)

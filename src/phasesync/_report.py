@@ -192,8 +192,11 @@ def usefulness_warning(d: Design) -> str | None:
         why.append(f"the nonlinear simulation overflowed at step {sim.overflow} (outputs "
                    "beyond the floating-point range: initial states too large)")
     elif sim is not None and not sim.synchronized:
-        why.append("the nonlinear simulation did not synchronize within its "
-                   f"{int(sim.steps[-1]) + 1} steps")
+        steps = int(sim.steps[-1]) + 1
+        why.append(f"the nonlinear simulation did not synchronize within its {steps} steps"
+                   + (f", fewer than the settling time ({d.settling:.0f} steps"
+                      + ("; the default length is capped at 20000)" if steps == 20000
+                         else ")") if d.settling > steps else ""))
     if not why:
         return None
     hint = (" The design ran without the aligner search (--no-search), which can cost orders "
