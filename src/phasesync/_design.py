@@ -1011,9 +1011,9 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
             why = (f"it needs about {need / 2 ** 30:.0f} GiB, more than half this "
                    "machine's memory")
         else:
-            per = " (50 arcs; near the level, hundreds)" if _uses_arcs(n) else ""
+            arcs_note = " (50 arcs; near the level, hundreds)" if _uses_arcs(n) else ""
             why = (f"limit {limit} per component: about {_norm_seconds(n, ios[j]):.2g} s "
-                   f"per norm here{per}; `--small-gain-states` or "
+                   f"per norm here{arcs_note}; `--small-gain-states` or "
                    "`design(small_gain_states=...)` lifts it")
         return SmallGain(gamma, None, None, eps,
                          f"not computed: component {j} ({len(side.components[j])} agents) "
