@@ -1321,14 +1321,15 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
                           f"{small_gain_states!r}")
     d = _pipeline(network, architecture, clusters, tol, search, simulate_steps, seed, throw,
                   reference, small_gain_states)
-    if architecture != "auto" or d.gain is None or not _too_slow(d.radius):
+    chosen = d.conditions.chosen
+    if architecture != "auto" or chosen is None or d.gain is None or not _too_slow(d.radius):
         return d
     # "auto" took the first architecture whose condition holds; its design converges too
     # slowly to be of use (one agent's outputs 1e12 times the others' gave r = 1 - 5e-14
     # with one controller, 0.89 with 4C): the finer architectures are designed too, and
     # the fastest kept
     order = ["uniform", "component", "4c"]
-    first = d.conditions.chosen.architecture
+    first = chosen.architecture
     for arch in order[order.index(first) + 1:]:
         if any(c.architecture == arch and not c.holds for c in d.conditions.all):
             continue  # evaluated for the report and fails (4C without labels is not)
