@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 
 from ._agents import mode_label
 from ._analysis import GraphAnalysis, analyze_graph
-from ._arcs import ARC_CENTRES, PEAK_WIDTH, loop_transfer, probe, sweep
+from ._arcs import ARC_CENTRES, ARC_METHOD, PEAK_WIDTH, loop_transfer, probe, sweep
 from ._clustering import ClusterCheck, Clustering
 from ._conditions import Conditions, evaluate_conditions
 from ._controllers import FIRController
@@ -1174,7 +1174,8 @@ def certify(network: Network, side: AgentSide, groups, gain: GainChoice,
         return Certificate(rad, sg, eps)
     bound0 = sg.bound if sg.bound is not None and np.isfinite(sg.bound) else None
     eps0, rad0, sg0 = eps, rad, sg
-    if hints:
+    if any(t.hinf is not None and t.hinf.method == ARC_METHOD and not np.isfinite(t.hinf.upper)
+           for t in sg.per_component):  # an arc test reached its level: screens can see it
         found = _screened_gain(eps0, small_gain_at, screen, hints)
         if found is not None:
             e, sg = found
