@@ -1,3 +1,4 @@
+import re
 from pathlib import Path
 
 import control
@@ -167,3 +168,17 @@ def test_residues_of_one_agent_of_different_sizes_name_both_modes():
     with pytest.raises(errors.AgentError, match=r"modes\[1\]\.residue: is \(2, 2\) but "
                        r"modes\[0\]\.residue is \(1, 1\)"):
         PersistentPart.from_residues({0.0: [[1.0]], 1.0: np.eye(2) * (1 + 1j)}, name="b")
+
+
+def test_written_specs_keep_an_edge_or_a_matrix_row_on_one_line():
+    # tomli_w writes one number per line; the writer puts each array of numbers on one
+    # line (a 6-agent tree: 5 edges, 5 lines), and what it writes loads back equal
+    from phasesync._generate import random_network
+
+    for net in (random_network(6, graph="tree", seed=2), random_network(20, m=3, seed=4)):
+        text = dumps_network(net)
+        assert loads_network(text) == net
+        edges = text.split("edges = [\n", 1)[1].split("\n]", 1)[0].splitlines()
+        assert len(edges) == len(net.meta["graph"]["edges"])
+        assert all(re.fullmatch(r" {4}\[\d+, \d+, [0-9.e+-]+\],", e) for e in edges)
+        assert "[\n        " not in text  # no number alone on a line in a nested array

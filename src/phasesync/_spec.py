@@ -363,7 +363,20 @@ def dumps_network(net: Network) -> str:
     else:
         graph = {"laplacian": net.laplacian().tolist()}
     doc = {"network": head, "graph": graph, "agents": [_agent_doc(a) for a in net.agents]}
-    return tomli_w.dumps(doc)
+    return _compact_arrays(tomli_w.dumps(doc))
+
+
+#: An array of numbers as ``tomli_w`` writes it: one number per line.
+_NUMBER_ARRAY = re.compile(r"\[\n((?:[ ]+[-+0-9.eE]+,\n)+)[ ]*\]")
+
+
+def _compact_arrays(text: str) -> str:
+    """Arrays of numbers on one line each (an edge, a matrix row), for a spec to read and
+    edit by hand: ``tomli_w`` puts every number on its own line."""
+    def one(m: re.Match) -> str:
+        return "[" + ", ".join(x.strip().rstrip(",") for x in m.group(1).splitlines()) + "]"
+
+    return _NUMBER_ARRAY.sub(one, text)
 
 
 def dump_network(net: Network, path: str | os.PathLike) -> None:
