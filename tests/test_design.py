@@ -721,6 +721,8 @@ def test_auto_designs_finer_architectures_when_the_first_is_too_slow():
     assert d.architecture != "uniform" and d.radius < 0.95
     assert d.outcome is Outcome.CERTIFIED
     assert "converges too slowly" in d.conditions.reason and "auto:" in d.message
+    quick = design(net, search=False, simulate_steps=50)  # a quick design: no fallback
+    assert quick.architecture == "uniform" and quick.radius > SLOW_RADIUS
 
 
 def test_usefulness_warning_says_the_simulation_was_shorter_than_settling():

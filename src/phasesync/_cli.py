@@ -244,7 +244,8 @@ _ARCH_HELP = """controller architecture: 'uniform' one controller for all agents
 'component' one per strongly connected component (Theorem 1); '4c' one per component
 and cluster (Theorem 3, component-cluster combined; clusters from the spec's
 network.clusters, or found automatically); 'auto' (default) takes the first of uniform,
-component and 4c whose condition is certified"""
+component and 4c whose condition is certified (and, when its design converges too slowly
+to be of use, r > 0.9999, the fastest of it and the finer ones whose conditions hold)"""
 
 
 class _Parser(argparse.ArgumentParser):

@@ -1266,7 +1266,9 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     network : Network
     architecture : {"auto", "uniform", "component", "4c"}
         ``auto`` takes the first of uniform, component-wise and 4C (with clusters) whose
-        condition is certified.
+        condition is certified; with ``search``, when that design's radius is above
+        :data:`SLOW_RADIUS`, the finer architectures whose conditions hold are designed
+        too and the fastest is kept (``conditions.reason`` says why).
     clusters : sequence of int, optional
         Cluster labels for 4C (default: the network's).
     tol : float
@@ -1323,12 +1325,14 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     d = _pipeline(network, architecture, clusters, tol, search, simulate_steps, seed, throw,
                   reference, small_gain_states)
     chosen = d.conditions.chosen
-    if architecture != "auto" or chosen is None or d.gain is None or not _too_slow(d.radius):
+    if (architecture != "auto" or not search or chosen is None or d.gain is None
+            or not _too_slow(d.radius)):
         return d
     # "auto" took the first architecture whose condition holds; its design converges too
     # slowly to be of use (one agent's outputs 1e12 times the others' gave r = 1 - 5e-14
     # with one controller, 0.89 with 4C): the finer architectures are designed too, and
-    # the fastest kept
+    # the fastest kept (not without the search: a quick design, as sweeps run it, whose
+    # slowness the usefulness warning points at)
     order = ["uniform", "component", "4c"]
     first = chosen.architecture
     for arch in order[order.index(first) + 1:]:
