@@ -45,42 +45,20 @@ def test_interpolation_conditions(seed):
         interpolate_fir(om, al, n_taps=4)
 
 
-ILL_CONDITIONED = """
-[network]
-name = "ill"
-[graph]
-edges = [[0, 1, 1.0], [1, 0, 2.0], [1, 2, 1.5]]
-[[agents]]
-name = "a"
-[agents.persistent]
-form = "residues"
-[[agents.persistent.modes]]
-omega = 0.0
-residue = [[1.0, 0.0], [0.0, 1e-9]]
-[[agents.persistent.modes]]
-omega = 0.7853981633974483
-residue = { re = [[1.0, 0.0], [0.0, 1.0]], im = [[0.5, 0.0], [0.0, 0.5]] }
-[[agents]]
-name = "b"
-[agents.persistent]
-form = "residues"
-[[agents.persistent.modes]]
-omega = 0.0
-residue = [[2.0, 0.0], [0.1, 1.0]]
-[[agents.persistent.modes]]
-omega = 0.7853981633974483
-residue = { re = [[1.0, 0.3], [0.0, 1.0]], im = [[0.2, 0.0], [0.0, 0.5]] }
-[[agents]]
-name = "c"
-[agents.persistent]
-form = "residues"
-[[agents.persistent.modes]]
-omega = 0.0
-residue = [[1.5, 0.0], [0.0, 1.5]]
-[[agents.persistent.modes]]
-omega = 0.7853981633974483
-residue = { re = [[1.2, 0.0], [0.1, 0.9]], im = [[0.3, 0.1], [0.0, 0.2]] }
-"""
+def _three_agents(a_mode1=((1.0, 0.2), (0.0, 1.0)), b_scale: float = 1.0) -> Network:
+    """Three agents, components {a, b} and {c}; ``a``'s residue at 1 and ``b``'s units
+    (a factor on its residues) as given."""
+    from phasesync._graph import adjacency_from_edges
+
+    res = {"a": (np.asarray(a_mode1, float), np.eye(2) * (1 + 0.5j)),
+           "b": (b_scale * np.array([[2.0, 0.0], [0.1, 1.0]]),
+                 b_scale * np.array([[1.0 + 0.2j, 0.3], [0.0, 1.0 + 0.5j]])),
+           "c": (np.array([[1.5, 0.0], [0.0, 1.5]]),
+                 np.array([[1.2 + 0.3j, 0.1j], [0.1, 0.9 + 0.2j]]))}
+    agents = [Agent(k, PersistentPart.from_residues({0.0: a, np.pi / 4: b}))
+              for k, (a, b) in res.items()]
+    L = laplacian_matrix(adjacency_from_edges([(0, 1, 1.0), (1, 0, 2.0), (1, 2, 1.5)], n=3))
+    return Network(agents, L, name="three-agents")
 
 
 def test_interpolation_of_aligners_of_very_different_sizes(tmp_path, capsys):
@@ -94,8 +72,10 @@ def test_interpolation_of_aligners_of_very_different_sizes(tmp_path, capsys):
     for w in om:
         p = np.exp(1j * w)
         assert np.abs(K.evaluate(p) - p * al[w]).max() <= 1e-8 * 1e9
+    from phasesync._spec import dumps_network
+
     spec = tmp_path / "ill.toml"
-    spec.write_text(ILL_CONDITIONED)
+    spec.write_text(dumps_network(_three_agents(a_mode1=[[1.0, 0.0], [0.0, 1e-9]])))
     rc = main(["design", str(spec), "--out", str(tmp_path / "out"), "--no-figures"])
     err = capsys.readouterr().err
     assert rc == 1 and "error" not in err
@@ -702,17 +682,7 @@ def test_auto_designs_finer_architectures_when_the_first_is_too_slow():
     # condition holds but its design settles in ~1e13 steps; auto then designs the finer
     # architectures and keeps the fastest (here one controller per component, 60 steps),
     # saying why; a network whose first design is fast keeps it (the paper's: uniform)
-    w = np.pi / 4
-    res = {"a": ([[1.0, 0.2], [0.0, 1.0]], np.eye(2) * (1 + 0.5j)),
-           "b": (1e12 * np.array([[2.0, 0.0], [0.1, 1.0]]),
-                 1e12 * np.array([[1.0 + 0.2j, 0.3], [0.0, 1.0 + 0.5j]])),
-           "c": ([[1.5, 0.0], [0.0, 1.5]], np.array([[1.2 + 0.3j, 0.1j], [0.1, 0.9 + 0.2j]]))}
-    agents = [Agent(k, PersistentPart.from_residues({0.0: np.asarray(a), w: b}))
-              for k, (a, b) in res.items()]
-    from phasesync._graph import adjacency_from_edges
-
-    L = laplacian_matrix(adjacency_from_edges([(0, 1, 1.0), (1, 0, 2.0), (1, 2, 1.5)], n=3))
-    net = Network(agents, L, name="one-agent-in-other-units")
+    net = _three_agents(b_scale=1e12)
     from phasesync._design import SLOW_RADIUS
 
     uniform = design(net, architecture="uniform", simulate_steps=50)
