@@ -1243,11 +1243,11 @@ def _screened_gain(eps0: float, small_gain_at, screen, hints: dict):
                 a = mid
             else:
                 b = mid
-        known = sum(len(v) for v in hints.values())
+        known = {j: list(v) for j, v in hints.items()}
         sg = small_gain_at(a)
         if sg.holds:
             return a, sg
-        if not _lowering_helps(sg) or sum(len(v) for v in hints.values()) == known:
+        if not _lowering_helps(sg) or hints == known:  # nothing new for the screens
             return None
         hi = a
     return None
