@@ -138,6 +138,31 @@ def test_probe_refined_to_the_peak_near_an_angle(monkeypatch):
     assert level * (1 - AR.LEVEL_BAND) <= lower <= peak * (1 + 1e-9)
 
 
+def test_sweep_measures_the_peak_ahead_and_stops_sooner(monkeypatch):
+    # the resonance of the probe test (peak 49.3 at theta = 2.137) and a level just below
+    # it: the sweep fails in either case ([lower, inf], lower at the level), but with the
+    # peak ahead measured once the norm passes PEEK_FRACTION of the level it stops in
+    # fewer centres than when it creeps there arc by arc; a level above the peak is
+    # proven with or without the peeks, and holds every norm measured
+    net = random_network(12, components=3, seed=2)
+    network, side, ctrls, index, scale = _captured(net, monkeypatch)
+    tf = AR.loop_transfer(side, [FIRController(1.5 * c.taps) for c in ctrls], index, 0,
+                          scale)
+    grid = np.linspace(0.0, np.pi, 4001)
+    peak = max(np.linalg.svd(tf.evaluate(t), compute_uv=False)[0] for t in grid)
+    level = 0.9 * peak
+    peeking = AR.hinf_arcs(tf, level, probes=())
+    above = AR.hinf_arcs(tf, 1.5 * peak, probes=())
+    monkeypatch.setattr(AR, "PEEK_FRACTION", np.inf)
+    creeping = AR.hinf_arcs(tf, level, probes=())
+    again = AR.hinf_arcs(tf, 1.5 * peak, probes=())
+    assert above.upper == again.upper == 1.5 * peak
+    for hb in (peeking, creeping):
+        assert hb.upper == np.inf and level * (1 - AR.LEVEL_BAND) <= hb.lower <= above.upper
+    assert peeking.iterations < creeping.iterations
+    assert peak * (1 - 1e-3) <= above.lower <= above.upper
+
+
 def test_inverse_norms_are_upper_bounds_and_close(monkeypatch):
     # the Cholesky-checked norms of W~^{-1} and W~^{-1} W~': never below the SVD's,
     # within 10 % of them; the sparse Grams and the derivative are those of the dense W~

@@ -99,6 +99,9 @@ ROUNDING = 1e-9
 #: half-width (2 % below the peak) 0.016 to 0.002 rad.
 PEAK_WIDTH = 0.02
 PEAK_EVALUATIONS = 16
+#: A sweep whose measured norm passes this fraction of the level measures the local
+#: maximum of the norm just ahead (within ``2 PEAK_WIDTH``), once per ``PEAK_WIDTH``.
+PEEK_FRACTION = 0.5
 
 
 @dataclass(frozen=True)
@@ -528,6 +531,7 @@ def sweep(tf: LoopTransfer, level: float, max_centres: int = ARC_CENTRES,
     peak_ub, theta_peak = 0.0, 0.0
     # [0, covered] is proven (the loop is real: |T(e^{-j theta})| = |T(e^{j theta})|)
     covered, theta, step, centres = 0.0, 0.0, 1e-3, 0
+    peeked = 0.0  # the next angle from which a peak ahead is measured
     vX = (None, None)
     while covered < math.pi:
         if centres >= max_centres:
@@ -544,6 +548,15 @@ def sweep(tf: LoopTransfer, level: float, max_centres: int = ARC_CENTRES,
             peak_ub, theta_peak = nT, theta
         if lb >= level * (1 - LEVEL_BAND):  # the level is reached: the test fails
             return HinfBracket(lb, math.inf, _angle(theta), centres, ARC_METHOD)
+        if lb >= PEEK_FRACTION * level and theta >= peeked:
+            # a peak ahead may reach the level: its local maximum, measured (the arcs
+            # creep towards it, shrinking with the margin left)
+            peeked = theta + PEAK_WIDTH
+            hit, s, t = probe(tf, level, (theta + PEAK_WIDTH,), width=PEAK_WIDTH)
+            if s > lower:
+                lower, w_low = s, t
+            if hit is not None:
+                return HinfBracket(hit.lower, math.inf, hit.frequency, centres, ARC_METHOD)
         k1 = _block_max(np.tensordot(tf.qk_pow * z ** tf.qk_pow, tf.qk, axes=1))
         r = _arc_radius(nT, nA, nB, nX, nM, w1, w2, k1, k2, eW, level * (1 - ROUNDING))
         if r <= 0:  # W~ numerically singular (a pole on the circle), or no margin left
