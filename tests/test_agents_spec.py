@@ -182,3 +182,21 @@ def test_written_specs_keep_an_edge_or_a_matrix_row_on_one_line():
         assert len(edges) == len(net.meta["graph"]["edges"])
         assert all(re.fullmatch(r" {4}\[\d+, \d+, [0-9.e+-]+\],", e) for e in edges)
         assert "[\n        " not in text  # no number alone on a line in a nested array
+
+
+def test_a_mode_listed_twice_is_named_before_its_residue_is_checked():
+    # the second omega = 0 with a complex residue: "listed twice", not "must be real"
+    for second in (np.eye(2), np.eye(2) * (1 + 1j)):
+        with pytest.raises(errors.ModeError, match=r"modes\[1\]\.omega: the mode 1 is "
+                           r"listed twice \(modes\[0\] too\)"):
+            PersistentPart.from_residues([(0.0, np.eye(2)), (0.0, second)], name="a")
+
+
+def test_a_pole_just_off_the_circle_is_taken_on_it_and_said(caplog):
+    import logging
+
+    with caplog.at_level(logging.INFO, logger="phasesync"):
+        part = PersistentPart.from_transfer_function([([[[1.0]]], [1.0, -0.9999999999])],
+                                                     name="a")
+    assert part.omegas.tolist() == [0.0]
+    assert "taken as on the unit circle (modulus off by 1.0e-10)" in caplog.text

@@ -16,6 +16,7 @@ two eigenvalues are the same mode when their angles differ by ``<= 1e-6`` rad; r
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -28,6 +29,8 @@ from ._linalg import eig, equilibrated
 from ._tolerances import MODE_TOL, UNIT_TOL, is_real_mode, numerical_rank, snap_mode
 from ._validate import as_matrix
 from .errors import AgentError, ModeError
+
+logger = logging.getLogger("phasesync")
 
 __all__ = ["PersistentPart", "Agent", "mode_label", "MODE_TOL", "UNIT_TOL"]
 
@@ -254,6 +257,12 @@ class PersistentPart:
                 raise AgentError(f"{name}: modes[{k}].omega: must be a number; got {w!r}") from exc
             if not (-MODE_TOL <= w <= np.pi + MODE_TOL) or not np.isfinite(w):
                 raise ModeError(f"{name}: modes[{k}].omega: {w} must lie in [0, pi]")
+            snapped = snap_mode(w)
+            twin = next((i for i, a in enumerate(angles) if abs(a - snapped) <= MODE_TOL), None)
+            if twin is not None:  # before the residue's checks: the entry itself is wrong
+                raise ModeError(f"{name}: modes[{k}].omega: the mode {mode_label(snapped)} is "
+                                f"listed twice (modes[{twin}] too)")
+            angles.append(snapped)
             Nm = _as_array(N, False, f"{name}: modes[{k}].residue")
             if Nm.ndim != 2 or Nm.shape[0] != Nm.shape[1]:
                 raise AgentError(f"{name}: modes[{k}].residue: must be square; got {Nm.shape}")
@@ -270,12 +279,9 @@ class PersistentPart:
             if rank < m:
                 raise ModeError(f"{name}: modes[{k}].residue: rank {rank} < m = "
                                 f"{m}: the mode would not have multiplicity m")
-            angles.append(snap_mode(w))
             res.append(Nm)
         order = np.argsort(angles)
         omegas = np.array(angles)[order]
-        if np.any(np.diff(omegas) <= MODE_TOL):
-            raise ModeError(f"{name}: modes: the same mode is listed twice")
         res = [res[i] for i in order]
         assert m is not None
         A, B, C = _realization_from_residues(omegas, res, m)
@@ -329,6 +335,10 @@ class PersistentPart:
                         if abs(abs(p) - 1) > 1e-7:
                             raise ModeError(f"{name}: terms[{t}]: pole {p:.6g} of entry ({i},{j})"
                                             " is not on the unit circle")
+                        if abs(abs(p) - 1) > 1e-12:  # within the tolerance: said, not silent
+                            logger.info("%s: terms[%d]: pole %.12g of entry (%d,%d) taken as "
+                                        "on the unit circle (modulus off by %.1e)", name, t, p,
+                                        i, j, abs(abs(p) - 1))
                         dd = np.polyval(np.polyder(d_ij), p)
                         if abs(dd) < 1e-9 * max(1, np.abs(d_ij).max()):
                             raise ModeError(f"{name}: terms[{t}]: repeated pole {p:.6g} in entry "
