@@ -199,4 +199,35 @@ def test_a_pole_just_off_the_circle_is_taken_on_it_and_said(caplog):
         part = PersistentPart.from_transfer_function([([[[1.0]]], [1.0, -0.9999999999])],
                                                      name="a")
     assert part.omegas.tolist() == [0.0]
-    assert "taken as on the unit circle (modulus off by 1.0e-10)" in caplog.text
+    assert "taken as on the unit circle (its modulus is off by 1.0e-10)" in caplog.text
+    # from a spec: where it is; a complex pair once, as a complex number
+    spec = """
+[network]
+name = "tf"
+[graph]
+edges = [[0, 1, 1.0]]
+[[agents]]
+name = "a"
+[agents.persistent]
+form = "transfer_function"
+terms = [{ num = [[[1.0]]], den = [1.0, -1.0] },
+         { num = [[[0.3, 0.1]]], den = [1.0, -1.4142135622316738, 0.9999999998] }]
+[[agents]]
+name = "b"
+[agents.persistent]
+form = "transfer_function"
+terms = [{ num = [[[2.0]]], den = [1.0, -1.0] },
+         { num = [[[0.5, 0.2]]], den = [1.0, -1.4142135623730951, 1.0] }]
+"""
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="phasesync"):
+        loads_network(spec, "tf.toml")
+    notes = [r.getMessage() for r in caplog.records if "taken as on" in r.getMessage()]
+    assert len(notes) == 1 and notes[0].startswith("tf.toml: agents[0].persistent.terms[1]: ")
+    assert "+0.7071" in notes[0] and notes[0].endswith("(agent 'a')")
+
+
+def test_a_mode_within_the_tolerance_of_another_is_said_so():
+    with pytest.raises(errors.ModeError, match=r"listed twice \(1e-\d+ lies within the "
+                       r"tolerance of it\)"):
+        PersistentPart.from_residues([(0.0, np.eye(2)), (1e-9, np.eye(2))], name="a")

@@ -691,6 +691,11 @@ def test_auto_designs_finer_architectures_when_the_first_is_too_slow():
     assert d.architecture != "uniform" and d.radius < 0.95
     assert d.outcome is Outcome.CERTIFIED
     assert "converges too slowly" in d.conditions.reason and "auto:" in d.message
+    from phasesync._design import _radius_text
+
+    # the first design's own radius, and what else was designed
+    assert f"(r = {_radius_text(uniform.radius)})" in d.conditions.reason
+    assert f"also designed: component r = {_radius_text(d.radius)}" in d.conditions.reason
     quick = design(net, search=False, simulate_steps=50)  # a quick design: no fallback
     assert quick.architecture == "uniform" and quick.radius > SLOW_RADIUS
 
@@ -702,3 +707,18 @@ def test_usefulness_warning_says_the_simulation_was_shorter_than_settling():
     assert not d.simulation.synchronized and d.settling > 20
     warn = usefulness_warning(d)
     assert f"within its 20 steps, fewer than the settling time ({d.settling:.0f} steps)" in warn
+
+
+def test_auto_keeps_the_first_design_when_no_finer_one_is_much_faster():
+    # one component of three agents, one in units 1e12 times the others': component-wise
+    # and 4C do no better than uniform (the same radius to rounding): uniform is kept,
+    # the reason lists what else was designed
+    net = random_network(3, components=1, seed=2)
+    a = net.agents[1]
+    big = dataclasses.replace(a, persistent=PersistentPart.from_residues(
+        {w: 1e12 * a.persistent.residue(w) for w in a.persistent.omegas}))
+    one = Network([net.agents[0], big, net.agents[2]], net.L, name="one-component")
+    d = design(one, simulate_steps=50)
+    assert d.architecture == "uniform" and d.radius > 0.9999
+    assert "also designed: component" in d.conditions.reason
+    assert "none certified 2 times as fast" in d.conditions.reason

@@ -260,8 +260,10 @@ class PersistentPart:
             snapped = snap_mode(w)
             twin = next((i for i, a in enumerate(angles) if abs(a - snapped) <= MODE_TOL), None)
             if twin is not None:  # before the residue's checks: the entry itself is wrong
+                same = ("" if float(items[twin][0]) == w else
+                        f" ({w:.6g} lies within the tolerance of it)")
                 raise ModeError(f"{name}: modes[{k}].omega: the mode {mode_label(snapped)} is "
-                                f"listed twice (modes[{twin}] too)")
+                                f"listed twice{same} (modes[{twin}] too)")
             angles.append(snapped)
             Nm = _as_array(N, False, f"{name}: modes[{k}].residue")
             if Nm.ndim != 2 or Nm.shape[0] != Nm.shape[1]:
@@ -335,16 +337,17 @@ class PersistentPart:
                         if abs(abs(p) - 1) > 1e-7:
                             raise ModeError(f"{name}: terms[{t}]: pole {p:.6g} of entry ({i},{j})"
                                             " is not on the unit circle")
-                        if abs(abs(p) - 1) > 1e-12:  # within the tolerance: said, not silent
-                            logger.info("%s: terms[%d]: pole %.12g of entry (%d,%d) taken as "
-                                        "on the unit circle (modulus off by %.1e)", name, t, p,
-                                        i, j, abs(abs(p) - 1))
                         dd = np.polyval(np.polyder(d_ij), p)
                         if abs(dd) < 1e-9 * max(1, np.abs(d_ij).max()):
                             raise ModeError(f"{name}: terms[{t}]: repeated pole {p:.6g} in entry "
                                             f"({i},{j}): the mode would not be semisimple")
                         if np.angle(p) < -MODE_TOL:
                             continue  # the conjugate term is implied
+                        if abs(abs(p) - 1) > 1e-12:  # within the tolerance: said, not silent
+                            shown = f"{p.real:.12g}" if abs(p.imag) < 1e-12 else f"{p:.12g}"
+                            logger.warning(f"{name}: terms[{t}]: pole {shown} of entry "
+                                           f"({i},{j}) taken as on the unit circle (its "
+                                           f"modulus is off by {abs(abs(p) - 1):.1e})")
                         w = float(abs(np.angle(p)))
                         key = int(round(w / MODE_TOL))
                         slot = acc.setdefault(key, [w, np.zeros((m, m), complex)])

@@ -1334,26 +1334,46 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     # the fastest kept (not without the search: a quick design, as sweeps run it, whose
     # slowness the usefulness warning points at)
     order = ["uniform", "component", "4c"]
-    first = chosen.architecture
+    first, slow = chosen.architecture, _radius_text(d.radius)
+    kept, tried = d, []
     for arch in order[order.index(first) + 1:]:
         if any(c.architecture == arch and not c.holds for c in d.conditions.all):
             continue  # evaluated for the report and fails (4C without labels is not)
-        slow = _radius_text(d.radius)
         logger.info("the %s design converges very slowly (r = %s): designing %s too",
-                    first, slow, arch)
+                    kept.architecture, _radius_text(kept.radius), arch)
         other = _pipeline(network, arch, clusters, tol, search, simulate_steps, seed, False,
                           reference, small_gain_states)
-        if other.gain is not None and (_rank(other.outcome), -other.radius) > (
-                _rank(d.outcome), -d.radius):
-            why = (f"auto: {first} is the first architecture whose condition is certified, "
-                   f"but its design converges too slowly (r = {slow}); {arch}'s condition "
-                   "holds too and its design is faster")
-            d = replace(other, conditions=replace(other.conditions, reason=why),
-                        message=other.message + f" (auto: the {first} design converged "
-                        f"more slowly, r = {slow})")
-        if not _too_slow(d.radius):
+        tried.append(f"{arch} r = {_radius_text(other.radius)}, {other.outcome.label}"
+                     if other.gain is not None else f"{arch} {other.outcome.label}")
+        if other.gain is not None and _faster(other, kept):
+            kept = other
+        if not _too_slow(kept.radius):
             break
-    return d
+    also = f"; also designed: {'; '.join(tried)}" if tried else ""
+    if kept is d:
+        why = (f"{d.conditions.reason} (its design converges very slowly, r = {slow}{also}; "
+               f"none certified {FASTER_FACTOR:g} times as fast)")
+        return replace(d, conditions=replace(d.conditions, reason=why))
+    why = (f"auto: {first} is the first architecture whose condition is certified, but its "
+           f"design converges too slowly (r = {slow}); {kept.architecture}'s condition holds "
+           f"too and its design converges at least {FASTER_FACTOR:g} times as fast{also}")
+    return replace(kept, conditions=replace(kept.conditions, reason=why),
+                   message=kept.message + f" (auto: the {first} design converged more "
+                   f"slowly, r = {slow})")
+
+
+#: How much faster (in ``1 - r``) a finer architecture's design must converge for
+#: ``auto`` to keep it over a slow one with the same outcome (more controllers for a gain
+#: at rounding level is no gain).
+FASTER_FACTOR = 2.0
+
+
+def _faster(a: Design, b: Design) -> bool:
+    """``a`` is better than ``b``: a better outcome, or the same and ``1 - r`` at least
+    :data:`FASTER_FACTOR` times ``b``'s."""
+    if _rank(a.outcome) != _rank(b.outcome):
+        return _rank(a.outcome) > _rank(b.outcome)
+    return bool(1 - a.radius >= FASTER_FACTOR * (1 - b.radius))
 
 
 def _radius_text(r: float) -> str:

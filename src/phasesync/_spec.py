@@ -26,10 +26,12 @@ modifies a spec. Errors name the file, the table and the field.
 
 from __future__ import annotations
 
+import logging
 import os
 import re
 import stat
 import tomllib
+from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 
@@ -196,6 +198,24 @@ def _one_line(msg: str) -> str:
     return " ".join(msg.split("\n")).replace("\r", " ")
 
 
+@contextmanager
+def _located_notes(where: str, who: str):
+    """Notes the agent constructors log (``": terms[1]: pole ..."``, no location) say
+    where in the spec they are: ``FILE: agents[i].persistent.terms[1]: ... (agent 'x')``."""
+    log = logging.getLogger("phasesync")
+
+    def locate(record: logging.LogRecord) -> bool:
+        record.msg = f"{where}.{record.getMessage().lstrip(': ')}{who}"
+        record.args = ()
+        return True
+
+    log.addFilter(locate)
+    try:
+        yield
+    finally:
+        log.removeFilter(locate)
+
+
 def _build(doc: dict, src: str) -> Network:
     net = doc.get("network", {})
     agents = []
@@ -214,7 +234,8 @@ def _build(doc: dict, src: str) -> Network:
         x0 = np.asarray(at["x0"], dtype=float) if "x0" in at else None
         full = len(pt["A"]) if pt["form"] == "state_space" else None
         try:
-            agent = _agent(pt, "", None)
+            with _located_notes(f"{src}: {where}.persistent", who):
+                agent = _agent(pt, "", None)
         except PhaseSyncError as exc:
             raise SpecError(_located(f"{where}.persistent", str(exc).lstrip(": "), _FIELD)
                             + who) from None
