@@ -722,3 +722,30 @@ def test_auto_keeps_the_first_design_when_no_finer_one_is_much_faster():
     assert d.architecture == "uniform" and d.radius > 0.9999
     assert "also designed: component" in d.conditions.reason
     assert "none certified 2 times as fast" in d.conditions.reason
+
+
+def test_small_gain_failure_names_a_stable_pole_near_the_circle(tmp_path):
+    # a transfer-function term with its pole at 0.99999 is a stable part of gain bound
+    # 1.5e4: the failed small gain names the agent and the pole (meant to be persistent?)
+    spec = tmp_path / "near.toml"
+    spec.write_text("""
+[network]
+name = "near"
+[graph]
+edges = [[0, 1, 1.0], [1, 0, 1.0]]
+[[agents]]
+name = "a"
+[agents.persistent]
+form = "transfer_function"
+terms = [{ num = [[[1.0]]], den = [1.0, -1.0] }, { num = [[[0.3]]], den = [1.0, -0.99999] }]
+[[agents]]
+name = "b"
+[agents.persistent]
+form = "transfer_function"
+terms = [{ num = [[[2.0]]], den = [1.0, -1.0] }]
+""")
+    d = design(ps.load_network(spec), simulate_steps=50, throw=False)
+    assert d.certificate.small_gain.holds is False
+    assert ("a pole of the stable part lies within 0.001 of the unit circle for 'a' "
+            "(0.99999)") in d.message
+    assert "'b'" not in d.message.split("unit circle for")[1]

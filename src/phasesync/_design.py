@@ -952,6 +952,32 @@ def _gammas(network: Network) -> NDArray:
                      for a in network.agents])
 
 
+#: A stable part's pole this close to the unit circle (``1 - |p|``) is named when the
+#: small gain fails: its gain bound grows as ``1 / (1 - |p|)``, and a pole meant to be
+#: persistent (on the circle) may have been written slightly inside it.
+NEAR_CIRCLE = 1e-3
+
+
+def _near_persistent(network: Network, agents) -> str:
+    """A hint naming the agents among ``agents`` whose stable linear part has a pole
+    within :data:`NEAR_CIRCLE` of the unit circle (empty when none has)."""
+    found = []
+    for i in agents:
+        st = network.agents[i].stable
+        if st is None or not st.A.size:
+            continue
+        p = np.linalg.eigvals(st.A)
+        k = int(np.argmax(np.abs(p)))
+        if 1 - abs(p[k]) < NEAR_CIRCLE:
+            found.append(f"{network.agents[i].name!r} ({p[k]:.8g})")
+    if not found:
+        return ""
+    more = f" and {len(found) - 3} more" if len(found) > 3 else ""
+    return (f"; a pole of the stable part lies within {NEAR_CIRCLE:g} of the unit circle for "
+            + ", ".join(found[:3]) + more + ": it makes the gain bound large; if it is a "
+            "persistent mode, give it on the circle")
+
+
 def _gamma(network: Network) -> float | None:
     """``max_i gamma_i`` of the stable parts ``Delta_i``, ``None`` without any."""
     if not any(a.nonlinear is not None or a.stable is not None for a in network.agents):
@@ -1110,7 +1136,8 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
         return SmallGain(top.gamma, top.hinf, False, eps,
                          f"component {w.component}: gamma_j ||T_jj||_inf >= 1 at this gain "
                          f"(gamma_j = {w.gamma:.4g}, the gain bound of agent(s) {who}: a "
-                         "smaller bound, or a lower gain, would help)", per_component=per)
+                         "smaller bound, or a lower gain, would help)"
+                         + _near_persistent(network, J), per_component=per)
     hb = top.hinf
     if hb is not None and not np.isfinite(hb.upper):  # the arc test failed at its level
         return SmallGain(top.gamma, hb, None, eps, f"component {top.component}: "
