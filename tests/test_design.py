@@ -749,3 +749,28 @@ terms = [{ num = [[[2.0]]], den = [1.0, -1.0] }]
     assert ("a pole of the stable part lies within 0.001 of the unit circle for 'a' "
             "(0.99999)") in d.message
     assert "'b'" not in d.message.split("unit circle for")[1]
+
+
+def test_auto_fallback_reuses_the_graph_analysis_and_the_conditions(monkeypatch):
+    # the finer architecture's design takes the first design's analysis and evaluated
+    # conditions: one analysis, each architecture's condition evaluated once
+    import phasesync._design as D
+
+    calls = {"analysis": 0, "conditions": []}
+    analyze, evaluate = D.analyze_graph, D.evaluate_conditions
+
+    def count_analysis(L):
+        calls["analysis"] += 1
+        return analyze(L)
+
+    def count_conditions(network, analysis, arch, *a, **k):
+        calls["conditions"].append(arch)
+        return evaluate(network, analysis, arch, *a, **k)
+
+    monkeypatch.setattr(D, "analyze_graph", count_analysis)
+    monkeypatch.setattr(D, "evaluate_conditions", count_conditions)
+    d = design(_three_agents(b_scale=1e12), simulate_steps=50)
+    assert d.architecture == "component" and "auto:" in d.conditions.reason
+    assert calls["analysis"] == 1
+    assert sorted(calls["conditions"]) == ["component", "uniform"]
+    assert {c.architecture for c in d.conditions.all} == {"uniform", "component"}

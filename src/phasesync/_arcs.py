@@ -571,8 +571,7 @@ def sweep(tf: LoopTransfer, level: float, max_centres: int = ARC_CENTRES,
             step = 0.5 * min(step, r)
             theta = covered + step
     if peak_ub > lower:  # a measured lower end at the largest bound
-        T = tf.evaluate(theta_peak)
-        s = float(np.linalg.svd(T, compute_uv=False)[0])
+        s = _measured(tf, theta_peak)
         if s > lower:
             lower, w_low = s, theta_peak
     return HinfBracket(lower, level, _angle(w_low), centres, ARC_METHOD)
@@ -598,8 +597,7 @@ def probe(tf: LoopTransfer, level: float, angles, width: float = 0.0,
         seen: list = []
 
         def minus_norm(theta: float, seen: list = seen) -> float:
-            s = float(np.linalg.svd(tf.evaluate(theta), compute_uv=False)[0]) / (
-                1 + INVERSE_ROUNDING)
+            s = _measured(tf, theta)
             seen.append((s, float(theta)))
             if s >= level * (1 - LEVEL_BAND):
                 raise _LevelReached
@@ -618,6 +616,13 @@ def probe(tf: LoopTransfer, level: float, angles, width: float = 0.0,
         if s > lower:
             lower, w_low = s, theta
     return None, lower, w_low
+
+
+def _measured(tf: LoopTransfer, theta: float) -> float:
+    """``||T_jj(e^{j theta})||`` by SVD, lowered by the rounding allowance of the explicit
+    inverse: a lower bound of the norm there."""
+    return float(np.linalg.svd(tf.evaluate(theta), compute_uv=False)[0]) / (
+        1 + INVERSE_ROUNDING)
 
 
 class _LevelReached(Exception):

@@ -964,9 +964,9 @@ def _near_persistent(network: Network, agents) -> str:
     found = []
     for i in agents:
         st = network.agents[i].stable
-        if st is None or not st.A.size:
+        p = np.zeros(0) if st is None else st.poles()
+        if not p.size:
             continue
-        p = np.linalg.eigvals(st.A)
         k = int(np.argmax(np.abs(p)))
         if 1 - abs(p[k]) < NEAR_CIRCLE:
             found.append(f"{network.agents[i].name!r} ({p[k]:.8g})")
@@ -1369,7 +1369,7 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
         logger.info("the %s design converges very slowly (r = %s): designing %s too",
                     kept.architecture, _radius_text(kept.radius), arch)
         other = _pipeline(network, arch, clusters, tol, search, simulate_steps, seed, False,
-                          reference, small_gain_states)
+                          reference, small_gain_states, prior=d)
         tried.append(f"{arch} r = {_radius_text(other.radius)}, {other.outcome.label}"
                      if other.gain is not None else f"{arch} {other.outcome.label}")
         if other.gain is not None and _faster(other, kept):
@@ -1387,6 +1387,20 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     return replace(kept, conditions=replace(kept.conditions, reason=why),
                    message=kept.message + f" (auto: the {first} design converged more "
                    f"slowly, r = {slow})")
+
+
+def _requested(network: Network, analysis: GraphAnalysis, architecture: str, clusters,
+               tol: float, prior: ConditionReport) -> ConditionReport:
+    """The report :func:`check_conditions` gives for a request of ``architecture``, from
+    the conditions ``prior`` evaluated (the caller asks for none that ``prior`` found
+    failing; 4C without labels, which ``prior`` did not need, is evaluated: clustering and
+    its condition, the others taken from ``prior``)."""
+    c = next((c for c in prior.all if c.architecture == architecture), None)
+    if c is None:
+        new = check_conditions(network, analysis, architecture, clusters, tol, compare=False)
+        return replace(new, others=tuple(prior.all))
+    return ConditionReport((c,), c, f"{architecture} was requested and its condition holds",
+                           tuple(o for o in prior.all if o is not c))
 
 
 #: How much faster (in ``1 - r``) a finer architecture's design must converge for
@@ -1424,8 +1438,10 @@ def _rank(outcome: Outcome) -> int:
 
 def _pipeline(network: Network, architecture: str, clusters, tol: float, search: bool,
               simulate_steps: int | None, seed: int, throw: bool, reference,
-              small_gain_states: int | None) -> Design:
-    """:func:`design` for one architecture request (arguments checked)."""
+              small_gain_states: int | None, prior: Design | None = None) -> Design:
+    """:func:`design` for one architecture request (arguments checked). ``prior``: an
+    earlier design of the same network, whose graph analysis and evaluated conditions
+    are taken instead of being computed again (``auto``'s finer architectures)."""
     times = {}
     t0 = time.perf_counter()
     given = network
@@ -1436,11 +1452,16 @@ def _pipeline(network: Network, architecture: str, clusters, tol: float, search:
     balance = output_balance(network)
     network = balance.normalize(network)
     outputs = None if balance.trivial else balance  # as recorded in Design.outputs
-    logger.info("analysing the graph (Frobenius form, essential phases)")
-    analysis = analyze_graph(network.L)
+    if prior is None:
+        logger.info("analysing the graph (Frobenius form, essential phases)")
+        analysis = analyze_graph(network.L)
+    else:
+        analysis = prior.analysis  # the same normalized graph
     times["analysis"] = time.perf_counter() - t0
     t = time.perf_counter()
-    cond = check_conditions(network, analysis, architecture, clusters, tol)
+    cond = (check_conditions(network, analysis, architecture, clusters, tol)
+            if prior is None else _requested(network, analysis, architecture, clusters, tol,
+                                             prior.conditions))
     times["conditions"] = time.perf_counter() - t
     if cond.chosen is None:
         msg = _failure_message(network, cond)

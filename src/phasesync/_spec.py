@@ -205,7 +205,7 @@ def _located_notes(where: str, who: str):
     log = logging.getLogger("phasesync")
 
     def locate(record: logging.LogRecord) -> bool:
-        record.msg = f"{where}.{record.getMessage().lstrip(': ')}{who}"
+        record.msg = _located(where, record.getMessage().lstrip(": "), _FIELD) + who
         record.args = ()
         return True
 

@@ -54,6 +54,10 @@ class LinearStablePart:
         """The proven H-infinity upper bound."""
         return self.gain
 
+    def poles(self) -> NDArray:
+        """The eigenvalues of ``A`` (inside the unit disk)."""
+        return eigvals(self.A) if self.A.size else np.zeros(0, complex)
+
     def scaled(self, c: float) -> LinearStablePart:
         """``c * Delta`` (its output in other units)."""
         return LinearStablePart(self.A, self.B, self.C * c, self.gain * abs(c), self.x0)
