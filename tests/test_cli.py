@@ -28,6 +28,7 @@ import sys  # noqa: E402
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+import scipy.sparse as sp  # noqa: E402
 
 import phasesync as ps  # noqa: E402
 from phasesync import _report  # noqa: E402
@@ -187,6 +188,54 @@ def test_every_numerical_range_is_drawn_segments_included(quick_paper_design):
         texts = " ".join(t.get_text() for t in ax.texts)
         assert "max |phase|" in texts and "allowed" in texts
     assert "\u03c0/4" in _plots.mode_text(np.pi / 4)
+
+
+def test_a_large_graph_is_drawn_as_its_condensation_and_pattern():
+    """Above GRAPH_NODES agents the graph figure is the component graph and the pattern of
+    L in Frobenius order, built from the sparse entries: the image is L's pattern
+    permuted, the arrows count the edges between components, and 10^4 agents draw with
+    no dense copy of L (800 MB)."""
+    import tracemalloc
+
+    import networkx as nx
+
+    from phasesync import _plots
+
+    def graph(n, **kw):
+        edges = ps.random_graph(n, seed=3, **kw)
+        return ps.laplacian_matrix(ps._graph.adjacency_from_edges(edges, n=n), sparse=True)
+
+    L = graph(_plots.GRAPH_NODES + 50, components=4)
+    comps = ps.decompose(L).components
+    fig = _plots.plot_graph(L, comps)
+    assert len(fig.axes) == 2                       # not the node-by-node drawing
+    order = np.concatenate(comps)
+    pattern = (abs(sp.csr_matrix(L)[order][:, order]).toarray() > 0)
+    assert np.array_equal(fig.axes[1].images[0].get_array(), pattern)
+    rows, cols, _ = _plots._edges(L)
+    comp_of = _plots._component_of(L.shape[0], comps)
+    G = nx.DiGraph((int(j), int(i)) for i, j in zip(rows, cols, strict=True))
+    expect: dict = {}
+    for u, v in G.edges:
+        if comp_of[u] != comp_of[v]:
+            key = (int(comp_of[u]), int(comp_of[v]))
+            expect[key] = expect.get(key, 0) + 1
+    assert _plots._between(rows, cols, comp_of, len(comps)) == expect and expect
+    assert all(a < b for a, b in expect)             # Frobenius order: from earlier ones
+    small = graph(_plots.GRAPH_NODES, components=2).toarray()    # dense input too
+    assert len(_plots.plot_graph(small, ps.decompose(small).components).axes) == 1
+    big = graph(10_000, components=3)
+    big_comps = ps.decompose(big).components
+    tracemalloc.start()
+    fig = _plots.plot_graph(big, big_comps)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 100e6, peak
+    assert fig.axes[1].images[0].get_array().shape == (_plots.PATTERN_CELLS,) * 2
+    tree = graph(300, family="tree")
+    fig = _plots.plot_graph(tree, ps.decompose(tree).components)
+    assert "300 components" in fig.axes[0].get_title()     # their sizes, not 300 nodes
+    _plots._plt().close("all")
 
 
 # -- a tester's untuned inputs (generate options, names, encodings, graph errors) -----------

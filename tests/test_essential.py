@@ -165,6 +165,36 @@ def test_follower_exact_larger_blocks(r):
     assert e.lower <= e.upper <= b.value + 1e-12
 
 
+@pytest.mark.slow
+def test_follower_exact_recovers_from_stalled_centrings():
+    """A follower block (333 agents of a generated 1000-agent network) whose barrier
+    centring stalls at a scaling taken at a near-optimal point: it used to step the level
+    down by 1e-6, 2e-6, ... with every solve stalled, ending unresolved after 20 solves
+    (76 s, bracket 1.5e-4 wide); the next solve is now scaled at the stalled point, and
+    a stalled margin sets the depth of the next level."""
+    import phasesync as ps
+    import phasesync._essential as E
+    import phasesync._sector as S
+
+    net = ps.random_network(1000, components=3, seed=5)
+    F = ps.decompose(net.L)
+    c = F.components[1]
+    seen = []
+
+    def recorded(*a, **k):
+        seen.append(S.minimize_sector(*a, **k))
+        return seen[-1]
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(E, "minimize_sector", recorded)
+        e = E.essential_phase(sp.csr_matrix(net.L)[c][:, c])
+    assert e.method == "lmi" and not e.unknown and e.upper - e.lower <= 1e-6
+    hist = seen[0].history
+    assert any(h.status == "stalled" for h in hist)    # the case this test is about
+    assert len(hist) <= 8, [(h.alpha, h.status) for h in hist]
+    assert all(h.certified is None or h.certified <= e.upper for h in hist)
+
+
 def test_follower_clarabel_oracle():
     """The barrier solver and Clarabel bracket the same number."""
     rng = np.random.default_rng(9)

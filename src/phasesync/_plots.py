@@ -22,10 +22,12 @@ __all__ = [
     "plot_outputs",
     "plot_disagreement",
     "plot_graph",
+    "plot_graph_summary",
     "plot_aligned_ranges",
 ]
 
 MAX_LABEL = 24  # characters of a user name shown in a figure
+SHOWN_AGENTS = 20  # agents whose outputs a trajectories figure draws
 
 log = logging.getLogger("phasesync")
 
@@ -86,7 +88,7 @@ def _ticks(ax):
 
 
 def plot_outputs(result, output: int = 0, components=None, names=None, path=None, title=None,
-                 zoom: int = 80):
+                 zoom: int = 80, agents: int | None = None):
     """Output ``output`` of every agent: deviation from the mean, and the raw outputs.
 
     Top: ``y_i(t) - ybar(t)`` over the whole run (the synchronization error, which
@@ -102,21 +104,21 @@ def plot_outputs(result, output: int = 0, components=None, names=None, path=None
     components : list of lists of int, optional
         The strongly connected components (for the legend); not controller groups.
     names : list of str, optional
+    agents : int, optional
+        The network's agents when ``result`` holds only the first ones (the ones shown:
+        :data:`SHOWN_AGENTS`); default ``result.y.shape[1]``.
     """
     plt = _plt()
     fig = plt.figure(figsize=(9, 5.8))
     gs = fig.add_gridspec(2, 2, height_ratios=[1.2, 1],
                           **_margins(fig, left=0.8, hspace=0.42, wspace=0.18))
     axes = [fig.add_subplot(gs[0, :]), fig.add_subplot(gs[1, 0]), fig.add_subplot(gs[1, 1])]
-    n = result.y.shape[1]
-    comp_of = np.zeros(n, dtype=int)
-    if components is not None:
-        for j, c in enumerate(components):
-            comp_of[list(c)] = j
+    n = result.y.shape[1] if agents is None else int(agents)
+    comp_of = _component_of(n, components or [])
     cmap = plt.get_cmap("tab10")
     styles = ["-", "--", ":", "-."]
     T = result.steps.size
-    shown = range(min(n, 20))
+    shown = range(min(result.y.shape[1], SHOWN_AGENTS))
     dev = result.y[:, :, output] - result.synchronized_trajectory[:, None, output]
     stride = max(1, T // 2000)
     for i in shown:
@@ -129,7 +131,7 @@ def plot_outputs(result, output: int = 0, components=None, names=None, path=None
             ax.plot(result.steps[win], result.y[win, i, output], styles[i % 4],
                     color=cmap(i % 10), lw=1.0)
     axes[0].set_ylabel(f"y_{output + 1},i - mean")
-    more = f" (first 20 of {n} agents)" if n > 20 else ""
+    more = f" (first {len(shown)} of {n} agents)" if n > len(shown) else ""
     axes[0].set_title(title or f"Output {output + 1}: deviation from the mean of all agents"
                       + more, fontsize=10)
     axes[0].legend(fontsize=7, ncol=3)
@@ -184,25 +186,58 @@ def plot_disagreement(results, labels=None, path=None, title="Disagreement",
     return _save(fig, path)
 
 
+#: Graphs of more agents are drawn as :func:`plot_graph_summary` (a node-by-node drawing
+#: took 2.0 s at 100 agents, 15.7 s at 1000 and 64 s at 3000, with a dense copy of ``L``).
+GRAPH_NODES = 100
+#: Components drawn as nodes of the condensation, at most (more: their sizes).
+SUMMARY_COMPONENTS = 40
+#: Side of the Laplacian's pattern image, in cells (an agent per cell up to this size).
+PATTERN_CELLS = 600
+
+
+def _edges(L):
+    """``(i, j, a_ij)`` of every edge ``j -> i`` (``a_ij = -L_ij > 0``, ``i != j``), from
+    the sparse entries of ``L`` (no dense copy)."""
+    import scipy.sparse as sp
+
+    C = sp.coo_matrix(L)
+    keep = (C.row != C.col) & (C.data < 0)
+    return C.row[keep], C.col[keep], -C.data[keep]
+
+
+def _component_of(n: int, components) -> np.ndarray:
+    comp_of = np.zeros(n, dtype=int)
+    for j, c in enumerate(components):
+        comp_of[list(c)] = j
+    return comp_of
+
+
+def _between(rows, cols, comp_of, k: int) -> dict:
+    """``{(a, b): count}`` of the edges ``j -> i`` from component ``a`` into ``b != a``."""
+    src, dst = comp_of[cols], comp_of[rows]
+    keep = src != dst
+    pairs, counts = np.unique(src[keep] * k + dst[keep], return_counts=True)
+    return {(int(p // k), int(p % k)): int(c) for p, c in zip(pairs, counts, strict=True)}
+
+
 def plot_graph(L, components, path=None, names=None, max_labels: int = 30):
     """The digraph coloured by component: an arrow ``j -> i`` when ``a_ij > 0`` (agent
     ``i`` receives from ``j``); weights labelled on graphs with at most ``max_labels``
-    edges."""
+    edges. Graphs of more than :data:`GRAPH_NODES` agents get
+    :func:`plot_graph_summary` instead."""
+    n = L.shape[0]
+    if n > GRAPH_NODES:
+        return plot_graph_summary(L, components, path)
     import networkx as nx
     from matplotlib.patches import Patch
 
     plt = _plt()
-    Ld = L.toarray() if hasattr(L, "toarray") else np.asarray(L)
-    A = -(Ld - np.diag(np.diag(Ld)))
-    n = A.shape[0]
+    rows, cols, weights = _edges(L)
     G = nx.DiGraph()
     G.add_nodes_from(range(n))
-    rows, cols = np.nonzero(A > 0)
-    G.add_weighted_edges_from((int(j), int(i), float(A[i, j])) for i, j in zip(rows, cols,
-                                                                                strict=True))
-    comp_of = np.zeros(n, dtype=int)
-    for j, c in enumerate(components):
-        comp_of[list(c)] = j
+    G.add_weighted_edges_from((int(j), int(i), float(w)) for i, j, w in zip(
+        rows, cols, weights, strict=True))
+    comp_of = _component_of(n, components)
     fig, ax = plt.subplots(figsize=(6, 4.8))
     fig.subplots_adjust(**_margins(fig, left=0.05, right=0.05, bottom=0.05, top=0.35))
     pos = nx.spring_layout(G, seed=1) if n > 8 else nx.circular_layout(G)
@@ -226,6 +261,82 @@ def plot_graph(L, components, path=None, names=None, max_labels: int = 30):
     ax.set_title("Graph: arrow j \u2192 i when agent i receives from agent j (a_ij > 0)",
                  fontsize=9)
     ax.axis("off")
+    return _save(fig, path)
+
+
+def plot_graph_summary(L, components, path=None):
+    """A large digraph in two panels, at ``O(edges)`` cost: the condensation (a node per
+    strongly connected component, area by its agents, an arrow ``k -> j`` labelled with
+    the count of edges from component ``k`` into ``j``; over :data:`SUMMARY_COMPONENTS`
+    components, their sizes instead) and the pattern of ``L`` in Frobenius order, the
+    diagonal blocks outlined in the components' colours (over :data:`PATTERN_CELLS`
+    agents a cell covers several: dark where any entry falls)."""
+    import networkx as nx
+    from matplotlib.patches import Rectangle
+
+    plt = _plt()
+    n = L.shape[0]
+    rows, cols, _ = _edges(L)
+    comp_of = _component_of(n, components)
+    k = len(components)
+    cmap = plt.get_cmap("tab10")
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 5.2))
+    fig.subplots_adjust(**_margins(fig, left=0.75, right=0.2, bottom=0.55, top=0.6,
+                                   wspace=0.3))
+    sizes = np.array([len(c) for c in components])
+    if k <= SUMMARY_COMPONENTS:
+        G = nx.DiGraph()
+        G.add_nodes_from(range(k))
+        G.add_weighted_edges_from((a, b, c) for (a, b), c in
+                                  _between(rows, cols, comp_of, k).items())
+        pos = nx.circular_layout(G)  # in Frobenius order: the arrows run one way round
+        area = (300 + 2700 * np.sqrt(sizes / sizes.max())) * min(1.0, (7.0 / k) ** 2)
+        nx.draw_networkx_nodes(G, pos, node_color=[cmap(j % 10) for j in range(k)],
+                               node_size=area, ax=ax0)
+        nx.draw_networkx_labels(G, pos, labels={j: f"{j}{' (root)' if j == 0 else ''}"
+                                                   f"\n{sizes[j]}" for j in G},
+                                ax=ax0, font_size=7)
+        nx.draw_networkx_edges(G, pos, ax=ax0, arrows=True, node_size=area,
+                               connectionstyle="arc3,rad=0.12")
+        if G.number_of_edges() <= 30:
+            nx.draw_networkx_edge_labels(G, pos, ax=ax0, font_size=7, label_pos=0.4,
+                                         edge_labels={(u, v): str(d["weight"]) for u, v, d
+                                                      in G.edges(data=True)},
+                                         connectionstyle="arc3,rad=0.12")
+        ax0.set_title(f"{k} component(s) (agents each), in Frobenius order; arrows: "
+                      "edges between them", fontsize=9)
+        ax0.margins(0.2)
+        ax0.axis("off")
+    else:
+        ax0.hist(sizes, bins=np.arange(0.5, sizes.max() + 1.5) if sizes.max() <= 50 else 50,
+                 color="0.4")
+        if sizes.max() > 1:
+            ax0.set_yscale("log")
+        ax0.set_xlabel("agents in the component")
+        ax0.set_ylabel("components")
+        ax0.set_title(f"{k} components (too many to draw): their sizes", fontsize=9)
+        ax0.grid(alpha=0.3)
+    order = np.concatenate([np.asarray(c, dtype=int) for c in components])
+    place = np.empty(n, dtype=int)
+    place[order] = np.arange(n)
+    cells = min(n, PATTERN_CELLS)
+    pr, pc = place[rows] * cells // n, place[cols] * cells // n
+    diag = np.arange(n) * cells // n
+    hit = np.zeros(cells * cells, dtype=bool)
+    hit[np.concatenate([pr * cells + pc, diag * cells + diag])] = True
+    ax1.imshow(hit.reshape(cells, cells), cmap="Greys", interpolation="nearest",
+               extent=(0, n, n, 0), vmin=0, vmax=1)
+    start = 0
+    for j, size in enumerate(sizes[:SUMMARY_COMPONENTS]):
+        ax1.add_patch(Rectangle((start, start), size, size, fill=False, lw=1.0,
+                                edgecolor=cmap(j % 10)))
+        start += size
+    ax1.set_xlabel("j (sends)")
+    ax1.set_ylabel("i (receives)")
+    ax1.set_title(f"Laplacian pattern in Frobenius order: {n} agents, {rows.size} edges",
+                  fontsize=9)
+    fig.suptitle("Graph: edge j \u2192 i when agent i receives from agent j (a_ij > 0)",
+                 fontsize=10)
     return _save(fig, path)
 
 

@@ -6,6 +6,7 @@ Formatting only: every number comes from the :class:`~phasesync._design.Design` 
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ import numpy as np
 from ._agents import mode_label
 from ._arcs import ARC_METHOD
 from ._design import Design
+from ._figures import FigureJob, draw
 from ._outputs import output_folder
 
 __all__ = ["design_json", "write_outputs", "report_markdown"]
@@ -374,64 +376,72 @@ def report_markdown(d: Design, figures: dict) -> str:
 MAX_RANGE_PANELS = 12
 
 
-def write_outputs(d: Design, out_dir, figures: bool = True, inputs=()) -> dict:
+def write_outputs(d: Design, out_dir, figures: bool = True, inputs=(), worker=None) -> dict:
     """Write design.json, report.md and the figures to ``out_dir``; return the paths.
 
     The folder is written whole or not at all (see :func:`phasesync._outputs.output_folder`):
     ``out_dir`` must be new, empty, or a folder an earlier run wrote; ``inputs`` (the spec)
-    may not lie inside it.
+    may not lie inside it. With a :class:`phasesync._figures.FigureWorker` the figures are
+    drawn on its process while this one writes the files.
     """
     with output_folder(out_dir, inputs) as tmp:
-        paths = _write_all(d, tmp, figures)
+        paths = _write_all(d, tmp, figures, worker)
     final = Path(out_dir).absolute()
     return {k: final / Path(v).name for k, v in paths.items()}
 
 
-def _write_all(d: Design, out: Path, figures: bool) -> dict:
-    figs = {}
-    if figures and d.gain is not None:
-        from . import _plots as plots
+def _figure_jobs(d: Design, out: Path) -> list[FigureJob]:
+    """The figures of a design, as :class:`FigureJob` s (small arguments: the
+    trajectories of the agents a figure shows, the panels it shows)."""
+    from . import _plots as plots
 
-        al, _, _, sim, sim_lin = d.records()
-        names = [a.name for a in d.network.agents]
-        figs["graph"] = out / "graph.png"
-        plots.plot_graph(d.network.laplacian(), d.analysis.components, figs["graph"], names)
-        panels = []
-        for g, grp in enumerate(d.groups):
-            for w in d.network.omegas:
-                K = d.aligner_as_applied(w, g)
-                panels.append({"title": f"mode {plots.mode_text(w)}, {grp.label}",
-                               "matrices": [(names[i],
-                                             d.network.agents[i].persistent.residue(w) @ K)
-                                            for i in grp.agents[:20]],
-                               "beta": np.pi / 2 - grp.phi_ess,
-                               "max_phase": al.max_phase[(w, g)]})
-        shown = panels
-        if len(panels) > MAX_RANGE_PANELS:  # the least margin to the allowed sector
-            shown = sorted(panels, key=lambda p: p["beta"] - (
-                np.inf if p["max_phase"] is None else p["max_phase"]))[
-                :MAX_RANGE_PANELS]
-        figs["aligned numerical ranges"] = out / "aligned_ranges.png"
-        plots.plot_aligned_ranges(shown, figs["aligned numerical ranges"],
-                                  of=len(panels))
-        for k in range(d.network.m):
-            key = f"trajectories of output {k + 1} (nonlinear network)"
-            figs[key] = out / f"trajectories_output{k + 1}.png"
-            plots.plot_outputs(sim, k, d.analysis.components, names, figs[key])
-        if d.conditions.clustering is not None:
-            from ._clustering import plot_clusters
+    al, _, _, sim, sim_lin = d.records()
+    names = [a.name for a in d.network.agents]
+    jobs = [FigureJob("graph", out / "graph.png", plots.plot_graph,
+                      (d.network.L, d.analysis.components), {"names": names})]
+    panels = []
+    for g, grp in enumerate(d.groups):
+        for w in d.network.omegas:
+            K = d.aligner_as_applied(w, g)
+            panels.append({"title": f"mode {plots.mode_text(w)}, {grp.label}",
+                           "matrices": [(names[i],
+                                         d.network.agents[i].persistent.residue(w) @ K)
+                                        for i in grp.agents[:20]],
+                           "beta": np.pi / 2 - grp.phi_ess,
+                           "max_phase": al.max_phase[(w, g)]})
+    shown = panels
+    if len(panels) > MAX_RANGE_PANELS:  # the least margin to the allowed sector
+        shown = sorted(panels, key=lambda p: p["beta"] - (
+            np.inf if p["max_phase"] is None else p["max_phase"]))[:MAX_RANGE_PANELS]
+    jobs.append(FigureJob("aligned numerical ranges", out / "aligned_ranges.png",
+                          plots.plot_aligned_ranges, (shown,), {"of": len(panels)}))
+    first = replace(sim, y=sim.y[:, :plots.SHOWN_AGENTS])
+    for k in range(d.network.m):
+        jobs.append(FigureJob(f"trajectories of output {k + 1} (nonlinear network)",
+                              out / f"trajectories_output{k + 1}.png", plots.plot_outputs,
+                              (first, k, d.analysis.components, names[:plots.SHOWN_AGENTS]),
+                              {"agents": d.network.n}))
+    if d.conditions.clustering is not None:
+        from ._clustering import plot_clusters
 
-            figs["clusters"] = out / "clusters.png"
-            plot_clusters(d.network, d.conditions.clustering, path=figs["clusters"], names=names)
-        figs["disagreement decay"] = out / "disagreement.png"
-        plots.plot_disagreement([sim, sim_lin],
-                                ["nonlinear network", "linear network"],
-                                figs["disagreement decay"], radius=d.radius,
-                                level=sim.sync_tol)
-        import matplotlib.pyplot as plt
+        jobs.append(FigureJob("clusters", out / "clusters.png", plot_clusters,
+                              (d.network, d.conditions.clustering), {"names": names}))
+    decay = [replace(r, y=r.y[:, :0]) for r in (sim, sim_lin)]  # it draws no outputs
+    jobs.append(FigureJob("disagreement decay", out / "disagreement.png",
+                          plots.plot_disagreement,
+                          (decay, ["nonlinear network", "linear network"]),
+                          {"radius": d.radius, "level": sim.sync_tol}))
+    return jobs
 
-        plt.close("all")
-    data = design_json(d)
-    (out / "design.json").write_text(json.dumps(data, indent=2, default=float) + "\n")
-    (out / "report.md").write_text(report_markdown(d, figs))
+
+def _write_all(d: Design, out: Path, figures: bool, worker=None) -> dict:
+    jobs = _figure_jobs(d, out) if figures and d.gain is not None else []
+    figs = {job.key: job.path for job in jobs}
+
+    def files():
+        data = design_json(d)
+        (out / "design.json").write_text(json.dumps(data, indent=2, default=float) + "\n")
+        (out / "report.md").write_text(report_markdown(d, figs))
+
+    draw(jobs, worker, meanwhile=files)
     return {"design.json": out / "design.json", "report.md": out / "report.md", **figs}

@@ -1038,6 +1038,12 @@ def minimize_sector(
     With an :class:`ActiveSetProgram`, the active set grows after a solve whose point
     leaves outside blocks worse than the inside ones.
 
+    A solve whose centring stalled rescales the program at its own point even when that
+    point measures no better than the incumbent (a near-optimal incumbent's scaling can
+    keep every centring stalled), and its margin, not ``tol``, sets how much lower the
+    next level goes: on a 333-agent follower block the levels had stepped down by 1e-6,
+    2e-6, ... through 18 stalled solves (76 s, unresolved); now 6 solves, 10 s.
+
     The solves are deterministic, so a level is never solved twice on the same bracket
     (on the same program; a cycle of levels would repeat): the next level goes halfway
     up to ``upper`` instead. A level at or below the certified lower end is never
@@ -1066,6 +1072,7 @@ def minimize_sector(
         alpha = first_probe_level(lower)
     failed_probes = 0
     uncertified = 0
+    stalled = 0  # of them, solves whose centring stalled
     failed: list[float] = []  # every level whose negative margin was not certified
 
     def ceiling() -> float | None:
@@ -1122,6 +1129,9 @@ def minimize_sector(
             hi, x_best = u, out.x
             prog.set_scaling(x_best)
             version += 1
+        elif out.status == "stalled" and sc is not None and np.isfinite(_worst_of(sc)):
+            prog.set_scaling(x_solver)
+            version += 1
         if cert is not None:
             lo = max(lo, cert)
             gap = max(0.0, out.alpha - cert)
@@ -1172,7 +1182,14 @@ def minimize_sector(
             if c - target > 0.05 * tol:
                 alpha = 0.5 * (c + target)
             else:
-                alpha = max(0.5 * (c + lo), c - tol * 2.0 ** (uncertified - 1))
+                depth = tol * 2.0 ** (uncertified - 1)
+                if out.status == "stalled":
+                    # a stalled centring's margin is no certificate's scale, but a
+                    # measure of how far below the level one is decidable: step
+                    # that far at once (1e-6 doubling took 8 stalls to 2.5e-4)
+                    stalled += 1
+                    depth = max(depth, 0.5 * abs(margin) * 2.0 ** (stalled - 1))
+                alpha = max(0.5 * (c + lo), c - depth)
             continue
         if reliable:
             probing = False
