@@ -106,3 +106,19 @@ def test_large_path_graph_is_linear():
     F = decompose(laplacian_matrix(A))
     assert F.n_components == n
     np.testing.assert_array_equal(F.order, np.arange(n))
+
+
+def test_networkx_is_imported_only_by_whoever_uses_it():
+    """networkx takes 0.26 s to import: the analysis of a Laplacian never imports it (a
+    networkx graph as input still works, see the tests above)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, phasesync as ps\n"
+            "a = ps.analyze_graph(ps.paper_network().L)\n"
+            "ps.decompose(ps.laplacian_matrix([(0, 1), (1, 0), (1, 2)]))\n"
+            "assert a.components == [[0, 1, 2], [3], [4]], a.components\n"
+            "print('networkx' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "False", out.stdout + out.stderr

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._essential import EssentialPhase, essential_phase
-from ._graph import FrobeniusForm, decompose
+from ._graph import FrobeniusForm, decompose, is_networkx
 from ._linalg import eigvals
 from ._threads import single_threaded
 from ._tolerances import SPARSE_ABOVE
@@ -67,9 +67,7 @@ def analyze_graph(L, tol: float = 1e-6) -> GraphAnalysis:
     >>> a.components, a.essential_phases
     ([[1], [0]], [0.0, 0.0])
     """
-    import networkx as nx
-
-    if isinstance(L, nx.Graph):
+    if is_networkx(L):
         from ._interop import laplacian_from_networkx
 
         L = laplacian_from_networkx(L)[0]

@@ -7,10 +7,10 @@ Convention (the paper's): ``a_ij > 0`` when agent ``i`` *receives* from agent ``
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-import networkx as nx
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
@@ -81,8 +81,17 @@ def adjacency_from_edges(
     return sp.csr_matrix((vals, (rows, cols)), shape=(size, size))
 
 
+def is_networkx(obj) -> bool:
+    """``obj`` is a networkx graph (networkx, 0.26 s to import, is imported only by whoever
+    made one: without it in ``sys.modules`` nothing is one)."""
+    nx = sys.modules.get("networkx")
+    return nx is not None and isinstance(obj, nx.Graph)
+
+
 def _adjacency(source, weight: str = "weight") -> sp.csr_matrix:
-    if isinstance(source, nx.Graph):
+    if is_networkx(source):
+        import networkx as nx
+
         nodes = list(source.nodes)
         if nodes != list(range(len(nodes))):
             source = nx.convert_node_labels_to_integers(source, ordering="sorted")
@@ -140,7 +149,7 @@ def laplacian_matrix(source, *, sparse: bool | None = None, weight: str = "weigh
     A = _adjacency(source, weight)
     L = sp.diags(np.asarray(A.sum(axis=1)).ravel()) - A
     if sparse is None:
-        sparse = sp.issparse(source) or isinstance(source, nx.Graph) or A.shape[0] > SPARSE_ABOVE
+        sparse = sp.issparse(source) or is_networkx(source) or A.shape[0] > SPARSE_ABOVE
     return sp.csr_matrix(L) if sparse else L.toarray()
 
 
@@ -302,6 +311,8 @@ def decompose(L) -> FrobeniusForm:
     # scipy labels come in reverse topological order: rank = ncomp - 1 - label
     rank = (ncomp - 1) - np.arange(ncomp)
     if src.size and not np.all(rank[src] < rank[dst]):
+        import networkx as nx
+
         cond = nx.DiGraph()
         cond.add_nodes_from(range(ncomp))
         cond.add_edges_from(zip(src.tolist(), dst.tolist(), strict=True))

@@ -14,7 +14,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from ._agents import MODE_TOL, Agent, mode_label
-from ._graph import validate_laplacian
+from ._graph import is_networkx, validate_laplacian
 from ._schema import check_name, name_key, quote
 from ._validate import as_labels
 from .errors import AgentError, GraphError, ModeError, PhaseSyncError, SpecError
@@ -79,9 +79,7 @@ class Network:
             raise PhaseSyncError("a network needs at least one agent")
         _check_names(agents)
         check_name(self.name, "network.name")  # as the loader does: dumps load back
-        import networkx as nx
-
-        if isinstance(self.L, nx.Graph):
+        if is_networkx(self.L):
             from ._interop import laplacian_from_networkx
 
             Lg, nodes = laplacian_from_networkx(self.L)
