@@ -1,17 +1,20 @@
-"""The figures of a design drawn on a second process while the first writes the rest.
+"""The figures of a design drawn on other processes while the command writes the rest.
 
 The design itself runs on one core (:func:`phasesync._threads.single_threaded`), and a
 command then spent a quarter of its time on matplotlib: on the embedded example 1.4 s of
-4.9 s, 0.45 s of it importing matplotlib and networkx. A :class:`FigureWorker` is started
-when a command starts: a process of its own (``spawn``: a fork of a process with BLAS
-threads is unsafe) that imports them on the core the design leaves idle, then draws the
-figures it is sent while the command writes ``design.json`` and ``report.md``.
+4.9 s, 0.45 s of it importing matplotlib and networkx. A :class:`FigureWorker` starts
+:data:`WORKERS` processes when the command starts (``spawn``: a fork of a process with
+BLAS threads is unsafe), at a lower priority (:data:`NICENESS`): they import matplotlib on
+the core the design leaves idle, then draw the figures they are sent, two at a time,
+while the command writes ``design.json`` and ``report.md``. Measured on the embedded
+example (AMD EPYC, 2 cores): 4.34-4.57 s wall with two, 4.65-4.90 s with one worker,
+4.75-5.0 s drawing here; 3.4-3.5 s without figures.
 
 A job is sent pickled, and small: the trajectories figures get the agents they show, not
 the whole simulation. A job whose arguments do not pickle (a user's nonlinearity in a
 network), or exceed :data:`MAX_PAYLOAD`, is drawn in this process, and so is every job
-when no worker runs (one core, ``--no-figures``, a worker that failed to start). What a
-figure function logs (``phasesync``) or warns in the worker is replayed here.
+when no worker runs (one core, ``--no-figures``, workers that failed to start or ended).
+What a figure function logs (``phasesync``) or warns in a worker is replayed here.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import multiprocessing
 import os
 import pickle
 import signal
+import time
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -32,6 +36,10 @@ __all__ = ["FigureJob", "FigureWorker", "draw"]
 
 log = logging.getLogger("phasesync")
 
+#: Worker processes: two draw the five figures of a design in about half the time of one.
+WORKERS = 2
+#: Their niceness (Unix): below the command's priority.
+NICENESS = 10
 #: Pickled arguments of a job, in bytes, above which it is drawn in this process.
 MAX_PAYLOAD = 32 * 2**20
 
@@ -49,10 +57,10 @@ class FigureJob:
 
 @contextlib.contextmanager
 def _sigint_ignored():
-    """``SIGINT`` ignored while the worker starts (from the main thread; elsewhere as
+    """``SIGINT`` ignored while the workers start (from the main thread; elsewhere as
     is): an ignored signal stays ignored through ``exec``, and Python then installs no
-    handler of its own, so Ctrl-C reaches the command alone, which shuts the worker down;
-    the worker prints no traceback of its own."""
+    handler of its own, so Ctrl-C reaches the command alone, which shuts the workers down;
+    a worker prints no traceback of its own."""
     try:
         old = signal.signal(signal.SIGINT, signal.SIG_IGN)
     except ValueError:  # not the main thread
@@ -126,9 +134,9 @@ def _cores() -> int:
 
 
 class FigureWorker:
-    """A process that imports matplotlib at once and then draws :class:`FigureJob` s.
+    """Processes that import matplotlib at once and then draw :class:`FigureJob` s.
 
-    Use as a context manager around the command. Only with two cores or more; a worker
+    Use as a context manager around the command. Only with two cores or more; workers
     that cannot start is a debug line, and :func:`draw` then draws in this process.
     """
 
@@ -139,9 +147,15 @@ class FigureWorker:
         with _sigint_ignored():  # inherited through exec: Ctrl-C is the command's
             try:
                 self.pool = cf.ProcessPoolExecutor(
-                    max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+                    max_workers=WORKERS, mp_context=multiprocessing.get_context("spawn"),
                     initializer=_warm)
-                self.pool.submit(int)  # starts the process (a pool starts it on demand)
+                for _ in range(WORKERS):  # starts the processes (a pool starts them on demand)
+                    self.pool.submit(time.sleep, 0.2)
+                # at a lower priority than the command's from their start (their imports
+                # take the core the design leaves idle, not the design's)
+                for pid in getattr(self.pool, "_processes", None) or ():
+                    with contextlib.suppress(OSError, AttributeError):
+                        os.setpriority(os.PRIO_PROCESS, pid, NICENESS)
             except (OSError, RuntimeError) as exc:
                 log.debug("figures: no worker process (%s); drawing them here", exc)
                 self.close()
@@ -153,7 +167,7 @@ class FigureWorker:
         self.close()
 
     def close(self) -> None:
-        """Stop the worker (jobs not started are cancelled)."""
+        """Stop the workers (jobs not started are cancelled)."""
         if self.pool is not None:
             self.pool.shutdown(wait=True, cancel_futures=True)
             self.pool = None
@@ -162,7 +176,7 @@ class FigureWorker:
 def draw(jobs: Sequence[FigureJob], worker: FigureWorker | None = None,
          meanwhile: Callable[[], None] | None = None) -> None:
     """Draw every job: on ``worker`` where it can, here otherwise; ``meanwhile`` runs here
-    while the worker draws (the command writes its other files)."""
+    while the workers draw (the command writes its other files)."""
     sent: list[tuple[FigureJob, cf.Future]] = []
     here: list[FigureJob] = []
     pool = None if worker is None else worker.pool
@@ -189,7 +203,7 @@ def draw(jobs: Sequence[FigureJob], worker: FigureWorker | None = None,
         try:
             records, caught = future.result()
         except cf.process.BrokenProcessPool:
-            log.debug("figures: the worker process ended; drawing %s here", job.path.name)
+            log.debug("figures: a worker process ended; drawing %s here", job.path.name)
             job.func(*job.args, path=job.path, **job.kwargs)
             continue
         for level, message in records:
