@@ -137,7 +137,7 @@ class FigureWorker:
     """Processes that import matplotlib at once and then draw :class:`FigureJob` s.
 
     Use as a context manager around the command. Only with two cores or more; workers
-    that cannot start is a debug line, and :func:`draw` then draws in this process.
+    that cannot start are a debug line, and :func:`draw` then draws in this process.
     """
 
     def __init__(self) -> None:
