@@ -164,6 +164,30 @@ def test_plot_clusters_literal_names(tmp_path):
     assert "$x_0$ 50%" in labels
 
 
+def test_plot_clusters_draws_each_agents_aligned_phase_interval():
+    """One segment per agent (a collection per intersection): its ends are the phase
+    interval of the agent's residue under its controller's aligner, in its row."""
+    from phasesync._phase import phase_interval
+
+    net, _ = planted_family_network(45, 3, 2, seed=2)
+    c = cluster_agents(net)
+    fig = plot_clusters(net, c, mode=0)
+    segs = np.concatenate([np.asarray(col.get_segments()) for col in fig.axes[0].collections
+                           if hasattr(col, "get_segments")])
+    assert segs.shape == (net.n, 2, 2)
+    row = 0
+    w = c.omegas[0]
+    for s in c.intersections:
+        K = s.diversities[0].K
+        for t, i in enumerate(s.agents):
+            lo, hi = phase_interval(net.agents[i].persistent.residue(w) @ K)
+            assert np.allclose(segs[row + t], [[lo, row + t], [hi, row + t]], atol=1e-12)
+        row += len(s.agents)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize(("n", "families", "components"), [(500, 6, 2), (1000, 8, 4)])
 def test_planted_large(n, families, components):

@@ -888,6 +888,7 @@ def plot_clusters(network: Network, clustering: Clustering, ax=None, mode: int |
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
 
     from ._phase import phase_interval
 
@@ -913,17 +914,20 @@ def plot_clusters(network: Network, clustering: Clustering, ax=None, mode: int |
             ax.axvspan(-lim, lim, ymin=0, ymax=1, alpha=0.0)  # keep autoscale sane
             ax.fill_betweenx([row - 0.5, top - 0.5], -lim, lim, color="0.9", zorder=0)
             colour = cmap(s.cluster % cmap.N)
-            for t, i in enumerate(s.agents):
-                if K is None:
-                    continue
+            segs = []
+            for t, i in enumerate(s.agents if K is not None else ()):
                 try:
                     lo, hi = phase_interval(network.agents[i].persistent.residue(w) @ K)
                 except PhaseSyncError:
                     lo, hi = -np.pi, np.pi
+                segs.append(((lo, row + t), (hi, row + t)))
+            if segs:  # one collection per intersection (a line per agent: 3.7 s at 2000)
                 lab = f"cluster {s.cluster}" if s.cluster not in shown else None
                 shown.add(s.cluster)
-                ax.plot([lo, hi], [row + t, row + t], color=colour, lw=2, label=lab)
-                ax.plot([lo, hi], [row + t, row + t], "|", color=colour)
+                ax.add_collection(LineCollection(segs, colors=[colour], linewidths=2,
+                                                 label=lab))
+                ends = np.asarray(segs).reshape(-1, 2)
+                ax.plot(ends[:, 0], ends[:, 1], "|", color=colour, ls="none")
             ax.text(np.pi / 2 + 0.05, (row + top - 1) / 2,
                     f"S{s.component},{s.cluster} ({len(s.agents)})", va="center", fontsize=7)
             ax.axhline(top - 0.5, color="0.6", lw=0.5)
@@ -942,7 +946,7 @@ def plot_clusters(network: Network, clustering: Clustering, ax=None, mode: int |
         ax.set_title(f"{clustering.n_controllers} controllers (lower bound "
                      f"{clustering.lower_bound}{', minimal' if clustering.minimal else ''})")
         if shown:
-            ax.legend(loc="lower right", fontsize=7)
+            ax.legend(loc="lower left", fontsize=7)  # the labels S_jk are on the right
         fig.tight_layout()
         if path is not None:
             fig.savefig(path)
