@@ -97,3 +97,26 @@ def test_a_worker_that_ends_leaves_the_figures_to_this_process(tmp_path, monkeyp
         _figures.draw(jobs, w)
     assert (tmp_path / "a.txt").read_text() == "here"     # drawn again, here
     assert (tmp_path / "b.txt").read_text() == "x"
+
+
+def _made_here_only():
+    """Unpickles in the test's process only (as a user's class the worker cannot import)."""
+    if os.getpid() != int(os.environ["PHASESYNC_TEST_PARENT"]):
+        raise ModuleNotFoundError("No module named 'users_own'")
+    return _FailsThere()
+
+
+class _FailsThere:
+    def __reduce__(self):
+        return (_made_here_only, ())
+
+
+def _writes(thing, path=None):
+    Path(path).write_text(type(thing).__name__)
+
+
+def test_a_job_that_fails_on_a_worker_is_drawn_here(worker, tmp_path, monkeypatch):
+    monkeypatch.setenv("PHASESYNC_TEST_PARENT", str(os.getpid()))
+    _figures.draw([_figures.FigureJob("x", tmp_path / "x.txt", _writes, (_FailsThere(),))],
+                  worker)
+    assert (tmp_path / "x.txt").read_text() == "_FailsThere"

@@ -2,13 +2,12 @@
 
 The design itself runs on one core (:func:`phasesync._threads.single_threaded`), and a
 command then spent a quarter of its time on matplotlib: on the embedded example 1.4 s of
-4.9 s, 0.45 s of it importing matplotlib and networkx. A :class:`FigureWorker` starts
-:data:`WORKERS` processes when the command starts (``spawn``: a fork of a process with
-BLAS threads is unsafe), at a lower priority (:data:`NICENESS`): they import matplotlib on
-the core the design leaves idle, then draw the figures they are sent, two at a time,
-while the command writes ``design.json`` and ``report.md``. Measured on the embedded
-example (AMD EPYC, 2 cores): 4.34-4.57 s wall with two, 4.65-4.90 s with one worker,
-4.75-5.0 s drawing here; 3.4-3.5 s without figures.
+4.9 s, 0.45 s of it importing matplotlib and networkx. A :class:`FigureWorker` starts a
+process (:data:`WORKERS`) when the command starts (``spawn``: a fork of a process with
+BLAS threads is unsafe): it imports matplotlib on the core the design leaves idle, then
+draws the figures it is sent while the command writes ``design.json`` and ``report.md``.
+Measured on the embedded example (AMD EPYC, 2 cores): 4.65-4.90 s wall, against
+4.75-5.0 s drawing here and 3.4-3.5 s without figures.
 
 A job is sent pickled, and small: the trajectories figures get the agents they show, not
 the whole simulation. A job whose arguments do not pickle (a user's nonlinearity in a
@@ -36,10 +35,12 @@ __all__ = ["FigureJob", "FigureWorker", "draw"]
 
 log = logging.getLogger("phasesync")
 
-#: Worker processes: two draw the five figures of a design in about half the time of one.
-WORKERS = 2
-#: Their niceness (Unix): below the command's priority.
-NICENESS = 10
+#: Worker processes. Two, at niceness 10 (their imports on the idle core), drew the
+#: embedded example's figures in 0.8-1.0 s instead of 1.3 s (4.34-4.57 s wall against
+#: 4.65-4.90 s), but a niced process starves on a busy machine (22 s for the same figures
+#: at a load of 4.6), and its niceness cannot be undone without privileges; two at the
+#: command's priority slow the design as much as they save.
+WORKERS = 1
 #: Pickled arguments of a job, in bytes, above which it is drawn in this process.
 MAX_PAYLOAD = 32 * 2**20
 
@@ -134,7 +135,7 @@ def _cores() -> int:
 
 
 class FigureWorker:
-    """Processes that import matplotlib at once and then draw :class:`FigureJob` s.
+    """Processes (one) that import matplotlib at once and then draw :class:`FigureJob` s.
 
     Use as a context manager around the command. Only with two cores or more; workers
     that cannot start are a debug line, and :func:`draw` then draws in this process.
@@ -151,11 +152,6 @@ class FigureWorker:
                     initializer=_warm)
                 for _ in range(WORKERS):  # starts the processes (a pool starts them on demand)
                     self.pool.submit(time.sleep, 0.2)
-                # at a lower priority than the command's from their start (their imports
-                # take the core the design leaves idle, not the design's)
-                for pid in getattr(self.pool, "_processes", None) or ():
-                    with contextlib.suppress(OSError, AttributeError):
-                        os.setpriority(os.PRIO_PROCESS, pid, NICENESS)
             except (OSError, RuntimeError) as exc:
                 log.debug("figures: no worker process (%s); drawing them here", exc)
                 self.close()
@@ -199,18 +195,23 @@ def draw(jobs: Sequence[FigureJob], worker: FigureWorker | None = None,
         meanwhile()
     for job in here:
         job.func(*job.args, path=job.path, **job.kwargs)
+    drew_here = bool(here)
     for job, future in sent:
         try:
             records, caught = future.result()
-        except cf.process.BrokenProcessPool:
-            log.debug("figures: a worker process ended; drawing %s here", job.path.name)
+        except Exception as exc:  # noqa: BLE001 - a worker that ended, or a job that
+            # failed there (its arguments did not unpickle): drawn here, where an error
+            # of the figure itself is raised as it would be without workers
+            log.debug("figures: %s on a worker (%s); drawing it here", job.path.name,
+                      type(exc).__name__)
             job.func(*job.args, path=job.path, **job.kwargs)
+            drew_here = True
             continue
         for level, message in records:
             log.log(level, "%s", message)
         for message, category, filename, lineno in caught:
             warnings.warn_explicit(message, category, filename, lineno)
-    if here:
+    if drew_here:
         from . import _plots
 
         _plots._plt().close("all")
