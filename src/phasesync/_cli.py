@@ -173,13 +173,11 @@ def _cmd_generate(args) -> int:
 
 
 def _cmd_design(args) -> int:
-    import contextlib
     import logging
     import time
 
     from ._design import design
     from ._examples import paper_network, paper_reference
-    from ._figures import FigureWorker
     from ._outputs import check_out_dir
     from ._progress import report_progress
     from ._report import usefulness_warning, write_outputs
@@ -190,8 +188,7 @@ def _cmd_design(args) -> int:
     check_out_dir(args.out, inputs)
 
     log = logging.getLogger("phasesync")
-    with report_progress(), (contextlib.nullcontext() if args.no_figures
-                             else FigureWorker()) as worker:
+    with report_progress():
         if args.spec is None:
             net = paper_network()
             log.info("no SPEC given: designing for the embedded Sec. VI network of the paper")
@@ -204,8 +201,7 @@ def _cmd_design(args) -> int:
                        small_gain_states=args.small_gain_states)
         log.info("writing design.json, report.md%s to %s",
                  "" if args.no_figures else " and figures", args.out)
-        paths = write_outputs(d, args.out, figures=not args.no_figures, inputs=inputs,
-                              worker=worker)
+        paths = write_outputs(d, args.out, figures=not args.no_figures, inputs=inputs)
     print(f"network {net.name!r}: {net.n} agents, components "
           f"{_head([len(c) for c in d.analysis.components])} agents each, essential "
           f"phases {_head([round(x, 6) for x in d.analysis.essential_phases])}")

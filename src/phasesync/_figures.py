@@ -2,7 +2,10 @@
 
 The design itself runs on one core (:func:`phasesync._threads.single_threaded`), and a
 command then spent a quarter of its time on matplotlib: on the embedded example 1.4 s of
-4.9 s, 0.45 s of it importing matplotlib and networkx. A :class:`FigureWorker` starts a
+4.9 s, 0.45 s of it importing matplotlib and networkx. A :class:`FigureWorker` (opt-in, from Python:
+``write_outputs(..., worker=FigureWorker())``; the command does not use it: it saved
+0.1-0.2 s, and a tester found the command could hang on a double Ctrl-C, leave the worker
+behind when killed alone, and run an unguarded script twice) starts a
 process (:data:`WORKERS`) when the command starts (``spawn``: a fork of a process with
 BLAS threads is unsafe): it imports matplotlib on the core the design leaves idle, then
 draws the figures it is sent while the command writes ``design.json`` and ``report.md``.

@@ -191,8 +191,10 @@ def plot_disagreement(results, labels=None, path=None, title="Disagreement",
 GRAPH_NODES = 100
 #: Components drawn as nodes of the condensation, at most (more: their sizes).
 SUMMARY_COMPONENTS = 40
-#: Side of the Laplacian's pattern image, in cells (an agent per cell up to this size).
-PATTERN_CELLS = 600
+#: Side of the Laplacian's pattern image, in cells (an agent per cell up to this size):
+#: no more than the axes' pixels (about 405), or nearest-neighbour drawing skips rows
+#: and columns (600 cells showed 99 of 198 isolated entries at 600 agents).
+PATTERN_CELLS = 300
 
 
 def _edges(L):
@@ -327,7 +329,7 @@ def plot_graph_summary(L, components, path=None):
     ax1.imshow(hit.reshape(cells, cells), cmap="Greys", interpolation="nearest",
                extent=(0, n, n, 0), vmin=0, vmax=1)
     start = 0
-    for j, size in enumerate(sizes[:SUMMARY_COMPONENTS]):
+    for j, size in enumerate(sizes if k <= SUMMARY_COMPONENTS else ()):  # all or none
         ax1.add_patch(Rectangle((start, start), size, size, fill=False, lw=1.0,
                                 edgecolor=cmap(j % 10)))
         start += size
