@@ -356,6 +356,7 @@ def test_an_elongated_centering_ends_as_stalled(monkeypatch):
     prog = BarrierProgram(P.operator, P._N, P._E)
     x0 = P.initial_point()
     runs = {}
+    monkeypatch.setattr(B, "RETREATS", 0)
     for cap in (10 ** 6, 5):
         monkeypatch.setattr(B, "CENTERING_STEPS", cap)
         runs[cap] = B.solve_margin(prog.op, prog._R, prog.norm.c, 1.2, x0, prog.E)
@@ -388,6 +389,30 @@ def test_an_elongated_centering_ends_as_stalled(monkeypatch):
         assert d.lower - 1e-9 <= planted.diversity <= d.upper + 1e-9
         out[cap] = sum(steps)
     assert out[25] <= out[10 ** 6]
+
+
+def test_a_long_centering_retreats_to_a_shorter_step(monkeypatch):
+    # the same solve with the cap at 8 steps: without a retreat the x30 step's centering
+    # reaches the cap and the solve ends as stalled (margin -0.0015, undecided); with
+    # one, the barrier parameter goes back to the last central point's times sqrt(30),
+    # and the solve decides feasible, as the uncapped one does
+    from phasesync._generate import planted_phase_set
+    from phasesync._sector import BarrierProgram
+
+    P = AlignmentProblem(planted_phase_set(12, 5, 1.1, seed=3).matrices)
+    prog = BarrierProgram(P.operator, P._N, P._E)
+    x0 = P.initial_point()
+    monkeypatch.setattr(B, "CENTERING_STEPS", 8)
+    runs = {}
+    for retreats in (0, B.RETREATS):
+        monkeypatch.setattr(B, "RETREATS", retreats)
+        runs[retreats] = B.solve_margin(prog.op, prog._R, prog.norm.c, 1.2, x0, prog.E)
+    assert B.RETREATS > 0
+    assert runs[0].status == "stalled"
+    assert runs[B.RETREATS].status == "decided" and runs[B.RETREATS].s > 0
+    monkeypatch.setattr(B, "CENTERING_STEPS", 10 ** 6)
+    free = B.solve_margin(prog.op, prog._R, prog.norm.c, 1.2, x0, prog.E)
+    assert runs[B.RETREATS].s == pytest.approx(free.s, rel=0.05)
 
 
 def test_an_accretive_start_stops_at_the_first_positive_margin():

@@ -81,6 +81,14 @@ CENTER_DEC2 = 1e-3
 #: point) decided in 24. On 34 planted sets (m = 6..20) every bracket stayed certified
 #: (one end moved by 1e-7) and the Newton steps fell by 0-47 %.
 CENTERING_STEPS = 25
+#: Times a solve may retreat from a centering that reaches ``CENTERING_STEPS``: back to
+#: the last central point's ``t`` times the square root of the growth factor, which is
+#: then used from there on (30, 5.5, 2.3). On a 333-agent follower block of a generated
+#: 1000-agent network the first x30 step left the damped Newton phase at a constant
+#: decrement (~2.7, the margin rising by 2e-4 a step) for over 25 steps: every solve
+#: near the optimum ended "stalled" and the exact essential phase took 30 solves (92 s)
+#: and ended unresolved. After the retreats a solve ends "stalled" as before.
+RETREATS = 2
 
 
 def lmi_sides(alpha: float, real: bool) -> NDArray:
@@ -240,7 +248,19 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
     status = "stalled"
     last_t = None
     at_t = 0  # Newton steps at the current t
-    while steps < max_newton and at_t < CENTERING_STEPS:
+    factor = T_FACTOR
+    retreats = 0
+    while steps < max_newton:
+        if at_t >= CENTERING_STEPS:
+            if last_t is None or retreats >= RETREATS:
+                break
+            # a centering still going after CENTERING_STEPS steps: take half the step in
+            # log t from the last central point, and shorter steps from now on
+            retreats += 1
+            factor = np.sqrt(factor)
+            log.debug("barrier at %.9f: centering at t = %.3g still going after %d steps;"
+                      " t = %.3g (growth %.3g)", alpha, t, at_t, last_t * factor, factor)
+            t, at_t = last_t * factor, 0
         steps += 1
         at_t += 1
         # gradient and Hessian of -t s - sum log det S - log(1 - s) in z = (x, s)
@@ -274,7 +294,7 @@ def solve_margin(op: BlockOperator, R: list[NDArray], c_norm: NDArray, alpha: fl
             if decided or gap < 1e-11:
                 status = "decided" if decided and gap >= 1e-11 else "optimal"
                 break
-            t = _next_t(t, s, nu)
+            t = _next_t(t, s, nu, factor)
             at_t = 0
     duals = None
     t_duals = None
@@ -309,14 +329,15 @@ UNPOLISHED_MARGIN = 3e-5
 NEAR_DECISION = 1e-5
 
 
-def _next_t(t: float, s: float, nu: float) -> float:
-    """The next barrier parameter: ``T_FACTOR t``, or, for a small negative margin, no
+def _next_t(t: float, s: float, nu: float, factor: float = T_FACTOR) -> float:
+    """The next barrier parameter: ``factor t`` (``T_FACTOR`` until a centering
+    retreated, see :data:`RETREATS`), or, for a small negative margin, no
     more than 1.1 times what decides it (``gap = nu / t <= DECIDE_INFEASIBLE |s|``) and
     at least ``2 t``: a x30 step from just below that ended at ``t ~ 1e11``, where the
     Newton steps stall at rounding (decrement ~1e-8) and the duals' residual (7x the
     normalised gradient) made the certificate fail; one more solve at a level 5e-8 lower
     was then needed."""
-    grown = T_FACTOR * t
+    grown = factor * t
     if -NEAR_DECISION < s < 0:
         need = nu / (DECIDE_INFEASIBLE * abs(s))
         grown = min(grown, max(2.0 * t, 1.1 * need))
