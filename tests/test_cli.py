@@ -238,6 +238,61 @@ def test_a_large_graph_is_drawn_as_its_condensation_and_pattern():
     _plots._plt().close("all")
 
 
+def test_the_graph_summary_says_what_it_leaves_out():
+    """A tester's findings on the summary view: repeated COO entries are one edge (they
+    were counted twice), components that are not a partition of the agents are a
+    one-line GraphError (they gave numpy's index errors), over LABELLED_PAIRS linked
+    pairs the title says the counts are not labelled (they vanished without a word), the
+    sizes histogram is linear and says how many components are single agents."""
+    from phasesync import _plots
+    from phasesync.errors import GraphError
+
+    # a ring of 150 agents in COO form, the edge 0 -> 1 stored as two entries of -0.5
+    n = 150
+    ring = np.arange(n)
+    rows = np.r_[ring, (ring + 1) % n, 1]
+    cols = np.r_[ring, ring, 0]
+    vals = np.r_[np.ones(n), -np.ones(n), 0.0]
+    vals[n] = vals[-1] = -0.5                      # the edge 0 -> 1 (row 1, column 0)
+    L = sp.coo_matrix((vals, (rows, cols)), shape=(n, n))
+    r, c, w = _plots._edges(L)
+    assert r.size == n and np.all(w == 1.0)          # one edge of weight 1, not two of 0.5
+    fig = _plots.plot_graph(L, [list(range(n))])
+    assert f"{n} edges" in fig.axes[1].get_title()
+    for comps, says in (([list(range(n - 1))], "agent 149 is in none"),
+                        ([list(range(n)), [3]], "agent 3 is in more than one"),
+                        ([list(range(n)) + [n]], "integers 0 to 149")):
+        with pytest.raises(GraphError, match=says) as err:
+            _plots.plot_graph(L, comps)
+        assert "\n" not in str(err.value)
+    # 40 components of 4 agents (rings), each linked to every later one: 780 pairs
+    k, m = 40, 4
+    n = k * m
+    rows, cols = [], []
+    for a in range(k):
+        for i in range(m):
+            rows.append(a * m + (i + 1) % m)
+            cols.append(a * m + i)
+        for b in range(a + 1, k):
+            rows.append(b * m)
+            cols.append(a * m)
+    A = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+    L = sp.diags(np.asarray(A.sum(axis=1)).ravel()) - A
+    comps = ps.decompose(L).components
+    assert len(comps) == k
+    fig = _plots.plot_graph(L, comps)
+    title = fig.axes[0].get_title()
+    assert "780 linked pairs" in title and "not labelled" in title
+    labels = {t.get_text() for t in fig.axes[0].texts}
+    assert {str(j) for j in range(k)} <= labels          # the indices, no counts to overlap
+    tree = ps.laplacian_matrix(ps._graph.adjacency_from_edges(
+        ps.random_graph(300, seed=3, family="tree"), n=300), sparse=True)
+    fig = _plots.plot_graph(tree, ps.decompose(tree).components)
+    assert fig.axes[0].get_yscale() == "linear"
+    assert "300 of a single agent" in fig.axes[0].get_title()
+    _plots._plt().close("all")
+
+
 # -- a tester's untuned inputs (generate options, names, encodings, graph errors) -----------
 @pytest.mark.parametrize("opts, says", [
     (["--m", "0"], "--m = 0 is out of range"),

@@ -15,6 +15,7 @@ import numpy as np
 
 from ._agents import mode_label
 from ._linalg import eigvals
+from .errors import GraphError
 
 __all__ = [
     "literal",
@@ -114,7 +115,7 @@ def plot_outputs(result, output: int = 0, components=None, names=None, path=None
                           **_margins(fig, left=0.8, hspace=0.42, wspace=0.18))
     axes = [fig.add_subplot(gs[0, :]), fig.add_subplot(gs[1, 0]), fig.add_subplot(gs[1, 1])]
     n = result.y.shape[1] if agents is None else int(agents)
-    comp_of = _component_of(n, components or [])
+    comp_of = None if components is None else _component_of(n, components)
     cmap = plt.get_cmap("tab10")
     styles = ["-", "--", ":", "-."]
     T = result.steps.size
@@ -123,7 +124,7 @@ def plot_outputs(result, output: int = 0, components=None, names=None, path=None
     stride = max(1, T // 2000)
     for i in shown:
         label = literal(names[i]) if names else f"agent {i}"
-        if components is not None:
+        if comp_of is not None:
             label += f" (component {comp_of[i]})"
         axes[0].plot(result.steps[::stride], dev[::stride, i], styles[i % 4],
                      color=cmap(i % 10), lw=0.9, label=label)
@@ -191,6 +192,12 @@ def plot_disagreement(results, labels=None, path=None, title="Disagreement",
 GRAPH_NODES = 100
 #: Components drawn as nodes of the condensation, at most (more: their sizes).
 SUMMARY_COMPONENTS = 40
+#: Components whose nodes carry their agent counts, at most (more: the index alone,
+#: beside the node; the counts overlapped at 40).
+LABELLED_COMPONENTS = 20
+#: Linked component pairs whose arrows carry their edge counts, at most (the title
+#: says when they are not labelled).
+LABELLED_PAIRS = 30
 #: Side of the Laplacian's pattern image, in cells (an agent per cell up to this size):
 #: no more than the axes' pixels (about 405), or nearest-neighbour drawing skips rows
 #: and columns (600 cells showed 99 of 198 isolated entries at 600 agents).
@@ -199,18 +206,32 @@ PATTERN_CELLS = 300
 
 def _edges(L):
     """``(i, j, a_ij)`` of every edge ``j -> i`` (``a_ij = -L_ij > 0``, ``i != j``), from
-    the sparse entries of ``L`` (no dense copy)."""
+    the sparse entries of ``L`` (no dense copy; repeated COO entries summed first)."""
     import scipy.sparse as sp
 
-    C = sp.coo_matrix(L)
+    C = sp.csr_matrix(L).tocoo()
     keep = (C.row != C.col) & (C.data < 0)
     return C.row[keep], C.col[keep], -C.data[keep]
 
 
 def _component_of(n: int, components) -> np.ndarray:
-    comp_of = np.zeros(n, dtype=int)
-    for j, c in enumerate(components):
-        comp_of[list(c)] = j
+    """The component of each agent; :class:`~phasesync.errors.GraphError` unless the
+    components hold every agent ``0 .. n-1`` exactly once."""
+    parts = [np.asarray(list(c)) for c in components]
+    for j, idx in enumerate(parts):
+        if idx.size and (idx.dtype.kind not in "iu" or idx.min() < 0 or idx.max() >= n):
+            raise GraphError(f"components[{j}]: agents must be integers 0 to {n - 1}, "
+                             f"got {sorted(components[j])[:5]}")
+    agents = np.concatenate(parts).astype(int) if parts else np.zeros(0, dtype=int)
+    count = np.bincount(agents, minlength=n)
+    if np.any(count > 1):
+        raise GraphError(f"components: agent {int(np.argmax(count > 1))} is in more than "
+                         "one component")
+    if np.any(count == 0):
+        raise GraphError(f"components: agent {int(np.argmin(count))} is in none of them "
+                         f"({n} agents)")
+    comp_of = np.empty(n, dtype=int)
+    comp_of[agents] = np.repeat(np.arange(len(parts)), [p.size for p in parts])
     return comp_of
 
 
@@ -275,6 +296,7 @@ def plot_graph_summary(L, components, path=None):
     agents a cell covers several: dark where any entry falls)."""
     import networkx as nx
     from matplotlib.patches import Rectangle
+    from matplotlib.ticker import MaxNLocator
 
     plt = _plt()
     n = L.shape[0]
@@ -283,40 +305,56 @@ def plot_graph_summary(L, components, path=None):
     k = len(components)
     cmap = plt.get_cmap("tab10")
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 5.2))
-    fig.subplots_adjust(**_margins(fig, left=0.75, right=0.2, bottom=0.55, top=0.6,
+    fig.subplots_adjust(**_margins(fig, left=0.8, right=0.2, bottom=0.55, top=0.85,
                                    wspace=0.3))
     sizes = np.array([len(c) for c in components])
     if k <= SUMMARY_COMPONENTS:
+        between = _between(rows, cols, comp_of, k)
         G = nx.DiGraph()
         G.add_nodes_from(range(k))
-        G.add_weighted_edges_from((a, b, c) for (a, b), c in
-                                  _between(rows, cols, comp_of, k).items())
+        G.add_weighted_edges_from((a, b, c) for (a, b), c in between.items())
         pos = nx.circular_layout(G)  # in Frobenius order: the arrows run one way round
         area = (300 + 2700 * np.sqrt(sizes / sizes.max())) * min(1.0, (7.0 / k) ** 2)
         nx.draw_networkx_nodes(G, pos, node_color=[cmap(j % 10) for j in range(k)],
                                node_size=area, ax=ax0)
-        nx.draw_networkx_labels(G, pos, labels={j: f"{j}{' (root)' if j == 0 else ''}"
-                                                   f"\n{sizes[j]}" for j in G},
-                                ax=ax0, font_size=7)
+        if k <= LABELLED_COMPONENTS:  # index (root) and agents
+            labels = {j: f"{j}{' (root)' if j == 0 else ''}\n{sizes[j]}" for j in G}
+        else:  # the index beside the node, out of the way of its neighbours
+            labels = {j: str(j) for j in G}
+        lpos = pos if k <= LABELLED_COMPONENTS else {j: 1.13 * p for j, p in pos.items()}
+        nx.draw_networkx_labels(G, lpos, labels=labels, ax=ax0,
+                                font_size=7 if k <= LABELLED_COMPONENTS else 6)
         nx.draw_networkx_edges(G, pos, ax=ax0, arrows=True, node_size=area,
                                connectionstyle="arc3,rad=0.12")
-        if G.number_of_edges() <= 30:
+        counted = len(between) <= LABELLED_PAIRS
+        if counted:
             nx.draw_networkx_edge_labels(G, pos, ax=ax0, font_size=7, label_pos=0.4,
                                          edge_labels={(u, v): str(d["weight"]) for u, v, d
                                                       in G.edges(data=True)},
                                          connectionstyle="arc3,rad=0.12")
-        ax0.set_title(f"{k} component(s) (agents each), in Frobenius order; arrows: "
-                      "edges between them", fontsize=9)
+        what = ("agents each" if k <= LABELLED_COMPONENTS else
+                f"index; agents {sizes.min()} to {sizes.max()}, root {sizes[0]}")
+        arrows = ("arrows: edges between them" if counted else
+                  f"arrows: {len(between)} linked pairs, {sum(between.values())} edges "
+                  f"(counts not labelled over {LABELLED_PAIRS} pairs)")
+        ax0.set_title(f"{k} component(s) ({what}), in Frobenius order;\n{arrows}",
+                      fontsize=9)
         ax0.margins(0.2)
         ax0.axis("off")
     else:
-        ax0.hist(sizes, bins=np.arange(0.5, sizes.max() + 1.5) if sizes.max() <= 50 else 50,
-                 color="0.4")
-        if sizes.max() > 1:
-            ax0.set_yscale("log")
+        big = sizes.max()
+        bins = np.arange(0.5, big + 1.5) if big <= 50 else 50
+        counts, _, bars = ax0.hist(sizes, bins=bins, color="0.4")
+        if big <= 50:
+            ax0.bar_label(bars, labels=[str(int(c)) if c else "" for c in counts],
+                          fontsize=7)
         ax0.set_xlabel("agents in the component")
         ax0.set_ylabel("components")
-        ax0.set_title(f"{k} components (too many to draw): their sizes", fontsize=9)
+        one = int(np.sum(sizes == 1))
+        ax0.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax0.set_title(f"{k} components (too many to draw): their sizes\n"
+                      f"{one or 'none'} of a single agent, the largest {big}, the root "
+                      f"{sizes[0]}", fontsize=9)
         ax0.grid(alpha=0.3)
     order = np.concatenate([np.asarray(c, dtype=int) for c in components])
     place = np.empty(n, dtype=int)
