@@ -6,7 +6,8 @@ Formatting only: every number comes from the :class:`~phasesync._design.Design` 
 from __future__ import annotations
 
 import json
-from dataclasses import replace
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +15,6 @@ import numpy as np
 from ._agents import mode_label
 from ._arcs import ARC_METHOD
 from ._design import Design
-from ._figures import FigureJob, draw
 from ._outputs import output_folder
 
 __all__ = ["design_json", "write_outputs", "report_markdown"]
@@ -376,23 +376,33 @@ def report_markdown(d: Design, figures: dict) -> str:
 MAX_RANGE_PANELS = 12
 
 
-def write_outputs(d: Design, out_dir, figures: bool = True, inputs=(), worker=None) -> dict:
+def write_outputs(d: Design, out_dir, figures: bool = True, inputs=()) -> dict:
     """Write design.json, report.md and the figures to ``out_dir``; return the paths.
 
     The folder is written whole or not at all (see :func:`phasesync._outputs.output_folder`):
     ``out_dir`` must be new, empty, or a folder an earlier run wrote; ``inputs`` (the spec)
-    may not lie inside it. With a :class:`phasesync._figures.FigureWorker` the figures are
-    drawn on its process while this one writes the files.
+    may not lie inside it.
     """
     with output_folder(out_dir, inputs) as tmp:
-        paths = _write_all(d, tmp, figures, worker)
+        paths = _write_all(d, tmp, figures)
     final = Path(out_dir).absolute()
     return {k: final / Path(v).name for k, v in paths.items()}
 
 
+@dataclass(frozen=True)
+class FigureJob:
+    """``func(*args, path=path, **kwargs)``: one figure, saved to ``path``."""
+
+    key: str
+    path: Path
+    func: Callable
+    args: tuple = ()
+    kwargs: dict = field(default_factory=dict)
+
+
 def _figure_jobs(d: Design, out: Path) -> list[FigureJob]:
-    """The figures of a design, as :class:`FigureJob` s (small arguments: the
-    trajectories of the agents a figure shows, the panels it shows)."""
+    """The figures of a design, as :class:`FigureJob` s (with what each shows only: the
+    trajectories of the first agents, the panels closest to the sector)."""
     from . import _plots as plots
 
     al, _, _, sim, sim_lin = d.records()
@@ -434,14 +444,16 @@ def _figure_jobs(d: Design, out: Path) -> list[FigureJob]:
     return jobs
 
 
-def _write_all(d: Design, out: Path, figures: bool, worker=None) -> dict:
+def _write_all(d: Design, out: Path, figures: bool) -> dict:
     jobs = _figure_jobs(d, out) if figures and d.gain is not None else []
     figs = {job.key: job.path for job in jobs}
+    data = design_json(d)
+    (out / "design.json").write_text(json.dumps(data, indent=2, default=float) + "\n")
+    (out / "report.md").write_text(report_markdown(d, figs))
+    for job in jobs:
+        job.func(*job.args, path=job.path, **job.kwargs)
+    if jobs:
+        from . import _plots
 
-    def files():
-        data = design_json(d)
-        (out / "design.json").write_text(json.dumps(data, indent=2, default=float) + "\n")
-        (out / "report.md").write_text(report_markdown(d, figs))
-
-    draw(jobs, worker, meanwhile=files)
+        _plots._plt().close("all")
     return {"design.json": out / "design.json", "report.md": out / "report.md", **figs}
