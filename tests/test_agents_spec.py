@@ -5,6 +5,7 @@ import control
 import numpy as np
 import pytest
 
+import phasesync as ps
 from phasesync import errors
 from phasesync._agents import PersistentPart
 from phasesync._examples import paper_network, paper_spec_path
@@ -145,6 +146,34 @@ def test_spec_round_trip(tmp_path):
     before = paper_spec_path().read_text()
     load_network(str(paper_spec_path()))
     assert paper_spec_path().read_text() == before
+
+
+def test_a_network_built_from_a_sparse_laplacian_is_written_as_its_edges():
+    """A network built in Python from L alone (no edge list) was written as n^2 numbers
+    (10^8 at 10^4 agents); its edges load back to the same L bit for bit. An L whose
+    diagonal is not the loader's row sums (one ulp off) is written as it is."""
+    import dataclasses
+
+    import scipy.sparse as sp
+
+    from phasesync._generate import random_network
+    from phasesync._spec import _exact_edges
+
+    net = random_network(2500, components=3, seed=2)
+    bare = dataclasses.replace(net, meta={})
+    text = dumps_network(bare)
+    assert "laplacian" not in text and "edges = [" in text
+    assert len(text) < 3e6                     # a dense L would be 6.25 million numbers
+    back = loads_network(text)
+    assert (sp.csr_matrix(back.L) != sp.csr_matrix(net.L)).nnz == 0
+    A = -net.laplacian()[:40, :40]
+    np.fill_diagonal(A, 0.0)
+    L = ps.laplacian_matrix(A)                 # dense, from its adjacency
+    assert _exact_edges(L) is not None
+    L[3, 3] = np.nextafter(L[3, 3], np.inf)
+    assert _exact_edges(L) is None
+    assert "laplacian" in dumps_network(dataclasses.replace(
+        bare, L=L, agents=net.agents[:40], meta={}))
 
 
 def test_good_spec_with_two_forms():

@@ -36,6 +36,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import scipy.sparse as sp
 
 from ._agents import Agent, PersistentPart
 from ._graph import adjacency_from_edges, laplacian_matrix, validate_laplacian
@@ -369,6 +370,32 @@ def _agent_doc(a) -> dict:
     return doc
 
 
+def _exact_edges(L) -> list | None:
+    """``L``'s off-diagonal entries as ``[from, to, weight]`` edges when loading them gives
+    ``L`` bit for bit (its diagonal the row sums the loader computes), else ``None``: a
+    network built in Python from a sparse ``L`` is then written as its edges, not as
+    ``n^2`` numbers (10^8 at 10^4 agents), and any other ``L`` as it is."""
+    C = sp.csr_matrix(L, dtype=float, copy=True)
+    C.sum_duplicates()
+    C.sort_indices()
+    off = C.tocoo()
+    keep = off.row != off.col
+    if np.any(off.data[keep] > 0):
+        return None
+    keep &= off.data != 0
+    rows, cols, w = off.row[keep], off.col[keep], -off.data[keep]
+    edges = [(int(j), int(i), float(a)) for i, j, a in zip(rows, cols, w, strict=True)]
+    n = C.shape[0]
+    back = sp.csr_matrix(laplacian_matrix(adjacency_from_edges(edges, n=n), sparse=True))
+    back.sum_duplicates()
+    back.sort_indices()
+    C.eliminate_zeros()
+    back.eliminate_zeros()
+    same = (C.shape == back.shape and np.array_equal(C.indptr, back.indptr)
+            and np.array_equal(C.indices, back.indices) and np.array_equal(C.data, back.data))
+    return [list(e) for e in edges] if same else None
+
+
 def dumps_network(net: Network) -> str:
     """TOML text for ``net`` (written by ``tomli_w``); loading it gives the same network."""
     import tomli_w
@@ -382,7 +409,8 @@ def dumps_network(net: Network) -> str:
     if g and "edges" in g:
         graph = {"edges": [[int(e[0]), int(e[1]), *(float(w) for w in e[2:])] for e in g["edges"]]}
     else:
-        graph = {"laplacian": net.laplacian().tolist()}
+        edges = _exact_edges(net.L)
+        graph = {"edges": edges} if edges is not None else {"laplacian": net.laplacian().tolist()}
     doc = {"network": head, "graph": graph, "agents": [_agent_doc(a) for a in net.agents]}
     return _compact_arrays(tomli_w.dumps(doc))
 
