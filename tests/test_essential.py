@@ -165,23 +165,17 @@ def test_follower_exact_larger_blocks(r):
     assert e.lower <= e.upper <= b.value + 1e-12
 
 
-@pytest.mark.slow
-def test_follower_exact_recovers_from_stalled_centrings():
-    """A follower block (333 agents of a generated 1000-agent network) whose barrier
-    centring stalls at a scaling taken at a near-optimal point: it used to step the level
-    down by 1e-6, 2e-6, ... with every solve stalled, ending unresolved after 20 solves
-    (76 s, bracket 1.5e-4 wide); the next solve is now scaled at the stalled point, and
-    a stalled margin sets the depth of the next level. Without the barrier's retreats
-    (:data:`phasesync._barrier.RETREATS`), which now keep this block's centrings from
-    stalling at all (see the next test)."""
+def _follower_block_history(seed: int, **barrier):
+    """The exact essential phase of component 1 (333 agents) of
+    ``random_network(1000, components=3, seed=seed)`` and its sector search's history,
+    with ``barrier`` settings of :mod:`phasesync._barrier` in force."""
     import phasesync as ps
     import phasesync._barrier as B
     import phasesync._essential as E
     import phasesync._sector as S
 
-    net = ps.random_network(1000, components=3, seed=5)
-    F = ps.decompose(net.L)
-    c = F.components[1]
+    net = ps.random_network(1000, components=3, seed=seed)
+    c = ps.decompose(net.L).components[1]
     seen = []
 
     def recorded(*a, **k):
@@ -190,40 +184,36 @@ def test_follower_exact_recovers_from_stalled_centrings():
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(E, "minimize_sector", recorded)
-        mp.setattr(B, "RETREATS", 0)
+        for name, value in barrier.items():
+            mp.setattr(B, name, value)
         e = E.essential_phase(sp.csr_matrix(net.L)[c][:, c])
     assert e.method == "lmi" and not e.unknown and e.upper - e.lower <= 1e-6
     hist = seen[0].history
-    assert any(h.status == "stalled" for h in hist)    # the case this test is about
     assert len(hist) <= 8, [(h.alpha, h.status) for h in hist]
     assert all(h.certified is None or h.certified <= e.upper for h in hist)
+    return e, hist
+
+
+@pytest.mark.slow
+def test_follower_exact_recovers_from_stalled_centrings():
+    """A follower block whose barrier centring stalls at a scaling taken at a
+    near-optimal point: it used to step the level down by 1e-6, 2e-6, ... with every
+    solve stalled, ending unresolved after 20 solves (76 s, bracket 1.5e-4 wide); the
+    next solve is now scaled at the stalled point, and a stalled margin sets the depth
+    of the next level. Without the barrier's retreats
+    (:data:`phasesync._barrier.RETREATS`), which now keep this block's centrings from
+    stalling at all (see the next test)."""
+    _, hist = _follower_block_history(5, RETREATS=0)
+    assert any(h.status == "stalled" for h in hist)    # the case this test is about
 
 
 @pytest.mark.slow
 def test_follower_exact_retreats_from_long_centrings():
-    """Another 333-agent follower block (seed 18) whose centrings after the first x30
-    step of the barrier parameter took more than 25 damped Newton steps at every level
-    near the optimum: 30 solves, 92 s, unresolved (bracket [0.78517, 0.78581]). The
-    barrier now retreats to a shorter step: resolved in a few solves."""
-    import phasesync as ps
-    import phasesync._essential as E
-    import phasesync._sector as S
-
-    net = ps.random_network(1000, components=3, seed=18)
-    F = ps.decompose(net.L)
-    c = F.components[1]
-    seen = []
-
-    def recorded(*a, **k):
-        seen.append(S.minimize_sector(*a, **k))
-        return seen[-1]
-
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(E, "minimize_sector", recorded)
-        e = E.essential_phase(sp.csr_matrix(net.L)[c][:, c])
-    assert e.method == "lmi" and not e.unknown and e.upper - e.lower <= 1e-6
-    hist = seen[0].history
-    assert len(hist) <= 8, [(h.alpha, h.status) for h in hist]
+    """Another follower block (seed 18) whose centrings after the first x30 step of the
+    barrier parameter took more than 25 damped Newton steps at every level near the
+    optimum: 30 solves, 92 s, unresolved (bracket [0.78517, 0.78581]). The barrier now
+    retreats to a shorter step: resolved in a few solves."""
+    e, hist = _follower_block_history(18)
     assert not any(h.status == "stalled" for h in hist)
     # inside the old unresolved bracket, which was certified too
     assert 0.78517 <= e.lower <= e.upper <= 0.78581
