@@ -77,10 +77,12 @@ SETTLE_LEVEL = 1e-3
 PHASE_MARGIN = 0.05
 #: Closed loops up to this many states get the wider search and the linear interval.
 SMALL_LOOP = 400
-#: Iterations of the polish of a small design (it stops earlier when its trust region
-#: closes; the result does not depend on the machine's speed or load).
+#: Halvings of the gain, at most, in the search for a certified one (:func:`certify`).
+HALVINGS = 12
 #: Bisection steps for the largest certified gain once a halving certifies.
 BISECT_STEPS = 6
+#: Iterations of the polish of a small design (it stops earlier when its trust region
+#: closes; the result does not depend on the machine's speed or load).
 POLISH_ITERATIONS = 1000
 #: A safety limit on the polish's wall-clock time (seconds), far above its usual few.
 POLISH_SAFETY_S = 120.0
@@ -1208,31 +1210,55 @@ def certify(network: Network, side: AgentSide, groups, gain: GainChoice,
             e, sg = found
             return Certificate(controller_radius(side, ctrls, index, e), sg, e, eps0,
                                bound0, screened=True)
-    tries = 0
-    while _lowering_helps(sg) and tries < 12:
-        eps *= 0.5
-        tries += 1
-        sg = small_gain_at(eps)
-    if not sg.holds:
+    best: list = []  # (radius, SmallGain, gain) of the fastest certified gain
+
+    def certified(e: float) -> bool | None:
+        s = small_gain_at(e)
+        if s.holds:
+            r = controller_radius(side, ctrls, index, e)
+            if not best or r.radius <= best[0][0].radius:
+                best[:] = [(r, s, e)]
+            return True
+        return False if _lowering_helps(s) else None
+
+    found, tries = _largest_gain(eps0, eps0 / 2 ** HALVINGS, certified)
+    if found is None:
         # no certified gain: keep the fastest linear design (a gain 4096 times lower
         # converges far slower and certifies nothing either), with its failed test
         logger.info("small-gain certificate not reached after %d halvings", tries)
         return Certificate(rad0, sg0, eps0, None, bound0, halvings=tries)
-    # the largest certified gain between the last halving and the one before it
-    lo, hi = eps, 2 * eps
-    best = (controller_radius(side, ctrls, index, lo), sg, lo)
+    rad, sg, eps = best[0]
+    return Certificate(rad, sg, eps, eps0, bound0)
+
+
+def _largest_gain(top: float, floor: float, test) -> tuple[float | None, int]:
+    """The largest gain below ``top`` that ``test`` passes, as :func:`certify` searches:
+    halvings from ``top`` (none below ``floor``) until one passes, then
+    :data:`BISECT_STEPS` geometric bisection steps between it and the gain above it.
+
+    ``test(e)``: ``True`` (passes), ``False`` (fails; a lower gain may pass) or ``None``
+    (fails, and a lower gain will not: the halvings end). Returns ``(gain, halvings)``,
+    ``gain`` ``None`` when no halving passed.
+    """
+    e, k = top, 0
+    while True:
+        e *= 0.5
+        if e < floor:
+            return None, k
+        k += 1
+        verdict = test(e)
+        if verdict:
+            break
+        if verdict is None:
+            return None, k
+    lo, hi = e, min(2 * e, top)
     for _ in range(BISECT_STEPS):
         mid = float(np.sqrt(lo * hi))
-        s_mid = small_gain_at(mid)
-        if s_mid.holds:
+        if test(mid):
             lo = mid
-            r_mid = controller_radius(side, ctrls, index, mid)
-            if r_mid.radius <= best[0].radius:
-                best = (r_mid, s_mid, mid)
         else:
             hi = mid
-    rad, sg, eps = best
-    return Certificate(rad, sg, eps, eps0, bound0)
+    return lo, k
 
 
 #: Full small-gain tests the screened search runs before it leaves the gain to the
@@ -1244,8 +1270,8 @@ def _screened_gain(eps0: float, small_gain_at, screen, hints: dict):
     """The largest certified gain below ``eps0`` with few full tests: ``(eps, SmallGain)``,
     or ``None`` (the caller then tests every gain of its halvings and bisection).
 
-    The same halvings (at most 12) and :data:`BISECT_STEPS` bisection steps as
-    :func:`certify`'s search, but each gain is first screened (``screen``: the peaks
+    The same halvings and bisection as :func:`certify`'s search
+    (:func:`_largest_gain`), but each gain is first screened (``screen``: the peaks
     near the frequencies where arc tests failed, measured, at a fraction of a sweep's
     cost); a screen at the level excludes the gain (a measured norm: the arc test fails
     there), and the full test (:func:`_small_gain`) runs only at the gain the screened
@@ -1256,20 +1282,9 @@ def _screened_gain(eps0: float, small_gain_at, screen, hints: dict):
     """
     hi = eps0  # not certified
     for _ in range(SCREENED_TESTS):
-        a = hi
-        while True:
-            a *= 0.5
-            if a < eps0 / 2 ** 12:
-                return None
-            if screen(a):
-                break
-        b = min(2 * a, hi)
-        for _ in range(BISECT_STEPS):
-            mid = float(np.sqrt(a * b))
-            if screen(mid):
-                a = mid
-            else:
-                b = mid
+        a, _ = _largest_gain(hi, eps0 / 2 ** HALVINGS, screen)
+        if a is None:
+            return None
         known = {j: list(v) for j, v in hints.items()}
         sg = small_gain_at(a)
         if sg.holds:
