@@ -259,12 +259,31 @@ def test_the_graph_summary_says_what_it_leaves_out():
     assert r.size == n and np.all(w == 1.0)          # one edge of weight 1, not two of 0.5
     fig = _plots.plot_graph(L, [list(range(n))])
     assert f"{n} edges" in fig.axes[1].get_title()
-    for comps, says in (([list(range(n - 1))], "agent 149 is in none"),
+    assert "in Frobenius order" in fig.axes[0].get_title()
+    assert _plots.plot_graph(L, [set(range(n))]).axes[1].images   # a set is a component
+    last = list(range(n - 1))
+    for comps, says in (([last], "agent 149 is in none"),
                         ([list(range(n)), [3]], "agent 3 is in more than one"),
-                        ([list(range(n)) + [n]], "integers 0 to 149")):
+                        ([last + [n]], r"agent 150 is out of range \(0 to 149\)"),
+                        ([last + [-1]], "agent -1 is out of range"),
+                        ([last + [149.0]], "agent 149.0 is not an integer"),
+                        ([list(range(n)), []], r"components\[1\] is empty"),
+                        (list(range(n)), r"components\[0\]: a component is a list of "
+                                         "agent indices, got 0"),
+                        ([list(range(n)), None], "got None")):
         with pytest.raises(GraphError, match=says) as err:
             _plots.plot_graph(L, comps)
-        assert "\n" not in str(err.value)
+        assert "\n" not in str(err.value) and "np." not in str(err.value)
+    with pytest.raises(GraphError, match="off-diagonal"):            # not a Laplacian
+        _plots.plot_graph(-L, [list(range(n))])
+    with pytest.raises(GraphError, match="square"):
+        _plots.plot_graph(sp.coo_matrix((n + 1, n)), [list(range(n + 1))])
+    # a split of the ring into halves is not its strongly connected components: drawn as
+    # given, and said so (it was titled "in Frobenius order", with a root)
+    halves = [list(range(75)), list(range(75, n))]
+    title = _plots.plot_graph(L, halves).axes[0].get_title()
+    assert "as given (not the strongly connected components" in title
+    assert "root" not in title
     # 40 components of 4 agents (rings), each linked to every later one: 780 pairs
     k, m = 40, 4
     n = k * m
@@ -285,11 +304,13 @@ def test_the_graph_summary_says_what_it_leaves_out():
     assert "780 linked pairs" in title and "not labelled" in title
     labels = {t.get_text() for t in fig.axes[0].texts}
     assert {str(j) for j in range(k)} <= labels          # the indices, no counts to overlap
+    assert "4 agents each" in title
     tree = ps.laplacian_matrix(ps._graph.adjacency_from_edges(
         ps.random_graph(300, seed=3, family="tree"), n=300), sparse=True)
     fig = _plots.plot_graph(tree, ps.decompose(tree).components)
     assert fig.axes[0].get_yscale() == "linear"
     assert "300 of a single agent" in fig.axes[0].get_title()
+    assert list(fig.axes[0].get_xticks()) == [1]         # agent counts are whole numbers
     _plots._plt().close("all")
 
 

@@ -193,8 +193,8 @@ GRAPH_NODES = 100
 #: Components drawn as nodes of the condensation, at most (more: their sizes).
 SUMMARY_COMPONENTS = 40
 #: Components whose nodes carry their agent counts, at most (more: the index alone,
-#: beside the node; the counts overlapped at 40).
-LABELLED_COMPONENTS = 20
+#: beside the node; the labels overlapped from 20 on).
+LABELLED_COMPONENTS = 12
 #: Linked component pairs whose arrows carry their edge counts, at most (the title
 #: says when they are not labelled).
 LABELLED_PAIRS = 30
@@ -214,15 +214,32 @@ def _edges(L):
     return C.row[keep], C.col[keep], -C.data[keep]
 
 
-def _component_of(n: int, components) -> np.ndarray:
-    """The component of each agent; :class:`~phasesync.errors.GraphError` unless the
-    components hold every agent ``0 .. n-1`` exactly once."""
-    parts = [np.asarray(list(c)) for c in components]
-    for j, idx in enumerate(parts):
-        if idx.size and (idx.dtype.kind not in "iu" or idx.min() < 0 or idx.max() >= n):
-            raise GraphError(f"components[{j}]: agents must be integers 0 to {n - 1}, "
-                             f"got {sorted(components[j])[:5]}")
-    agents = np.concatenate(parts).astype(int) if parts else np.zeros(0, dtype=int)
+def _plain(v) -> str:
+    """``v`` as a user wrote it (``7``, not ``np.int64(7)``)."""
+    return repr(v.item() if isinstance(v, np.generic) else v)
+
+
+def _partition(n: int, components) -> tuple[list[np.ndarray], np.ndarray]:
+    """``(parts, comp_of)``: each component as an index array and the component of each
+    agent; :class:`~phasesync.errors.GraphError` unless the components (lists, arrays,
+    sets of agent indices) hold every agent ``0 .. n-1`` exactly once."""
+    parts = []
+    for j, c in enumerate(components):
+        if isinstance(c, (str, bytes)) or not hasattr(c, "__iter__"):
+            raise GraphError(f"components[{j}]: a component is a list of agent indices, "
+                             f"got {_plain(c)}")
+        vals = sorted(c) if isinstance(c, (set, frozenset)) else list(c)
+        if not vals:
+            raise GraphError(f"components[{j}] is empty")
+        for v in vals:
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
+                raise GraphError(f"components[{j}]: agent {_plain(v)} is not an integer "
+                                 "index")
+            if not 0 <= v < n:
+                raise GraphError(f"components[{j}]: agent {_plain(v)} is out of range "
+                                 f"(0 to {n - 1})")
+        parts.append(np.asarray(vals, dtype=np.intp))
+    agents = np.concatenate(parts) if parts else np.zeros(0, dtype=np.intp)
     count = np.bincount(agents, minlength=n)
     if np.any(count > 1):
         raise GraphError(f"components: agent {int(np.argmax(count > 1))} is in more than "
@@ -232,7 +249,36 @@ def _component_of(n: int, components) -> np.ndarray:
                          f"({n} agents)")
     comp_of = np.empty(n, dtype=int)
     comp_of[agents] = np.repeat(np.arange(len(parts)), [p.size for p in parts])
-    return comp_of
+    return parts, comp_of
+
+
+def _component_of(n: int, components) -> np.ndarray:
+    """The component of each agent (see :func:`_partition`)."""
+    return _partition(n, components)[1]
+
+
+def _checked_laplacian(L):
+    """``L`` as CSR after :func:`phasesync._graph.validate_laplacian` (a figure of a
+    matrix that is not a Laplacian would drop its positive entries without a word)."""
+    import scipy.sparse as sp
+
+    from ._graph import validate_laplacian
+
+    return sp.csr_matrix(validate_laplacian(L, name="L"))
+
+
+def _frobenius(L, parts: list[np.ndarray], comp_of: np.ndarray) -> bool:
+    """Whether ``parts`` are the strongly connected components of ``L`` in a Frobenius
+    order (every edge between two of them from an earlier one into a later one)."""
+    from scipy.sparse.csgraph import connected_components
+
+    k, labels = connected_components(L, directed=True, connection="strong")
+    if k != len(parts):
+        return False
+    rows, cols, _ = _edges(L)
+    if np.any(comp_of[cols] > comp_of[rows]):  # an edge j -> i from a later component
+        return False
+    return all(np.unique(labels[p]).size == 1 for p in parts)
 
 
 def _between(rows, cols, comp_of, k: int) -> dict:
@@ -247,7 +293,9 @@ def plot_graph(L, components, path=None, names=None, max_labels: int = 30):
     """The digraph coloured by component: an arrow ``j -> i`` when ``a_ij > 0`` (agent
     ``i`` receives from ``j``); weights labelled on graphs with at most ``max_labels``
     edges. Graphs of more than :data:`GRAPH_NODES` agents get
-    :func:`plot_graph_summary` instead."""
+    :func:`plot_graph_summary` instead. :class:`~phasesync.errors.GraphError` when ``L``
+    is not a Laplacian or the components are not a partition of its agents."""
+    L = _checked_laplacian(L)
     n = L.shape[0]
     if n > GRAPH_NODES:
         return plot_graph_summary(L, components, path)
@@ -260,6 +308,7 @@ def plot_graph(L, components, path=None, names=None, max_labels: int = 30):
     G.add_nodes_from(range(n))
     G.add_weighted_edges_from((int(j), int(i), float(w)) for i, j, w in zip(
         rows, cols, weights, strict=True))
+    components = list(components)
     comp_of = _component_of(n, components)
     fig, ax = plt.subplots(figsize=(6, 4.8))
     fig.subplots_adjust(**_margins(fig, left=0.05, right=0.05, bottom=0.05, top=0.35))
@@ -291,23 +340,28 @@ def plot_graph_summary(L, components, path=None):
     """A large digraph in two panels, at ``O(edges)`` cost: the condensation (a node per
     strongly connected component, area by its agents, an arrow ``k -> j`` labelled with
     the count of edges from component ``k`` into ``j``; over :data:`SUMMARY_COMPONENTS`
-    components, their sizes instead) and the pattern of ``L`` in Frobenius order, the
-    diagonal blocks outlined in the components' colours (over :data:`PATTERN_CELLS`
-    agents a cell covers several: dark where any entry falls)."""
+    components, their sizes instead) and the pattern of ``L`` in the components' order,
+    the diagonal blocks outlined in the components' colours (over :data:`PATTERN_CELLS`
+    agents a cell covers several: dark where any entry falls). Components that are not
+    the strongly connected ones in a Frobenius order are drawn as given, and the titles
+    say so."""
     import networkx as nx
     from matplotlib.patches import Rectangle
-    from matplotlib.ticker import MaxNLocator
 
     plt = _plt()
+    L = _checked_laplacian(L)
     n = L.shape[0]
     rows, cols, _ = _edges(L)
-    comp_of = _component_of(n, components)
-    k = len(components)
+    parts, comp_of = _partition(n, list(components))
+    frob = _frobenius(L, parts, comp_of)
+    order_text = "in Frobenius order" if frob else "as given (not the strongly connected " \
+        "components in a Frobenius order)"
+    k = len(parts)
     cmap = plt.get_cmap("tab10")
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 5.2))
     fig.subplots_adjust(**_margins(fig, left=0.8, right=0.2, bottom=0.55, top=0.85,
                                    wspace=0.3))
-    sizes = np.array([len(c) for c in components])
+    sizes = np.array([p.size for p in parts])
     if k <= SUMMARY_COMPONENTS:
         between = _between(rows, cols, comp_of, k)
         G = nx.DiGraph()
@@ -317,53 +371,59 @@ def plot_graph_summary(L, components, path=None):
         area = (300 + 2700 * np.sqrt(sizes / sizes.max())) * min(1.0, (7.0 / k) ** 2)
         nx.draw_networkx_nodes(G, pos, node_color=[cmap(j % 10) for j in range(k)],
                                node_size=area, ax=ax0)
-        if k <= LABELLED_COMPONENTS:  # index (root) and agents
-            labels = {j: f"{j}{' (root)' if j == 0 else ''}\n{sizes[j]}" for j in G}
-        else:  # the index beside the node, out of the way of its neighbours
-            labels = {j: str(j) for j in G}
-        lpos = pos if k <= LABELLED_COMPONENTS else {j: 1.13 * p for j, p in pos.items()}
-        nx.draw_networkx_labels(G, lpos, labels=labels, ax=ax0,
-                                font_size=7 if k <= LABELLED_COMPONENTS else 6)
+        near = k <= LABELLED_COMPONENTS  # index and agents on the node, else beside it
+        labels = {j: f"{j}\n{sizes[j]}" if near else str(j) for j in G}
+        lpos = pos if near else {j: 1.13 * p for j, p in pos.items()}
+        nx.draw_networkx_labels(G, lpos, labels=labels, ax=ax0, font_size=7 if near else 6)
+        crowded = len(between) > 2 * LABELLED_PAIRS
         nx.draw_networkx_edges(G, pos, ax=ax0, arrows=True, node_size=area,
-                               connectionstyle="arc3,rad=0.12")
-        counted = len(between) <= LABELLED_PAIRS
+                               connectionstyle="arc3,rad=0.12",
+                               width=0.5 if crowded else 1.0, alpha=0.35 if crowded else 1.0)
+        counted = len(between) <= LABELLED_PAIRS and near
         if counted:
             nx.draw_networkx_edge_labels(G, pos, ax=ax0, font_size=7, label_pos=0.4,
                                          edge_labels={(u, v): str(d["weight"]) for u, v, d
                                                       in G.edges(data=True)},
                                          connectionstyle="arc3,rad=0.12")
-        what = ("agents each" if k <= LABELLED_COMPONENTS else
-                f"index; agents {sizes.min()} to {sizes.max()}, root {sizes[0]}")
-        arrows = ("arrows: edges between them" if counted else
-                  f"arrows: {len(between)} linked pairs, {sum(between.values())} edges "
-                  f"(counts not labelled over {LABELLED_PAIRS} pairs)")
-        ax0.set_title(f"{k} component(s) ({what}), in Frobenius order;\n{arrows}",
-                      fontsize=9)
+        spread = (f"{sizes[0]} agents each" if sizes.min() == sizes.max() else
+                  f"{sizes.min()} to {sizes.max()} agents")
+        what = ("index and agents" if near else f"index; {spread}") + (
+            ", 0 the root" if frob else "")
+        if counted:
+            arrows = "arrows: edges between them"
+        else:
+            why = (f"over {LABELLED_PAIRS} pairs" if len(between) > LABELLED_PAIRS else
+                   f"over {LABELLED_COMPONENTS} components")
+            arrows = (f"arrows: {len(between)} linked pairs, {sum(between.values())} edges "
+                      f"(counts not labelled {why})")
+        ax0.set_title(f"{k} component(s) ({what}), {order_text};\n{arrows}", fontsize=9)
         ax0.margins(0.2)
         ax0.axis("off")
     else:
-        big = sizes.max()
+        big = int(sizes.max())
         bins = np.arange(0.5, big + 1.5) if big <= 50 else 50
         counts, _, bars = ax0.hist(sizes, bins=bins, color="0.4")
         if big <= 50:
             ax0.bar_label(bars, labels=[str(int(c)) if c else "" for c in counts],
                           fontsize=7)
+            ax0.set_xlim(0.3, big + 0.7)
+            ax0.set_xticks(range(1, big + 1, max(1, big // 10)))
+        ax0.margins(y=0.12)
         ax0.set_xlabel("agents in the component")
         ax0.set_ylabel("components")
         one = int(np.sum(sizes == 1))
-        ax0.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax0.set_title(f"{k} components (too many to draw): their sizes\n"
-                      f"{one or 'none'} of a single agent, the largest {big}, the root "
-                      f"{sizes[0]}", fontsize=9)
+                      f"{one or 'none'} of a single agent, the largest {big}"
+                      + (f", the root {sizes[0]}" if frob else ""), fontsize=9)
         ax0.grid(alpha=0.3)
-    order = np.concatenate([np.asarray(c, dtype=int) for c in components])
+    order = np.concatenate(parts)
     place = np.empty(n, dtype=int)
     place[order] = np.arange(n)
     cells = min(n, PATTERN_CELLS)
     pr, pc = place[rows] * cells // n, place[cols] * cells // n
-    diag = np.arange(n) * cells // n
+    on_diag = place[np.flatnonzero(L.diagonal() != 0)] * cells // n
     hit = np.zeros(cells * cells, dtype=bool)
-    hit[np.concatenate([pr * cells + pc, diag * cells + diag])] = True
+    hit[np.concatenate([pr * cells + pc, on_diag * cells + on_diag])] = True
     ax1.imshow(hit.reshape(cells, cells), cmap="Greys", interpolation="nearest",
                extent=(0, n, n, 0), vmin=0, vmax=1)
     start = 0
@@ -373,8 +433,8 @@ def plot_graph_summary(L, components, path=None):
         start += size
     ax1.set_xlabel("j (sends)")
     ax1.set_ylabel("i (receives)")
-    ax1.set_title(f"Laplacian pattern in Frobenius order: {n} agents, {rows.size} edges",
-                  fontsize=9)
+    ax1.set_title(f"Pattern of L, {'Frobenius order' if frob else 'components as given'}: "
+                  f"{n} agents, {rows.size} edges", fontsize=9)
     fig.suptitle("Graph: edge j \u2192 i when agent i receives from agent j (a_ij > 0)",
                  fontsize=10)
     return _save(fig, path)
