@@ -338,3 +338,39 @@ def test_screened_gain_search_sweeps_only_where_it_ends(monkeypatch):
     assert not classic.screened and classic.small_gain.holds
     assert cert.eps / step ** 2 <= classic.eps <= cert.eps * step ** 2
     assert screened_sweeps < len(sweeps)
+
+
+def test_hamiltonian_components_are_screened_at_their_level(monkeypatch):
+    # loops bounded by the Hamiltonian bracket (12 agents: 40 states per component),
+    # their gain bounds raised so that the fastest gain fails (gamma_j ||T_jj|| = 1.5):
+    # the lower gains are screened by one Hamiltonian test at 1 / gamma_j per component
+    # (a tenth of a bracket at 400 states), and the full brackets run only where the
+    # search ends; the search that brackets every gain keeps a gain within a bisection
+    # step, with three times the brackets (a 120-agent network: certify 69 -> 34 s)
+    from phasesync import _hinf
+
+    net = random_network(12, components=3, seed=1)
+    network, side, ctrls, index, scale = _captured(net, monkeypatch)
+    refs = [hinf_norm(*_state_space(network, side, ctrls, index, j, scale))
+            for j in range(3)]
+    orig_gammas = D._gammas
+    top = D._gamma(network) * max(r.upper for r in refs)
+    monkeypatch.setattr(D, "_gammas", lambda nw: orig_gammas(nw) * (1.5 / top))
+    brackets, levels = [], []
+    monkeypatch.setattr(D, "hinf_norm", lambda *a, **k: brackets.append(1) or
+                        _hinf.hinf_norm(*a, **k))
+    monkeypatch.setattr(D, "hinf_below", lambda *a, **k: levels.append(1) or
+                        _hinf.hinf_below(*a, **k))
+    cert = design(net, search=False, simulate_steps=0, throw=False).certificate
+    assert cert.screened and cert.small_gain.holds and cert.small_gain.bound < 1
+    assert cert.lowered_from is not None and cert.eps < cert.lowered_from
+    assert all(t.hinf.method != D.ARC_METHOD for t in cert.small_gain.per_component)
+    assert levels and len(brackets) == 6     # the fastest gain's three, the kept gain's
+    screened = len(brackets)
+    brackets.clear()
+    monkeypatch.setattr(D, "_screened_gain", lambda *a, **k: None)
+    classic = design(net, search=False, simulate_steps=0, throw=False).certificate
+    assert not classic.screened and classic.small_gain.holds
+    step = 2 ** (1 / 2 ** D.BISECT_STEPS)
+    assert cert.eps / step <= classic.eps <= cert.eps * step
+    assert len(brackets) >= 2 * screened

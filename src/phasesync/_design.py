@@ -42,7 +42,7 @@ from ._arcs import ARC_CENTRES, ARC_METHOD, PEAK_WIDTH, loop_transfer, probe, sw
 from ._clustering import ClusterCheck, Clustering
 from ._conditions import Conditions, evaluate_conditions
 from ._controllers import FIRController
-from ._hinf import HinfBracket, hinf_norm
+from ._hinf import HinfBracket, hinf_below, hinf_norm
 from ._loop import (
     DENSE_STATES,
     AgentSide,
@@ -63,7 +63,7 @@ from ._threads import blas_single_thread, single_threaded, threads_now
 from ._tolerances import is_real_mode
 from ._units import OutputBalance, UnitScaling, output_balance, unit_scaling
 from ._validate import as_count
-from .errors import DesignError, SolverError
+from .errors import DesignError, PhaseSyncError, SolverError
 
 __all__ = ["interpolate_fir", "ConditionReport", "AlignerChoice", "GainChoice",
            "ComponentGain", "SmallGain", "Certificate", "Design", "design", "check_conditions",
@@ -1077,7 +1077,8 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
                              "frequency where the test failed at another gain (the other "
                              "components not tested at this gain)", per_component=(t,))
     if screen:
-        return None
+        return _level_screen(side, applied, index, residues, want - set(arcs), eps, gamma,
+                             per_agent, sizes, injection_scale, hints)
 
     def arc_bound(j: int):
         logger.info("small gain: component %d (%d states, %d channels): frequency arcs "
@@ -1150,6 +1151,40 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
                      "bracket of ||T_jj||_inf straddles 1 / gamma_j", per_component=per)
 
 
+#: The key of ``hints`` that lists the components whose one-level test failed (the
+#: latest first): :func:`_level_screen` tests them first.
+LEVEL_HINTS = "levels"
+
+
+def _level_screen(side, applied, index, residues, comps, eps, gamma, per_agent, sizes,
+                  injection_scale, hints: dict) -> SmallGain | None:
+    """The screen of the components bounded by the Hamiltonian bracket (``comps``): one
+    Hamiltonian test at the level ``1 / gamma_j`` each (:func:`phasesync._hinf.hinf_below`,
+    a tenth of a bracket's cost: 0.8-0.9 s against 8.5-10.8 s at 400 states, one BLAS
+    thread here), those that failed last first. ``None`` when every test proves
+    ``gamma_j ||T_jj||_inf < 1`` (or cannot be run: the full test reports it); a
+    :class:`SmallGain` that fails when one reaches its level (then the others are not
+    tested)."""
+    failed = [j for j in hints.get(LEVEL_HINTS, []) if j in comps]
+    for j in failed + sorted(set(comps) - set(failed)):
+        for _, J, (A, B, C, D, leak) in component_small_gain_systems(
+                side, applied, index, residues, {j}, injection_scale):
+            if leak > 1e-8:
+                return None
+            g = float(per_agent[J].max())
+            try:
+                below = hinf_below(A, B, C, D, 1.0 / g)
+            except PhaseSyncError:
+                return None
+            if below is None:
+                hints[LEVEL_HINTS] = [j, *(i for i in hints.get(LEVEL_HINTS, []) if i != j)]
+                t = ComponentGain(j, len(J), sizes[j], g, None)
+                return SmallGain(g, None, False, eps, f"component {j}: ||T_jj||_inf reaches "
+                                 "1 / gamma_j (one-level Hamiltonian test)",
+                                 per_component=(t,))
+    return None
+
+
 #: Angles kept per component where its arc test failed (the latest first).
 HINTS_KEPT = 6
 
@@ -1203,8 +1238,9 @@ def certify(network: Network, side: AgentSide, groups, gain: GainChoice,
         return Certificate(rad, sg, eps)
     bound0 = sg.bound if sg.bound is not None and np.isfinite(sg.bound) else None
     eps0, rad0, sg0 = eps, rad, sg
-    if any(t.hinf is not None and t.hinf.method == ARC_METHOD and not np.isfinite(t.hinf.upper)
-           for t in sg.per_component):  # an arc test reached its level: screens can see it
+    if any(t.hinf is not None and (t.hinf.method != ARC_METHOD or not np.isfinite(t.hinf.upper))
+           for t in sg.per_component):  # a Hamiltonian bracket, or an arc test that
+        # reached its level: screens can see it
         found = _screened_gain(eps0, small_gain_at, screen, hints)
         if found is not None:
             e, sg = found
@@ -1273,12 +1309,15 @@ def _screened_gain(eps0: float, small_gain_at, screen, hints: dict):
     The same halvings and bisection as :func:`certify`'s search
     (:func:`_largest_gain`), but each gain is first screened (``screen``: the peaks
     near the frequencies where arc tests failed, measured, at a fraction of a sweep's
-    cost); a screen at the level excludes the gain (a measured norm: the arc test fails
-    there), and the full test (:func:`_small_gain`) runs only at the gain the screened
-    search ends on, where it is the certificate. A full test that fails there adds its
+    cost, and one Hamiltonian test at the level of each component bounded by the
+    bracket, :func:`_level_screen`); a screen at the level excludes the gain (a
+    measured norm: the arc test fails there; a Hamiltonian test that reaches its level),
+    and the full test (:func:`_small_gain`) runs only at the gain the screened search
+    ends on, where it is the certificate. A full test that fails there adds its
     frequency to ``hints``, and the search goes on below that gain; one that fails with
-    no new frequency (a failure the hints cannot screen: a Hamiltonian bracket, a failed
-    computation) or :data:`SCREENED_TESTS` failures end it (``None``).
+    no new frequency (a bracket that straddles its level where the one-level test
+    proved it below, a failed computation) or :data:`SCREENED_TESTS` failures end it
+    (``None``).
     """
     hi = eps0  # not certified
     for _ in range(SCREENED_TESTS):
