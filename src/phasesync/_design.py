@@ -355,7 +355,7 @@ class Certificate:
     lowered_from: float | None = None  # the search's eps, when the small gain needed less
     bound_at_fastest: float | None = None  # gamma ||T||_inf upper bound there
     halvings: int = 0  # gains tried below eps without a certificate (eps kept)
-    screened: bool = False  # the lower gains screened at the frequencies of failed tests
+    screened: bool = False  # the lower gains screened (_screened_gain) before a full test
 
     @property
     def reason(self) -> str:
@@ -371,8 +371,9 @@ class Certificate:
         if self.small_gain is None or not self.small_gain.holds:
             return (f"lowered from eps = {self.lowered_from:.6g}{b} by halvings without reaching "
                     "a small-gain certificate")
-        how = (" (each gain screened at the frequencies where the frequency-arc test "
-               "had failed, the full test at the gain kept)" if self.screened else "")
+        how = (" (each lower gain screened first: one Hamiltonian test at the level of "
+               "each component the bracket bounds, and the peaks where frequency-arc tests "
+               "had failed; the full test at the gain kept)" if self.screened else "")
         return (f"lowered from the fastest eps = {self.lowered_from:.6g}, where the small-gain "
                 f"bound does not certify{b}, to the fastest certified gain found by halving "
                 f"and {BISECT_STEPS} bisection steps{how}")
