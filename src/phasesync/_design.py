@@ -1078,7 +1078,7 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
                              "frequency where the test failed at another gain (the other "
                              "components not tested at this gain)", per_component=(t,))
     if screen:
-        return _level_screen(side, applied, index, residues, want - set(arcs), eps, gamma,
+        return _level_screen(side, applied, index, residues, want - set(arcs), eps,
                              per_agent, sizes, injection_scale, hints)
 
     def arc_bound(j: int):
@@ -1157,7 +1157,7 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
 LEVEL_HINTS = "levels"
 
 
-def _level_screen(side, applied, index, residues, comps, eps, gamma, per_agent, sizes,
+def _level_screen(side, applied, index, residues, comps, eps, per_agent, sizes,
                   injection_scale, hints: dict) -> SmallGain | None:
     """The screen of the components bounded by the Hamiltonian bracket (``comps``): one
     Hamiltonian test at the level ``1 / gamma_j`` each (:func:`phasesync._hinf.hinf_below`,
