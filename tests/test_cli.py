@@ -212,7 +212,7 @@ def test_a_large_graph_is_drawn_as_its_condensation_and_pattern():
     order = np.concatenate(comps)
     pattern = (abs(sp.csr_matrix(L)[order][:, order]).toarray() > 0)
     assert np.array_equal(fig.axes[1].images[0].get_array(), pattern)
-    rows, cols, _ = _plots._edges(L)
+    rows, cols, _ = ps._graph.laplacian_edges(L)
     comp_of = _plots._component_of(L.shape[0], comps)
     G = nx.DiGraph((int(j), int(i)) for i, j in zip(rows, cols, strict=True))
     expect: dict = {}
@@ -255,7 +255,7 @@ def test_the_graph_summary_says_what_it_leaves_out():
     vals = np.r_[np.ones(n), -np.ones(n), 0.0]
     vals[n] = vals[-1] = -0.5                      # the edge 0 -> 1 (row 1, column 0)
     L = sp.coo_matrix((vals, (rows, cols)), shape=(n, n))
-    r, c, w = _plots._edges(L)
+    r, c, w = ps._graph.laplacian_edges(L)
     assert r.size == n and np.all(w == 1.0)          # one edge of weight 1, not two of 0.5
     fig = _plots.plot_graph(L, [list(range(n))])
     assert f"{n} edges" in fig.axes[1].get_title()

@@ -24,6 +24,7 @@ __all__ = [
     "adjacency_from_edges",
     "laplacian_matrix",
     "validate_laplacian",
+    "laplacian_edges",
     "FrobeniusForm",
     "decompose",
 ]
@@ -151,6 +152,14 @@ def laplacian_matrix(source, *, sparse: bool | None = None, weight: str = "weigh
     if sparse is None:
         sparse = sp.issparse(source) or is_networkx(source) or A.shape[0] > SPARSE_ABOVE
     return sp.csr_matrix(L) if sparse else L.toarray()
+
+
+def laplacian_edges(L) -> tuple[NDArray, NDArray, NDArray]:
+    """``(i, j, a_ij)`` of every edge ``j -> i`` of ``L`` (``a_ij = -L_ij > 0``, ``i != j``),
+    from its sparse entries (no dense copy; repeated COO entries summed first)."""
+    C = sp.csr_matrix(L).tocoo()
+    keep = (C.row != C.col) & (C.data < 0)
+    return C.row[keep], C.col[keep], -C.data[keep]
 
 
 def validate_laplacian(L, name: str = "L"):

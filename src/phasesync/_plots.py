@@ -14,6 +14,7 @@ import warnings
 import numpy as np
 
 from ._agents import mode_label
+from ._graph import laplacian_edges
 from ._linalg import eigvals
 from .errors import GraphError
 
@@ -204,16 +205,6 @@ LABELLED_PAIRS = 30
 PATTERN_CELLS = 300
 
 
-def _edges(L):
-    """``(i, j, a_ij)`` of every edge ``j -> i`` (``a_ij = -L_ij > 0``, ``i != j``), from
-    the sparse entries of ``L`` (no dense copy; repeated COO entries summed first)."""
-    import scipy.sparse as sp
-
-    C = sp.csr_matrix(L).tocoo()
-    keep = (C.row != C.col) & (C.data < 0)
-    return C.row[keep], C.col[keep], -C.data[keep]
-
-
 def _plain(v) -> str:
     """``v`` as a user wrote it (``7``, not ``np.int64(7)``)."""
     return repr(v.item() if isinstance(v, np.generic) else v)
@@ -267,15 +258,15 @@ def _checked_laplacian(L):
     return sp.csr_matrix(validate_laplacian(L, name="L"))
 
 
-def _frobenius(L, parts: list[np.ndarray], comp_of: np.ndarray) -> bool:
-    """Whether ``parts`` are the strongly connected components of ``L`` in a Frobenius
-    order (every edge between two of them from an earlier one into a later one)."""
+def _frobenius(L, rows, cols, parts: list[np.ndarray], comp_of: np.ndarray) -> bool:
+    """Whether ``parts`` are the strongly connected components of ``L`` (edges ``cols[e]
+    -> rows[e]``) in a Frobenius order (every edge between two of them from an earlier one
+    into a later one)."""
     from scipy.sparse.csgraph import connected_components
 
     k, labels = connected_components(L, directed=True, connection="strong")
     if k != len(parts):
         return False
-    rows, cols, _ = _edges(L)
     if np.any(comp_of[cols] > comp_of[rows]):  # an edge j -> i from a later component
         return False
     return all(np.unique(labels[p]).size == 1 for p in parts)
@@ -303,7 +294,7 @@ def plot_graph(L, components, path=None, names=None, max_labels: int = 30):
     from matplotlib.patches import Patch
 
     plt = _plt()
-    rows, cols, weights = _edges(L)
+    rows, cols, weights = laplacian_edges(L)
     G = nx.DiGraph()
     G.add_nodes_from(range(n))
     G.add_weighted_edges_from((int(j), int(i), float(w)) for i, j, w in zip(
@@ -351,9 +342,9 @@ def plot_graph_summary(L, components, path=None):
     plt = _plt()
     L = _checked_laplacian(L)
     n = L.shape[0]
-    rows, cols, _ = _edges(L)
+    rows, cols, _ = laplacian_edges(L)
     parts, comp_of = _partition(n, list(components))
-    frob = _frobenius(L, parts, comp_of)
+    frob = _frobenius(L, rows, cols, parts, comp_of)
     order_text = "in Frobenius order" if frob else "as given (not the strongly connected " \
         "components in a Frobenius order)"
     k = len(parts)

@@ -39,7 +39,12 @@ import numpy as np
 import scipy.sparse as sp
 
 from ._agents import Agent, PersistentPart
-from ._graph import adjacency_from_edges, laplacian_matrix, validate_laplacian
+from ._graph import (
+    adjacency_from_edges,
+    laplacian_edges,
+    laplacian_matrix,
+    validate_laplacian,
+)
 from ._network import Network
 from ._nonlinear import make_nonlinearity
 from ._schema import MAX_NAME, SPEC, check, name_key, quote
@@ -371,28 +376,16 @@ def _agent_doc(a) -> dict:
 
 
 def _exact_edges(L) -> list | None:
-    """``L``'s off-diagonal entries as ``[from, to, weight]`` edges when loading them gives
-    ``L`` bit for bit (its diagonal the row sums the loader computes), else ``None``: a
-    network built in Python from a sparse ``L`` is then written as its edges, not as
-    ``n^2`` numbers (10^8 at 10^4 agents), and any other ``L`` as it is."""
-    C = sp.csr_matrix(L, dtype=float, copy=True)
-    C.sum_duplicates()
-    C.sort_indices()
-    off = C.tocoo()
-    keep = off.row != off.col
-    if np.any(off.data[keep] > 0):
-        return None
-    keep &= off.data != 0
-    rows, cols, w = off.row[keep], off.col[keep], -off.data[keep]
+    """``L``'s edges (:func:`phasesync._graph.laplacian_edges`) as ``[from, to, weight]``
+    when loading them gives ``L`` bit for bit (its diagonal the row sums the loader
+    computes, no positive off-diagonal entry), else ``None``: a network built in Python
+    from a sparse ``L`` is then written as its edges, not as ``n^2`` numbers (10^8 at
+    10^4 agents), and any other ``L`` as it is."""
+    rows, cols, w = laplacian_edges(L)
     edges = [(int(j), int(i), float(a)) for i, j, a in zip(rows, cols, w, strict=True)]
-    n = C.shape[0]
-    back = sp.csr_matrix(laplacian_matrix(adjacency_from_edges(edges, n=n), sparse=True))
-    back.sum_duplicates()
-    back.sort_indices()
-    C.eliminate_zeros()
-    back.eliminate_zeros()
-    same = (C.shape == back.shape and np.array_equal(C.indptr, back.indptr)
-            and np.array_equal(C.indices, back.indices) and np.array_equal(C.data, back.data))
+    n = L.shape[0]
+    back = laplacian_matrix(adjacency_from_edges(edges, n=n), sparse=True)
+    same = back.shape == L.shape and (sp.csr_matrix(L, dtype=float) != back).nnz == 0
     return [list(e) for e in edges] if same else None
 
 
