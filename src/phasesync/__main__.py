@@ -1,6 +1,6 @@
 """``python -m phasesync``: the command-line interface."""
 
-from ._cli import entry_point
+from ._entry import entry_point
 
 if __name__ == "__main__":
     entry_point()

@@ -11,11 +11,12 @@ from contextlib import contextmanager
 
 import numpy as np
 
+from . import _entry
 from ._outcome import Outcome
 from .errors import PhaseSyncError, SpecError
 
-__all__ = ["main", "entry_point", "EXIT_OK", "EXIT_NOT_CERTIFIED", "EXIT_BAD_INPUT",
-           "EXIT_INTERNAL"]
+__all__ = ["main", "EXIT_OK", "EXIT_NOT_CERTIFIED", "EXIT_BAD_INPUT",
+           "EXIT_INTERNAL", "EXIT_INTERRUPTED"]
 
 #: Designed and certified (or, for ``analyze``, analysed).
 EXIT_OK = 0
@@ -25,6 +26,8 @@ EXIT_NOT_CERTIFIED = 1
 EXIT_BAD_INPUT = 2
 #: A defect of phasesync itself (one ``phasesync: internal error:`` line).
 EXIT_INTERNAL = 3
+#: Interrupted (Ctrl-C; one ``phasesync: interrupted`` line), also while the CLI loads.
+EXIT_INTERRUPTED = _entry.EXIT_INTERRUPTED
 
 
 def agent_ranges(agents, runs: int = 10) -> str:
@@ -364,7 +367,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("phasesync: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except MemoryError:
         print("phasesync: error: out of memory (the problem is too large for this machine)",
               file=sys.stderr)
@@ -373,8 +376,3 @@ def main(argv: list[str] | None = None) -> int:
         print(f"phasesync: internal error: {type(exc).__name__}: {_line(exc)[:300]}, please "
               "report it with the spec that caused it", file=sys.stderr)
         return EXIT_INTERNAL
-
-
-def entry_point() -> None:
-    """Console-script entry point."""
-    sys.exit(main())
