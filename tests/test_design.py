@@ -5,6 +5,7 @@ import re
 import control
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 import phasesync as ps
 from phasesync import errors
@@ -594,16 +595,20 @@ def test_one_level_hinf_test_agrees_with_the_bracket(seed):
         hinf_below(1.01 * np.eye(2), np.ones((2, 1)), np.ones((1, 2)), np.zeros((1, 1)), 1.0)
 
 
-def test_component_loops_build_the_agents_blocks_once():
+@pytest.mark.parametrize("assembly", ["sparse", "dense"])
+def test_component_loops_build_the_agents_blocks_once(assembly, monkeypatch):
     # the polish evaluates the radius of ~100 controllers: the controller-free blocks are
     # built once per side (half its time went to sparse Kronecker products); a side with
-    # other components starts afresh
+    # other components starts afresh. Both assemblies (small loops are built dense)
+    from phasesync import _loop
+
+    monkeypatch.setattr(_loop, "DENSE_ASSEMBLY", 0 if assembly == "sparse" else 10**6)
     net = random_network(9, components=3, seed=2)
     side = agent_side(net)
     ctrls = [FIRController(np.stack([np.eye(2), 0.5 * np.eye(2)]))]
     index = np.zeros(net.n, dtype=int)
     first = component_loops(side, ctrls, index)
-    assert sorted(side._agent_blocks) == list(range(len(side.components)))
+    assert len(side._agent_blocks) == len(side.components)
     cached = {j: b[0] for j, b in side._agent_blocks.items()}
     again = component_loops(side, [FIRController(2 * ctrls[0].taps)], index)
     assert all(side._agent_blocks[j][0] is cached[j] for j in cached)
@@ -613,6 +618,28 @@ def test_component_loops_build_the_agents_blocks_once():
     other = dataclasses.replace(side, components=[np.arange(net.n)])
     assert other._agent_blocks == {} and component_loops(other, ctrls, index)[0].size == \
         sum(lp.size for lp in first)
+
+
+@pytest.mark.parametrize("taps", [1, 3])
+def test_dense_and_sparse_assembly_of_the_loops_agree(taps, monkeypatch):
+    # small loops are assembled dense (the embedded example's gain search built a hundred
+    # loops of 18-42 states through sparse products): the same matrices as the sparse
+    # assembly, for static (1 tap) and dynamic controllers of two groups, m = 3
+    from phasesync import _loop
+
+    net = random_network(14, components=3, m=3, seed=31)
+    rng = np.random.default_rng(4)
+    ctrls = [FIRController(rng.normal(size=(taps, 3, 3))) for _ in range(2)]
+    index = rng.integers(0, 2, size=net.n)
+    built = {}
+    for limit in (0, 10**6):
+        monkeypatch.setattr(_loop, "DENSE_ASSEMBLY", limit)
+        built[limit] = component_loops(agent_side(net), ctrls, index)
+    for s, d in zip(built[0], built[10**6], strict=True):
+        assert s.root == d.root and s.n_persistent == d.n_persistent
+        for a, b in ((s.A_a, d.A_a), (s.A_b, d.A_b)):
+            assert sp.issparse(b) and a.shape == b.shape
+            np.testing.assert_allclose(b.toarray(), a.toarray(), rtol=0, atol=1e-13)
 
 
 def test_aligned_ranges_figure_shows_the_least_margins_when_there_are_many(

@@ -27,6 +27,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
@@ -37,10 +38,14 @@ from ._tolerances import is_real_mode
 
 __all__ = ["AgentSide", "agent_side", "ComponentLoop", "component_loops", "RadiusResult",
            "disagreement_radius", "persistent_poles", "small_gain_system",
-           "component_small_gain_systems", "DENSE_STATES"]
+           "component_small_gain_systems", "DENSE_STATES", "DENSE_ASSEMBLY"]
 
 #: Blocks up to this many states use dense eigenvalues (single-threaded, ~1 s at 1500).
 DENSE_STATES = 1500
+#: Components up to this many loop states are assembled dense and stored sparse (the
+#: embedded example's gain search builds a hundred loops of 18-42 states: the sparse
+#: products of their small blocks took 2.6 ms a loop, the dense ones 0.4 ms).
+DENSE_ASSEMBLY = 200
 
 
 _real_mode = is_real_mode
@@ -118,12 +123,34 @@ def agent_side(network: Network, components=None) -> AgentSide:
                      np.asarray(network.omegas, dtype=float))
 
 
-def _controller_blocks(ctrls, index):
-    """Block-diagonal ``(A_c, B_c, C_c, D_c)`` over the agents ``index`` (sparse)."""
-    mats = [c.state_space() for c in ctrls]
+def _controller_blocks(mats, index):
+    """Block-diagonal ``(A_c, B_c, C_c, D_c)`` over the agents ``index`` (sparse) from the
+    groups' realizations ``mats``."""
     if not mats[0][0].size:
         return None, None, None, sparse_block_diag([mats[g][3] for g in index])
     return tuple(sparse_block_diag([mats[g][k] for g in index]) for k in range(4))
+
+
+def _small_loop(side: AgentSide, j: int, mats, index) -> tuple[NDArray, NDArray]:
+    """``(A_a, A_b)`` of component ``j`` assembled dense (:data:`DENSE_ASSEMBLY`)."""
+    blocks = side._agent_blocks.get(("dense", j))
+    if blocks is None:
+        J = side.components[j]
+        m, I = side.m, np.eye(len(J))  # noqa: E741
+        E = -(np.kron(side.L[J][:, J].toarray(), np.eye(m)) @ sla.block_diag(*side.C[J]))
+        blocks = side._agent_blocks["dense", j] = (E, np.kron(I, side.A0),
+                                                    np.kron(I, side.B0))
+    E, Ax, Bx = blocks
+    Dc = sla.block_diag(*[mats[g][3] for g in index])
+    if not mats[0][0].size:
+        return Ax, Bx @ Dc @ E
+    Ac, Bc, Cc = (sla.block_diag(*[mats[g][k] for g in index]) for k in range(3))
+    P, X = Ac.shape[0], Ax.shape[0]
+    A_a = np.block([[Ax, np.zeros((X, P))], [Bc @ E, Ac]])
+    A_b = np.zeros_like(A_a)
+    A_b[:X, :X] = Bx @ Dc @ E
+    A_b[:X, X:] = Bx @ Cc
+    return A_a, A_b
 
 
 @dataclass(frozen=True)
@@ -167,9 +194,15 @@ def component_loops(side: AgentSide, ctrls, index, which=None) -> list[Component
     """
     m = side.m
     index = np.asarray(index)
+    mats = [c.state_space() for c in ctrls]
     out = []
     for j, J in enumerate(side.components):
         if which is not None and j not in which:
+            continue
+        states = len(J) * side.p + sum(mats[g][0].shape[0] for g in index[J])
+        if states <= DENSE_ASSEMBLY:
+            A_a, A_b = (sp.csr_matrix(M) for M in _small_loop(side, j, mats, index[J]))
+            out.append(ComponentLoop(np.asarray(J), A_a, A_b, j == 0, _persistent(side, j)))
             continue
         blocks = side._agent_blocks.get(j)
         if blocks is None:
@@ -181,7 +214,7 @@ def component_loops(side: AgentSide, ctrls, index, which=None) -> list[Component
                 -(sp.kron(Ljj, sp.eye(m), format="csr") @ Cy),
                 sp.kron(I, side.A0, format="csr"), sp.kron(I, side.B0, format="csr"))
         E, Ax, Bx = blocks
-        Ac, Bc, Cc, Dc = _controller_blocks(ctrls, index[J])
+        Ac, Bc, Cc, Dc = _controller_blocks(mats, index[J])
         if Ac is None:
             A_a, A_b = Ax, Bx @ Dc @ E
         else:
@@ -191,9 +224,13 @@ def component_loops(side: AgentSide, ctrls, index, which=None) -> list[Component
             A_b = sp.bmat([[Bx @ Dc @ E, Bx @ Cc],
                            [sp.csr_matrix((P, Ax.shape[0])), sp.csr_matrix((P, P))]],
                           format="csr")
-        npers = len(persistent_poles(side.omegas, m)) if j == 0 else 0
-        out.append(ComponentLoop(np.asarray(J), A_a, A_b, j == 0, npers))
+        out.append(ComponentLoop(np.asarray(J), A_a, A_b, j == 0, _persistent(side, j)))
     return out
+
+
+def _persistent(side: AgentSide, j: int) -> int:
+    """Persistent eigenvalues of block ``j``'s loop (the root's only)."""
+    return len(persistent_poles(side.omegas, side.m)) if j == 0 else 0
 
 
 @dataclass(frozen=True)
@@ -333,7 +370,7 @@ def small_gain_system(side: AgentSide, ctrls, index, residues: list[NDArray],
     I = sp.eye(n, format="csr")  # noqa: E741
     Ax = sp.kron(I, side.A0, format="csr")
     Bx = sp.kron(I, side.B0, format="csr")
-    Ac, Bc, Cc, Dc = _controller_blocks(ctrls, index)
+    Ac, Bc, Cc, Dc = _controller_blocks([c.state_space() for c in ctrls], index)
     if Ac is None:
         A = (Ax + Bx @ Dc @ E).toarray()
         B = (-(Bx @ Dc @ Lk)).toarray()
