@@ -82,6 +82,9 @@ def test_interpolation_of_aligners_of_very_different_sizes(tmp_path, capsys):
     assert rc == 1 and "error" not in err
     data = json.loads((tmp_path / "out" / "design.json").read_text())
     assert data["outcome"] != "certified"
+    # the gain search reaches gains where r = 1 - 4.5e-10 while the persistent modes
+    # moved by 9e-10: a gap within the eigenvalues' rounding is not a certificate
+    assert "not proven to synchronize" in data["message"], data["message"]
 
 
 def test_paper_design_certificates(paper_design):
@@ -315,14 +318,19 @@ def test_sparse_radius_agrees_with_dense():
     sparse = disagreement_radius(loops, net.omegas, net.m, 1.0, dense_limit=10)
     assert sparse.method == "arpack" and sparse.converged
     np.testing.assert_allclose(sparse.radius, dense.radius, rtol=0, atol=1e-9)
+    lam = _closed_loop_moduli(net, d)
+    np.testing.assert_allclose(lam[3 * net.m], dense.radius, atol=1e-8)
+
+
+def _closed_loop_moduli(net, d):
+    """Moduli of the eigenvalues of the whole linear closed loop rebuilt with
+    python-control from the agents and the controllers as applied, largest first."""
     n, m = net.n, net.m
     ctrls = [FIRController(d.taps_as_applied(g)).to_control() for g in d.group_index()]
     sysall = control.append(*[a.persistent.to_control() for a in net.agents], *ctrls)
     Lk = np.kron(net.laplacian(), np.eye(m))
     F = np.block([[np.zeros((n * m, n * m)), np.eye(n * m)], [-Lk, np.zeros((n * m, n * m))]])
-    lam = np.linalg.eigvals(control.feedback(sysall, F, sign=1).A)
-    lam = lam[np.argsort(-np.abs(lam))]
-    np.testing.assert_allclose(np.abs(lam[3 * m]), dense.radius, atol=1e-8)
+    return -np.sort(-np.abs(np.linalg.eigvals(control.feedback(sysall, F, sign=1).A)))
 
 
 @pytest.mark.parametrize("kw, says", [
@@ -489,6 +497,66 @@ def test_gain_search_in_two_stages():
     assert len(gs.log) == 15 and abs(np.log(gs.best[0]) - np.log(0.3)) < 0.1
     e, r, lg = best_gain(f, 0.01, 2.0)
     assert (e, r) == gs.best and lg == tuple(gs.log)
+
+
+def test_gain_search_goes_down_by_decades_until_a_gain_is_stable():
+    """A loop unstable on the whole grid (a strongly non-normal loop, stable only far below
+    the mode scales): the grid extends by decades until a gain is stable, at most
+    ``EXTRA_DECADES``; the refinement then works between the new neighbours."""
+    from phasesync._search import EXTRA_DECADES, GainSearch
+
+    def f(e):  # stable below 1e-5 only, best at 3e-6
+        return 0.9 + 0.01 * (np.log(e) - np.log(3e-6)) ** 2 if e < 1e-5 else 1.0 + e
+
+    gs = GainSearch(f, 0.01, 2.0, 7)
+    assert len(gs.log) == 7 + 4 and min(gs.vals) < 1 and gs.grid[0] == pytest.approx(1e-6)
+    gs.refine(8)
+    assert 1e-6 <= gs.best[0] <= 1e-5 and gs.best[1] < 0.91
+    never = GainSearch(lambda e: 2.0, 0.01, 2.0, 7)  # bounded work when nothing is stable
+    assert len(never.log) == 7 + EXTRA_DECADES and never.best[1] == 2.0
+
+
+def _outlier_residue_network(value: float = 1e6):
+    """5 agents (m = 1, 3 components, saturations) with one residue replaced by ``value``
+    in the spec: stable only far below the gains the mode scales suggest."""
+    from phasesync._spec import dumps_network, loads_network
+
+    net = random_network(5, components=3, m=1, seed=1)
+    text = dumps_network(net)
+    old = repr(float(net.agents[0].persistent.residue(0.0)[0, 0].real))
+    assert text.count(old) == 1
+    return loads_network(text.replace(old, repr(value)))
+
+
+def test_an_outlier_residue_gets_a_stable_certified_design():
+    # one residue 1e6 against ~5 (a tester's case): the gain search stopped at its grid,
+    # every gain there unstable, and the design failed with r = 2.21 while the uniform
+    # condition holds; the decades below find the stable gains
+    net = _outlier_residue_network()
+    d = design(net, simulate_steps=200)
+    assert d.outcome is Outcome.CERTIFIED and d.radius < 1
+    lam = _closed_loop_moduli(net, d)  # m = 1: the persistent modes 1 and e^{+-j pi/4}
+    assert lam[3] == pytest.approx(d.radius, abs=1e-9) and lam[2] == pytest.approx(1.0)
+
+
+def test_an_unstable_design_is_not_called_slow(monkeypatch):
+    # without the decades (the old search) the design fails: the report says the loop
+    # does not converge (not "converges very slowly"), states no "exact interval", does
+    # not say that there are no nonlinear parts, and auto claims no "faster" design
+    from phasesync import _search
+    from phasesync._report import report_markdown, usefulness_warning
+
+    monkeypatch.setattr(_search, "EXTRA_DECADES", 0)
+    net = _outlier_residue_network()
+    d = design(net, simulate_steps=900)
+    assert d.outcome is Outcome.FAILED and d.radius > 1
+    assert d.gain.linear_max is None
+    md = report_markdown(d, [])
+    warn = usefulness_warning(d)
+    assert "does not converge" in warn and "slowly" not in warn and "the loop is unstable" in warn
+    assert "exact interval" not in md and "no nonlinear parts" not in md
+    assert "no small-gain certificate attempted" in md and "no stabilizing gain found" in md
+    assert "times as fast" not in md and "none converges" in md
 
 
 def test_tune_refines_the_best_coarse_candidates_only():

@@ -16,6 +16,7 @@ pd = pytest.importorskip("pandas")
 pytest.importorskip("pyarrow")
 
 from phasesync import _sweep as sw  # noqa: E402
+from phasesync._outputs import SWEEP_MARKER  # noqa: E402
 from phasesync._tightness import search_controllers  # noqa: E402
 
 TINY = """
@@ -158,6 +159,7 @@ def test_sweep_on_local_cluster_same_seed_same_store(tmp_path):
     assert set(df["category"]) <= {"certified", "not certified", "conservative",
                                    "agent-specific only", "none found"}
     assert (~df["holds_component"]).any()  # some condition fails: the search ran
+    assert (tmp_path / "a" / SWEEP_MARKER).is_file()  # a design refuses this folder now
     df.to_pickle(tmp_path / "a.pkl")
     paths = sw.sweep_report(tmp_path / "a")
     assert all(p.stat().st_size > 0 for p in paths.values())
@@ -230,6 +232,52 @@ def test_cli_sweep_and_report(tmp_path, cluster, capsys):
         args.func(args)
     with pytest.raises(ps.errors.PhaseSyncError, match="no finished points"):
         sw.sweep_report(tmp_path / "empty")
+
+
+def test_sweep_and_design_folders_are_kept_apart(tmp_path):
+    # a tester's case: a sweep was accepted in a design's folder, and the next design
+    # there deleted the sweep's store; a sweep also wrote into any non-empty folder
+    from phasesync._outputs import MARKER, OutputError, check_out_dir
+
+    spec = tiny(tmp_path)
+    design_dir = tmp_path / "design"
+    design_dir.mkdir()
+    (design_dir / MARKER).write_text("")
+    foreign = tmp_path / "mine"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("keep")
+    for out, says in ((design_dir, "holds a design's outputs"),
+                      (foreign, "already holds files that phasesync did not write"),
+                      (spec, "is an existing file, not a folder"),
+                      (tmp_path, "holds the input")):
+        with pytest.raises(OutputError, match=says):
+            sw.run_sweep(spec, out, workers=1, progress=False)
+    assert not (design_dir / "store").exists() and not (foreign / "store").exists()
+    marked = tmp_path / "sweep"
+    (marked / "store").mkdir(parents=True)
+    (marked / SWEEP_MARKER).write_text("")
+    old = tmp_path / "old-sweep"  # written before the marker: its files only
+    (old / "store").mkdir(parents=True)
+    (old / "sweep_report.md").write_text("")
+    for folder in (marked, old):
+        assert sw.check_sweep_dir(folder) == folder  # resumed
+        with pytest.raises(OutputError, match="holds a sweep's store"):
+            check_out_dir(folder)
+
+
+def test_cluster_options_are_checked_before_any_work(tmp_path):
+    # --workers 0 named no option, a bad --scheduler was an internal error (exit 3),
+    # and both left an empty store behind
+    spec = tiny(tmp_path)
+    out = tmp_path / "out"
+    for kw, says in ((dict(workers=0), "--workers .* must be an integer >= 1; got 0"),
+                     (dict(workers=True), "--workers"),
+                     (dict(workers=1, scheduler="tcp://127.0.0.1:1"), "with --scheduler"),
+                     (dict(scheduler="notanaddress"), "--scheduler 'notanaddress': cannot "
+                      "connect")):
+        with pytest.raises(ps.errors.PhaseSyncError, match=says):
+            sw.run_sweep(spec, out, progress=False, **kw)
+        assert not out.exists()
 
 
 def test_missing_optional_packages_give_the_install_command(monkeypatch):

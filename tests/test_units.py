@@ -176,3 +176,43 @@ def test_a_residue_in_other_units_per_channel_is_not_rank_deficient():
             for a in net.agents]
         radii.append(ps.design(ps.Network(agents, net.L), search=False).radius)
     assert radii[0] == pytest.approx(radii[1], rel=0, abs=1e-10)
+
+
+def test_a_failed_small_gain_says_the_same_in_other_units():
+    # a tester's case: gain bound 1e12 on one agent: the reason gave gamma_j = 8.53e10
+    # (the bound in the normalized units) while the report's table gave 1e12; it now
+    # states the unit-free product gamma_j ||T_jj||_inf, the same in any output units
+    from phasesync._spec import dumps_network, loads_network
+
+    text = dumps_network(ps.random_network(5, components=3, m=1, seed=1))
+    assert "gain = 0.01" in text
+    net = loads_network(text.replace("gain = 0.01", "gain = 1e12", 1))
+    a = ps.design(net, search=False, simulate_steps=100)
+    b = ps.design(in_units(net, 1, 1e3), search=False, simulate_steps=100)
+    sa, sb = a.certificate.small_gain, b.certificate.small_gain
+    assert sa.holds is False is sb.holds and sa.gamma == pytest.approx(1e12)
+    assert sb.gamma == pytest.approx(1e15)
+    assert "gamma_j ||T_jj||_inf >= " in sa.reason and "gamma_j =" not in sa.reason
+    assert sa.reason == sb.reason and a.message == b.message
+    stated = float(sa.reason.split("gamma_j ||T_jj||_inf >= ")[1].split()[0])
+    top = max(sa.per_component, key=lambda t: t.bound)
+    assert stated == pytest.approx(top.gamma * top.hinf.lower, rel=1e-3)
+
+
+@pytest.mark.parametrize("k", [1e-12, 1e-300, 1e300])
+def test_graph_analysis_in_other_units(k):
+    # a tester's case: weights 1e-10 times smaller made the follower blocks' row sums
+    # fall under an absolute 1e-9 and they were analysed as roots (closed form, other
+    # values); at 1e200 the LMI overflowed. Blocks are analysed at unit scale now
+    L = ps.random_network(30, components=3, m=1, graph="small_world", seed=3).laplacian()
+    ref = ps.analyze_graph(L)
+    got = ps.analyze_graph(L * k)
+    assert [e.method for e in got.essential] == [e.method for e in ref.essential] == [
+        "closed-form", "lmi", "lmi"]
+    np.testing.assert_allclose([e.value for e in got.essential],
+                               [e.value for e in ref.essential], rtol=0, atol=1e-7)
+    from phasesync._essential import eigen_angle
+
+    B = ref.form.block(1)
+    assert eigen_angle(B) > 0
+    assert eigen_angle(B * k) == pytest.approx(eigen_angle(B), abs=1e-12)

@@ -50,7 +50,7 @@ class GraphAnalysis:
 
 def _eigen_angle(B) -> float:
     w = eigvals(np.asarray(B, dtype=float))
-    w = w[np.abs(w) > 1e-9 * max(1.0, np.abs(w).max())]
+    w = w[np.abs(w) > 1e-9 * np.abs(w).max()]  # relative: weights in any units
     return float(np.abs(np.angle(w)).max()) if w.size else 0.0
 
 

@@ -381,9 +381,13 @@ class Certificate:
     @property
     def synchronizes(self) -> bool:
         """The linear network synchronizes: ``r < 1`` and the persistent modes are where
-        they must be (residual ``< 1e-6``)."""
-        return bool(self.radius.radius < 1 and self.radius.mode_residual < 1e-6
-                    and self.radius.converged)
+        they must be (residual ``< 1e-6``), and ``1 - r`` exceeds that residual: the
+        persistent eigenvalues are exact on the unit circle, so how far they moved is a
+        witness of the eigenvalues' rounding error, and a gap below it proves nothing (a
+        residue of condition 1e9: r = 1 - 4.5e-10 beside a residual of 9e-10)."""
+        rad = self.radius
+        return bool(rad.radius < 1 and rad.mode_residual < 1e-6 and rad.converged
+                    and 1 - rad.radius > rad.mode_residual)
 
     @property
     def settling(self) -> float:
@@ -657,7 +661,9 @@ def controller_radius(side: AgentSide, ctrls, index, eps: float,
 
 def _linear_max(radius, eps: float) -> float | None:
     """The first gain above ``eps`` where ``r = 1``, bracketed x2 and bisected (or ``None``
-    when still stable at 1e4 eps)."""
+    when still stable at 1e4 eps, or unstable at ``eps``: no interval to state)."""
+    if not radius(eps) < 1:
+        return None
     lo, hi = eps, eps
     for _ in range(14):
         hi *= 2
@@ -1074,7 +1080,8 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
             J = side.components[j]
             t = ComponentGain(j, len(J), sizes[j], float(per_agent[J].max()), hb)
             return SmallGain(t.gamma, hb, False if t.gamma * hb.lower >= 1 else None, eps,
-                             f"component {j}: ||T_jj||_inf >= {hb.lower:.6g} near a "
+                             f"component {j}: gamma_j ||T_jj||_inf >= "
+                             f"{t.gamma * hb.lower:.6g} near a "
                              "frequency where the test failed at another gain (the other "
                              "components not tested at this gain)", per_component=(t,))
     if screen:
@@ -1133,19 +1140,21 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
     failed = [t for t in bound if t.hinf is not None and t.gamma * t.hinf.lower >= 1]
     if failed:
         w = max(failed, key=lambda t: t.bound)
+        lower = w.gamma * cast(HinfBracket, w.hinf).lower  # unit-free (gamma_j T_jj)
         J = side.components[w.component]
         strongest = [network.agents[i].name for i in J if per_agent[i] == per_agent[J].max()]
         who = ", ".join(strongest[:3]) + (f" and {len(strongest) - 3} more"
                                           if len(strongest) > 3 else "")
         return SmallGain(top.gamma, top.hinf, False, eps,
-                         f"component {w.component}: gamma_j ||T_jj||_inf >= 1 at this gain "
-                         f"(gamma_j = {w.gamma:.4g}, the gain bound of agent(s) {who}: a "
-                         "smaller bound, or a lower gain, would help)"
+                         f"component {w.component}: gamma_j ||T_jj||_inf >= "
+                         f"{lower:.4g} >= 1 at this gain (gamma_j: the gain "
+                         f"bound of agent(s) {who}: a smaller bound, or a lower gain, would "
+                         "help)"
                          + _near_persistent(network, J), per_component=per)
     hb = top.hinf
     if hb is not None and not np.isfinite(hb.upper):  # the arc test failed at its level
         return SmallGain(top.gamma, hb, None, eps, f"component {top.component}: "
-                         f"||T_jj||_inf >= {hb.lower:.6g}, at the level "
+                         f"gamma_j ||T_jj||_inf >= {top.gamma * hb.lower:.6g}, at the level "
                          f"{LEVEL_FRACTION:g} / gamma_j of the frequency-arc test or above "
                          "(not proven below 1 / gamma_j)", per_component=per)
     return SmallGain(top.gamma, top.hinf, None, eps, f"component {top.component}: the "
@@ -1421,8 +1430,8 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     for arch in order[order.index(first) + 1:]:
         if any(c.architecture == arch and not c.holds for c in d.conditions.all):
             continue  # evaluated for the report and fails (4C without labels is not)
-        logger.info("the %s design converges very slowly (r = %s): designing %s too",
-                    kept.architecture, _radius_text(kept.radius), arch)
+        logger.info("the %s design %s (r = %s): designing %s too", kept.architecture,
+                    _slowness(kept.radius), _radius_text(kept.radius), arch)
         other = _pipeline(network, arch, clusters, tol, search, simulate_steps, seed, False,
                           reference, small_gain_states, prior=d)
         tried.append(f"{arch} r = {_radius_text(other.radius)}, {other.outcome.label}"
@@ -1433,15 +1442,19 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
             break
     also = f"; also designed: {'; '.join(tried)}" if tried else ""
     if kept is d:
-        why = (f"{d.conditions.reason} (its design converges very slowly, r = {slow}{also}; "
-               f"none certified {FASTER_FACTOR:g} times as fast)")
+        none = (f"none certified {FASTER_FACTOR:g} times as fast" if d.radius < 1
+                else "none converges")
+        why = (f"{d.conditions.reason} (its design {_slowness(d.radius)}, r = {slow}{also}; "
+               f"{none})")
         return replace(d, conditions=replace(d.conditions, reason=why))
+    stable = d.radius < 1
+    faster = f" at least {FASTER_FACTOR:g} times as fast" if stable else ""
     why = (f"auto: {first} is the first architecture whose condition is certified, but its "
-           f"design converges too slowly (r = {slow}); {kept.architecture}'s condition holds "
-           f"too and its design converges at least {FASTER_FACTOR:g} times as fast{also}")
+           f"design {_slowness(d.radius, 'too slowly')} (r = {slow}); {kept.architecture}'s "
+           f"condition holds too and its design converges{faster}{also}")
+    was = "converged more slowly" if stable else "did not converge"
     return replace(kept, conditions=replace(kept.conditions, reason=why),
-                   message=kept.message + f" (auto: the {first} design converged more "
-                   f"slowly, r = {slow})")
+                   message=kept.message + f" (auto: the {first} design {was}, r = {slow})")
 
 
 def _requested(network: Network, analysis: GraphAnalysis, architecture: str, clusters,
@@ -1469,7 +1482,14 @@ def _faster(a: Design, b: Design) -> bool:
     :data:`FASTER_FACTOR` times ``b``'s."""
     if _rank(a.outcome) != _rank(b.outcome):
         return _rank(a.outcome) > _rank(b.outcome)
+    if not (a.radius < 1 and b.radius < 1):  # "as fast" means nothing for r >= 1
+        return bool(a.radius < 1 <= b.radius)
     return bool(1 - a.radius >= FASTER_FACTOR * (1 - b.radius))
+
+
+def _slowness(r: float, how: str = "very slowly") -> str:
+    """``converges very slowly``, or ``does not converge`` for ``r >= 1``."""
+    return f"converges {how}" if r < 1 else "does not converge"
 
 
 def _radius_text(r: float) -> str:
@@ -1649,6 +1669,11 @@ def _choice_of(gain: GainChoice, choices: list[AlignerChoice]) -> AlignerChoice:
 
 def _outcome_message(cert: Certificate, sim: SimulationResult) -> str:
     r = cert.radius.radius
+    res = cert.radius.mode_residual
+    if not cert.synchronizes and r < 1 and cert.radius.converged and not 1 - r > res:
+        return (f"the linear network is not proven to synchronize: its spectral radius "
+                f"{_radius_text(r)} is within the eigenvalues' rounding error of 1 (the "
+                f"persistent modes moved by {res:.2g})")
     if not cert.synchronizes:
         return (f"the linear network does not synchronize with the designed controllers "
                 f"(spectral radius {r:.6g})")

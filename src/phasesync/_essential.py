@@ -27,7 +27,7 @@ import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
 from ._graph import validate_laplacian
-from ._linalg import eigvals
+from ._linalg import eigvals, exponent
 from ._operators import ScalingOperator
 from ._outcome import Outcome
 from ._phase import phase_interval
@@ -888,7 +888,7 @@ def _perron(M: NDArray) -> tuple[float, NDArray, NDArray]:
         except spla.ArpackError:
             pass
     w, vl, vr = sla.eig(M, left=True, right=True)
-    real = np.abs(w.imag) <= 1e-9 * max(1.0, np.abs(w).max())
+    real = np.abs(w.imag) <= 1e-9 * np.abs(w).max()  # relative: no units
     k = np.flatnonzero(real)[np.argmin(w.real[real])]
     x = np.abs(np.real(vr[:, k]))
     y = np.abs(np.real(vl[:, k]))
@@ -900,7 +900,7 @@ def _check_follower(M) -> NDArray:
     off = A - np.diag(np.diag(A))
     if (off > 0).any():
         raise GraphError("follower block has a positive off-diagonal entry: not an M-matrix")
-    if np.any(A.sum(axis=1) < -1e-12 * max(1, abs(A).max())):
+    if np.any(A.sum(axis=1) < -1e-12 * abs(A).max()):
         raise GraphError("follower block has a negative row sum: not a Laplacian block")
     return A
 
@@ -914,8 +914,11 @@ def eigen_angle(M) -> float:
     r = A.shape[0]
     if r == 1:
         return 0.0
+    top = np.abs(A).max()
+    if top > 0:  # unit scale (a power of two, exact): angles do not depend on units
+        A = A * np.ldexp(1.0, -int(exponent(top)))
     w = eigvals(A)
-    big = np.abs(w) > 1e-9 * max(1.0, np.abs(w).max())
+    big = np.abs(w) > 1e-9 * np.abs(w).max()  # relative: no units
     if not big.any():
         return 0.0
     ang = np.where(big, np.abs(np.angle(w)), 0.0)
@@ -1136,9 +1139,12 @@ def essential_phase(block, tol: float = 1e-6) -> EssentialPhase:
     0.0
     """
     block = as_matrix(block, "block", real=True, square=True, sparse=True, error=GraphError)
-    rs = np.asarray(block.sum(axis=1)).ravel()
     scale = abs(block).max()
-    if np.all(np.abs(rs) <= 1e-9 * max(scale, 1.0)):
+    if scale > 0:  # phases do not depend on units: work at unit scale (a power of two, exact)
+        block = block * np.ldexp(1.0, -int(exponent(scale)))
+        scale = abs(block).max()
+    rs = np.asarray(block.sum(axis=1)).ravel()
+    if np.all(np.abs(rs) <= 1e-9 * scale):  # relative: weights in any units
         return essential_phase_root(block)
     if block.shape[0] <= LMI_LIMIT:
         return essential_phase_exact(block, tol=tol)

@@ -19,10 +19,16 @@ from pathlib import Path
 
 from .errors import PhaseSyncError
 
-__all__ = ["OutputError", "MARKER", "check_out_dir", "output_folder"]
+__all__ = ["OutputError", "MARKER", "SWEEP_MARKER", "SWEEP_FILES", "check_out_dir",
+           "check_sweep_dir", "output_folder"]
 
 #: File that marks a folder written by phasesync (safe to replace by a later run).
 MARKER = ".phasesync-output"
+#: File that marks a sweep's folder: its store grows run after run and is never replaced.
+SWEEP_MARKER = ".phasesync-sweep"
+#: What a sweep writes in its folder (a folder of these alone is a sweep's, marked or not).
+SWEEP_FILES = frozenset({SWEEP_MARKER, "store", "tradeoff.png", "conservatism.png",
+                         "sweep_report.md"})
 
 
 class OutputError(PhaseSyncError):
@@ -39,6 +45,48 @@ def check_out_dir(out, inputs=()) -> Path:
         an input of the run, or a folder that holds an input; or its parent is missing or
         not writable.
     """
+    p = _folder(out, inputs, "a run replaces the folder")
+    if p.is_dir():
+        entries = [e.name for e in p.iterdir()]
+        if SWEEP_MARKER in entries or _sweep_folder(p, entries):
+            raise OutputError(f"--out {str(p)!r} holds a sweep's store, which a design would "
+                              "replace: choose another folder")
+        if entries and MARKER not in entries:
+            raise OutputError(f"--out {str(p)!r} already holds files that phasesync did not "
+                              f"write ({_holds(entries)}): choose an empty or new folder")
+    return _writable(p)
+
+
+def check_sweep_dir(out, inputs=()) -> Path:
+    """Check that ``out`` can hold a sweep (new, empty, or a sweep's folder, which the
+    sweep resumes); return it as an absolute path.
+
+    Raises
+    ------
+    OutputError
+        As :func:`check_out_dir`; also for a design's output folder (a later design would
+        replace the sweep's store with it).
+    """
+    p = _folder(out, inputs, "a sweep writes its store there")
+    if p.is_dir():
+        entries = [e.name for e in p.iterdir()]
+        if MARKER in entries:
+            raise OutputError(f"--out {str(p)!r} holds a design's outputs (a later design "
+                              "would replace the sweep's store): choose another folder")
+        if entries and SWEEP_MARKER not in entries and not _sweep_folder(p, entries):
+            raise OutputError(f"--out {str(p)!r} already holds files that phasesync did not "
+                              f"write ({_holds(entries)}): choose an empty or new folder, or "
+                              "a sweep's folder to resume it")
+    return _writable(p)
+
+
+def _sweep_folder(p: Path, entries: list[str]) -> bool:
+    """A folder of a sweep's files only, its store among them (sweeps before the marker)."""
+    return "store" in entries and (p / "store").is_dir() and set(entries) <= SWEEP_FILES
+
+
+def _folder(out, inputs, why: str) -> Path:
+    """``out`` as an absolute path: not empty, a symlink, a file, or an input's folder."""
     if out is None or str(out).strip() == "":
         raise OutputError("--out is empty: give a folder name")
     p = Path(out)
@@ -51,13 +99,13 @@ def check_out_dir(out, inputs=()) -> Path:
         q = Path(inp).resolve()
         r = p.resolve()
         if q == r or r in q.parents:
-            raise OutputError(f"--out {str(p)!r} holds the input {str(inp)!r}; a run replaces "
-                              "the folder: choose another one")
-    if p.is_dir():
-        entries = [e.name for e in p.iterdir()]
-        if entries and MARKER not in entries:
-            raise OutputError(f"--out {str(p)!r} already holds files that phasesync did not "
-                              f"write ({_holds(entries)}): choose an empty or new folder")
+            raise OutputError(f"--out {str(p)!r} holds the input {str(inp)!r}; {why}: "
+                              "choose another one")
+    return p
+
+
+def _writable(p: Path) -> Path:
+    """``p`` when a folder can be created beside it (checked by a probe folder)."""
     parent = p.parent
     if not parent.is_dir():
         raise OutputError(f"--out {str(p)!r}: the folder {str(parent)!r} does not exist")

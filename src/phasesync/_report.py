@@ -186,13 +186,17 @@ def usefulness_warning(d: Design) -> str | None:
     if d.certificate is None:
         return None
     why = []
-    if d.radius > 0.9999 or d.settling > 1e5:
+    unstable = not d.radius < 1
+    if unstable:
+        why.append(f"the linear network does not converge (r = {d.radius:.7g} >= 1)")
+    elif d.radius > 0.9999 or d.settling > 1e5:
         why.append(f"it converges very slowly (r = {d.radius:.7f}, about {d.settling:.3g} steps "
                    "to reduce the disagreement 1000-fold)")
     sim = d.simulation
     if sim is not None and sim.overflow is not None:
         why.append(f"the nonlinear simulation overflowed at step {sim.overflow} (outputs "
-                   "beyond the floating-point range: initial states too large)")
+                   "beyond the floating-point range" + (": the loop is unstable)" if unstable
+                                                        else ": initial states too large)"))
     elif sim is not None and not sim.synchronized:
         steps = int(sim.steps[-1]) + 1
         why.append(f"the nonlinear simulation did not synchronize within its {steps} steps"
@@ -307,8 +311,9 @@ def report_markdown(d: Design, figures: dict) -> str:
     L.append("## Gain and certificates\n")
     if gain.linear_max is not None:
         L.append(f"- exact interval for the linear network: eps in (0, {gain.linear_max:.6g})")
-    L.append(f"- fastest linear convergence at eps = {gain.eps:.6g} "
-             f"(r = {gain.radius:.6f}); candidate: {gain.kind}")
+    L.append((f"- fastest linear convergence at eps = {gain.eps:.6g} " if gain.radius < 1
+              else f"- no stabilizing gain found; the least radius at eps = {gain.eps:.6g} ")
+             + f"(r = {gain.radius:.6f}); candidate: {gain.kind}")
     if cert.reason:
         L.append(f"- the gain was {cert.reason}")
     L.append(f"- **eps = {cert.eps:.6g}**: spectral radius of the disagreement dynamics "
@@ -316,7 +321,10 @@ def report_markdown(d: Design, figures: dict) -> str:
              f"{cert.radius.mode_residual:.1e}, Ritz residual {cert.radius.ritz_residual:.1e});"
              f" settling ln(1e-3)/ln(r) = {cert.settling:.1f} steps")
     sg = cert.small_gain
-    if sg is None:
+    if sg is None and not cert.synchronizes:
+        L.append("- the linear network does not synchronize at this gain: no small-gain "
+                 "certificate attempted")
+    elif sg is None:
         L.append("- no nonlinear parts: no small-gain certificate needed")
     elif sg.hinf is not None:
         L.append(f"- small-gain certificate ({sg.method}, relative tolerance "

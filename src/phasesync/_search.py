@@ -111,18 +111,36 @@ def mode_spectrum_max(N: NDArray, K: NDArray, L_block, m: int) -> float:
         raise
 
 
+#: Decades below its grid that :class:`GainSearch` tries when no grid gain is stable.
+EXTRA_DECADES = 12
+
+
 class GainSearch:
     """A gain search on ``radius(eps)`` in two stages (:func:`best_gain` runs both): a
     coarse geometric grid on ``[lo, hi]`` at construction, then :meth:`refine`,
     golden-section steps in ``log eps`` between the neighbours of the best grid point.
     ``radius`` returns the spectral radius of the disagreement dynamics at a gain (exact
-    evaluation: dense or ARPACK); ``log`` holds every ``(eps, r)`` evaluated."""
+    evaluation: dense or ARPACK); ``log`` holds every ``(eps, r)`` evaluated.
+
+    When no grid point is stable (``r >= 1`` everywhere: the mode scales come from the
+    eigenvalues of the mode matrices, which a strongly non-normal loop, e.g. agents whose
+    residues differ by 10^5, leaves far above the gains where the first-order picture of
+    Theorem 1 holds) the grid is extended downwards by decades, at most
+    :data:`EXTRA_DECADES`, until a gain is stable: the low-gain theorems make every small
+    enough gain stable when their condition holds.
+    """
 
     def __init__(self, radius, lo: float, hi: float, coarse: int = 7):
         self.radius = radius
         self.log: list[tuple[float, float]] = []
         self.grid = np.geomspace(lo, hi, coarse)
         self.vals = [self._f(e) for e in self.grid]
+        for _ in range(EXTRA_DECADES):
+            if min(self.vals) < 1:
+                break
+            e = self.grid[0] / 10
+            self.grid = np.concatenate([[e], self.grid])
+            self.vals.insert(0, self._f(e))
 
     def _f(self, e: float) -> float:
         r = float(self.radius(e))

@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._outputs import SWEEP_MARKER, check_sweep_dir
 from .errors import PhaseSyncError, SpecError
 
 __all__ = ["SweepSpec", "load_sweep", "loads_sweep", "run_point", "run_sweep", "read_store",
@@ -568,10 +569,12 @@ def _client(scheduler, workers):
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
-        if workers is not None:
-            raise PhaseSyncError("--workers sizes the local cluster; with --scheduler the "
-                                 "cluster's own workers are used")
-        client = Client(scheduler, timeout="30s")
+        try:
+            client = Client(scheduler, timeout="30s")
+        except (ValueError, TypeError, OSError) as exc:  # a bad or unreachable address
+            why = " ".join(str(exc).split()) or type(exc).__name__
+            raise PhaseSyncError(f"--scheduler {scheduler!r}: cannot connect ({why})"
+                                 ) from None
         try:
             yield client
         finally:
@@ -580,8 +583,6 @@ def _client(scheduler, workers):
     from ._threads import usable_cores
 
     n = int(workers) if workers is not None else usable_cores()
-    if n < 1:
-        raise PhaseSyncError(f"workers must be >= 1; got {n}")
     one = {k: "1" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
     with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                       dashboard_address=None, env=one) as cluster, Client(cluster) as client:
@@ -640,6 +641,24 @@ def _execute(client, todo: list[dict], out, retries: int, progress: bool) -> lis
     return failed
 
 
+def check_cluster(scheduler, workers) -> None:
+    """Refuse ``workers`` below 1, or given with a ``scheduler``, before any work."""
+    if scheduler is not None and workers is not None:
+        raise PhaseSyncError("--workers sizes the local cluster; with --scheduler the "
+                             "cluster's own workers are used")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(
+            workers, (int, np.integer)) or workers < 1):
+        raise PhaseSyncError(f"--workers (workers of the local cluster) must be an integer "
+                             f">= 1; got {workers!r}")
+
+
+def _mark(out: Path) -> None:
+    """Create the sweep's folder, its marker (:data:`SWEEP_MARKER`) and store."""
+    _store(out).mkdir(parents=True, exist_ok=True)
+    (out / SWEEP_MARKER).write_text("a phasesync sweep: its store grows run after run; "
+                                    "phasesync design does not write here\n")
+
+
 def run_sweep(spec, out, scheduler: str | None = None, workers: int | None = None,
               progress: bool = True):
     """Run (or resume) a sweep; return its finished points.
@@ -670,16 +689,21 @@ def run_sweep(spec, out, scheduler: str | None = None, workers: int | None = Non
     Each point records the terms of the conditions of Theorems 1 and 2
     (``div + phi_ess < pi/2``) and the design; see :func:`run_point`.
     """
+    inputs = () if isinstance(spec, SweepSpec) else (spec,)
     if not isinstance(spec, SweepSpec):
         spec = load_sweep(spec)
+    out = check_sweep_dir(out, inputs)
+    check_cluster(scheduler, workers)
     points = spec.points()
     done = finished_keys(out)
     todo = [p for p in points if p["key"] not in done]
     failed = []
-    _store(out).mkdir(parents=True, exist_ok=True)
     if todo:
         with _client(scheduler, workers) as client:
+            _mark(out)
             failed = _execute(client, todo, out, spec.retries, progress)
+    else:
+        _mark(out)
     df = read_store(out, [p["key"] for p in points])
     df.attrs.update(computed=len(todo) - len(failed), skipped=len(points) - len(todo),
                     failed=failed)
@@ -896,6 +920,8 @@ def _cmd_sweep(args) -> int:
         return 0
     t0 = time.perf_counter()
     spec = load_sweep(args.spec)
+    check_sweep_dir(args.out, [args.spec])
+    check_cluster(args.scheduler, args.workers)
     print(f"sweep {spec.name!r}: {spec.size} points -> {args.out}", file=sys.stderr)
     df = run_sweep(spec, args.out, scheduler=args.scheduler, workers=args.workers,
                    progress=not args.no_progress)
