@@ -324,7 +324,9 @@ def test_the_graph_summary_says_what_it_leaves_out():
     (["--diversity", "nan"], "--diversity 'nan'"),
     (["--diversity", "-1"], "--diversity '-1'"),
     (["--diversity", "0.1,0.2,0.3"], "one per mode"),
-    (["--nonlinear", "saturation:inf"], "must be a finite number >= 0; got inf"),
+    (["--nonlinear", "saturation:inf"], "--nonlinear 'saturation:inf': saturation: gain "
+     "must be a finite number >= 0; got inf"),
+    (["--nonlinear", "foo:0.1"], "--nonlinear 'foo:0.1': unknown nonlinearity kind 'foo'"),
     (["--family", "tree", "--components", "3"], "a tree of 37 agents has 37 components"),
 ])
 def test_generate_refuses_bad_options_as_bad_input(tmp_path, capsys, opts, says):

@@ -869,3 +869,15 @@ def test_auto_fallback_reuses_the_graph_analysis_and_the_conditions(monkeypatch)
     assert calls["analysis"] == 1
     assert sorted(calls["conditions"]) == ["component", "uniform"]
     assert {c.architecture for c in d.conditions.all} == {"uniform", "component"}
+
+
+def test_an_infeasible_outcome_line_names_its_first_failing_term():
+    # the Outcome line ended with "Uniform (Theorem 2) does not hold:" and nothing after
+    from phasesync._report import report_markdown
+
+    net = random_network(6, m=2, diversity=2.8, seed=4)
+    d = design(net, architecture="uniform", simulate_steps=50, throw=False)
+    assert d.outcome is Outcome.INFEASIBLE and d.message.splitlines()[0].endswith(":")
+    line = next(x for x in report_markdown(d, {}).splitlines() if x.startswith("Outcome:"))
+    assert not line.rstrip().endswith(":")
+    assert d.message.splitlines()[1].strip() in line and "diversity" in line

@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 import phasesync as ps
 from phasesync import _cli, _entry
 
@@ -95,3 +97,12 @@ def test_the_console_script_and_python_m_use_the_entry_point():
                        text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert ps.__version__ in r.stdout + r.stderr
+
+
+def test_a_misspelled_name_says_what_was_meant():
+    # lazy_loader's message was "No phasesync attribute desing", without a candidate
+    with pytest.raises(AttributeError, match=r"no attribute 'desing'; did you mean 'design'"):
+        ps.desing  # noqa: B018
+    with pytest.raises(AttributeError, match=r"no attribute 'zzzzzz'$"):
+        ps.zzzzzz  # noqa: B018
+    assert {"__version__", "design"} <= set(dir(ps)) and hasattr(ps, "__version__")

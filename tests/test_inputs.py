@@ -65,3 +65,16 @@ def test_bad_api_input_gets_own_error(name):
         call()
     assert words in str(info.value)
     assert "\n" not in str(info.value)
+
+
+def test_api_entry_points_refuse_the_wrong_kind_of_input_in_one_line():
+    # a tester's cases: loads_network(bytes) raised TypeError ("a bytes-like object is
+    # required, not 'str'", the wrong way round); cluster_agents("x") an AttributeError
+    with pytest.raises(ps.errors.SpecError, match=r"a spec is text \(str\); got bytes "
+                       r"\(decode it"):
+        ps.loads_network(b"[network]\n")
+    with pytest.raises(ps.errors.DesignError, match=r"cluster_agents\(\) takes a Network; "
+                       r"got str \(load a spec first"):
+        ps.cluster_agents("net.toml")
+    with pytest.raises(ps.errors.DesignError, match=r"design\(\) takes a Network; got dict"):
+        ps.design({})

@@ -77,7 +77,9 @@ def test_example_sweep_file_loads():
                                       r"mean 'family'\?\)"),
     ("[netwrk]\nn = 5\n", r"netwrk: unknown key \(did you mean 'network'\?\)"),
     ("[network]\nn = 1\n", r"network\.n: expected an integer in \[2, 500\]; got 1"),
-    ("[network]\nn = true\n", r"network\.n: expected an integer; got True"),
+    ("[network]\nn = true\n", r"network\.n: expected an integer; got true$"),  # as TOML
+    ("[sweep]\nname = ''\n", r"x\.toml: sweep\.name: '' is empty or blank"),
+    ("[sweep]\nname = 'a\u202eb'\n", r"sweep\.name: .* invisible character U\+202E"),
     ("[network]\nn = [5, 'a']\n", r"network\.n\[1\]: expected an integer"),
     ("[network]\ndiversity = 1.6\n", r"network\.diversity: expected a finite number"),
     ("[network]\nweights = [2.0, 1.0]\n", r"network\.weights: expected low <= high"),

@@ -13,7 +13,7 @@ import numpy as np
 
 from . import _entry
 from ._outcome import Outcome
-from .errors import PhaseSyncError, SpecError
+from .errors import NonlinearityError, PhaseSyncError, SpecError
 
 __all__ = ["main", "EXIT_OK", "EXIT_NOT_CERTIFIED", "EXIT_BAD_INPUT",
            "EXIT_INTERNAL", "EXIT_INTERRUPTED"]
@@ -163,8 +163,11 @@ def _cmd_generate(args) -> int:
     omegas = [0.0, float(np.pi / 4)]
     deltas = diversity_values(div if len(div) > 1 else div[0], len(omegas),
                               f"--diversity {args.diversity!r}")
-    net = random_network(n, m=m, omegas=omegas, components=comps, graph=args.family,
-                         diversity=deltas, seed=seed, nonlinear=nonlinear)
+    try:
+        net = random_network(n, m=m, omegas=omegas, components=comps, graph=args.family,
+                             diversity=deltas, seed=seed, nonlinear=nonlinear)
+    except NonlinearityError as exc:
+        raise PhaseSyncError(f"--nonlinear {args.nonlinear!r}: {exc}") from None
     data = dumps_network(net).encode("utf-8")
     if len(data) > MAX_SPEC_BYTES:
         raise PhaseSyncError(f"the spec would take {len(data)} bytes, beyond the "
@@ -239,7 +242,8 @@ def _cmd_design(args) -> int:
 
 
 _EPILOG = """exit status: 0 designed and certified; 1 the conditions fail or no certified
-design exists (the report is still written); 2 bad input or usage; 3 internal error."""
+design exists (the report is still written); 2 bad input or usage; 3 internal error; 130
+interrupted."""
 _EPILOG_OTHER = """exit status: 0 done; 2 bad input or usage; 3 internal error; 130
 interrupted."""
 

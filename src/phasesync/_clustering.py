@@ -47,7 +47,7 @@ from ._agents import mode_label
 from ._alignment import AlignmentProblem, Diversity, _pencil_angle
 from ._analysis import GraphAnalysis, analyze_graph
 from ._generate import as_rng
-from ._network import Network
+from ._network import Network, require_network
 from ._phase import accretive_phases
 from .errors import DesignError, PhaseSyncError
 
@@ -763,6 +763,7 @@ def cluster_agents(network: Network, analysis: GraphAnalysis | None = None, *,
     >>> c.n_controllers, c.lower_bound, c.minimal, c.holds
     (3, 3, True, True)
     """
+    require_network(network, "cluster_agents", DesignError)
     if not margin >= 0:
         raise DesignError(f"margin must be >= 0; got {margin}")
     say = progress or (lambda s: None)

@@ -26,7 +26,6 @@
 from __future__ import annotations
 
 import logging
-import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
@@ -53,7 +52,7 @@ from ._loop import (
     disagreement_radius,
 )
 from ._machine import physical_memory
-from ._network import Network
+from ._network import Network, require_network
 from ._outcome import Outcome
 from ._progress import bar as progress_bar
 from ._progress import report_progress
@@ -1399,10 +1398,7 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
             return design(network, architecture, clusters, tol, search, simulate_steps, seed,
                           throw, reference, progress=False,
                           small_gain_states=small_gain_states)
-    if not isinstance(network, Network):
-        hint = (" (load a spec first: phasesync.load_network(path))"
-                if isinstance(network, (str, os.PathLike)) else "")
-        raise DesignError(f"design() takes a Network; got {type(network).__name__}{hint}")
+    require_network(network, "design", DesignError)
     if architecture not in ("auto", "uniform", "component", "4c"):
         raise DesignError(f"unknown architecture {architecture!r}; use auto, uniform, "
                           "component or 4c")

@@ -163,3 +163,15 @@ def _same_agent(a, b) -> bool:
     if (a.x0 is None) != (b.x0 is None):
         return False
     return bool(same and (a.x0 is None or np.array_equal(a.x0, b.x0)))
+
+
+def require_network(obj, caller: str, error=PhaseSyncError) -> Network:
+    """``obj`` when it is a :class:`Network`; else ``error`` naming ``caller`` (a path or
+    spec text gets the hint to load it first)."""
+    if isinstance(obj, Network):
+        return obj
+    import os
+
+    hint = (" (load a spec first: phasesync.load_network(path))"
+            if isinstance(obj, (str, bytes, os.PathLike)) else "")
+    raise error(f"{caller}() takes a Network; got {type(obj).__name__}{hint}")

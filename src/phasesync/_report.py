@@ -225,7 +225,10 @@ def report_markdown(d: Design, figures: dict) -> str:
     """The human-readable report."""
     net, an = d.network, d.analysis
     L = [f"# phasesync design report: {md(net.name)}\n"]
-    summary = d.message.splitlines()[0] if d.message else ""
+    lines = d.message.splitlines() if d.message else [""]
+    summary = lines[0]
+    if summary.endswith(":") and len(lines) > 1:  # a list follows: its first item, here
+        summary += " " + lines[1].strip() + (" (more below)" if len(lines) > 2 else "")
     summary = summary[:1].upper() + summary[1:]
     L.append(f"Outcome: **{d.outcome.label}** ({d.outcome.message}). {summary}\n")
     warn = usefulness_warning(d)

@@ -166,6 +166,10 @@ def loads_network(text: str, source: str = "<string>") -> Network:
     SpecError
         One line: ``SOURCE: PATH: what is wrong``.
     """
+    if not isinstance(text, str):
+        raise SpecError(f"{source}: a spec is text (str); got {type(text).__name__}"
+                        + (" (decode it, or give the file to load_network)"
+                           if isinstance(text, (bytes, bytearray)) else ""))
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

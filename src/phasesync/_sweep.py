@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from ._outputs import SWEEP_MARKER, check_sweep_dir
+from ._schema import check_name
 from .errors import PhaseSyncError, SpecError
 
 __all__ = ["SweepSpec", "load_sweep", "loads_sweep", "run_point", "run_sweep", "read_store",
@@ -174,6 +175,9 @@ class _Checker:
 
 
 def _show(v) -> str:
+    """A value as the sweep file spells it (``true``, not ``True``), cut to 40 characters."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
     s = repr(v)
     return s if len(s) <= 40 else s[:37] + "..."
 
@@ -252,8 +256,10 @@ def loads_sweep(text: str, source: str = "<string>") -> SweepSpec:
         ck.keys(doc[sec], _SECTIONS[sec], sec)
     sw = doc.get("sweep", {})
     name = sw.get("name", Path(source).stem)
-    if not isinstance(name, str) or len(name) > 200:
-        ck.fail("sweep.name", f"expected a string of at most 200 characters; got {_show(name)}")
+    try:  # the spec's rules for names: not blank, nothing invisible, at most MAX_NAME
+        check_name(name, "sweep.name")
+    except SpecError as exc:
+        raise SpecError(f"{source}: {exc}") from None
     seeds_v = sw.get("seeds", 1)
     if isinstance(seeds_v, list):
         if not seeds_v:
@@ -941,7 +947,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "sweep", allow_abbrev=False,
         help="run a sweep over generated networks on Dask (or redraw its report)",
         description="phasesync sweep SWEEP.toml [--scheduler ADDRESS] [--workers N] "
-                    "[--out DIR] | phasesync sweep --report DIR")
+                    "[--out DIR] | phasesync sweep --report DIR",
+        epilog="exit status: 0 done; 1 points lost after their retries (a rerun resumes "
+               "them); 2 bad input or usage; 3 internal error; 130 interrupted.")
     p.add_argument("spec", nargs="?", default=None, help="sweep file (TOML)")
     p.add_argument("--scheduler", default=None,
                    help="address of a running distributed scheduler (default: a local cluster)")
