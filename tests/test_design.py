@@ -881,3 +881,17 @@ def test_an_infeasible_outcome_line_names_its_first_failing_term():
     line = next(x for x in report_markdown(d, {}).splitlines() if x.startswith("Outcome:"))
     assert not line.rstrip().endswith(":")
     assert d.message.splitlines()[1].strip() in line and "diversity" in line
+
+
+def test_failing_given_clusters_get_advice_that_does_not_go_round():
+    # with `clusters` in the spec the advice was "--architecture 4c finds them, or give
+    # `clusters`" (4c then used the given ones) and read "the given clusters: the given
+    # clusters fail"
+    net = random_network(8, m=2, components=1, diversity=2.8, seed=4)
+    bad = Network(net.agents, net.L, clusters=[0] * 8, name="given")
+    d = design(bad, architecture="4c", throw=False, simulate_steps=50)
+    assert d.outcome is Outcome.INFEASIBLE
+    assert "the given clusters: the given" not in d.message
+    assert "the given clusters fail Theorem 3" in d.message
+    advice = d.message.splitlines()[-1]
+    assert "other `clusters`" in advice and "or give `clusters`" not in advice

@@ -57,9 +57,17 @@ def test_unrepresentable_range_refused():
     L[1, 0] *= 1e-15          # one weight 1e15 below the others
     L[1, 1] = -L[1].sum() + L[1, 1]
     bad = ps.Network(net.agents, L, name="spread")
-    with pytest.raises(ps.errors.PhaseSyncError, match="span"):
+    with pytest.raises(ps.errors.PhaseSyncError, match="span") as info:
         unit_scaling(bad)
+    # where: the smallest weight's edge (agent P2 receives from P1), the largest's
+    assert "from 1e-15 at the edge 'P1' -> 'P2' to 4 at the edge" in str(info.value)
     assert MAX_SPREAD >= 1e12
+    a = net.agents[0]
+    big = replace(a.persistent, C=a.persistent.C * 1e16,
+                  residues=[N * 1e16 for N in a.persistent.residues])
+    with pytest.raises(ps.errors.PhaseSyncError, match=r"residue sizes span .* at agent 'P1', "
+                       r"mode e\^\{j pi/4\}\)"):
+        unit_scaling(ps.Network([Agent(a.name, big, None, None), *net.agents[1:]], net.L))
 
 
 def _outputs_in(net, S):

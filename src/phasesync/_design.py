@@ -1710,16 +1710,19 @@ def _failure_message(network: Network, cond: ConditionReport) -> str:
             lines.append(f"  mode {mode_label(item.omega)}, {g.label} [{names}{more}]: "
                          f"{what} + phi_ess {item.phi_ess:.4f} leaves margin "
                          f"{item.margin:+.4f} rad")
-    if cond.cluster_check is not None and cond.cluster_check.failures:
-        lines.append("the given clusters: " + " ".join(cond.cluster_check.message.split()))
+    check = cond.cluster_check
+    given = check is not None and bool(check.failures)
+    if check is not None and given:
+        lines.append(" ".join(check.message.split()))
     cl = cond.clustering
     if cl is not None:
         lines.append(f"the automatic 4C clustering found {cl.n_controllers} controller(s) "
                      f"(at least {cl.lower_bound} needed) but could not certify every "
                      "intersection: some agents cannot be aligned even alone at the margin "
                      "asked for")
-    lines.append("what would help: clusters with smaller diversity (4C architecture: "
-                 "--architecture 4c finds them, or give `clusters` in the spec's [network] "
-                 "table), or components with a smaller essential phase (more symmetric "
-                 "interaction)")
+    how = ("other `clusters` in the spec's [network] table (the given ones fail), or none "
+           "there: --architecture 4c then finds them" if given else
+           "--architecture 4c finds them, or give `clusters` in the spec's [network] table")
+    lines.append(f"what would help: clusters with smaller diversity (4C architecture: {how}), "
+                 "or components with a smaller essential phase (more symmetric interaction)")
     return "\n".join(lines)

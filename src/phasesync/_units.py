@@ -16,9 +16,9 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-import scipy.sparse as sp
 
-from ._agents import Agent
+from ._agents import Agent, mode_label
+from ._graph import laplacian_edges
 from ._network import Network
 from .errors import PhaseSyncError
 
@@ -190,15 +190,20 @@ def output_balance(net: Network) -> OutputBalance:
     return OutputBalance(tuple(float(f) for f in d))
 
 
-def _spread(values: np.ndarray, what: str, name: str) -> float:
-    nz = values[values > 0]
-    if nz.size == 0:
+def _spread(values: np.ndarray, what: str, name: str, label=None) -> float:
+    """The largest of ``values > 0``; refused when they span more than
+    :data:`MAX_SPREAD` (``label(k)`` names entry ``k`` in the message)."""
+    idx = np.flatnonzero(values > 0)
+    if idx.size == 0:
         return 1.0
-    hi, lo = float(nz.max()), float(nz.min())
+    k_hi, k_lo = idx[np.argmax(values[idx])], idx[np.argmin(values[idx])]
+    hi, lo = float(values[k_hi]), float(values[k_lo])
     if hi / lo > MAX_SPREAD:
-        raise PhaseSyncError(f"network {name!r}: the {what} span {hi / lo:.1e} (from {lo:.3g} "
-                             f"to {hi:.3g}); beyond {MAX_SPREAD:.0e} no double-precision "
-                             "design can represent them: rescale or drop the smallest")
+        at = ((lambda k: "") if label is None else (lambda k: f" at {label(k)}"))
+        raise PhaseSyncError(f"network {name!r}: the {what} span {hi / lo:.1e} (from {lo:.3g}"
+                             f"{at(k_lo)} to {hi:.3g}{at(k_hi)}); beyond {MAX_SPREAD:.0e} no "
+                             "double-precision design can represent them: rescale or drop "
+                             "the smallest")
     return hi
 
 
@@ -219,10 +224,14 @@ def unit_scaling(net: Network) -> UnitScaling:
     (10.0, 33.5595)
     """
     L: Any = net.L
-    weights = np.abs(L.data if sp.issparse(L) else np.asarray(L)[~np.eye(net.n, dtype=bool)])
-    _spread(weights, "edge weights", net.name)
+    rows, cols, weights = laplacian_edges(L)
+    names = [a.name for a in net.agents]
+    _spread(weights, "edge weights", net.name,
+            lambda k: f"the edge {names[cols[k]]!r} -> {names[rows[k]]!r}")
     diag = np.asarray(L.diagonal()).astype(float)
     s_L = float(diag.max()) if diag.size and diag.max() > 0 else 1.0
+    modes = [(a.name, mode_label(w)) for a in net.agents for w in a.persistent.omegas]
     sizes = np.array([float(np.max(np.abs(N))) for a in net.agents for N in a.persistent.residues])
-    s_P = _spread(sizes, "residue sizes", net.name)
+    s_P = _spread(sizes, "residue sizes", net.name,
+                  lambda k: f"agent {modes[k][0]!r}, mode {modes[k][1]}")
     return UnitScaling(s_L, s_P)
