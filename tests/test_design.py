@@ -516,14 +516,15 @@ def test_gain_search_goes_down_by_decades_until_a_gain_is_stable():
     assert len(never.log) == 7 + EXTRA_DECADES and never.best[1] == 2.0
 
 
-def _outlier_residue_network(value: float = 1e6):
+def _outlier_residue_network(value: float = 1e6, agent: int = 0, nonlinear=("saturation",
+                                                                            0.01)):
     """5 agents (m = 1, 3 components, saturations) with one residue replaced by ``value``
     in the spec: stable only far below the gains the mode scales suggest."""
     from phasesync._spec import dumps_network, loads_network
 
-    net = random_network(5, components=3, m=1, seed=1)
+    net = random_network(5, components=3, m=1, seed=1, nonlinear=nonlinear)
     text = dumps_network(net)
-    old = repr(float(net.agents[0].persistent.residue(0.0)[0, 0].real))
+    old = repr(float(net.agents[agent].persistent.residue(0.0)[0, 0].real))
     assert text.count(old) == 1
     return loads_network(text.replace(old, repr(value)))
 
@@ -537,6 +538,23 @@ def test_an_outlier_residue_gets_a_stable_certified_design():
     assert d.outcome is Outcome.CERTIFIED and d.radius < 1
     lam = _closed_loop_moduli(net, d)  # m = 1: the persistent modes 1 and e^{+-j pi/4}
     assert lam[3] == pytest.approx(d.radius, abs=1e-9) and lam[2] == pytest.approx(1.0)
+
+
+def test_a_gap_within_the_eigenvalues_rounding_is_not_certified():
+    # a tester's case (residue 1e12 on agent P3, no nonlinear parts): certified with
+    # 1 - r = 3.3e-16 against a mode residual of 1.6e-16, the exact gap (50 digits)
+    # 2e-26. The certificate now adds the eigenvalues' first-order rounding bound
+    # (condition numbers of the balanced block) and refuses; the paper's design keeps a
+    # bound just above its radius
+    from phasesync._report import usefulness_warning
+
+    d = design(_outlier_residue_network(1e12, agent=2, nonlinear=None), simulate_steps=50)
+    cert = d.certificate
+    assert d.outcome is Outcome.FAILED and d.radius < 1 and not cert.radius_upper < 1
+    assert "not proven to synchronize" in d.message
+    assert "converges very slowly" not in (usefulness_warning(d) or "")
+    p = design(paper_network(), search=False, simulate_steps=50).certificate
+    assert p.radius.radius < p.radius_upper < p.radius.radius + 1e-9 and p.synchronizes
 
 
 def test_an_unstable_design_is_not_called_slow(monkeypatch):

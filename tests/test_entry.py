@@ -71,12 +71,17 @@ def test_an_interrupt_while_the_cli_loads_is_one_line_and_130():
 
 
 def test_a_real_sigint_from_the_start_of_the_cli_is_one_line(tmp_path):
-    # the child says it is ready just before the entry point imports the CLI; the signal
-    # lands while numpy, scipy, ... load or later, in the design: one line and 130 either way
+    # the child says it is ready as the entry point starts to import the CLI (an audit
+    # hook on that import: printing before entry_point() left a window outside it, where
+    # a signal gave the test's own traceback on a loaded machine); the signal lands while
+    # numpy, scipy, ... load or later, in the design: one line and 130 either way
     code = ("import sys\n"
             f"sys.argv = ['phasesync', 'design', '--out', {str(tmp_path / 'out')!r}]\n"
             "from phasesync._entry import entry_point\n"
-            "print('ready', flush=True)\n"
+            "def hook(event, args):\n"
+            "    if event == 'import' and args[0] == 'phasesync._cli':\n"
+            "        print('ready', flush=True)\n"
+            "sys.addaudithook(hook)\n"
             "entry_point()\n")
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,

@@ -379,14 +379,25 @@ class Certificate:
 
     @property
     def synchronizes(self) -> bool:
-        """The linear network synchronizes: ``r < 1`` and the persistent modes are where
-        they must be (residual ``< 1e-6``), and ``1 - r`` exceeds that residual: the
-        persistent eigenvalues are exact on the unit circle, so how far they moved is a
-        witness of the eigenvalues' rounding error, and a gap below it proves nothing (a
-        residue of condition 1e9: r = 1 - 4.5e-10 beside a residual of 9e-10)."""
+        """The linear network synchronizes: ``r < 1``, the persistent modes are where they
+        must be (residual ``< 1e-6``), and the radius stays below 1 with its rounding
+        allowance (:attr:`radius_upper`): the persistent eigenvalues are exact on the unit
+        circle, so how far they moved witnesses the rounding (a residue of condition 1e9:
+        r = 1 - 4.5e-10 beside a residual of 9e-10), and the condition numbers of the
+        other eigenvalues amplify it (a residue 1e12: 1 - r = 3.3e-16 from rounding
+        alone, the exact gap 2e-26, beside a residual of 1.6e-16)."""
         rad = self.radius
         return bool(rad.radius < 1 and rad.mode_residual < 1e-6 and rad.converged
-                    and 1 - rad.radius > rad.mode_residual)
+                    and self.radius_upper < 1)
+
+    @property
+    def radius_upper(self) -> float:
+        """The radius plus its rounding allowance: the larger of the eigenvalue condition
+        bound (:attr:`phasesync._loop.RadiusResult.upper`) and ``r`` plus the persistent
+        modes' residual."""
+        rad = self.radius
+        return max(rad.upper if rad.upper is not None else rad.radius,
+                   rad.radius + rad.mode_residual)
 
     @property
     def settling(self) -> float:
@@ -652,10 +663,11 @@ def _spectrum_max(NK, L_block, m):
 
 
 def controller_radius(side: AgentSide, ctrls, index, eps: float,
-                      dense_limit: int = DENSE_STATES) -> RadiusResult:
-    """Spectral radius of the disagreement dynamics with controllers ``eps K_g``."""
+                      dense_limit: int = DENSE_STATES, bound: bool = False) -> RadiusResult:
+    """Spectral radius of the disagreement dynamics with controllers ``eps K_g``
+    (``bound``: with the rounding bound of the certificate, :attr:`RadiusResult.upper`)."""
     loops = component_loops(side, ctrls, index)
-    return disagreement_radius(loops, side.omegas, side.m, eps, dense_limit)
+    return disagreement_radius(loops, side.omegas, side.m, eps, dense_limit, bound=bound)
 
 
 def _linear_max(radius, eps: float) -> float | None:
@@ -1226,7 +1238,7 @@ def certify(network: Network, side: AgentSide, groups, gain: GainChoice,
         index[list(grp.agents)] = g
     ctrls = gain.controllers
     eps = gain.eps
-    rad = controller_radius(side, ctrls, index, eps)
+    rad = controller_radius(side, ctrls, index, eps, bound=True)
     gamma = _gamma(network)
     if gamma is None or not rad.radius < 1:
         return Certificate(rad, None, eps)
@@ -1253,14 +1265,14 @@ def certify(network: Network, side: AgentSide, groups, gain: GainChoice,
         found = _screened_gain(eps0, small_gain_at, screen, hints)
         if found is not None:
             e, sg = found
-            return Certificate(controller_radius(side, ctrls, index, e), sg, e, eps0,
+            return Certificate(controller_radius(side, ctrls, index, e, bound=True), sg, e, eps0,
                                bound0, screened=True)
     best: list = []  # (radius, SmallGain, gain) of the fastest certified gain
 
     def certified(e: float) -> bool | None:
         s = small_gain_at(e)
         if s.holds:
-            r = controller_radius(side, ctrls, index, e)
+            r = controller_radius(side, ctrls, index, e, bound=True)
             if not best or r.radius <= best[0][0].radius:
                 best[:] = [(r, s, e)]
             return True
@@ -1427,7 +1439,7 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
         if any(c.architecture == arch and not c.holds for c in d.conditions.all):
             continue  # evaluated for the report and fails (4C without labels is not)
         logger.info("the %s design %s (r = %s): designing %s too", kept.architecture,
-                    _slowness(kept.radius), _radius_text(kept.radius), arch)
+                    _slowness(kept), _radius_text(kept.radius), arch)
         other = _pipeline(network, arch, clusters, tol, search, simulate_steps, seed, False,
                           reference, small_gain_states, prior=d)
         tried.append(f"{arch} r = {_radius_text(other.radius)}, {other.outcome.label}"
@@ -1438,17 +1450,18 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
             break
     also = f"; also designed: {'; '.join(tried)}" if tried else ""
     if kept is d:
-        none = (f"none certified {FASTER_FACTOR:g} times as fast" if d.radius < 1
+        none = (f"none certified {FASTER_FACTOR:g} times as fast" if _proven(d)
                 else "none converges")
-        why = (f"{d.conditions.reason} (its design {_slowness(d.radius)}, r = {slow}{also}; "
+        why = (f"{d.conditions.reason} (its design {_slowness(d)}, r = {slow}{also}; "
                f"{none})")
         return replace(d, conditions=replace(d.conditions, reason=why))
-    stable = d.radius < 1
+    stable = _proven(d)
     faster = f" at least {FASTER_FACTOR:g} times as fast" if stable else ""
     why = (f"auto: {first} is the first architecture whose condition is certified, but its "
-           f"design {_slowness(d.radius, 'too slowly')} (r = {slow}); {kept.architecture}'s "
+           f"design {_slowness(d, 'too slowly')} (r = {slow}); {kept.architecture}'s "
            f"condition holds too and its design converges{faster}{also}")
-    was = "converged more slowly" if stable else "did not converge"
+    was = "converged more slowly" if stable else _slowness(d).replace("does not", "did not")
+    was = was.replace("is not proven", "was not proven")
     return replace(kept, conditions=replace(kept.conditions, reason=why),
                    message=kept.message + f" (auto: the {first} design {was}, r = {slow})")
 
@@ -1478,14 +1491,23 @@ def _faster(a: Design, b: Design) -> bool:
     :data:`FASTER_FACTOR` times ``b``'s."""
     if _rank(a.outcome) != _rank(b.outcome):
         return _rank(a.outcome) > _rank(b.outcome)
-    if not (a.radius < 1 and b.radius < 1):  # "as fast" means nothing for r >= 1
-        return bool(a.radius < 1 <= b.radius)
+    sa, sb = _proven(a), _proven(b)
+    if not (sa and sb):  # "as fast" means nothing without a proven r < 1
+        return bool(sa and not sb)
     return bool(1 - a.radius >= FASTER_FACTOR * (1 - b.radius))
 
 
-def _slowness(r: float, how: str = "very slowly") -> str:
-    """``converges very slowly``, or ``does not converge`` for ``r >= 1``."""
-    return f"converges {how}" if r < 1 else "does not converge"
+def _proven(d: Design) -> bool:
+    """``d``'s linear network is proven to synchronize."""
+    return d.certificate is not None and d.certificate.synchronizes
+
+
+def _slowness(d: Design, how: str = "very slowly") -> str:
+    """``converges very slowly``; ``does not converge`` for ``r >= 1``, ``is not proven to
+    converge`` for a radius within its rounding allowance of 1."""
+    if _proven(d):
+        return f"converges {how}"
+    return "is not proven to converge" if d.radius < 1 else "does not converge"
 
 
 def _radius_text(r: float) -> str:
@@ -1665,11 +1687,13 @@ def _choice_of(gain: GainChoice, choices: list[AlignerChoice]) -> AlignerChoice:
 
 def _outcome_message(cert: Certificate, sim: SimulationResult) -> str:
     r = cert.radius.radius
-    res = cert.radius.mode_residual
-    if not cert.synchronizes and r < 1 and cert.radius.converged and not 1 - r > res:
+    if (not cert.synchronizes and r < 1 and cert.radius.converged
+            and cert.radius.mode_residual < 1e-6 and not cert.radius_upper < 1):
         return (f"the linear network is not proven to synchronize: its spectral radius "
-                f"{_radius_text(r)} is within the eigenvalues' rounding error of 1 (the "
-                f"persistent modes moved by {res:.2g})")
+                f"{_radius_text(r)} is within the eigenvalues' rounding error of 1 (bound "
+                f"{cert.radius_upper - r:.2g}: the persistent modes moved by "
+                f"{cert.radius.mode_residual:.2g}, and the condition numbers of the "
+                "eigenvalues near 1 amplify the rounding)")
     if not cert.synchronizes:
         return (f"the linear network does not synchronize with the designed controllers "
                 f"(spectral radius {r:.6g})")

@@ -32,7 +32,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
-from ._linalg import eigvals, match_poles, sparse_block_diag
+from ._linalg import eig_left_right, eigvals, match_poles, sparse_block_diag
 from ._network import Network
 from ._tolerances import is_real_mode
 
@@ -42,6 +42,11 @@ __all__ = ["AgentSide", "agent_side", "ComponentLoop", "component_loops", "Radiu
 
 #: Blocks up to this many states use dense eigenvalues (single-threaded, ~1 s at 1500).
 DENSE_STATES = 1500
+#: The rounding allowance of the certificate (:attr:`RadiusResult.upper`) covers the
+#: eigenvalues of modulus above this: the first-order condition bound holds for simple
+#: eigenvalues, and the FIR controllers' delay chains are Jordan blocks at 0 (infinite
+#: condition number, perturbed by far less than 1/2 at double precision).
+BOUND_FROM = 0.5
 #: Components up to this many loop states are assembled dense and stored sparse (the
 #: embedded example's gain search builds a hundred loops of 18-42 states: the sparse
 #: products of their small blocks took 2.6 ms a loop, the dense ones 0.4 ms).
@@ -251,6 +256,16 @@ class RadiusResult:
         ``"dense"``, ``"arpack"`` or ``"mixed"``.
     converged : bool
         Every iterative solve converged (a dense solve always does).
+    upper : float or None
+        With ``bound=True``: the largest ``|lambda_k| + n u ||A||_F kappa_k`` over the
+        eigenvalues of the dense blocks that must lie inside the disk, of modulus above
+        :data:`BOUND_FROM` (``A`` balanced, as LAPACK balances it; ``kappa_k`` the
+        condition number of ``lambda_k`` from its left and right eigenvectors, ``u`` the
+        unit roundoff, ``n`` the block's states: the first-order rounding bound of a
+        backward-stable eigensolver, LAPACK's ``EPS * ANORM / RCONDE``, with the factor
+        ``n`` for the rounding of the loop's assembly and units, which a follower block
+        with an eigenvalue 1 - 1.3e-20, computed as 1 - 3e-15, exceeded without it), and
+        the radius of the ARPACK blocks; ``None`` without a bound.
     """
 
     radius: float
@@ -259,17 +274,34 @@ class RadiusResult:
     per_component: tuple
     method: str
     converged: bool = True
+    upper: float | None = None
 
 
 def _block_radius(loop: ComponentLoop, eps: float, poles, dense_limit: int,
-                  tol: float = 1e-12):
+                  tol: float = 1e-12, bound: bool = False):
+    """``(radius, mode residual, Ritz residual, method, converged, upper)`` of one block
+    (``upper``: :attr:`RadiusResult.upper`, the radius itself without ``bound``)."""
     A = loop.matrix(eps)
     npers = loop.n_persistent
     if A.shape[0] <= dense_limit:
-        lam = eigvals(A.toarray())
+        Ad = A.toarray()
+        if bound:  # balanced as LAPACK's eigensolver balances (exact: powers of two)
+            Ad = sla.matrix_balance(Ad)[0]
+            lam, VL, VR = eig_left_right(Ad)
+        else:
+            lam = eigvals(Ad)
         keep, worst = match_poles(lam, poles if loop.root else [])
-        rest = lam[keep]
-        return (float(np.abs(rest).max()) if rest.size else 0.0), worst, 0.0, "dense", True
+        rest = np.abs(lam[keep])
+        r = float(rest.max()) if rest.size else 0.0
+        up = r
+        near = rest > BOUND_FROM
+        if bound and near.any():  # unit-norm eigenvectors: kappa_k = 1 / |y_k^H x_k|
+            idx = np.flatnonzero(keep)[near]
+            dot = np.abs(np.sum(VL[:, idx].conj() * VR[:, idx], axis=0))
+            delta = Ad.shape[0] * np.finfo(float).eps * np.linalg.norm(Ad)
+            err = delta / np.maximum(dot, 1e-300)
+            up = max(r, float(np.max(rest[near] + err)))
+        return r, worst, 0.0, "dense", True, up
     k = min(A.shape[0] - 2, npers + 6)
     ncv = min(A.shape[0] - 1, max(2 * k + 1, 60))
     converged = True
@@ -281,32 +313,37 @@ def _block_radius(loop: ComponentLoop, eps: float, poles, dense_limit: int,
     except spla.ArpackNoConvergence as exc:
         lam, V, converged = exc.eigenvalues, exc.eigenvectors, False
         if lam.size <= npers:
-            return float("nan"), float("nan"), float("inf"), "arpack", False
+            return float("nan"), float("nan"), float("inf"), "arpack", False, float("nan")
     keep, worst = match_poles(lam, poles if loop.root else [])
     res = np.linalg.norm(A @ V - V * lam[None, :], axis=0) / np.linalg.norm(V, axis=0)
     rest = np.flatnonzero(keep)
     top = rest[int(np.argmax(np.abs(lam[rest])))]
     # warm start: the decisive vector and the persistent ones (real combination)
     loop.warm["v"] = np.real(V[:, top]) + np.imag(V[:, top]) + 1e-3 * np.real(V).sum(axis=1)
-    return float(np.abs(lam[top])), worst, float(res[top]), "arpack", converged
+    r = float(np.abs(lam[top]))
+    return r, worst, float(res[top]), "arpack", converged, r
 
 
 def disagreement_radius(loops: list[ComponentLoop], omegas, m: int, eps: float = 1.0,
-                        dense_limit: int = DENSE_STATES, tol: float = 1e-12) -> RadiusResult:
+                        dense_limit: int = DENSE_STATES, tol: float = 1e-12,
+                        bound: bool = False) -> RadiusResult:
     """Spectral radius of the disagreement dynamics at gain ``eps`` (module notes);
     ``tol``: ARPACK's relative tolerance of the Ritz values (blocks above
-    ``dense_limit``)."""
+    ``dense_limit``); ``bound``: also the rounding bound :attr:`RadiusResult.upper` (the
+    dense blocks' eigenvectors, for the certificate)."""
     poles = persistent_poles(omegas, m)
-    radii, worst, ritz, methods, conv = [], 0.0, 0.0, set(), True
+    radii, worst, ritz, methods, conv, ups = [], 0.0, 0.0, set(), True, []
     for loop in loops:
-        r, w, res, meth, ok = _block_radius(loop, eps, poles, dense_limit, tol)
+        r, w, res, meth, ok, up = _block_radius(loop, eps, poles, dense_limit, tol, bound)
         radii.append(r)
+        ups.append(up)
         worst = max(worst, w)
         ritz = max(ritz, res)
         methods.add(meth)
         conv = conv and ok
     method = methods.pop() if len(methods) == 1 else "mixed"
-    return RadiusResult(float(max(radii)), worst, ritz, tuple(radii), method, conv)
+    return RadiusResult(float(max(radii)), worst, ritz, tuple(radii), method, conv,
+                        float(max(ups)) if bound else None)
 
 
 def synchronized_basis(side: AgentSide, residues: list[NDArray], P: int) -> NDArray:

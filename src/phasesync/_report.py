@@ -113,6 +113,7 @@ def design_json(d: Design) -> dict:
         "spectral_radius_method": cert.radius.method,
         "spectral_radius_per_component": list(cert.radius.per_component),
         "persistent_mode_residual": _f(cert.radius.mode_residual),
+        "radius_upper": _f(cert.radius_upper),
         "ritz_residual": _f(cert.radius.ritz_residual),
         "synchronized": bool(d.verified_linear),
         "settling_steps": _f(d.settling),
@@ -189,6 +190,10 @@ def usefulness_warning(d: Design) -> str | None:
     unstable = not d.radius < 1
     if unstable:
         why.append(f"the linear network does not converge (r = {d.radius:.7g} >= 1)")
+    elif not d.certificate.synchronizes:
+        why.append(f"the linear network is not proven to converge (r = {d.radius:.7g}, "
+                   "within the eigenvalues' rounding allowance of 1 or with the persistent "
+                   "modes displaced)")
     elif d.radius > 0.9999 or d.settling > 1e5:
         why.append(f"it converges very slowly (r = {d.radius:.7f}, about {d.settling:.3g} steps "
                    "to reduce the disagreement 1000-fold)")
@@ -321,7 +326,8 @@ def report_markdown(d: Design, figures: dict) -> str:
         L.append(f"- the gain was {cert.reason}")
     L.append(f"- **eps = {cert.eps:.6g}**: spectral radius of the disagreement dynamics "
              f"r = {cert.radius.radius:.6f} ({cert.radius.method}; persistent-mode residual "
-             f"{cert.radius.mode_residual:.1e}, Ritz residual {cert.radius.ritz_residual:.1e});"
+             f"{cert.radius.mode_residual:.1e}, Ritz residual {cert.radius.ritz_residual:.1e}; "
+             f"with the rounding allowance of the eigenvalues r <= {cert.radius_upper:.9g});"
              f" settling ln(1e-3)/ln(r) = {cert.settling:.1f} steps")
     sg = cert.small_gain
     if sg is None and not cert.synchronizes:

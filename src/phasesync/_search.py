@@ -113,6 +113,9 @@ def mode_spectrum_max(N: NDArray, K: NDArray, L_block, m: int) -> float:
 
 #: Decades below its grid that :class:`GainSearch` tries when no grid gain is stable.
 EXTRA_DECADES = 12
+#: A gain counts as stable for the extension below ``1 - STABLE_GAP``: radii within
+#: rounding of 1 (1 - 8.9e-16 at unstable gains of a residue of condition 1e9) are noise.
+STABLE_GAP = 1e-12
 
 
 class GainSearch:
@@ -136,7 +139,7 @@ class GainSearch:
         self.grid = np.geomspace(lo, hi, coarse)
         self.vals = [self._f(e) for e in self.grid]
         for _ in range(EXTRA_DECADES):
-            if min(self.vals) < 1:
+            if min(self.vals) < 1 - STABLE_GAP:
                 break
             e = self.grid[0] / 10
             self.grid = np.concatenate([[e], self.grid])
