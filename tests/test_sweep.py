@@ -260,6 +260,7 @@ def test_sweep_and_design_folders_are_kept_apart(tmp_path):
     (marked / SWEEP_MARKER).write_text("")
     old = tmp_path / "old-sweep"  # written before the marker: its files only
     (old / "store").mkdir(parents=True)
+    (old / "store" / "point-0.parquet").write_bytes(b"")
     (old / "sweep_report.md").write_text("")
     for folder in (marked, old):
         assert sw.check_sweep_dir(folder) == folder  # resumed
@@ -320,3 +321,38 @@ def test_a_point_lost_once_is_run_again_and_a_point_lost_twice_is_reported(tmp_p
     assert {k: calls.count(k) for k in "abc"} == {"a": 2, "b": 2, "c": 1}
     assert [k for k, _ in failed] == ["b"] and "connection to the worker closed" in failed[0][1]
     assert sw.finished_keys(tmp_path / "o") == {"a", "c"}
+
+
+def test_a_sweep_folder_is_recognised_by_its_points_and_name(tmp_path, capsys):
+    # a second tester's cases: a folder holding only a foreign store/ (a note in it, or
+    # empty) was adopted as an old sweep; a different sweep file merged into a sweep's
+    # folder; --report on a file said "no such folder", on a design folder "no points"
+    from phasesync._outputs import MARKER, OutputError
+
+    spec = tiny(tmp_path)
+    for name, files in (("notes", ["notes.txt"]), ("empty", [])):
+        d = tmp_path / name
+        (d / "store").mkdir(parents=True)
+        for f in files:
+            (d / "store" / f).write_text("hello")
+        with pytest.raises(OutputError, match="already holds files"):
+            sw.run_sweep(spec, d, workers=1, progress=False)
+    old = tmp_path / "old"  # a sweep before the marker: its points only
+    (old / "store").mkdir(parents=True)
+    (old / "store" / "point-abc.parquet").write_bytes(b"")
+    assert sw.check_sweep_dir(old, name="tiny") == old
+    mine = tmp_path / "mine"
+    sw._mark(mine, "tiny")
+    assert sw.check_sweep_dir(mine, name="tiny") == mine
+    with pytest.raises(OutputError, match="holds the sweep 'tiny', not 'other'"):
+        sw.check_sweep_dir(mine, name="other")
+    parser = argparse.ArgumentParser(prog="phasesync")
+    sw.add_parser(parser.add_subparsers(dest="command", required=True))
+    design_dir = tmp_path / "design"
+    design_dir.mkdir()
+    (design_dir / MARKER).write_text("")
+    for target, says in ((spec, "a file, not a sweep's folder"),
+                         (design_dir, "holds a design's outputs, not a sweep's")):
+        args = parser.parse_args(["sweep", "--report", str(target)])
+        with pytest.raises(ps.errors.PhaseSyncError, match=says):
+            args.func(args)

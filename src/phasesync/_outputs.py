@@ -20,7 +20,7 @@ from pathlib import Path
 from .errors import PhaseSyncError
 
 __all__ = ["OutputError", "MARKER", "SWEEP_MARKER", "SWEEP_FILES", "check_out_dir",
-           "check_sweep_dir", "output_folder"]
+           "check_sweep_dir", "sweep_name", "output_folder"]
 
 #: File that marks a folder written by phasesync (safe to replace by a later run).
 MARKER = ".phasesync-output"
@@ -57,15 +57,16 @@ def check_out_dir(out, inputs=()) -> Path:
     return _writable(p)
 
 
-def check_sweep_dir(out, inputs=()) -> Path:
-    """Check that ``out`` can hold a sweep (new, empty, or a sweep's folder, which the
-    sweep resumes); return it as an absolute path.
+def check_sweep_dir(out, inputs=(), name: str | None = None) -> Path:
+    """Check that ``out`` can hold the sweep ``name`` (new, empty, or that sweep's folder,
+    which the sweep resumes); return it as an absolute path.
 
     Raises
     ------
     OutputError
         As :func:`check_out_dir`; also for a design's output folder (a later design would
-        replace the sweep's store with it).
+        replace the sweep's store with it) and for another sweep's folder (its store would
+        mix two sweeps).
     """
     p = _folder(out, inputs, "a sweep writes its store there")
     if p.is_dir():
@@ -77,12 +78,35 @@ def check_sweep_dir(out, inputs=()) -> Path:
             raise OutputError(f"--out {str(p)!r} already holds files that phasesync did not "
                               f"write ({_holds(entries)}): choose an empty or new folder, or "
                               "a sweep's folder to resume it")
+        held = sweep_name(p) if SWEEP_MARKER in entries else None
+        if name is not None and held is not None and held != name:
+            raise OutputError(f"--out {str(p)!r} holds the sweep {held!r}, not {name!r}: "
+                              "its store would mix two sweeps; choose another folder")
     return _writable(p)
 
 
+def sweep_name(p: Path) -> str | None:
+    """The sweep name that the marker of the folder ``p`` records (``None``: none)."""
+    try:
+        text = (Path(p) / SWEEP_MARKER).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return None
+    for line in text.splitlines():
+        if line.startswith("sweep: "):
+            return line[len("sweep: "):]
+    return None
+
+
 def _sweep_folder(p: Path, entries: list[str]) -> bool:
-    """A folder of a sweep's files only, its store among them (sweeps before the marker)."""
-    return "store" in entries and (p / "store").is_dir() and set(entries) <= SWEEP_FILES
+    """A folder of a sweep's files only, its store among them holding the sweep's points
+    and nothing else (sweeps written before the marker)."""
+    st = p / "store"
+    if not ("store" in entries and st.is_dir() and not st.is_symlink()
+            and set(entries) <= SWEEP_FILES):
+        return False
+    names = [q.name for q in st.iterdir()]
+    return bool(names) and all(n.endswith(".parquet") and n.startswith(("point-", ".tmp-"))
+                               for n in names)
 
 
 def _folder(out, inputs, why: str) -> Path:

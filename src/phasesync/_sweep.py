@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._outputs import SWEEP_MARKER, check_sweep_dir
+from ._outputs import MARKER, SWEEP_MARKER, check_sweep_dir
 from ._schema import check_name
 from .errors import PhaseSyncError, SpecError
 
@@ -658,11 +658,13 @@ def check_cluster(scheduler, workers) -> None:
                              f">= 1; got {workers!r}")
 
 
-def _mark(out: Path) -> None:
-    """Create the sweep's folder, its marker (:data:`SWEEP_MARKER`) and store."""
+def _mark(out: Path, name: str) -> None:
+    """Create the sweep's folder, its marker (:data:`SWEEP_MARKER`, with the sweep's name)
+    and store."""
     _store(out).mkdir(parents=True, exist_ok=True)
     (out / SWEEP_MARKER).write_text("a phasesync sweep: its store grows run after run; "
-                                    "phasesync design does not write here\n")
+                                    f"phasesync design does not write here\nsweep: {name}\n",
+                                    encoding="utf-8")
 
 
 def run_sweep(spec, out, scheduler: str | None = None, workers: int | None = None,
@@ -698,7 +700,7 @@ def run_sweep(spec, out, scheduler: str | None = None, workers: int | None = Non
     inputs = () if isinstance(spec, SweepSpec) else (spec,)
     if not isinstance(spec, SweepSpec):
         spec = load_sweep(spec)
-    out = check_sweep_dir(out, inputs)
+    out = check_sweep_dir(out, inputs, spec.name)
     check_cluster(scheduler, workers)
     points = spec.points()
     done = finished_keys(out)
@@ -706,10 +708,10 @@ def run_sweep(spec, out, scheduler: str | None = None, workers: int | None = Non
     failed = []
     if todo:
         with _client(scheduler, workers) as client:
-            _mark(out)
+            _mark(out, spec.name)
             failed = _execute(client, todo, out, spec.retries, progress)
     else:
-        _mark(out)
+        _mark(out, spec.name)
     df = read_store(out, [p["key"] for p in points])
     df.attrs.update(computed=len(todo) - len(failed), skipped=len(points) - len(todo),
                     failed=failed)
@@ -918,15 +920,21 @@ def _cmd_sweep(args) -> int:
     if (args.spec is None) == (args.report is None):
         raise PhaseSyncError("give a sweep file or --report DIR (one of them)")
     require_sweep_packages()
-    if args.report is not None and not Path(args.report).is_dir():
-        raise PhaseSyncError(f"--report {str(args.report)!r}: no such folder")
+    if args.report is not None:
+        rep = Path(args.report)
+        if not rep.is_dir():
+            raise PhaseSyncError(f"--report {str(rep)!r}: " + (
+                "a file, not a sweep's folder" if rep.exists() else "no such folder"))
+        if (rep / MARKER).exists():
+            raise PhaseSyncError(f"--report {str(rep)!r} holds a design's outputs, not a "
+                                 "sweep's (its report is report.md)")
     if args.report is not None:
         paths = sweep_report(args.report)
         print("wrote " + ", ".join(str(p) for p in paths.values()))
         return 0
     t0 = time.perf_counter()
     spec = load_sweep(args.spec)
-    check_sweep_dir(args.out, [args.spec])
+    check_sweep_dir(args.out, [args.spec], spec.name)
     check_cluster(args.scheduler, args.workers)
     print(f"sweep {spec.name!r}: {spec.size} points -> {args.out}", file=sys.stderr)
     df = run_sweep(spec, args.out, scheduler=args.scheduler, workers=args.workers,
