@@ -670,10 +670,11 @@ def controller_radius(side: AgentSide, ctrls, index, eps: float,
     return disagreement_radius(loops, side.omegas, side.m, eps, dense_limit, bound=bound)
 
 
-def _linear_max(radius, eps: float) -> float | None:
+def _linear_max(radius, eps: float, r0: float) -> float | None:
     """The first gain above ``eps`` where ``r = 1``, bracketed x2 and bisected (or ``None``
-    when still stable at 1e4 eps, or unstable at ``eps``: no interval to state)."""
-    if not radius(eps) < 1:
+    when still stable at 1e4 eps, or unstable at ``eps``, where the radius is ``r0``: no
+    interval to state)."""
+    if not r0 < 1:
         return None
     lo, hi = eps, eps
     for _ in range(14):
@@ -776,7 +777,8 @@ def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[Alig
     r, eps, ctrls, label, scales, _ = min(cands, key=lambda c: c[0])
     lin = None
     if side.n * (side.p + ctrls[0].taps.shape[0] * m) <= SMALL_LOOP:
-        lin = _linear_max(lambda x, c=ctrls: controller_radius(side, c, index, x).radius, eps)
+        lin = _linear_max(lambda x, c=ctrls: controller_radius(side, c, index, x).radius, eps,
+                          r)
     reason = "fastest convergence of the linear network among the candidates"
     return GainChoice(float(eps), ctrls, float(r), label, scales, lin, tuple(log), reason)
 
@@ -925,7 +927,8 @@ def polish(network: Network, side: AgentSide, cond: Conditions, gain: GainChoice
                            dict(aligners.allowed))
     lin = None
     if gain.linear_max is not None:
-        lin = _linear_max(lambda x: controller_radius(side, ctrls, index, x).radius, gain.eps)
+        lin = _linear_max(lambda x: controller_radius(side, ctrls, index, x).radius, gain.eps,
+                          r)
     label = f"{gain.kind}, polished ({it} SLP steps, {n_taps} taps)"
     log = gain.search + ((label, gain.eps, r),)
     return (GainChoice(gain.eps, ctrls, float(r), label, {k: 1.0 for k in keys}, lin, log,
@@ -1271,8 +1274,8 @@ def certify(network: Network, side: AgentSide, groups, gain: GainChoice,
 
     def certified(e: float) -> bool | None:
         s = small_gain_at(e)
-        if s.holds:
-            r = controller_radius(side, ctrls, index, e, bound=True)
+        if s.holds:  # the radius compared; its rounding bound for the gain kept, below
+            r = controller_radius(side, ctrls, index, e)
             if not best or r.radius <= best[0][0].radius:
                 best[:] = [(r, s, e)]
             return True
@@ -1284,8 +1287,9 @@ def certify(network: Network, side: AgentSide, groups, gain: GainChoice,
         # converges far slower and certifies nothing either), with its failed test
         logger.info("small-gain certificate not reached after %d halvings", tries)
         return Certificate(rad0, sg0, eps0, None, bound0, halvings=tries)
-    rad, sg, eps = best[0]
-    return Certificate(rad, sg, eps, eps0, bound0)
+    _, sg, eps = best[0]
+    return Certificate(controller_radius(side, ctrls, index, eps, bound=True), sg, eps, eps0,
+                       bound0)
 
 
 def _largest_gain(top: float, floor: float, test) -> tuple[float | None, int]:
@@ -1688,7 +1692,7 @@ def _choice_of(gain: GainChoice, choices: list[AlignerChoice]) -> AlignerChoice:
 def _outcome_message(cert: Certificate, sim: SimulationResult) -> str:
     r = cert.radius.radius
     if (not cert.synchronizes and r < 1 and cert.radius.converged
-            and cert.radius.mode_residual < 1e-6 and not cert.radius_upper < 1):
+            and cert.radius.mode_residual < 1e-6):  # then radius_upper >= 1
         return (f"the linear network is not proven to synchronize: its spectral radius "
                 f"{_radius_text(r)} is within the eigenvalues' rounding error of 1 (bound "
                 f"{cert.radius_upper - r:.2g}: the persistent modes moved by "

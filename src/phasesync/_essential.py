@@ -27,7 +27,7 @@ import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
 from ._graph import validate_laplacian
-from ._linalg import eigvals, exponent
+from ._linalg import eigvals, unit_scaled
 from ._operators import ScalingOperator
 from ._outcome import Outcome
 from ._phase import phase_interval
@@ -914,9 +914,7 @@ def eigen_angle(M) -> float:
     r = A.shape[0]
     if r == 1:
         return 0.0
-    top = np.abs(A).max()
-    if top > 0:  # unit scale (a power of two, exact): angles do not depend on units
-        A = A * np.ldexp(1.0, -int(exponent(top)))
+    A = unit_scaled(A)  # angles do not depend on units
     w = eigvals(A)
     big = np.abs(w) > 1e-9 * np.abs(w).max()  # relative: no units
     if not big.any():
@@ -1139,10 +1137,8 @@ def essential_phase(block, tol: float = 1e-6) -> EssentialPhase:
     0.0
     """
     block = as_matrix(block, "block", real=True, square=True, sparse=True, error=GraphError)
+    block = unit_scaled(block)  # phases do not depend on units
     scale = abs(block).max()
-    if scale > 0:  # phases do not depend on units: work at unit scale (a power of two, exact)
-        block = block * np.ldexp(1.0, -int(exponent(scale)))
-        scale = abs(block).max()
     rs = np.asarray(block.sum(axis=1)).ravel()
     if np.all(np.abs(rs) <= 1e-9 * scale):  # relative: weights in any units
         return essential_phase_root(block)

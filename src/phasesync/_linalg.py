@@ -200,6 +200,14 @@ def eig_left_right(M: NDArray):
         return _shifted(M, fn)
 
 
+def unit_scaled(A):
+    """``A`` (dense or sparse) divided by the power of two at or below its largest entry's
+    modulus (exact): the largest entry in ``[1, 2)``; ``A`` itself when it is zero. For
+    quantities that do not depend on units (phases, angles) computed at a fixed scale."""
+    top = float(abs(A).max())
+    return A * np.ldexp(1.0, -int(exponent(top))) if top > 0 else A
+
+
 def ldexp(A: NDArray, k) -> NDArray:
     """``2^k A`` (exact in floating point, barring overflow and underflow), for real or
     complex ``A``; ``k`` (integers) broadcasts against ``A``."""

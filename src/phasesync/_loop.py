@@ -136,26 +136,42 @@ def _controller_blocks(mats, index):
     return tuple(sparse_block_diag([mats[g][k] for g in index]) for k in range(4))
 
 
-def _small_loop(side: AgentSide, j: int, mats, index) -> tuple[NDArray, NDArray]:
-    """``(A_a, A_b)`` of component ``j`` assembled dense (:data:`DENSE_ASSEMBLY`)."""
-    blocks = side._agent_blocks.get(("dense", j))
+def _dense_ops():
+    """Block operations on dense arrays (``diag``, ``kron``, ``eye``, ``zeros``, ``stack``)."""
+    return (lambda b: sla.block_diag(*b)), np.kron, np.eye, np.zeros, np.block
+
+
+def _sparse_ops():
+    """The same on CSR matrices."""
+    return (sparse_block_diag, (lambda a, b: sp.kron(a, b, format="csr")),
+            (lambda n: sp.eye(n, format="csr")), sp.csr_matrix,
+            (lambda rows: sp.bmat(rows, format="csr")))
+
+
+def _loop_matrices(side: AgentSide, j: int, mats, index, dense: bool):
+    """``(A_a, A_b)`` of component ``j`` (CSR), assembled dense (small loops,
+    :data:`DENSE_ASSEMBLY`) or sparse; the controller-free blocks ``(E, A_x, B_x)`` are
+    built once per side and kind (``side._agent_blocks``)."""
+    diag, kron, eye, zeros, stack = _dense_ops() if dense else _sparse_ops()
+    J = side.components[j]
+    key = ("dense", j) if dense else j
+    blocks = side._agent_blocks.get(key)
     if blocks is None:
-        J = side.components[j]
-        m, I = side.m, np.eye(len(J))  # noqa: E741
-        E = -(np.kron(side.L[J][:, J].toarray(), np.eye(m)) @ sla.block_diag(*side.C[J]))
-        blocks = side._agent_blocks["dense", j] = (E, np.kron(I, side.A0),
-                                                    np.kron(I, side.B0))
+        Ljj = side.L[J][:, J]
+        I = eye(len(J))  # noqa: E741
+        blocks = side._agent_blocks[key] = (
+            -(kron(Ljj.toarray() if dense else Ljj, eye(side.m)) @ diag(list(side.C[J]))),
+            kron(I, side.A0), kron(I, side.B0))
     E, Ax, Bx = blocks
-    Dc = sla.block_diag(*[mats[g][3] for g in index])
+    Dc = diag([mats[g][3] for g in index])
     if not mats[0][0].size:
-        return Ax, Bx @ Dc @ E
-    Ac, Bc, Cc = (sla.block_diag(*[mats[g][k] for g in index]) for k in range(3))
-    P, X = Ac.shape[0], Ax.shape[0]
-    A_a = np.block([[Ax, np.zeros((X, P))], [Bc @ E, Ac]])
-    A_b = np.zeros_like(A_a)
-    A_b[:X, :X] = Bx @ Dc @ E
-    A_b[:X, X:] = Bx @ Cc
-    return A_a, A_b
+        A_a, A_b = Ax, Bx @ Dc @ E
+    else:
+        Ac, Bc, Cc = (diag([mats[g][k] for g in index]) for k in range(3))
+        P, X = Ac.shape[0], Ax.shape[0]
+        A_a = stack([[Ax, zeros((X, P))], [Bc @ E, Ac]])
+        A_b = stack([[Bx @ Dc @ E, Bx @ Cc], [zeros((P, X)), zeros((P, P))]])
+    return (sp.csr_matrix(A_a), sp.csr_matrix(A_b)) if dense else (A_a, A_b)
 
 
 @dataclass(frozen=True)
@@ -197,7 +213,6 @@ def component_loops(side: AgentSide, ctrls, index, which=None) -> list[Component
     which : collection of int, optional
         Only these components (in order; all by default).
     """
-    m = side.m
     index = np.asarray(index)
     mats = [c.state_space() for c in ctrls]
     out = []
@@ -205,30 +220,7 @@ def component_loops(side: AgentSide, ctrls, index, which=None) -> list[Component
         if which is not None and j not in which:
             continue
         states = len(J) * side.p + sum(mats[g][0].shape[0] for g in index[J])
-        if states <= DENSE_ASSEMBLY:
-            A_a, A_b = (sp.csr_matrix(M) for M in _small_loop(side, j, mats, index[J]))
-            out.append(ComponentLoop(np.asarray(J), A_a, A_b, j == 0, _persistent(side, j)))
-            continue
-        blocks = side._agent_blocks.get(j)
-        if blocks is None:
-            nj = len(J)
-            Ljj = side.L[J][:, J]
-            Cy = sparse_block_diag(side.C[J])
-            I = sp.eye(nj, format="csr")  # noqa: E741
-            blocks = side._agent_blocks[j] = (
-                -(sp.kron(Ljj, sp.eye(m), format="csr") @ Cy),
-                sp.kron(I, side.A0, format="csr"), sp.kron(I, side.B0, format="csr"))
-        E, Ax, Bx = blocks
-        Ac, Bc, Cc, Dc = _controller_blocks(mats, index[J])
-        if Ac is None:
-            A_a, A_b = Ax, Bx @ Dc @ E
-        else:
-            P = Ac.shape[0]
-            zero_xp = sp.csr_matrix((Ax.shape[0], P))
-            A_a = sp.bmat([[Ax, zero_xp], [Bc @ E, Ac]], format="csr")
-            A_b = sp.bmat([[Bx @ Dc @ E, Bx @ Cc],
-                           [sp.csr_matrix((P, Ax.shape[0])), sp.csr_matrix((P, P))]],
-                          format="csr")
+        A_a, A_b = _loop_matrices(side, j, mats, index[J], states <= DENSE_ASSEMBLY)
         out.append(ComponentLoop(np.asarray(J), A_a, A_b, j == 0, _persistent(side, j)))
     return out
 
