@@ -256,6 +256,12 @@ def test_threaded_products_match_serial(monkeypatch):
     R = T.RowBlocks(L.T)
     assert len(R.blocks) == T.REDUCTION_PIECES  # fixed pieces, not one per worker
     np.testing.assert_allclose(R @ X, L.T @ X, rtol=1e-14, atol=1e-13)
+    # one column at a time on the pieces: the sums of scipy's kernel, bit for bit
+    assert np.array_equal(R @ X, sp.csr_matrix(L.T) @ X)
+    Ms, _ = E._jacobi_scaled(L)
+    op = E._PencilOps(Ms)
+    N = (Ms + Ms.T.tocsr()) * 0.5
+    np.testing.assert_allclose(op.sym(X), N @ X, rtol=1e-14, atol=1e-13)
     Y1, Y2 = T.parallel_products([T.RowBlocks(L), R], X[:, 0])
     np.testing.assert_allclose(Y1, L @ X[:, 0], rtol=1e-14, atol=1e-13)
     np.testing.assert_allclose(Y2, L.T @ X[:, 0], rtol=1e-14, atol=1e-13)

@@ -42,6 +42,7 @@ from ._threads import (
     reduction_cuts,
     single_threaded,
     summed_on_pieces,
+    times_rows,
 )
 from ._validate import as_matrix
 from .errors import GraphError, SolverError
@@ -280,12 +281,15 @@ class _PencilOps:
     def sym(self, X: NDArray, out: NDArray | None = None) -> NDArray:
         """``N X`` for real ``X`` (into ``out`` when given), each row piece summed on
         its own thread."""
-        X = np.ascontiguousarray(X, dtype=self.dtype)
-        Y = np.empty_like(X) if out is None else out
+        Xt = np.ascontiguousarray(X.T, dtype=self.dtype)
+        Y = np.empty(X.shape, dtype=self.dtype) if out is None else out
         A, AT = self.mats
 
         def work(a: int, c: int) -> None:
-            np.add(A.at(a) @ X, AT.at(a) @ X, out=Y[a:c])
+            Yt = Y[a:c].T
+            times_rows(A.at(a), Xt, Yt)
+            for k, x in enumerate(Xt):
+                Yt[k] += AT.at(a) @ x
             Y[a:c] *= 0.5
 
         on_cuts(work, self.n, cuts=A.rows)
@@ -304,23 +308,24 @@ class _PencilOps:
 
     def rows(self, Wt: NDArray, N_out: NDArray, S_out: NDArray) -> None:
         """``N W`` and ``S W`` for a block held as rows (``Wt = W^T``, ``(2b, n)``),
-        written as rows into ``N_out`` and ``S_out``; the transposes and combinations
-        run on the row blocks' threads, each on its own rows."""
+        written as rows into ``N_out`` and ``S_out``: the products one row vector at a
+        time (:func:`phasesync._threads.times_rows`, no transposes) and their
+        combinations on the row blocks' threads, each on its own rows."""
         b = Wt.shape[0] // 2
-        X = np.empty((self.n, 2 * b), dtype=self.dtype)
-        on_cuts(lambda a, c: np.copyto(X[a:c], Wt[:, a:c].T), self.n)
         self.calls += 1
         A, AT = self.mats
 
         def work(a: int, c: int) -> None:
-            Y1, Y2 = A.at(a) @ X, AT.at(a) @ X
+            Y1, Y2 = np.empty((2, Wt.shape[0], c - a), dtype=self.dtype)
+            times_rows(A.at(a), Wt, Y1)
+            times_rows(AT.at(a), Wt, Y2)
             N = N_out[:, a:c]
-            np.add(Y1.T, Y2.T, out=N)
+            np.add(Y1, Y2, out=N)
             N *= 0.5
             Y1 -= Y2
             Y1 *= 0.5
-            S_out[:b, a:c] = Y1[:, b:].T
-            np.negative(Y1[:, :b].T, out=S_out[b:, a:c])
+            S_out[:b, a:c] = Y1[b:]
+            np.negative(Y1[:b], out=S_out[b:, a:c])
 
         on_cuts(work, self.n, cuts=A.rows)  # the blocks' own cuts (workers() may change)
 
@@ -400,6 +405,13 @@ def _next_direction(X: NDArray, sums: tuple, u: NDArray | None, W: NDArray) -> N
     on_cuts(lambda a, c: np.multiply(W[:, a:c], scale, out=W[:, a:c]), W.shape[1])
 
 
+def _row_gram(A: NDArray, B: NDArray) -> NDArray:
+    """``A B^T`` for blocks of contiguous rows (``(p, n)``, ``(q, n)``), summed over the
+    fixed row pieces on the pool (one BLAS thread would do it alone otherwise)."""
+    (G,) = summed_on_pieces(lambda a, c: (A[:, a:c] @ B[:, a:c].T,), A.shape[1])
+    return G
+
+
 def _lobpcg(op, X: NDArray, kernel: NDArray | None, maxiter: int,
             done) -> tuple[NDArray, NDArray]:
     """Block LOBPCG (Knyazev 2001) for the top eigenpairs of ``(S, N)``, lean: one
@@ -453,7 +465,8 @@ def _lobpcg(op, X: NDArray, kernel: NDArray | None, maxiter: int,
             if k == 2:  # basis [X, W]: W into P's rows
                 V[w:2 * w] = V[2 * w:]
                 Im[:, w:2 * w] = Im[:, 2 * w:]
-            G = V[:k * w] @ Im.reshape(6 * w, n).T  # [V^T N V | V^T S V]
+            # [V^T N V | V^T S V], summed over the fixed row pieces on the pool
+            G = _row_gram(V[:k * w], Im.reshape(6 * w, n))
             try:
                 theta, C = _rayleigh_ritz(_complex_gram(G[:, 3 * w:3 * w + k * w], k, b),
                                           _complex_gram(G[:, :k * w], k, b), b)

@@ -9,8 +9,10 @@ and is a no-op when the caller has already set a limit.
 
 Large sparse products go the other way: :func:`parallel_products` cuts CSR matrices into
 row blocks and multiplies them on a small thread pool (scipy's sparse kernels release the
-GIL). At ``10^6`` rows and ``5 10^6`` entries, the pair ``A X``, ``A^T X`` with four
-columns took 107 ms serially and 51 ms as row blocks on two threads here. Dense
+GIL), one column at a time (:func:`times_rows`). At ``10^6`` rows and ``6 10^6``
+entries, the pair ``A X``, ``A^T X`` with four float32 columns took 112 ms as row blocks
+on two threads with scipy's kernel for several columns, and 54-62 ms one column at a
+time (2026-12-24; 107 ms serially in an earlier measurement). Dense
 factorizations of order ``DENSE_PARALLEL`` and more get every core as BLAS threads
 while the machine is otherwise idle (:func:`blas_threads_for`): faster on a quiet
 machine, twice as slow beside another job.
@@ -31,8 +33,8 @@ from threadpoolctl import ThreadpoolController, threadpool_limits
 __all__ = ["single_threaded", "blas_single_thread", "blas_threads_for", "threads_now",
            "blas_threads_for_product", "dense_threads",
            "pinned_dense_threads", "cores_idle", "usable_cores", "RowBlocks",
-           "parallel_products", "parallel_matmul", "on_cuts", "reduction_cuts",
-           "summed_on_pieces"]
+           "parallel_products", "parallel_matmul", "times_rows", "on_cuts",
+           "reduction_cuts", "summed_on_pieces"]
 
 #: Rows from which a sparse product is split across threads (below, thread hand-offs
 #: cost more than they save).
@@ -171,17 +173,33 @@ def parallel_matmul(T, V, out) -> None:
     on_cuts(lambda a, b: np.matmul(T, V[:, a:b], out=out[:, a:b]), V.shape[1])
 
 
+def times_rows(B, Xt, out_t) -> None:
+    """``out_t[k] = B @ Xt[k]`` for every row ``k`` of ``Xt`` (vectors held as
+    contiguous rows; ``out_t``'s rows may be strided views), one vector at a time:
+    scipy's kernel for several right-hand sides took 110 ms for four columns at
+    ``10^6`` rows and ``6 10^6`` entries here, single vectors 4 x 11 ms (the same sums
+    in the same order, bit for bit)."""
+    for k in range(Xt.shape[0]):
+        out_t[k] = B @ Xt[k]
+
+
 def parallel_products(mats: list[RowBlocks], X) -> list:
     """``[M @ X for M in mats]``, every row block of every matrix a task on the pool
-    (serial when each matrix is a single block)."""
+    (serial when each matrix is a single block), one column at a time
+    (:func:`times_rows`)."""
     if all(len(M.blocks) == 1 for M in mats):
         return [M.blocks[0] @ X for M in mats]
     X = np.asarray(X)
     outs = [np.empty((M.shape[0],) + X.shape[1:], dtype=np.result_type(M.dtype, X.dtype))
             for M in mats]
+    if X.ndim == 2:
+        Xt = np.ascontiguousarray(X.T)
 
-    def work(B, out):
-        out[...] = B @ X
+        def work(B, out):
+            times_rows(B, Xt, out.T)
+    else:
+        def work(B, out):
+            out[...] = B @ X
 
     futures = [_pool().submit(work, B, out[a:b])
                for M, out in zip(mats, outs, strict=True)
