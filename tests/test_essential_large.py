@@ -256,12 +256,19 @@ def test_threaded_products_match_serial(monkeypatch):
     R = T.RowBlocks(L.T)
     assert len(R.blocks) == T.REDUCTION_PIECES  # fixed pieces, not one per worker
     np.testing.assert_allclose(R @ X, L.T @ X, rtol=1e-14, atol=1e-13)
-    # one column at a time on the pieces: the sums of scipy's kernel, bit for bit
-    assert np.array_equal(R @ X, sp.csr_matrix(L.T) @ X)
+    # all columns at once, or one at a time (long vectors): the sums of scipy's kernel
+    # for several columns, bit for bit
     Ms, _ = E._jacobi_scaled(L)
-    op = E._PencilOps(Ms)
     N = (Ms + Ms.T.tocsr()) * 0.5
-    np.testing.assert_allclose(op.sym(X), N @ X, rtol=1e-14, atol=1e-13)
+    for columnwise in (10**9, 100):
+        monkeypatch.setattr(T, "COLUMNWISE_ROWS", columnwise)
+        assert np.array_equal(R @ X, sp.csr_matrix(L.T) @ X)
+        op = E._PencilOps(Ms)
+        np.testing.assert_allclose(op.sym(X), N @ X, rtol=1e-14, atol=1e-13)
+        Nr, Sr = np.empty_like(X.T), np.empty_like(X.T)
+        op.rows(np.ascontiguousarray(X.T), Nr, Sr)
+        NZ, SZ = op(X)
+        assert np.array_equal(Nr, NZ.T) and np.array_equal(Sr, SZ.T)
     Y1, Y2 = T.parallel_products([T.RowBlocks(L), R], X[:, 0])
     np.testing.assert_allclose(Y1, L @ X[:, 0], rtol=1e-14, atol=1e-13)
     np.testing.assert_allclose(Y2, L.T @ X[:, 0], rtol=1e-14, atol=1e-13)

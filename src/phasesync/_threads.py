@@ -9,10 +9,10 @@ and is a no-op when the caller has already set a limit.
 
 Large sparse products go the other way: :func:`parallel_products` cuts CSR matrices into
 row blocks and multiplies them on a small thread pool (scipy's sparse kernels release the
-GIL), one column at a time (:func:`times_rows`). At ``10^6`` rows and ``6 10^6``
-entries, the pair ``A X``, ``A^T X`` with four float32 columns took 112 ms as row blocks
-on two threads with scipy's kernel for several columns, and 54-62 ms one column at a
-time (2026-12-24; 107 ms serially in an earlier measurement). Dense
+GIL), one column at a time on long vectors (:func:`times_rows`). At ``10^6`` rows and
+``6 10^6`` entries, the pair ``A X``, ``A^T X`` with four float32 columns took 112 ms as
+row blocks on two threads with scipy's kernel for several columns, and 54-62 ms one
+column at a time (2026-12-24; 107 ms serially in an earlier measurement). Dense
 factorizations of order ``DENSE_PARALLEL`` and more get every core as BLAS threads
 while the machine is otherwise idle (:func:`blas_threads_for`): faster on a quiet
 machine, twice as slow beside another job.
@@ -173,26 +173,36 @@ def parallel_matmul(T, V, out) -> None:
     on_cuts(lambda a, b: np.matmul(T, V[:, a:b], out=out[:, a:b]), V.shape[1])
 
 
+#: Vector length from which :func:`times_rows` multiplies one vector at a time. scipy's
+#: kernel for several right-hand sides gathers whole rows of ``X``; once ``X`` leaves the
+#: cache it is latency-bound: with six entries a row and four columns (AMD EPYC, 32 MiB
+#: L3) it took 7.8 / 50 / 97 ms at 3 10^5 / 4 10^5 / 10^6 rows, one vector at a time
+#: 17 / 30 / 63 ms (float64; float32 alike).
+COLUMNWISE_ROWS = 350_000
+
+
 def times_rows(B, Xt, out_t) -> None:
-    """``out_t[k] = B @ Xt[k]`` for every row ``k`` of ``Xt`` (vectors held as
-    contiguous rows; ``out_t``'s rows may be strided views), one vector at a time:
-    scipy's kernel for several right-hand sides took 110 ms for four columns at
-    ``10^6`` rows and ``6 10^6`` entries here, single vectors 4 x 11 ms (the same sums
-    in the same order, bit for bit)."""
+    """``out_t[...] = (B @ Xt^T)^T`` for vectors held as contiguous rows ``Xt`` (``(k,
+    n)``; ``out_t``'s rows may be strided views): one vector at a time from
+    :data:`COLUMNWISE_ROWS` columns of ``B`` on, else by one product with all of them
+    (the same sums in the same order either way, bit for bit)."""
+    if B.shape[1] < COLUMNWISE_ROWS:
+        out_t[...] = (B @ np.ascontiguousarray(Xt.T)).T
+        return
     for k in range(Xt.shape[0]):
         out_t[k] = B @ Xt[k]
 
 
 def parallel_products(mats: list[RowBlocks], X) -> list:
     """``[M @ X for M in mats]``, every row block of every matrix a task on the pool
-    (serial when each matrix is a single block), one column at a time
-    (:func:`times_rows`)."""
+    (serial when each matrix is a single block; one column at a time on long vectors,
+    :func:`times_rows`)."""
     if all(len(M.blocks) == 1 for M in mats):
         return [M.blocks[0] @ X for M in mats]
     X = np.asarray(X)
     outs = [np.empty((M.shape[0],) + X.shape[1:], dtype=np.result_type(M.dtype, X.dtype))
             for M in mats]
-    if X.ndim == 2:
+    if X.ndim == 2 and X.shape[0] >= COLUMNWISE_ROWS:
         Xt = np.ascontiguousarray(X.T)
 
         def work(B, out):
