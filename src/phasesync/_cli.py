@@ -225,7 +225,9 @@ def _cmd_design(args) -> int:
         print(f"outcome: {d.outcome.label}: {why}")
         print(d.message)
     else:
-        print(f"architecture: {d.architecture} ({d.conditions.chosen.theorem}), "
+        chosen = d.conditions.chosen  # a design with a gain has its condition
+        theorem = chosen.theorem if chosen is not None else "no condition"
+        print(f"architecture: {d.architecture} ({theorem}), "
               f"{len(d.groups)} controller(s); eps = {d.eps:.6g}")
         print(f"outcome: {d.outcome.label}: {d.message}")
         if d.reference and "settling_ratio_printed_over_designed" in d.reference:

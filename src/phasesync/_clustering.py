@@ -774,8 +774,8 @@ def cluster_agents(network: Network, analysis: GraphAnalysis | None = None, *,
     leader = analysis.form.single_leader
     rng = as_rng(seed)
     comps_groups, comps_divs, cliques, statuses, phis = [], [], [], [], []
-    for j, comp in enumerate(analysis.components):
-        comp = np.asarray(comp, int)
+    for j, members in enumerate(analysis.components):
+        comp = np.asarray(members, int)
         ess = analysis.essential[j]
         phi, phi_low = float(ess.value), float(min(ess.lower, ess.value))
         phis.append(phi)

@@ -22,9 +22,11 @@ from __future__ import annotations
 
 import functools
 import os
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from contextvars import ContextVar
+from typing import ParamSpec, TypeVar
 
 import numpy as np
 import scipy.sparse as sp
@@ -35,6 +37,9 @@ __all__ = ["single_threaded", "blas_single_thread", "blas_threads_for", "threads
            "pinned_dense_threads", "cores_idle", "usable_cores", "RowBlocks",
            "parallel_products", "parallel_matmul", "times_rows", "on_cuts",
            "reduction_cuts", "summed_on_pieces"]
+
+P = ParamSpec("P")
+R = TypeVar("R")
 
 #: Rows from which a sparse product is split across threads (below, thread hand-offs
 #: cost more than they save).
@@ -400,13 +405,14 @@ def blas_single_thread():
         yield
 
 
-def single_threaded(func):
+def single_threaded(func: Callable[P, R]) -> Callable[P, R]:
     """Decorator: run ``func`` with one BLAS thread (see the module notes), its large
     dense work (:func:`blas_threads_for`) on threads decided once, on entry
-    (:func:`pinned_dense_threads`)."""
+    (:func:`pinned_dense_threads`). The wrapper keeps ``func``'s signature for type
+    checkers."""
 
     @functools.wraps(func)
-    def wrapper(*args, **kwargs):
+    def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
         with pinned_dense_threads(), threadpool_limits(limits=1):
             return func(*args, **kwargs)
 
