@@ -366,6 +366,27 @@ def test_generators_are_reproducible_and_planted():
     assert not np.array_equal(random_network(20, seed=8).laplacian(), a.laplacian())
 
 
+def test_generators_run_on_one_blas_thread(monkeypatch):
+    """The generators' per-agent matrix exponentials run on one BLAS thread (with the
+    default threads they took 330 us each on a busy 2-core machine against 19 us: 10^4
+    agents 68 s against 10 s)."""
+    from threadpoolctl import threadpool_info
+
+    import phasesync._generate as G
+
+    seen = []
+    orig = G.unitary_perturbation
+
+    def spy(*args, **kwargs):
+        seen.extend(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+        return orig(*args, **kwargs)
+
+    monkeypatch.setattr(G, "unitary_perturbation", spy)
+    G.random_network(6, components=2, seed=3)
+    G.planted_family_network(6, families=2, seed=3)
+    assert seen and set(seen) == {1}
+
+
 def test_cli_design_outputs(tmp_path):
     out = tmp_path / "out"
     assert main(["design", "--out", str(out)]) == 0

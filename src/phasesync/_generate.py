@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 
 from ._linalg import eigvals
 from ._machine import physical_memory
+from ._threads import single_threaded
 from ._tolerances import SPARSE_ABOVE, is_real_mode
 from ._validate import as_count
 from .errors import PhaseSyncError
@@ -60,6 +61,7 @@ class PlantedSet:
     aligner: NDArray
 
 
+@single_threaded
 def planted_phase_set(n: int, m: int, alpha: float, seed=0, real: bool = False,
                       rank: int | None = None, singular: int = 0,
                       scale_spread: float = 2.0) -> PlantedSet:
@@ -298,6 +300,7 @@ def diversity_values(diversity, modes: int, name: str = "diversity") -> list[flo
     return [float(d) for d in deltas]
 
 
+@single_threaded
 def random_agents(n: int, m: int = 2, omegas=(0.0, np.pi / 4), diversity=0.3, seed=0,
                   scale: tuple[float, float] = (0.5, 2.0), nonlinear=("saturation", 0.01),
                   names: str = "P{}", family_cond: float = 2.0):
@@ -318,6 +321,12 @@ def random_agents(n: int, m: int = 2, omegas=(0.0, np.pi / 4), diversity=0.3, se
     Returns
     -------
     list of Agent
+
+    Notes
+    -----
+    Runs on one BLAS thread (:func:`phasesync._threads.single_threaded`): ``2 x 2``
+    matrix exponentials took 330 us each with the default threads on a busy 2-core
+    machine and 19 us with one (10^4 agents: 68 s against 10 s), the same bits.
     """
     from ._agents import Agent, PersistentPart
     from ._nonlinear import make_nonlinearity
@@ -397,6 +406,7 @@ def random_network(n: int, m: int = 2, omegas=(0.0, np.pi / 4), components: int 
                          "source": "generated"})
 
 
+@single_threaded
 def planted_family_network(n: int, families: int = 3, components: int = 1, m: int = 2,
                            omegas=(0.0, np.pi / 4), spread: float = 0.05, seed=0,
                            graph: str = "ring_chords", nonlinear=None,
