@@ -50,7 +50,7 @@ def test_symmetric_after_scaling_is_zero():
     V = np.diag([1.0, 2.0, 4.0])
     Ld = np.linalg.inv(V) @ S
     assert essential_phase(Ld).value == 0.0
-    assert essential_phase(Ld).method == "symmetric"
+    assert essential_phase(Ld).method == "reversible (V L symmetric)"
 
 
 def test_directed_cycle_closed_form():

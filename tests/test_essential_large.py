@@ -277,8 +277,11 @@ def test_threaded_products_match_serial(monkeypatch):
     np.testing.assert_allclose(out, Tm @ X.T, rtol=1e-14, atol=1e-13)
     threaded = E.essential_phase_root(L)
     np.testing.assert_allclose(E.left_null_vector(L), v_serial, rtol=1e-12)
-    assert threaded.lower == pytest.approx(serial.lower, abs=1e-10)
-    assert threaded.upper == pytest.approx(serial.upper, abs=1e-10)
+    # the pieces round differently from one block: the iterations stop at other steps,
+    # both brackets certified
+    assert threaded.lower <= serial.upper and serial.lower <= threaded.upper
+    for res in (serial, threaded):
+        assert not res.unknown and res.upper - res.lower <= E.PENCIL_WIDTH
     assert threaded.lower - 1e-12 <= _dense_value(L).value <= threaded.upper + 1e-12
 
 
@@ -614,3 +617,249 @@ def test_exact_follower_phase_samples_the_cores_once(monkeypatch):
     e = essential_phase_exact(L + np.diag(g))
     assert not e.unknown and e.upper - e.lower <= 1e-6
     assert len(calls) == 1
+
+
+def _weak_link(h, link, seed=0):
+    """Two halves of ``h`` nodes (a directed ring with chords, an undirected one)
+    joined by a link of weight ``link`` one way and 1 the other (a slowly mixing block
+    whose null vector spans ``1 / link``)."""
+    rng = np.random.default_rng(seed)
+
+    def half(directed):
+        i, j = rng.integers(0, h, 3 * h), rng.integers(0, h, 3 * h)
+        ok = i != j
+        rows, cols = np.r_[i[ok], (np.arange(h) + 1) % h], np.r_[j[ok], np.arange(h)]
+        if not directed:
+            rows, cols = np.r_[rows, cols], np.r_[cols, rows]
+        return sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(h, h))
+
+    A = sp.block_diag([half(True), half(False)]).tolil()
+    A[h, 0] = link
+    A[0, h] = 1.0
+    A = A.tocsr()
+    A.setdiag(0)
+    A.eliminate_zeros()
+    return sp.csr_matrix(sp.diags(np.asarray(A.sum(1)).ravel()) - A)
+
+
+def test_weak_link_bracket_contains_the_dense_value():
+    """A weak link (1e-5) made the power iteration stop while the small entries of v
+    were 0.45 % off (a step's change bounds the error only up to rho / (1 - rho)): the
+    certified bracket excluded the dense value. The contraction is now measured, and a
+    block of up to DIRECT_NULL_LIMIT nodes that does not get there is solved directly."""
+    L = _weak_link(500, 1e-5)
+    sparse = E.essential_phase_root(L)
+    dense = _dense_value(L).value
+    assert not sparse.unknown
+    assert sparse.lower - 1e-12 <= dense <= sparse.upper + 1e-12
+    v = E.left_null_vector(L)
+    vd = E.left_null_vector(L.toarray())
+    np.testing.assert_allclose(v, vd, rtol=1e-9, atol=0)
+
+
+def test_a_stalled_null_vector_certifies_nothing(monkeypatch):
+    """Above the direct solve's size, a null vector whose error estimate does not reach
+    NULL_REL gives the whole interval [0, pi/2], flagged (not a bracket built on it);
+    NULL_REL is set out of reach here (weak links now converge: the steps add positive
+    terms only)."""
+    monkeypatch.setattr(E, "DENSE_LIMIT", 50)
+    monkeypatch.setattr(E, "DIRECT_NULL_LIMIT", 100)
+    monkeypatch.setattr(E, "NULL_REL", 1e-30)
+    L = _weak_link(150, 1e-7)
+    v, accurate = E._left_null(L)
+    assert not accurate
+    res = E.essential_phase_root(L)
+    assert res.unknown and res.lower == 0.0 and res.upper == pytest.approx(np.pi / 2)
+
+
+def test_null_vectors_of_a_path_spanning_decades():
+    """A path (forward 1, backward 2/3: v spans 1e17) is reversible, phase 0. The dense
+    grounded LU gave negative entries (GraphError from analyze_graph); the GTH
+    elimination gets every entry to a relative 1e-12 (detailed balance gives v
+    exactly up to n roundings); the sparse path (a slowly mixing block) solves it
+    directly."""
+    from phasesync import analyze_graph
+
+    for n in (100, 600):
+        L = laplacian_matrix([(i, i + 1, 1.0) for i in range(n - 1)]
+                             + [(i + 1, i, 2 / 3) for i in range(n - 1)])
+        Ld = L.toarray() if sp.issparse(L) else L
+        ratio = np.array([Ld[i, i + 1] / Ld[i + 1, i] for i in range(n - 1)])
+        exact = np.r_[1.0, np.cumprod(ratio)]  # v_{i+1} L_{i+1,i} = v_i L_{i,i+1}
+        exact /= exact.sum()
+        for M, rtol in ((Ld, 1e-12), (sp.csr_matrix(Ld), 10 * E.NULL_REL)):
+            v = E.left_null_vector(M)
+            np.testing.assert_allclose(v, exact, rtol=rtol, atol=0)
+            res = E.essential_phase_root(M)
+            assert res.lower - 1e-12 <= 0.0 <= res.upper + 1e-12
+        assert analyze_graph(Ld).essential_phases[0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_laplacian_validation_by_rows_and_stored_zeros():
+    """Rows are judged against their own entries and the rounding that the matrix's
+    scale leaves (units 1e-12 and a small row beside large ones were accepted with row
+    sums as large as their weights); a stored 0 is no edge
+    (it passed the strong connectivity test of a block with two components); the
+    null vector checks its input; a degree that overflows is refused."""
+    from phasesync.errors import GraphError
+
+    M = np.array([[3.0, -1, -1], [-1, 1, 0], [0, -2, 2]])
+    for scale in (1.0, 1e-12):
+        with pytest.raises(GraphError, match="row 0 sums to"):
+            E.essential_phase_root(M * scale)
+    # a small row beside large ones, its sum above the rounding the large ones leave
+    M2 = np.array([[1e4, -1e4, 0], [-1e4, 1e4 + 1e-4, -1e-4], [0, -1e-4, 3e-4]])
+    with pytest.raises(GraphError, match="row 2 sums to"):
+        E.essential_phase_root(M2)
+    with pytest.raises(GraphError, match="row 0 sums to"):
+        E.left_null_vector([[2.0, -1.0], [-1.0, 1.0]])
+    with pytest.raises(GraphError, match="non-finite"):
+        E.left_null_vector(np.array([[1.0, 0, np.nan], [-1, 1, 0], [0, -1, 1]]))
+    h = 400
+    k = np.arange(h)
+    A = sp.csr_matrix((np.r_[np.ones(2 * h), 1.0],
+                       (np.r_[(k + 1) % h, (k + 1) % h + h, h], np.r_[k, k + h, 0])),
+                      shape=(2 * h, 2 * h))
+    L = (sp.diags(np.asarray(A.sum(1)).ravel()) - A).tocoo()
+    L = sp.csr_matrix((np.r_[L.data, 0.0], (np.r_[L.row, 0], np.r_[L.col, h])),
+                      shape=(2 * h, 2 * h))  # h -> 0 only as a stored zero
+    with pytest.raises(GraphError, match="not strongly connected"):
+        E.essential_phase_root(L)
+    with pytest.raises(GraphError, match="overflows"):
+        laplacian_matrix(np.array([[0, 1e308, 1e308], [1, 0, 0], [1, 0, 0]]))
+
+
+def test_float32_conjugate_gradients_divide_by_no_zero():
+    """The guards of the block CG were 1e-300, which is 0 in float32 (0 / 0 and 19
+    RuntimeWarnings at 60,000 nodes on a star)."""
+    import warnings
+
+    L = _ring_chords(600, 1800, seed=3)
+    Ms, h = E._jacobi_scaled(L)
+    op = E._PencilOps(Ms).astype(np.float32)
+    R = np.zeros((600, 2))
+    R[:, 0] = np.random.default_rng(0).standard_normal(600)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        X = E._block_cg(op, R, lambda Z: Z, 4)
+    assert np.all(np.isfinite(X)) and not X[:, 1].any()
+
+
+def test_follower_phases_called_directly_do_not_depend_on_units():
+    """essential_phase_exact and essential_phase_bound called directly (not through the
+    dispatcher, which scaled first): at 1e200 a LinAlgError, at 1e-200 'the zero matrix
+    has no phases'; a subnormal block's power-of-two scale overflowed to inf."""
+    from phasesync._essential import essential_phase
+
+    rng = np.random.default_rng(2)
+    n = 8
+    A = rng.uniform(0.5, 2, (n, n)) * (rng.uniform(size=(n, n)) < 0.4)
+    for i in range(n):
+        A[(i + 1) % n, i] = 1.0
+    np.fill_diagonal(A, 0)
+    M = np.diag(A.sum(1)) - A
+    M[0, 0] += 0.7  # grounded: a follower block
+    ref_exact, ref_bound = E.essential_phase_exact(M), E.essential_phase_bound(M)
+    for scale in (1e200, 1e-200, 2.0 ** -1060):
+        e, b = E.essential_phase_exact(M * scale), E.essential_phase_bound(M * scale)
+        # certified brackets of one value (the same bits for a power of two)
+        assert e.lower <= ref_exact.upper and ref_exact.lower <= e.upper
+        assert not e.unknown and e.upper - e.lower <= 1e-6
+        assert b.upper == pytest.approx(ref_bound.upper, abs=1e-6)
+    pow2 = E.essential_phase_exact(M * 2.0 ** -900)  # normal numbers: exact scaling
+    assert (pow2.lower, pow2.upper) == (ref_exact.lower, ref_exact.upper)
+    assert E.essential_phase_bound(M * 2.0 ** -900).upper == ref_bound.upper
+    ring = np.diag(np.ones(n)) - np.roll(np.eye(n), 1, axis=1)
+    assert essential_phase(ring * 1e-310).value == pytest.approx(
+        essential_phase(ring).value, abs=1e-12)
+
+
+def test_power_null_vector_keeps_every_entry_to_a_relative_accuracy(monkeypatch):
+    """Weights over 8 decades: v spans many decades (1e-23 at 60,000 nodes). The step
+    pi - 0.9 L^T (pi / d) subtracts and left the small entries without a correct digit
+    (the block was reported unresolved); the step 0.1 pi + 0.9 A^T (pi / d) adds only
+    positive terms: every entry to NULL_REL against the GTH elimination, no direct
+    solve."""
+    monkeypatch.setattr(E, "DENSE_LIMIT", 50)
+    monkeypatch.setattr(E, "DIRECT_NULL_LIMIT", 100)
+    rng = np.random.default_rng(0)
+    n = 400
+    k = np.arange(n)
+    i, j = rng.integers(0, n, 3 * n), rng.integers(0, n, 3 * n)
+    ok = i != j
+    A = sp.csr_matrix((10 ** rng.uniform(-4, 4, ok.sum() + n),
+                       (np.r_[i[ok], (k + 1) % n], np.r_[j[ok], k])), shape=(n, n))
+    L = sp.csr_matrix(sp.diags(np.asarray(A.sum(1)).ravel()) - A)
+    exact = E._gth_null_vector(L.toarray())
+    exact /= exact.sum()
+    assert exact.min() / exact.max() < 1e-8
+    v, status = E._power_null_vector(L, 1e-14, 100000)
+    assert status == "accurate"
+    np.testing.assert_allclose(v / v.sum(), exact, rtol=1e-8, atol=0)
+    res = E.essential_phase_root(L)
+    dense = _dense_value(L).value
+    assert not res.unknown and res.lower - 1e-12 <= dense <= res.upper + 1e-12
+
+
+def test_reversible_blocks_have_phase_zero_exactly():
+    """Trees, stars and undirected graphs with node-dependent weights are reversible (V L
+    symmetric): phase 0, found from detailed balance on a spanning tree (the pencil of
+    an iterated null vector left [0, 0.008] at 3000 nodes). A pattern-symmetric block
+    that is not reversible goes on to the pencil, its bracket holding the dense value."""
+    rng = np.random.default_rng(4)
+    n = 3000
+    hub = np.zeros(n - 1, int)
+    leaves = np.arange(1, n)
+    w_in, w_out = rng.uniform(0.1, 10, n - 1), rng.uniform(0.1, 10, n - 1)
+    A = sp.csr_matrix((np.r_[w_in, w_out], (np.r_[hub, leaves], np.r_[leaves, hub])),
+                      shape=(n, n))
+    star = sp.csr_matrix(sp.diags(np.asarray(A.sum(1)).ravel()) - A)
+    res = E.essential_phase_root(star)
+    assert (res.lower, res.upper, res.unknown) == (0.0, 0.0, False)
+    assert res.method.startswith("reversible")
+    v = E._reversible_null_vector(star)
+    assert np.abs(star.T @ v).max() <= 1e-12 * np.abs(v).max() * 10
+    # undirected graph, weights c_ij s_i (v = 1 / s): reversible
+    m = 800
+    C = _ring_chords(m, 2400, seed=9)
+    C = abs(C) + abs(C).T
+    C.setdiag(0)
+    C.eliminate_zeros()
+    s = rng.uniform(0.5, 2.0, m)
+    Aw = sp.csr_matrix(sp.diags(s) @ C)
+    Lw = sp.csr_matrix(sp.diags(np.asarray(Aw.sum(1)).ravel()) - Aw)
+    assert E.essential_phase_root(Lw).method.startswith("reversible")
+    # the same pattern, one weight changed: not reversible
+    Aw = Aw.tolil()
+    i, j = Aw.nonzero()[0][0], Aw.nonzero()[1][0]
+    Aw[i, j] *= 1.5
+    Aw = sp.csr_matrix(Aw)
+    Ln = sp.csr_matrix(sp.diags(np.asarray(Aw.sum(1)).ravel()) - Aw)
+    assert E._reversible_null_vector(Ln) is None
+    res = E.essential_phase_root(Ln)
+    assert res.lower - 1e-12 <= _dense_value(Ln).value <= res.upper + 1e-12
+
+
+def test_float32_iteration_resumes_in_float64_when_it_stalls(monkeypatch):
+    """Weights over 8 decades: the float32 iteration stalls near its own precision
+    (at 60,000 nodes it gave up with [1.38, pi/2] where float64 certifies); it is
+    resumed in float64 from where it stopped, and the bracket holds the dense value."""
+    from threadpoolctl import threadpool_limits
+
+    monkeypatch.setattr(E, "FLOAT32_ABOVE", 100)
+    rng = np.random.default_rng(0)
+    n = 1500
+    k = np.arange(n)
+    i, j = rng.integers(0, n, 3 * n), rng.integers(0, n, 3 * n)
+    ok = i != j
+    A = sp.csr_matrix((10 ** rng.uniform(-4, 4, ok.sum() + n),
+                       (np.r_[i[ok], (k + 1) % n], np.r_[j[ok], k])), shape=(n, n))
+    L = E.validate_laplacian(sp.csr_matrix(sp.diags(np.asarray(A.sum(1)).ravel()) - A))
+    v, accurate = E._left_null(L)
+    assert accurate
+    with threadpool_limits(limits=1):
+        lo, up, info = E._root_pencil(*E._jacobi_scaled(L, left=v))
+    assert info.get("float64_restart") and "global_bound" not in info
+    dense = _dense_value(L).value
+    assert np.arctan(lo) - 1e-12 <= dense <= np.arctan(up) + 1e-12
+    assert np.arctan(up) - np.arctan(lo) <= E.PENCIL_WIDTH

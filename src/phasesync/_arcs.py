@@ -58,9 +58,9 @@ from functools import cached_property, partial
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
+from ._essential import left_null_vector
 from ._hinf import HinfBracket
 from ._loop import AgentSide, persistent_poles
 from ._threads import single_threaded
@@ -256,19 +256,6 @@ def _laurent(coefs_a, pows_a, coefs_b, pows_b):
     return out, np.arange(lo, hi + 1)
 
 
-def _left_null(L: sp.csr_matrix) -> NDArray:
-    """Left null vector of a strongly connected Laplacian, ``sum = 1`` (Perron vector):
-    ``l_0 = 1`` and the grounded system ``L[1:, 1:]^T l[1:] = -L[0, 1:]^T``
-    (nonsingular M-matrix)."""
-    n = L.shape[0]
-    if n == 1:
-        return np.ones(1)
-    Lt = sp.csc_matrix(L.T)
-    rest = spla.spsolve(Lt[1:, 1:].tocsc(), -Lt[1:, 0].toarray().ravel())
-    ell = np.concatenate([[1.0], np.atleast_1d(rest)])
-    return ell / ell.sum()
-
-
 def loop_transfer(side: AgentSide, ctrls, index, j: int,
                   injection_scale: NDArray | None = None) -> LoopTransfer:
     """:class:`LoopTransfer` of component ``j`` with FIR controllers ``ctrls`` as applied
@@ -308,7 +295,7 @@ def loop_transfer(side: AgentSide, ctrls, index, j: int,
     ell, c = None, 0.0
     if j == 0 and len(J) > 0 and abs(float(np.asarray(Ljj.sum(axis=1)).max())) < 1e-12 * (
             1 + abs(Ljj).max()):
-        ell = _left_null(Ljj)
+        ell = left_null_vector(Ljj)  # sum 1, every entry to a relative accuracy
         leak = float(np.abs(Ljj.T @ ell).max())
         if not leak <= 1e-10 * max(1.0, float(abs(Ljj).max())):
             raise PhaseSyncError(f"root component: left null vector residual {leak:.1e}")

@@ -73,8 +73,11 @@ class EssentialPhase:
     scaling : (r,) ndarray
         Diagonal ``d`` of a ``D`` attaining ``upper`` (``phi_max(D^{-1} L D)``).
     method : str
-        ``"single-leader"``, ``"closed-form"`` (Lemma 6), ``"symmetric"`` (essentially
-        undirected), ``"scalar"``, ``"lmi"``, ``"perron-bound"``.
+        ``"single-leader"``, ``"closed-form"`` (Lemma 6), ``"symmetric"`` (undirected),
+        ``"reversible (V L symmetric)"`` (detailed balance: trees, stars, undirected
+        graphs with node-dependent weights), ``"scalar"``, ``"lmi"``,
+        ``"perron-bound"``, or ``"not computed: ..."`` (the sparse null vector did not
+        reach its accuracy; ``[0, pi/2]``, flagged).
     bound : float or None
         The Perron-vector upper bound of Lemma 9 (follower blocks).
     n_solves : int
@@ -134,53 +137,247 @@ def _symmetric_within(M, tol: float) -> bool:
     return bool(abs(M - M.T).max() <= tol * abs(M).max())
 
 
+def _gth_null_vector(Ld: NDArray) -> NDArray:
+    """``v > 0`` with ``v^T L = 0`` (``v_0 = 1``) by the Grassmann-Taksar-Heyman
+    elimination (Grassmann, Taksar, Heyman 1985): ``v`` is the stationary vector of the
+    chain with rates ``R_ij = -L_ij`` (``v_j sum_k R_jk = sum_i v_i R_ij``), and each
+    pivot is the sum of the remaining rates out of its state instead of a difference,
+    so no subtraction occurs and every entry comes out to a small relative error however
+    many decades ``v`` spans (O'Cinneide 1993). The grounded LU it replaces returned
+    negative entries for a path whose ``v`` spans 1e17. ``O(n^3 / 3)``, one row-rank
+    update per state."""
+    n = Ld.shape[0]
+    R = -np.array(Ld, dtype=float)
+    np.fill_diagonal(R, 0.0)
+    out = np.empty(n)
+    for k in range(n - 1, 0, -1):
+        s = R[k, :k].sum()
+        if not s > 0:
+            raise GraphError("left null vector: a state with no rate left (the block is not "
+                             "strongly connected, or its weights underflow)")
+        out[k] = s
+        R[:k, :k] += np.outer(R[:k, k] / s, R[k, :k])
+    v = np.empty(n)
+    v[0] = 1.0
+    for k in range(1, n):
+        v[k] = (v[:k] @ R[:k, k]) / out[k]
+    return v
+
+
 def _dense_null_vector(Ld: NDArray) -> NDArray:
-    """``v`` with ``v^T L = 0``, ``v_last = 1``, of a dense strongly connected Laplacian.
+    """``v`` with ``v^T L = 0`` of a dense strongly connected Laplacian.
 
     Strong connectivity is decided on the graph (exact, no rank tolerance: a numerical
     null space called a ring with weights from 1e-11 to 1e12 "173-dimensional"); then
-    ``L^T v = 0`` with the last entry fixed is a nonsingular M-matrix system, solved by
-    LU with one step of iterative refinement.
+    :func:`_gth_null_vector` (relative accuracy entry by entry).
     """
-    n = Ld.shape[0]
     _check_strongly_connected(sp.csr_matrix(Ld))
-    LT = Ld.T
-    A = LT[:-1, :-1]
-    b = -LT[:-1, -1]
-    lu = sla.lu_factor(A, check_finite=False)
-    y = sla.lu_solve(lu, b, check_finite=False)
-    y += sla.lu_solve(lu, b - A @ y, check_finite=False)
+    return _gth_null_vector(Ld)
+
+
+#: Relative accuracy entry by entry that the sparse null vector must reach (by the
+#: power iteration's error estimate, or a direct solve) for the pencil bracket to count:
+#: a step's change bounds the error only up to ``rho / (1 - rho)``, and a weak link
+#: (``rho`` near 1) left a 1000-node block's small entries 0.45 % off while the steps
+#: moved by 1e-11 -- the bracket then excluded the true phase.
+NULL_REL = 1e-9
+#: Blocks up to this size whose power iteration does not reach :data:`NULL_REL` get a
+#: direct solve of the grounded system (sparse LU: 0.05 s at 1000 nodes, 4 s at 5000 on
+#: a random digraph, whose factors fill in).
+DIRECT_NULL_LIMIT = 5000
+#: Steps over which the power iteration's contraction ``rho`` is measured.
+RHO_WINDOW = 10
+
+
+def _direct_null_vector(L: sp.csr_matrix, ground: int) -> NDArray:
+    """``v`` with ``v^T L = 0`` by a sparse LU of the system grounded at node
+    ``ground`` (a nonsingular M-matrix: elimination without pivoting keeps its Schur
+    complements M-matrices), one step of iterative refinement."""
+    n = L.shape[0]
+    keep = np.delete(np.arange(n), ground)
+    LT = sp.csc_matrix(L.T)
+    A = LT[keep][:, keep].tocsc()
+    b = -LT[keep][:, [ground]].toarray().ravel()
+    lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                   options={"SymmetricMode": True})
+    y = lu.solve(b)
+    y += lu.solve(b - A @ y)
     v = np.empty(n)
-    v[:-1] = y
-    v[-1] = 1.0
+    v[keep] = y
+    v[ground] = 1.0
     return v
+
+
+def _power_null_vector(L: sp.csr_matrix, tol: float, max_iter: int) -> tuple[NDArray, str]:
+    """The power iteration of :func:`left_null_vector` (sparse): ``(v, status)``.
+
+    Each step is ``pi <- 0.1 pi + 0.9 A^T (pi / d)`` with ``A = D - L`` the weights
+    (diagonal dropped): a sum of positive terms, so every entry keeps a relative
+    rounding of a few ``u`` however many decades ``pi`` spans (the form ``pi - 0.9 L^T
+    (pi / d)`` subtracts, and left entries 1e-23 below the largest -- weights over 8
+    decades at 60,000 nodes -- without a correct digit). ``"accurate"`` when the
+    error estimated from the contraction, ``delta rho / (1 - rho)`` (``delta`` the last
+    step's largest relative change, ``rho`` its rate over :data:`RHO_WINDOW` steps), is
+    below :data:`NULL_REL`; ``"stalled"`` when the steps reached ``tol`` (or the
+    rounding level) but that estimate did not; ``"failed"`` when they did not reach
+    ``tol`` in ``max_iter``.
+    """
+    n = L.shape[0]
+    d = L.diagonal()
+    # two fused passes per step on the fixed pieces of reduction_cuts (the same
+    # bits on any core count): the product with its update and partial sums, then
+    # the normalisation with the step's change and the next product's input
+    pieces = reduction_cuts(n)
+    WT = RowBlocks(sp.csr_matrix(L.T, copy=True), rows=pieces)  # its own arrays
+    for (a, c), B in zip(WT.rows, WT.blocks, strict=True):  # -> A^T: weights, no diagonal
+        B.data *= -1.0
+        B.data[B.indices == np.repeat(np.arange(a, c), np.diff(B.indptr))] = 0.0
+    dinv = 1.0 / d
+    step = max(tol, 1e-11)
+    floor = 64 * np.finfo(float).eps
+    pi, new = np.full(n, 1.0 / n), np.empty(n)
+    x = pi * dinv
+    moved: dict = {}
+    changes: list[float] = []
+
+    def update(a: int, c: int) -> tuple:
+        y = WT.at(a) @ x
+        np.multiply(y, 0.9, out=new[a:c])
+        new[a:c] += 0.1 * pi[a:c]
+        return (np.array([new[a:c].sum()]),)
+
+    def normalise(a: int, c: int) -> None:
+        p = new[a:c]
+        p *= scale
+        moved[a] = float((np.abs(p - pi[a:c]) / p).max())
+        np.multiply(p, dinv[a:c], out=x[a:c])
+
+    reached = False
+    for _ in range(max_iter):
+        scale = 1.0 / float(summed_on_pieces(update, n)[0][0])
+        with np.errstate(divide="ignore", invalid="ignore"):  # an entry underflowed
+            on_cuts(normalise, n, cuts=pieces)
+        pi, new = new, pi
+        g = max(moved.values())
+        if not np.isfinite(g):
+            return pi * dinv, "failed"
+        changes.append(g)
+        if g == 0.0:  # a fixed point in floating point (a uniform v from the start)
+            return pi * dinv, "accurate"
+        if g > step or len(changes) <= RHO_WINDOW:
+            continue
+        reached = True
+        past = changes[-1 - RHO_WINDOW]
+        rho = max((g / past) ** (1.0 / RHO_WINDOW) if past > 0 else 1.0,
+                  g / changes[-2] if changes[-2] > 0 else 1.0)
+        if rho < 1 and g * rho / (1 - rho) <= NULL_REL:
+            return pi * dinv, "accurate"
+        if g <= floor:  # at the rounding level: no further progress
+            break
+    return pi * dinv, "stalled" if reached else "failed"
+
+
+def _reversible_null_vector(L) -> NDArray | None:
+    """``v`` (``sum v = 1``) when the block is reversible -- ``V L`` symmetric, phase
+    0 -- else ``None``; ``O(nnz)``, no iteration.
+
+    A reversible block has a symmetric pattern, and detailed balance ``v_i L_ij = v_j
+    L_ji`` along a BFS spanning tree then gives ``v`` as products of weight ratios
+    (summed as logarithms, by pointer jumping: ``log2(depth)`` passes), each entry to
+    ``2 u`` per tree level; the block is reversible iff every other edge balances too
+    (Kolmogorov's criterion), checked entry by entry to ``4 u (2 depth + 2)``. Trees,
+    stars and undirected graphs with node-dependent weights are reversible: their
+    essential phase is 0 exactly, which an iterated null vector (``1e-13`` off) left
+    to a pencil that could not resolve it (``[0, 0.008]`` at 3000 nodes).
+    """
+    C = sp.csr_matrix(L)
+    n = C.shape[0]
+    if not np.array_equal(np.diff(C.indptr), np.bincount(C.indices, minlength=n)):
+        return None  # rows and columns of different lengths: not pattern-symmetric
+    W = sp.csr_matrix(C, dtype=float, copy=True)
+    W.setdiag(0.0)
+    W.eliminate_zeros()
+    W.data = -W.data  # weights, positive
+    W.sort_indices()
+    WT = sp.csr_matrix(W.T)
+    WT.sort_indices()
+    if W.nnz != WT.nnz or not (np.array_equal(W.indptr, WT.indptr)
+                               and np.array_equal(W.indices, WT.indices)):
+        return None  # not pattern-symmetric: not reversible
+    order, pred = csgraph.breadth_first_order(W, 0, directed=True, return_predecessors=True)
+    if order.size != n:
+        return None
+    child = order[1:]
+    par = pred[child]
+    # log v_child - log v_par = log(W[par, child] / W[child, par])
+    step = np.zeros(n)
+    step[child] = (np.log(np.asarray(W[par, child]).ravel())
+                   - np.log(np.asarray(W[child, par]).ravel()))
+    up = np.arange(n)
+    up[child] = par
+    depth = np.zeros(n, np.int64)
+    depth[child] = 1
+    for _ in range(64):
+        if np.all(up == 0):
+            break
+        step += step[up] * (up != 0)
+        depth += depth[up] * (up != 0)
+        up = up[up]
+    else:
+        return None
+    logv = step - step.max()
+    if logv.min() < -700:  # exp underflows: left to the iterations
+        return None
+    v = np.exp(logv)
+    M = sp.csr_matrix(W.multiply(v[:, None]))
+    M.sort_indices()
+    MT = sp.csr_matrix(M.T)
+    MT.sort_indices()
+    tol = 4 * np.finfo(float).eps * (2 * int(depth.max()) + 2) + 1e-15
+    if not np.all(np.abs(M.data - MT.data) <= tol * np.maximum(M.data, MT.data)):
+        return None
+    return v / v.sum()
 
 
 def left_null_vector(L, tol: float = 1e-14, max_iter: int = 100000) -> NDArray:
     """Positive left null vector ``v`` (``v^T L = 0``, ``sum v = 1``) of a strongly
     connected Laplacian (the ``v`` of Lemma 6).
 
-    Dense SVD for small ``L``. For sparse ``L = D - A``: ``v^T L = 0`` iff ``pi = D v`` is
-    the stationary distribution of the random walk ``P = D^{-1} A``, found by power
+    Dense: the Grassmann-Taksar-Heyman elimination (:func:`_gth_null_vector`, relative
+    accuracy entry by entry). For sparse ``L = D - A``: ``v^T L = 0`` iff ``pi = D v``
+    is the stationary distribution of the random walk ``P = D^{-1} A``, found by power
     iteration on the slightly lazy walk ``(I + 9 P)/10``, written
     ``pi <- pi - 0.9 L^T (pi / d)`` (one product with the CSC view ``L^T`` per step, no
     matrix formed). The laziness only breaks periodicity: the spectrum of ``P`` fills a
     disc, where no polynomial acceleration beats the power method (GMRES / BiCGSTAB on
     the singular system broke down or were slower), and the half-lazy walk used before
-    converged ~2x slower (164 steps vs 86 at ``10^6`` nodes). Stops when a step moves the
-    iterate by less than ``max(tol, 1e-11)`` relative; the residual ``||L^T v|| / ||v||``
-    is checked.
+    converged ~2x slower (164 steps vs 86 at ``10^6`` nodes). It runs until the error
+    estimated from its contraction is below :data:`NULL_REL` of the smallest entry; a
+    slowly mixing block (a weak link, a long path) of up to :data:`DIRECT_NULL_LIMIT`
+    nodes that does not get there is solved directly (:func:`_direct_null_vector`). The
+    residual ``||L^T v|| / ||v||`` is checked.
 
     Raises
     ------
     GraphError
-        Not strongly connected (kernel of dimension > 1, or no positive vector).
+        Not a Laplacian, or not strongly connected (kernel of dimension > 1, or no
+        positive vector).
     SolverError
-        The power iteration did not reach the tolerance.
+        The power iteration did not reach the tolerance (a block above
+        :data:`DIRECT_NULL_LIMIT` nodes).
     """
+    return _left_null(validate_laplacian(L), tol, max_iter)[0]
+
+
+def _left_null(L, tol: float = 1e-14, max_iter: int = 100000) -> tuple[NDArray, bool]:
+    """:func:`left_null_vector` of a validated Laplacian and whether ``v`` reached
+    :data:`NULL_REL` entry by entry (``False``: the power iteration's step was below
+    ``tol`` but its error estimate was not, on a block too large for the direct solve;
+    a phase computed from it is not certified)."""
     n = L.shape[0]
     if n == 1:
-        return np.ones(1)
+        return np.ones(1), True
+    accurate = True
     if not sp.issparse(L) or n <= DENSE_LIMIT:
         Ld = L.toarray() if sp.issparse(L) else np.asarray(L, dtype=float)
         v = _dense_null_vector(Ld)
@@ -190,39 +387,15 @@ def left_null_vector(L, tol: float = 1e-14, max_iter: int = 100000) -> NDArray:
         if np.any(d <= 0):
             raise GraphError("a node receives from no one: the block is not strongly connected")
         _check_strongly_connected(L)
-        # two fused passes per step on the fixed pieces of reduction_cuts (the same
-        # bits on any core count): the product with its update and partial sums, then
-        # the normalisation with the step's change and the next product's input
-        pieces = reduction_cuts(n)
-        LT = RowBlocks(L.T, rows=pieces)
-        dinv = 1.0 / d
-        step = max(tol, 1e-11)
-        pi, new = np.full(n, 1.0 / n), np.empty(n)
-        x = pi * dinv
-        moved: dict = {}
-
-        def update(a: int, c: int) -> tuple:
-            y = LT.at(a) @ x
-            np.multiply(y, -0.9, out=new[a:c])
-            new[a:c] += pi[a:c]
-            return (np.array([new[a:c].sum()]),)
-
-        def normalise(a: int, c: int) -> None:
-            p = new[a:c]
-            p *= scale
-            moved[a] = (float(np.abs(p - pi[a:c]).max()), float(np.abs(p).max()))
-            np.multiply(p, dinv[a:c], out=x[a:c])
-
-        for _ in range(max_iter):
-            scale = 1.0 / float(summed_on_pieces(update, n)[0][0])
-            on_cuts(normalise, n, cuts=pieces)
-            pi, new = new, pi
-            if max(g for g, _ in moved.values()) <= step * max(m for _, m in moved.values()):
-                break
-        else:
+        small = n <= DIRECT_NULL_LIMIT
+        v, status = _power_null_vector(L, tol, min(max_iter, 20 * n + 2000) if small
+                                       else max_iter)
+        if status != "accurate" and small:
+            v, status = _direct_null_vector(L, int(np.argmax(v))), "accurate"
+        if status == "failed":
             raise SolverError("left null vector: the power iteration did not converge "
                               f"in {max_iter} steps (a slowly mixing graph)")
-        v = pi * dinv
+        accurate = status == "accurate"
     v = v / v.sum()
     if np.any(v <= 0):
         raise GraphError("left null vector is not positive: block is not strongly connected")
@@ -230,7 +403,7 @@ def left_null_vector(L, tol: float = 1e-14, max_iter: int = 100000) -> NDArray:
         res = float(np.abs(L.T @ v).max() / np.abs(v).max())
         if res > 1e-8 * float(np.abs(L.diagonal()).max()):
             raise SolverError(f"left null vector residual {res:.2e} too large")
-    return v
+    return v, accurate
 
 
 def _max_pencil_dense(Hm: NDArray, Km: NDArray) -> float:
@@ -252,6 +425,9 @@ def _max_pencil_dense(Hm: NDArray, Km: NDArray) -> float:
 SYMMETRIC_TOL = 1e-14
 PENCIL_WIDTH = 1e-6  # width (rad) of the arctan bracket the sparse root path aims for
 FLOAT32_ABOVE = 50_000  # above this size the sparse root path iterates in float32
+#: A float32 iteration that ends unconverged with its residual within this fraction of
+#: the Ritz value is resumed in float64 (it stalled on its precision, not on the spectrum).
+FLOAT32_STALL = 1e-4
 
 
 class _PencilOps:
@@ -272,6 +448,15 @@ class _PencilOps:
         out.dtype, out.n, out.calls = np.dtype(dtype), self.n, 0
         out.mats = [M.astype(dtype) for M in self.mats]
         return out
+
+    def absolute_quadratic(self, W: NDArray) -> tuple[NDArray, int]:
+        """``w_k^T |A| w_k`` for the columns of a nonnegative ``W`` (``A = M~``, entry
+        by entry absolute; bounds ``w^T |N| w`` and ``w^T |K| w``), and the most
+        entries in a row of ``A``."""
+        A = self.mats[0]
+        (AW,) = parallel_products([A.absolute()], np.asarray(W, dtype=np.float64))
+        k = max(int(np.diff(B.indptr).max()) if B.shape[0] else 0 for B in A.blocks)
+        return np.einsum("ij,ij->j", W, AW), k
 
     def _pair(self, X: NDArray) -> tuple[NDArray, NDArray]:
         """``(A X, A^T X)``."""
@@ -585,7 +770,12 @@ def _certify(op64: _PencilOps, Z: NDArray, proj, flow: _FlowBound, u: NDArray,
 
     Returns Ritz values ``theta`` (descending; ``theta_k <= lambda_k`` by Courant-Fischer)
     and ``eps`` with ``eps_k >= ||r_k||_{N^+} / ||z_k||_N`` (:class:`_FlowBound`):
-    some eigenvalue lies within ``eps_k`` of ``theta_k``.
+    some eigenvalue lies within ``eps_k`` of ``theta_k``; and ``delta``, the rounding
+    of ``theta`` in the products and Gram matrices: with ``w = (|Re Z| + |Im Z|) |c_k|
+    >= |z_k|`` and ``gamma = (k + n + 4) u`` (``k`` entries a row; an inner product of
+    length ``n``), ``|theta_k - rho(z_k)| <= gamma (1 + |theta_k|) w^T |M~| w / (z_k^*
+    N z_k - gamma w^T |M~| w)`` (weights over 8 decades put a computed Ritz value
+    2e-12 above the top eigenvalue).
     """
     b = Z.shape[1] // 2
     Z = proj(np.asarray(Z, dtype=np.float64))
@@ -599,7 +789,13 @@ def _certify(op64: _PencilOps, Z: NDArray, proj, flow: _FlowBound, u: NDArray,
     NXs = op64.sym(Xs)
     e = np.array([flow.energy_with(Xs[:, k], NXs[:, k], R[:, k], u) for k in range(2 * b)])
     eps = np.sqrt((e[:b] + e[b:]) / np.maximum(nrm, 1e-300))
-    return theta, eps
+    Wabs = (np.abs(Z[:, :b]) + np.abs(Z[:, b:])) @ np.abs(C)
+    q, k = op64.absolute_quadratic(Wabs)
+    gamma = (k + Z.shape[0] + 4) * np.finfo(float).eps * 1.01
+    den = nrm - gamma * q
+    delta = np.where(den > 0, gamma * (1 + np.abs(theta)) * q / np.where(den > 0, den, 1.0),
+                     np.inf)
+    return theta, eps, delta
 
 
 def _block_cg(op, R: NDArray, proj, steps: int) -> NDArray:
@@ -615,29 +811,32 @@ def _block_cg(op, R: NDArray, proj, steps: int) -> NDArray:
     Rk = B
     P, NP, T = Rk.copy(), np.empty_like(B), np.empty_like(B)
     rr = np.einsum("ij,ij->j", Rk, Rk)
+    tiny = np.finfo(dt).tiny  # 1e-300 is 0 in float32 (then 0 / 0)
     for _ in range(steps):
         op.sym(P, out=NP)
-        a = rr / np.maximum(np.einsum("ij,ij->j", P, NP), 1e-300)
+        a = rr / np.maximum(np.einsum("ij,ij->j", P, NP), tiny)
         np.multiply(P, a, out=T)
         X += T
         np.multiply(NP, a, out=T)
         Rk -= T
         rn = np.einsum("ij,ij->j", Rk, Rk)
-        P *= rn / np.maximum(rr, 1e-300)
+        P *= rn / np.maximum(rr, tiny)
         P += Rk
         rr = rn
     return proj(X).astype(np.float64)
 
 
-def _upper(theta: NDArray, eps: NDArray) -> float:
+def _upper(theta: NDArray, eps: NDArray, delta: NDArray | None = None) -> float:
     """Upper end for ``lambda_max`` from the top Ritz pairs: ``theta_1 + eps_1``, or
     Kato-Temple ``theta_1 + eps_1^2 / (theta_1 - alpha)`` with ``alpha = theta_2 + eps_2``
-    when that separates (both assume the Ritz values are those of the top eigenvalues)."""
-    up = theta[0] + eps[0]
+    when that separates (both assume the Ritz values are those of the top eigenvalues);
+    each Ritz value moved by its rounding ``delta`` the unfavourable way."""
+    d = np.zeros_like(theta) if delta is None else delta
+    up = theta[0] + d[0] + eps[0]
     if theta.size > 1:
-        alpha = theta[1] + eps[1]
-        if theta[0] - alpha > 0:
-            up = min(up, theta[0] + eps[0] ** 2 / (theta[0] - alpha))
+        gap = (theta[0] - d[0]) - (theta[1] + d[1] + eps[1])
+        if gap > 0:
+            up = min(up, theta[0] + d[0] + eps[0] ** 2 / gap)
     return float(up)
 
 
@@ -707,14 +906,18 @@ def _root_pencil(Ms: sp.csr_matrix, h: NDArray, *, width: float = PENCIL_WIDTH,
     nvec = nvec or (2 if big else 3)
     op = op64.astype(np.float32) if big else op64
     X = np.random.default_rng(0).standard_normal((n, 2 * nvec)).astype(op.dtype)
-    theta = eps = None
+    theta = eps = delta = None
+    low = np.zeros(1)
     lo = up = 0.0
     ratio = [2.0]
+
+    budget = [maxiter]
 
     def done(th, res, it):
         info["steps"] += 1
         info["res"] = float(res[0])
-        if info["steps"] >= maxiter:
+        info["rel"] = float(res[0]) / max(abs(float(th[0].real)), 1e-300)
+        if info["steps"] >= budget[0]:
             return True
         # converged relative to the Ritz value (absolute tests pass trivially when every
         # eigenvalue is tiny: a nearly symmetric block)
@@ -723,18 +926,32 @@ def _root_pencil(Ms: sp.csr_matrix, h: NDArray, *, width: float = PENCIL_WIDTH,
         est = _upper(th.real, ratio[0] * res)  # the flow bound over the 2-norm
         return _converged(th.real, est, 0.6 * width)
 
-    for _round in range(6):
-        _, X = _lobpcg(op, X, u0, maxiter, done)
-        theta, eps = _certify(op64, X, proj, flow, u, op_cg=op)
-        info["certified"] += 1
-        if info.get("res"):
-            ratio[0] = max(ratio[0], float(eps[0]) / max(info["res"], 1e-30))
-        lo, up = float(theta[0]), _upper(theta, eps)
-        if _converged(theta, up, width) or info["steps"] >= maxiter:
+    for run in (op, op64) if big else (op,):
+        if run is not op:
+            # float32 stalled near its own precision (a residual within 1e-4 of the Ritz
+            # value; weights over 8 decades at 60,000 nodes): the same iteration in
+            # float64 from where it stopped, with a budget of its own
+            if not info.get("rel", 1.0) <= FLOAT32_STALL:
+                break
+            budget[0] = info["steps"] + maxiter
+            info["float64_restart"] = True
+        X = X.astype(run.dtype)
+        for _round in range(6):
+            _, X = _lobpcg(run, X, u0, maxiter, done)
+            theta, eps, delta = _certify(op64, X, proj, flow, u, op_cg=run)
+            info["certified"] += 1
+            if info.get("res"):
+                ratio[0] = max(ratio[0], float(eps[0]) / max(info["res"], 1e-30))
+            low = theta - delta
+            lo, up = float(low[0]), _upper(theta, eps, delta)
+            if _converged(low, up, width) or info["steps"] >= budget[0]:
+                break
+            X = X.astype(run.dtype)
+        if _converged(low, up, width):
             break
-        X = X.astype(op.dtype)
-    info.update(theta=theta, eps=eps, matvecs=op.calls + op64.calls)
-    if theta is None or not _converged(theta, up, width):
+    info.update(theta=theta, eps=eps, delta=delta,
+                matvecs=op.calls + (op64.calls if big else 0))
+    if theta is None or not _converged(low, up, width):
         # not converged (a slowly mixing block, e.g. a long cycle): the residual bound
         # places *an* eigenvalue near the Ritz value, not the largest. A global bound
         # instead: for x orthogonal to the kernel, |x* S x| <= ||K~||_1 ||x||^2 (K~ skew)
@@ -780,11 +997,11 @@ def _definite_pencil(M: sp.csr_matrix, maxiter: int = 600) -> tuple[float, float
         theta, _ = _rayleigh_ritz(_gram(X, SX), _gram(X, NX), 3)
         return float(theta[0]), np.inf, info
     flow = _FlowBound(Ms, ug[0], ug[1])
-    theta, eps = _certify(op64, X, lambda Z: Z, flow, ug[0])
-    info.update(theta=theta, eps=eps)
+    theta, eps, delta = _certify(op64, X, lambda Z: Z, flow, ug[0])
+    info.update(theta=theta, eps=eps, delta=delta)
     if info["steps"] >= maxiter:  # not converged: no upper end (see _root_pencil)
-        return float(theta[0]), np.inf, info
-    return float(theta[0]), _upper(theta, eps), info
+        return float(theta[0] - delta[0]), np.inf, info
+    return float(theta[0] - delta[0]), _upper(theta, eps, delta), info
 
 
 def _max_pencil_sparse(Hm: sp.csr_matrix, Km: sp.csr_matrix,
@@ -856,8 +1073,16 @@ def essential_phase_root(L) -> EssentialPhase:
         # (no null vector computed, whose iteration error would show as a skew part)
         _check_strongly_connected(L)
         return EssentialPhase(0.0, 0.0, 0.0, np.full(r, np.sqrt(r)), "symmetric")
-    v = left_null_vector(L)
+    v = _reversible_null_vector(L)
+    if v is not None:
+        return EssentialPhase(0.0, 0.0, 0.0, 1 / np.sqrt(v), "reversible (V L symmetric)")
+    v, accurate = _left_null(L)
     d0 = 1 / np.sqrt(v)
+    if not accurate:  # the pencil of a v this far off would certify nothing
+        return EssentialPhase(np.pi / 2, 0.0, np.pi / 2, d0,
+                              "not computed: the left null vector did not reach its "
+                              f"relative accuracy {NULL_REL:g} (a slowly mixing block)",
+                              unknown=True)
     if sp.issparse(L) and r > DENSE_LIMIT:
         # M = V L Jacobi-scaled entry by entry (symmetric iff V L is; no matrix products)
         Ms, h = _jacobi_scaled(L, left=v)
@@ -909,7 +1134,9 @@ def _perron(M: NDArray) -> tuple[float, NDArray, NDArray]:
 
 
 def _check_follower(M) -> NDArray:
-    A = as_matrix(M, "block", real=True, square=True, error=GraphError)
+    """A dense follower block, checked and :func:`unit_scaled` (its phases do not depend
+    on units: called directly at 1e200 the LMI's eigenvalues did not converge)."""
+    A = unit_scaled(as_matrix(M, "block", real=True, square=True, error=GraphError))
     off = A - np.diag(np.diag(A))
     if (off > 0).any():
         raise GraphError("follower block has a positive off-diagonal entry: not an M-matrix")
@@ -989,7 +1216,8 @@ def essential_phase_bound(M) -> EssentialPhase:
     (:func:`_sparse_perron_bound`).
     """
     if sp.issparse(M) and M.shape[0] > DENSE_LIMIT:
-        return _sparse_perron_bound(M)
+        M = as_matrix(M, "block", real=True, square=True, sparse=True, error=GraphError)
+        return _sparse_perron_bound(unit_scaled(M))
     A = _check_follower(M)
     r = A.shape[0]
     if r == 1:

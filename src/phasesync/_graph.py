@@ -148,7 +148,13 @@ def laplacian_matrix(source, *, sparse: bool | None = None, weight: str = "weigh
     [[0.0, 0.0], [-2.0, 2.0]]
     """
     A = _adjacency(source, weight)
-    L = sp.diags(np.asarray(A.sum(axis=1)).ravel()) - A
+    with np.errstate(over="ignore"):  # refused below, by node
+        deg = np.asarray(A.sum(axis=1)).ravel()
+    over = np.flatnonzero(~np.isfinite(deg))
+    if over.size:
+        raise GraphError(f"node {int(over[0])}: its in-degree (the sum of its incoming "
+                         "weights, L_ii) overflows to infinity")
+    L = sp.diags(deg) - A
     if sparse is None:
         sparse = sp.issparse(source) or is_networkx(source) or A.shape[0] > SPARSE_ABOVE
     return sp.csr_matrix(L) if sparse else L.toarray()
@@ -174,21 +180,29 @@ def validate_laplacian(L, name: str = "L"):
     if sp.issparse(M):  # on the stored entries (no matrices formed: 10^6 nodes, 6 10^6 entries)
         if not M.has_canonical_format:
             M.sum_duplicates()  # M is as_matrix's copy: an entry is the sum of its pieces
+        # a stored 0 is no edge (the graph routines would count it as one)
+        M.eliminate_zeros()
         rows = np.repeat(np.arange(M.shape[0]), np.diff(M.indptr))
         pos = np.flatnonzero((M.data > 0) & (M.indices != rows))
         first = (int(rows[pos[0]]), int(M.indices[pos[0]])) if pos.size else None
-        scale = max(float(np.abs(M.data).max()) if M.nnz else 0.0, 1.0)
     else:
         off = np.argwhere(M - np.diag(np.diag(M)) > 0)
         first = (int(off[0, 0]), int(off[0, 1])) if off.size else None
-        scale = max(float(np.abs(M).max()), 1.0)
     if first is not None:
         i, j = first
         raise GraphError(
             f"{name}[{i},{j}] = {M[i, j]} > 0: off-diagonal entries of a Laplacian must be <= 0"
         )
     rs = np.asarray(M.sum(axis=1)).ravel()
-    bad = np.flatnonzero(np.abs(rs) > _ZERO_ROW_TOL * scale)
+    # each row against its own entries, plus the rounding that entries of the matrix's
+    # scale leave in a diagonal computed from them (8 u k_i max|L|, k_i the row's
+    # entries); not against max(max|L|, 1), which accepted a whole matrix in units
+    # 1e-12 with a row summing to its weights
+    size = np.asarray(abs(M).sum(axis=1)).ravel()
+    k = np.diff(M.indptr) if sp.issparse(M) else np.count_nonzero(M, axis=1)
+    top = float(abs(M).max()) if M.shape[0] else 0.0
+    bad = np.flatnonzero(np.abs(rs) > _ZERO_ROW_TOL * size
+                         + 8 * np.finfo(float).eps * k * top)
     if bad.size:
         raise GraphError(
             f"{name} row {bad[0]} sums to {rs[bad[0]]:.6g}; Laplacian rows must sum to 0"

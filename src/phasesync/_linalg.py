@@ -205,7 +205,11 @@ def unit_scaled(A):
     modulus (exact): the largest entry in ``[1, 2)``; ``A`` itself when it is zero. For
     quantities that do not depend on units (phases, angles) computed at a fixed scale."""
     top = float(abs(A).max())
-    return A * np.ldexp(1.0, -int(exponent(top))) if top > 0 else A
+    if not top > 0:
+        return A
+    k = -int(exponent(top))
+    h = k // 2  # in two factors: 2^k alone overflows for a subnormal top (k > 1023)
+    return (A * np.ldexp(1.0, h)) * np.ldexp(1.0, k - h)
 
 
 def ldexp(A: NDArray, k) -> NDArray:

@@ -115,11 +115,18 @@ class RowBlocks:
     def astype(self, dtype) -> RowBlocks:
         """The same blocks with their values cast (index arrays shared: no transpose or
         slicing again)."""
+        return self._with_values(lambda x: x.astype(dtype), dtype)
+
+    def absolute(self) -> RowBlocks:
+        """The blocks of ``|M|`` (entry by entry; index arrays shared)."""
+        return self._with_values(np.abs, self.dtype)
+
+    def _with_values(self, fn, dtype) -> RowBlocks:
         out = object.__new__(RowBlocks)
         out.shape, out.dtype, out.rows = self.shape, np.dtype(dtype), self.rows
         out._start = self._start
-        out.blocks = [sp.csr_matrix((B.data.astype(dtype), B.indices, B.indptr),
-                                    shape=B.shape) for B in self.blocks]
+        out.blocks = [sp.csr_matrix((fn(B.data), B.indices, B.indptr), shape=B.shape)
+                      for B in self.blocks]
         return out
 
 
