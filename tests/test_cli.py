@@ -592,3 +592,22 @@ def test_design_summary_line_shortens_long_lists(tmp_path, capsys):
     line = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("network"))
     assert line.count("... 15 in all]") == 2
     assert "[1, 1, 1, 1, 1, 1, 1, 1, 1, 1, ... 15 in all]" in line
+
+
+def test_generate_refuses_an_empty_nonlinear_gain(tmp_path, capsys):
+    """``--nonlinear saturation:`` (the gain left out after the colon) was taken as
+    the default gain 0.01 without a word."""
+    assert main(["generate", "5", "--nonlinear", "saturation:", "--out",
+                 str(tmp_path / "s.toml")]) == 2
+    err = capsys.readouterr().err
+    assert "--nonlinear 'saturation:'" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "s.toml").exists()
+
+
+def test_simulate_names_a_method_passed_uncalled():
+    """``controllers_as_applied`` passed without calling it gave 'FIR taps must be a
+    numeric array'."""
+    net = ps.paper_network()
+    d = ps.design(net, search=False, simulate_steps=20)
+    with pytest.raises(ps.errors.ControllerError, match=r"call it: controllers_as_applied\(\)"):
+        ps.simulate(net, d.controllers_as_applied, 10, groups=d.group_index)

@@ -934,3 +934,69 @@ def test_failing_given_clusters_get_advice_that_does_not_go_round():
     assert "the given clusters fail Theorem 3" in d.message
     advice = d.message.splitlines()[-1]
     assert "other `clusters`" in advice and "or give `clusters`" not in advice
+
+
+def test_modes_close_together_get_a_design_not_a_bad_input_error():
+    """Modes 1e-4 rad apart ask for FIR taps 1e4 times the targets, met to 3e-8: the
+    interpolation check (relative to the largest target only) raised SolverError, and
+    the CLI called it bad input. The check is now also relative to the taps' size (the
+    closed loop is certified on the taps as they are); the design is certified."""
+    net = random_network(6, m=2, omegas=(0.0, 3e-4), seed=1)
+    d = design(net, throw=False, search=False, simulate_steps=200)
+    assert d.outcome in (Outcome.CERTIFIED, Outcome.NOT_CERTIFIED)
+    assert d.radius < 1
+    # the controller as interpolated meets its targets to 1e-8 of the taps' size
+    targets = {0.0: np.eye(2), 1e-4: np.array([[1.0, 0.2j], [0.0, 1.0 + 0.1j]])}
+    fir = interpolate_fir([0.0, 1e-4], targets, 3)
+    size = np.abs(fir.taps).sum(axis=0).max()
+    assert size > 1e3  # modes this close make the taps large
+    for w, T in targets.items():
+        assert np.abs(fir.evaluate(np.exp(1j * w)) - T).max() <= 1e-8 * size
+
+
+def test_a_numerical_failure_while_tuning_is_a_failed_design(monkeypatch):
+    """With throw=False a SolverError in the tuning stage returns a FAILED design with
+    the reason (it escaped as an exception, which the CLI reported as bad input)."""
+    import phasesync._design as D
+
+    def broken(*args, **kwargs):
+        raise errors.SolverError("no controller met its target")
+
+    monkeypatch.setattr(D, "tune", broken)
+    d = design(paper_network(), throw=False, search=False, simulate_steps=50)
+    assert d.outcome is Outcome.FAILED and "no controller met its target" in d.message
+    with pytest.raises(errors.SolverError):
+        design(paper_network(), search=False, simulate_steps=50)
+
+
+def test_report_of_an_exempt_root_states_no_false_inequality(tmp_path):
+    """A single-agent root needs no condition: its aligned phase may exceed pi/2 - phi,
+    and the report said '3.141593 < 1.570796'."""
+    spec = tmp_path / "tree.toml"
+    assert main(["generate", "7", "--family", "tree", "--m", "2", "--diversity", "1.8",
+                 "--seed", "6", "--out", str(spec)]) == 0
+    main(["design", str(spec), "--out", str(tmp_path / "o")])
+    text = (tmp_path / "o" / "report.md").read_text()
+    for line in text.splitlines():
+        if "recomputed max |phase(N_i K)|" in line:
+            ph, rest = line.split("= ")[-1].split(" ", 1)
+            if rest.startswith("<"):
+                assert float(ph) < float(rest[2:])
+            elif rest.startswith(">="):
+                assert float(ph) >= float(rest[3:])
+            else:
+                assert rest.startswith("(exempt")
+    assert "(exempt: a single-agent root needs no condition)" in text
+
+
+def test_a_network_without_nonlinear_parts_says_the_simulation():
+    """'no nonlinear parts; the nonlinear simulation did not synchronize' read as a
+    contradiction: without nonlinear parts it is 'the simulation'."""
+    net = random_network(6, m=2, omegas=(0.0, 3e-4), seed=1, nonlinear=None)
+    d = design(net, throw=False, search=False, simulate_steps=50)
+    assert "no nonlinear parts" in d.message
+    assert "nonlinear simulation" not in d.message
+    assert "the simulation did not synchronize" in d.message
+    from phasesync._report import report_markdown
+
+    assert "the simulation did not synchronize" in report_markdown(d, {})

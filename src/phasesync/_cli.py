@@ -149,8 +149,10 @@ def _cmd_generate(args) -> int:
                              "a spec may hold: fewer agents or a smaller --m")
     nonlinear = None
     if args.nonlinear != "none":
-        kind, _, gain = args.nonlinear.partition(":")
+        kind, colon, gain = args.nonlinear.partition(":")
         try:
+            if colon and not gain.strip():
+                raise ValueError("an empty gain")
             nonlinear = (kind, float(gain or 0.01))
         except ValueError as exc:
             raise PhaseSyncError(f"--nonlinear {args.nonlinear!r}: use KIND[:GAIN], e.g. "
@@ -327,8 +329,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--diversity", default="0.3",
                    help="phase spread of the residues per mode (one value or 'a,b') in "
                         "[0, pi): an upper bound of the diversity; from pi/2 on no single "
-                        "aligner aligns the agents (sets for clustering and 4C; sweeps take "
-                        "[0, pi/2))")
+                        "aligner aligns the agents at the complex modes (sets for "
+                        "clustering and 4C; sweeps take [0, pi/2)). At the real modes 1 "
+                        "and -1 the residues are real, their phases come in pairs +-d, and "
+                        "a spread d above pi/2 is a spread pi - d after the aligner -1")
     g.add_argument("--nonlinear", default="saturation:0.01",
                    help="KIND[:GAIN] of every agent's nonlinear part, 'mixed:GAIN', or none")
     g.add_argument("--seed", type=int, default=0)

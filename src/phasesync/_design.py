@@ -192,8 +192,11 @@ def interpolate_fir(omegas, aligners: dict, n_taps: int | None = None) -> FIRCon
     fir = FIRController(C.real)
     # the solve's error is relative to the largest target: aligners of very different
     # sizes across the modes (a residue of condition 1e9 asks for an aligner 1e9 times
-    # another's) meet the small ones to 1e-8 of the largest, not of their own size
-    scale = max(1.0, float(np.abs(T).max()))
+    # another's) meet the small ones to 1e-8 of the largest, not of their own size; and
+    # to the taps' own size, which modes close together make large (1e-4 rad apart: taps
+    # 1e4 times the targets, met to 3e-8); the closed loop is certified on the taps as
+    # they are
+    scale = max(1.0, float(np.abs(T).max()), float(np.abs(C).sum(axis=0).max()))
     for zi, Ti in zip(z, T, strict=True):
         err = float(np.abs(fir.evaluate(zi) - Ti).max())
         if err > 1e-8 * scale:
@@ -1595,12 +1598,22 @@ def _pipeline(network: Network, architecture: str, clusters, tol: float, search:
     t = time.perf_counter()
     baseline = None
     uniform = next((c for c in cond.all if c.architecture == "uniform" and c.holds), None)
-    if chosen.architecture != "uniform" and uniform is not None:
-        logger.info("tuning the uniform design as a baseline")
-        base_choice = select_aligners(network, uniform, "balanced")
-        baseline = tune(network, side, uniform, [base_choice], search=False)
-    logger.info("tuning the controllers and the gain")
-    gain = tune(network, side, chosen, choices, search, baseline)
+    try:
+        if chosen.architecture != "uniform" and uniform is not None:
+            logger.info("tuning the uniform design as a baseline")
+            base_choice = select_aligners(network, uniform, "balanced")
+            baseline = tune(network, side, uniform, [base_choice], search=False)
+        logger.info("tuning the controllers and the gain")
+        gain = tune(network, side, chosen, choices, search, baseline)
+    except SolverError as exc:
+        # the condition holds, but no controller could be built or tuned (a numerical
+        # failure, not bad input): a failed design when throw is False
+        if throw:
+            raise
+        return Design(given, analysis, cond, None, None, None, None, None, Outcome.FAILED,
+                      f"{chosen.architecture}: its condition holds, but the controllers "
+                      f"could not be tuned: {exc}", times, None, seed, scaling, search,
+                      outputs)
     aligners = _choice_of(gain, choices)
     loop_states = side.n * (side.p + (gain.controllers[0].taps.shape[0] - 1) * side.m)
     if search and loop_states <= SMALL_LOOP and not gain.kind.startswith("coarser"):
@@ -1713,11 +1726,12 @@ def _outcome_message(cert: Certificate, sim: SimulationResult) -> str:
         parts.append("small-gain certificate " + ("fails" if sg.holds is False else
                                                   "not established") +
                      (f" ({sg.reason})" if sg.reason else ""))
+    what = "the simulation" if sg is None else "the nonlinear simulation"
     if sim.overflow is not None:
-        parts.append(f"the nonlinear simulation overflowed at step {sim.overflow} (initial "
+        parts.append(f"{what} overflowed at step {sim.overflow} (initial "
                      "states too large for floating point)")
     elif not sim.synchronized:
-        parts.append("the nonlinear simulation did not synchronize within its length")
+        parts.append(f"{what} did not synchronize within its length")
     return "; ".join(parts)
 
 

@@ -198,13 +198,15 @@ def usefulness_warning(d: Design) -> str | None:
         why.append(f"it converges very slowly (r = {d.radius:.7f}, about {d.settling:.3g} steps "
                    "to reduce the disagreement 1000-fold)")
     sim = d.simulation
+    what = ("the nonlinear simulation" if any(a.nonlinear is not None for a in d.network.agents)
+            else "the simulation")
     if sim is not None and sim.overflow is not None:
-        why.append(f"the nonlinear simulation overflowed at step {sim.overflow} (outputs "
+        why.append(f"{what} overflowed at step {sim.overflow} (outputs "
                    "beyond the floating-point range" + (": the loop is unstable)" if unstable
                                                         else ": initial states too large)"))
     elif sim is not None and not sim.synchronized:
         steps = int(sim.steps[-1]) + 1
-        why.append(f"the nonlinear simulation did not synchronize within its {steps} steps"
+        why.append(f"{what} did not synchronize within its {steps} steps"
                    + (f", fewer than the settling time ({d.settling:.0f} steps"
                       + ("; the default length is capped at 20000)" if steps == 20000
                          else ")") if d.settling > steps else ""))
@@ -304,8 +306,11 @@ def report_markdown(d: Design, figures: dict) -> str:
         L.append(f"Allowed phase interval [-{beta:.6f}, {beta:.6f}] (pi/2 - phi_ess).\n")
         for w in net.omegas:
             K = d.aligner_as_applied(w, g)
+            ph = al.max_phase[(w, g)]
+            rel = ("(exempt: a single-agent root needs no condition)" if grp.exempt
+                   else f"< {beta:.6f}" if ph < beta else f">= {beta:.6f}")
             L.append(f"- mode {mode_label(w)}: K = {_mat(K)}; recomputed max |phase(N_i K)| = "
-                     f"{al.max_phase[(w, g)]:.6f} < {beta:.6f}")
+                     f"{ph:.6f} {rel}")
         L.append(f"\nController as applied (eps = {cert.eps:.6g} included), "
                  f"u_i = sum_k C_k z^-k sum_j a_ij (y_j - y_i):\n")
         taps = d.taps_as_applied(g)

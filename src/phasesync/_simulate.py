@@ -131,6 +131,10 @@ def canonical_states(network: Network, seed: int = 0, scale: float = 1.0):
 def _controller_groups(network: Network, controllers, groups):
     """Unique controllers and the index of each agent's controller."""
     n, m = network.n, network.m
+    if callable(controllers) and not _is_one_controller(controllers):
+        name = getattr(controllers, "__name__", type(controllers).__name__)
+        raise ControllerError(f"controllers: got the callable {name!r}, not controllers "
+                              f"(call it: {name}())")
     if isinstance(controllers, dict):
         if groups is None:
             raise ControllerError("a dict of controllers needs `groups` (a label per agent)")
