@@ -774,6 +774,17 @@ def test_follower_phases_called_directly_do_not_depend_on_units():
         essential_phase(ring).value, abs=1e-12)
 
 
+def _decades_ring(n, seed=0):
+    """A directed ring with 2 random chords a node, weights 10^U(-4, 4)."""
+    rng = np.random.default_rng(seed)
+    k = np.arange(n)
+    i, j = rng.integers(0, n, 3 * n), rng.integers(0, n, 3 * n)
+    ok = i != j
+    A = sp.csr_matrix((10 ** rng.uniform(-4, 4, ok.sum() + n),
+                       (np.r_[i[ok], (k + 1) % n], np.r_[j[ok], k])), shape=(n, n))
+    return sp.csr_matrix(sp.diags(np.asarray(A.sum(1)).ravel()) - A)
+
+
 def test_power_null_vector_keeps_every_entry_to_a_relative_accuracy(monkeypatch):
     """Weights over 8 decades: v spans many decades (1e-23 at 60,000 nodes). The step
     pi - 0.9 L^T (pi / d) subtracts and left the small entries without a correct digit
@@ -782,14 +793,7 @@ def test_power_null_vector_keeps_every_entry_to_a_relative_accuracy(monkeypatch)
     solve."""
     monkeypatch.setattr(E, "DENSE_LIMIT", 50)
     monkeypatch.setattr(E, "DIRECT_NULL_LIMIT", 100)
-    rng = np.random.default_rng(0)
-    n = 400
-    k = np.arange(n)
-    i, j = rng.integers(0, n, 3 * n), rng.integers(0, n, 3 * n)
-    ok = i != j
-    A = sp.csr_matrix((10 ** rng.uniform(-4, 4, ok.sum() + n),
-                       (np.r_[i[ok], (k + 1) % n], np.r_[j[ok], k])), shape=(n, n))
-    L = sp.csr_matrix(sp.diags(np.asarray(A.sum(1)).ravel()) - A)
+    L = _decades_ring(400)
     exact = E._gth_null_vector(L.toarray())
     exact /= exact.sum()
     assert exact.min() / exact.max() < 1e-8
@@ -847,14 +851,7 @@ def test_float32_iteration_resumes_in_float64_when_it_stalls(monkeypatch):
     from threadpoolctl import threadpool_limits
 
     monkeypatch.setattr(E, "FLOAT32_ABOVE", 100)
-    rng = np.random.default_rng(0)
-    n = 1500
-    k = np.arange(n)
-    i, j = rng.integers(0, n, 3 * n), rng.integers(0, n, 3 * n)
-    ok = i != j
-    A = sp.csr_matrix((10 ** rng.uniform(-4, 4, ok.sum() + n),
-                       (np.r_[i[ok], (k + 1) % n], np.r_[j[ok], k])), shape=(n, n))
-    L = E.validate_laplacian(sp.csr_matrix(sp.diags(np.asarray(A.sum(1)).ravel()) - A))
+    L = E.validate_laplacian(_decades_ring(1500))
     v, accurate = E._left_null(L)
     assert accurate
     with threadpool_limits(limits=1):

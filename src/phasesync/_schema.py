@@ -331,9 +331,10 @@ class _Edge(Node):
     """``[from, to]`` or ``[from, to, weight]``: integer agent indices, weight >= 0."""
 
     def check(self, x, path):
+        if isinstance(x, list) and len(x) in (2, 3):  # the ends first: integers, not numbers
+            Integer(0, MAX_AGENTS - 1).check(x[0], f"{path}[0]")
+            Integer(0, MAX_AGENTS - 1).check(x[1], f"{path}[1]")
         Array(_NUM, min_len=2, max_len=3).check(x, path)
-        Integer(0, MAX_AGENTS - 1).check(x[0], f"{path}[0]")
-        Integer(0, MAX_AGENTS - 1).check(x[1], f"{path}[1]")
         if len(x) == 3:
             Number(nonnegative=True).check(x[2], f"{path}[2]")
 
