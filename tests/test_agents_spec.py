@@ -260,3 +260,18 @@ def test_a_mode_within_the_tolerance_of_another_is_said_so():
     with pytest.raises(errors.ModeError, match=r"listed twice \(1e-\d+ lies within the "
                        r"tolerance of it\)"):
         PersistentPart.from_residues([(0.0, np.eye(2)), (1e-9, np.eye(2))], name="a")
+
+
+def test_residue_realization_is_eq_2_at_every_kind_of_mode():
+    """The realization assembled in place (modes 1, -1 and a complex pair) is the
+    transfer function of eq. (2) and gives back its residues."""
+    rng = np.random.default_rng(3)
+    N0, Npi = rng.standard_normal((2, 2, 2))
+    Nc = rng.standard_normal((2, 2)) + 1j * rng.standard_normal((2, 2))
+    part = PersistentPart.from_residues({0.0: N0, np.pi: Npi, 1.1: Nc})
+    p = np.exp(1.1j)
+    for z in (0.3 + 0.4j, -2.0, 5j):
+        want = N0 / (z - 1) + Npi / (z + 1) + Nc / (z - p) + Nc.conj() / (z - p.conjugate())
+        np.testing.assert_allclose(part.evaluate(z), want, rtol=1e-12, atol=1e-12)
+    assert part.A.shape == (8, 8) and part.B.shape == (8, 2) and part.C.shape == (2, 8)
+    np.testing.assert_allclose(part.residue(1.1), Nc, atol=1e-12)

@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 
 from . import _tolerances as _tol
@@ -115,21 +114,31 @@ def den_polynomial(d, what: str) -> NDArray:
 
 
 def _realization_from_residues(omegas: NDArray, residues: list[NDArray], m: int):
-    """Minimal real realization of ``sum`` of the eq. (2) terms (each residue rank m)."""
-    blocks_A, blocks_B, blocks_C = [], [], []
-    for w, N in zip(omegas, residues, strict=True):
-        if is_real_mode(w):
-            lam = 1.0 if abs(w) <= MODE_TOL else -1.0
-            blocks_A.append(lam * np.eye(m))
-            blocks_B.append(np.eye(m))
-            blocks_C.append(N.real)
+    """Minimal real realization of ``sum`` of the eq. (2) terms (each residue rank m),
+    assembled in place (``scipy.linalg.block_diag`` of the small blocks took 0.3 ms an
+    agent: 3 s of loading 10^4 agents)."""
+    real = [is_real_mode(w) for w in omegas]
+    n = sum(m if r else 2 * m for r in real)
+    A, B, C = np.zeros((n, n)), np.zeros((n, m)), np.zeros((m, n))
+    eye = np.eye(m)
+    k = 0
+    for w, N, r in zip(omegas, residues, real, strict=True):
+        if r:
+            A[k:k + m, k:k + m] = (1.0 if abs(w) <= MODE_TOL else -1.0) * eye
+            B[k:k + m] = eye
+            C[:, k:k + m] = N.real
+            k += m
         else:
             a, b = np.cos(w), np.sin(w)
-            eye = np.eye(m)
-            blocks_A.append(np.block([[a * eye, -b * eye], [b * eye, a * eye]]))
-            blocks_B.append(np.vstack([eye, np.zeros((m, m))]))
-            blocks_C.append(np.hstack([2 * N.real, -2 * N.imag]))
-    return sla.block_diag(*blocks_A), np.vstack(blocks_B), np.hstack(blocks_C)
+            A[k:k + m, k:k + m] = a * eye
+            A[k:k + m, k + m:k + 2 * m] = -b * eye
+            A[k + m:k + 2 * m, k:k + m] = b * eye
+            A[k + m:k + 2 * m, k + m:k + 2 * m] = a * eye
+            B[k:k + m] = eye
+            C[:, k:k + m] = 2 * N.real
+            C[:, k + m:k + 2 * m] = -2 * N.imag
+            k += 2 * m
+    return A, B, C
 
 
 @dataclass(frozen=True)
