@@ -664,6 +664,7 @@ def test_a_stalled_null_vector_certifies_nothing(monkeypatch):
     terms only)."""
     monkeypatch.setattr(E, "DENSE_LIMIT", 50)
     monkeypatch.setattr(E, "DIRECT_NULL_LIMIT", 100)
+    monkeypatch.setattr(E, "GTH_SPARSE_LIMIT", 50)
     monkeypatch.setattr(E, "NULL_REL", 1e-30)
     L = _weak_link(150, 1e-7)
     v, accurate = E._left_null(L)
@@ -860,3 +861,99 @@ def test_float32_iteration_resumes_in_float64_when_it_stalls(monkeypatch):
     dense = _dense_value(L).value
     assert np.arctan(lo) - 1e-12 <= dense <= np.arctan(up) + 1e-12
     assert np.arctan(up) - np.arctan(lo) <= E.PENCIL_WIDTH
+
+
+def _random_ring(n, decades, seed):
+    """A ring with both directions, each weight 10^U(-decades, decades) (not
+    reversible: v spans many decades)."""
+    rng = np.random.default_rng(seed)
+    W = np.zeros((n, n))
+    for i in range(n):
+        W[(i + 1) % n, i] = 10 ** rng.uniform(-decades, decades)
+        W[i, (i + 1) % n] = 10 ** rng.uniform(-decades, decades)
+    return np.diag(W.sum(1)) - W
+
+
+def _gth_value(L):
+    """Lemma 6 from the GTH null vector, dense and Jacobi-scaled (a reference)."""
+    import scipy.linalg as sla
+
+    v = E._gth_null_vector(L)
+    v /= v.sum()
+    M = v[:, None] * L
+    keep = np.delete(np.arange(L.shape[0]), int(np.argmax(v)))
+    M = M[np.ix_(keep, keep)]
+    s = 1 / np.sqrt(np.diag(M))
+    M = s[:, None] * M * s
+    return float(np.arctan(sla.eigh(-0.5j * (M - M.T), (M + M.T) / 2,
+                                    eigvals_only=True)[-1]))
+
+
+def test_symmetry_shortcuts_judge_entries_against_their_own_size():
+    """A ring with weights over 4 decades (v spans 8e20, phase 0.5719 by mpmath at 60
+    digits) was reported 'symmetric', phase 0: the skew part of V L was measured
+    against its largest entry."""
+    L = _random_ring(100, 2, 3)
+    res = E.essential_phase_root(L)
+    assert res.method == "closed-form"
+    assert res.value == pytest.approx(0.5719298363978698, abs=1e-8)
+    assert res.value == pytest.approx(_gth_value(L), abs=1e-10)
+    # and an undirected graph whose asymmetry sits among its small weights
+    A = np.zeros((4, 4))
+    A[0, 1] = A[1, 0] = 1e8
+    A[1, 2] = A[2, 1] = 1e8
+    A[2, 3], A[3, 2], A[3, 0], A[0, 3] = 1e-8, 2e-8, 1e-8, 3e-8
+    L4 = np.diag(A.sum(1)) - A
+    assert not E._symmetric_entrywise(L4, E.SYMMETRIC_TOL)
+    assert E._symmetric_entrywise(L4 + L4.T, E.SYMMETRIC_TOL)
+
+
+def test_sparse_null_vector_fallbacks_stay_positive_and_accurate():
+    """A 600-node ring whose v spans 1e20: the power iteration does not get there, and
+    the sparse LU fallback (it subtracts) gave 449 negative entries, called accurate
+    (GraphError 'not strongly connected'). Up to GTH_SPARSE_LIMIT nodes the fallback is
+    the GTH elimination; above it the LU's entry-wise residual is checked."""
+    L = _random_ring(600, 1.3, 5)
+    ref = E._gth_null_vector(L)
+    ref /= ref.sum()
+    v = E.left_null_vector(sp.csr_matrix(L))
+    np.testing.assert_allclose(v, ref, rtol=1e-9, atol=0)
+    res = E.essential_phase_root(sp.csr_matrix(L))
+    assert res.unknown or res.lower - 1e-10 <= _gth_value(L) <= res.upper + 1e-10
+    bad = np.abs(ref) * 0 + ref
+    bad[3] = -bad[3]
+    assert E._entrywise_residual(sp.csr_matrix(L), bad) == np.inf
+
+
+def test_laplacian_rows_with_tiny_weights_are_judged_on_their_own():
+    """Rows whose entries lie below u max|L| were accepted with a negative diagonal, or
+    summing to their weights."""
+    from phasesync.errors import GraphError
+
+    with pytest.raises(GraphError, match=r"L\[2,2\] = -1e-17 < 0"):
+        E.validate_laplacian(np.array([[1.0, -1, 0], [-1, 1, 0], [-1e-17, 0, -1e-17]]))
+    with pytest.raises(GraphError, match="row 2 sums to"):
+        E.validate_laplacian(np.array([[2.0, -1, -1], [-1, 2, -1], [-1e-16, -1e-16, 0]]))
+
+
+def test_a_path_whose_null_vector_leaves_the_floating_point_range():
+    """A reversible path with weights over 200 decades: v spans beyond 1e-308. It
+    raised a raw ValueError (NaN from the pencil); now a SolverError that says so (over
+    16 decades it is in range: phase 0, reversible)."""
+    from phasesync.errors import SolverError
+
+    rng = np.random.default_rng(5)
+    n = 60
+    W = np.zeros((n, n))
+    for decades, fits in ((8, True), (100, False)):
+        W = np.zeros((n, n))
+        for i in range(n - 1):
+            W[i + 1, i] = 10 ** rng.uniform(-decades, decades)
+            W[i, i + 1] = 10 ** rng.uniform(-decades, decades)
+        L = np.diag(W.sum(1)) - W
+        if fits:
+            res = E.essential_phase_root(L)
+            assert (res.value, res.method) == (0.0, "reversible (V L symmetric)")
+            continue
+        with pytest.raises(SolverError, match="beyond the floating-point range"):
+            E.essential_phase_root(L)

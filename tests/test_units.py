@@ -55,7 +55,7 @@ def test_unrepresentable_range_refused():
     net = ps.paper_network()
     L = net.laplacian().copy()
     L[1, 0] *= 1e-15          # one weight 1e15 below the others
-    L[1, 1] = -L[1].sum() + L[1, 1]
+    L[1, 1] = -L[1, 0]        # the sum of the row's weights (its only one)
     bad = ps.Network(net.agents, L, name="spread")
     with pytest.raises(ps.errors.PhaseSyncError, match="span") as info:
         unit_scaling(bad)

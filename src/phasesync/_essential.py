@@ -161,7 +161,27 @@ def _gth_null_vector(Ld: NDArray) -> NDArray:
     v[0] = 1.0
     for k in range(1, n):
         v[k] = (v[:k] @ R[:k, k]) / out[k]
+    if not np.all(np.isfinite(v)) or not np.all(v > 0):
+        raise SolverError("left null vector: its entries span beyond the floating-point "
+                          "range (weights over too many decades along a path): rescale "
+                          "the weights")
     return v
+
+
+def _symmetric_entrywise(M, tol: float) -> bool:
+    """``|M_ij - M_ji| <= tol max(|M_ij|, |M_ji|)`` for every entry (dense or sparse;
+    a sparse ``M`` whose rows and columns hold different counts is rejected at once):
+    the test of :func:`_symmetric_within` against the largest entry called a block
+    symmetric whose asymmetry sat among small weights."""
+    if sp.issparse(M):
+        C = sp.csr_matrix(M)
+        if not np.array_equal(np.diff(C.indptr), np.bincount(C.indices, minlength=C.shape[0])):
+            return False
+        D = abs(C - C.T).tocsr()
+        S = abs(C).maximum(abs(C.T)).tocsr()
+        return bool((D - tol * S).max() <= 0)
+    A = np.asarray(M)
+    return bool(np.all(np.abs(A - A.T) <= tol * np.maximum(np.abs(A), np.abs(A.T))))
 
 
 def _dense_null_vector(Ld: NDArray) -> NDArray:
@@ -185,8 +205,22 @@ NULL_REL = 1e-9
 #: direct solve of the grounded system (sparse LU: 0.05 s at 1000 nodes, 4 s at 5000 on
 #: a random digraph, whose factors fill in).
 DIRECT_NULL_LIMIT = 5000
+#: Sparse blocks up to this size whose power iteration does not reach :data:`NULL_REL`
+#: get the dense GTH elimination (relative accuracy entry by entry; 0.6 s at 1000
+#: nodes); above, up to :data:`DIRECT_NULL_LIMIT`, a sparse LU whose entry-wise
+#: residual is checked (it subtracts: a 600-node ring whose v spans 1e20 got 449
+#: negative entries from it).
+GTH_SPARSE_LIMIT = 1500
 #: Steps over which the power iteration's contraction ``rho`` is measured.
 RHO_WINDOW = 10
+
+
+def _entrywise_residual(L: sp.csr_matrix, v: NDArray) -> float:
+    """``max_i |L^T v|_i / (|L|^T |v|)_i``: the relative backward error of ``v`` entry
+    by entry (``inf`` for a non-positive or non-finite ``v``)."""
+    if not (np.all(np.isfinite(v)) and np.all(v > 0)):
+        return np.inf
+    return float((np.abs(L.T @ v) / (abs(L).T @ v)).max())
 
 
 def _direct_null_vector(L: sp.csr_matrix, ground: int) -> NDArray:
@@ -326,16 +360,22 @@ def _reversible_null_vector(L) -> NDArray | None:
     else:
         return None
     logv = step - step.max()
-    if logv.min() < -700:  # exp underflows: left to the iterations
-        return None
-    v = np.exp(logv)
-    M = sp.csr_matrix(W.multiply(v[:, None]))
-    M.sort_indices()
+    # detailed balance on every edge, in logarithms (no underflow): log(v_i W_ij) =
+    # log(v_j W_ji) to the rounding of the tree's products and of the logarithms
+    rows = np.repeat(np.arange(n), np.diff(W.indptr))
+    M = sp.csr_matrix((np.log(W.data) + logv[rows], W.indices, W.indptr), shape=W.shape)
     MT = sp.csr_matrix(M.T)
     MT.sort_indices()
-    tol = 4 * np.finfo(float).eps * (2 * int(depth.max()) + 2) + 1e-15
-    if not np.all(np.abs(M.data - MT.data) <= tol * np.maximum(M.data, MT.data)):
+    u = np.finfo(float).eps
+    tol = 4 * u * (2 * int(depth.max()) + 2) + 4 * u * float(np.abs(M.data).max()) + 1e-15
+    if not np.all(np.abs(M.data - MT.data) <= tol):
         return None
+    if logv.min() < -700:
+        raise SolverError("a reversible block (phase 0) whose left null vector spans "
+                          f"1e{logv.min() / np.log(10):.0f}, beyond the floating-point "
+                          "range (weights over too many decades along a path): rescale "
+                          "the weights")
+    v = np.exp(logv)
     return v / v.sum()
 
 
@@ -390,8 +430,11 @@ def _left_null(L, tol: float = 1e-14, max_iter: int = 100000) -> tuple[NDArray, 
         small = n <= DIRECT_NULL_LIMIT
         v, status = _power_null_vector(L, tol, min(max_iter, 20 * n + 2000) if small
                                        else max_iter)
-        if status != "accurate" and small:
-            v, status = _direct_null_vector(L, int(np.argmax(v))), "accurate"
+        if status != "accurate" and n <= GTH_SPARSE_LIMIT:
+            v, status = _gth_null_vector(L.toarray()), "accurate"
+        elif status != "accurate" and small:
+            v = _direct_null_vector(L, int(np.argmax(v)))
+            status = "accurate" if _entrywise_residual(L, v) <= NULL_REL / n else "stalled"
         if status == "failed":
             raise SolverError("left null vector: the power iteration did not converge "
                               f"in {max_iter} steps (a slowly mixing graph)")
@@ -1068,7 +1111,7 @@ def essential_phase_root(L) -> EssentialPhase:
     r = L.shape[0]
     if r == 1:
         return EssentialPhase(0.0, 0.0, 0.0, np.ones(1), "single-leader")
-    if _symmetric_within(L, SYMMETRIC_TOL):
+    if _symmetric_entrywise(L, SYMMETRIC_TOL):
         # a symmetric (undirected) block: v is uniform exactly and V L symmetric, phase 0
         # (no null vector computed, whose iteration error would show as a skew part)
         _check_strongly_connected(L)
@@ -1101,7 +1144,11 @@ def essential_phase_root(L) -> EssentialPhase:
     M = Md[np.ix_(keep, keep)]
     Hm = ((M + M.T) / 2)
     Km = ((M - M.T) / 2)
-    if abs(Km).max() <= SYMMETRIC_TOL * abs(M).max():
+    # against the diagonals (Jacobi-scaled), not the largest entry: where v spans many
+    # decades the skew part is small beside the largest entries and decisive beside
+    # its own (a ring with weights over 4 decades, phase 0.572, passed as symmetric)
+    sc = 1.0 / np.sqrt(np.diag(M))
+    if np.abs(Km * sc[:, None] * sc[None, :]).max() <= SYMMETRIC_TOL:
         return EssentialPhase(0.0, 0.0, 0.0, d0, "symmetric")
     lam = _max_pencil_dense(Hm, Km)
     val = float(np.arctan(max(lam, 0.0)))

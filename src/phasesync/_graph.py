@@ -193,16 +193,19 @@ def validate_laplacian(L, name: str = "L"):
         raise GraphError(
             f"{name}[{i},{j}] = {M[i, j]} > 0: off-diagonal entries of a Laplacian must be <= 0"
         )
+    diag = M.diagonal()
+    neg = np.flatnonzero(diag < 0)
+    if neg.size:
+        i = int(neg[0])
+        raise GraphError(f"{name}[{i},{i}] = {diag[i]:.6g} < 0: the diagonal of a Laplacian "
+                         "is the sum of the row's weights")
     rs = np.asarray(M.sum(axis=1)).ravel()
-    # each row against its own entries, plus the rounding that entries of the matrix's
-    # scale leave in a diagonal computed from them (8 u k_i max|L|, k_i the row's
-    # entries); not against max(max|L|, 1), which accepted a whole matrix in units
-    # 1e-12 with a row summing to its weights
+    # each row against its own entries (its diagonal is the sum of its own weights);
+    # not against max(max|L|, 1), which accepted a whole matrix in units 1e-12 with a
+    # row summing to its weights, nor against the matrix's scale (rows of weights 1e-17
+    # beside 1 were accepted with a negative diagonal)
     size = np.asarray(abs(M).sum(axis=1)).ravel()
-    k = np.diff(M.indptr) if sp.issparse(M) else np.count_nonzero(M, axis=1)
-    top = float(abs(M).max()) if M.shape[0] else 0.0
-    bad = np.flatnonzero(np.abs(rs) > _ZERO_ROW_TOL * size
-                         + 8 * np.finfo(float).eps * k * top)
+    bad = np.flatnonzero(np.abs(rs) > _ZERO_ROW_TOL * size)
     if bad.size:
         raise GraphError(
             f"{name} row {bad[0]} sums to {rs[bad[0]]:.6g}; Laplacian rows must sum to 0"
