@@ -168,6 +168,30 @@ def _gth_null_vector(Ld: NDArray) -> NDArray:
     return v
 
 
+def _rows_match_columns(C: sp.csr_matrix) -> bool:
+    """Every row of ``C`` holds as many stored entries as its column (necessary for a
+    symmetric pattern; ``O(nnz)``, no transpose)."""
+    return bool(np.array_equal(np.diff(C.indptr),
+                               np.bincount(C.indices, minlength=C.shape[0])))
+
+
+def _root_sums(root: int, child: NDArray, par: NDArray, *values: NDArray):
+    """Sums of ``values`` (per node, the root's 0) along each node's path to ``root`` in
+    the tree ``par[k] -> child[k]``, by pointer jumping (``log2(depth)`` passes): ``up[v]``
+    is an ancestor of ``v`` and each sum covers the nodes from ``v`` up to it, until every
+    ``up[v]`` is the root. ``None`` if that takes more than 64 passes (not a tree)."""
+    up = np.arange(values[0].size)
+    up[child] = par
+    out = [np.array(x) for x in values]
+    for _ in range(64):
+        if np.all(up == root):
+            return out
+        for x in out:
+            x += x[up]
+        up = up[up]
+    return None
+
+
 def _symmetric_entrywise(M, tol: float) -> bool:
     """``|M_ij - M_ji| <= tol max(|M_ij|, |M_ji|)`` for every entry (dense or sparse;
     a sparse ``M`` whose rows and columns hold different counts is rejected at once):
@@ -175,7 +199,7 @@ def _symmetric_entrywise(M, tol: float) -> bool:
     symmetric whose asymmetry sat among small weights."""
     if sp.issparse(M):
         C = sp.csr_matrix(M)
-        if not np.array_equal(np.diff(C.indptr), np.bincount(C.indices, minlength=C.shape[0])):
+        if not _rows_match_columns(C):
             return False
         D = abs(C - C.T).tocsr()
         S = abs(C).maximum(abs(C.T)).tocsr()
@@ -202,8 +226,8 @@ def _dense_null_vector(Ld: NDArray) -> NDArray:
 #: moved by 1e-11 -- the bracket then excluded the true phase.
 NULL_REL = 1e-9
 #: Blocks up to this size whose power iteration does not reach :data:`NULL_REL` get a
-#: direct solve of the grounded system (sparse LU: 0.05 s at 1000 nodes, 4 s at 5000 on
-#: a random digraph, whose factors fill in).
+#: solve of the grounded system (above :data:`GTH_SPARSE_LIMIT` a sparse LU: 4 s at 5000
+#: nodes on a random digraph, whose factors fill in; 247 s at 20000).
 DIRECT_NULL_LIMIT = 5000
 #: Sparse blocks up to this size whose power iteration does not reach :data:`NULL_REL`
 #: get the dense GTH elimination (relative accuracy entry by entry; 0.6 s at 1000
@@ -326,7 +350,7 @@ def _reversible_null_vector(L) -> NDArray | None:
     """
     C = sp.csr_matrix(L)
     n = C.shape[0]
-    if not np.array_equal(np.diff(C.indptr), np.bincount(C.indices, minlength=n)):
+    if not _rows_match_columns(C):
         return None  # rows and columns of different lengths: not pattern-symmetric
     W = sp.csr_matrix(C, dtype=float, copy=True)
     W.setdiag(0.0)
@@ -347,19 +371,13 @@ def _reversible_null_vector(L) -> NDArray | None:
     step = np.zeros(n)
     step[child] = (np.log(np.asarray(W[par, child]).ravel())
                    - np.log(np.asarray(W[child, par]).ravel()))
-    up = np.arange(n)
-    up[child] = par
-    depth = np.zeros(n, np.int64)
-    depth[child] = 1
-    for _ in range(64):
-        if np.all(up == 0):
-            break
-        step += step[up] * (up != 0)
-        depth += depth[up] * (up != 0)
-        up = up[up]
-    else:
+    level = np.zeros(n, np.int64)
+    level[child] = 1
+    sums = _root_sums(0, child, par, step, level)
+    if sums is None:
         return None
-    logv = step - step.max()
+    logv, depth = sums
+    logv = logv - logv.max()
     # detailed balance on every edge, in logarithms (no underflow): log(v_i W_ij) =
     # log(v_j W_ji) to the rounding of the tree's products and of the logarithms
     rows = np.repeat(np.arange(n), np.diff(W.indptr))
@@ -386,16 +404,17 @@ def left_null_vector(L, tol: float = 1e-14, max_iter: int = 100000) -> NDArray:
     Dense: the Grassmann-Taksar-Heyman elimination (:func:`_gth_null_vector`, relative
     accuracy entry by entry). For sparse ``L = D - A``: ``v^T L = 0`` iff ``pi = D v``
     is the stationary distribution of the random walk ``P = D^{-1} A``, found by power
-    iteration on the slightly lazy walk ``(I + 9 P)/10``, written
-    ``pi <- pi - 0.9 L^T (pi / d)`` (one product with the CSC view ``L^T`` per step, no
-    matrix formed). The laziness only breaks periodicity: the spectrum of ``P`` fills a
-    disc, where no polynomial acceleration beats the power method (GMRES / BiCGSTAB on
-    the singular system broke down or were slower), and the half-lazy walk used before
-    converged ~2x slower (164 steps vs 86 at ``10^6`` nodes). It runs until the error
-    estimated from its contraction is below :data:`NULL_REL` of the smallest entry; a
-    slowly mixing block (a weak link, a long path) of up to :data:`DIRECT_NULL_LIMIT`
-    nodes that does not get there is solved directly (:func:`_direct_null_vector`). The
-    residual ``||L^T v|| / ||v||`` is checked.
+    iteration on the slightly lazy walk ``(I + 9 P)/10``, written ``pi <- 0.1 pi + 0.9
+    A^T (pi / d)`` (one product with the weights' transpose per step, positive terms
+    only: :func:`_power_null_vector`). The laziness only breaks periodicity: the
+    spectrum of ``P`` fills a disc, where no polynomial acceleration beats the power
+    method (GMRES / BiCGSTAB on the singular system broke down or were slower), and the
+    half-lazy walk used before converged ~2x slower (164 steps vs 86 at ``10^6`` nodes).
+    It runs until the error estimated from its contraction is below :data:`NULL_REL` of
+    every entry; a slowly mixing block that does not get there gets the GTH elimination
+    up to :data:`GTH_SPARSE_LIMIT` nodes, a sparse LU whose entry-wise residual is
+    checked up to :data:`DIRECT_NULL_LIMIT` (:func:`_direct_null_vector`). The residual
+    ``||L^T v|| / ||v||`` is checked.
 
     Raises
     ------
@@ -514,10 +533,10 @@ class _PencilOps:
         A, AT = self.mats
 
         def work(a: int, c: int) -> None:
-            Yt = Y[a:c].T
+            Yt, T = Y[a:c].T, np.empty((Xt.shape[0], c - a), dtype=self.dtype)
             times_rows(A.at(a), Xt, Yt)
-            for k, x in enumerate(Xt):
-                Yt[k] += AT.at(a) @ x
+            times_rows(AT.at(a), Xt, T)
+            Yt += T
             Y[a:c] *= 0.5
 
         on_cuts(work, self.n, cuts=A.rows)
@@ -747,20 +766,13 @@ class _FlowBound:
         par = pred[child].astype(np.int64)
         w = -u[par] * np.asarray(Ms[par, child]).ravel() * u[child] / 2
         self.ok = bool(np.all(w > 0))
-        # depth by pointer jumping (log2(depth) passes): up[v] is an ancestor of v and
-        # depth[v] its distance from v, until every up[v] is the root (then the depth)
-        up = np.arange(n)
-        up[child] = par
-        depth = np.ones(n, np.int64)
-        depth[root] = 0
-        for _ in range(64):
-            if np.all(up == root):
-                break
-            depth += depth[up]
-            up = up[up]
-        else:  # not a tree (cannot happen for a BFS tree; never loop on it)
+        level = np.ones(n, np.int64)
+        level[root] = 0
+        sums = _root_sums(root, child, par, level)
+        if sums is None:  # not a tree (cannot happen for a BFS tree; never loop on it)
             self.ok = False
             return
+        depth = sums[0]
         if depth.max() >= self.MAX_DEPTH:  # the flow is summed level by level below
             self.ok = False
             return
