@@ -49,8 +49,10 @@ def test_symmetric_after_scaling_is_zero():
     S = np.array([[2.0, -1, -1], [-1, 2, -1], [-1, -1, 2]])
     V = np.diag([1.0, 2.0, 4.0])
     Ld = np.linalg.inv(V) @ S
-    assert essential_phase(Ld).value == 0.0
-    assert essential_phase(Ld).method == "reversible (V L symmetric)"
+    e = essential_phase(Ld)
+    # detailed balance holds to rounding, not exactly: [0, the skew part's bound]
+    assert e.lower == 0.0 and 0.0 <= e.value == e.upper <= 1e-12
+    assert e.method == "reversible (V L symmetric)" and not e.unknown
 
 
 def test_directed_cycle_closed_form():
@@ -230,7 +232,7 @@ def test_follower_clarabel_oracle():
 
 def test_sparse_root_bracket_contains_the_dense_value():
     """LOBPCG's Ritz value is a lower end and Ritz + residual bound an upper end: the
-    exact dense closed form lies between them (it once sat 2e-7 below a claimed lower)."""
+    dense bracket meets it (the dense value once sat 2e-7 below a claimed lower)."""
     import scipy.sparse as sp
 
     import phasesync as ps
@@ -242,6 +244,6 @@ def test_sparse_root_bracket_contains_the_dense_value():
                                                  n=n), sparse=True)
     sparse = essential_phase_root(sp.csr_matrix(L))
     dense = essential_phase_root(L.toarray())
-    assert dense.lower == dense.upper
-    assert sparse.lower - 1e-12 <= dense.value <= sparse.upper + 1e-12
+    assert 0 < dense.upper - dense.lower <= 1e-7 and not dense.unknown
+    assert sparse.lower <= dense.upper and dense.lower <= sparse.upper
     assert sparse.upper - sparse.lower <= 1e-6 and not sparse.unknown

@@ -822,7 +822,8 @@ def test_reversible_blocks_have_phase_zero_exactly():
     res = E.essential_phase_root(star)
     assert (res.lower, res.upper, res.unknown) == (0.0, 0.0, False)
     assert res.method.startswith("reversible")
-    v = E._reversible_null_vector(star)
+    v, tol = E._reversible_null_vector(star)
+    assert tol == 0.0  # a tree: exactly reversible
     assert np.abs(star.T @ v).max() <= 1e-12 * np.abs(v).max() * 10
     # undirected graph, weights c_ij s_i (v = 1 / s): reversible
     m = 800
@@ -833,7 +834,10 @@ def test_reversible_blocks_have_phase_zero_exactly():
     s = rng.uniform(0.5, 2.0, m)
     Aw = sp.csr_matrix(sp.diags(s) @ C)
     Lw = sp.csr_matrix(sp.diags(np.asarray(Aw.sum(1)).ravel()) - Aw)
-    assert E.essential_phase_root(Lw).method.startswith("reversible")
+    res = E.essential_phase_root(Lw)
+    assert res.method.startswith("reversible") and res.lower == 0.0
+    # balanced to the rounding of the tree's products only: a bracket [0, tiny]
+    assert 0.0 < res.upper <= E.PENCIL_WIDTH and not res.unknown
     # the same pattern, one weight changed: not reversible
     Aw = Aw.tolil()
     i, j = Aw.nonzero()[0][0], Aw.nonzero()[1][0]
@@ -895,9 +899,13 @@ def test_symmetry_shortcuts_judge_entries_against_their_own_size():
     against its largest entry."""
     L = _random_ring(100, 2, 3)
     res = E.essential_phase_root(L)
-    assert res.method == "closed-form"
-    assert res.value == pytest.approx(0.5719298363978698, abs=1e-8)
-    assert res.value == pytest.approx(_gth_value(L), abs=1e-10)
+    assert res.method == "closed-form (dense bracket)"
+    # mpmath's value inside a proven bracket: v spans 8e20, and the rounding of v moves
+    # the pencil by up to psi sqrt(2 / nu) (nu = 2.5e-9 here), so the bracket is a few
+    # 1e-6 wide, flagged wider than the tolerance
+    assert res.lower <= 0.5719298363978698 <= res.upper
+    assert res.upper - res.lower <= 1e-5
+    assert res.lower - 1e-12 <= _gth_value(L) <= res.upper + 1e-12
     # and an undirected graph whose asymmetry sits among its small weights
     A = np.zeros((4, 4))
     A[0, 1] = A[1, 0] = 1e8

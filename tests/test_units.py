@@ -216,7 +216,7 @@ def test_graph_analysis_in_other_units(k):
     ref = ps.analyze_graph(L)
     got = ps.analyze_graph(L * k)
     assert [e.method for e in got.essential] == [e.method for e in ref.essential] == [
-        "closed-form", "lmi", "lmi"]
+        "closed-form (dense bracket)", "lmi", "lmi"]
     np.testing.assert_allclose([e.value for e in got.essential],
                                [e.value for e in ref.essential], rtol=0, atol=1e-7)
     from phasesync._essential import eigen_angle

@@ -8,7 +8,8 @@ the essential phase is a quasi-convex problem in ``P = D^2``.
   the left null vector, ``phi_ess(L) = phi_max(V^{1/2} L V^{-1/2})`` which is congruent
   to the balanced Laplacian ``V L``. Its Hermitian and skew parts both annihilate
   ``1``, so the phase is ``arctan`` of the largest eigenvalue of the pencil
-  ``(Im VL, Re VL)`` on ``1^perp``: dense blocks delete one index (exact); large sparse
+  ``(Im VL, Re VL)`` on ``1^perp``: dense blocks get a proven bracket that carries the
+  rounding of ``v`` and of the pencil (:mod:`phasesync._root_bracket`); large sparse
   blocks run LOBPCG with iterates kept in ``1^perp`` (no factorization).
 * Follower blocks (nonsingular irreducible M-matrices, Lemma 9): the Perron-vector
   bound with ``D_j = diag(sqrt(x/y))`` and the exact infimum by the compiled sector
@@ -31,6 +32,7 @@ from ._linalg import eigvals, unit_scaled
 from ._operators import ScalingOperator
 from ._outcome import Outcome
 from ._phase import phase_interval
+from ._root_bracket import dense_root_bracket
 from ._sector import minimize_sector, worst_phase
 from ._threads import (
     RowBlocks,
@@ -44,6 +46,7 @@ from ._threads import (
     summed_on_pieces,
     times_rows,
 )
+from ._trees import LevelTree, root_sums
 from ._validate import as_matrix
 from .errors import GraphError, SolverError
 
@@ -69,13 +72,17 @@ class EssentialPhase:
     value : float
         The reported essential phase (the certified upper end where a bracket).
     lower, upper : float
-        Certified bracket; equal for the closed forms.
+        Certified bracket (equal only where the value is exact: a symmetric block, a
+        tree, a single leader).
     scaling : (r,) ndarray
         Diagonal ``d`` of a ``D`` attaining ``upper`` (``phi_max(D^{-1} L D)``).
     method : str
-        ``"single-leader"``, ``"closed-form"`` (Lemma 6), ``"symmetric"`` (undirected),
-        ``"reversible (V L symmetric)"`` (detailed balance: trees, stars, undirected
-        graphs with node-dependent weights), ``"scalar"``, ``"lmi"``,
+        ``"single-leader"``, ``"closed-form (dense bracket)"`` (Lemma 6 with its
+        rounding, :mod:`phasesync._root_bracket`), ``"closed-form (sparse pencil
+        bracket)"``, ``"symmetric"`` (undirected: exactly 0), ``"symmetric (V L, to
+        rounding)"``, ``"reversible (V L symmetric)"`` (detailed balance: exactly 0 for
+        trees; stars and undirected graphs with node-dependent weights get ``[0, a
+        bound of the asymmetry accepted]``), ``"scalar"``, ``"lmi"``,
         ``"perron-bound"``, or ``"not computed: ..."`` (the sparse null vector did not
         reach its accuracy; ``[0, pi/2]``, flagged).
     bound : float or None
@@ -173,23 +180,6 @@ def _rows_match_columns(C: sp.csr_matrix) -> bool:
     symmetric pattern; ``O(nnz)``, no transpose)."""
     return bool(np.array_equal(np.diff(C.indptr),
                                np.bincount(C.indices, minlength=C.shape[0])))
-
-
-def _root_sums(root: int, child: NDArray, par: NDArray, *values: NDArray):
-    """Sums of ``values`` (per node, the root's 0) along each node's path to ``root`` in
-    the tree ``par[k] -> child[k]``, by pointer jumping (``log2(depth)`` passes): ``up[v]``
-    is an ancestor of ``v`` and each sum covers the nodes from ``v`` up to it, until every
-    ``up[v]`` is the root. ``None`` if that takes more than 64 passes (not a tree)."""
-    up = np.arange(values[0].size)
-    up[child] = par
-    out = [np.array(x) for x in values]
-    for _ in range(64):
-        if np.all(up == root):
-            return out
-        for x in out:
-            x += x[up]
-        up = up[up]
-    return None
 
 
 def _symmetric_entrywise(M, tol: float) -> bool:
@@ -335,9 +325,11 @@ def _power_null_vector(L: sp.csr_matrix, tol: float, max_iter: int) -> tuple[NDA
     return pi * dinv, "stalled" if reached else "failed"
 
 
-def _reversible_null_vector(L) -> NDArray | None:
-    """``v`` (``sum v = 1``) when the block is reversible -- ``V L`` symmetric, phase
-    0 -- else ``None``; ``O(nnz)``, no iteration.
+def _reversible_null_vector(L) -> tuple[NDArray, float] | None:
+    """``(v, tol)`` (``sum v = 1``) when the block is reversible -- ``V L`` symmetric,
+    phase 0 -- to within ``tol`` (``|log(v_i L_ij) - log(v_j L_ji)| <= tol`` on every
+    edge; ``tol = 0`` for a tree, which is reversible exactly), else ``None``;
+    ``O(nnz)``, no iteration.
 
     A reversible block has a symmetric pattern, and detailed balance ``v_i L_ij = v_j
     L_ji`` along a BFS spanning tree then gives ``v`` as products of weight ratios
@@ -373,7 +365,7 @@ def _reversible_null_vector(L) -> NDArray | None:
                    - np.log(np.asarray(W[child, par]).ravel()))
     level = np.zeros(n, np.int64)
     level[child] = 1
-    sums = _root_sums(0, child, par, step, level)
+    sums = root_sums(0, child, par, step, level)
     if sums is None:
         return None
     logv, depth = sums
@@ -394,7 +386,8 @@ def _reversible_null_vector(L) -> NDArray | None:
                           "range (weights over too many decades along a path): rescale "
                           "the weights")
     v = np.exp(logv)
-    return v / v.sum()
+    # a tree (n - 1 edges each way) has no cycle to balance: reversible exactly
+    return v / v.sum(), (0.0 if W.nnz == 2 * (n - 1) else float(tol))
 
 
 def left_null_vector(L, tol: float = 1e-14, max_iter: int = 100000) -> NDArray:
@@ -766,20 +759,14 @@ class _FlowBound:
         par = pred[child].astype(np.int64)
         w = -u[par] * np.asarray(Ms[par, child]).ravel() * u[child] / 2
         self.ok = bool(np.all(w > 0))
-        level = np.ones(n, np.int64)
-        level[root] = 0
-        sums = _root_sums(root, child, par, level)
-        if sums is None:  # not a tree (cannot happen for a BFS tree; never loop on it)
+        tree = LevelTree(root, child, par, n)
+        if not tree.ok:  # not a tree (cannot happen for a BFS tree; never loop on it)
             self.ok = False
             return
-        depth = sums[0]
-        if depth.max() >= self.MAX_DEPTH:  # the flow is summed level by level below
-            self.ok = False
-            return
-        # children grouped by depth, deepest first
-        srt = np.argsort(-depth[child], kind="stable")
-        self.child, self.par, self.w = child[srt], par[srt], w[srt]
-        self.cuts = np.flatnonzero(np.diff(depth[self.child])) + 1
+        # the flows are summed level by level: a deeper tree gives no energy bounds (they
+        # are called at every certification), only the one resistance trace
+        self.shallow = bool(tree.depth.max() < self.MAX_DEPTH)
+        self.tree, self.child, self.w = tree, tree.child, w[tree.order]
         self.root = root
 
     def energy_with(self, x: NDArray, Nx: NDArray, r: NDArray, u: NDArray) -> float:
@@ -796,22 +783,17 @@ class _FlowBound:
         lambda_2(G)``, as ``G >= L_T`` (the tree's edges are edges of ``G``)."""
         if not self.ok:
             return np.inf
-        size = np.ones(self.n)
-        for lo, hi in zip(np.r_[0, self.cuts], np.r_[self.cuts, self.child.size], strict=True):
-            np.add.at(size, self.par[lo:hi], size[self.child[lo:hi]])
-        sc = size[self.child]
+        sc = self.tree.subtree_sums(np.ones(self.n))[self.child]
         return float(np.sum(sc * (self.n - sc) / self.w) / self.n)
 
     def energy(self, b: NDArray) -> float:
         """Energy of the tree flow with divergence ``b`` (real): ``>= b^T G^+ b``."""
-        if not self.ok:
+        if not (self.ok and self.shallow):
             return np.inf
         s = np.array(b, dtype=np.float64)
         if self.ground is None:
             s -= s.mean()  # the rounding of sum b = 0
-        for lo, hi in zip(np.r_[0, self.cuts], np.r_[self.cuts, self.child.size], strict=True):
-            c = self.child[lo:hi]
-            np.add.at(s, self.par[lo:hi], s[c])
+        s = self.tree.subtree_sums(s)
         e = float(np.sum(s[self.child] ** 2 / self.w))
         if self.ground is not None:
             g = self.ground[self.root]
@@ -1011,10 +993,33 @@ def _root_pencil(Ms: sp.csr_matrix, h: NDArray, *, width: float = PENCIL_WIDTH,
         # places *an* eigenvalue near the Ritz value, not the largest. A global bound
         # instead: for x orthogonal to the kernel, |x* S x| <= ||K~||_1 ||x||^2 (K~ skew)
         # and x* N x >= ||x||^2 / (max u^2 tr(L_T^+)) (N = U^-1 G U^-1, G >= L_T)
-        k1 = float(abs(Ms - Ms.T).sum(axis=0).max()) / 2
-        up = k1 * float(np.max(u)) ** 2 * flow.resistance_trace()
+        up = _skew_bound(Ms, h, 0.0, flow)
         info["global_bound"] = up
     return lo, max(lo, up), info
+
+
+def _skew_bound(Ms: sp.csr_matrix, h: NDArray, slack: float,
+                flow: _FlowBound | None = None) -> float:
+    """A global upper bound of ``lambda_max`` of the pencil of a balanced ``Ms`` (as
+    :func:`_jacobi_scaled` returns it): for ``x`` orthogonal to the kernel, ``|x^* S x|
+    <= ||K~||_1 ||x||^2`` (``K~`` skew) and ``x^* N x >= ||x||^2 / (max u^2
+    tr(L_T^+))`` (``N = U^-1 G U^-1``, ``G >= L_T``, :class:`_FlowBound`). ``slack``
+    widens ``K~`` by a relative amount of ``|Ms|`` (an asymmetry accepted as rounding).
+    ``O(nnz)``."""
+    u = np.sqrt(h)
+    if flow is None:
+        flow = _FlowBound(Ms, u, None)
+    k1 = float(abs(Ms - Ms.T).sum(axis=0).max()) / 2
+    if slack:
+        k1 += slack * float(abs(Ms).sum(axis=0).max())
+    return k1 * float(np.max(u)) ** 2 * flow.resistance_trace() * (1 + 1e-12)
+
+
+def _phase_above(lam: float) -> float:
+    """``arctan(lam)`` rounded up (``pi / 2`` for ``inf`` or NaN)."""
+    if not np.isfinite(lam):
+        return float(np.pi / 2)
+    return float(min(np.nextafter(np.arctan(max(lam, 0.0)), np.inf), np.pi / 2))
 
 
 def _definite_u(Ms: sp.csr_matrix, op64: _PencilOps) -> tuple[NDArray, NDArray] | None:
@@ -1106,8 +1111,12 @@ def essential_phase_root(L) -> EssentialPhase:
     Parameters
     ----------
     L : (r, r) array_like or sparse
-        Laplacian of a strongly connected digraph (a root block ``L_11``). ``V L`` counts
-        as symmetric (phase 0) only up to rounding (:data:`SYMMETRIC_TOL`).
+        Laplacian of a strongly connected digraph (a root block ``L_11``). Phase 0
+        exactly for a symmetric ``L`` and for a tree; a block balanced only to rounding
+        (reversible to the tree's tolerance, or a sparse ``V L`` within
+        :data:`SYMMETRIC_TOL`) gets ``[0, a global bound]``; dense blocks a proven
+        bracket (:func:`phasesync._root_bracket.dense_root_bracket`), sparse ones above
+        :data:`DENSE_LIMIT` nodes the LOBPCG bracket of :func:`_root_pencil`.
 
     Returns
     -------
@@ -1123,14 +1132,22 @@ def essential_phase_root(L) -> EssentialPhase:
     r = L.shape[0]
     if r == 1:
         return EssentialPhase(0.0, 0.0, 0.0, np.ones(1), "single-leader")
-    if _symmetric_entrywise(L, SYMMETRIC_TOL):
+    if _symmetric_entrywise(L, 0.0):
         # a symmetric (undirected) block: v is uniform exactly and V L symmetric, phase 0
         # (no null vector computed, whose iteration error would show as a skew part)
         _check_strongly_connected(L)
         return EssentialPhase(0.0, 0.0, 0.0, np.full(r, np.sqrt(r)), "symmetric")
-    v = _reversible_null_vector(L)
-    if v is not None:
-        return EssentialPhase(0.0, 0.0, 0.0, 1 / np.sqrt(v), "reversible (V L symmetric)")
+    rev = _reversible_null_vector(L)
+    if rev is not None:
+        # balanced to within tol, not exactly (one edge of a 2000-node ring moved by
+        # 1 + 1e-13, true phase 1.6e-14, passes): [0, the skew part's bound]
+        v, tol = rev
+        if tol == 0.0:
+            return EssentialPhase(0.0, 0.0, 0.0, 1 / np.sqrt(v), "reversible (V L symmetric)")
+        Ms, h = _jacobi_scaled(L, left=v)
+        up = _phase_above(_skew_bound(Ms, h, 2 * float(np.expm1(tol))))
+        return EssentialPhase(up, 0.0, up, 1 / np.sqrt(v), "reversible (V L symmetric)",
+                              unknown=up > PENCIL_WIDTH)
     v, accurate = _left_null(L)
     d0 = 1 / np.sqrt(v)
     if not accurate:  # the pencil of a v this far off would certify nothing
@@ -1142,29 +1159,23 @@ def essential_phase_root(L) -> EssentialPhase:
         # M = V L Jacobi-scaled entry by entry (symmetric iff V L is; no matrix products)
         Ms, h = _jacobi_scaled(L, left=v)
         if _symmetric_within(Ms, 2 * SYMMETRIC_TOL):
-            return EssentialPhase(0.0, 0.0, 0.0, d0, "symmetric")
+            up = _phase_above(_skew_bound(Ms, h, 0.0))
+            return EssentialPhase(up, 0.0, up, d0, "symmetric (V L, to rounding)",
+                                  unknown=up > PENCIL_WIDTH)
         ritz, up, info = _root_pencil(Ms, h)
         lo = float(np.arctan(max(ritz, 0.0)))
         val = float(max(np.arctan(max(up, 0.0)), lo))
         return EssentialPhase(val, lo, val, d0, "closed-form (sparse pencil bracket)",
                               unknown=val - lo > PENCIL_WIDTH)
-    M = (sp.diags(v) @ L).tocsr() if sp.issparse(L) else v[:, None] * L
-    # exact reduction: both parts of VL annihilate 1, so deleting one index keeps
-    # every nonzero value of x* VL x and leaves a definite Re part
-    Md = M.toarray() if sp.issparse(M) else M
-    keep = np.delete(np.arange(r), int(np.argmax(v)))
-    M = Md[np.ix_(keep, keep)]
-    Hm = ((M + M.T) / 2)
-    Km = ((M - M.T) / 2)
-    # against the diagonals (Jacobi-scaled), not the largest entry: where v spans many
-    # decades the skew part is small beside the largest entries and decisive beside
-    # its own (a ring with weights over 4 decades, phase 0.572, passed as symmetric)
-    sc = 1.0 / np.sqrt(np.diag(M))
-    if np.abs(Km * sc[:, None] * sc[None, :]).max() <= SYMMETRIC_TOL:
-        return EssentialPhase(0.0, 0.0, 0.0, d0, "symmetric")
-    lam = _max_pencil_dense(Hm, Km)
-    val = float(np.arctan(max(lam, 0.0)))
-    return EssentialPhase(val, val, val, d0, "closed-form")
+    # dense: the pencil with one index deleted (exact: both parts of V L annihilate 1),
+    # bracketed with the rounding of v and of the pencil (a ring with weights over 12
+    # decades, true phase 3.2e-6, came out of the point formula as 1.2e-7)
+    Ld = L.toarray() if sp.issparse(L) else np.asarray(L, dtype=float)
+    br = dense_root_bracket(Ld, v)
+    lo = float(np.arctan(max(br.lower, 0.0)))
+    up = max(_phase_above(br.upper), lo)
+    return EssentialPhase(up, lo, up, d0, "closed-form (dense bracket)",
+                          unknown=up - lo > PENCIL_WIDTH)
 
 
 def _perron(M: NDArray) -> tuple[float, NDArray, NDArray]:
