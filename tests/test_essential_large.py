@@ -667,7 +667,7 @@ def test_a_stalled_null_vector_certifies_nothing(monkeypatch):
     monkeypatch.setattr(E, "GTH_SPARSE_LIMIT", 50)
     monkeypatch.setattr(E, "NULL_REL", 1e-30)
     L = _weak_link(150, 1e-7)
-    v, accurate = E._left_null(L)
+    v, accurate = E._left_null(L, strict=False)
     assert not accurate
     res = E.essential_phase_root(L)
     assert res.unknown and res.lower == 0.0 and res.upper == pytest.approx(np.pi / 2)
@@ -965,3 +965,37 @@ def test_a_path_whose_null_vector_leaves_the_floating_point_range():
             continue
         with pytest.raises(SolverError, match="beyond the floating-point range"):
             E.essential_phase_root(L)
+
+
+def test_a_hopeless_power_iteration_stops_early():
+    """A 6000-node block with a 1e-5 link (above the direct solves' size) ran its
+    100000 power steps to fail (10 s here, 50 min at 10^6 nodes); the contraction
+    measured after a few hundred steps projects ~1e10 steps, so it stops there:
+    left_null_vector raises at once, and the essential phase is [0, pi/2], flagged."""
+    import time
+
+    from phasesync.errors import SolverError
+
+    L = _weak_link(3000, 1e-5)
+    t0 = time.perf_counter()
+    with pytest.raises(SolverError, match="does not converge within 100000 steps"):
+        E.left_null_vector(L)
+    res = E.essential_phase_root(L)
+    assert time.perf_counter() - t0 < 30  # a bound on the work, not a timing target
+    assert res.unknown and (res.lower, res.upper) == (0.0, pytest.approx(np.pi / 2))
+    assert res.method.startswith("not computed")
+    # a slowly but surely contracting block is not cut short: 600 nodes and a 0.1 link
+    # need thousands of steps, well past PROJECT_AFTER, and get there
+    steps = []
+    orig = E._projected_steps
+
+    def counted(changes, target):
+        steps.append(len(changes))
+        return orig(changes, target)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(E, "_projected_steps", counted)
+        v, status = E._power_null_vector(E.validate_laplacian(_weak_link(300, 0.1)),
+                                         1e-14, 100000)
+    assert status == "accurate" and max(steps) > 5 * E.PROJECT_AFTER
+    assert E._projected_steps([1.0] * 300, 1e-11) == np.inf  # level: no rate to project

@@ -256,6 +256,50 @@ def _direct_null_vector(L: sp.csr_matrix, ground: int) -> NDArray:
     return v
 
 
+#: Steps after which the power iteration projects, from its measured contraction, the
+#: steps it still needs, and stops when they exceed its budget.
+PROJECT_AFTER = 200
+
+
+class _Reach:
+    """``ecc_out + ecc_in`` of node 0 (BFS depths along and against the edges), computed
+    once when first asked: a power iteration's changes can stay level while mass
+    travels that far (a conveyor), so no rate is projected before several times it."""
+
+    def __init__(self):
+        self.value: int | None = None
+
+    def __call__(self, L: sp.csr_matrix) -> int:
+        if self.value is None:
+            total = 0
+            for M in (L, L.T):
+                order, pred = csgraph.breadth_first_order(sp.csr_matrix(M), 0, directed=True,
+                                                          return_predecessors=True)
+                child = order[1:]
+                level = np.ones(L.shape[0], np.int64)
+                level[0] = 0
+                sums = root_sums(0, child, pred[child], level)
+                total += int(sums[0].max()) if sums is not None else L.shape[0]
+            self.value = total
+        return self.value
+
+
+def _projected_steps(changes: list[float], target: float) -> float:
+    """Steps still needed for the largest relative change to fall from its last value to
+    ``target`` at the rate measured over the second half of ``changes`` (``inf`` when it
+    does not contract there). The asymptotic rate is the slowest, so an earlier window
+    underestimates what remains: the projection stops a run only when even that is too
+    long."""
+    half = len(changes) // 2
+    g, past = changes[-1], changes[-1 - half]
+    if not (past > 0 and g > 0):
+        return 0.0
+    rho = (g / past) ** (1.0 / half)
+    if not rho < 1:
+        return np.inf
+    return float(np.log(target / g) / np.log(rho)) if g > target else 0.0
+
+
 def _power_null_vector(L: sp.csr_matrix, tol: float, max_iter: int) -> tuple[NDArray, str]:
     """The power iteration of :func:`left_null_vector` (sparse): ``(v, status)``.
 
@@ -268,7 +312,11 @@ def _power_null_vector(L: sp.csr_matrix, tol: float, max_iter: int) -> tuple[NDA
     step's largest relative change, ``rho`` its rate over :data:`RHO_WINDOW` steps), is
     below :data:`NULL_REL`; ``"stalled"`` when the steps reached ``tol`` (or the
     rounding level) but that estimate did not; ``"failed"`` when they did not reach
-    ``tol`` in ``max_iter``.
+    ``tol`` in ``max_iter``; ``"projected"`` when the contraction measured so far
+    projects past ``4 max_iter`` (:func:`_projected_steps`, checked every
+    :data:`RHO_WINDOW` steps after :data:`PROJECT_AFTER` and four times the BFS reach).
+    A plateau that would end later is cut short too: the block is then flagged, as a
+    stalled one is.
     """
     n = L.shape[0]
     d = L.diagonal()
@@ -301,7 +349,8 @@ def _power_null_vector(L: sp.csr_matrix, tol: float, max_iter: int) -> tuple[NDA
         np.multiply(p, dinv[a:c], out=x[a:c])
 
     reached = False
-    for _ in range(max_iter):
+    reach = _Reach()
+    for it in range(max_iter):
         scale = 1.0 / float(summed_on_pieces(update, n)[0][0])
         with np.errstate(divide="ignore", invalid="ignore"):  # an entry underflowed
             on_cuts(normalise, n, cuts=pieces)
@@ -312,6 +361,12 @@ def _power_null_vector(L: sp.csr_matrix, tol: float, max_iter: int) -> tuple[NDA
         changes.append(g)
         if g == 0.0:  # a fixed point in floating point (a uniform v from the start)
             return pi * dinv, "accurate"
+        if it >= PROJECT_AFTER and it % RHO_WINDOW == 0 and it >= 4 * reach(L) and \
+                _projected_steps(changes, floor if reached else step) > 4 * (max_iter - it):
+            # the contraction measured over the second half of the steps so far cannot
+            # reach the tolerance within the budget: stop now (a block with a 1e-5 link
+            # ran its 100000 steps, 10 s at 6000 nodes, 50 min at 10^6, to fail then)
+            return pi * dinv, "projected"
         if g > step or len(changes) <= RHO_WINDOW:
             continue
         reached = True
@@ -421,7 +476,8 @@ def left_null_vector(L, tol: float = 1e-14, max_iter: int = 100000) -> NDArray:
     return _left_null(validate_laplacian(L), tol, max_iter)[0]
 
 
-def _left_null(L, tol: float = 1e-14, max_iter: int = 100000) -> tuple[NDArray, bool]:
+def _left_null(L, tol: float = 1e-14, max_iter: int = 100000,
+               strict: bool = True) -> tuple[NDArray, bool]:
     """:func:`left_null_vector` of a validated Laplacian and whether ``v`` reached
     :data:`NULL_REL` entry by entry (``False``: the power iteration's step was below
     ``tol`` but its error estimate was not, on a block too large for the direct solve;
@@ -447,14 +503,15 @@ def _left_null(L, tol: float = 1e-14, max_iter: int = 100000) -> tuple[NDArray, 
         elif status != "accurate" and small:
             v = _direct_null_vector(L, int(np.argmax(v)))
             status = "accurate" if _entrywise_residual(L, v) <= NULL_REL / n else "stalled"
-        if status == "failed":
-            raise SolverError("left null vector: the power iteration did not converge "
-                              f"in {max_iter} steps (a slowly mixing graph)")
+        if status in ("failed", "projected") and strict:
+            raise SolverError("left null vector: the power iteration does not converge "
+                              f"within {max_iter} steps (a slowly mixing graph: it stops "
+                              "as soon as its measured contraction shows it)")
         accurate = status == "accurate"
     v = v / v.sum()
     if np.any(v <= 0):
         raise GraphError("left null vector is not positive: block is not strongly connected")
-    if sp.issparse(L):
+    if sp.issparse(L) and (accurate or strict):
         res = float(np.abs(L.T @ v).max() / np.abs(v).max())
         if res > 1e-8 * float(np.abs(L.diagonal()).max()):
             raise SolverError(f"left null vector residual {res:.2e} too large")
@@ -1148,7 +1205,7 @@ def essential_phase_root(L) -> EssentialPhase:
         up = _phase_above(_skew_bound(Ms, h, 2 * float(np.expm1(tol))))
         return EssentialPhase(up, 0.0, up, 1 / np.sqrt(v), "reversible (V L symmetric)",
                               unknown=up > PENCIL_WIDTH)
-    v, accurate = _left_null(L)
+    v, accurate = _left_null(L, strict=False)
     d0 = 1 / np.sqrt(v)
     if not accurate:  # the pencil of a v this far off would certify nothing
         return EssentialPhase(np.pi / 2, 0.0, np.pi / 2, d0,
