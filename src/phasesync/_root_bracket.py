@@ -387,7 +387,9 @@ def dense_root_bracket(L: NDArray, v: NDArray) -> RootBracket:
         # the float pencil's top (Kato-Temple; else a direct test), then BL, BK's
         # rounding: x^*(S + E_S) x <= (l + eK / m) x^* BL x, x^*(BL + E_L) x >= (1 - eL /
         # m) x^* BL x with m <= lambda_min(BL)
-        least = nu * (float(np.diag(BW).min()) * (1 - U) - eW)
+        # lambda_min(BL) >= nu lambda_min(BW), and BW (exact) >= P diag(W_r) P: the
+        # rank-one part c c^T only adds (its diagonal is not a lower bound)
+        least = nu * (float(np.min(gauge.p ** 2 * Wd[gauge.r])) * (1 - U) - eW)
         top = _kato_temple_top(BL, BK, (float(w[0]), lam), Y[:, -1], least) \
             if w.size > 1 else math.inf
         if math.isfinite(top) and least > eL:
