@@ -162,3 +162,21 @@ def test_dense_bracket_widens_where_the_rounding_of_v_decides():
     br = dense_root_bracket(L, E._gth_null_vector(L))
     ref_lam = np.tan(_reference(F))
     assert br.lower <= ref_lam * (1 + 1e-9) and ref_lam * (1 - 1e-9) <= br.upper
+
+
+def test_large_dense_input_goes_the_sparse_way(monkeypatch):
+    """Dense input above DENSE_INPUT_LIMIT nodes is not given O(n^3) dense work and
+    (2n)^2 real forms (12 s at 2000 nodes): it takes the sparse path."""
+    monkeypatch.setattr(E, "DENSE_INPUT_LIMIT", 600)
+    rng = np.random.default_rng(2)
+    n = 700
+    A = (rng.random((n, n)) < 6 / n) * rng.uniform(0.5, 2.0, (n, n))
+    A[np.arange(n), (np.arange(n) + 1) % n] += 1.0
+    np.fill_diagonal(A, 0.0)
+    L = np.diag(A.sum(1)) - A
+    res = E.essential_phase_root(L)
+    assert res.method == "closed-form (sparse pencil bracket)"
+    monkeypatch.setattr(E, "DENSE_INPUT_LIMIT", 2500)
+    dense = E.essential_phase_root(L)
+    assert dense.method == "closed-form (dense bracket)"
+    assert res.lower <= dense.upper and dense.lower <= res.upper

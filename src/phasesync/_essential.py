@@ -61,6 +61,9 @@ __all__ = [
 
 DENSE_LIMIT = 500  # dense eigensolvers up to this size (sparse input), LOBPCG above
 LMI_LIMIT = 500  # exact (certified) follower phase in essential_phase up to this size
+#: Dense root blocks up to this size get the dense bracket (12 s at 2000 nodes, a few
+#: 10^8 bytes); larger dense input goes the sparse way.
+DENSE_INPUT_LIMIT = 2500
 
 
 @dataclass(frozen=True)
@@ -1189,6 +1192,8 @@ def essential_phase_root(L) -> EssentialPhase:
     r = L.shape[0]
     if r == 1:
         return EssentialPhase(0.0, 0.0, 0.0, np.ones(1), "single-leader")
+    if not sp.issparse(L) and r > DENSE_INPUT_LIMIT:
+        L = sp.csr_matrix(L)  # the dense bracket's O(r^3) work and (2r)^2 real forms
     if _symmetric_entrywise(L, 0.0):
         # a symmetric (undirected) block: v is uniform exactly and V L symmetric, phase 0
         # (no null vector computed, whose iteration error would show as a skew part)
