@@ -180,3 +180,60 @@ def test_large_dense_input_goes_the_sparse_way(monkeypatch):
     dense = E.essential_phase_root(L)
     assert dense.method == "closed-form (dense bracket)"
     assert res.lower <= dense.upper and dense.lower <= res.upper
+
+
+def _lap(A: np.ndarray) -> np.ndarray:
+    return np.diag(A.sum(1)) - A
+
+
+def test_flows_near_the_bottom_of_the_float_range():
+    """Flows v_i a_ij below 5e-309 (all weights normal floats) put inf in the gauge's
+    scaling and a NaN into eigh (ValueError): the flows are scaled to 1 first (the
+    pencil does not depend on v's scale), and flows that still span beyond the range
+    are a SolverError that says so. (A third tester's cases.)"""
+    from phasesync.errors import SolverError
+
+    A = np.zeros((4, 4))
+    A[0, 1], A[1, 0] = 1e-250, 1e-190
+    A[1, 2] = A[2, 3] = A[3, 1] = 1e-250  # a directed 3-cycle with a leaf: pi/6
+    res = E.essential_phase_root(_lap(A))
+    assert res.lower <= np.pi / 6 <= res.upper and res.upper - res.lower <= 1e-12
+    # flows spanning 1e-320 relative: refused in one line, not a ValueError
+    C = np.roll(np.eye(3), 1, axis=1)  # a directed 3-cycle, unit weights
+    with pytest.raises(SolverError, match="beyond the floating-point range"):
+        dense_root_bracket(_lap(C), np.array([1.0, 1e-300, 1e-300]))
+
+
+def test_blocks_joined_by_a_link_below_rounding():
+    """Two directed 3-cycles joined both ways by 1e-17: BL is not definite to working
+    precision and eigh raised LinAlgError; now [lower, pi/2], flagged, around pi/6."""
+    m, w = 3, 1e-17
+    A = np.zeros((2 * m, 2 * m))
+    for i in range(m):
+        A[i, (i + 1) % m] = A[m + i, m + (i + 1) % m] = 1.0
+    A[0, m] = A[m, 0] = w
+    res = E.essential_phase_root(_lap(A))
+    assert res.unknown and res.lower <= np.pi / 6 <= res.upper == pytest.approx(np.pi / 2)
+
+
+def test_rows_near_the_largest_float():
+    """Row sums near 1.7e308 overflowed the GTH elimination (a SolverError about
+    weights over decades) and the row check's absolute sums: the block is unit-scaled
+    first, and gives the same bracket as at scale 1."""
+    A = np.array([[0, .56, .31, .12], [.13, 0, .59, .28], [0, .13, 0, .47], [.64, 0, .31, 0]])
+    ref = E.essential_phase_root(_lap(A))
+    with np.errstate(over="raise"):
+        big = E.essential_phase_root(_lap(A * 1.7e308))
+    assert big.lower <= ref.upper and ref.lower <= big.upper
+    assert abs(big.value - 0.40870) < 1e-5
+
+
+def test_dense_reversible_to_tolerance_gets_the_dense_bracket():
+    """Reversible within the tree's tolerance (one weight times 1 + 2^-50, true phase
+    1.04e-23 by mpmath): the global skew bound gave [0, 0.2107], flagged; dense blocks
+    now get the dense bracket."""
+    A = np.array([[0, 1e6 * (1 + 2**-50), 0, 1], [1e-5, 0, 1e-2, 0], [0, 1e-5, 0, 1e-2],
+                  [1e-2, 0, 1e10, 0]])
+    res = E.essential_phase_root(_lap(A))
+    assert res.method == "reversible (V L symmetric)" and not res.unknown
+    assert res.lower <= 1.04e-23 <= res.upper <= 1e-12

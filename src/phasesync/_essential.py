@@ -1188,7 +1188,8 @@ def essential_phase_root(L) -> EssentialPhase:
     >>> essential_phase_root([[1.0, -1.0], [-1.0, 1.0]]).value
     0.0
     """
-    L = validate_laplacian(L)
+    L = unit_scaled(validate_laplacian(L))  # the phase does not depend on units (row
+    # sums near 1.7e308 overflowed the GTH elimination, reported as weights over decades)
     r = L.shape[0]
     if r == 1:
         return EssentialPhase(0.0, 0.0, 0.0, np.ones(1), "single-leader")
@@ -1206,10 +1207,13 @@ def essential_phase_root(L) -> EssentialPhase:
         v, tol = rev
         if tol == 0.0:
             return EssentialPhase(0.0, 0.0, 0.0, 1 / np.sqrt(v), "reversible (V L symmetric)")
-        Ms, h = _jacobi_scaled(L, left=v)
-        up = _phase_above(_skew_bound(Ms, h, 2 * float(np.expm1(tol))))
-        return EssentialPhase(up, 0.0, up, 1 / np.sqrt(v), "reversible (V L symmetric)",
-                              unknown=up > PENCIL_WIDTH)
+        if not sp.issparse(L) or r <= DENSE_LIMIT:  # the dense bracket is far tighter
+            lo, up = _dense_phase(L, v)
+        else:
+            Ms, h = _jacobi_scaled(L, left=v)
+            lo, up = 0.0, _phase_above(_skew_bound(Ms, h, 2 * float(np.expm1(tol))))
+        return EssentialPhase(up, lo, up, 1 / np.sqrt(v), "reversible (V L symmetric)",
+                              unknown=up - lo > PENCIL_WIDTH)
     v, accurate = _left_null(L, strict=False)
     d0 = 1 / np.sqrt(v)
     if not accurate:  # the pencil of a v this far off would certify nothing
@@ -1232,12 +1236,17 @@ def essential_phase_root(L) -> EssentialPhase:
     # dense: the pencil with one index deleted (exact: both parts of V L annihilate 1),
     # bracketed with the rounding of v and of the pencil (a ring with weights over 12
     # decades, true phase 3.2e-6, came out of the point formula as 1.2e-7)
+    lo, up = _dense_phase(L, v)
+    return EssentialPhase(up, lo, up, d0, "closed-form (dense bracket)",
+                          unknown=up - lo > PENCIL_WIDTH)
+
+
+def _dense_phase(L, v: NDArray) -> tuple[float, float]:
+    """The phase bracket of :func:`phasesync._root_bracket.dense_root_bracket`."""
     Ld = L.toarray() if sp.issparse(L) else np.asarray(L, dtype=float)
     br = dense_root_bracket(Ld, v)
     lo = float(np.arctan(max(br.lower, 0.0)))
-    up = max(_phase_above(br.upper), lo)
-    return EssentialPhase(up, lo, up, d0, "closed-form (dense bracket)",
-                          unknown=up - lo > PENCIL_WIDTH)
+    return lo, max(_phase_above(br.upper), lo)
 
 
 def _perron(M: NDArray) -> tuple[float, NDArray, NDArray]:

@@ -204,8 +204,10 @@ def validate_laplacian(L, name: str = "L"):
     # not against max(max|L|, 1), which accepted a whole matrix in units 1e-12 with a
     # row summing to its weights, nor against the matrix's scale (rows of weights 1e-17
     # beside 1 were accepted with a negative diagonal)
-    size = np.asarray(abs(M).sum(axis=1)).ravel()
-    bad = np.flatnonzero(np.abs(rs) > _ZERO_ROW_TOL * size)
+    # halved: the absolute sums of rows near the largest float overflowed (diagonal
+    # 1.7e308, sum 3.4e308)
+    size = np.asarray((abs(M) * 0.5).sum(axis=1)).ravel()
+    bad = np.flatnonzero(np.abs(rs) > 2 * _ZERO_ROW_TOL * size)
     if bad.size:
         raise GraphError(
             f"{name} row {bad[0]} sums to {rs[bad[0]]:.6g}; Laplacian rows must sum to 0"

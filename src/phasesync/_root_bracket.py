@@ -54,6 +54,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from ._trees import widest_tree
+from .errors import SolverError
 
 __all__ = ["RootBracket", "cholesky_proves_pd", "null_vector_spread", "dense_root_bracket"]
 
@@ -337,6 +338,29 @@ def _kato_temple_top(BL: NDArray, BK: NDArray, lam: tuple[float, float], y: NDAr
     return float(theta_hi + eps * eps / (theta_lo - alpha)) * (1 + 4 * U)
 
 
+def _flow_scaled(L: NDArray, v: NDArray) -> NDArray:
+    """``2^k v`` (exact) with the largest flow ``v_i a_ij`` in ``[1, 2)``; ``SolverError``
+    when the flows then reach below the normal range (subnormal flows have fewer digits
+    than the rounding bounds assume; flows 1e-320 gave NaN in the gauge)."""
+    F = -v[:, None] * L
+    np.fill_diagonal(F, 0.0)
+    top = float(F.max())
+    if not (np.isfinite(top) and top > 0):
+        raise SolverError("root bracket: the flows v_i a_ij are not finite and positive")
+    k = -int(np.frexp(top)[1] - 1)
+    h = k // 2
+    v = np.ldexp(np.ldexp(v, h), k - h)
+    if not np.all(np.isfinite(v)):
+        raise SolverError("root bracket: the null vector spans beyond the floating-point "
+                          "range once its flows are scaled to 1: rescale the weights")
+    low = float(np.min(-v[:, None] * L, where=L < 0, initial=np.inf))
+    if not low >= np.finfo(float).tiny * 2.0**53:
+        raise SolverError("root bracket: the flows v_i a_ij span beyond the floating-point "
+                          f"range ({low / 2.0**53:.1e} of the largest): weights over too many "
+                          "decades along a path")
+    return v
+
+
 def dense_root_bracket(L: NDArray, v: NDArray) -> RootBracket:
     """Proven bracket of ``lambda_max`` of the pencil of Lemma 6 for a dense strongly
     connected Laplacian ``L`` and its computed left null vector ``v`` (module notes).
@@ -353,6 +377,7 @@ def dense_root_bracket(L: NDArray, v: NDArray) -> RootBracket:
     RootBracket
     """
     n = L.shape[0]
+    v = _flow_scaled(L, v)
     psi = null_vector_spread(sp.csr_matrix(L), v)
     # the exact flows are F (1 + psi_i) / c' with F = fl(V A): relative beta
     beta = ((1 + psi) * (1 + U) / (1 - U) - 1) * (1 + 8 * U)
@@ -374,7 +399,14 @@ def dense_root_bracket(L: NDArray, v: NDArray) -> RootBracket:
     BW, eW = gauge.reduce(np.diag(Wd))
     k = n - 1
     nu = _nu(BL, eL, BW, eW)
-    w, Y = sla.eigh(-1j * BK, BL, subset_by_index=[max(k - 2, 0), k - 1])
+    try:
+        w, Y = sla.eigh(-1j * BK, BL, subset_by_index=[max(k - 2, 0), k - 1])
+    except np.linalg.LinAlgError:
+        # BL is not definite to working precision (a link 1e-17 of the other flows):
+        # nothing above is proven (nu = 0); any vector still gives a lower end
+        w, Y = sla.eigh(-1j * BK, BL + np.diag(np.full(k, 1e-12 * float(np.diag(BL).max()))),
+                        subset_by_index=[max(k - 2, 0), k - 1])
+        nu = 0.0
     lam = float(w[-1])
     # the flows' perturbation of the skew form is sum f_ij psi_i Im(conj(x_i)(x_j - x_i)),
     # at most psi sqrt(x^* W x) sqrt(2 h) (Cauchy-Schwarz); K's rounding likewise with u
