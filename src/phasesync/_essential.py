@@ -48,7 +48,7 @@ from ._threads import (
 )
 from ._trees import LevelTree, root_sums
 from ._validate import as_matrix
-from .errors import GraphError, SolverError
+from .errors import GraphError, PhaseSyncError, SolverError
 
 __all__ = [
     "EssentialPhase",
@@ -64,6 +64,9 @@ LMI_LIMIT = 500  # exact (certified) follower phase in essential_phase up to thi
 #: Dense root blocks up to this size get the dense bracket (12 s at 2000 nodes, a few
 #: 10^8 bytes); larger dense input goes the sparse way.
 DENSE_INPUT_LIMIT = 2500
+#: Dense root blocks up to this size get their null vector in extended precision for the
+#: bracket (GTH without BLAS: 0.4 s at 500 nodes, 30 s at 2000); above, the double one.
+EXTENDED_GTH_LIMIT = 600
 
 
 @dataclass(frozen=True)
@@ -147,7 +150,7 @@ def _symmetric_within(M, tol: float) -> bool:
     return bool(abs(M - M.T).max() <= tol * abs(M).max())
 
 
-def _gth_null_vector(Ld: NDArray) -> NDArray:
+def _gth_null_vector(Ld: NDArray, dtype=np.float64) -> NDArray:
     """``v > 0`` with ``v^T L = 0`` (``v_0 = 1``) by the Grassmann-Taksar-Heyman
     elimination (Grassmann, Taksar, Heyman 1985): ``v`` is the stationary vector of the
     chain with rates ``R_ij = -L_ij`` (``v_j sum_k R_jk = sum_i v_i R_ij``), and each
@@ -155,11 +158,12 @@ def _gth_null_vector(Ld: NDArray) -> NDArray:
     so no subtraction occurs and every entry comes out to a small relative error however
     many decades ``v`` spans (O'Cinneide 1993). The grounded LU it replaces returned
     negative entries for a path whose ``v`` spans 1e17. ``O(n^3 / 3)``, one row-rank
-    update per state."""
+    update per state. ``dtype=np.longdouble`` runs it in extended precision (no BLAS:
+    0.1 s at 500 nodes) for :mod:`phasesync._root_bracket`."""
     n = Ld.shape[0]
-    R = -np.array(Ld, dtype=float)
+    R = -np.array(Ld, dtype=dtype)
     np.fill_diagonal(R, 0.0)
-    out = np.empty(n)
+    out = np.empty(n, dtype=dtype)
     for k in range(n - 1, 0, -1):
         s = R[k, :k].sum()
         if not s > 0:
@@ -167,7 +171,7 @@ def _gth_null_vector(Ld: NDArray) -> NDArray:
                              "strongly connected, or its weights underflow)")
         out[k] = s
         R[:k, :k] += np.outer(R[:k, k] / s, R[k, :k])
-    v = np.empty(n)
+    v = np.empty(n, dtype=dtype)
     v[0] = 1.0
     for k in range(1, n):
         v[k] = (v[:k] @ R[:k, k]) / out[k]
@@ -1244,7 +1248,13 @@ def essential_phase_root(L) -> EssentialPhase:
 def _dense_phase(L, v: NDArray) -> tuple[float, float]:
     """The phase bracket of :func:`phasesync._root_bracket.dense_root_bracket`."""
     Ld = L.toarray() if sp.issparse(L) else np.asarray(L, dtype=float)
-    br = dense_root_bracket(Ld, v)
+    candidates = [v]
+    if Ld.shape[0] <= EXTENDED_GTH_LIMIT:
+        try:  # v in extended precision: its rounding to double dominated psi
+            candidates.append(_gth_null_vector(Ld, np.longdouble))
+        except PhaseSyncError:
+            pass  # out of the range as well: the double v's own bound decides
+    br = dense_root_bracket(Ld, candidates)
     lo = float(np.arctan(max(br.lower, 0.0)))
     return lo, max(_phase_above(br.upper), lo)
 

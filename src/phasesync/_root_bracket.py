@@ -141,8 +141,8 @@ def null_vector_spread(L: sp.csr_matrix, v: NDArray) -> float:
     r, e = _residual_bounds(L, v)
     rows = np.repeat(np.arange(n), np.diff(L.indptr))
     off = L.indices != rows
-    flows = sp.csr_matrix((-L.data[off] * v[rows[off]], (rows[off], L.indices[off])),
-                          shape=(n, n))
+    flows = sp.csr_matrix((np.asarray(-L.data[off] * v[rows[off]], dtype=np.float64),
+                           (rows[off], L.indices[off])), shape=(n, n))
     cap = flows.maximum(flows.T).tocsr()
     cap.eliminate_zeros()
     tree, c = widest_tree(cap, int(np.argmax(v)))
@@ -228,8 +228,8 @@ def _pencil_forms(F: NDArray, x: NDArray, Wd: NDArray) -> tuple[float, float, fl
     = sum f_ij |x_i - x_j|^2 / 2`` (the exact forms of the flows ``F``, Lemma 6), summed
     in extended precision, ``e`` bounds their rounding, and ``omega >= x^* W x``."""
     X = np.asarray(F, dtype=np.longdouble)
-    a, b = x.real.astype(np.longdouble), x.imag.astype(np.longdouble)
     m = F.size + 4
+    a, b = x.real.astype(np.longdouble), x.imag.astype(np.longdouble)
     s = -float(a @ (X @ b) - b @ (X @ a))
     aa, ab = np.abs(a), np.abs(b)
     es = 2 * m * U_EXT / (1 - m * U_EXT) * float(aa @ (X @ ab) + ab @ (X @ aa))
@@ -369,28 +369,41 @@ def dense_root_bracket(L: NDArray, v: NDArray) -> RootBracket:
     ----------
     L : (n, n) ndarray
         Validated Laplacian of a strongly connected digraph, ``n >= 2``.
-    v : (n,) ndarray
-        Positive approximate left null vector (e.g. by GTH elimination).
+    v : (n,) ndarray, or a list of them
+        Positive approximate left null vector (e.g. by GTH elimination); of several, the
+        one with the least :func:`null_vector_spread` is used.
 
     Returns
     -------
     RootBracket
     """
     n = L.shape[0]
-    v = _flow_scaled(L, v)
-    psi = null_vector_spread(sp.csr_matrix(L), v)
-    # the exact flows are F (1 + psi_i) / c' with F = fl(V A): relative beta
-    beta = ((1 + psi) * (1 + U) / (1 - U) - 1) * (1 + 8 * U)
-    F = -v[:, None] * L
-    np.fill_diagonal(F, 0.0)
-    Fs = (F + F.T) / 2
+    Lc = sp.csr_matrix(L)
+    # the candidate with the least spread (a double v can be exact where the extended
+    # one is not: dyadic flows)
+    psi, v = min(((null_vector_spread(Lc, w), w) for w in
+                  (_flow_scaled(L, np.asarray(c, dtype=np.longdouble))
+                   for c in (v if isinstance(v, (list, tuple)) else [v]))),
+                 key=lambda t: t[0])
+    # the exact flows are X (1 + psi_i) / c' with X = fl(V A) in extended precision
+    beta = ((1 + psi) * (1 + U_EXT) / (1 - U_EXT) - 1) * (1 + 8 * U_EXT)
+    X = -v[:, None] * L.astype(np.longdouble)
+    np.fill_diagonal(X, 0.0)
+    Xs = (X + X.T) / 2
+    Fs = np.asarray(Xs, dtype=np.float64)  # relative u: the Hermitian form moves by u
     Ls = -Fs
     Ls[np.diag_indices(n)] = np.asarray(Fs.astype(np.longdouble).sum(axis=1), dtype=float)
-    out, inn = F.sum(axis=1), F.sum(axis=0)
+    out, inn = X.sum(axis=1), X.sum(axis=0)
     # >= the out-flows, the in-flows and the exact diagonal of the symmetrized flows
-    Wd = np.maximum(out, inn) * (1 + float(_gamma(n + 1))) * (1 + U)
+    Wd = np.asarray(np.maximum(out, inn), dtype=np.float64) * (1 + float(_gamma(n + 1))) \
+        * (1 + U)
     tau = 2.02 * U  # the diagonal's rounding: |x^*(Ls - Lap(Fs)) x| <= tau x^* W x
-    K = (F.T - F) / 2
+    # the skew part is differenced in extended precision and rounded once: relative u
+    # of K itself, not of the flows (which nearly cancel in a nearly balanced block)
+    Kx = (X.T - X) / 2
+    K = np.asarray(Kx, dtype=np.float64)
+    kappa = float(np.max(np.asarray(np.abs(Kx).sum(axis=1), dtype=np.float64) / Wd)) \
+        * (1 + float(_gamma(n + 2)))
     gauge = _Gauge(Wd)
     BW0, _ = gauge.reduce(np.diag(Wd))
     gauge.p = _power_of_two_scaling(np.diag(BW0))
@@ -410,7 +423,7 @@ def dense_root_bracket(L: NDArray, v: NDArray) -> RootBracket:
     lam = float(w[-1])
     # the flows' perturbation of the skew form is sum f_ij psi_i Im(conj(x_i)(x_j - x_i)),
     # at most psi sqrt(x^* W x) sqrt(2 h) (Cauchy-Schwarz); K's rounding likewise with u
-    s_form, h_form, e_form, omega = _pencil_forms(F, gauge.lift(Y[:, -1]), Wd)
+    s_form, h_form, e_form, omega = _pencil_forms(X, gauge.lift(Y[:, -1]), Wd)
     num = s_form - e_form - beta * math.sqrt(2 * omega * h_form)
     den = (1 + beta) * (h_form + e_form)
     lower = max(num, 0.0) / den if den > 0 else 0.0
@@ -428,7 +441,9 @@ def dense_root_bracket(L: NDArray, v: NDArray) -> RootBracket:
             lam_up = (max(top, 0.0) + eK / least) / (1 - eL / least) * (1 + 2 * U)
         else:
             lam_up = _proven_top(BL, eL, BK, eK, lam, nu)
-        b1 = (beta + U) * (1 + U)
+        # the flows' move (beta, against W) and K's rounding (u, against sum_j |K_ij|
+        # <= kappa W_i)
+        b1 = (beta + U * math.sqrt(kappa)) * (1 + U)
         # x^* Ls x = g, omega <= g / nu, h in g [1 - tau/nu, 1 + tau/nu] / (1 -+ u)
         skew = b1 * math.sqrt(2 * (1 + tau / nu) / (nu * (1 - U)))
         upper = (lam_up + skew) * (1 + U) / ((1 - beta) * (1 - tau / nu)) * (1 + 4 * U)
