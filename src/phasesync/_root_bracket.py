@@ -361,7 +361,7 @@ def _flow_scaled(L: NDArray, v: NDArray) -> NDArray:
     return v
 
 
-def dense_root_bracket(L: NDArray, v: NDArray) -> RootBracket:
+def dense_root_bracket(L: NDArray, v: NDArray | list[NDArray]) -> RootBracket:
     """Proven bracket of ``lambda_max`` of the pencil of Lemma 6 for a dense strongly
     connected Laplacian ``L`` and its computed left null vector ``v`` (module notes).
 
@@ -385,6 +385,7 @@ def dense_root_bracket(L: NDArray, v: NDArray) -> RootBracket:
                   (_flow_scaled(L, np.asarray(c, dtype=np.longdouble))
                    for c in (v if isinstance(v, (list, tuple)) else [v]))),
                  key=lambda t: t[0])
+    psi = float(psi)
     # the exact flows are X (1 + psi_i) / c' with X = fl(V A) in extended precision
     beta = ((1 + psi) * (1 + U_EXT) / (1 - U_EXT) - 1) * (1 + 8 * U_EXT)
     X = -v[:, None] * L.astype(np.longdouble)
@@ -424,8 +425,8 @@ def dense_root_bracket(L: NDArray, v: NDArray) -> RootBracket:
     # the flows' perturbation of the skew form is sum f_ij psi_i Im(conj(x_i)(x_j - x_i)),
     # at most psi sqrt(x^* W x) sqrt(2 h) (Cauchy-Schwarz); K's rounding likewise with u
     s_form, h_form, e_form, omega = _pencil_forms(X, gauge.lift(Y[:, -1]), Wd)
-    num = s_form - e_form - beta * math.sqrt(2 * omega * h_form)
-    den = (1 + beta) * (h_form + e_form)
+    num = float(s_form - e_form - beta * math.sqrt(2 * omega * h_form))
+    den = float((1 + beta) * (h_form + e_form))
     lower = max(num, 0.0) / den if den > 0 else 0.0
     upper = math.inf
     if nu > 0 and beta < 1 and tau < nu:
