@@ -611,3 +611,32 @@ def test_simulate_names_a_method_passed_uncalled():
     d = ps.design(net, search=False, simulate_steps=20)
     with pytest.raises(ps.errors.ControllerError, match=r"call it: controllers_as_applied\(\)"):
         ps.simulate(net, d.controllers_as_applied, 10, groups=d.group_index)
+
+
+def test_analyze_names_an_unresolved_bracket_and_why(capsys, tmp_path, monkeypatch):
+    """An unresolved essential phase (a follower block above the LMI's size: Lemma 9's
+    Perron bound, a wide bracket) was printed with its method and bracket only; a user
+    could not tell it was unresolved. (An independent user's report.)"""
+    import phasesync._essential as E
+
+    spec = tmp_path / "net.toml"
+    assert main(["generate", "30", "--components", "3", "--m", "1", "--family",
+                 "small_world", "--seed", "3", "--out", str(spec)]) == 0
+    capsys.readouterr()
+    monkeypatch.setattr(E, "LMI_LIMIT", 1)
+    assert main(["analyze", str(spec)]) == 0
+    out = capsys.readouterr().out
+    assert "perron-bound" in out
+    assert "unresolved: Lemma 9's Perron-vector bound; the exact LMI infimum is computed " \
+           "up to 1 agents" in out
+    monkeypatch.setattr(E, "LMI_LIMIT", 500)
+    assert main(["analyze", str(spec)]) == 0
+    assert "unresolved" not in capsys.readouterr().out
+
+
+def test_radius_near_one_is_written_as_one_minus_its_gap():
+    """A certified design was printed as 'spectral radius 1.000000' (r = 1 - 5.2e-12)."""
+    from phasesync._design import radius_text
+
+    assert radius_text(1 - 5.2e-12) == "1 - 5.2e-12"
+    assert radius_text(0.986176) == "0.986176"

@@ -825,7 +825,7 @@ def test_auto_designs_finer_architectures_when_the_first_is_too_slow():
     assert d.architecture != "uniform" and d.radius < 0.95
     assert d.outcome is Outcome.CERTIFIED
     assert "converges too slowly" in d.conditions.reason and "auto:" in d.message
-    from phasesync._design import _radius_text
+    from phasesync._design import radius_text as _radius_text
 
     # the first design's own radius, and what else was designed
     assert f"(r = {_radius_text(uniform.radius)})" in d.conditions.reason

@@ -27,7 +27,11 @@ def _ring_chords(n, chords, seed, weights=(0.5, 2.0)):
 
 
 def _dense_value(L):
-    return E.essential_phase_root(L.toarray())
+    """The dense bracket as a reference, whatever the size (dense input above
+    DENSE_INPUT_LIMIT nodes would take the sparse path)."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(E, "DENSE_INPUT_LIMIT", 10**9)
+        return E.essential_phase_root(L.toarray())
 
 
 def test_sparse_bracket_contains_dense_value_expander():
@@ -209,7 +213,7 @@ def test_dense_null_vector_with_extreme_weight_spread():
     assert np.all(v > 0)
     aLT = abs(L).T
     assert np.max(np.abs(L.T @ v) / (aLT @ v)) <= 1e-12  # componentwise residual
-    dense = E.essential_phase_root(L.toarray())
+    dense = _dense_value(L)
     sparse = E.essential_phase_root(L)
     assert sparse.lower - 1e-9 <= dense.value <= sparse.upper + 1e-9
 

@@ -166,7 +166,8 @@ def test_dense_bracket_widens_where_the_rounding_of_v_decides():
 
 def test_large_dense_input_goes_the_sparse_way(monkeypatch):
     """Dense input above DENSE_INPUT_LIMIT nodes is not given O(n^3) dense work and
-    (2n)^2 real forms (12 s at 2000 nodes): it takes the sparse path."""
+    (2n)^2 real forms (12 s at 2000 nodes; a 2000-agent network took 20 s to analyze):
+    it takes the sparse path."""
     monkeypatch.setattr(E, "DENSE_INPUT_LIMIT", 600)
     rng = np.random.default_rng(2)
     n = 700
@@ -176,7 +177,7 @@ def test_large_dense_input_goes_the_sparse_way(monkeypatch):
     L = np.diag(A.sum(1)) - A
     res = E.essential_phase_root(L)
     assert res.method == "closed-form (sparse pencil bracket)"
-    monkeypatch.setattr(E, "DENSE_INPUT_LIMIT", 2500)
+    monkeypatch.setattr(E, "DENSE_INPUT_LIMIT", 1000)
     dense = E.essential_phase_root(L)
     assert dense.method == "closed-form (dense bracket)"
     assert res.lower <= dense.upper and dense.lower <= res.upper

@@ -72,7 +72,8 @@ def _cmd_analyze(args) -> int:
             more = f", ... {len(comp) - 8} more" if len(comp) > 8 else ""
             print(f"  component {j}: agents {agent_ranges(comp)} ({names}{more}; size "
                   f"{len(comp)}): phi_ess = "
-                  f"{e.value:.6f} [{e.method}; bracket {e.lower:.6f}..{e.upper:.6f}]")
+                  f"{e.value:.6f} [{e.method}; bracket {e.lower:.6f}..{e.upper:.6f}"
+                  + (f"; unresolved: {e.reason}]" if e.unknown else "]"))
         return 0
     L = PAPER_LAPLACIAN
     a = analyze_graph(L)
@@ -212,7 +213,7 @@ def _cmd_design(args) -> int:
         paths = write_outputs(d, args.out, figures=not args.no_figures, inputs=inputs)
     print(f"network {net.name!r}: {net.n} agents, components "
           f"{_head([len(c) for c in d.analysis.components])} agents each, essential "
-          f"phases {_head([round(x, 6) for x in d.analysis.essential_phases])}")
+          f"phases {_head(list(d.analysis.essential_phases), fmt='.6f')}")
     if d.conditions.clustering is not None:
         cl = d.conditions.clustering
         print(f"4C clusters found automatically: {cl.n_controllers} controller(s) for the 4C "
@@ -344,11 +345,12 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _head(items: list, shown: int = 10) -> str:
-    """A list for the summary line: the first ``shown`` items and how many in all."""
-    if len(items) <= shown:
-        return str(items)
-    return str(items[:shown])[:-1] + f", ... {len(items)} in all]"
+def _head(items: list, shown: int = 10, fmt: str = "") -> str:
+    """A list for the summary line: the first ``shown`` items (each ``format(x, fmt)``:
+    ``0.93657`` read as a different value beside ``0.628707``) and how many in all."""
+    body = ", ".join(format(x, fmt) for x in items[:shown])
+    more = f", ... {len(items)} in all" if len(items) > shown else ""
+    return f"[{body}{more}]"
 
 
 def _line(msg) -> str:

@@ -1440,16 +1440,16 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     # the fastest kept (not without the search: a quick design, as sweeps run it, whose
     # slowness the usefulness warning points at)
     order = ["uniform", "component", "4c"]
-    first, slow = chosen.architecture, _radius_text(d.radius)
+    first, slow = chosen.architecture, radius_text(d.radius)
     kept, tried = d, []
     for arch in order[order.index(first) + 1:]:
         if any(c.architecture == arch and not c.holds for c in d.conditions.all):
             continue  # evaluated for the report and fails (4C without labels is not)
         logger.info("the %s design %s (r = %s): designing %s too", kept.architecture,
-                    _slowness(kept), _radius_text(kept.radius), arch)
+                    _slowness(kept), radius_text(kept.radius), arch)
         other = _pipeline(network, arch, clusters, tol, search, simulate_steps, seed, False,
                           reference, small_gain_states, prior=d)
-        tried.append(f"{arch} r = {_radius_text(other.radius)}, {other.outcome.label}"
+        tried.append(f"{arch} r = {radius_text(other.radius)}, {other.outcome.label}"
                      if other.gain is not None else f"{arch} {other.outcome.label}")
         if other.gain is not None and _faster(other, kept):
             kept = other
@@ -1517,9 +1517,10 @@ def _slowness(d: Design, how: str = "very slowly") -> str:
     return "is not proven to converge" if d.radius < 1 else "does not converge"
 
 
-def _radius_text(r: float) -> str:
-    """A spectral radius near 1 as ``1 - gap`` (``0.9999999999999`` reads as 1)."""
-    return f"1 - {1 - r:.3g}" if 0.9999 < r < 1 else f"{r:.6g}"
+def radius_text(r: float) -> str:
+    """A spectral radius near 1 as ``1 - gap`` (``0.9999999999999`` reads as 1; a
+    certified design was printed as "spectral radius 1.000000"), else six decimals."""
+    return f"1 - {1 - r:.3g}" if 0.9999 < r < 1 else f"{r:.6f}"
 
 
 #: A design with a larger spectral radius (1000-fold in over 6.9e4 steps) is too slow to
@@ -1707,14 +1708,14 @@ def _outcome_message(cert: Certificate, sim: SimulationResult) -> str:
     if (not cert.synchronizes and r < 1 and cert.radius.converged
             and cert.radius.mode_residual < 1e-6):  # then radius_upper >= 1
         return (f"the linear network is not proven to synchronize: its spectral radius "
-                f"{_radius_text(r)} is within the eigenvalues' rounding error of 1 (bound "
+                f"{radius_text(r)} is within the eigenvalues' rounding error of 1 (bound "
                 f"{cert.radius_upper - r:.2g}: the persistent modes moved by "
                 f"{cert.radius.mode_residual:.2g}, and the condition numbers of the "
                 "eigenvalues near 1 amplify the rounding)")
     if not cert.synchronizes:
         return (f"the linear network does not synchronize with the designed controllers "
                 f"(spectral radius {r:.6g})")
-    parts = [f"the linear network synchronizes: spectral radius {r:.6f}, settling "
+    parts = [f"the linear network synchronizes: spectral radius {radius_text(r)}, settling "
              f"{cert.settling:.0f} steps"]
     sg = cert.small_gain
     if sg is None:

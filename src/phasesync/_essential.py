@@ -61,9 +61,10 @@ __all__ = [
 
 DENSE_LIMIT = 500  # dense eigensolvers up to this size (sparse input), LOBPCG above
 LMI_LIMIT = 500  # exact (certified) follower phase in essential_phase up to this size
-#: Dense root blocks up to this size get the dense bracket (12 s at 2000 nodes, a few
-#: 10^8 bytes); larger dense input goes the sparse way.
-DENSE_INPUT_LIMIT = 2500
+#: Dense root blocks up to this size get the dense bracket (2 s at 1000 nodes, 12 s at
+#: 2000, where a 2000-agent network took 20 s to analyze); larger dense input goes the
+#: sparse way (0.1-0.5 s at 3000, widths 2e-7 to 6e-7 instead of 1e-11).
+DENSE_INPUT_LIMIT = 1000
 #: Dense root blocks up to this size get their null vector in extended precision for the
 #: bracket (GTH without BLAS: 0.4 s at 500 nodes, 30 s at 2000); above, the double one.
 EXTENDED_GTH_LIMIT = 600
@@ -112,6 +113,28 @@ class EssentialPhase:
         """``CERTIFIED`` (closed form, or a bracket within the tolerance) or
         ``UNRESOLVED`` (a valid, wider bracket)."""
         return Outcome.UNRESOLVED if self.unknown else Outcome.CERTIFIED
+
+    @property
+    def reason(self) -> str:
+        """Why the bracket is wider than the tolerance (``""`` when certified), for
+        reports: the method alone did not tell a user that a bracket was unresolved."""
+        if not self.unknown:
+            return ""
+        m = self.method
+        if m.startswith("perron-bound"):
+            if self.scaling.size > LMI_LIMIT:
+                return (f"Lemma 9's Perron-vector bound; the exact LMI infimum is computed "
+                        f"up to {LMI_LIMIT} agents")
+            return ("the exact LMI infimum did not converge (weights over many decades?); "
+                    "Lemma 9's Perron-vector bound")
+        if m.startswith("closed-form (dense"):
+            return ("the rounding of the null vector decides the phase here (flows over "
+                    "many decades, or a weak link)")
+        if m.startswith("closed-form (sparse"):
+            return "the sparse eigensolver did not reach the width (a slowly mixing block)"
+        if m.startswith("not computed"):
+            return m[len("not computed: "):]
+        return "balanced to rounding only: a global bound of the accepted asymmetry"
 
 
 def _check_strongly_connected(L) -> None:

@@ -14,7 +14,7 @@ import numpy as np
 
 from ._agents import mode_label
 from ._arcs import ARC_METHOD
-from ._design import Design
+from ._design import Design, radius_text
 from ._outputs import output_folder
 
 __all__ = ["design_json", "write_outputs", "report_markdown"]
@@ -195,7 +195,8 @@ def usefulness_warning(d: Design) -> str | None:
                    "within the eigenvalues' rounding allowance of 1 or with the persistent "
                    "modes displaced)")
     elif d.radius > 0.9999 or d.settling > 1e5:
-        why.append(f"it converges very slowly (r = {d.radius:.7f}, about {d.settling:.3g} steps "
+        why.append(f"it converges very slowly (r = {radius_text(d.radius)}, about "
+                   f"{d.settling:.3g} steps "
                    "to reduce the disagreement 1000-fold)")
     sim = d.simulation
     what = ("the nonlinear simulation" if any(a.nonlinear is not None for a in d.network.agents)
@@ -259,8 +260,9 @@ def report_markdown(d: Design, figures: dict) -> str:
     for j, (c, es, lb) in enumerate(zip(an.components, an.essential, an.eigen_angles,
                                         strict=True)):
         names = _names(net, c)
+        why = f" (unresolved: {es.reason})" if es.unknown else ""
         L.append(f"| {j}{' (root)' if j == 0 else ''} | {names} | {es.value:.6f} | "
-                 f"{es.method} | [{es.lower:.6f}, {es.upper:.6f}] | {lb:.6f} |")
+                 f"{es.method} | [{es.lower:.6f}, {es.upper:.6f}]{why} | {lb:.6f} |")
     ref = d.reference or {}
     if "printed_essential_phases" in ref:
         L.append("\n**Comparison with the paper.** The paper prints phi_ess(L11) = "
@@ -345,7 +347,8 @@ def report_markdown(d: Design, figures: dict) -> str:
                  f"{sg.tolerance:g}): max_j gamma_j ||T_jj||_inf <= {sg.bound:.4g}: "
                  f"**{_holds(sg.holds)}**")
         for t in sg.per_component:
-            L.append(f"  - component {t.component} ({t.agents} agents, {t.states} loop "
+            L.append(f"  - component {t.component} ({t.agents} agent"
+                     f"{'' if t.agents == 1 else 's'}, {t.states} loop "
                      "states): " + ("gamma_j = 0 (no nonlinear part, or gain bounds 0): "
                                     "nothing to bound" if t.hinf is None else
                                     f"gamma_j = {t.gamma:.4g}, ||T_jj||_inf in "
