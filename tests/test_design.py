@@ -1000,3 +1000,24 @@ def test_a_network_without_nonlinear_parts_says_the_simulation():
     from phasesync._report import report_markdown
 
     assert "the simulation did not synchronize" in report_markdown(d, {})
+
+
+def test_auto_does_not_redesign_one_component_as_component_wise(monkeypatch):
+    """On a one-component network the component-wise design is the uniform one (one
+    controller): auto's fallback for a slow design skipped nothing and designed it
+    again (3 s of duplicate work, an independent user's report)."""
+    import phasesync._design as D
+
+    monkeypatch.setattr(D, "SLOW_RADIUS", 0.0)  # every design counts as too slow
+    net = random_network(6, components=1, m=1, seed=4)
+    calls = []
+    orig = D._pipeline
+
+    def counted(network, architecture, *args, **kwargs):
+        calls.append(architecture)
+        return orig(network, architecture, *args, **kwargs)
+
+    monkeypatch.setattr(D, "_pipeline", counted)
+    d = D.design(net, simulate_steps=20)
+    assert "component" not in calls[1:] and calls[0] == "auto"
+    assert d.gain is not None

@@ -1445,6 +1445,8 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     for arch in order[order.index(first) + 1:]:
         if any(c.architecture == arch and not c.holds for c in d.conditions.all):
             continue  # evaluated for the report and fails (4C without labels is not)
+        if arch == "component" and len(d.analysis.components) == 1:
+            continue  # one component: one controller, the uniform design again (3 s)
         logger.info("the %s design %s (r = %s): designing %s too", kept.architecture,
                     _slowness(kept), radius_text(kept.radius), arch)
         other = _pipeline(network, arch, clusters, tol, search, simulate_steps, seed, False,
