@@ -846,7 +846,8 @@ def test_usefulness_warning_says_the_simulation_was_shorter_than_settling():
 def test_auto_keeps_the_first_design_when_no_finer_one_is_much_faster():
     # one component of three agents, one in units 1e12 times the others': component-wise
     # and 4C do no better than uniform (the same radius to rounding): uniform is kept,
-    # the reason lists what else was designed
+    # the reason lists what else was designed (not component-wise: with one component it
+    # is the uniform design)
     net = random_network(3, components=1, seed=2)
     a = net.agents[1]
     big = dataclasses.replace(a, persistent=PersistentPart.from_residues(
@@ -854,7 +855,8 @@ def test_auto_keeps_the_first_design_when_no_finer_one_is_much_faster():
     one = Network([net.agents[0], big, net.agents[2]], net.L, name="one-component")
     d = design(one, simulate_steps=50)
     assert d.architecture == "uniform" and d.radius > 0.9999
-    assert "also designed: component" in d.conditions.reason
+    assert "also designed: 4c" in d.conditions.reason
+    assert "component" not in d.conditions.reason
     assert "none certified 2 times as fast" in d.conditions.reason
 
 

@@ -1106,10 +1106,11 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
                              per_agent, sizes, injection_scale, hints)
 
     def arc_bound(j: int):
-        logger.info("small gain: component %d (%d states, %d channels): frequency arcs "
-                    "at gamma_j ||T_jj||_inf < %g (about %.2g s per 50 arcs; a norm near "
-                    "the level needs hundreds)", j, sizes[j], ios[j], LEVEL_FRACTION,
-                    _norm_seconds(sizes[j], ios[j]))
+        # the gain in the line: a lowered gain's test read as the same line twice
+        logger.info("small gain at the normalized gain %.6g: component %d (%d states, "
+                    "%d channels): frequency arcs at gamma_j ||T_jj||_inf < %g (about "
+                    "%.2g s per 50 arcs; a norm near the level needs hundreds)", eps, j,
+                    sizes[j], ios[j], LEVEL_FRACTION, _norm_seconds(sizes[j], ios[j]))
         try:  # (a hint was measured above)
             return sweep(transfers[j], levels[j], probes=(np.pi,))
         except Exception as exc:  # noqa: BLE001 - a failed norm is a missing certificate
