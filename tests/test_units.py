@@ -224,3 +224,19 @@ def test_graph_analysis_in_other_units(k):
     B = ref.form.block(1)
     assert eigen_angle(B) > 0
     assert eigen_angle(B * k) == pytest.approx(eigen_angle(B), abs=1e-12)
+
+
+def test_gain_bounds_come_back_exactly_as_given(tmp_path):
+    """The design runs in normalized units; its records' gamma_j were the normalized
+    bound times the scale (a saturation of gain 1000 came back as 1000.0000000000001).
+    They are now the bounds as given."""
+    from phasesync._cli import main
+
+    spec = tmp_path / "g.toml"
+    assert main(["generate", "6", "--components", "1", "--m", "1", "--nonlinear",
+                 "saturation:1000", "--seed", "3", "--out", str(spec)]) == 0
+    d = ps.design(ps.load_network(spec), search=False, simulate_steps=20)
+    sg = d.certificate.small_gain
+    assert sg is not None and d.scaling.plant != 1.0
+    assert sg.gamma == 1000.0
+    assert [t.gamma for t in sg.per_component] == [1000.0]

@@ -1638,7 +1638,8 @@ def _pipeline(network: Network, architecture: str, clusters, tol: float, search:
     if not balance.trivial:
         gain, aligners = _in_given_outputs(balance, gain, aligners)
     times["certify"] = time.perf_counter() - t
-    gain, cert, aligners = _in_given_units(scaling, gain, cert, aligners)
+    gain, cert, aligners = _in_given_units(scaling, gain, cert, aligners,
+                                           (_gammas(given), analysis.form.components))
     network = given
     settle = cert.settling
     steps = simulate_steps or int(min(20000, max(200, 3 * settle if np.isfinite(settle)
@@ -1675,8 +1676,11 @@ def _in_given_outputs(balance: OutputBalance, gain: GainChoice, aligners: Aligne
 
 
 def _in_given_units(scaling: UnitScaling, gain: GainChoice, cert: Certificate,
-                    aligners: AlignerChoice):
-    """The records of a design on the normalized network, in the units as given."""
+                    aligners: AlignerChoice, given_gammas=None):
+    """The records of a design on the normalized network, in the units as given.
+    ``given_gammas``: ``(per-agent gain bounds as given, components)``: the records'
+    ``gamma_j`` are those, not the normalized ones times the scale (a gain of 1000 came
+    back as 1000.0000000000001)."""
     if scaling.laplacian == 1.0 and scaling.plant == 1.0:
         return gain, cert, aligners
     e = scaling.eps
@@ -1691,9 +1695,18 @@ def _in_given_units(scaling: UnitScaling, gain: GainChoice, cert: Certificate,
             return None if h is None else replace(h, lower=h.lower / scaling.plant,
                                                   upper=h.upper / scaling.plant)
 
-        per = tuple(replace(t, gamma=t.gamma * scaling.plant, hinf=unscale(t.hinf))
+        exact: dict[float, float] = {}  # normalized gamma -> the one as given
+        if given_gammas is not None:
+            bounds, comps = given_gammas
+            for t in sg.per_component:
+                exact[t.gamma] = float(np.max(bounds[list(comps[t.component])]))
+
+        def given(g: float) -> float:
+            return exact.get(g, g * scaling.plant)
+
+        per = tuple(replace(t, gamma=given(t.gamma), hinf=unscale(t.hinf))
                     for t in sg.per_component)
-        sg = replace(sg, gamma=sg.gamma * scaling.plant, hinf=unscale(hinf), eps=e(sg.eps),
+        sg = replace(sg, gamma=given(sg.gamma), hinf=unscale(hinf), eps=e(sg.eps),
                      per_component=per)
     cert = replace(cert, eps=e(cert.eps), small_gain=sg,
                    lowered_from=None if cert.lowered_from is None else e(cert.lowered_from))
