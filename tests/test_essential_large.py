@@ -976,16 +976,24 @@ def test_a_hopeless_power_iteration_stops_early():
     100000 power steps to fail (10 s here, 50 min at 10^6 nodes); the contraction
     measured after a few hundred steps projects ~1e10 steps, so it stops there:
     left_null_vector raises at once, and the essential phase is [0, pi/2], flagged."""
-    import time
-
     from phasesync.errors import SolverError
 
     L = _weak_link(3000, 1e-5)
-    t0 = time.perf_counter()
     with pytest.raises(SolverError, match="does not converge within 100000 steps"):
         E.left_null_vector(L)
     res = E.essential_phase_root(L)
-    assert time.perf_counter() - t0 < 30  # a bound on the work, not a timing target
+    # the work, counted in steps (not timed): stopped within a few hundred of 100000
+    seen = []
+    orig_projection = E._projected_steps
+
+    def counting(changes, target):
+        seen.append(len(changes))
+        return orig_projection(changes, target)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(E, "_projected_steps", counting)
+        _, status = E._power_null_vector(E.validate_laplacian(L), 1e-14, 100000)
+    assert status == "projected" and max(seen) <= 1000
     assert res.unknown and (res.lower, res.upper) == (0.0, pytest.approx(np.pi / 2))
     assert res.method.startswith("not computed")
     # a slowly but surely contracting block is not cut short: 600 nodes and a 0.1 link

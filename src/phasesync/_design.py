@@ -1695,19 +1695,18 @@ def _in_given_units(scaling: UnitScaling, gain: GainChoice, cert: Certificate,
             return None if h is None else replace(h, lower=h.lower / scaling.plant,
                                                   upper=h.upper / scaling.plant)
 
-        exact: dict[float, float] = {}  # normalized gamma -> the one as given
-        if given_gammas is not None:
+        def given(t: ComponentGain) -> float:
+            if given_gammas is None:
+                return t.gamma * scaling.plant
             bounds, comps = given_gammas
-            for t in sg.per_component:
-                exact[t.gamma] = float(np.max(bounds[list(comps[t.component])]))
+            return float(np.max(bounds[list(comps[t.component])]))
 
-        def given(g: float) -> float:
-            return exact.get(g, g * scaling.plant)
-
-        per = tuple(replace(t, gamma=given(t.gamma), hinf=unscale(t.hinf))
-                    for t in sg.per_component)
-        sg = replace(sg, gamma=given(sg.gamma), hinf=unscale(hinf), eps=e(sg.eps),
-                     per_component=per)
+        per = tuple(replace(t, gamma=given(t), hinf=unscale(t.hinf)) for t in sg.per_component)
+        # the certificate's gamma is its binding component's (or, failed before any
+        # component was bounded, the largest of all)
+        top = next((g.gamma for t, g in zip(sg.per_component, per, strict=True)
+                    if t.gamma == sg.gamma), sg.gamma * scaling.plant)
+        sg = replace(sg, gamma=top, hinf=unscale(hinf), eps=e(sg.eps), per_component=per)
     cert = replace(cert, eps=e(cert.eps), small_gain=sg,
                    lowered_from=None if cert.lowered_from is None else e(cert.lowered_from))
     aligners = replace(aligners, aligners={k: scaling.taps(K)

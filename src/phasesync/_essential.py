@@ -305,11 +305,9 @@ class _Reach:
             for M in (L, L.T):
                 order, pred = csgraph.breadth_first_order(sp.csr_matrix(M), 0, directed=True,
                                                           return_predecessors=True)
-                child = order[1:]
-                level = np.ones(L.shape[0], np.int64)
-                level[0] = 0
-                sums = root_sums(0, child, pred[child], level)
-                total += int(sums[0].max()) if sums is not None else L.shape[0]
+                child = order[1:].astype(np.int64)
+                tree = LevelTree(0, child, pred[child].astype(np.int64), L.shape[0])
+                total += int(tree.depth.max()) if tree.ok else L.shape[0]
             self.value = total
         return self.value
 

@@ -207,8 +207,14 @@ def unit_scaled(A):
     top = float(abs(A).max())
     if not top > 0:
         return A
-    k = -int(exponent(top))
-    h = k // 2  # in two factors: 2^k alone overflows for a subnormal top (k > 1023)
+    return times_power_of_two(A, -int(exponent(top)))
+
+
+def times_power_of_two(A, k: int):
+    """``2^k A`` (exact barring overflow and underflow; ``A`` dense, sparse or of any
+    float dtype) in two factors: ``2^k`` alone overflows for ``k > 1023`` (a subnormal
+    top)."""
+    h = k // 2
     return (A * np.ldexp(1.0, h)) * np.ldexp(1.0, k - h)
 
 

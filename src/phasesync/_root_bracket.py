@@ -53,17 +53,20 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from ._linalg import exponent, times_power_of_two
 from ._trees import widest_tree
 from .errors import SolverError
 
 __all__ = ["RootBracket", "cholesky_proves_pd", "null_vector_spread", "dense_root_bracket"]
 
 U = np.finfo(float).eps / 2  # unit roundoff
+U_EXT = float(np.finfo(np.longdouble).eps) / 2  # unit roundoff of the extended arithmetic
 
 
-def _gamma(k) -> NDArray | float:
-    """``gamma_k = k u / (1 - k u)`` (Higham's constant; arrays entry by entry)."""
-    return k * U / (1 - k * U)
+def _gamma(k, u: float = U) -> NDArray | float:
+    """``gamma_k = k u / (1 - k u)`` (Higham's constant; arrays entry by entry), for the
+    unit roundoff ``u`` of the arithmetic (double, or :data:`U_EXT`)."""
+    return k * u / (1 - k * u)
 
 
 def cholesky_proves_pd(A: NDArray, err: float = 0.0) -> bool:
@@ -98,9 +101,6 @@ def cholesky_proves_pd(A: NDArray, err: float = 0.0) -> bool:
     return True
 
 
-U_EXT = np.finfo(np.longdouble).eps / 2  # unit roundoff of the residual's arithmetic
-
-
 def _residual_bounds(L: sp.csr_matrix, v: NDArray) -> tuple[NDArray, NDArray]:
     """``(r, e)``: ``r = L*^T v`` computed in extended precision (``longdouble``; where the
     platform has none, ``U_EXT = u`` and the bound is only wider) and ``e >= |r* - r|``,
@@ -118,8 +118,8 @@ def _residual_bounds(L: sp.csr_matrix, v: NDArray) -> tuple[NDArray, NDArray]:
     flow_in = A.T @ vx
     r = vx * dstar - flow_in
     kin = np.bincount(L.indices[off], minlength=n)
-    g = lambda k: k * U_EXT / (1 - k * U_EXT)  # noqa: E731
-    e = (g(kin + 2) * flow_in + g(out + 2) * vx * dstar) * (1 + 4 * U_EXT)
+    e = (_gamma(kin + 2, U_EXT) * flow_in + _gamma(out + 2, U_EXT) * vx * dstar) \
+        * (1 + 4 * U_EXT)
     return np.asarray(r, dtype=np.float64), np.asarray(e, dtype=np.float64) * (1 + 4 * U)
 
 
@@ -198,7 +198,8 @@ class _Gauge:
         self.k = int(np.argmax(w))
         self.r = np.delete(np.arange(n), self.k)
         self.c = -w[self.r] / w[self.k]
-        self.p = np.ones(n - 1)
+        # Jacobi scaling of the reduced W: its diagonal is w_r + w_k c^2
+        self.p = _power_of_two_scaling(w[self.r] + w[self.k] * (self.c * self.c))
 
     def reduce(self, A: NDArray) -> tuple[NDArray, float]:
         r, k, c = self.r, self.k, self.c
@@ -232,11 +233,11 @@ def _pencil_forms(F: NDArray, x: NDArray, Wd: NDArray) -> tuple[float, float, fl
     a, b = x.real.astype(np.longdouble), x.imag.astype(np.longdouble)
     s = -float(a @ (X @ b) - b @ (X @ a))
     aa, ab = np.abs(a), np.abs(b)
-    es = 2 * m * U_EXT / (1 - m * U_EXT) * float(aa @ (X @ ab) + ab @ (X @ aa))
+    es = 2 * float(_gamma(m, U_EXT)) * float(aa @ (X @ ab) + ab @ (X @ aa))
     da = a[:, None] - a[None, :]
     db = b[:, None] - b[None, :]
     h = float(np.sum(X * (da * da + db * db))) / 2
-    eh = (m + 4) * U_EXT / (1 - (m + 4) * U_EXT) * h
+    eh = float(_gamma(m + 4, U_EXT)) * h
     omega = float(Wd @ (x.real ** 2 + x.imag ** 2)) * (1 + float(_gamma(x.size + 2)))
     return s, h, (max(es, eh) + U * (abs(s) + h)) * (1 + 4 * U), omega
 
@@ -304,7 +305,7 @@ def _kato_temple_top(BL: NDArray, BK: NDArray, lam: tuple[float, float], y: NDAr
     hB = float(a @ (X @ a) + b @ (X @ b))
     sS = float(2 * (a @ (Kx @ b)))
     m = 2 * k + 4
-    gx = m * U_EXT / (1 - m * U_EXT)
+    gx = float(_gamma(m, U_EXT))
     aa, ab = np.abs(a), np.abs(b)
     absX, absK = np.abs(X), np.abs(Kx)
     e_h = gx * float(aa @ (absX @ aa) + ab @ (absX @ ab)) + U * abs(hB)
@@ -342,18 +343,18 @@ def _flow_scaled(L: NDArray, v: NDArray) -> NDArray:
     """``2^k v`` (exact) with the largest flow ``v_i a_ij`` in ``[1, 2)``; ``SolverError``
     when the flows then reach below the normal range (subnormal flows have fewer digits
     than the rounding bounds assume; flows 1e-320 gave NaN in the gauge)."""
-    F = -v[:, None] * L
-    np.fill_diagonal(F, 0.0)
-    top = float(F.max())
+    F = -v[:, None] * L  # the flows (and the diagonal's negatives)
+    off = L < 0
+    top = float(np.max(F, where=off, initial=0.0))
     if not (np.isfinite(top) and top > 0):
         raise SolverError("root bracket: the flows v_i a_ij are not finite and positive")
-    k = -int(np.frexp(top)[1] - 1)
-    h = k // 2
-    v = np.ldexp(np.ldexp(v, h), k - h)
+    k = -int(exponent(top))
+    v = times_power_of_two(v, k)
     if not np.all(np.isfinite(v)):
         raise SolverError("root bracket: the null vector spans beyond the floating-point "
                           "range once its flows are scaled to 1: rescale the weights")
-    low = float(np.min(-v[:, None] * L, where=L < 0, initial=np.inf))
+    # from the scaled v: unscaled flows may have underflowed where the scaled ones do not
+    low = float(np.min(-v[:, None] * L, where=off, initial=np.inf))
     if not low >= np.finfo(float).tiny * 2.0**53:
         raise SolverError("root bracket: the flows v_i a_ij span beyond the floating-point "
                           f"range ({low / 2.0**53:.1e} of the largest): weights over too many "
@@ -406,8 +407,6 @@ def dense_root_bracket(L: NDArray, v: NDArray | list[NDArray]) -> RootBracket:
     kappa = float(np.max(np.asarray(np.abs(Kx).sum(axis=1), dtype=np.float64) / Wd)) \
         * (1 + float(_gamma(n + 2)))
     gauge = _Gauge(Wd)
-    BW0, _ = gauge.reduce(np.diag(Wd))
-    gauge.p = _power_of_two_scaling(np.diag(BW0))
     BL, eL = gauge.reduce(Ls)
     BK, eK = gauge.reduce(K)
     BW, eW = gauge.reduce(np.diag(Wd))
