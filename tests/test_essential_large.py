@@ -971,6 +971,22 @@ def test_a_path_whose_null_vector_leaves_the_floating_point_range():
             E.essential_phase_root(L)
 
 
+def _power_steps(L) -> tuple[str, int]:
+    """The sparse power iteration's status and the steps it had taken when it last
+    projected its contraction."""
+    seen = [0]
+    orig = E._projected_steps
+
+    def counting(changes, target):
+        seen.append(len(changes))
+        return orig(changes, target)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(E, "_projected_steps", counting)
+        _, status = E._power_null_vector(E.validate_laplacian(L), 1e-14, 100000)
+    return status, max(seen)
+
+
 def test_a_hopeless_power_iteration_stops_early():
     """A 6000-node block with a 1e-5 link (above the direct solves' size) ran its
     100000 power steps to fail (10 s here, 50 min at 10^6 nodes); the contraction
@@ -983,31 +999,12 @@ def test_a_hopeless_power_iteration_stops_early():
         E.left_null_vector(L)
     res = E.essential_phase_root(L)
     # the work, counted in steps (not timed): stopped within a few hundred of 100000
-    seen = []
-    orig_projection = E._projected_steps
-
-    def counting(changes, target):
-        seen.append(len(changes))
-        return orig_projection(changes, target)
-
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(E, "_projected_steps", counting)
-        _, status = E._power_null_vector(E.validate_laplacian(L), 1e-14, 100000)
-    assert status == "projected" and max(seen) <= 1000
+    status, steps = _power_steps(L)
+    assert status == "projected" and steps <= 1000
     assert res.unknown and (res.lower, res.upper) == (0.0, pytest.approx(np.pi / 2))
     assert res.method.startswith("not computed")
     # a slowly but surely contracting block is not cut short: 600 nodes and a 0.1 link
     # need thousands of steps, well past PROJECT_AFTER, and get there
-    steps = []
-    orig = E._projected_steps
-
-    def counted(changes, target):
-        steps.append(len(changes))
-        return orig(changes, target)
-
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(E, "_projected_steps", counted)
-        v, status = E._power_null_vector(E.validate_laplacian(_weak_link(300, 0.1)),
-                                         1e-14, 100000)
-    assert status == "accurate" and max(steps) > 5 * E.PROJECT_AFTER
+    status, steps = _power_steps(_weak_link(300, 0.1))
+    assert status == "accurate" and steps > 5 * E.PROJECT_AFTER
     assert E._projected_steps([1.0] * 300, 1e-11) == np.inf  # level: no rate to project
