@@ -640,3 +640,25 @@ def test_radius_near_one_is_written_as_one_minus_its_gap():
 
     assert radius_text(1 - 5.2e-12) == "1 - 5.2e-12"
     assert radius_text(0.986176) == "0.986176"
+
+
+def test_analyze_notes_what_design_refuses(tmp_path, capsys):
+    """Weights spanning 1e20 were analysed without a word, and only ``design`` refused
+    them (an independent user's report); ``analyze`` now says so."""
+    src = tmp_path / "s.toml"
+    assert main(["generate", "4", "--components", "1", "--out", str(src)]) == 0
+    spec = tmp_path / "wide.toml"
+    edges = ", ".join(f"[{i}, {(i + 1) % 4}, {1e-20 if i == 2 else 1.0}]" for i in range(4))
+    text = src.read_text()
+    start = text.index("[graph]")
+    end = text.index("\n[", start + 1)
+    spec.write_text(text[:start] + f"[graph]\nedges = [{edges}]\n" + text[end:])
+    capsys.readouterr()
+    assert main(["analyze", str(spec)]) == 0
+    out = capsys.readouterr().out
+    assert "note: `phasesync design` refuses this network" in out
+    assert "edge weights span 1.0e+20" in out
+    assert main(["design", str(spec), "--out", str(tmp_path / "o"), "--no-figures"]) == 2
+    assert "edge weights span 1.0e+20" in capsys.readouterr().err
+    assert main(["analyze", str(src)]) == 0
+    assert "refuses" not in capsys.readouterr().out

@@ -74,6 +74,7 @@ def _cmd_analyze(args) -> int:
                   f"{len(comp)}): phi_ess = "
                   f"{e.value:.6f} [{e.method}; bracket {e.lower:.6f}..{e.upper:.6f}"
                   + (f"; unresolved: {e.reason}]" if e.unknown else "]"))
+        _design_refusal(net)
         return 0
     L = PAPER_LAPLACIAN
     a = analyze_graph(L)
@@ -91,6 +92,19 @@ def _cmd_analyze(args) -> int:
                   f"{a.eigen_angles[j]:.6f} of L_jj, a lower bound. Lemma 6's closed form "
                   "(cross-checked against the numerical range boundary) gives the computed one.")
     return 0
+
+
+def _design_refusal(net) -> None:
+    """A note where ``design`` would refuse what ``analyze`` just analysed (weights or
+    residue sizes beyond double precision's span): the analysis's brackets hold for any
+    span, and a user should not learn of the refusal only from the next command."""
+    from ._units import unit_scaling
+    from .errors import PhaseSyncError
+
+    try:
+        unit_scaling(net)
+    except PhaseSyncError as exc:
+        print(f"  note: `phasesync design` refuses this network: {exc}")
 
 
 def _spec_estimate(n: int, m: int) -> int:

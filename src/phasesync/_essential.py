@@ -27,6 +27,7 @@ import scipy.sparse.csgraph as csgraph
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
+from ._definite import proven_phase_max
 from ._graph import validate_laplacian
 from ._linalg import eigvals, unit_scaled
 from ._operators import ScalingOperator
@@ -1396,10 +1397,26 @@ def essential_phase_bound(M) -> EssentialPhase:
         return EssentialPhase(0.0, 0.0, 0.0, np.ones(1), "scalar", bound=0.0)
     _, x, y = _perron(A)
     d = np.sqrt(x / y)
-    lo, hi = phase_interval((A * d[None, :]) / d[:, None])
-    b = max(abs(lo), abs(hi))
+    b = _proven_scaled_phase(A, d)
     return EssentialPhase(b, min(eigen_angle(A), b), b, d, "perron-bound", bound=b,
                           unknown=True)
+
+
+def _proven_scaled_phase(A: NDArray, d: NDArray, estimate: float | None = None) -> float:
+    """A proven upper bound of ``phi_max(D^{-1} A D)`` (:func:`proven_phase_max`; the
+    computed ``D^{-1} A D`` is within two roundings of the exact one), from the computed
+    phases (or ``estimate``) as the start; ``pi/2`` where nothing smaller is proven: a
+    nonsingular irreducible M-matrix has ``phi_ess < pi/2`` (Lemma 9), and weights over
+    many decades can leave its scaled Hermitian part definite below the rounding."""
+    X = (A * d[None, :]) / d[:, None]
+    if estimate is None:
+        try:
+            lo, hi = phase_interval(X)
+            estimate = max(abs(lo), abs(hi))
+        except PhaseSyncError:  # not sectorial to working precision
+            estimate = 0.0
+    up = proven_phase_max(X, estimate)
+    return float(np.pi / 2) if up is None else up
 
 
 def _top_pencil(X: NDArray, v0: NDArray | None = None):
@@ -1515,21 +1532,30 @@ def _essential_phase_exact(A: NDArray, tol: float, backend: str) -> EssentialPha
     low0 = b.lower
     if b.value - low0 <= tol:
         return EssentialPhase(b.value, low0, b.value, b.scaling, "perron-bound", b.value)
-    p0 = _scaling_descent(A, b.scaling ** 2)
-    op = ScalingOperator(A)
+    # The program runs on A0 = D0^{-1} A D0, D0 the Perron scaling rounded to powers of
+    # two: exactly similar, so the same infimum, but balanced (weights over 6 decades
+    # left the barrier iteration on A without a feasible point on 12 agents)
+    d0 = np.ldexp(1.0, np.round(np.log2(b.scaling)).astype(int))
+    A0 = unit_scaled((A * d0[None, :]) / d0[:, None])
+    p0 = _scaling_descent(A0, (b.scaling / d0) ** 2)
+    op = ScalingOperator(A0)
     R0 = op.blocks(p0)[0]
     R0 = (R0 + np.swapaxes(R0.conj(), -1, -2)) / 2
     cls = ConicProgram if backend == "clarabel" else BarrierProgram
     prog = cls(op, [R0])
     res = minimize_sector(prog, tol=tol, x0=p0, certify_first=True, lower=low0)
     if res.x is None or not np.all(res.x > 0):
-        return EssentialPhase(b.value, max(res.lower, low0), b.value, b.scaling,
-                              "perron-bound", b.value, res.n_solves, unknown=True)
+        return EssentialPhase(b.value, min(max(res.lower, low0), b.value), b.value,
+                              b.scaling, "perron-bound", b.value, res.n_solves,
+                              unknown=True)
     d = np.sqrt(res.x)
-    up = worst_phase(prog, res.x)
+    up = _proven_scaled_phase(A0, d, worst_phase(prog, res.x))
+    d = d0 * d
     if up > b.value:  # the Perron scaling is better (never worse than the bound)
         up, d = b.value, b.scaling
-    lo = min(max(res.lower, low0), up)
+    lo = max(res.lower, low0)
+    if lo > up:  # the dual's numbers contradict a proven upper end: not trusted
+        lo = min(low0, up)
     return EssentialPhase(up, lo, up, d / d.max(), "lmi", b.value, res.n_solves,
                           unknown=up - lo > tol)
 

@@ -53,52 +53,16 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from ._definite import U, cholesky_proves_pd
+from ._definite import gamma as _gamma
+from ._definite import hermitian_real_form as _real_form
 from ._linalg import exponent, times_power_of_two
 from ._trees import widest_tree
 from .errors import SolverError
 
 __all__ = ["RootBracket", "cholesky_proves_pd", "null_vector_spread", "dense_root_bracket"]
 
-U = np.finfo(float).eps / 2  # unit roundoff
 U_EXT = float(np.finfo(np.longdouble).eps) / 2  # unit roundoff of the extended arithmetic
-
-
-def _gamma(k, u: float = U) -> NDArray | float:
-    """``gamma_k = k u / (1 - k u)`` (Higham's constant; arrays entry by entry), for the
-    unit roundoff ``u`` of the arithmetic (double, or :data:`U_EXT`)."""
-    return k * u / (1 - k * u)
-
-
-def cholesky_proves_pd(A: NDArray, err: float = 0.0) -> bool:
-    """``True`` only if every real symmetric ``X`` with ``||X - A||_2 <= err`` is positive
-    definite.
-
-    A floating-point Cholesky factorization of ``fl(A - c I)`` that runs to completion
-    gives ``R^T R = A - c I + F + dA`` with ``|F_ii| <= u |a_ii - c|`` (the shift) and
-    ``||dA||_2 <= gamma_{n+1} ||R||_F^2 <= gamma_{n+1} tr(A) (1 + u) / (1 - gamma_{n+1})``
-    (Higham, Thm. 10.3); ``R`` has a positive diagonal, so ``A > (c - ||F|| - ||dA||) I``,
-    and ``c`` covers both and ``err`` (Rump 2006). ``O(n^3 / 3)``.
-    """
-    A = np.asarray(A, dtype=np.float64)
-    n = A.shape[0]
-    d = np.diag(A)
-    if n == 0:
-        return True
-    if not np.all(np.isfinite(A)) or np.any(d <= 0):
-        return False
-    g = float(_gamma(n + 1))
-    tr = float(d.sum()) / (1 - float(_gamma(n)))
-    dmax = float(d.max())
-    c = 1.01 * (g / (1 - g) * tr * (1 + U) + float(err) + U * dmax)
-    if not c < dmax:
-        return False
-    S = A.copy()
-    S[np.diag_indices(n)] -= c
-    try:
-        sla.cholesky(S, lower=False, check_finite=False, overwrite_a=True)
-    except np.linalg.LinAlgError:
-        return False
-    return True
 
 
 def _residual_bounds(L: sp.csr_matrix, v: NDArray) -> tuple[NDArray, NDArray]:
@@ -275,12 +239,6 @@ def _proven_top(BL: NDArray, eL: float, BK: NDArray, eK: float, lam: float, nu: 
             return lam_up
         step *= 2
     return math.inf
-
-
-def _real_form(X: NDArray, Y: NDArray) -> NDArray:
-    """``[[X, -Y], [Y, X]]``: the real form of the Hermitian ``X + j Y`` (``X``
-    symmetric, ``Y`` skew); each eigenvalue of ``X + j Y`` appears twice."""
-    return np.block([[X, -Y], [Y, X]])
 
 
 def _kato_temple_top(BL: NDArray, BK: NDArray, lam: tuple[float, float], y: NDArray,

@@ -394,14 +394,30 @@ def certified_level(bound, alpha: float, tol: float) -> float | None:
     return None
 
 
+def _congruence_balanced(B: NDArray) -> NDArray:
+    """``S B S`` for a stack ``B`` of square blocks, ``S`` diagonal powers of two with
+    ``S^2 Re(B_ii)`` in ``[1/2, 2]`` (1 where that diagonal is not positive)."""
+    if B.shape[-1] < 2:
+        return B
+    d = np.real(np.diagonal(B, axis1=-2, axis2=-1))
+    ok = np.isfinite(d) & (d > 0)
+    k = np.where(ok, -np.round(np.log2(np.where(ok, d, 1.0)) / 2), 0).astype(int)
+    s = np.ldexp(1.0, k)
+    return B * s[..., :, None] * s[..., None, :]
+
+
 def block_scores(blocks: list[NDArray]) -> NDArray:
     """Per-block ``max |Phi(B_k)|`` over all groups, flattened in group order.
 
     A block that is not strictly accretive scores ``pi/2`` plus its normalised
-    accretivity defect ``-lambda_min(Re B_k) / ||B_k||``, so the worst come first.
+    accretivity defect ``-lambda_min(Re B_k) / ||B_k||``, so the worst come first. Each
+    block is measured as ``S B_k S`` with ``S`` the powers of two nearest ``diag(Re
+    B_k)^{-1/2}`` (a congruence, exact: the same phases): a follower's ``M P`` at a
+    scaling ``P`` over 9 decades measured as not accretive unscaled.
     """
     out = []
     for Bk in blocks:
+        Bk = _congruence_balanced(Bk)
         ph = accretive_phases(Bk)
         sc = np.abs(ph).max(axis=1) if Bk.shape[0] else np.zeros(0)
         bad = np.isnan(sc)
