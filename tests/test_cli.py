@@ -562,18 +562,24 @@ def test_a_state_space_agent_with_a_stable_part_round_trips_its_initial_state():
         ps.dumps_network(ps.Network([odd, b], net.L))
 
 
+def _ring_with_weight(src, spec, w: str):
+    """``src`` (a generated 4-agent spec) with its graph replaced by a directed ring of
+    unit weights but edge 2's, ``w``, written to ``spec``."""
+    edges = ", ".join(f"[{i}, {(i + 1) % 4}, {w if i == 2 else 1.0}]" for i in range(4))
+    text = src.read_text()
+    start = text.index("[graph]")
+    end = text.index("\n[", start + 1)
+    spec.write_text(text[:start] + f"[graph]\nedges = [{edges}]\n" + text[end:])
+    return spec
+
+
 def test_subnormal_weights_are_refused_where_they_are_given(tmp_path, capsys):
     # 5e-324 (one bit) made the analysis fail with 'left null vector is not positive',
     # naming no field; 1e-310 passed analyze and design then said 'weights span inf'
     src = tmp_path / "s.toml"
     assert main(["generate", "4", "--components", "1", "--out", str(src)]) == 0
     for w in ("5e-324", "1e-310"):
-        spec = tmp_path / f"w{w}.toml"
-        edges = ", ".join(f"[{i}, {(i + 1) % 4}, {w if i == 2 else 1.0}]" for i in range(4))
-        text = src.read_text()
-        start = text.index("[graph]")
-        end = text.index("\n[", start + 1)
-        spec.write_text(text[:start] + f"[graph]\nedges = [{edges}]\n" + text[end:])
+        spec = _ring_with_weight(src, tmp_path / f"w{w}.toml", w)
         capsys.readouterr()
         assert main(["analyze", str(spec)]) == 2
         err = capsys.readouterr().err
@@ -647,12 +653,7 @@ def test_analyze_notes_what_design_refuses(tmp_path, capsys):
     them (an independent user's report); ``analyze`` now says so."""
     src = tmp_path / "s.toml"
     assert main(["generate", "4", "--components", "1", "--out", str(src)]) == 0
-    spec = tmp_path / "wide.toml"
-    edges = ", ".join(f"[{i}, {(i + 1) % 4}, {1e-20 if i == 2 else 1.0}]" for i in range(4))
-    text = src.read_text()
-    start = text.index("[graph]")
-    end = text.index("\n[", start + 1)
-    spec.write_text(text[:start] + f"[graph]\nedges = [{edges}]\n" + text[end:])
+    spec = _ring_with_weight(src, tmp_path / "wide.toml", "1e-20")
     capsys.readouterr()
     assert main(["analyze", str(spec)]) == 0
     out = capsys.readouterr().out

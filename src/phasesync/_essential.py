@@ -1409,7 +1409,7 @@ def _proven_scaled_phase(A: NDArray, d: NDArray, estimate: float | None = None) 
     nonsingular irreducible M-matrix has ``phi_ess < pi/2`` (Lemma 9), and weights over
     many decades can leave its scaled Hermitian part definite below the rounding."""
     X = (A * d[None, :]) / d[:, None]
-    if estimate is None:
+    if estimate is None or not np.isfinite(estimate):
         try:
             lo, hi = phase_interval(X)
             estimate = max(abs(lo), abs(hi))
@@ -1535,8 +1535,12 @@ def _essential_phase_exact(A: NDArray, tol: float, backend: str) -> EssentialPha
     # The program runs on A0 = D0^{-1} A D0, D0 the Perron scaling rounded to powers of
     # two: exactly similar, so the same infimum, but balanced (weights over 6 decades
     # left the barrier iteration on A without a feasible point on 12 agents)
-    d0 = np.ldexp(1.0, np.round(np.log2(b.scaling)).astype(int))
+    d0 = np.ones(r)
+    if np.all(np.isfinite(b.scaling) & (b.scaling > 0)):
+        d0 = np.ldexp(1.0, np.round(np.log2(b.scaling)).astype(int))
     A0 = unit_scaled((A * d0[None, :]) / d0[:, None])
+    if not np.all(np.isfinite(A0)):  # the Perron vectors past the float range
+        d0, A0 = np.ones(r), A
     p0 = _scaling_descent(A0, (b.scaling / d0) ** 2)
     op = ScalingOperator(A0)
     R0 = op.blocks(p0)[0]
