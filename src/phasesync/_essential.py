@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 
 from ._definite import proven_phase_max
 from ._graph import validate_laplacian
+from ._gth import gth_null_vector
 from ._linalg import eigvals, unit_scaled
 from ._operators import ScalingOperator
 from ._outcome import Outcome
@@ -176,34 +177,10 @@ def _symmetric_within(M, tol: float) -> bool:
 
 def _gth_null_vector(Ld: NDArray, dtype=np.float64) -> NDArray:
     """``v > 0`` with ``v^T L = 0`` (``v_0 = 1``) by the Grassmann-Taksar-Heyman
-    elimination (Grassmann, Taksar, Heyman 1985): ``v`` is the stationary vector of the
-    chain with rates ``R_ij = -L_ij`` (``v_j sum_k R_jk = sum_i v_i R_ij``), and each
-    pivot is the sum of the remaining rates out of its state instead of a difference,
-    so no subtraction occurs and every entry comes out to a small relative error however
-    many decades ``v`` spans (O'Cinneide 1993). The grounded LU it replaces returned
-    negative entries for a path whose ``v`` spans 1e17. ``O(n^3 / 3)``, one row-rank
-    update per state. ``dtype=np.longdouble`` runs it in extended precision (no BLAS:
-    0.1 s at 500 nodes) for :mod:`phasesync._root_bracket`."""
-    n = Ld.shape[0]
-    R = -np.array(Ld, dtype=dtype)
-    np.fill_diagonal(R, 0.0)
-    out = np.empty(n, dtype=dtype)
-    for k in range(n - 1, 0, -1):
-        s = R[k, :k].sum()
-        if not s > 0:
-            raise GraphError("left null vector: a state with no rate left (the block is not "
-                             "strongly connected, or its weights underflow)")
-        out[k] = s
-        R[:k, :k] += np.outer(R[:k, k] / s, R[k, :k])
-    v = np.empty(n, dtype=dtype)
-    v[0] = 1.0
-    for k in range(1, n):
-        v[k] = (v[:k] @ R[:k, k]) / out[k]
-    if not np.all(np.isfinite(v)) or not np.all(v > 0):
-        raise SolverError("left null vector: its entries span beyond the floating-point "
-                          "range (weights over too many decades along a path): rescale "
-                          "the weights")
-    return v
+    elimination (:func:`phasesync._gth.gth_null_vector`): no subtraction, so every entry
+    comes out to a small relative error however many decades ``v`` spans. The grounded
+    LU it replaced returned negative entries for a path whose ``v`` spans 1e17."""
+    return gth_null_vector(Ld, dtype).v
 
 
 def _rows_match_columns(C: sp.csr_matrix) -> bool:
@@ -1270,12 +1247,15 @@ def essential_phase_root(L) -> EssentialPhase:
 def _dense_phase(L, v: NDArray) -> tuple[float, float]:
     """The phase bracket of :func:`phasesync._root_bracket.dense_root_bracket`."""
     Ld = L.toarray() if sp.issparse(L) else np.asarray(L, dtype=float)
-    candidates = [v]
-    if Ld.shape[0] <= EXTENDED_GTH_LIMIT:
-        try:  # v in extended precision: its rounding to double dominated psi
-            candidates.append(_gth_null_vector(Ld, np.longdouble))
+    candidates: list = [v]
+    # the elimination's vectors with their a-priori spread (far below the residual's
+    # where flows over many decades meet weak links), in double and, up to
+    # EXTENDED_GTH_LIMIT, in extended precision (its rounding to double dominated psi)
+    for dtype in (np.float64, np.longdouble)[:1 + (Ld.shape[0] <= EXTENDED_GTH_LIMIT)]:
+        try:
+            candidates.append(gth_null_vector(Ld, dtype))
         except PhaseSyncError:
-            pass  # out of the range as well: the double v's own bound decides
+            pass  # out of the range: the given v's own bound decides
     br = dense_root_bracket(Ld, candidates)
     lo = float(np.arctan(max(br.lower, 0.0)))
     return lo, max(_phase_above(br.upper), lo)

@@ -328,9 +328,10 @@ def dense_root_bracket(L: NDArray, v: NDArray | list[NDArray]) -> RootBracket:
     ----------
     L : (n, n) ndarray
         Validated Laplacian of a strongly connected digraph, ``n >= 2``.
-    v : (n,) ndarray, or a list of them
-        Positive approximate left null vector (e.g. by GTH elimination); of several, the
-        one with the least :func:`null_vector_spread` is used.
+    v : (n,) ndarray or GTHVector, or a list of them
+        Positive approximate left null vector; of several, the one with the least
+        spread is used: :func:`null_vector_spread` (from the residual), or for a
+        :class:`phasesync._gth.GTHVector` the smaller of that and its a-priori bound.
 
     Returns
     -------
@@ -340,9 +341,13 @@ def dense_root_bracket(L: NDArray, v: NDArray | list[NDArray]) -> RootBracket:
     Lc = sp.csr_matrix(L)
     # the candidate with the least spread (a double v can be exact where the extended
     # one is not: dyadic flows)
-    psi, v = min(((null_vector_spread(Lc, w), w) for w in
-                  (_flow_scaled(L, np.asarray(c, dtype=np.longdouble))
-                   for c in (v if isinstance(v, (list, tuple)) else [v]))),
+    def spread_of(c) -> tuple[float, NDArray]:
+        # the residual's bound, or the elimination's a-priori one where smaller (the
+        # power-of-two flow scaling changes neither)
+        w = _flow_scaled(L, np.asarray(getattr(c, "v", c), dtype=np.longdouble))
+        return min(null_vector_spread(Lc, w), getattr(c, "psi", math.inf)), w
+
+    psi, v = min((spread_of(c) for c in (v if isinstance(v, (list, tuple)) else [v])),
                  key=lambda t: t[0])
     psi = float(psi)
     # the exact flows are X (1 + psi_i) / c' with X = fl(V A) in extended precision
