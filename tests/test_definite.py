@@ -107,3 +107,26 @@ def test_follower_ordinary_weights_unchanged():
     e = essential_phase_exact(M)
     d = e.scaling
     assert max_abs_phase((M * d[None, :]) / d[:, None]) == pytest.approx(e.upper, abs=1e-10)
+
+
+def test_follower_whose_perron_vectors_underflow():
+    """Weights from 4e-6 to 3e6 on 8 agents (smallest eigenvalue 1e-22): the eigensolver's
+    left Perron vector had exact zeros, the scaling inf, and the phase a NaN that numpy
+    refused (``ValueError: array must not contain infs or NaNs``, an independent user's
+    report). The rebalanced scaling is finite; the Hermitian part is singular to working
+    precision there, so the bracket is the trivial one, flagged."""
+    w = {(0, 1): 2980034.822134902, (1, 2): 7.93389575719193e-06,
+         (2, 3): 4.123682101319425e-06, (3, 4): 328326.5419075062,
+         (4, 5): 0.041281512267759404, (5, 6): 0.0006096090392094137,
+         (6, 7): 0.022439091075651223, (7, 0): 171.0229873147427, (2, 1): 0.6611415929753913,
+         (3, 5): 1232.5665395231797, (4, 0): 22519.044001406775, (4, 3): 7.465381647941348,
+         (4, 2): 259480.43736073395, (3, 1): 3.9631561857111524}
+    A = np.zeros((8, 8))
+    for (i, j), x in w.items():  # i -> j: j receives from i
+        A[j, i] = x
+    M = np.diag(A.sum(axis=1) + np.eye(8)[0]) - A  # agent 0 grounded by 1
+    b = essential_phase_bound(M)
+    assert np.all(np.isfinite(b.scaling)) and np.all(b.scaling > 0)
+    for e in (b, essential_phase_exact(M)):
+        assert 0.0 <= e.lower <= e.upper <= math.pi / 2
+        assert e.unknown or e.upper - e.lower <= 1e-6

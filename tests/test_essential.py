@@ -247,3 +247,34 @@ def test_sparse_root_bracket_contains_the_dense_value():
     assert 0 < dense.upper - dense.lower <= 1e-7 and not dense.unknown
     assert sparse.lower <= dense.upper and dense.lower <= sparse.upper
     assert sparse.upper - sparse.lower <= 1e-6 and not sparse.unknown
+
+
+def test_weakly_grounded_follower_is_not_read_as_a_root():
+    """A follower grounded by 1e-3 of weights up to 1e6 (row sums 2e-9 of the largest
+    entry after unit scaling) was dispatched as a root by its row sums: a GraphError
+    ('rows must sum to 0') from the library's own Laplacian, or a closed-form bracket
+    that excluded the LMI's. The graph says which block is the root (an independent
+    user's report)."""
+    import phasesync as ps
+
+    cases = ([(0, 1, 1.0), (1, 0, 1.0), (2, 3, 1e6), (3, 4, 1.0), (4, 2, 1e-3), (0, 2, 1e-3)],
+             [(0, 1, 1.0), (1, 0, 1.0), (2, 3, 1e6), (3, 4, 1e6), (4, 2, 1e6), (0, 2, 1e-4)])
+    for edges in cases:
+        a = ps.analyze_graph(ps.laplacian_matrix(edges))
+        root, foll = a.essential
+        assert root.method == "symmetric"
+        assert foll.method in ("lmi", "perron-bound")
+        F = decompose(ps.laplacian_matrix(edges))
+        B = F.block(1)
+        exact = essential_phase_exact(B)
+        assert foll.lower <= exact.upper and exact.lower <= foll.upper
+        # given alone, the block's row sums (2e-9 of its largest entry) mark a follower
+        assert essential_phase(B).method == foll.method
+        assert essential_phase(B, root=False).method == foll.method
+
+
+def test_symmetric_follower_is_exactly_zero():
+    """A symmetric follower (weights 1e6, grounding 1e-3) got the flagged LMI bracket
+    [0, 2.2e-6]; its phase is 0 at D = I exactly (an independent user's report)."""
+    e = essential_phase_exact(np.array([[1e6 + 1e-3, -1e6], [-1e6, 1e6]]))
+    assert (e.lower, e.upper, e.method, e.unknown) == (0.0, 0.0, "symmetric", False)

@@ -78,3 +78,97 @@ def test_api_entry_points_refuse_the_wrong_kind_of_input_in_one_line():
         ps.cluster_agents("net.toml")
     with pytest.raises(ps.errors.DesignError, match=r"design\(\) takes a Network; got dict"):
         ps.design({})
+
+
+# -- an independent user's report: API inputs accepted and failing later ------------------
+def test_api_inputs_refused_where_they_are_given():
+    """Each of these was accepted and failed later with numpy's or Python's own error
+    (or a misleading one), or was silently changed: a numpy complex mode key read as its
+    real part, a residue list without angles, an x0 of the wrong length or with a NaN (a
+    simulation said to have 'overflowed'), a nonlinear part given as a string, a list as
+    the persistent part, a negative dt (dumped, then refused on loading), eps = NaN."""
+    import phasesync as ps
+    from phasesync.errors import AgentError, ControllerError, ModeError, PhaseSyncError
+
+    with pytest.raises(ModeError, match=r"modes\[0\]\.omega: .*got the complex number"):
+        ps.PersistentPart.from_residues({np.exp(0.5j): [[1.0]]})
+    with pytest.raises(AgentError, match=r"modes\[0\]: expected a pair \(omega, residue\)"):
+        ps.PersistentPart.from_residues([[1.0]])
+    p = ps.PersistentPart.from_residues({0.0: [[1.0]]})
+    with pytest.raises(AgentError, match=r"agent 'x': x0: the persistent part has 1 states; "
+                                         r"x0 has shape \(3,\)"):
+        ps.Agent("x", p, x0=[1, 2, 3])
+    with pytest.raises(AgentError, match=r"agent 'x': x0\[0\]: must be finite"):
+        ps.Agent("x", p, x0=[float("nan")])
+    with pytest.raises(AgentError, match="agent 'x': nonlinear: expected a stable nonlinear"):
+        ps.Agent("x", p, nonlinear="saturation")
+    with pytest.raises(AgentError, match="agent 'x': persistent: expected a PersistentPart"):
+        ps.Agent("x", [[1.0]])
+    ok = ps.Agent("x", p, nonlinear=ps.make_nonlinearity("saturation", gain=0.01), x0=[2])
+    assert ok.x0.dtype == float and ok.x0.tolist() == [2.0]
+    a, b = ps.Agent("a", p), ps.Agent("b", p)
+    with pytest.raises(PhaseSyncError, match=r"network\.dt: expected a positive number"):
+        ps.Network([a, b], [[1.0, -1.0], [-1.0, 1.0]], dt=-1.0)
+    net = ps.Network([a, b], [[1.0, -1.0], [-1.0, 1.0]], dt=2)
+    assert ps.loads_network(ps.dumps_network(net)).dt == 2.0
+    with pytest.raises(ControllerError, match="eps must be a positive number"):
+        ps.simulate(net, [ps.FIRController(np.ones((1, 1, 1)))], 5, eps=float("nan"))
+    with pytest.raises(ModeError, match=r"\|lambda\| - 1 = 1e-07"):
+        ps.PersistentPart.from_state_space([[1 + 1e-7]], [[1.0]], [[1.0]])
+
+
+def test_useless_certified_design_warns_through_the_api(caplog):
+    """A certified design with r = 1 - 2e-12 (3.4e12 steps to settle) came back from
+    ``ps.design`` without a word; the warning was in the CLI and the report only."""
+    import logging
+
+    import phasesync as ps
+
+    ags = [ps.Agent(f"a{i}", ps.PersistentPart.from_residues({0.0: [[1e12 if i == 0 else 1.0]]}))
+           for i in range(4)]
+    net = ps.Network(ags, ps.laplacian_matrix([(0, 1, 1.0), (1, 2, 1.0), (2, 3, 1.0),
+                                               (3, 0, 1.0)]))
+    with caplog.at_level(logging.WARNING, logger="phasesync"):
+        d = ps.design(net, search=False, simulate_steps=50)
+    assert d.warning is not None and "converges very slowly" in d.warning
+    assert "search=False" in d.warning
+    assert any("converges very slowly" in r.getMessage() for r in caplog.records
+               if r.levelno == logging.WARNING)
+    assert ps.design(ps.paper_network(), search=False, simulate_steps=20000).warning is None
+
+
+def test_edge_list_of_lists_says_it_was_read_as_a_matrix():
+    """The spec writes edges as lists; the API read a list of lists as a matrix and said
+    only 'adjacency must be square; got shape (2, 3)'."""
+    import phasesync as ps
+
+    with pytest.raises(GraphError, match=r"got shape \(2, 3\) \(a list of lists is read as a "
+                                         r"matrix; an edge list takes tuples"):
+        ps.laplacian_matrix([[0, 1, 1.0], [1, 0, 2.0]])
+    assert ps.laplacian_matrix([(0, 1, 1.0), (1, 0, 2.0)]).tolist() == [[2.0, -2.0],
+                                                                       [-1.0, 1.0]]
+
+
+def test_write_outputs_is_public(tmp_path):
+    """The report and figures were reachable only through the private
+    ``phasesync._report.write_outputs``."""
+    import phasesync as ps
+
+    d = ps.design(ps.paper_network(), search=False, simulate_steps=50)
+    paths = ps.write_outputs(d, tmp_path / "o", figures=False)
+    assert paths["report.md"] == (tmp_path / "o" / "report.md").absolute()
+    assert paths["report.md"].exists() and paths["design.json"].exists()
+
+
+def test_a_method_passed_uncalled_is_named():
+    """``net.laplacian`` (a method) for ``net.L`` said 'L must be a numeric array (ragged
+    or not numeric)'; a stable pole in a persistent part did not say where stable parts
+    go."""
+    import phasesync as ps
+
+    net = ps.paper_network()
+    with pytest.raises(GraphError, match=r"got the callable 'Network\.laplacian' \(call it\?\)"):
+        ps.analyze_graph(net.laplacian)
+    with pytest.raises(ps.errors.ModeError, match="Agent.from_state_space, "
+                                                  "from_transfer_function and from_control"):
+        ps.PersistentPart.from_state_space([[0.5]], [[1.0]], [[1.0]])

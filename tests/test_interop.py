@@ -156,3 +156,18 @@ def test_agent_from_control_splits_off_the_stable_poles():
     assert b.stable.order == 1 and np.allclose(b.persistent.residue(0.0), [[1.0]])
     c = ps.Agent.from_control(1 / (z - 1), "c")
     assert c.stable is None and np.allclose(c.persistent.residue(0.0), [[1.0]])
+
+
+def test_networkx_nodes_named_after_the_agents_are_matched_by_name():
+    """Nodes "P1", "P2", "P10" sorted as strings put agent "P2" at node "P10" without a
+    word (an independent user's report); nodes that are the agents' names now follow the
+    agents' order."""
+    G = nx.DiGraph()
+    G.add_weighted_edges_from([("P1", "P2", 1.0), ("P2", "P10", 2.0), ("P10", "P1", 3.0)])
+    p = ps.PersistentPart.from_residues({0.0: [[1.0]]})
+    net = ps.Network([ps.Agent(n, p) for n in ("P1", "P2", "P10")], G)
+    assert net.meta["nodes"] == ["P1", "P2", "P10"]
+    L = net.laplacian()
+    assert L[1, 0] == -1.0 and L[2, 1] == -2.0 and L[0, 2] == -3.0  # P2 receives from P1 ...
+    other = ps.Network([ps.Agent(n, p) for n in ("a", "b", "c")], G)  # not the names: sorted
+    assert other.meta["nodes"] == ["P1", "P10", "P2"]

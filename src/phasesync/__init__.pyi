@@ -58,6 +58,7 @@ from ._phase import numerical_range as numerical_range
 from ._phase import phase_interval as phase_interval
 from ._phase import phase_lmi_holds as phase_lmi_holds
 from ._phase import phases as phases
+from ._report import write_outputs as write_outputs
 from ._simulate import SimulationResult as SimulationResult
 from ._simulate import simulate as simulate
 from ._spec import dump_network as dump_network

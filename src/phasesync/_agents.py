@@ -17,6 +17,7 @@ two eigenvalues are the same mode when their angles differ by ``<= 1e-6`` rad; r
 from __future__ import annotations
 
 import logging
+import reprlib
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -209,9 +210,10 @@ class PersistentPart:
         off = np.abs(np.abs(lam) - 1) > UNIT_TOL
         if off.any():
             bad = lam[off][0]
-            raise ModeError(f"{name}: eigenvalue {bad:.6g} of A is not on the unit circle "
-                            f"(|lambda| = {abs(bad):.6g}); the persistent part has only "
-                            "modes on the unit circle")
+            raise ModeError(f"{name}: eigenvalue {bad:.9g} of A is not on the unit circle "
+                            f"(|lambda| - 1 = {abs(bad) - 1:.3g}); the persistent part has only "
+                            "modes on the unit circle (Agent.from_state_space, "
+                            "from_transfer_function and from_control split off a stable part)")
         ang = np.abs(np.angle(lam))
         found: list[float] = []
         for w in np.sort(ang):
@@ -259,7 +261,14 @@ class PersistentPart:
         angles: list[float] = []
         res = []
         m = None
-        for k, (w, N) in enumerate(items):
+        for k, item in enumerate(items):
+            if not (isinstance(item, (tuple, list)) and len(item) == 2):
+                raise AgentError(f"{name}: modes[{k}]: expected a pair (omega, residue) or a "
+                                 f"dict {{omega: residue}}; got {reprlib.repr(item)}")
+            w, N = item
+            if isinstance(w, (complex, np.complexfloating)):  # numpy's float() keeps Re
+                raise ModeError(f"{name}: modes[{k}].omega: the mode's angle in [0, pi] (the "
+                                f"pole is e^(j omega)); got the complex number {w!r}")
             try:
                 w = float(w)
             except (TypeError, ValueError) as exc:
@@ -446,6 +455,10 @@ def _den_matrix(den, m: int, what: str):
 class Agent:
     """An agent ``P_i = Pbar_i + Delta_i`` (eq. (1)).
 
+    Built from its persistent part (:meth:`PersistentPart.from_residues`, ...), or whole
+    from a realization that may also hold stable poles, which become a stable linear
+    part: :meth:`from_state_space`, :meth:`from_transfer_function`, :meth:`from_control`.
+
     Attributes
     ----------
     name : str
@@ -462,6 +475,41 @@ class Agent:
     nonlinear: Any = None  # a StableNonlinearity (phasesync._nonlinear) or None
     x0: NDArray | None = None
     stable: Any = None  # a LinearStablePart (phasesync._stable) or None
+
+    def __post_init__(self):
+        """Types and sizes checked where they are given: a list for ``persistent``, a
+        string for ``nonlinear``, an ``x0`` of the wrong length or with a NaN each failed
+        later, in the design or the simulator, with numpy's or Python's own error (or, for
+        a NaN, a simulation said to have 'overflowed')."""
+        from ._stable import LinearStablePart
+
+        who = f"agent {self.name!r}"
+        if not isinstance(self.persistent, PersistentPart):
+            raise AgentError(f"{who}: persistent: expected a PersistentPart (from "
+                             "PersistentPart.from_residues / from_state_space, or build the "
+                             "agent with Agent.from_state_space / from_transfer_function / "
+                             f"from_control); got {type(self.persistent).__name__}")
+        nl = self.nonlinear
+        if nl is not None and not (hasattr(nl, "gain_bound") and hasattr(nl, "step")):
+            raise AgentError(f"{who}: nonlinear: expected a stable nonlinear part (e.g. "
+                             "phasesync.make_nonlinearity('saturation', gain=0.01)) or None; "
+                             f"got {reprlib.repr(nl)}")
+        if self.stable is not None and not isinstance(self.stable, LinearStablePart):
+            raise AgentError(f"{who}: stable: expected a LinearStablePart or None; got "
+                             f"{type(self.stable).__name__}")
+        if self.x0 is not None:
+            try:
+                x = np.array(self.x0, dtype=float)
+            except (TypeError, ValueError):
+                raise AgentError(f"{who}: x0: expected a vector of {self.persistent.order} "
+                                 f"real numbers; got {reprlib.repr(self.x0)}") from None
+            if x.shape != (self.persistent.order,):
+                raise AgentError(f"{who}: x0: the persistent part has {self.persistent.order}"
+                                 f" states; x0 has shape {x.shape}")
+            if not np.all(np.isfinite(x)):
+                raise AgentError(f"{who}: x0[{int(np.flatnonzero(~np.isfinite(x))[0])}]: "
+                                 "must be finite")
+            object.__setattr__(self, "x0", x)
 
     @classmethod
     def from_state_space(cls, name: str, A: ArrayLike, B: ArrayLike, C: ArrayLike,

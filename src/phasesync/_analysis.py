@@ -75,6 +75,6 @@ def analyze_graph(L, tol: float = 1e-6) -> GraphAnalysis:
     ess, eig = [], []
     for j in range(F.n_components):
         B = F.block(j)
-        ess.append(essential_phase(B, tol=tol))
+        ess.append(essential_phase(B, tol=tol, root=j == 0))  # block 0 is the root
         eig.append(_eigen_angle(B) if F.sizes[j] <= SPARSE_ABOVE else float("nan"))
     return GraphAnalysis(F, ess, eig)

@@ -448,6 +448,15 @@ class Design:
 
     # -- conveniences (read-only views of the records) --------------------------------
     @property
+    def warning(self) -> str | None:
+        """Why a design that is certified is still of little use (it converges very
+        slowly, is not proven to converge, or its simulation overflowed or did not
+        synchronize), or ``None``; :func:`design` also logs it as a warning. (It was in
+        the CLI's output and the report only: through the API a certified design with
+        r = 1 - 2e-12, 3.4e12 steps to settle, came back without a word.)"""
+        return usefulness_warning(self)
+
+    @property
     def architecture(self) -> str | None:
         """The chosen architecture."""
         c = self.conditions.chosen
@@ -1520,6 +1529,43 @@ def _slowness(d: Design, how: str = "very slowly") -> str:
     return "is not proven to converge" if d.radius < 1 else "does not converge"
 
 
+def usefulness_warning(d: Design) -> str | None:
+    """A warning when a design that "works" is of little use (or ``None``)."""
+    if d.certificate is None:
+        return None
+    why = []
+    unstable = not d.radius < 1
+    if unstable:
+        why.append(f"the linear network does not converge (r = {d.radius:.7g} >= 1)")
+    elif not d.certificate.synchronizes:
+        why.append(f"the linear network is not proven to converge (r = {d.radius:.7g}, "
+                   "within the eigenvalues' rounding allowance of 1 or with the persistent "
+                   "modes displaced)")
+    elif d.radius > 0.9999 or d.settling > 1e5:
+        why.append(f"it converges very slowly (r = {radius_text(d.radius)}, about "
+                   f"{d.settling:.3g} steps "
+                   "to reduce the disagreement 1000-fold)")
+    sim = d.simulation
+    what = ("the nonlinear simulation" if any(a.nonlinear is not None for a in d.network.agents)
+            else "the simulation")
+    if sim is not None and sim.overflow is not None:
+        why.append(f"{what} overflowed at step {sim.overflow} (outputs "
+                   "beyond the floating-point range" + (": the loop is unstable)" if unstable
+                                                        else ": initial states too large)"))
+    elif sim is not None and not sim.synchronized:
+        steps = int(sim.steps[-1]) + 1
+        why.append(f"{what} did not synchronize within its {steps} steps"
+                   + (f", fewer than the settling time ({d.settling:.0f} steps"
+                      + ("; the default length is capped at 20000)" if steps == 20000
+                         else ")") if d.settling > steps else ""))
+    if not why:
+        return None
+    hint = (" The design ran without the aligner search (search=False, --no-search in the "
+            "CLI), which can cost orders of magnitude in convergence speed: run it with the "
+            "search." if not d.search else "")
+    return "; ".join(why).capitalize() + "." + hint
+
+
 def radius_text(r: float) -> str:
     """A spectral radius near 1 as ``1 - gap`` (``0.9999999999999`` reads as 1; a
     certified design was printed as "spectral radius 1.000000"), else six decimals."""
@@ -1662,6 +1708,9 @@ def _pipeline(network: Network, architecture: str, clusters, tol: float, search:
         ref = reference(d)
         times["reference"] = time.perf_counter() - t
         d = replace(d, reference=ref)
+    if d.warning is not None:
+        logger.warning("design of %r: %s", network.name, d.warning,
+                       extra={"usefulness": True})  # the CLI prints its own line
     return d
 
 

@@ -1375,11 +1375,45 @@ def essential_phase_bound(M) -> EssentialPhase:
     r = A.shape[0]
     if r == 1:
         return EssentialPhase(0.0, 0.0, 0.0, np.ones(1), "scalar", bound=0.0)
-    _, x, y = _perron(A)
-    d = np.sqrt(x / y)
+    d = _perron_scaling(A)
     b = _proven_scaled_phase(A, d)
     return EssentialPhase(b, min(eigen_angle(A), b), b, d, "perron-bound", bound=b,
                           unknown=True)
+
+
+#: Rounds of :func:`_perron_scaling` (each balances the block by the last one's scaling).
+PERRON_ROUNDS = 4
+
+
+def _perron_scaling(A: NDArray) -> NDArray:
+    """Lemma 9's ``d = sqrt(x / y)`` (``x``, ``y`` the right and left Perron vectors),
+    and, while some entry of ``d`` is not positive and finite, again on the block balanced
+    by the last ``d`` rounded to powers of two (an exact similarity: ``x -> S^{-1} x``,
+    ``y -> S y``). The eigensolver's vectors are accurate only relative to their largest
+    entry: weights over 12 decades left entries at 0, and ``d`` at ``inf`` (then NaN in
+    the phase). Entries still not positive and finite take the extreme finite value of
+    their side."""
+    r = A.shape[0]
+    e = np.zeros(r, dtype=int)  # exponents of the balancing S
+    d = np.ones(r)
+    for _ in range(PERRON_ROUNDS):
+        s = np.ldexp(1.0, e)
+        Ak = (A * s[None, :]) / s[:, None]
+        if not np.all(np.isfinite(Ak)):
+            break
+        _, x, y = _perron(unit_scaled(Ak))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dk = np.sqrt(x / y)
+        good = np.isfinite(dk) & (dk > 0)
+        if not good.any():
+            break
+        lo, hi = float(dk[good].min()), float(dk[good].max())
+        dk = np.where(good, dk, np.where(x > 0, hi, lo))
+        d = s * dk
+        if np.all(good):
+            break
+        e = e + np.round(np.log2(dk / hi)).astype(int)
+    return d / d.max()
 
 
 def _proven_scaled_phase(A: NDArray, d: NDArray, estimate: float | None = None) -> float:
@@ -1506,6 +1540,8 @@ def _essential_phase_exact(A: NDArray, tol: float, backend: str) -> EssentialPha
     from ._sector import BarrierProgram, ConicProgram
 
     r = A.shape[0]
+    if np.array_equal(A, A.T):  # symmetric: Re(D^{-1} A D) = A > 0 at D = I, phase 0
+        return EssentialPhase(0.0, 0.0, 0.0, np.ones(r), "symmetric", bound=0.0)
     b = essential_phase_bound(A)
     if r == 1 or b.value == 0.0:
         return EssentialPhase(b.value, b.value, b.value, b.scaling, b.method, b.value)
@@ -1544,15 +1580,23 @@ def _essential_phase_exact(A: NDArray, tol: float, backend: str) -> EssentialPha
                           unknown=up - lo > tol)
 
 
+#: Row sums (relative to the largest entry) below which :func:`essential_phase` reads a
+#: block given alone as a root: the rounding of a diagonal summed from its row (1e-9
+#: read a follower grounded by 2e-9 as a root, whose bracket then excluded the truth).
+ROOT_ROW_SUMS = 2.0 ** -40
+
+
 @single_threaded
-def essential_phase(block, tol: float = 1e-6) -> EssentialPhase:
+def essential_phase(block, tol: float = 1e-6, root: bool | None = None) -> EssentialPhase:
     """Essential phase of a diagonal block of the Frobenius normal form.
 
-    Dispatches on the block: zero row sums -> root component (Lemma 6); otherwise a
-    follower block -> exact LMI infimum (up to ``LMI_LIMIT`` agents, ~17 s at 500) or the
-    Lemma 9 Perron bound (larger blocks; ``lower`` the eigenvalue angles, or 0 for sparse
-    blocks above ``DENSE_LIMIT``, flagged ``unknown``). :func:`essential_phase_exact`
-    itself has no size limit.
+    A root component (Lemma 6) or a follower block: exact LMI infimum (up to
+    ``LMI_LIMIT`` agents, ~17 s at 500) or the Lemma 9 Perron bound (larger blocks;
+    ``lower`` the eigenvalue angles, or 0 for sparse blocks above ``DENSE_LIMIT``,
+    flagged ``unknown``). :func:`essential_phase_exact` itself has no size limit.
+    ``root`` says which (the graph knows: :func:`phasesync.analyze_graph` passes it);
+    ``None`` decides by the row sums, zero to :data:`ROOT_ROW_SUMS` of the largest
+    entry (a follower grounded below that is read as a root: pass ``root=False``).
 
     Examples
     --------
@@ -1561,9 +1605,10 @@ def essential_phase(block, tol: float = 1e-6) -> EssentialPhase:
     """
     block = as_matrix(block, "block", real=True, square=True, sparse=True, error=GraphError)
     block = unit_scaled(block)  # phases do not depend on units
-    scale = abs(block).max()
-    rs = np.asarray(block.sum(axis=1)).ravel()
-    if np.all(np.abs(rs) <= 1e-9 * scale):  # relative: weights in any units
+    if root is None:
+        rs = np.asarray(block.sum(axis=1)).ravel()
+        root = bool(np.all(np.abs(rs) <= ROOT_ROW_SUMS * abs(block).max()))
+    if root:
         return essential_phase_root(block)
     if block.shape[0] <= LMI_LIMIT:
         return essential_phase_exact(block, tol=tol)

@@ -101,8 +101,15 @@ def _adjacency(source, weight: str = "weight") -> sp.csr_matrix:
         return adjacency_from_edges(edges, n=G.number_of_nodes())
     if isinstance(source, (list, tuple)) and source and all(isinstance(e, tuple) for e in source):
         return adjacency_from_edges(source)
-    A = sp.csr_matrix(as_matrix(source, "adjacency", real=True, square=True, sparse=True,
-                                error=GraphError))
+    try:
+        A = sp.csr_matrix(as_matrix(source, "adjacency", real=True, square=True, sparse=True,
+                                    error=GraphError))
+    except GraphError as exc:
+        if isinstance(source, list) and source and all(
+                isinstance(e, list) and len(e) in (2, 3) for e in source):
+            raise GraphError(f"{exc} (a list of lists is read as a matrix; an edge list "
+                             "takes tuples (u, v[, w]))") from None
+        raise
     if (A.data < 0).any():
         i, j = (x[0] for x in (A < 0).nonzero())
         raise GraphError(f"negative weight a[{i},{j}] = {A[i, j]} (weights must be >= 0)")

@@ -127,12 +127,14 @@ def closed_loop(design, dt=None):
     return control.ss(Acl, Bcl, Ccl, np.zeros((n * m, n * m)), _dt(dt, net))
 
 
-def laplacian_from_networkx(G, weight: str = "weight"):
+def laplacian_from_networkx(G, weight: str = "weight", names=None):
     """``(L, nodes)``: the paper's Laplacian of a networkx graph and its node order.
 
     An edge ``u -> v`` with attribute ``weight`` (default 1) means that ``v`` receives from
     ``u``; an undirected graph counts each edge both ways. ``nodes[i]`` is the node that
-    became agent ``i`` (sorted when the labels are sortable, else in insertion order).
+    became agent ``i``: where the nodes are exactly the agents' ``names``, in their
+    order (sorted, nodes "P1", "P2", "P10" put agent "P2" at node "P10"); else sorted
+    when the labels are sortable, else in insertion order.
     """
     import networkx as nx
 
@@ -140,10 +142,14 @@ def laplacian_from_networkx(G, weight: str = "weight"):
 
     if not isinstance(G, nx.Graph):
         raise PhaseSyncError(f"expected a networkx graph; got {type(G).__name__}")
-    try:
-        nodes = sorted(G.nodes)
-    except TypeError:
-        nodes = list(G.nodes)
+    listed = list(G.nodes)
+    if names is not None and len(names) == len(listed) and set(names) == set(listed):
+        nodes = list(names)
+    else:
+        try:
+            nodes = sorted(listed)
+        except TypeError:
+            nodes = listed
     index = {v: i for i, v in enumerate(nodes)}
     D = G if G.is_directed() else G.to_directed()
     edges = []

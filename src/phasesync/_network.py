@@ -5,6 +5,7 @@ The one object every later step (analysis, design, simulation) takes.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -50,8 +51,9 @@ class Network:
     L : (n, n) array_like, sparse, or a networkx graph
         Laplacian in the paper's convention (``a_ij > 0``: i receives from j), or a
         networkx graph with an edge ``j -> i`` when ``i`` receives from ``j`` (attribute
-        ``weight``, default 1); its nodes, sorted, become agents ``0 .. n-1`` and the
-        order is kept in ``meta["nodes"]``.
+        ``weight``, default 1); nodes that are the agents' names are matched to them by
+        name, other nodes, sorted, become agents ``0 .. n-1``; the order is kept in
+        ``meta["nodes"]``.
     clusters : sequence of int, optional
         Cluster label per agent (for the 4C architecture, Theorem 3).
     name : str
@@ -82,7 +84,7 @@ class Network:
         if is_networkx(self.L):
             from ._interop import laplacian_from_networkx
 
-            Lg, nodes = laplacian_from_networkx(self.L)
+            Lg, nodes = laplacian_from_networkx(self.L, names=[a.name for a in agents])
             object.__setattr__(self, "meta", {**self.meta, "nodes": nodes})
             object.__setattr__(self, "L", Lg)
         L = validate_laplacian(self.L)
@@ -108,6 +110,15 @@ class Network:
         if self.clusters is not None:
             cl = tuple(int(c) for c in as_labels(self.clusters, "clusters", len(agents)))
             object.__setattr__(self, "clusters", cl)
+        if self.dt is not None:  # as the loader checks it: a dumped network loads back
+            try:
+                dt = float(self.dt)
+            except (TypeError, ValueError):
+                dt = math.nan
+            if not (math.isfinite(dt) and dt > 0):
+                raise PhaseSyncError(f"network.dt: expected a positive number (seconds per "
+                                     f"step), got {self.dt!r}")
+            object.__setattr__(self, "dt", dt)
 
     @property
     def n(self) -> int:

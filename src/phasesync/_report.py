@@ -14,7 +14,7 @@ import numpy as np
 
 from ._agents import mode_label
 from ._arcs import ARC_METHOD
-from ._design import Design, radius_text
+from ._design import Design, usefulness_warning
 from ._outputs import output_folder
 
 __all__ = ["design_json", "write_outputs", "report_markdown"]
@@ -180,43 +180,6 @@ def _poly(coeffs, digits: int = 4) -> str:
         z = "" if k == 0 else (" z^-1" if k == 1 else f" z^-{k}")
         terms.append(f"{c:+.{digits}g}{z}")
     return " ".join(terms).lstrip("+") or "0"
-
-
-def usefulness_warning(d: Design) -> str | None:
-    """A warning when a design that "works" is of little use (or ``None``)."""
-    if d.certificate is None:
-        return None
-    why = []
-    unstable = not d.radius < 1
-    if unstable:
-        why.append(f"the linear network does not converge (r = {d.radius:.7g} >= 1)")
-    elif not d.certificate.synchronizes:
-        why.append(f"the linear network is not proven to converge (r = {d.radius:.7g}, "
-                   "within the eigenvalues' rounding allowance of 1 or with the persistent "
-                   "modes displaced)")
-    elif d.radius > 0.9999 or d.settling > 1e5:
-        why.append(f"it converges very slowly (r = {radius_text(d.radius)}, about "
-                   f"{d.settling:.3g} steps "
-                   "to reduce the disagreement 1000-fold)")
-    sim = d.simulation
-    what = ("the nonlinear simulation" if any(a.nonlinear is not None for a in d.network.agents)
-            else "the simulation")
-    if sim is not None and sim.overflow is not None:
-        why.append(f"{what} overflowed at step {sim.overflow} (outputs "
-                   "beyond the floating-point range" + (": the loop is unstable)" if unstable
-                                                        else ": initial states too large)"))
-    elif sim is not None and not sim.synchronized:
-        steps = int(sim.steps[-1]) + 1
-        why.append(f"{what} did not synchronize within its {steps} steps"
-                   + (f", fewer than the settling time ({d.settling:.0f} steps"
-                      + ("; the default length is capped at 20000)" if steps == 20000
-                         else ")") if d.settling > steps else ""))
-    if not why:
-        return None
-    hint = (" The design ran without the aligner search (--no-search), which can cost orders "
-            "of magnitude in convergence speed: run it without --no-search." if not d.search
-            else "")
-    return "; ".join(why).capitalize() + "." + hint
 
 
 def _mat(M, digits=4) -> str:

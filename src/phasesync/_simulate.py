@@ -18,6 +18,7 @@ per group) or, for many groups, as stacked batched products.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -292,6 +293,10 @@ def simulate(
     """
     steps = as_count(steps, "steps", low=1, high=MAX_STEPS)
     store_every = as_count(store_every, "store_every", low=1)
+    if not (isinstance(eps, (int, float, np.integer, np.floating))
+            and math.isfinite(float(eps)) and float(eps) > 0):
+        raise ControllerError(f"simulate: eps must be a positive number (the gain); got "
+                              f"{eps!r}")
     n, m = network.n, network.m
     need = ((steps - 1) // store_every + 1) * n * m * 8 * 2
     if need > MAX_STORE_BYTES:

@@ -46,6 +46,9 @@ def as_matrix(x, name: str = "matrix", *, real: bool = False, square: bool = Fal
     phasesync.errors.MatrixError: matrix must be a numeric array (ragged or not numeric)
     """
     dtype = float if real else complex
+    if callable(x) and not hasattr(x, "__array__"):  # net.laplacian for net.laplacian()
+        what = getattr(x, "__qualname__", type(x).__name__)
+        raise error(f"{name} must be a numeric array; got the callable {what!r} (call it?)")
     if sp.issparse(x):
         if not sparse:
             x = x.toarray()
