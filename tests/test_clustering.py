@@ -120,10 +120,24 @@ def test_check_clusters_input_errors():
     net, _ = planted_family_network(8, 2, 1, seed=7)
     with pytest.raises(ps.errors.DesignError, match="no cluster labels"):
         check_clusters(net)
-    with pytest.raises(ps.errors.DesignError, match="3 cluster labels for 8"):
+    with pytest.raises(ps.errors.DesignError, match="clusters has 3 labels for 8 agents"):
         check_clusters(net, [0, 1, 2])
     with pytest.raises(ps.errors.DesignError, match="margin"):
         cluster_agents(net, margin=-1.0)
+    # as the spec checks them (an independent user's report: floats were truncated,
+    # strings and NaN raised Python's own errors, a negative margin passed failing
+    # clusters as valid)
+    for bad, says in (([0.7] * 8, r"clusters\[0\] must be an integer"),
+                      (["a"] * 8, r"clusters\[0\] must be an integer"),
+                      ([float("nan")] * 8, r"clusters\[0\] must be an integer"),
+                      ([-1] * 8, r"clusters\[0\] = -1 is out of range"),
+                      (3, "clusters must be a sequence of integers")):
+        with pytest.raises(ps.errors.DesignError, match=says):
+            check_clusters(net, bad)
+        with pytest.raises(ps.errors.DesignError, match=says):
+            ps.design(net, "4c", clusters=bad)
+    with pytest.raises(ps.errors.DesignError, match="margin must be >= 0"):
+        check_clusters(net, [0] * 8, margin=-1.0)
 
 
 def test_pair_bounds_closed_forms(rng):
@@ -197,3 +211,54 @@ def test_planted_large(n, families, components):
     analysis = ps.analyze_graph(net.L)
     for comp in analysis.components:
         assert _same_partition(np.asarray(c.labels)[comp], planted[comp])
+
+
+def test_planted_family_network_checks_its_arguments_in_order():
+    """spread = -0.1 reached numpy ('high - low < 0'), families = 2.5 numpy's TypeError,
+    n = -1 was reported as a bad component count, m = 0 as a bad family count, and 4
+    families on 3 agents silently gave 3 (an independent user's report)."""
+    for args, kw, says in (((10, 2, 1), {"spread": -0.1}, r"spread must be a number in"),
+                           ((10, 2.5, 1), {}, "families must be an integer"),
+                           ((-1, 1, 1), {}, r"n = -1 is out of range"),
+                           ((10, 2, 1), {"m": 0}, r"m = 0 is out of range"),
+                           ((3, 4, 1), {}, "families = 4 exceeds the 3 agents")):
+        with pytest.raises(ps.errors.PhaseSyncError, match=says):
+            planted_family_network(*args, **kw)
+
+
+def test_plot_clusters_checks_its_arguments():
+    """mode = 5, a clustering of another network, one name for 30 agents and a
+    ClusterCheck each raised Python's IndexError or AttributeError (an independent
+    user's report)."""
+    net, _ = planted_family_network(12, 3, 1, seed=2)
+    c = cluster_agents(net)
+    other, _ = planted_family_network(9, 3, 1, seed=2)
+    for args, kw, says in (((net, c), {"mode": 5}, r"mode = 5 is out of range \[0, 1\]"),
+                           ((other, c), {}, "the clustering has 12 agents, the network 9"),
+                           ((net, c), {"names": ["a"]}, "1 names for 12 agents"),
+                           ((net, check_clusters(net, c.labels)), {},
+                            "expected a Clustering .* got ClusterCheck")):
+        with pytest.raises(ps.errors.DesignError, match=says):
+            plot_clusters(*args, **kw)
+
+
+def test_failed_clusters_raise_one_line():
+    """check_clusters(...).raise_if_failed() raised a three-line DesignError (the CLI
+    joins the same lines with ' | ')."""
+    net, _ = planted_family_network(20, 2, 2, seed=0)
+    chk = check_clusters(net, [0] * 20)
+    assert not chk.holds and "\n" in chk.message
+    with pytest.raises(ps.errors.DesignError) as info:
+        chk.raise_if_failed()
+    text = str(info.value)
+    assert "\n" not in text and " | " in text and "fail Theorem 3" in text
+
+
+def test_clustering_repr_is_short_and_max_checks_checked():
+    """repr of a 200-agent Clustering was about 30,000 characters (every label and
+    intersection); max_checks = -3 was accepted."""
+    net, _ = planted_family_network(60, 3, 2, seed=0)
+    c = cluster_agents(net)
+    assert len(repr(c)) < 1000 and "n_controllers=" in repr(c)
+    with pytest.raises(ps.errors.DesignError, match=r"max_checks = -3 is out of range"):
+        cluster_agents(net, max_checks=-3)

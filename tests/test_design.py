@@ -307,6 +307,17 @@ def test_finer_architectures_never_slower(n, seed):
     assert c.radius <= u.radius + 1e-12
 
 
+def test_finer_architectures_never_slower_with_the_search():
+    """With the search the uniform baseline of the finer architectures was tuned without
+    it: the searched and polished uniform design (r = 0.982963) beat the component-wise
+    and 4C ones (0.986645) on this 12-agent network (an independent user's report)."""
+    net = random_network(12, components=2, diversity=0.2, seed=0)
+    u = design(net, architecture="uniform", throw=False)
+    for arch in ("component", "4c"):
+        d = design(net, architecture=arch, throw=False)
+        assert d.verified_linear and d.radius <= u.radius + 1e-12, arch
+
+
 def test_sparse_radius_agrees_with_dense():
     """ARPACK per component (forced) against dense eigenvalues of the same blocks, and the
     whole closed loop rebuilt with python-control on one case."""

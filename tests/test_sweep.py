@@ -234,6 +234,11 @@ def test_cli_sweep_and_report(tmp_path, cluster, capsys):
         args.func(args)
     with pytest.raises(ps.errors.PhaseSyncError, match="no finished points"):
         sw.sweep_report(tmp_path / "empty")
+    # a folder that is not a sweep's said "no finished points (run the sweep first)"
+    (tmp_path / "plain").mkdir()
+    args = parser.parse_args(["sweep", "--report", str(tmp_path / "plain")])
+    with pytest.raises(ps.errors.PhaseSyncError, match="not a sweep's folder"):
+        args.func(args)
 
 
 def test_sweep_and_design_folders_are_kept_apart(tmp_path):
@@ -356,3 +361,85 @@ def test_a_sweep_folder_is_recognised_by_its_points_and_name(tmp_path, capsys):
         args = parser.parse_args(["sweep", "--report", str(target)])
         with pytest.raises(ps.errors.PhaseSyncError, match=says):
             args.func(args)
+
+
+def test_points_do_not_log_the_usefulness_warning(tmp_path, caplog):
+    """Each sweep point (a search-free design with a short simulation) logged 'did not
+    synchronize ... run it with the search' to stderr, mixed into the progress bar (an
+    independent user's report); the row records the outcome instead. Outside a sweep
+    the design still warns."""
+    import logging
+
+    pts = list(sw.load_sweep(tiny(tmp_path)).points())
+    with caplog.at_level(logging.WARNING, logger="phasesync"):
+        for p in pts[:4]:
+            sw.run_point(p)
+    assert not [r for r in caplog.records if getattr(r, "usefulness", False)]
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="phasesync"):
+        d = ps.design(ps.paper_network(), search=False, simulate_steps=50)
+    assert d.warning and [r for r in caplog.records if getattr(r, "usefulness", False)]
+
+
+def test_report_counts_the_points_of_the_sweep_run(tmp_path, cluster, capsys):
+    """A sweep re-run into its folder with one diversity instead of two said '2 of 2
+    points in the store' while its report counted all 4 (an independent user's report)."""
+    parser = argparse.ArgumentParser(prog="phasesync")
+    sw.add_parser(parser.add_subparsers(dest="command", required=True))
+    out = tmp_path / "out"
+    wide = tiny(tmp_path)
+    narrow = tmp_path / "v2" / "tiny.toml"
+    narrow.parent.mkdir()
+    narrow.write_text(wide.read_text().replace("diversity = [0.3, 1.3]", "diversity = [0.3]"))
+    for spec, count in ((wide, 4), (narrow, 2)):
+        args = parser.parse_args(["sweep", str(spec), "--out", str(out), "--scheduler",
+                                  cluster.scheduler_address, "--no-progress"])
+        assert args.func(args) == 0
+        assert f"{count} of {count} points in the store" in capsys.readouterr().out
+        assert f"{count} networks;" in (out / "sweep_report.md").read_text()
+
+
+MID = """
+[sweep]
+seeds = 5
+[network]
+family = ["ring_chords", "erdos_renyi"]
+n = [6, 8]
+components = [1, 2]
+diversity = 0.8
+[tightness]
+starts = 2
+iterations = 20
+"""
+
+
+def test_ctrl_c_on_a_two_worker_sweep_is_one_line(tmp_path):
+    """A Ctrl-C (SIGINT to the process group) printed two tracebacks of the workers and
+    two of their nannies, about 50 lines, before 'phasesync: interrupted' (an independent
+    user's report): the cluster's processes now start with SIGINT ignored and end when it
+    closes."""
+    import subprocess
+    import sys
+
+    spec = tmp_path / "mid.toml"
+    spec.write_text(MID)
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-m", "phasesync", "sweep", str(spec), "--workers",
+                          "2", "--out", str(out), "--no-progress"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and p.poll() is None and not list(
+            (out / "store").glob("point-*.parquet")):
+        time.sleep(0.1)
+    if p.poll() is not None:
+        pytest.skip("the sweep ended before it could be interrupted")
+    os.killpg(p.pid, signal.SIGINT)
+    try:
+        _, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 130
+    lines = [x for x in err.splitlines() if x.strip()]
+    assert lines[-1] == "phasesync: interrupted"
+    assert "Traceback" not in err and len(lines) <= 2, err[-2000:]

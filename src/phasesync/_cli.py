@@ -115,20 +115,6 @@ def _spec_estimate(n: int, m: int) -> int:
 
 
 @contextmanager
-def _without_usefulness(log):
-    """``design``'s usefulness warning left out of the log: the command prints it once,
-    after its summary."""
-    def keep(record) -> bool:
-        return not getattr(record, "usefulness", False)
-
-    log.addFilter(keep)
-    try:
-        yield
-    finally:
-        log.removeFilter(keep)
-
-
-@contextmanager
 def _about(spec):
     """Errors the network's analysis or design raises (a graph with no spanning tree,
     weights spanning too many decades) name the spec file they come from."""
@@ -213,7 +199,7 @@ def _cmd_design(args) -> int:
     import logging
     import time
 
-    from ._design import design, usefulness_warning
+    from ._design import design, usefulness_warning, without_usefulness_log
     from ._examples import paper_network, paper_reference
     from ._outputs import check_out_dir
     from ._progress import report_progress
@@ -232,7 +218,7 @@ def _cmd_design(args) -> int:
         else:
             net = load_network(args.spec)
         embedded = args.spec is None
-        with _about(args.spec), _without_usefulness(log):
+        with _about(args.spec), without_usefulness_log():
             d = design(net, architecture=args.architecture, search=not args.no_search,
                        throw=False, reference=paper_reference if embedded else None,
                        small_gain_states=args.small_gain_states)

@@ -49,6 +49,7 @@ from ._analysis import GraphAnalysis, analyze_graph
 from ._generate import as_rng
 from ._network import Network, require_network
 from ._phase import accretive_phases
+from ._validate import as_count, as_labels
 from .errors import DesignError, PhaseSyncError
 
 __all__ = [
@@ -166,8 +167,8 @@ class Clustering:
         Wall time.
     """
 
-    labels: tuple
-    intersections: tuple
+    labels: tuple = field(repr=False)
+    intersections: tuple = field(repr=False)
     n_controllers: int
     lower_bound: int
     minimal: bool
@@ -304,9 +305,10 @@ class ClusterCheck:
         return "\n".join(lines)
 
     def raise_if_failed(self) -> None:
-        """Raise :class:`phasesync.errors.DesignError` with :attr:`message` on failure."""
+        """Raise :class:`phasesync.errors.DesignError` with :attr:`message` on failure, on
+        one line (its lines joined by ``" | "``, as the CLI prints them)."""
         if not self.holds:
-            raise DesignError(self.message)
+            raise DesignError(" | ".join(x.strip() for x in self.message.splitlines()))
 
 
 # -- pairwise bounds (product lemma) ----------------------------------------------------
@@ -766,6 +768,8 @@ def cluster_agents(network: Network, analysis: GraphAnalysis | None = None, *,
     require_network(network, "cluster_agents", DesignError)
     if not margin >= 0:
         raise DesignError(f"margin must be >= 0; got {margin}")
+    if max_checks is not None:
+        max_checks = as_count(max_checks, "max_checks", error=DesignError)
     say = progress or (lambda s: None)
     t0 = time.perf_counter()
     if analysis is None:
@@ -839,9 +843,9 @@ def check_clusters(network: Network, labels=None, analysis: GraphAnalysis | None
     labels = network.clusters if labels is None else labels
     if labels is None:
         raise DesignError("no cluster labels to check (give labels, or the spec's clusters)")
-    labels = [int(v) for v in labels]
-    if len(labels) != network.n:
-        raise DesignError(f"{len(labels)} cluster labels for {network.n} agents")
+    if not margin >= 0:  # a negative margin called clusters that fail Theorem 3 valid
+        raise DesignError(f"margin must be >= 0; got {margin}")
+    labels = [int(v) for v in as_labels(labels, "clusters", network.n, error=DesignError)]
     if analysis is None:
         analysis = analyze_graph(network.L)
     S = _Search(network, float(margin), float(tol), None)
@@ -893,6 +897,18 @@ def plot_clusters(network: Network, clustering: Clustering, ax=None, mode: int |
 
     from ._phase import phase_interval
 
+    require_network(network, "plot_clusters", DesignError)
+    if not isinstance(clustering, Clustering):
+        raise DesignError("plot_clusters: expected a Clustering (from cluster_agents); got "
+                          f"{type(clustering).__name__}")
+    if len(clustering.labels) != network.n:
+        raise DesignError(f"plot_clusters: the clustering has {len(clustering.labels)} "
+                          f"agents, the network {network.n}")
+    if names is not None and len(names) != network.n:
+        raise DesignError(f"plot_clusters: {len(names)} names for {network.n} agents")
+    if mode is not None:
+        mode = as_count(mode, "plot_clusters: mode", high=len(clustering.omegas) - 1,
+                        error=DesignError)
     inters = clustering.intersections
     if mode is None:
         per_mode = [min((s.margins[q] for s in inters if not s.exempt), default=np.inf)

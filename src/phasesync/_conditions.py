@@ -24,6 +24,7 @@ from ._agents import mode_label
 from ._alignment import AlignmentProblem, Diversity
 from ._analysis import GraphAnalysis
 from ._network import Network
+from ._validate import as_labels
 from .errors import DesignError
 
 __all__ = ["ControllerGroup", "ModeCondition", "Conditions", "controller_groups",
@@ -124,9 +125,9 @@ def controller_groups(network: Network, analysis: GraphAnalysis, architecture: s
         if cl is None:
             raise DesignError("the 4C architecture needs cluster labels (give `clusters` in "
                               "the spec's [network] table, or the clusters argument)")
-        cl = list(cl)
-        if len(cl) != network.n:
-            raise DesignError(f"{len(cl)} cluster labels for {network.n} agents")
+        # as the spec checks them (floats were truncated, strings and NaN raised Python's
+        # own errors)
+        cl = [int(v) for v in as_labels(cl, "clusters", network.n, error=DesignError)]
         out = []
         for j, c in enumerate(comps):
             for k in sorted({cl[i] for i in c}):

@@ -28,6 +28,7 @@ from __future__ import annotations
 import logging
 import time
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from typing import cast
 
@@ -1529,6 +1530,21 @@ def _slowness(d: Design, how: str = "very slowly") -> str:
     return "is not proven to converge" if d.radius < 1 else "does not converge"
 
 
+@contextmanager
+def without_usefulness_log():
+    """:func:`design`'s usefulness warning left out of the ``"phasesync"`` log while
+    inside (for callers that report it themselves: the CLI prints it once after its
+    summary, a sweep records its outcome per point)."""
+    def keep(record) -> bool:
+        return not getattr(record, "usefulness", False)
+
+    logger.addFilter(keep)
+    try:
+        yield
+    finally:
+        logger.removeFilter(keep)
+
+
 def usefulness_warning(d: Design) -> str | None:
     """A warning when a design that "works" is of little use (or ``None``)."""
     if d.certificate is None:
@@ -1650,9 +1666,18 @@ def _pipeline(network: Network, architecture: str, clusters, tol: float, search:
     uniform = next((c for c in cond.all if c.architecture == "uniform" and c.holds), None)
     try:
         if chosen.architecture != "uniform" and uniform is not None:
+            # the uniform design as the user would get it (searched and polished alike):
+            # a search-free baseline let a searched uniform design (r = 0.98296) beat the
+            # component-wise one (0.98665) on a 12-agent network
             logger.info("tuning the uniform design as a baseline")
             base_choice = select_aligners(network, uniform, "balanced")
-            baseline = tune(network, side, uniform, [base_choice], search=False)
+            baseline = tune(network, side, uniform, [base_choice], search)
+            if search and side.n * (side.p + (baseline.controllers[0].taps.shape[0] - 1)
+                                    * side.m) <= SMALL_LOOP:
+                pg, _ = polish(network, side, uniform, baseline,
+                               _choice_of(baseline, [base_choice]))
+                if pg.radius < baseline.radius:
+                    baseline = pg
         logger.info("tuning the controllers and the gain")
         gain = tune(network, side, chosen, choices, search, baseline)
     except SolverError as exc:

@@ -448,6 +448,17 @@ def planted_family_network(n: int, families: int = 3, components: int = 1, m: in
     from ._network import Network
     from ._nonlinear import make_nonlinearity
 
+    # checked in the order given (spread -0.1 reached numpy's uniform, n = -1 was reported
+    # as a bad component count, m = 0 as a bad family count)
+    n = as_count(n, "n", low=1)
+    m = as_count(m, "m", low=1, high=8)
+    families = as_count(families, "families", low=1)
+    components = as_count(components, "components", low=1, high=n)
+    if not (isinstance(spread, numbers.Real) and 0 <= float(spread) < np.pi / 2):
+        raise PhaseSyncError(f"spread must be a number in [0, pi/2); got {spread!r}")
+    if families > n // components:
+        raise PhaseSyncError(f"families = {families} exceeds the {n // components} agents of "
+                             f"the smallest component: some family would be missing")
     rng = as_rng(seed)
     om = [float(w) for w in omegas]
     real = [is_real_mode(w) for w in om]

@@ -28,11 +28,13 @@ import difflib
 import hashlib
 import itertools
 import json
+import logging
 import math
 import os
 import sys
 import time
 import tomllib
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -418,7 +420,7 @@ def run_point(point: dict) -> dict:
     ``worst_div`` / ``worst_phi`` are the term with the smallest component-wise margin:
     the coordinates of the point on the trade-off map.
     """
-    from ._design import design
+    from ._design import design, without_usefulness_log
     from ._threads import blas_single_thread
     from ._tightness import search_controllers
 
@@ -444,7 +446,7 @@ def run_point(point: dict) -> dict:
            "error": "", "wall_s": 0.0, "wall_design_s": 0.0, "wall_search_s": 0.0,
            "cpu_s": 0.0}
     try:
-        with blas_single_thread():
+        with blas_single_thread(), without_usefulness_log():  # the row records the outcome
             net = make_network(point)
             d = design(net, search=False, throw=False, seed=int(point["seed"]),
                        simulate_steps=point["design"]["simulate_steps"],
@@ -590,9 +592,36 @@ def _client(scheduler, workers):
 
     n = int(workers) if workers is not None else usable_cores()
     one = {k: "1" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                      dashboard_address=None, env=one) as cluster, Client(cluster) as client:
+    with _interrupts_ignored(), warnings.catch_warnings():
+        # the cluster's processes inherit the ignored SIGINT, this one not; the workers'
+        # warnings left out too (two "Async instruction ... cancelled" lines as the
+        # cluster closes on an interrupt; the sweep reports lost points itself), and
+        # another cluster's port 8787 moving this one's HTTP server elsewhere (a four-line
+        # UserWarning that tells a sweep's user nothing)
+        warnings.filterwarnings("ignore", message="Port .* is already in use")
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=None, env=one, silence_logs=logging.ERROR)
+    with cluster, Client(cluster) as client:
         yield client
+
+
+@contextlib.contextmanager
+def _interrupts_ignored():
+    """SIGINT ignored while inside (on the main thread; elsewhere nothing changes), for
+    starting the local cluster's processes, which inherit it: a Ctrl-C at the terminal
+    reaches the whole process group, and every nanny and worker printed its own traceback
+    (about 50 lines before "phasesync: interrupted"). They end when the cluster closes."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
 
 
 def _execute(client, todo: list[dict], out, retries: int, progress: bool) -> list:
@@ -843,8 +872,10 @@ def _markdown(table) -> str:
     return "\n".join(lines)
 
 
-def sweep_report(out) -> dict:
-    """Draw the figures and write ``sweep_report.md`` from the store of ``out``.
+def sweep_report(out, keys=None) -> dict:
+    """Draw the figures and write ``sweep_report.md`` from the store of ``out`` (the
+    points ``keys`` only, when given: a sweep re-run into its folder with fewer settings
+    counted the earlier points too).
 
     Returns
     -------
@@ -862,7 +893,7 @@ def sweep_report(out) -> dict:
     import matplotlib.pyplot as plt
 
     out = Path(out)
-    df = read_store(out)
+    df = read_store(out, keys)
     if df.empty:
         raise PhaseSyncError(f"{_store(out)}: no finished points (run the sweep first)")
     paths = {"tradeoff": out / "tradeoff.png", "conservatism": out / "conservatism.png",
@@ -928,6 +959,9 @@ def _cmd_sweep(args) -> int:
         if (rep / MARKER).exists():
             raise PhaseSyncError(f"--report {str(rep)!r} holds a design's outputs, not a "
                                  "sweep's (its report is report.md)")
+        if not (rep / SWEEP_MARKER).exists():  # it said "no finished points (run it first)"
+            raise PhaseSyncError(f"--report {str(rep)!r}: not a sweep's folder (no "
+                                 f"{SWEEP_MARKER}; give the --out of a sweep)")
     if args.report is not None:
         paths = sweep_report(args.report)
         print("wrote " + ", ".join(str(p) for p in paths.values()))
@@ -936,10 +970,11 @@ def _cmd_sweep(args) -> int:
     spec = load_sweep(args.spec)
     check_sweep_dir(args.out, [args.spec], spec.name)
     check_cluster(args.scheduler, args.workers)
-    print(f"sweep {spec.name!r}: {spec.size} points -> {args.out}", file=sys.stderr)
+    print(f"sweep {spec.name!r}: {spec.size} point{'s' if spec.size != 1 else ''} -> "
+          f"{args.out}", file=sys.stderr)
     df = run_sweep(spec, args.out, scheduler=args.scheduler, workers=args.workers,
                    progress=not args.no_progress)
-    paths = sweep_report(args.out)
+    paths = sweep_report(args.out, [p["key"] for p in spec.points()])
     a = df.attrs
     print(f"{len(df)} of {spec.size} points in the store ({a['computed']} computed now, "
           f"{a['skipped']} already finished) in {time.perf_counter() - t0:.1f} s")
