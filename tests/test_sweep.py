@@ -424,9 +424,13 @@ def test_ctrl_c_on_a_two_worker_sweep_is_one_line(tmp_path):
     spec = tmp_path / "mid.toml"
     spec.write_text(MID)
     out = tmp_path / "out"
+    # SIGINT back to its default in the child: a job started in the background by a
+    # non-interactive shell (a CI runner's) inherits it ignored, and Python then installs
+    # no KeyboardInterrupt handler (the sweep ran to its end, exit 0)
     p = subprocess.Popen([sys.executable, "-m", "phasesync", "sweep", str(spec), "--workers",
                           "2", "--out", str(out), "--no-progress"], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, start_new_session=True)
+                         stderr=subprocess.PIPE, text=True, start_new_session=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 120
     while time.time() < deadline and p.poll() is None and not list(
             (out / "store").glob("point-*.parquet")):
