@@ -31,7 +31,7 @@ import pytest  # noqa: E402
 import scipy.sparse as sp  # noqa: E402
 
 import phasesync as ps  # noqa: E402
-from phasesync import _report  # noqa: E402
+from phasesync import _design, _report  # noqa: E402
 
 
 def test_version_and_module_entry(capsys):
@@ -126,13 +126,13 @@ def test_figures_claim_only_what_is_true(tmp_path):
 
 def test_useless_design_is_warned(quick_paper_design):
     d = quick_paper_design
-    slow = _report.usefulness_warning(d)
+    slow = _design.usefulness_warning(d)
     assert slow is None or "slowly" in slow
     from dataclasses import replace
     cert = d.certificate
     fake = replace(d, certificate=replace(cert, radius=replace(cert.radius, radius=0.999997)),
                    search=False)
-    w = _report.usefulness_warning(fake)
+    w = _design.usefulness_warning(fake)
     assert "very slowly" in w and "--no-search" in w
     assert "little practical use" in _report.report_markdown(fake, {})
 

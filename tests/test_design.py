@@ -578,7 +578,7 @@ def test_a_gap_within_the_eigenvalues_rounding_is_not_certified():
     # 2e-26. The certificate now adds the eigenvalues' first-order rounding bound
     # (condition numbers of the balanced block) and refuses; the paper's design keeps a
     # bound just above its radius
-    from phasesync._report import usefulness_warning
+    from phasesync._design import usefulness_warning
 
     d = design(_outlier_residue_network(1e12, agent=2, nonlinear=None), simulate_steps=50)
     cert = d.certificate
@@ -594,7 +594,8 @@ def test_an_unstable_design_is_not_called_slow(monkeypatch):
     # does not converge (not "converges very slowly"), states no "exact interval", does
     # not say that there are no nonlinear parts, and auto claims no "faster" design
     from phasesync import _search
-    from phasesync._report import report_markdown, usefulness_warning
+    from phasesync._design import usefulness_warning
+    from phasesync._report import report_markdown
 
     monkeypatch.setattr(_search, "EXTRA_DECADES", 0)
     net = _outlier_residue_network()
@@ -846,7 +847,7 @@ def test_auto_designs_finer_architectures_when_the_first_is_too_slow():
 
 
 def test_usefulness_warning_says_the_simulation_was_shorter_than_settling():
-    from phasesync._report import usefulness_warning
+    from phasesync._design import usefulness_warning
 
     d = design(paper_network(), search=False, simulate_steps=20)
     assert not d.simulation.synchronized and d.settling > 20

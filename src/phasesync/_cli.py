@@ -199,7 +199,7 @@ def _cmd_design(args) -> int:
     import logging
     import time
 
-    from ._design import design, usefulness_warning, without_usefulness_log
+    from ._design import design, without_usefulness_log
     from ._examples import paper_network, paper_reference
     from ._outputs import check_out_dir
     from ._progress import report_progress
@@ -252,7 +252,7 @@ def _cmd_design(args) -> int:
             print("vs the controller printed in the paper: " +
                   (f"{ratio:.2f}x faster settling" if ratio >= 1 else
                    f"{1 / ratio:.2f}x slower settling"))
-    warn = usefulness_warning(d)
+    warn = d.warning
     if warn:
         print(f"phasesync: warning: {warn}", file=sys.stderr)
     print("wrote " + ", ".join(str(p) for p in paths.values()))

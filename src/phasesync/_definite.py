@@ -18,6 +18,8 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
+from ._linalg import jacobi_powers_of_two
+
 __all__ = ["U", "gamma", "cholesky_proves_pd", "hermitian_real_form", "proven_phase_max"]
 
 U = np.finfo(float).eps / 2  # unit roundoff of double precision
@@ -103,7 +105,7 @@ def proven_phase_max(X: NDArray, estimate: float | None = None, rel: float = 2 *
     h = np.diag(H).copy()
     if not (np.all(np.isfinite(X)) and np.all(h > 0)):
         return None
-    p = np.ldexp(1.0, -np.round(np.log2(h) / 2).astype(int))  # p^2 h in [1/2, 2]
+    p = jacobi_powers_of_two(h)
     P = np.outer(p, p)
     Hs, Ks = H * P, K * P  # exact
     Ab = (np.abs(X) + np.abs(X.T)) / 2 * P

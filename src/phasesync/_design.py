@@ -1373,6 +1373,17 @@ def _screened_gain(eps0: float, small_gain_at, screen, hints: dict):
     return None
 
 
+def _polished(network: Network, side, chosen, gain: GainChoice, aligners):
+    """``(gain, aligners)`` polished on the exact spectral radius (SLP,
+    :func:`phasesync._polish.polish`) where the loop is small enough and that is faster,
+    else as given."""
+    if side.n * (side.p + (gain.controllers[0].taps.shape[0] - 1) * side.m) > SMALL_LOOP:
+        return gain, aligners
+    logger.info("polishing the aligners and free taps on the exact spectral radius (SLP)")
+    pg, pa = polish(network, side, chosen, gain, aligners)
+    return (pg, pa) if pg.radius < gain.radius else (gain, aligners)
+
+
 # -- the pipeline -------------------------------------------------------------------------
 @single_threaded
 def design(network: Network, architecture: str = "auto", clusters=None, tol: float = 1e-6,
@@ -1672,12 +1683,9 @@ def _pipeline(network: Network, architecture: str, clusters, tol: float, search:
             logger.info("tuning the uniform design as a baseline")
             base_choice = select_aligners(network, uniform, "balanced")
             baseline = tune(network, side, uniform, [base_choice], search)
-            if search and side.n * (side.p + (baseline.controllers[0].taps.shape[0] - 1)
-                                    * side.m) <= SMALL_LOOP:
-                pg, _ = polish(network, side, uniform, baseline,
-                               _choice_of(baseline, [base_choice]))
-                if pg.radius < baseline.radius:
-                    baseline = pg
+            if search:
+                baseline, _ = _polished(network, side, uniform, baseline,
+                                        _choice_of(baseline, [base_choice]))
         logger.info("tuning the controllers and the gain")
         gain = tune(network, side, chosen, choices, search, baseline)
     except SolverError as exc:
@@ -1690,13 +1698,8 @@ def _pipeline(network: Network, architecture: str, clusters, tol: float, search:
                       f"could not be tuned: {exc}", times, None, seed, scaling, search,
                       outputs)
     aligners = _choice_of(gain, choices)
-    loop_states = side.n * (side.p + (gain.controllers[0].taps.shape[0] - 1) * side.m)
-    if search and loop_states <= SMALL_LOOP and not gain.kind.startswith("coarser"):
-        logger.info("polishing the aligners and free taps on the exact spectral radius "
-                    "(SLP)")
-        pg, pa = polish(network, side, chosen, gain, aligners)
-        if pg.radius < gain.radius:
-            gain, aligners = pg, pa
+    if search and not gain.kind.startswith("coarser"):  # the coarser one came polished
+        gain, aligners = _polished(network, side, chosen, gain, aligners)
     times["tune"] = time.perf_counter() - t
     t = time.perf_counter()
     logger.info("certifying (spectral radius, small-gain bound)")

@@ -29,8 +29,8 @@ from numpy.typing import NDArray
 
 from ._definite import proven_phase_max
 from ._graph import validate_laplacian
-from ._gth import gth_null_vector
-from ._linalg import eigvals, unit_scaled
+from ._gth import GTHVector, gth_null_vector
+from ._linalg import eigvals, nearest_power_of_two, unit_scaled
 from ._operators import ScalingOperator
 from ._outcome import Outcome
 from ._phase import phase_interval
@@ -206,15 +206,20 @@ def _symmetric_entrywise(M, tol: float) -> bool:
     return bool(np.all(np.abs(A - A.T) <= tol * np.maximum(np.abs(A), np.abs(A.T))))
 
 
-def _dense_null_vector(Ld: NDArray) -> NDArray:
-    """``v`` with ``v^T L = 0`` of a dense strongly connected Laplacian.
+def _dense_gth(Ld: NDArray) -> GTHVector:
+    """``v`` with ``v^T L = 0`` of a dense strongly connected Laplacian, with its a-priori
+    spread (:func:`phasesync._gth.gth_null_vector`: relative accuracy entry by entry).
 
     Strong connectivity is decided on the graph (exact, no rank tolerance: a numerical
-    null space called a ring with weights from 1e-11 to 1e12 "173-dimensional"); then
-    :func:`_gth_null_vector` (relative accuracy entry by entry).
+    null space called a ring with weights from 1e-11 to 1e12 "173-dimensional").
     """
     _check_strongly_connected(sp.csr_matrix(Ld))
-    return _gth_null_vector(Ld)
+    return gth_null_vector(Ld)
+
+
+def _dense_null_vector(Ld: NDArray) -> NDArray:
+    """The vector of :func:`_dense_gth` alone."""
+    return _dense_gth(Ld).v
 
 
 #: Relative accuracy entry by entry that the sparse null vector must reach (by the
@@ -1217,6 +1222,17 @@ def essential_phase_root(L) -> EssentialPhase:
             lo, up = 0.0, _phase_above(_skew_bound(Ms, h, 2 * float(np.expm1(tol))))
         return EssentialPhase(up, lo, up, 1 / np.sqrt(v), "reversible (V L symmetric)",
                               unknown=up - lo > PENCIL_WIDTH)
+    if not sp.issparse(L) or r <= DENSE_LIMIT:
+        # dense: the pencil with one index deleted (exact: both parts of V L annihilate
+        # 1), bracketed with the rounding of v and of the pencil (a ring with weights
+        # over 12 decades, true phase 3.2e-6, came out of the point formula as 1.2e-7);
+        # the elimination's vector is kept for the bracket (it was computed twice)
+        Ld = L.toarray() if sp.issparse(L) else L
+        g = _dense_gth(Ld)
+        v = g.v / g.v.sum()
+        lo, up = _dense_phase(Ld, v, g)
+        return EssentialPhase(up, lo, up, 1 / np.sqrt(v), "closed-form (dense bracket)",
+                              unknown=up - lo > PENCIL_WIDTH)
     v, accurate = _left_null(L, strict=False)
     d0 = 1 / np.sqrt(v)
     if not accurate:  # the pencil of a v this far off would certify nothing
@@ -1224,34 +1240,31 @@ def essential_phase_root(L) -> EssentialPhase:
                               "not computed: the left null vector did not reach its "
                               f"relative accuracy {NULL_REL:g} (a slowly mixing block)",
                               unknown=True)
-    if sp.issparse(L) and r > DENSE_LIMIT:
-        # M = V L Jacobi-scaled entry by entry (symmetric iff V L is; no matrix products)
-        Ms, h = _jacobi_scaled(L, left=v)
-        if _symmetric_within(Ms, 2 * SYMMETRIC_TOL):
-            up = _phase_above(_skew_bound(Ms, h, 0.0))
-            return EssentialPhase(up, 0.0, up, d0, "symmetric (V L, to rounding)",
-                                  unknown=up > PENCIL_WIDTH)
-        ritz, up, info = _root_pencil(Ms, h)
-        lo = float(np.arctan(max(ritz, 0.0)))
-        val = float(max(np.arctan(max(up, 0.0)), lo))
-        return EssentialPhase(val, lo, val, d0, "closed-form (sparse pencil bracket)",
-                              unknown=val - lo > PENCIL_WIDTH)
-    # dense: the pencil with one index deleted (exact: both parts of V L annihilate 1),
-    # bracketed with the rounding of v and of the pencil (a ring with weights over 12
-    # decades, true phase 3.2e-6, came out of the point formula as 1.2e-7)
-    lo, up = _dense_phase(L, v)
-    return EssentialPhase(up, lo, up, d0, "closed-form (dense bracket)",
-                          unknown=up - lo > PENCIL_WIDTH)
+    # sparse: M = V L Jacobi-scaled entry by entry (symmetric iff V L is; no products)
+    Ms, h = _jacobi_scaled(L, left=v)
+    if _symmetric_within(Ms, 2 * SYMMETRIC_TOL):
+        up = _phase_above(_skew_bound(Ms, h, 0.0))
+        return EssentialPhase(up, 0.0, up, d0, "symmetric (V L, to rounding)",
+                              unknown=up > PENCIL_WIDTH)
+    ritz, up, info = _root_pencil(Ms, h)
+    lo = float(np.arctan(max(ritz, 0.0)))
+    val = float(max(np.arctan(max(up, 0.0)), lo))
+    return EssentialPhase(val, lo, val, d0, "closed-form (sparse pencil bracket)",
+                          unknown=val - lo > PENCIL_WIDTH)
 
 
-def _dense_phase(L, v: NDArray) -> tuple[float, float]:
-    """The phase bracket of :func:`phasesync._root_bracket.dense_root_bracket`."""
+def _dense_phase(L, v: NDArray, double: GTHVector | None = None) -> tuple[float, float]:
+    """The phase bracket of :func:`phasesync._root_bracket.dense_root_bracket` from ``v``
+    and the elimination's vectors with their a-priori spread (far below the residual's
+    where flows over many decades meet weak links): in double (``double`` when the
+    caller has it) and, up to :data:`EXTENDED_GTH_LIMIT`, in extended precision (its
+    rounding to double dominated psi)."""
     Ld = L.toarray() if sp.issparse(L) else np.asarray(L, dtype=float)
     candidates: list = [v]
-    # the elimination's vectors with their a-priori spread (far below the residual's
-    # where flows over many decades meet weak links), in double and, up to
-    # EXTENDED_GTH_LIMIT, in extended precision (its rounding to double dominated psi)
     for dtype in (np.float64, np.longdouble)[:1 + (Ld.shape[0] <= EXTENDED_GTH_LIMIT)]:
+        if dtype is np.float64 and double is not None:
+            candidates.append(double)
+            continue
         try:
             candidates.append(gth_null_vector(Ld, dtype))
         except PhaseSyncError:
@@ -1381,6 +1394,12 @@ def essential_phase_bound(M) -> EssentialPhase:
                           unknown=True)
 
 
+def _diagonal_similar(A: NDArray, d: NDArray) -> NDArray:
+    """``D^{-1} A D`` (``D = diag(d)``), entry by entry: two roundings per entry, none
+    when ``d`` holds powers of two."""
+    return (A * d[None, :]) / d[:, None]
+
+
 #: Rounds of :func:`_perron_scaling` (each balances the block by the last one's scaling).
 PERRON_ROUNDS = 4
 
@@ -1398,7 +1417,7 @@ def _perron_scaling(A: NDArray) -> NDArray:
     d = np.ones(r)
     for _ in range(PERRON_ROUNDS):
         s = np.ldexp(1.0, e)
-        Ak = (A * s[None, :]) / s[:, None]
+        Ak = _diagonal_similar(A, s)
         if not np.all(np.isfinite(Ak)):
             break
         _, x, y = _perron(unit_scaled(Ak))
@@ -1422,7 +1441,7 @@ def _proven_scaled_phase(A: NDArray, d: NDArray, estimate: float | None = None) 
     phases (or ``estimate``) as the start; ``pi/2`` where nothing smaller is proven: a
     nonsingular irreducible M-matrix has ``phi_ess < pi/2`` (Lemma 9), and weights over
     many decades can leave its scaled Hermitian part definite below the rounding."""
-    X = (A * d[None, :]) / d[:, None]
+    X = _diagonal_similar(A, d)
     if estimate is None or not np.isfinite(estimate):
         try:
             lo, hi = phase_interval(X)
@@ -1484,7 +1503,7 @@ def _scaling_descent(A: NDArray, p0: NDArray, max_iter: int | None = None) -> ND
 
     def f(q):
         d = np.exp(q / 2)
-        X = (A * d[None, :]) / d[:, None]
+        X = _diagonal_similar(A, d)
         top = _top_pencil(X, state["v"])
         if top is None:
             return 1e6, np.zeros_like(q)
@@ -1553,8 +1572,8 @@ def _essential_phase_exact(A: NDArray, tol: float, backend: str) -> EssentialPha
     # left the barrier iteration on A without a feasible point on 12 agents)
     d0 = np.ones(r)
     if np.all(np.isfinite(b.scaling) & (b.scaling > 0)):
-        d0 = np.ldexp(1.0, np.round(np.log2(b.scaling)).astype(int))
-    A0 = unit_scaled((A * d0[None, :]) / d0[:, None])
+        d0 = nearest_power_of_two(b.scaling)
+    A0 = unit_scaled(_diagonal_similar(A, d0))
     if not np.all(np.isfinite(A0)):  # the Perron vectors past the float range
         d0, A0 = np.ones(r), A
     p0 = _scaling_descent(A0, (b.scaling / d0) ** 2)

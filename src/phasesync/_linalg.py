@@ -218,6 +218,21 @@ def times_power_of_two(A, k: int):
     return (A * np.ldexp(1.0, h)) * np.ldexp(1.0, k - h)
 
 
+def jacobi_powers_of_two(d) -> NDArray:
+    """Powers of two ``p`` with ``p^2 d`` in ``[1/2, 2]`` where ``d`` is positive and
+    finite, 1 elsewhere: ``diag(p) A diag(p)`` is ``A`` with a diagonal ``d`` scaled to
+    about 1, exactly (a congruence; phases and definiteness unchanged)."""
+    d = np.asarray(d, dtype=float)
+    ok = np.isfinite(d) & (d > 0)
+    k = np.where(ok, -np.round(np.log2(np.where(ok, d, 1.0)) / 2), 0).astype(int)
+    return np.ldexp(1.0, k)
+
+
+def nearest_power_of_two(x) -> NDArray:
+    """``2^round(log2 x)`` entry by entry for ``x > 0``: a scaling that is exact to apply."""
+    return np.ldexp(1.0, np.round(np.log2(np.asarray(x, dtype=float))).astype(int))
+
+
 def ldexp(A: NDArray, k) -> NDArray:
     """``2^k A`` (exact in floating point, barring overflow and underflow), for real or
     complex ``A``; ``k`` (integers) broadcasts against ``A``."""

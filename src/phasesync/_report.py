@@ -14,7 +14,7 @@ import numpy as np
 
 from ._agents import mode_label
 from ._arcs import ARC_METHOD
-from ._design import Design, usefulness_warning
+from ._design import Design
 from ._outputs import output_folder
 
 __all__ = ["design_json", "write_outputs", "report_markdown"]
@@ -65,7 +65,7 @@ def design_json(d: Design) -> dict:
             "laplacian_scale": d.scaling.laplacian, "plant_scale": d.scaling.plant,
             # linear stages on outputs balanced per channel (y_b = D y), if any
             "output_balance": None if d.outputs is None else list(d.outputs.factors)},
-        "warning": usefulness_warning(d),
+        "warning": d.warning,
     }
     cl = d.conditions.clustering
     if cl is not None:
@@ -202,7 +202,7 @@ def report_markdown(d: Design, figures: dict) -> str:
         summary += " " + lines[1].strip() + (" (more below)" if len(lines) > 2 else "")
     summary = summary[:1].upper() + summary[1:]
     L.append(f"Outcome: **{d.outcome.label}** ({d.outcome.message}). {summary}\n")
-    warn = usefulness_warning(d)
+    warn = d.warning
     if warn:
         L.append(f"**Warning: this design is of little practical use.** {warn}\n")
     L.append(f"{net.n} agents, m = {net.m}, modes "

@@ -56,7 +56,7 @@ from numpy.typing import NDArray
 from ._definite import U, cholesky_proves_pd
 from ._definite import gamma as _gamma
 from ._definite import hermitian_real_form as _real_form
-from ._linalg import exponent, times_power_of_two
+from ._linalg import exponent, jacobi_powers_of_two, times_power_of_two
 from ._trees import widest_tree
 from .errors import SolverError
 
@@ -145,11 +145,6 @@ class RootBracket:
     nu: float
 
 
-def _power_of_two_scaling(D: NDArray) -> NDArray:
-    """``p`` (powers of two, exact to multiply by) with ``p^2 D`` in ``[1/2, 2]``."""
-    return np.ldexp(1.0, -np.round(np.log2(D) / 2).astype(int))
-
-
 class _Gauge:
     """The subspace ``x_k = sum_i c_i x_i`` (``c = -w_r / w_k``, ``k = argmax w``): the
     ``W``-mean-zero representatives, where ``x^* W x`` is least, a complement of ``1``.
@@ -163,7 +158,7 @@ class _Gauge:
         self.r = np.delete(np.arange(n), self.k)
         self.c = -w[self.r] / w[self.k]
         # Jacobi scaling of the reduced W: its diagonal is w_r + w_k c^2
-        self.p = _power_of_two_scaling(w[self.r] + w[self.k] * (self.c * self.c))
+        self.p = jacobi_powers_of_two(w[self.r] + w[self.k] * (self.c * self.c))
 
     def reduce(self, A: NDArray) -> tuple[NDArray, float]:
         r, k, c = self.r, self.k, self.c

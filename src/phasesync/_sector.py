@@ -48,7 +48,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._barrier import eigen_duals, lmi_sides, normal_space, regularised_cholesky, solve_margin
-from ._linalg import cholesky_solve
+from ._linalg import cholesky_solve, jacobi_powers_of_two
 from ._operators import BlockOperator
 from ._phase import accretive_phases, hermitian_parts
 from ._threads import blas_threads_for
@@ -399,10 +399,7 @@ def _congruence_balanced(B: NDArray) -> NDArray:
     ``S^2 Re(B_ii)`` in ``[1/2, 2]`` (1 where that diagonal is not positive)."""
     if B.shape[-1] < 2:
         return B
-    d = np.real(np.diagonal(B, axis1=-2, axis2=-1))
-    ok = np.isfinite(d) & (d > 0)
-    k = np.where(ok, -np.round(np.log2(np.where(ok, d, 1.0)) / 2), 0).astype(int)
-    s = np.ldexp(1.0, k)
+    s = jacobi_powers_of_two(np.real(np.diagonal(B, axis1=-2, axis2=-1)))
     return B * s[..., :, None] * s[..., None, :]
 
 
