@@ -1,6 +1,7 @@
 """Sweeps on Dask: the sweep file's schema, one point, the store, resume, worker loss."""
 
 import argparse
+import json
 import os
 import signal
 import threading
@@ -138,6 +139,19 @@ def test_point_is_deterministic(tmp_path):
     same_store(pd.DataFrame([a]), pd.DataFrame([b]))
     assert a["error"] == "" and a["searched"] == "agent,component"
     assert a["holds_component"] == (a["margin_component"] > 0)
+    # Theorem 3 is evaluated only with clusters: not evaluated is "n/a", not False (which
+    # read as a condition that fails)
+    four = [c for c in json.loads(a["conditions"]) if c == "4c"]
+    assert a["holds_4c"] == "n/a" if not four else a["holds_4c"] in ("yes", "no")
+
+
+def test_holds_4c_says_when_theorem_3_was_not_evaluated():
+    from types import SimpleNamespace as C
+
+    assert sw._holds_4c([C(architecture="uniform", holds=False)]) == "n/a"
+    assert sw._holds_4c([C(architecture="4c", holds=False)]) == "no"
+    assert sw._holds_4c([C(architecture="4c", holds=False),
+                         C(architecture="4c", holds=True)]) == "yes"
 
 
 def test_point_network_is_random_network():

@@ -434,7 +434,7 @@ def run_point(point: dict) -> dict:
            "seed": int(point["seed"]),
            "n_components": 0, "phi_ess": "[]", "phi_ess_max": math.nan, "conditions": "{}",
            "margin_uniform": math.nan, "margin_component": math.nan,
-           "holds_uniform": False, "holds_component": False, "holds_4c": False,
+           "holds_uniform": False, "holds_component": False, "holds_4c": "n/a",
            "worst_div": math.nan, "worst_phi": math.nan, "architecture": "",
            "eps": math.nan, "radius": math.nan, "settling": math.nan, "outcome": "",
            "verified_linear": False, "certified_nonlinear": "", "simulated_sync": False,
@@ -468,6 +468,13 @@ def run_point(point: dict) -> dict:
     return row
 
 
+def _holds_4c(conditions) -> str:
+    """``yes``/``no`` for Theorem 3's condition, ``n/a`` where the design did not evaluate
+    it (no clusters): ``False`` there read as a condition that fails."""
+    four = [c.holds for c in conditions if c.architecture == "4c"]
+    return "n/a" if not four else ("yes" if any(four) else "no")
+
+
 def _design_columns(row: dict, d) -> None:
     phis = [float(x) for x in d.analysis.essential_phases]
     conds = {c.architecture: _terms(c) for c in d.conditions.all}
@@ -483,7 +490,7 @@ def _design_columns(row: dict, d) -> None:
                # Theorem 1 (uniform => component-wise: smaller groups, smaller phi_ess)
                holds_component=any(c.holds for c in d.conditions.all
                                    if c.architecture in ("uniform", "component")),
-               holds_4c=any(c.holds for c in d.conditions.all if c.architecture == "4c"),
+               holds_4c=_holds_4c(d.conditions.all),
                worst_div=worst["div"] if worst else 0.0,
                worst_phi=worst["phi_ess"] if worst else 0.0,
                architecture=d.architecture or "", outcome=d.outcome.label,
