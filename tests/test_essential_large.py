@@ -1008,3 +1008,55 @@ def test_a_hopeless_power_iteration_stops_early():
     status, steps = _power_steps(_weak_link(300, 0.1))
     assert status == "accurate" and steps > 5 * E.PROJECT_AFTER
     assert E._projected_steps([1.0] * 300, 1e-11) == np.inf  # level: no rate to project
+
+
+# -- large sparse follower blocks: Lemma 9's bound, proven -----------------------------------
+def _grounded(L, nodes, g=0.5):
+    d = np.zeros(L.shape[0])
+    d[list(nodes)] = g
+    return (L + sp.diags(d)).tocsr()
+
+
+def test_singly_grounded_large_follower_gets_a_proven_bound_not_pi_over_2():
+    """A 600-agent follower fed at one node (LOBPCG on its nearly singular Re X stalled
+    in 600 steps: the bound read pi/2, so every condition failed). The bound is now
+    Lemma 2's LMI at the Perron scaling, proven by Cholesky: the dense path's value."""
+    M = _grounded(_ring_chords(600, 600, seed=5), [0])
+    sparse = E.essential_phase_bound(M)
+    dense = E.essential_phase_bound(M.toarray())
+    assert sparse.method == dense.method == "perron-bound" and sparse.unknown
+    assert sparse.upper < 1.4 < np.pi / 2
+    # both are proven upper ends of phi_max at (nearly) the same scaling
+    assert abs(sparse.upper - dense.upper) < 1e-6
+    # a proof: the LMI at the returned bound holds for the scaled block
+    X = E._diagonal_similar(M.toarray(), sparse.scaling)
+    H, K = (X + X.T) / 2, (X - X.T) / 2
+    b = sparse.upper
+    assert np.linalg.eigvalsh(np.sin(b) * H + np.cos(b) * 1j * K)[0] > 0
+    # and it is not loose: the essential phase lies below it, the Perron phase near it
+    assert E.eigen_angle(M.toarray()) <= sparse.upper
+    top = E._top_pencil(X)
+    assert sparse.upper - np.arctan(top[0]) < 1e-7
+
+
+def test_directed_ring_follower_does_not_crash_arpack():
+    """A 600-agent directed ring fed at one node: ARPACK's Perron vector did not converge
+    (scipy's ArpackNoConvergence escaped the analysis); shift-invert takes over."""
+    n = 600
+    rows, cols = (np.arange(n) + 1) % n, np.arange(n)
+    w = np.random.default_rng(2).uniform(0.5, 2.0, n)
+    L = laplacian_matrix(sp.csr_matrix((w, (rows, cols)), shape=(n, n)), sparse=True)
+    M = _grounded(L, [0])
+    b = E.essential_phase_bound(M)
+    assert 1.4 < b.upper < np.pi / 2  # a long cycle: close to pi/2, but proven below it
+    assert E.eigen_angle(M.toarray()) <= b.upper
+
+
+def test_perron_vectors_fall_back_to_shift_invert(monkeypatch):
+    M = _grounded(_ring_chords(600, 600, seed=5), [0, 7])
+    x0, y0 = E._sparse_perron_vectors(M)
+    monkeypatch.setattr(E, "PERRON_ITERATIONS", 1)  # the plain iteration cannot finish
+    x1, y1 = E._sparse_perron_vectors(M)
+    for a, b in ((x0, x1), (y0, y1)):
+        a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
+        assert np.all(a > 0) and np.all(b > 0) and np.abs(a - b).max() < 1e-8

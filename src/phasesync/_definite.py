@@ -76,8 +76,8 @@ PROOF_GROWTH = 8.0
 PROOF_TRIES = 60
 
 
-def proven_phase_max(X: NDArray, estimate: float | None = None, rel: float = 2 * U
-                     ) -> float | None:
+def proven_phase_max(X: NDArray, estimate: float | None = None, rel: float = 2 * U,
+                     resolution: float | None = None) -> float | None:
     """A proven upper bound of ``phi_max(X*)`` for every real ``X*`` with ``|X* - X| <=
     rel |X|`` entry by entry, or ``None`` when none below ``pi/2`` can be proven.
 
@@ -94,7 +94,10 @@ def proven_phase_max(X: NDArray, estimate: float | None = None, rel: float = 2 *
     an eigensolver: not trusted, only a start; ``0`` if ``None``), halving the distance
     to ``pi/2`` once the steps would pass it; at most :data:`PROOF_TRIES` tries of
     ``O(r^3)`` each, then bisections between the last failure and the first proof down
-    to the first step.
+    to the first step. ``resolution`` (absolute, radians), for large blocks where each
+    try costs seconds: the first step, and the bisections stop once the proof is within
+    it of the last failure or within a quarter of its distance to the estimate (21
+    factorizations of order 6000 took 44 s at the default; about 6 with ``1e-8``).
     """
     X = np.asarray(X, dtype=np.float64)
     r = X.shape[0]
@@ -124,7 +127,8 @@ def proven_phase_max(X: NDArray, estimate: float | None = None, rel: float = 2 *
 
     base = min(max(float(estimate or 0.0), 0.0), half_pi)
     failed = base
-    step = PROOF_STEP * (1 + base)
+    coarse = resolution is not None
+    step = step0 = float(resolution) if coarse else PROOF_STEP * (1 + base)
     for _ in range(PROOF_TRIES):
         # geometric steps above the estimate; once they would pass pi/2, halve the
         # distance to pi/2
@@ -133,7 +137,8 @@ def proven_phase_max(X: NDArray, estimate: float | None = None, rel: float = 2 *
             return None
         bound = proven(beta)
         if bound is not None:
-            while beta - failed > PROOF_STEP * (1 + base):
+            while beta - failed > (max(step0, (beta - base) / 4) if coarse
+                                   else PROOF_STEP * (1 + base)):
                 mid = (failed + beta) / 2  # bisections towards the last failure
                 b = proven(mid)
                 if b is None:

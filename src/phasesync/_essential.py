@@ -1345,25 +1345,74 @@ def eigen_angle(M) -> float:
     return float(max(ang[k] - err, 0.0))
 
 
-def _sparse_perron_bound(M: sp.csr_matrix) -> EssentialPhase:
-    """Lemma 9's bound for a large sparse follower block (no dense step).
+#: Sparse follower blocks up to this many agents get Lemma 9's bound proven by dense
+#: Cholesky factorizations of the LMI's real form (order ``2 r``, about ``8 r^2`` bytes
+#: per copy: 0.2-0.3 s at 1000 agents); larger ones the LOBPCG bracket alone, whose top
+#: pair is not proven. LOBPCG did not converge in 600 steps on a 1000-agent follower
+#: grounded at one node (``Re X`` nearly singular), whose bound then read ``pi/2``.
+PROVEN_BOUND_LIMIT = 3500
+#: How far above the dense pencil's top the proof of such a bound may stay (radians; far
+#: below the design's tolerance 1e-6): the first step of :func:`proven_phase_max` and
+#: the end of its bisections (each try is a factorization of order ``2 r``).
+PROVEN_BOUND_RESOLUTION = 1e-8
+#: Restarts of ARPACK for a Perron vector before shift-invert (one sparse LU) takes over:
+#: the plain iteration took 17 s to give up after 20000 on a 1000-agent directed ring.
+PERRON_ITERATIONS = 1000
 
-    Perron vectors of ``A = sI - M`` by ARPACK (matrix-vector products), ``X = D^{-1} M D``
-    sparse, and ``arctan`` of the largest eigenvalue of the definite pencil
-    ``(Im X, Re X)`` by LOBPCG (:func:`_max_pencil_sparse`). ``lower = 0`` (no dense
-    eigenvalue-angle bound at this size): the result is flagged ``unknown``.
+
+def _sparse_perron_vectors(M: sp.csr_matrix) -> tuple[NDArray, NDArray]:
+    """Right and left Perron vectors ``x``, ``y`` of a sparse nonsingular irreducible
+    M-matrix ``M`` (those of its smallest real eigenvalue, also its smallest in modulus):
+    ARPACK on ``sI - M``, and where that stalls (a weakly grounded directed ring: the
+    eigenvalues of largest real part crowd together) shift-invert at 0. Entries that
+    rounding left at zero take the extreme value of their side (any positive scaling
+    gives a valid bound of Lemma 9; the Perron one only a good one)."""
+    r = M.shape[0]
+    s = float(M.diagonal().max())
+    v0 = np.ones(r)
+    vecs = []
+    for B in (M, M.T.tocsr()):
+        try:
+            _, v = spla.eigs((s * sp.eye(r, format="csr") - B).tocsr(), k=1, which="LR",
+                             v0=v0, tol=1e-10, maxiter=PERRON_ITERATIONS)
+        except spla.ArpackNoConvergence:
+            try:
+                _, v = spla.eigs(B.tocsc(), k=1, sigma=0.0, which="LM", v0=v0, tol=1e-10,
+                                 maxiter=PERRON_ITERATIONS)
+            except (spla.ArpackNoConvergence, RuntimeError) as exc:
+                raise SolverError(f"follower block of {r} agents: its Perron vector did "
+                                  f"not converge ({exc})") from None
+        x = np.abs(np.real(v[:, 0]))
+        good = np.isfinite(x) & (x > 0)
+        if not good.any():
+            raise SolverError(f"follower block of {r} agents: no positive Perron vector "
+                              "to working precision")
+        vecs.append(np.where(good, x, float(x[good].min())))
+    return vecs[0], vecs[1]
+
+
+def _sparse_perron_bound(M: sp.csr_matrix) -> EssentialPhase:
+    """Lemma 9's bound for a large sparse follower block.
+
+    Perron vectors by ARPACK (:func:`_sparse_perron_vectors`), ``d = sqrt(x / y)``. Up to
+    :data:`PROVEN_BOUND_LIMIT` agents the bound is proven: Lemma 2's LMI at ``D`` by
+    dense Cholesky factorizations (:func:`_proven_scaled_phase`), from the top of the
+    dense pencil ``(Im X, Re X)`` (:func:`_top_pencil`) as the start; ``pi/2`` where
+    nothing smaller is proven. Above, ``arctan`` of the LOBPCG bracket of that pencil
+    (:func:`_max_pencil_sparse`, no factorization; its top pair not proven). ``lower =
+    0`` (no eigenvalue-angle bound at this size): the result is flagged ``unknown``.
     """
     M = sp.csr_matrix(M, dtype=float)
     r = M.shape[0]
-    s = float(M.diagonal().max())
-    A = (s * sp.eye(r, format="csr") - M).tocsr()
-    v0 = np.ones(r)
-    _, vr = spla.eigs(A, k=1, which="LR", v0=v0, tol=1e-10, maxiter=20000)
-    _, vl = spla.eigs(A.T.tocsr(), k=1, which="LR", v0=v0, tol=1e-10, maxiter=20000)
-    x, y = np.abs(np.real(vr[:, 0])), np.abs(np.real(vl[:, 0]))
-    if not (np.all(x > 0) and np.all(y > 0)):
-        raise GraphError("follower block: Perron vectors not positive (not irreducible)")
+    x, y = _sparse_perron_vectors(M)
     d = np.sqrt(x / y)
+    d = d / d.max()
+    if r <= PROVEN_BOUND_LIMIT:
+        A = M.toarray()
+        top = _top_pencil(_diagonal_similar(A, d))
+        estimate = float(np.arctan(top[0])) if top is not None else 0.0
+        b = _proven_scaled_phase(A, d, estimate, resolution=PROVEN_BOUND_RESOLUTION)
+        return EssentialPhase(b, 0.0, b, d, "perron-bound", bound=b, unknown=True)
     X = (sp.diags(1 / d) @ M @ sp.diags(d)).tocsr()
     H = ((X + X.T) / 2).tocsr()
     K = ((X - X.T) / 2).tocsr()
@@ -1435,7 +1484,8 @@ def _perron_scaling(A: NDArray) -> NDArray:
     return d / d.max()
 
 
-def _proven_scaled_phase(A: NDArray, d: NDArray, estimate: float | None = None) -> float:
+def _proven_scaled_phase(A: NDArray, d: NDArray, estimate: float | None = None,
+                         resolution: float | None = None) -> float:
     """A proven upper bound of ``phi_max(D^{-1} A D)`` (:func:`proven_phase_max`; the
     computed ``D^{-1} A D`` is within two roundings of the exact one), from the computed
     phases (or ``estimate``) as the start; ``pi/2`` where nothing smaller is proven: a
@@ -1448,7 +1498,7 @@ def _proven_scaled_phase(A: NDArray, d: NDArray, estimate: float | None = None) 
             estimate = max(abs(lo), abs(hi))
         except PhaseSyncError:  # not sectorial to working precision
             estimate = 0.0
-    up = proven_phase_max(X, estimate)
+    up = proven_phase_max(X, estimate, resolution=resolution)
     return float(np.pi / 2) if up is None else up
 
 
