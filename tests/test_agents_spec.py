@@ -275,3 +275,34 @@ def test_residue_realization_is_eq_2_at_every_kind_of_mode():
         np.testing.assert_allclose(part.evaluate(z), want, rtol=1e-12, atol=1e-12)
     assert part.A.shape == (8, 8) and part.B.shape == (8, 2) and part.C.shape == (2, 8)
     np.testing.assert_allclose(part.residue(1.1), Nc, atol=1e-12)
+
+
+# -- a complex mode too close to a real one (an independent user's report) ------------------
+def test_a_pair_of_poles_within_the_mode_tolerance_of_1_is_refused_in_every_form():
+    """omega = 5e-7 was snapped to the real mode 1 with the residue of one term: the
+    plant designed for was half the one written, and its design certified while the
+    network as written does not synchronize. Refused now, the same in the three forms."""
+    from phasesync._agents import PersistentPart
+
+    w = 5e-7
+    with pytest.raises(errors.ModeError, match=r"modes\[0\]\.omega: .*not told apart"):
+        PersistentPart.from_residues([(w, [[1.0]])])
+    with pytest.raises(errors.ModeError, match=r"not told apart"):
+        PersistentPart.from_residues([(np.pi - w, [[1.0]])])
+    den = [1.0, -2 * np.cos(w), 1.0]
+    with pytest.raises(errors.ModeError, match=r"terms\[0\]: pole .*not told apart"):
+        PersistentPart.from_transfer_function([([[[2 * np.cos(w), -2.0]]], den)])
+    c, s = np.cos(w), np.sin(w)
+    with pytest.raises(errors.ModeError, match=r"eigenvalue .* of A: .*not told apart"):
+        PersistentPart.from_state_space([[c, -s], [s, c]], [[1.0], [0.0]], [[0.0, 1.0]])
+    # the real modes themselves, and pi as printed to 15 digits, are accepted
+    p = PersistentPart.from_residues([(0.0, [[1.0]]), (3.14159265358979, [[2.0]])])
+    assert list(p.omegas) == [0.0, np.pi]
+    # a semisimple double eigenvalue 1 in a non-orthogonal basis (eig rounds it off the
+    # real axis) is not mistaken for a pair
+    T = np.array([[1.0, 3.0], [0.5, 2.0]])
+    A = T @ np.eye(2) @ np.linalg.inv(T)
+    q = PersistentPart.from_state_space(A, np.eye(2), np.eye(2))
+    assert list(q.omegas) == [0.0]
+    # a pair far enough from 1 is a complex mode
+    assert PersistentPart.from_residues([(1e-5, [[1.0]])]).omegas[0] == 1e-5

@@ -26,7 +26,15 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import _tolerances as _tol
 from ._linalg import eig, equilibrated
-from ._tolerances import MODE_TOL, UNIT_TOL, is_real_mode, numerical_rank, snap_mode
+from ._tolerances import (
+    MODE_TOL,
+    UNIT_TOL,
+    is_real_mode,
+    numerical_rank,
+    snap_mode,
+    unresolved_real_mode,
+    unresolved_real_mode_message,
+)
 from ._validate import as_matrix
 from .errors import AgentError, ModeError
 
@@ -226,6 +234,13 @@ class PersistentPart:
             p = 1.0 if w == 0.0 else (-1.0 if w == np.pi else np.exp(1j * w))
             alg = int(np.sum(np.abs(lam - p) <= 1e-6))
             geo = n - _rank(Am - p * np.eye(n), scale)
+            near = lam[np.abs(lam - p) <= 1e-6]
+            if geo == 0 and near.size and w in (0.0, np.pi):
+                # eigenvalues near 1 (-1), and 1 (-1) itself not one: a pair e^(+-j w)
+                z = near[np.argmax(np.abs(near.imag))]
+                a = float(abs(np.angle(z)))
+                raise ModeError(f"{name}: eigenvalue {z:.9g} of A: "
+                                + unresolved_real_mode_message(a, mode_label(w)))
             if geo != alg:
                 raise ModeError(f"{name}: mode {mode_label(w)} is not semisimple "
                                 f"(algebraic multiplicity {alg}, geometric {geo})")
@@ -283,6 +298,10 @@ class PersistentPart:
                 raise ModeError(f"{name}: modes[{k}].omega: the mode {mode_label(snapped)} is "
                                 f"listed twice{same} (modes[{twin}] too)")
             angles.append(snapped)
+            near = unresolved_real_mode(w)
+            if near is not None:
+                raise ModeError(f"{name}: modes[{k}].omega: "
+                                + unresolved_real_mode_message(w, near))
             Nm = _as_array(N, False, f"{name}: modes[{k}].residue")
             if Nm.ndim != 2 or Nm.shape[0] != Nm.shape[1]:
                 raise AgentError(f"{name}: modes[{k}].residue: must be square; got {Nm.shape}")
@@ -367,6 +386,11 @@ class PersistentPart:
                                            f"({i},{j}) taken as on the unit circle (its "
                                            f"modulus is off by {abs(abs(p) - 1):.1e})")
                         w = float(abs(np.angle(p)))
+                        near = unresolved_real_mode(w)
+                        if near is not None:
+                            raise ModeError(f"{name}: terms[{t}]: pole {p:.9g} of entry "
+                                            f"({i},{j}): "
+                                            + unresolved_real_mode_message(w, near))
                         key = int(round(w / MODE_TOL))
                         slot = acc.setdefault(key, [w, np.zeros((m, m), complex)])
                         slot[1][i, j] += np.polyval(n_ij, p) / dd

@@ -9,13 +9,16 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["UNIT_TOL", "MODE_TOL", "RANK_TOL", "SPARSE_ABOVE", "is_real_mode", "snap_mode",
-           "numerical_rank"]
+__all__ = ["UNIT_TOL", "MODE_TOL", "RANK_TOL", "SPARSE_ABOVE", "REAL_MODE_EXACT",
+           "is_real_mode", "snap_mode", "unresolved_real_mode", "numerical_rank"]
 
 #: An eigenvalue is on the unit circle when ``| |lambda| - 1 | <= UNIT_TOL``.
 UNIT_TOL = 1e-8
 #: Two mode angles are the same mode when they differ by at most ``MODE_TOL`` rad.
 MODE_TOL = 1e-6
+#: A mode angle within this of 0 or pi is that real mode (the rounding of a written pi);
+#: one farther but within ``MODE_TOL`` is refused (:func:`unresolved_real_mode`).
+REAL_MODE_EXACT = 1e-12
 #: Singular values below ``RANK_TOL`` times the scale do not count to the rank.
 RANK_TOL = 1e-9
 #: Graphs with more agents than this are held as sparse matrices (and their blocks are not
@@ -43,6 +46,36 @@ def snap_mode(omega: float) -> float:
     if abs(omega - np.pi) <= MODE_TOL:
         return float(np.pi)
     return float(omega)
+
+
+def unresolved_real_mode(omega: float) -> str | None:
+    """``"1"`` or ``"-1"`` when the angle lies within ``MODE_TOL`` of that real mode but
+    not within :data:`REAL_MODE_EXACT` of it, else ``None``. Such a pair of poles
+    ``e^{+-j omega}`` is not told apart from the real mode, and the two read differently:
+    the real mode is one term ``N / (z - 1)``, the pair ``N / (z - e^{j omega}) +
+    conj(N) / (z - e^{-j omega})``, twice as large. A 3-agent network written with
+    ``omega = 5e-7`` was designed for the real mode and certified, the network as
+    written not synchronizing (an independent user's report).
+
+    Examples
+    --------
+    >>> unresolved_real_mode(5e-7), unresolved_real_mode(0.0), unresolved_real_mode(0.1)
+    ('1', None, None)
+    """
+    w = abs(float(omega))
+    for target, label in ((0.0, "1"), (float(np.pi), "-1")):
+        if REAL_MODE_EXACT < abs(w - target) <= MODE_TOL:
+            return label
+    return None
+
+
+def unresolved_real_mode_message(omega: float, label: str) -> str:
+    """The one-line reason for :func:`unresolved_real_mode` (the caller adds where)."""
+    exact = "omega = 0" if label == "1" else "omega = pi = 3.141592653589793"
+    return (f"the angle {omega:.3g} lies within {MODE_TOL:g} rad of the real mode {label} "
+            f"but is not it: a pair of poles e^(+-j omega) this close to {label} is not told "
+            f"apart from it (and reads twice as large); give the real mode itself ({exact}) "
+            "or a pair farther from it")
 
 
 def numerical_rank(M: NDArray, scale: float = 0.0) -> int:
