@@ -171,3 +171,42 @@ def test_networkx_nodes_named_after_the_agents_are_matched_by_name():
     assert L[1, 0] == -1.0 and L[2, 1] == -2.0 and L[0, 2] == -3.0  # P2 receives from P1 ...
     other = ps.Network([ps.Agent(n, p) for n in ("a", "b", "c")], G)  # not the names: sorted
     assert other.meta["nodes"] == ["P1", "P10", "P2"]
+
+
+def test_networkx_nodes_partly_named_after_the_agents_are_refused():
+    """Agents x, y, z and nodes x, y, w (a typo): sorted, agent 'x' became node 'w' and
+    the edge x -> y came out as z -> x, without a word (an independent user's report)."""
+    p = ps.PersistentPart.from_residues({0.0: [[1.0]]})
+    agents = [ps.Agent(n, p) for n in ("x", "y", "z")]
+    G = nx.DiGraph([("x", "y"), ("y", "w")])
+    with pytest.raises(ps.errors.GraphError,
+                       match=r"partly the agents' names: node\(s\) 'w' are not agents, "
+                             r"agent\(s\) 'z' are not nodes"):
+        ps.Network(agents, G)
+    G.add_node("z")
+    with pytest.raises(ps.errors.GraphError, match=r"node\(s\) 'w' are not agents \(name"):
+        ps.Network(agents, G)
+    G.remove_node("w")
+    assert ps.Network(agents, G).laplacian()[1, 0] == -1.0  # exactly the names: matched
+
+
+def test_networkx_parallel_edges_and_bad_weights_are_refused_by_their_labels():
+    """A multigraph's parallel edges were added (1 + 2 = 3) where a spec refuses an edge
+    listed twice; a bad weight was reported by internal indices after sorting."""
+    p = ps.PersistentPart.from_residues({0.0: [[1.0]]})
+    agents = [ps.Agent(n, p) for n in ("x", "y", "z")]
+    M = nx.MultiDiGraph()
+    M.add_edge("x", "y", weight=1.0)
+    M.add_edge("x", "y", weight=2.0)
+    M.add_edge("y", "z")
+    with pytest.raises(ps.errors.GraphError, match=r"edge 'x' -> 'y': parallel edges"):
+        ps.Network(agents, M)
+    G = nx.DiGraph([("x", "y"), ("y", "z")])
+    G["x"]["y"]["weight"] = -1.0
+    with pytest.raises(ps.errors.GraphError, match=r"edge 'x' -> 'y': weight 'weight' must "
+                                                   r"be finite and >= 0; got -1.0"):
+        ps.Network(agents, G)
+    G["x"]["y"]["weight"] = 1.0
+    G.add_edge("z", "z")
+    with pytest.raises(ps.errors.GraphError, match=r"edge 'z' -> 'z': a self-loop"):
+        ps.Network(agents, G)

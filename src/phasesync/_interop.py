@@ -19,7 +19,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from ._tolerances import SPARSE_ABOVE
-from .errors import PhaseSyncError
+from .errors import GraphError, PhaseSyncError
 
 __all__ = ["controllers_to_control", "closed_loop", "network_to_networkx",
            "laplacian_from_networkx"]
@@ -143,8 +143,21 @@ def laplacian_from_networkx(G, weight: str = "weight", names=None):
     if not isinstance(G, nx.Graph):
         raise PhaseSyncError(f"expected a networkx graph; got {type(G).__name__}")
     listed = list(G.nodes)
+    agent_names = set(names) if names is not None else set()
+    named = [v for v in listed if isinstance(v, str) and v in agent_names]
     if names is not None and len(names) == len(listed) and set(names) == set(listed):
         nodes = list(names)
+    elif named:
+        # some nodes are agents' names, not all: sorting would put agents on other
+        # nodes (a typo 'w' for agent 'z' moved every agent by one)
+        nodes_set = set(listed)
+        missing = [a for a in names if a not in nodes_set]
+        extra = [v for v in listed if v not in named]
+        parts = ([f"node(s) {_few(extra)} are not agents"] if extra else []) + \
+            ([f"agent(s) {_few(missing)} are not nodes"] if missing else [])
+        raise GraphError("the graph's nodes are partly the agents' names: "
+                         + ", ".join(parts)
+                         + " (name every node after its agent, or none)")
     else:
         try:
             nodes = sorted(listed)
@@ -153,14 +166,30 @@ def laplacian_from_networkx(G, weight: str = "weight", names=None):
     index = {v: i for i, v in enumerate(nodes)}
     D = G if G.is_directed() else G.to_directed()
     edges = []
+    seen: set = set()
     for u, v, d in D.edges(data=True):
         w = d.get(weight, 1.0)
         if isinstance(w, bool) or not isinstance(w, (int, float, np.floating, np.integer)):
             raise PhaseSyncError(f"edge {u!r} -> {v!r}: weight {weight!r} must be a number; "
                                  f"got {w!r}")
+        if not (np.isfinite(w) and w >= 0):
+            raise GraphError(f"edge {u!r} -> {v!r}: weight {weight!r} must be finite and "
+                             f">= 0; got {w!r}")
+        if u == v:
+            raise GraphError(f"edge {u!r} -> {v!r}: a self-loop is not allowed")
+        if (u, v) in seen:
+            # a spec refuses an edge listed twice; a multigraph's parallel edges were added
+            raise GraphError(f"edge {u!r} -> {v!r}: parallel edges (a multigraph); give "
+                             "one edge with the total weight")
+        seen.add((u, v))
         edges.append((index[u], index[v], float(w)))
     A = adjacency_from_edges(edges, n=len(nodes))
     return laplacian_matrix(A, sparse=len(nodes) > SPARSE_ABOVE), nodes
+
+
+def _few(items, k: int = 3) -> str:
+    shown = ", ".join(repr(x) for x in items[:k])
+    return shown + (f" and {len(items) - k} more" if len(items) > k else "")
 
 
 def network_to_networkx(net):
