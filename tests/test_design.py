@@ -333,6 +333,29 @@ def test_sparse_radius_agrees_with_dense():
     np.testing.assert_allclose(lam[3 * net.m], dense.radius, atol=1e-8)
 
 
+def test_arpack_that_stalls_falls_back_to_dense(monkeypatch):
+    """On a 120-agent directed ring (840 states, eigenvalues crowded near the circle)
+    each ARPACK solve of the gain search ran 227,000 products for 18.6 s: the design took
+    152 s with --no-search (dense solves: 0.4 s each). ARPACK now stops after
+    ARPACK_RESTARTS restarts and the block is solved dense; the same radius."""
+    import phasesync._loop as lp
+
+    net = random_network(30, components=3, seed=4, nonlinear=None)
+    d = design(net, search=False)
+    side = agent_side(net, d.analysis.form.components)
+    loops = component_loops(side, list(d.controllers_as_applied().values()), d.group_index())
+    dense = disagreement_radius(loops, net.omegas, net.m, 1.0, dense_limit=10 ** 6)
+    monkeypatch.setattr(lp, "ARPACK_RESTARTS", 1)
+    forced = disagreement_radius(loops, net.omegas, net.m, 1.0, dense_limit=10, tol=1e-15)
+    assert forced.method == "dense" and forced.converged
+    assert forced.radius == dense.radius
+    # above the fallback size ARPACK keeps its own budget (no dense solve of a large block)
+    monkeypatch.setattr(lp, "ARPACK_FALLBACK_STATES", 5)
+    kept = disagreement_radius(loops, net.omegas, net.m, 1.0, dense_limit=10)
+    assert kept.method == "arpack"
+    np.testing.assert_allclose(kept.radius, dense.radius, rtol=0, atol=1e-9)
+
+
 def _closed_loop_moduli(net, d):
     """Moduli of the eigenvalues of the whole linear closed loop rebuilt with
     python-control from the agents and the controllers as applied, largest first."""

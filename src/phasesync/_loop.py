@@ -42,6 +42,12 @@ __all__ = ["AgentSide", "agent_side", "ComponentLoop", "component_loops", "Radiu
 
 #: Blocks up to this many states use dense eigenvalues (single-threaded, ~1 s at 1500).
 DENSE_STATES = 1500
+#: ARPACK restarts per solve (``ncv`` products each) before a block of up to
+#: :data:`ARPACK_FALLBACK_STATES` states is solved dense instead: on a 120-agent
+#: directed ring (840 states, its eigenvalues crowded near the unit circle) each solve
+#: of the gain search took 18.6 s and 227,000 products, where dense ones take 0.4 s.
+ARPACK_RESTARTS = 200
+ARPACK_FALLBACK_STATES = 4000
 #: The rounding allowance of the certificate (:attr:`RadiusResult.upper`) covers the
 #: eigenvalues of modulus above this: the first-order condition bound holds for simple
 #: eigenvalues, and the FIR controllers' delay chains are Jordan blocks at 0 (infinite
@@ -300,9 +306,13 @@ def _block_radius(loop: ComponentLoop, eps: float, poles, dense_limit: int,
     v0 = loop.warm.get("v")
     if v0 is None:
         v0 = np.ones(A.shape[0])
+    small = A.shape[0] <= ARPACK_FALLBACK_STATES
     try:
-        lam, V = spla.eigs(A, k=k, which="LM", tol=tol, ncv=ncv, maxiter=50000, v0=v0)
+        lam, V = spla.eigs(A, k=k, which="LM", tol=tol, ncv=ncv, v0=v0,
+                           maxiter=ARPACK_RESTARTS if small else 50000)
     except spla.ArpackNoConvergence as exc:
+        if small:  # a crowded spectrum: dense costs less than ARPACK's restarts
+            return _block_radius(loop, eps, poles, A.shape[0], tol, bound)
         lam, V, converged = exc.eigenvalues, exc.eigenvectors, False
         if lam.size <= npers:
             return float("nan"), float("nan"), float("inf"), "arpack", False, float("nan")
