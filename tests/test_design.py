@@ -1058,3 +1058,13 @@ def test_auto_does_not_redesign_one_component_as_component_wise(monkeypatch):
     d = D.design(net, simulate_steps=20)
     assert "component" not in calls[1:] and calls[0] == "auto"
     assert d.gain is not None
+
+
+def test_report_says_what_the_linear_network_is(quick_paper_design):
+    """An independent user read "the linear network" as the agents with their stable
+    linear parts, whose radius is not the one reported: the report says which it is."""
+    from phasesync._report import report_markdown
+
+    md = report_markdown(quick_paper_design, [])
+    assert "The *linear network* is the agents' persistent parts with the controllers" in md
+    assert md.index("*linear network* is") < md.index("spectral radius of the disagreement")

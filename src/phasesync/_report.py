@@ -287,6 +287,9 @@ def report_markdown(d: Design, figures: dict) -> str:
                 L.append(f"- K_{i + 1}{j + 1}(z) = {_poly(taps[:, i, j])}")
         L.append("")
     L.append("## Gain and certificates\n")
+    L.append("The *linear network* is the agents' persistent parts with the controllers (the "
+             "paper's low-gain analysis); the stable parts, linear or not, enter through the "
+             "small-gain certificate (Lemma 1), which proves the whole network.\n")
     if gain.linear_max is not None:
         L.append(f"- exact interval for the linear network: eps in (0, {gain.linear_max:.6g})")
     L.append((f"- fastest linear convergence at eps = {gain.eps:.6g} " if gain.radius < 1
