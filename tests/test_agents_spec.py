@@ -306,3 +306,10 @@ def test_a_pair_of_poles_within_the_mode_tolerance_of_1_is_refused_in_every_form
     assert list(q.omegas) == [0.0]
     # a pair far enough from 1 is a complex mode
     assert PersistentPart.from_residues([(1e-5, [[1.0]])]).omegas[0] == 1e-5
+
+
+def test_a_repeated_pole_that_the_numerator_cancels_says_so():
+    with pytest.raises(errors.ModeError, match=r"repeated pole 1 .*cancel the common factor"):
+        PersistentPart.from_transfer_function([([[[1.0, -1.0]]], [1.0, -2.0, 1.0])])
+    with pytest.raises(errors.ModeError, match=r"not be semisimple$"):
+        PersistentPart.from_transfer_function([([[[1.0, 0.0]]], [1.0, -2.0, 1.0])])

@@ -376,8 +376,12 @@ class PersistentPart:
                                             " is not on the unit circle")
                         dd = np.polyval(np.polyder(d_ij), p)
                         if abs(dd) < 1e-9 * max(1, np.abs(d_ij).max()):
+                            common = abs(np.polyval(n_ij, p)) <= 1e-9 * max(
+                                1.0, float(np.abs(n_ij).max()))
                             raise ModeError(f"{name}: terms[{t}]: repeated pole {p:.6g} in entry "
-                                            f"({i},{j}): the mode would not be semisimple")
+                                            f"({i},{j}): the mode would not be semisimple"
+                                            + (" (the numerator vanishes there too: cancel "
+                                               "the common factor)" if common else ""))
                         if np.angle(p) < -MODE_TOL:
                             continue  # the conjugate term is implied
                         if abs(abs(p) - 1) > 1e-12:  # within the tolerance: said, not silent
