@@ -128,7 +128,7 @@ def proven_phase_max(X: NDArray, estimate: float | None = None, rel: float = 2 *
     base = min(max(float(estimate or 0.0), 0.0), half_pi)
     failed = base
     coarse = resolution is not None
-    step = step0 = float(resolution) if coarse else PROOF_STEP * (1 + base)
+    step = step0 = PROOF_STEP * (1 + base) if resolution is None else float(resolution)
     for _ in range(PROOF_TRIES):
         # geometric steps above the estimate; once they would pass pi/2, halve the
         # distance to pi/2
