@@ -1060,3 +1060,20 @@ def test_perron_vectors_fall_back_to_shift_invert(monkeypatch):
     for a, b in ((x0, x1), (y0, y1)):
         a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
         assert np.all(a > 0) and np.all(b > 0) and np.abs(a - b).max() < 1e-8
+
+
+def test_slowly_mixing_sparse_root_gets_the_dense_bracket():
+    """A 600-node weighted directed ring as a sparse root block: LOBPCG does not
+    converge on a long cycle, and the bracket was [1.5500, 1.5708] (flagged). Up to
+    ROOT_DENSE_FALLBACK nodes the dense bracket replaces it: the value to 1e-10."""
+    n = 600
+    rows, cols = (np.arange(n) + 1) % n, np.arange(n)
+    w = np.random.default_rng(2).uniform(0.5, 2.0, n)
+    L = laplacian_matrix(sp.csr_matrix((w, (rows, cols)), shape=(n, n)), sparse=True)
+    e = E.essential_phase_root(L)
+    assert e.method == "closed-form (dense bracket)" and not e.unknown
+    assert e.upper - e.lower < 1e-9
+    ref = _dense_value(L)
+    assert e.lower == ref.lower and e.upper == ref.upper
+    # the phase of a directed cycle is close to pi/2 - pi/n
+    assert abs(e.value - (np.pi / 2 - np.pi / n)) < 1e-3

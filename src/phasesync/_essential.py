@@ -1223,16 +1223,7 @@ def essential_phase_root(L) -> EssentialPhase:
         return EssentialPhase(up, lo, up, 1 / np.sqrt(v), "reversible (V L symmetric)",
                               unknown=up - lo > PENCIL_WIDTH)
     if not sp.issparse(L) or r <= DENSE_LIMIT:
-        # dense: the pencil with one index deleted (exact: both parts of V L annihilate
-        # 1), bracketed with the rounding of v and of the pencil (a ring with weights
-        # over 12 decades, true phase 3.2e-6, came out of the point formula as 1.2e-7);
-        # the elimination's vector is kept for the bracket (it was computed twice)
-        Ld = L.toarray() if sp.issparse(L) else L
-        g = _dense_gth(Ld)
-        v = g.v / g.v.sum()
-        lo, up = _dense_phase(Ld, v, g)
-        return EssentialPhase(up, lo, up, 1 / np.sqrt(v), "closed-form (dense bracket)",
-                              unknown=up - lo > PENCIL_WIDTH)
+        return _dense_root(L)
     v, accurate = _left_null(L, strict=False)
     d0 = 1 / np.sqrt(v)
     if not accurate:  # the pencil of a v this far off would certify nothing
@@ -1249,8 +1240,34 @@ def essential_phase_root(L) -> EssentialPhase:
     ritz, up, info = _root_pencil(Ms, h)
     lo = float(np.arctan(max(ritz, 0.0)))
     val = float(max(np.arctan(max(up, 0.0)), lo))
+    if val - lo > PENCIL_WIDTH and r <= ROOT_DENSE_FALLBACK:
+        # a slowly mixing block (a long cycle) where LOBPCG did not converge: the dense
+        # bracket (a 1000-node directed ring: [1.5509, 1.5708] -> 1.5676547341 to 3e-10)
+        dense = _dense_root(L)
+        if dense.upper - dense.lower < val - lo:
+            return dense
     return EssentialPhase(val, lo, val, d0, "closed-form (sparse pencil bracket)",
                           unknown=val - lo > PENCIL_WIDTH)
+
+
+#: Sparse root blocks up to this size whose LOBPCG bracket stays wider than
+#: :data:`PENCIL_WIDTH` get the dense bracket (``O(r^3)``: 1.3 s at 600 nodes, 1.7 s at
+#: 1000, on one core).
+ROOT_DENSE_FALLBACK = 1500
+
+
+def _dense_root(L) -> EssentialPhase:
+    """The dense closed form of a strongly connected, not reversible block: the pencil
+    with one index deleted (exact: both parts of ``V L`` annihilate ``1``), bracketed
+    with the rounding of ``v`` and of the pencil (a ring with weights over 12 decades,
+    true phase 3.2e-6, came out of the point formula as 1.2e-7); the elimination's vector
+    is kept for the bracket (it was computed twice)."""
+    Ld = L.toarray() if sp.issparse(L) else L
+    g = _dense_gth(Ld)
+    v = g.v / g.v.sum()
+    lo, up = _dense_phase(Ld, v, g)
+    return EssentialPhase(up, lo, up, 1 / np.sqrt(v), "closed-form (dense bracket)",
+                          unknown=up - lo > PENCIL_WIDTH)
 
 
 def _dense_phase(L, v: NDArray, double: GTHVector | None = None) -> tuple[float, float]:
