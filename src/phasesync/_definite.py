@@ -137,7 +137,7 @@ def proven_phase_max(X: NDArray, estimate: float | None = None, rel: float = 2 *
             return None
         bound = proven(beta)
         if bound is not None:
-            while beta - failed > (max(step0, (beta - base) / 4) if coarse
+            while beta - failed > (1.001 * max(step0, (beta - base) / 4) if coarse
                                    else PROOF_STEP * (1 + base)):
                 mid = (failed + beta) / 2  # bisections towards the last failure
                 b = proven(mid)

@@ -1414,27 +1414,29 @@ def _sparse_perron_bound(M: sp.csr_matrix) -> EssentialPhase:
     Perron vectors by ARPACK (:func:`_sparse_perron_vectors`), ``d = sqrt(x / y)``. Up to
     :data:`PROVEN_BOUND_LIMIT` agents the bound is proven: Lemma 2's LMI at ``D`` by
     dense Cholesky factorizations (:func:`_proven_scaled_phase`), from the top of the
-    dense pencil ``(Im X, Re X)`` (:func:`_top_pencil`) as the start; ``pi/2`` where
-    nothing smaller is proven. Above, ``arctan`` of the LOBPCG bracket of that pencil
-    (:func:`_max_pencil_sparse`, no factorization; its top pair not proven). ``lower =
-    0`` (no eigenvalue-angle bound at this size): the result is flagged ``unknown``.
+    pencil ``(Im X, Re X)`` as the start (LOBPCG's bracket, :func:`_max_pencil_sparse`;
+    the dense pencil, :func:`_top_pencil`, where LOBPCG did not converge); ``pi/2``
+    where nothing smaller is proven. Above, ``arctan`` of the LOBPCG bracket (no
+    factorization; its top pair not proven). ``lower = 0`` (no eigenvalue-angle bound at
+    this size): the result is flagged ``unknown``.
     """
     M = sp.csr_matrix(M, dtype=float)
     r = M.shape[0]
     x, y = _sparse_perron_vectors(M)
     d = np.sqrt(x / y)
     d = d / d.max()
-    if r <= PROVEN_BOUND_LIMIT:
-        A = M.toarray()
-        top = _top_pencil(_diagonal_similar(A, d))
-        estimate = float(np.arctan(top[0])) if top is not None else 0.0
-        b = _proven_scaled_phase(A, d, estimate, resolution=PROVEN_BOUND_RESOLUTION)
-        return EssentialPhase(b, 0.0, b, d, "perron-bound", bound=b, unknown=True)
     X = (sp.diags(1 / d) @ M @ sp.diags(d)).tocsr()
     H = ((X + X.T) / 2).tocsr()
     K = ((X - X.T) / 2).tocsr()
     ritz, err = _max_pencil_sparse(H, K, on_ones_perp=False)
     b = float(np.arctan(max(ritz + err, 0.0)))
+    if r <= PROVEN_BOUND_LIMIT:
+        A = M.toarray()
+        if not err <= PROVEN_BOUND_RESOLUTION * max(1.0, ritz):
+            # LOBPCG did not converge (Re X nearly singular): the dense pencil's top
+            top = _top_pencil(_diagonal_similar(A, d))
+            b = float(np.arctan(top[0])) if top is not None else 0.0
+        b = _proven_scaled_phase(A, d, b, resolution=PROVEN_BOUND_RESOLUTION)
     return EssentialPhase(b, 0.0, b, d, "perron-bound", bound=b, unknown=True)
 
 
