@@ -1068,3 +1068,27 @@ def test_report_says_what_the_linear_network_is(quick_paper_design):
     md = report_markdown(quick_paper_design, [])
     assert "The *linear network* is the agents' persistent parts with the controllers" in md
     assert md.index("*linear network* is") < md.index("spectral radius of the disagreement")
+
+
+def test_unit_weight_path_of_210_agents_designs():
+    """A unit-weight undirected path (rows of L sum to 0 exactly) with m = 2 has more
+    than 400 rows in its mode matrix: ARPACK started from the ones, which L maps to 0,
+    and stopped with "starting vector is zero" (exit 3 in the CLI; an independent
+    user's report). The same path of 200 agents (dense) designed."""
+    from phasesync._search import mode_spectrum_max
+
+    n = 210
+    L = laplacian_matrix(sp.csr_matrix((np.ones(2 * (n - 1)),
+                                        (np.r_[np.arange(1, n), np.arange(n - 1)],
+                                         np.r_[np.arange(n - 1), np.arange(1, n)])),
+                                       shape=(n, n)))
+    assert not np.asarray(L.sum(axis=1)).any()  # exactly zero row sums
+    rng = np.random.default_rng(0)
+    N = np.eye(2) + 0.1 * rng.standard_normal((n, 2, 2))
+    mu = mode_spectrum_max(N, np.eye(2), L, 2)
+    dense = np.abs(np.linalg.eigvals(
+        sp.block_diag(list(N)).toarray() @ np.kron(L.toarray(), np.eye(2)))).max()
+    assert abs(mu - dense) <= 1e-5 * dense
+    agents = [Agent(f"a{i}", PersistentPart.from_residues({0.0: N[i]})) for i in range(n)]
+    d = design(Network(agents, L), search=False, simulate_steps=50, throw=False)
+    assert d.verified_linear and d.radius < 1

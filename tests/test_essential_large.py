@@ -1077,3 +1077,15 @@ def test_slowly_mixing_sparse_root_gets_the_dense_bracket():
     assert e.lower == ref.lower and e.upper == ref.upper
     # the phase of a directed cycle is close to pi/2 - pi/n
     assert abs(e.value - (np.pi / 2 - np.pi / n)) < 1e-3
+
+
+def test_dense_follower_above_dense_limit_takes_the_proven_sparse_path():
+    """Networks up to SPARSE_ABOVE agents hold dense blocks; a dense follower above
+    DENSE_LIMIT took the dense path (ARPACK at tol 1e-13 with 20000 restarts, then the
+    phase-interval start and a fine bisection of Cholesky proofs): minutes on a
+    1500-agent ring fed by two weak edges (an independent user's report). Dense and
+    sparse input now give the same proven bound."""
+    M = _grounded(_ring_chords(600, 600, seed=5), [0], g=1e-3)
+    dense, sparse = E.essential_phase_bound(M.toarray()), E.essential_phase_bound(M)
+    assert dense.upper == sparse.upper < np.pi / 2 and dense.unknown
+    assert E.eigen_angle(M.toarray()) <= dense.upper

@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from ._definite import proven_phase_max
 from ._graph import validate_laplacian
 from ._gth import GTHVector, gth_null_vector
-from ._linalg import eigvals, nearest_power_of_two, unit_scaled
+from ._linalg import eigvals, nearest_power_of_two, start_vector, unit_scaled
 from ._operators import ScalingOperator
 from ._outcome import Outcome
 from ._phase import phase_interval
@@ -1298,10 +1298,11 @@ def _perron(M: NDArray) -> tuple[float, NDArray, NDArray]:
     if r > 200:
         s = float(np.max(np.diag(M)))
         A = s * np.eye(r) - M
-        v0 = np.ones(r)
+        v0 = start_vector(r)
         try:
-            wr, vr = spla.eigs(A, k=1, which="LR", v0=v0, tol=1e-13, maxiter=20000)
-            wl, vl = spla.eigs(A.T, k=1, which="LR", v0=v0, tol=1e-13, maxiter=20000)
+            wr, vr = spla.eigs(A, k=1, which="LR", v0=v0, tol=1e-13, maxiter=PERRON_ITERATIONS)
+            wl, vl = spla.eigs(A.T, k=1, which="LR", v0=v0, tol=1e-13,
+                               maxiter=PERRON_ITERATIONS)
             x = np.abs(np.real(vr[:, 0]))
             y = np.abs(np.real(vl[:, 0]))
             if np.all(x > 0) and np.all(y > 0):
@@ -1386,7 +1387,7 @@ def _sparse_perron_vectors(M: sp.csr_matrix) -> tuple[NDArray, NDArray]:
     gives a valid bound of Lemma 9; the Perron one only a good one)."""
     r = M.shape[0]
     s = float(M.diagonal().max())
-    v0 = np.ones(r)
+    v0 = start_vector(r)
     vecs = []
     for B in (M, M.T.tocsr()):
         try:
@@ -1446,12 +1447,15 @@ def essential_phase_bound(M) -> EssentialPhase:
 
     ``x``, ``y``: right and left eigenvectors of the smallest real eigenvalue of the
     nonsingular irreducible M-matrix ``L_jj``. ``lower`` is the eigenvalue-angle bound
-    (:func:`eigen_angle`). Sparse blocks above ``DENSE_LIMIT`` use ARPACK and LOBPCG
-    (:func:`_sparse_perron_bound`).
+    (:func:`eigen_angle`). Blocks above ``DENSE_LIMIT``, dense or sparse, take
+    :func:`_sparse_perron_bound` (``lower = 0``).
     """
-    if sp.issparse(M) and M.shape[0] > DENSE_LIMIT:
-        M = as_matrix(M, "block", real=True, square=True, sparse=True, error=GraphError)
-        return _sparse_perron_bound(unit_scaled(M))
+    M = as_matrix(M, "block", real=True, square=True, sparse=True, error=GraphError)
+    if M.shape[0] > DENSE_LIMIT:
+        # dense or sparse alike (networks up to SPARSE_ABOVE agents hold dense blocks):
+        # the dense path's ARPACK at tol 1e-13 and its phase-interval start took minutes
+        # on a 1500-agent ring fed by two weak edges
+        return _sparse_perron_bound(unit_scaled(sp.csr_matrix(M)))
     A = _check_follower(M)
     r = A.shape[0]
     if r == 1:

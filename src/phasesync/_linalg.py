@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 __all__ = ["sparse_block_diag", "cholesky_solve", "add_product", "kept_buffer", "eig", "eigvals",
            "eig_left_right", "ldexp", "exponent", "match_poles", "balance_exponents",
-           "equilibrated", "extended_product",
+           "equilibrated", "extended_product", "start_vector",
            "EXTENDED_ROUNDOFF"]
 
 #: Unit roundoff of :func:`extended_product`'s arithmetic: ``2^-64`` where ``long double``
@@ -198,6 +198,15 @@ def eig_left_right(M: NDArray):
         return fn(M)
     except np.linalg.LinAlgError:
         return _shifted(M, fn)
+
+
+def start_vector(n: int) -> NDArray:
+    """A positive, deterministic start for ARPACK that is not the vector of ones: a
+    Laplacian with exact zero row sums maps the ones to 0, and ARPACK then stopped with
+    "starting vector is zero" (error -9) on unit-weight paths and rings (an independent
+    user's report). ``1 + sin(k phi) / 2`` (``phi`` the golden angle) lies in no
+    invariant subspace of the graphs' structured matrices that a constant does."""
+    return 1.0 + 0.5 * np.sin(np.arange(n) * 2.399963229728653)
 
 
 def unit_scaled(A):

@@ -32,7 +32,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
-from ._linalg import eig_left_right, eigvals, match_poles, sparse_block_diag
+from ._linalg import eig_left_right, eigvals, match_poles, sparse_block_diag, start_vector
 from ._network import Network
 from ._tolerances import is_real_mode
 
@@ -305,7 +305,7 @@ def _block_radius(loop: ComponentLoop, eps: float, poles, dense_limit: int,
     converged = True
     v0 = loop.warm.get("v")
     if v0 is None:
-        v0 = np.ones(A.shape[0])
+        v0 = start_vector(A.shape[0])
     small = A.shape[0] <= ARPACK_FALLBACK_STATES
     try:
         lam, V = spla.eigs(A, k=k, which="LM", tol=tol, ncv=ncv, v0=v0,

@@ -103,12 +103,14 @@ def mode_spectrum_max(N: NDArray, K: NDArray, L_block, m: int) -> float:
         return float(np.abs(_linalg.eigvals(Psi.toarray())).max())
     try:
         v = spla.eigs(Psi, k=1, which="LM", tol=1e-6, return_eigenvectors=False,
-                      maxiter=5000, v0=np.ones(n * m))
+                      maxiter=5000, v0=_linalg.start_vector(n * m))
         return float(np.abs(v).max())
     except spla.ArpackNoConvergence as exc:
         if exc.eigenvalues.size:
             return float(np.abs(exc.eigenvalues).max())
-        raise
+        return float(np.abs(_linalg.eigvals(Psi.toarray())).max())
+    except spla.ArpackError:  # an ARPACK breakdown: dense (a few thousand rows at most)
+        return float(np.abs(_linalg.eigvals(Psi.toarray())).max())
 
 
 #: Decades below its grid that :class:`GainSearch` tries when no grid gain is stable.
