@@ -278,3 +278,14 @@ def test_symmetric_follower_is_exactly_zero():
     [0, 2.2e-6]; its phase is 0 at D = I exactly (an independent user's report)."""
     e = essential_phase_exact(np.array([[1e6 + 1e-3, -1e6], [-1e6, 1e6]]))
     assert (e.lower, e.upper, e.method, e.unknown) == (0.0, 0.0, "symmetric", False)
+
+
+def test_an_unresolved_lmi_bracket_gives_its_own_reason():
+    """A 400-agent follower fed by one edge of weight 1e-6 (its LMI bracket [1.548064,
+    1.548095], correct) was said to be 'balanced to rounding only', the reason of the
+    reversible shortcut (an independent user's report)."""
+    from phasesync._essential import EssentialPhase
+
+    e = EssentialPhase(1.0, 0.9, 1.0, np.ones(3), "lmi", 1.0, 5, unknown=True)
+    assert "LMI iteration stopped short" in e.reason
+    assert EssentialPhase(1.0, 1.0, 1.0, np.ones(3), "lmi", 1.0, 5).reason == ""

@@ -136,6 +136,9 @@ class EssentialPhase:
             return "the sparse eigensolver did not reach the width (a slowly mixing block)"
         if m.startswith("not computed"):
             return m[len("not computed: "):]
+        if m == "lmi":
+            return ("the LMI iteration stopped short of the tolerance (a weak link or "
+                    "weights over many decades); the upper end is proven")
         return "balanced to rounding only: a global bound of the accepted asymmetry"
 
 
