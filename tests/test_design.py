@@ -349,6 +349,17 @@ def test_arpack_that_stalls_falls_back_to_dense(monkeypatch):
     forced = disagreement_radius(loops, net.omegas, net.m, 1.0, dense_limit=10, tol=1e-15)
     assert forced.method == "dense" and forced.converged
     assert forced.radius == dense.radius
+    # a breakdown (ARPACK's error -9, "starting vector is zero") also goes dense
+    import scipy.sparse.linalg as spla
+
+    def broken(*args, **kwargs):
+        raise spla.ArpackError(-9)
+
+    monkeypatch.setattr(lp.spla, "eigs", broken)
+    assert disagreement_radius(loops, net.omegas, net.m, 1.0, dense_limit=10).radius == \
+        dense.radius
+    monkeypatch.undo()
+    monkeypatch.setattr(lp, "ARPACK_RESTARTS", 1)
     # above the fallback size ARPACK keeps its own budget (no dense solve of a large block)
     monkeypatch.setattr(lp, "ARPACK_FALLBACK_STATES", 5)
     kept = disagreement_radius(loops, net.omegas, net.m, 1.0, dense_limit=10)

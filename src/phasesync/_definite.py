@@ -97,7 +97,7 @@ def proven_phase_max(X: NDArray, estimate: float | None = None, rel: float = 2 *
     to the first step. ``resolution`` (absolute, radians), for large blocks where each
     try costs seconds: the first step, and the bisections stop once the proof is within
     it of the last failure or within a quarter of its distance to the estimate (21
-    factorizations of order 6000 took 44 s at the default; about 6 with ``1e-8``).
+    factorizations of order 6000 took 44 s at the default; 1-2 with ``1e-8``).
     """
     X = np.asarray(X, dtype=np.float64)
     r = X.shape[0]

@@ -316,6 +316,10 @@ def _block_radius(loop: ComponentLoop, eps: float, poles, dense_limit: int,
         lam, V, converged = exc.eigenvalues, exc.eigenvectors, False
         if lam.size <= npers:
             return float("nan"), float("nan"), float("inf"), "arpack", False, float("nan")
+    except spla.ArpackError:  # a breakdown (not a lack of convergence)
+        if not small:
+            raise
+        return _block_radius(loop, eps, poles, A.shape[0], tol, bound)
     keep, worst = match_poles(lam, poles if loop.root else [])
     res = np.linalg.norm(A @ V - V * lam[None, :], axis=0) / np.linalg.norm(V, axis=0)
     rest = np.flatnonzero(keep)
