@@ -592,6 +592,9 @@ def _client(scheduler, workers):
                                  ) from None
         try:
             yield client
+        except KeyboardInterrupt:
+            _quiet_shutdown()
+            raise
         finally:
             client.close()
         return
@@ -609,7 +612,21 @@ def _client(scheduler, workers):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                dashboard_address=None, env=one, silence_logs=logging.ERROR)
     with cluster, Client(cluster) as client:
-        yield client
+        try:
+            yield client
+        except KeyboardInterrupt:
+            _quiet_shutdown()
+            raise
+
+
+def _quiet_shutdown() -> None:
+    """After a Ctrl-C, the client's comms close under its pending gathers, and asyncio
+    logged "Task exception was never retrieved" with a 30-line ``CommClosedError``
+    traceback, now and then, after the one "interrupted" line (seen in CI): the loggers
+    of asyncio and distributed keep only critical records from here on (the sweep says
+    itself what was lost, and a rerun resumes it)."""
+    for name in ("asyncio", "distributed", "tornado"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
 
 
 @contextlib.contextmanager
