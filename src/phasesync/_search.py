@@ -94,23 +94,23 @@ def balanced_aligner(N: NDArray, K_div: NDArray, beta: float, real: bool) -> tup
 def mode_spectrum_max(N: NDArray, K: NDArray, L_block, m: int) -> float:
     """``max |mu|`` over the eigenvalues of ``blockdiag(N_i K) (L_jj kron I_m)``.
 
-    Dense below 400 rows, ARPACK (largest magnitude) above.
+    Dense below 400 rows, ARPACK (largest magnitude) above, dense again where ARPACK
+    breaks down or converges on nothing.
     """
     n = N.shape[0]
     BD = _linalg.sparse_block_diag(N @ K)
     Psi = (BD @ sp.kron(sp.csr_matrix(L_block), sp.eye(m), format="csr")).tocsr()
-    if n * m <= 400:
-        return float(np.abs(_linalg.eigvals(Psi.toarray())).max())
-    try:
-        v = spla.eigs(Psi, k=1, which="LM", tol=1e-6, return_eigenvectors=False,
-                      maxiter=5000, v0=_linalg.start_vector(n * m))
-        return float(np.abs(v).max())
-    except spla.ArpackNoConvergence as exc:
-        if exc.eigenvalues.size:
-            return float(np.abs(exc.eigenvalues).max())
-        return float(np.abs(_linalg.eigvals(Psi.toarray())).max())
-    except spla.ArpackError:  # an ARPACK breakdown: dense (a few thousand rows at most)
-        return float(np.abs(_linalg.eigvals(Psi.toarray())).max())
+    if n * m > 400:
+        try:
+            v = spla.eigs(Psi, k=1, which="LM", tol=1e-6, return_eigenvectors=False,
+                          maxiter=5000, v0=_linalg.start_vector(n * m))
+            return float(np.abs(v).max())
+        except spla.ArpackNoConvergence as exc:
+            if exc.eigenvalues.size:
+                return float(np.abs(exc.eigenvalues).max())
+        except spla.ArpackError:
+            pass  # a breakdown: dense below (n m rows, one per agent and channel)
+    return float(np.abs(_linalg.eigvals(Psi.toarray())).max())
 
 
 #: Decades below its grid that :class:`GainSearch` tries when no grid gain is stable.

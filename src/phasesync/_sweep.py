@@ -591,10 +591,8 @@ def _client(scheduler, workers):
             raise PhaseSyncError(f"--scheduler {scheduler!r}: cannot connect ({why})"
                                  ) from None
         try:
-            yield client
-        except KeyboardInterrupt:
-            _quiet_shutdown()
-            raise
+            with _quiet_on_interrupt():
+                yield client
         finally:
             client.close()
         return
@@ -611,22 +609,23 @@ def _client(scheduler, workers):
         warnings.filterwarnings("ignore", message="Port .* is already in use")
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                dashboard_address=None, env=one, silence_logs=logging.ERROR)
-    with cluster, Client(cluster) as client:
-        try:
-            yield client
-        except KeyboardInterrupt:
-            _quiet_shutdown()
-            raise
+    with cluster, Client(cluster) as client, _quiet_on_interrupt():
+        yield client
 
 
-def _quiet_shutdown() -> None:
+@contextlib.contextmanager
+def _quiet_on_interrupt():
     """After a Ctrl-C, the client's comms close under its pending gathers, and asyncio
     logged "Task exception was never retrieved" with a 30-line ``CommClosedError``
-    traceback, now and then, after the one "interrupted" line (seen in CI): the loggers
-    of asyncio and distributed keep only critical records from here on (the sweep says
-    itself what was lost, and a rerun resumes it)."""
-    for name in ("asyncio", "distributed", "tornado"):
-        logging.getLogger(name).setLevel(logging.CRITICAL)
+    traceback, now and then, after the one "interrupted" line (seen in CI): on an
+    interrupt the loggers of asyncio and distributed keep only critical records from
+    there on (the sweep says itself what was lost, and a rerun resumes it)."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        for name in ("asyncio", "distributed", "tornado"):
+            logging.getLogger(name).setLevel(logging.CRITICAL)
+        raise
 
 
 @contextlib.contextmanager
