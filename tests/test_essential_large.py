@@ -1087,5 +1087,7 @@ def test_dense_follower_above_dense_limit_takes_the_proven_sparse_path():
     sparse input now give the same proven bound."""
     M = _grounded(_ring_chords(600, 600, seed=5), [0], g=1e-3)
     dense, sparse = E.essential_phase_bound(M.toarray()), E.essential_phase_bound(M)
-    assert dense.upper == sparse.upper < np.pi / 2 and dense.unknown
+    # the same proof; its start (LOBPCG's bracket) may differ in the last bits
+    assert abs(dense.upper - sparse.upper) <= E.PROVEN_BOUND_RESOLUTION
+    assert max(dense.upper, sparse.upper) < 1.3 < np.pi / 2 and dense.unknown
     assert E.eigen_angle(M.toarray()) <= dense.upper
