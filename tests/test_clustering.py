@@ -1,5 +1,7 @@
 """Clusters for the 4C architecture (Theorem 3): recovery, certificates, bounds, checks."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -262,3 +264,36 @@ def test_clustering_repr_is_short_and_max_checks_checked():
     assert len(repr(c)) < 1000 and "n_controllers=" in repr(c)
     with pytest.raises(ps.errors.DesignError, match=r"max_checks = -3 is out of range"):
         cluster_agents(net, max_checks=-3)
+
+
+def test_a_component_no_partition_can_satisfy_is_left_whole_without_a_search():
+    """A 320-agent directed ring fed by one edge of weight 1e-4: phi_ess leaves 0.0098
+    rad, below the default margin 0.01, so not even one controller per agent meets it.
+    The search ran 966 diversity checks (22 s) and reported 323 controllers 'needed' (a
+    clique of the whole component: every pair 'conflicted' at a negative threshold);
+    the component now comes back whole, its failure certified, with the reason."""
+    net0, _ = planted_family_network(330, 3, 1, seed=0)
+    n = 330
+    L = np.zeros((n, n))
+    for i in range(10):  # an undirected ring of 10: the root
+        L[i, (i + 1) % 10] = L[i, (i - 1) % 10] = -1.0
+    for k in range(320):  # a directed ring of 320, fed at agent 10 by the root's agent 0
+        L[10 + k, 10 + (k - 1) % 320] = -1.0
+    L[10, 0] = -1e-4
+    L -= np.diag(L.sum(axis=1))
+    net = ps.Network(net0.agents, L)
+    analysis = ps.analyze_graph(net.L)
+    phi = analysis.essential_phases[1]
+    assert 0 < np.pi / 2 - phi <= 0.01
+    c = cluster_agents(net, analysis)
+    assert c.unreachable == (1,)
+    assert not c.holds and not c.minimal
+    assert c.componentwise[1] == "fails"
+    whole = [s for s in c.intersections if s.component == 1]
+    assert len(whole) == 1 and len(whole[0].agents) == 320
+    assert c.diversity_calls <= 2 * len(net.omegas) + 4 * 10  # component 1: one per mode
+    assert c.component_bounds[1] == 1
+    text = "\n".join(c.describe())
+    assert "component 1: pi/2 - phi_ess = 0.009833 rad is not above the margin 0.01" in text
+    # with no margin asked for, one agent per controller would do
+    assert dataclasses.replace(c, margin=0.0).unreachable == ()

@@ -715,6 +715,49 @@ def test_eigenvalues_of_a_matrix_where_lapack_does_not_converge():
         pytest.skip("this LAPACK converges on the matrix")
 
 
+def test_a_stack_with_members_lapack_does_not_converge_on_stays_batched(monkeypatch):
+    """Two nearly scalar 2 x 2 members (off-diagonals 2^-54, where zgeev does not
+    converge) in a stack of 4096: the stack is retried shifted as a whole, not member by
+    member (4096 calls took 14 s of a 1500-agent clustering); the eigenvalues and
+    eigenvectors are those of each member."""
+    from phasesync import _linalg
+
+    rng = np.random.default_rng(0)
+    M = rng.normal(size=(4096, 2, 2)) + 1j * rng.normal(size=(4096, 2, 2))
+    d, e = float.fromhex("0x1.2274887546ac3p-1"), 2.0 ** -54  # from that clustering
+    bad = np.array([[d, e], [e, d]], complex)
+    M[100], M[3000] = bad, 4 * bad
+    try:
+        np.linalg.eigvals(M)
+        pytest.skip("this LAPACK converges on the stack")
+    except np.linalg.LinAlgError:
+        pass
+    calls = []
+    real_eigvals, real_eig = np.linalg.eigvals, np.linalg.eig
+
+    def counted(fn):
+        def inner(A):
+            calls.append(np.shape(A))
+            return fn(A)
+        return inner
+
+    monkeypatch.setattr(np.linalg, "eigvals", counted(real_eigvals))
+    monkeypatch.setattr(np.linalg, "eig", counted(real_eig))
+    lam = _linalg.eigvals(M)
+    assert len(calls) <= 64  # about 2 k log2(p): 51 here
+    calls.clear()
+    lam2, V = _linalg.eig(M)
+    assert len(calls) <= 64  # about 2 k log2(p): 51 here
+    monkeypatch.undo()
+    assert np.allclose(lam[100], d, atol=1e-12)
+    assert np.allclose(lam[3000], 4 * d, atol=1e-12)
+    for t in (0, 100, 2000, 3000):
+        assert np.allclose(np.sort_complex(lam[t]), np.sort_complex(_linalg.eigvals(M[t])))
+    resid = np.einsum("pab,pbk->pak", M, V) - V * lam2[:, None, :]
+    assert np.abs(resid).max() < 1e-12
+    assert np.allclose(lam, lam2)
+
+
 @pytest.mark.slow
 def test_the_generated_38_agent_network_designs(tmp_path):
     """The generated spec that raised LinAlgError (exit 3) in the mode scaling."""

@@ -204,6 +204,14 @@ class Clustering:
         """Every intersection certified with the margin."""
         return all(s.holds(self.margin) for s in self.intersections)
 
+    @property
+    def unreachable(self) -> tuple:
+        """Components (not exempt) whose ``pi/2 - phi_ess`` is not above the margin: no
+        partition meets it (they are left whole, see :func:`cluster_agents`)."""
+        exempt = {s.component for s in self.intersections if s.exempt}
+        return tuple(j for j, phi in enumerate(self.phi_ess)
+                     if j not in exempt and not np.pi / 2 - phi > self.margin)
+
     def describe(self, names=None) -> list[str]:
         """Readable lines: the count, the bound, the comparison and every intersection.
 
@@ -225,6 +233,10 @@ class Clustering:
         ]
         if not self.holds:
             lines.append("WARNING: some intersection is not certified (see margins below)")
+        for j in self.unreachable:
+            lines.append(f"component {j}: pi/2 - phi_ess = {np.pi / 2 - self.phi_ess[j]:.4g} "
+                         f"rad is not above the margin {self.margin:g}: no partition meets "
+                         f"it, not even one controller per agent (left whole)")
         for j, clq in enumerate(self.cliques):
             if len(clq) > 1:
                 lines.append(f"component {j}: pairwise conflicting agents "
@@ -754,8 +766,10 @@ def cluster_agents(network: Network, analysis: GraphAnalysis | None = None, *,
     from cliques of pairwise conflicts, ``max_k |angle lambda_k(N_i^{-1} N_j)| / 2 >=
     pi/2 - phi_ess(L_jj) - margin`` at some mode (product lemma, Lemma 4 / eq. (8)),
     with the lower end of the essential-phase bracket. A component that no partition can
-    satisfy (``phi_ess >= pi/2 - margin``) comes back with single-agent intersections that
-    are not certified (:attr:`Clustering.holds` is ``False``).
+    satisfy (``phi_ess >= pi/2 - margin``: not even one agent per controller, whose
+    diversity is ``0``) comes back whole, without a search, as one intersection that is
+    not certified (:attr:`Clustering.holds` is ``False``; :meth:`Clustering.describe`
+    says why).
 
     Examples
     --------
@@ -787,6 +801,11 @@ def cluster_agents(network: Network, analysis: GraphAnalysis | None = None, *,
         if exempt or comp.size == 1:
             groups, divs = [comp], [S.check(comp, phi, stop_early=False)[1]]
             clique, status = [int(comp[0])], "holds"
+        elif not np.pi / 2 - phi > S.margin:
+            # no partition meets the margin, one agent per controller included (div >= 0):
+            # the component as it is, its failure certified, without a search
+            groups, divs = [comp], [S.check(comp, phi, stop_early=False)[1]]
+            clique, status = [int(comp[0])], "fails"
         else:
             cap = max_checks if max_checks is not None else 4 * comp.size + 16
             groups, divs, clique, status = _component_clusters(S, comp, phi, phi_low, rng, cap)

@@ -146,6 +146,11 @@ def _shifted(M: NDArray, fn):
 
 
 def _batched(M: NDArray, vectors: bool):
+    """``fn`` over a stack; where LAPACK does not converge on some member (``zgeev`` on
+    a nearly scalar ``2 x 2`` with off-diagonals of ``2^-54``), the stack by halves, each
+    such member alone shifted by its mean eigenvalue (:func:`_shifted`): ``O(k log p)``
+    batched calls for ``k`` such members of ``p`` (one call per member took 14 s of a
+    1500-agent clustering), the others' results as in one batch."""
     fn = np.linalg.eig if vectors else np.linalg.eigvals
     try:
         return fn(M)
@@ -153,19 +158,17 @@ def _batched(M: NDArray, vectors: bool):
         if M.ndim == 2:
             return _shifted(M, fn)
     flat = M.reshape(-1, *M.shape[-2:])
-    lam = np.empty(flat.shape[:-1], dtype=complex)
-    V = np.empty(flat.shape, dtype=complex)
-    for t in range(flat.shape[0]):
-        try:
-            r = fn(flat[t])
-        except np.linalg.LinAlgError:
-            r = _shifted(flat[t], fn)
-        if vectors:
-            lam[t], V[t] = r
-        else:
-            lam[t] = r
-    lam = lam.reshape(M.shape[:-1])
-    return (lam, V.reshape(M.shape)) if vectors else lam
+    h = flat.shape[0] // 2
+    parts = [_batched(flat[:h], vectors), _batched(flat[h:], vectors)] if h else \
+        [_batched(flat[0], vectors)]
+    if h == 0:  # one member
+        out = parts[0]
+        return (out[0].reshape(M.shape[:-1]), out[1].reshape(M.shape)) if vectors else \
+            out.reshape(M.shape[:-1])
+    if vectors:
+        return (np.concatenate([p[0] for p in parts]).reshape(M.shape[:-1]),
+                np.concatenate([p[1] for p in parts]).reshape(M.shape))
+    return np.concatenate(parts).reshape(M.shape[:-1])
 
 
 def eig(M: NDArray):
