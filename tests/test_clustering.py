@@ -297,3 +297,26 @@ def test_a_component_no_partition_can_satisfy_is_left_whole_without_a_search():
     assert "component 1: pi/2 - phi_ess = 0.009833 rad is not above the margin 0.01" in text
     # with no margin asked for, one agent per controller would do
     assert dataclasses.replace(c, margin=0.0).unreachable == ()
+
+
+def test_pair_bounds_in_closed_form_agree_with_lapack():
+    """m = 2 pair bounds use the 2 x 2 closed form: the same bounds as LAPACK's
+    eigenvalues on random, nearly scalar and triangular members (and on the stack where
+    zgeev does not converge, the closed form gives the diagonal)."""
+    from phasesync import _linalg
+
+    rng = np.random.default_rng(5)
+    A = rng.normal(size=(300, 2, 2)) + 1j * rng.normal(size=(300, 2, 2))
+    A[:40] = np.eye(2) * rng.uniform(0.5, 2, (40, 1, 1)) + 1e-9 * A[:40]  # nearly scalar
+    A[40:80, 1, 0] = 0  # triangular
+    got = pair_bounds(A)
+    inv = np.linalg.inv(A)
+    M = np.einsum("iab,jbc->ijac", inv, A)
+    want = np.abs(np.angle(np.linalg.eigvals(M))).max(axis=-1) / 2
+    assert np.abs(got - want).max() < 1e-9
+    lam = _linalg.eigvals_2x2(M)
+    ref = np.linalg.eigvals(M)
+    gap = np.abs(np.sort_complex(lam.reshape(-1, 2)) - np.sort_complex(ref.reshape(-1, 2)))
+    assert gap.max() < 1e-9 * np.abs(M).max()
+    d, e = float.fromhex("0x1.2274887546ac3p-1"), 2.0 ** -54
+    assert np.allclose(_linalg.eigvals_2x2(np.array([[d, e], [e, d]])), [d, d], atol=1e-15)

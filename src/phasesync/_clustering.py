@@ -351,7 +351,8 @@ def pair_bounds(A, B=None) -> NDArray:
 
     Notes
     -----
-    Batched ``eigvals`` of ``A_i^{-1} B_j`` in chunks of :data:`PAIR_CHUNK` products. These
+    Batched ``eigvals`` of ``A_i^{-1} B_j`` in chunks of :data:`PAIR_CHUNK` products (in
+    closed form for ``m = 2``: :func:`phasesync._linalg.eigvals_2x2`). These
     values steer the search; the edges of a reported clique are re-checked by QZ with a
     rounding allowance (:func:`conflict_clique`).
 
@@ -371,7 +372,7 @@ def pair_bounds(A, B=None) -> NDArray:
     rows = max(1, PAIR_CHUNK // max(q, 1))
     for s in range(0, p, rows):
         M = np.einsum("iab,jbc->ijac", inv[s:s + rows], B).reshape(-1, m, m)
-        lam = _linalg.eigvals(M)
+        lam = _linalg.eigvals_2x2(M) if m == 2 else _linalg.eigvals(M)
         out[s:s + rows] = (np.abs(np.angle(lam)).max(axis=-1) / 2).reshape(-1, q)
     out[~ok_a] = 0.0
     out[:, ~ok_b] = 0.0
