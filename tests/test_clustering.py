@@ -320,3 +320,18 @@ def test_pair_bounds_in_closed_form_agree_with_lapack():
     assert gap.max() < 1e-9 * np.abs(M).max()
     d, e = float.fromhex("0x1.2274887546ac3p-1"), 2.0 ** -54
     assert np.allclose(_linalg.eigvals_2x2(np.array([[d, e], [e, d]])), [d, d], atol=1e-15)
+
+
+def test_describe_says_the_counts_are_at_the_clustering_margin():
+    """'3 controllers (minimal ...)', 'component 0: fails' and 'P1, P2 need 2 distinct
+    controllers' read as absolute where the same report certified one controller per
+    component at margin 0 (an independent user's 12-agent network): the count, the
+    component-wise verdicts and the clique lines now name the margin they hold at."""
+    net, _ = planted_family_network(20, 2, 1, seed=0)
+    text = "\n".join(cluster_agents(net).describe())
+    assert "4C clustering at the margin 0.01 rad: 2 controllers (minimal at the margin" in text
+    assert "one controller per component at the margin 0.01 rad: component 0: fails" in text
+    assert "need 2 distinct controllers at the margin 0.01 rad" in text
+    assert "the conditions below are checked at 0" in text
+    text0 = "\n".join(cluster_agents(net, margin=0.0).describe())
+    assert "4C clustering at margin 0:" in text0 and "clustering's own" not in text0

@@ -307,6 +307,20 @@ def test_finer_architectures_never_slower(n, seed):
     assert c.radius <= u.radius + 1e-12
 
 
+def test_4c_never_slower_than_component_wise():
+    """4C had only the uniform design as its coarser candidate: on this 12-agent network
+    (an independent user's) the component-wise design (2 controllers, r = 0.991193)
+    beat 4C (3 controllers, 0.992561). Every coarser design whose condition holds is a
+    candidate now."""
+    net = random_network(12, m=2, components=2, diversity=0.9, seed=4, nonlinear=None)
+    c = design(net, architecture="component", search=False)
+    f = design(net, architecture="4c", search=False)
+    assert c.verified_linear and f.verified_linear and f.architecture == "4c"
+    assert len(f.groups) > len(c.groups)
+    assert f.radius <= c.radius + 1e-12
+    assert any(label.startswith("coarser design (component") for label, *_ in f.gain.search)
+
+
 def test_finer_architectures_never_slower_with_the_search():
     """With the search the uniform baseline of the finer architectures was tuned without
     it: the searched and polished uniform design (r = 0.982963) beat the component-wise

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+import phasesync as ps
 import phasesync._essential as E
 from phasesync._graph import laplacian_matrix
 from phasesync.errors import SolverError
@@ -1091,3 +1092,35 @@ def test_dense_follower_above_dense_limit_takes_the_proven_sparse_path():
     assert abs(dense.upper - sparse.upper) <= E.PROVEN_BOUND_RESOLUTION
     assert max(dense.upper, sparse.upper) < 1.3 < np.pi / 2 and dense.unknown
     assert E.eigen_angle(M.toarray()) <= dense.upper
+
+
+def test_large_followers_lower_end_from_ritz_values():
+    """Followers above DENSE_LIMIT had the lower end 0 (a bracket [0, 0.83] on every
+    large network); it is now the eigenvalue angle of ARPACK's Ritz values on both
+    sides, with the first-order allowance: above 0, below the dense eigenvalues' largest
+    angle (a true lower end) and below the proven upper end."""
+    from phasesync._essential import eigen_angle
+
+    rng = np.random.default_rng(3)
+    r = 700
+    rows, cols = [], []
+    for i in range(r):  # a directed ring with two random chords per node
+        for j in ((i - 1) % r, *rng.choice(r, 2, replace=False)):
+            if j != i:
+                rows.append(i)
+                cols.append(j)
+    A = sp.csr_matrix((rng.uniform(0.5, 2.0, len(rows)), (rows, cols)), shape=(r, r))
+    A.sum_duplicates()
+    feed = np.zeros(r)
+    feed[rng.choice(r, 5, replace=False)] = 1.0
+    M = (sp.diags(np.asarray(A.sum(axis=1)).ravel() + feed) - A).tocsr()
+    e = ps.essential_phase_bound(M)
+    dense = eigen_angle(M.toarray())
+    assert 0.2 < e.lower <= dense + 1e-9
+    assert e.lower <= e.value and e.unknown
+    # a ring fed by one weak edge: the angles near 0 approach pi/2 (shift-invert side)
+    ring = sp.diags([np.ones(r), -np.ones(r - 1)], [0, -1], format="lil")
+    ring[0, r - 1] = -1.0
+    ring[0, 0] += 1e-4
+    e = ps.essential_phase_bound(ring.tocsr())
+    assert 1.5 < e.lower <= eigen_angle(ring.toarray()) + 1e-9 and e.lower <= e.value

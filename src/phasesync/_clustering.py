@@ -222,15 +222,19 @@ class Clustering:
         """
         nm = (lambda i: str(names[i])) if names is not None else (lambda i: f"#{i}")
         word = "minimal" if self.minimal else f"at least {self.lower_bound} needed"
+        at = f"at the margin {self.margin:g} rad" if self.margin > 0 else "at margin 0"
         lines = [
-            f"4C clustering: {self.n_controllers} controllers ({word}; lower bound "
-            f"{self.lower_bound} from conflict cliques, product lemma), margin "
-            f"{self.margin:g} rad, {self.diversity_calls} diversity checks, "
-            f"{self.lmi_solves} LMI solves, {self.seconds:.2f} s",
+            f"4C clustering {at}: {self.n_controllers} controllers ({word} {at}; lower "
+            f"bound {self.lower_bound} from conflict cliques, product lemma), "
+            f"{self.diversity_calls} diversity checks, {self.lmi_solves} LMI solves, "
+            f"{self.seconds:.2f} s",
             f"compare: one controller per agent = {self.n_agents}; component-wise = "
-            f"{self.n_components} (" + ", ".join(
+            f"{self.n_components} (one controller per component {at}: " + ", ".join(
                 f"component {j}: {s}" for j, s in enumerate(self.componentwise)) + ")",
         ]
+        if self.margin > 0:
+            lines.append(f"the margin {self.margin:g} rad is the clustering's own, beyond "
+                         "Theorem 3's (margin 0): the conditions below are checked at 0")
         if not self.holds:
             lines.append("WARNING: some intersection is not certified (see margins below)")
         for j in self.unreachable:
@@ -241,7 +245,7 @@ class Clustering:
             if len(clq) > 1:
                 lines.append(f"component {j}: pairwise conflicting agents "
                              f"{', '.join(nm(i) for i in clq)} need "
-                             f"{len(clq)} distinct controllers")
+                             f"{len(clq)} distinct controllers {at}")
         for s in self.intersections:
             divs = ", ".join(f"{mode_label(w)}: [{d.lower:.4f}, {d.value:.4f}]"
                              for w, d in zip(s.omegas, s.diversities, strict=True))

@@ -709,7 +709,7 @@ def _linear_max(radius, eps: float, r0: float) -> float | None:
 
 
 def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[AlignerChoice],
-         search: bool = True, baseline: GainChoice | None = None) -> GainChoice:
+         search: bool = True, baselines=()) -> GainChoice:
     """Controllers and gain: the fastest candidate on the exact radius (module notes).
 
     Parameters
@@ -720,9 +720,11 @@ def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[Alig
         Also try longer FIRs (+2 taps), the other aligner kinds and mode scalings: every
         candidate's gain on a coarse grid, the :data:`REFINED_CANDIDATES` best refined
         by golden section. Without it one candidate and a shorter gain search.
-    baseline : GainChoice, optional
-        A coarser architecture's design (uniform for component-wise): its controllers,
-        replicated per group, are a candidate too, so the result is never slower.
+    baselines : sequence of (GainChoice, Conditions)
+        Coarser architectures' designs (uniform for component-wise; uniform and
+        component-wise for 4C) with the conditions whose groups their controllers
+        serve: each, its controller copied to every group inside its group, is a
+        candidate too, so the result is never slower.
     """
     m = network.m
     index = np.zeros(network.n, dtype=int)
@@ -778,15 +780,19 @@ def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[Alig
         else:
             log += [(label, a, b) for a, b in searches[0].log]
             cands.append((best[0][1], best[0][0], ctrls, label, scales, ch))
-    if baseline is not None and len(baseline.controllers) == 1:
-        # the coarser design, one copy per group
-        ctrls = tuple(baseline.controllers[0] for _ in cond.groups)
-        r = controller_radius(side, ctrls, index, baseline.eps, SEARCH_DENSE).radius
-        log.append(("coarser design (one controller)", baseline.eps, r))
-        scales = {(w, g): baseline.mode_scales[(w, 0)] for w in network.omegas
-                  for g in range(len(cond.groups))}
-        cands.append((r, baseline.eps, ctrls, "coarser design (one controller per group)",
-                      scales, None))
+    for base, coarse in baselines:
+        # the coarser design: each group gets the controller of the coarse group it lies in
+        owner = _coarse_owner(cond, coarse)
+        if owner is None:
+            continue
+        ctrls = tuple(base.controllers[k] for k in owner)
+        r = controller_radius(side, ctrls, index, base.eps, SEARCH_DENSE).radius
+        what = f"coarser design ({coarse.architecture}, {len(base.controllers)} " \
+            f"controller{'s' if len(base.controllers) > 1 else ''})"
+        log.append((what, base.eps, r))
+        scales = {(w, g): base.mode_scales[(w, k)] for w in network.omegas
+                  for g, k in enumerate(owner)}
+        cands.append((r, base.eps, ctrls, what, scales, None))
     r, eps, ctrls, label, scales, _ = min(cands, key=lambda c: c[0])
     lin = None
     if side.n * (side.p + ctrls[0].taps.shape[0] * m) <= SMALL_LOOP:
@@ -794,6 +800,19 @@ def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[Alig
                           r)
     reason = "fastest convergence of the linear network among the candidates"
     return GainChoice(float(eps), ctrls, float(r), label, scales, lin, tuple(log), reason)
+
+
+def _coarse_owner(fine: Conditions, coarse: Conditions) -> list[int] | None:
+    """Per group of ``fine``, the group of ``coarse`` that holds all its agents (``None``
+    if some group straddles two: ``coarse`` is not coarser)."""
+    where = {i: k for k, grp in enumerate(coarse.groups) for i in grp.agents}
+    owner = []
+    for grp in fine.groups:
+        ks = {where.get(i) for i in grp.agents}
+        if len(ks) != 1 or None in ks:
+            return None
+        owner.append(ks.pop())
+    return owner
 
 
 def _interp_null(omegas, n_taps: int) -> NDArray:
@@ -1673,21 +1692,26 @@ def _pipeline(network: Network, architecture: str, clusters, tol: float, search:
                       outputs)
     times["aligners"] = time.perf_counter() - t
     t = time.perf_counter()
-    baseline = None
-    uniform = next((c for c in cond.all if c.architecture == "uniform" and c.holds), None)
+    baselines: list = []
+    order = ("uniform", "component", "4c")
+    coarser = [c for c in cond.all if c.holds and c.architecture in order and
+               order.index(c.architecture) < order.index(chosen.architecture)]
     try:
-        if chosen.architecture != "uniform" and uniform is not None:
-            # the uniform design as the user would get it (searched and polished alike):
-            # a search-free baseline let a searched uniform design (r = 0.98296) beat the
-            # component-wise one (0.98665) on a 12-agent network
-            logger.info("tuning the uniform design as a baseline")
-            base_choice = select_aligners(network, uniform, "balanced")
-            baseline = tune(network, side, uniform, [base_choice], search)
-            if search:
-                baseline, _ = _polished(network, side, uniform, baseline,
-                                        _choice_of(baseline, [base_choice]))
+        for base_cond in sorted(coarser, key=lambda c: order.index(c.architecture)):
+            # each coarser design as the user would get it (searched and polished alike,
+            # itself with the coarser ones as candidates): a search-free baseline let a
+            # searched uniform design (r = 0.98296) beat the component-wise one (0.98665)
+            # on a 12-agent network; a 4C design without the component-wise one came out
+            # slower than it (0.992561 against 0.991193, 12 agents)
+            logger.info("tuning the %s design as a baseline", base_cond.architecture)
+            base_choice = select_aligners(network, base_cond, "balanced")
+            base = tune(network, side, base_cond, [base_choice], search, list(baselines))
+            if search and not base.kind.startswith("coarser"):
+                base, _ = _polished(network, side, base_cond, base,
+                                    _choice_of(base, [base_choice]))
+            baselines.append((base, base_cond))
         logger.info("tuning the controllers and the gain")
-        gain = tune(network, side, chosen, choices, search, baseline)
+        gain = tune(network, side, chosen, choices, search, baselines)
     except SolverError as exc:
         # the condition holds, but no controller could be built or tuned (a numerical
         # failure, not bad input): a failed design when throw is False

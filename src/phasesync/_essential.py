@@ -19,6 +19,7 @@ the essential phase is a quasi-convex problem in ``P = D^2``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 import scipy.linalg as sla
@@ -1366,6 +1367,81 @@ def eigen_angle(M) -> float:
     return float(max(ang[k] - err, 0.0))
 
 
+#: Ritz values of each end of a large follower's spectrum tried by
+#: :func:`sparse_eigen_angle` (largest imaginary part; nearest 0, by shift-invert).
+ANGLE_RITZ = 6
+
+
+def _ritz_ends(M: sp.csr_matrix, lu, k: int, v0: NDArray):
+    """Ritz pairs of ``M`` of largest imaginary part, and those nearest 0 by shift-invert
+    (``lu(b)`` solves with ``M``; ``None``: skipped), for :func:`sparse_eigen_angle`."""
+    r = M.shape[0]
+    out = []
+    ops = [(M, {"which": "LI"}, False)]
+    if lu is not None:
+        ops.append((spla.LinearOperator((r, r), matvec=lu, dtype=float), {"which": "LM"},
+                    True))
+    for op, kw, inverted in ops:
+        try:
+            lam, V = spla.eigs(op, k=k, v0=v0, tol=1e-10, maxiter=1000, **kw)
+        except spla.ArpackNoConvergence as exc:
+            lam, V = exc.eigenvalues, exc.eigenvectors
+        except (spla.ArpackError, RuntimeError, ValueError):
+            continue
+        if inverted:
+            lam = 1.0 / lam
+        out += list(zip(lam, V.T, strict=True))
+    return out
+
+
+def sparse_eigen_angle(M: sp.csr_matrix) -> float:
+    """:func:`eigen_angle` of a large sparse nonsingular block without dense eigenvalues.
+
+    The candidates are ARPACK's Ritz values of largest imaginary part and, by
+    shift-invert at 0, those nearest 0 (where the angles of weakly grounded rings
+    approach ``pi/2``), each found for ``M`` and ``M^T`` alike (within ``1e-6``
+    relative): the largest angle among them, lowered by the first-order
+    allowance ``kappa (rho_x + rho_y + 64 eps sqrt(r) ||M||_1) / |lambda|`` (``rho`` the
+    Ritz residuals, ``kappa = 1 / |y^H x|`` with ``y`` the same Ritz value's vector of
+    ``M^T``: one sparse LU of ``M`` serves both sides). ``0`` where no candidate
+    converges on both sides: it is only ever a lower end.
+    On a 1500-agent ring fed by two weak edges it gave 1.5175 (the dense eigenvalues'
+    largest angle 1.5241), on followers of 1000 agents with chords 0.46-0.50 (dense
+    0.57-0.58).
+    """
+    M = sp.csr_matrix(M, dtype=float)
+    r = M.shape[0]
+    if r < 3:
+        return 0.0
+    k = min(ANGLE_RITZ, r - 2)
+    v0 = start_vector(r)
+    try:
+        lu = spla.splu(M.tocsc())
+    except RuntimeError:  # numerically singular
+        lu = None
+    MT = M.T.tocsr()
+    right = _ritz_ends(M, None if lu is None else lu.solve, k, v0)
+    norm1 = float(abs(M).sum(axis=0).max())
+    right = [(lam, x) for lam, x in right if np.isfinite(lam) and abs(lam) > 1e-9 * norm1]
+    if not right:
+        return 0.0
+    left = _ritz_ends(MT, None if lu is None else partial(lu.solve, trans="T"), k, v0)
+    best = 0.0
+    for lam, x in right:
+        if not left or abs(np.angle(lam)) <= best:
+            continue
+        mu, w = min(left, key=lambda c, lam=lam: abs(c[0] - lam))
+        if not abs(mu - lam) <= 1e-6 * abs(lam):  # ARPACK found it on one side only
+            continue
+        x, w = x / np.linalg.norm(x), w / np.linalg.norm(w)
+        rho = float(np.linalg.norm(M @ x - lam * x) + np.linalg.norm(MT @ w - lam * w))
+        kappa = 1.0 / max(abs(np.dot(w, x)), 1e-300)  # y = conj(w): y^H x = w^T x
+        err = kappa * (rho + 64 * np.finfo(float).eps * np.sqrt(r) * norm1) / abs(lam)
+        if np.isfinite(err):
+            best = max(best, float(abs(np.angle(lam)) - err))
+    return best
+
+
 #: Sparse follower blocks up to this many agents get Lemma 9's bound proven by dense
 #: Cholesky factorizations of the LMI's real form (order ``2 r``, about ``8 r^2`` bytes
 #: per copy: 0.2-0.3 s at 1000 agents); larger ones the LOBPCG bracket alone, whose top
@@ -1421,8 +1497,9 @@ def _sparse_perron_bound(M: sp.csr_matrix) -> EssentialPhase:
     pencil ``(Im X, Re X)`` as the start (LOBPCG's bracket, :func:`_max_pencil_sparse`;
     the dense pencil, :func:`_top_pencil`, where LOBPCG did not converge); ``pi/2``
     where nothing smaller is proven. Above, ``arctan`` of the LOBPCG bracket (no
-    factorization; its top pair not proven). ``lower = 0`` (no eigenvalue-angle bound at
-    this size): the result is flagged ``unknown``.
+    factorization; its top pair not proven). ``lower`` is the eigenvalue-angle bound of
+    ARPACK's Ritz values (:func:`sparse_eigen_angle`): the result is flagged
+    ``unknown``.
     """
     M = sp.csr_matrix(M, dtype=float)
     r = M.shape[0]
@@ -1441,7 +1518,8 @@ def _sparse_perron_bound(M: sp.csr_matrix) -> EssentialPhase:
             top = _top_pencil(_diagonal_similar(A, d))
             b = float(np.arctan(top[0])) if top is not None else 0.0
         b = _proven_scaled_phase(A, d, b, resolution=PROVEN_BOUND_RESOLUTION)
-    return EssentialPhase(b, 0.0, b, d, "perron-bound", bound=b, unknown=True)
+    return EssentialPhase(b, min(sparse_eigen_angle(M), b), b, d, "perron-bound", bound=b,
+                          unknown=True)
 
 
 @single_threaded
@@ -1451,7 +1529,8 @@ def essential_phase_bound(M) -> EssentialPhase:
     ``x``, ``y``: right and left eigenvectors of the smallest real eigenvalue of the
     nonsingular irreducible M-matrix ``L_jj``. ``lower`` is the eigenvalue-angle bound
     (:func:`eigen_angle`). Blocks above ``DENSE_LIMIT``, dense or sparse, take
-    :func:`_sparse_perron_bound` (``lower = 0``).
+    :func:`_sparse_perron_bound` (``lower`` from ARPACK's Ritz values,
+    :func:`sparse_eigen_angle`).
     """
     M = as_matrix(M, "block", real=True, square=True, sparse=True, error=GraphError)
     if M.shape[0] > DENSE_LIMIT:
