@@ -296,10 +296,23 @@ def test_cluster_options_are_checked_before_any_work(tmp_path):
                      (dict(workers=True), "--workers"),
                      (dict(workers=1, scheduler="tcp://127.0.0.1:1"), "with --scheduler"),
                      (dict(scheduler="notanaddress"), "--scheduler 'notanaddress': cannot "
-                      "connect")):
+                      "connect"),
+                     # 100000 workers grew the client by 14 MB/s, no worker started
+                     (dict(workers=100000), r"--workers 100000 is more than 4 per core "
+                      r"\(this machine: \d+ usable cores, at most \d+ workers")):
         with pytest.raises(ps.errors.PhaseSyncError, match=says):
             sw.run_sweep(spec, out, progress=False, **kw)
         assert not out.exists()
+
+
+def test_workers_beyond_the_available_memory_are_refused(monkeypatch):
+    """Within 4 per core, but more than the memory holds at 256 MiB a worker."""
+    monkeypatch.setattr(sw, "_available_memory", lambda: 300 * 2**20)
+    monkeypatch.setattr("phasesync._threads.usable_cores", lambda: 8)
+    with pytest.raises(ps.errors.PhaseSyncError,
+                       match=r"--workers 2 needs about 0\.5 GiB \(256 MiB a worker\); 0\.3 GiB"):
+        sw.check_cluster(None, 2)
+    sw.check_cluster(None, 1)
 
 
 def test_missing_optional_packages_give_the_install_command(monkeypatch):

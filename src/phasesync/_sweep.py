@@ -699,8 +699,28 @@ def _execute(client, todo: list[dict], out, retries: int, progress: bool) -> lis
     return failed
 
 
+#: Local workers allowed per usable core (each is a process; the points are CPU-bound).
+WORKERS_PER_CORE = 4
+#: Memory set aside per local worker when sizing the cluster (a worker's resident size
+#: while it designs a network of tens of agents: 150-250 MB).
+WORKER_MEMORY = 256 * 2**20
+
+
+def _available_memory() -> int | None:
+    """Bytes of memory available to new processes (``None`` if unknown)."""
+    try:
+        import psutil
+
+        return int(psutil.virtual_memory().available)
+    except (ImportError, OSError, AttributeError):  # pragma: no cover - distributed has it
+        return None
+
+
 def check_cluster(scheduler, workers) -> None:
-    """Refuse ``workers`` below 1, or given with a ``scheduler``, before any work."""
+    """Refuse ``workers`` below 1, given with a ``scheduler``, or more than the machine
+    holds (:data:`WORKERS_PER_CORE` per usable core, :data:`WORKER_MEMORY` each in the
+    available memory), before any work: 100000 workers grew the client by 14 MB/s with
+    no worker started."""
     if scheduler is not None and workers is not None:
         raise PhaseSyncError("--workers sizes the local cluster; with --scheduler the "
                              "cluster's own workers are used")
@@ -708,6 +728,21 @@ def check_cluster(scheduler, workers) -> None:
             workers, (int, np.integer)) or workers < 1):
         raise PhaseSyncError(f"--workers (workers of the local cluster) must be an integer "
                              f">= 1; got {workers!r}")
+    if workers is None:
+        return
+    from ._threads import usable_cores
+
+    cores = usable_cores()
+    if workers > WORKERS_PER_CORE * cores:
+        raise PhaseSyncError(f"--workers {workers} is more than {WORKERS_PER_CORE} per core "
+                             f"(this machine: {cores} usable cores, at most "
+                             f"{WORKERS_PER_CORE * cores} workers; each is a process)")
+    avail = _available_memory()
+    if avail is not None and workers * WORKER_MEMORY > avail:
+        need = workers * WORKER_MEMORY / 2**30
+        raise PhaseSyncError(f"--workers {workers} needs about {need:.1f} GiB "
+                             f"({WORKER_MEMORY // 2**20} MiB a worker); "
+                             f"{avail / 2**30:.1f} GiB are available")
 
 
 def _mark(out: Path, name: str) -> None:
@@ -1020,7 +1055,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--scheduler", default=None,
                    help="address of a running distributed scheduler (default: a local cluster)")
     p.add_argument("--workers", type=int, default=None,
-                   help="workers of the local cluster (default: every core)")
+                   help="workers of the local cluster (default: every core; at most "
+                        "4 per core, 256 MiB of available memory each)")
     p.add_argument("--out", default="phasesync-sweep",
                    help="output folder (store, figures, report; default: %(default)s)")
     p.add_argument("--report", metavar="DIR", default=None,
