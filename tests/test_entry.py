@@ -111,3 +111,13 @@ def test_a_misspelled_name_says_what_was_meant():
     with pytest.raises(AttributeError, match=r"no attribute 'zzzzzz'$"):
         ps.zzzzzz  # noqa: B018
     assert {"__version__", "design"} <= set(dir(ps)) and hasattr(ps, "__version__")
+
+
+def test_the_library_prints_nothing_without_a_logging_configuration():
+    """design() warnings reached stderr through Python's last-resort handler: the
+    "phasesync" logger has a NullHandler, as the README says (logs, never prints)."""
+    code = ("import logging, phasesync; "
+            "logging.getLogger('phasesync').warning('design of x: too slow')")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert run.returncode == 0 and run.stderr == "" and run.stdout == ""

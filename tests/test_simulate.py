@@ -157,3 +157,31 @@ def test_an_overflowing_simulation_says_so():
         res = simulate(net, [[[3.0]]], 40, x0=x0)  # gain 3: unstable, |y| grows past 1e308
     assert res.overflow is not None and not res.synchronized
     assert np.isinf(res.disagreement[res.steps >= res.overflow]).all()
+
+
+def test_non_finite_or_misshapen_simulation_inputs_are_refused_by_name():
+    """A NaN in x0 came back as an 'overflow at step 0'; NaN biases, scales and
+    tolerances, a negative scale and seed, a bias of the wrong shape (numpy's broadcast
+    error, naming nothing) were accepted or raised raw: each is now one line naming the
+    argument."""
+    n = 4
+    L = laplacian_matrix([(i, (i + 1) % n, 1.0) for i in range(n)])
+    agent = PersistentPart.from_residues({0.0: [[1.0]]})
+    net = Network([Agent(f"a{i}", agent) for i in range(n)], L)
+    x0 = np.ones((n, 1))
+    x0[2, 0] = np.nan
+    for kw, says in ((dict(x0=x0), r"x0 has a non-finite entry nan at index \(2, 0\)"),
+                     (dict(x0=np.full((n, 1), np.inf)), "x0 has a non-finite entry inf"),
+                     (dict(x0_scale=float("nan")), "x0_scale must be a finite number >= 0"),
+                     (dict(x0_scale=-1.0), "x0_scale must be a finite number >= 0; got -1.0"),
+                     (dict(bias=np.nan), "bias has a non-finite entry nan"),
+                     (dict(bias=np.ones((3, 7))), r"bias of shape \(3, 7\) does not "
+                      r"broadcast to \(steps, n, m\) = \(20, 4, 1\)"),
+                     (dict(bias="abc"), "bias must be numbers"),
+                     (dict(sync_tol=float("nan")), "sync_tol must be a finite number > 0"),
+                     (dict(sync_tol=0), "sync_tol must be a finite number > 0; got 0"),
+                     (dict(seed=-1), r"simulate: seed = -1 is out of range")):
+        with pytest.raises(errors.PhaseSyncError, match=says):
+            simulate(net, [[[0.05]]], 20, **kw)
+    ok = simulate(net, [[[0.05]]], 20, x0_scale=0.0, bias=np.zeros((20, n, 1)))
+    assert ok.overflow is None and np.isfinite(ok.disagreement).all()

@@ -10,7 +10,13 @@ The names are loaded lazily: ``__init__.pyi`` lists them (type checkers read it)
 module is imported on first use (SPEC 1, :func:`lazy_loader.attach_stub`).
 """
 
+import logging as _logging
+
 import lazy_loader as _lazy
+
+# a library prints nothing unless its user configures logging (Python's last-resort
+# handler wrote design() warnings to stderr)
+_logging.getLogger("phasesync").addHandler(_logging.NullHandler())
 
 _lazy_getattr, _lazy_dir, __all__ = _lazy.attach_stub(__name__, __file__)
 

@@ -297,6 +297,9 @@ def simulate(
             and math.isfinite(float(eps)) and float(eps) > 0):
         raise ControllerError(f"simulate: eps must be a positive number (the gain); got "
                               f"{eps!r}")
+    seed = as_count(seed, "simulate: seed", low=0)
+    x0_scale = _finite_number(x0_scale, "x0_scale", low=0.0)
+    sync_tol = _finite_number(sync_tol, "sync_tol", low=0.0, strict=True)
     n, m = network.n, network.m
     need = ((steps - 1) // store_every + 1) * n * m * 8 * 2
     if need > MAX_STORE_BYTES:
@@ -308,6 +311,7 @@ def simulate(
         X = np.array(x0, dtype=float)
         if X.shape != (n, A0.shape[0]):
             raise PhaseSyncError(f"x0 must have shape {(n, A0.shape[0])}; got {X.shape}")
+        _all_finite(X, "x0")
     ctrls, index = _controller_groups(network, controllers, groups)
     mats, P = _stack_controllers(ctrls, m, float(eps))
     members = [np.flatnonzero(index == g) for g in range(len(ctrls))]
@@ -322,7 +326,7 @@ def simulate(
     nl = _batched_nonlinear(network) if nonlinear else []
     lin_idx, lin_A, lin_B, lin_C, Xs = _batched_linear(network)
     Xd = [np.zeros((idx.size, m, ns)) for idx, _, _, ns in nl]
-    W = None if bias is None else np.broadcast_to(np.asarray(bias, float), (steps, n, m))
+    W = None if bias is None else _bias(bias, steps, n, m)
     A0T, B0T = A0.T.copy(), B0.T.copy()
     Cbig = sparse_block_diag(Cag)  # y = blockdiag(C_i) x: one sparse matvec
     n_store = (steps - 1) // store_every + 1
@@ -378,6 +382,46 @@ def simulate(
         sync_step = int(stored[first])
     return SimulationResult(stored, Ys, d, ybar, bool(ok[-1]), sync_step, sync_tol,
                             overflow)
+
+
+def _finite_number(value, name: str, low: float, strict: bool = False) -> float:
+    """``value`` as a finite float ``>= low`` (``> low`` when ``strict``), or a
+    :class:`PhaseSyncError` naming ``name``."""
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, bool) and math.isfinite(float(value))
+    if ok:
+        v = float(value)
+        ok = v > low if strict else v >= low
+    if not ok:
+        rel = ">" if strict else ">="
+        raise PhaseSyncError(f"simulate: {name} must be a finite number {rel} {low:g}; got "
+                             f"{value!r}")
+    return v
+
+
+def _all_finite(X: NDArray, name: str) -> None:
+    """Refuse NaN or infinite entries of ``X``, naming the first."""
+    bad = ~np.isfinite(X)
+    if bad.any():
+        where = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise PhaseSyncError(f"simulate: {name} has a non-finite entry {float(X[where])} "
+                             f"at index {where}")
+
+
+def _bias(bias, steps: int, n: int, m: int) -> NDArray:
+    """``bias`` broadcast to ``(steps, n, m)``, finite, or an error naming it."""
+    try:
+        B = np.asarray(bias, dtype=float)
+    except (TypeError, ValueError):
+        raise PhaseSyncError(f"simulate: bias must be numbers broadcastable to (steps, n, m) "
+                             f"= {(steps, n, m)}; got {type(bias).__name__}") from None
+    try:
+        W = np.broadcast_to(B, (steps, n, m))
+    except ValueError:
+        raise PhaseSyncError(f"simulate: bias of shape {B.shape} does not broadcast to "
+                             f"(steps, n, m) = {(steps, n, m)}") from None
+    _all_finite(B, "bias")
+    return W
 
 
 def _scaled_norms(dev: NDArray) -> NDArray:
