@@ -335,3 +335,13 @@ def test_describe_says_the_counts_are_at_the_clustering_margin():
     assert "the conditions below are checked at 0" in text
     text0 = "\n".join(cluster_agents(net, margin=0.0).describe())
     assert "4C clustering at margin 0:" in text0 and "clustering's own" not in text0
+
+
+def test_planted_family_network_takes_mixed_nonlinear_parts_as_random_network_does():
+    """("mixed", g) raised "unknown nonlinearity kind 'mixed'" here while random_network
+    and the CLI took it: both cycle through the same kinds now."""
+    net, _ = planted_family_network(10, 2, 1, nonlinear=("mixed", 0.01), seed=0)
+    ref = ps.random_network(10, nonlinear=("mixed", 0.01), seed=0)
+    kinds = [type(a.nonlinear).__name__ for a in net.agents]
+    assert kinds == [type(a.nonlinear).__name__ for a in ref.agents]
+    assert len(set(kinds)) == 5

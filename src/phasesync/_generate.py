@@ -266,8 +266,9 @@ def random_graph(n: int, family: str = "ring_chords", components: int = 1, seed=
 
 def unitary_perturbation(m: int, delta: float, rng, real: bool) -> NDArray:
     """A normal matrix with eigenvalue angles in ``[-delta, delta]`` (phases of a normal
-    matrix are its eigenvalue angles): ``exp(delta H)``, ``H`` skew with spectrum in
-    ``[-j, j]``."""
+    matrix are its eigenvalue angles), the largest exactly ``delta``: ``exp(delta H)``,
+    ``H`` skew with spectral radius 1 (for ``m = 1``: ``e^{+-j delta}``, or ``1`` when
+    ``real``)."""
     if real:
         S = rng.standard_normal((m, m))
         S = S - S.T
@@ -311,6 +312,13 @@ def random_agents(n: int, m: int = 2, omegas=(0.0, np.pi / 4), diversity=0.3, se
     perturbation whose phases lie in ``[-delta_l, delta_l]`` (``delta_l = diversity``, or
     ``diversity[l]``): then ``K = F_l^{-1}`` aligns mode ``l`` within ``delta_l``, so
     ``div(N_l) <= delta_l`` (Definition 2; real perturbations at the real modes 1, -1).
+    Each ``E_li`` has its largest eigenvalue angle exactly ``delta_l``
+    (:func:`unitary_perturbation`), the others spread inside: with ``m = 1`` a complex
+    mode's residues have the two phases ``angle F_l +- delta_l`` (two kinds of agent)
+    and a real mode's none (a real ``1 x 1`` residue has phase 0: diversity 0 whatever
+    ``delta_l``); with ``m = 2`` the real modes' perturbations are rotations by
+    ``+-delta_l``. For a spread of kinds, give agents of your own or use
+    :func:`phasesync.planted_phase_set`.
 
     Parameters
     ----------
@@ -329,7 +337,6 @@ def random_agents(n: int, m: int = 2, omegas=(0.0, np.pi / 4), diversity=0.3, se
     machine and 19 us with one (10^4 agents: 68 s against 10 s), the same bits.
     """
     from ._agents import Agent, PersistentPart
-    from ._nonlinear import make_nonlinearity
 
     rng = as_rng(seed)
     n = as_count(n, "n (agents)", low=1)
@@ -350,7 +357,6 @@ def random_agents(n: int, m: int = 2, omegas=(0.0, np.pi / 4), diversity=0.3, se
         Q1, Q2 = np.linalg.qr(Z1)[0], np.linalg.qr(Z2)[0]
         sig = np.exp(rng.uniform(0.0, np.log(family_cond), m))
         fam.append(5.0 * (Q1 * sig[None, :]) @ Q2)
-    kinds = ["saturation", "dead_zone", "oscillator", "nonlinear_damping", "logistic"]
     agents = []
     for i in range(n):
         modes = []
@@ -360,13 +366,24 @@ def random_agents(n: int, m: int = 2, omegas=(0.0, np.pi / 4), diversity=0.3, se
             modes.append(Nl.real if real else Nl)
         pers = PersistentPart.from_residues(list(zip(om, modes, strict=True)),
                                             name=names.format(i + 1))
-        nl = None
-        if nonlinear is not None:
-            kind, gain = nonlinear
-            kind = kinds[i % len(kinds)] if kind == "mixed" else kind
-            nl = make_nonlinearity(kind, gain=float(gain))
-        agents.append(Agent(names.format(i + 1), pers, nl))
+        agents.append(Agent(names.format(i + 1), pers, nonlinear_part(nonlinear, i)))
     return agents
+
+
+#: The kinds that ``("mixed", gain)`` cycles through, agent by agent.
+MIXED_KINDS = ("saturation", "dead_zone", "oscillator", "nonlinear_damping", "logistic")
+
+
+def nonlinear_part(nonlinear, i: int):
+    """Agent ``i``'s stable nonlinear part for ``nonlinear = (kind, gain)`` (``None``:
+    none; ``kind == "mixed"``: :data:`MIXED_KINDS` in turn)."""
+    if nonlinear is None:
+        return None
+    from ._nonlinear import make_nonlinearity
+
+    kind, gain = nonlinear
+    kind = MIXED_KINDS[i % len(MIXED_KINDS)] if kind == "mixed" else kind
+    return make_nonlinearity(kind, gain=float(gain))
 
 
 def default_components(n: int) -> int:
@@ -446,7 +463,6 @@ def planted_family_network(n: int, families: int = 3, components: int = 1, m: in
     from ._agents import Agent, PersistentPart
     from ._graph import adjacency_from_edges, laplacian_matrix
     from ._network import Network
-    from ._nonlinear import make_nonlinearity
 
     # checked in the order given (spread -0.1 reached numpy's uniform, n = -1 was reported
     # as a bad component count, m = 0 as a bad family count)
@@ -500,8 +516,7 @@ def planted_family_network(n: int, families: int = 3, components: int = 1, m: in
             idx = len(agents)
             pers = PersistentPart.from_residues(list(zip(om, modes, strict=True)),
                                                 name=f"P{idx + 1}")
-            nl = make_nonlinearity(nonlinear[0], gain=float(nonlinear[1])) if nonlinear else None
-            agents.append(Agent(f"P{idx + 1}", pers, nl))
+            agents.append(Agent(f"P{idx + 1}", pers, nonlinear_part(nonlinear, idx)))
     L = laplacian_matrix(adjacency_from_edges(edges, n=n), sparse=n > SPARSE_ABOVE)
     net = Network(agents, L, name=f"planted-{families}f-n{n}-c{components}")
     return net, planted
