@@ -1124,3 +1124,22 @@ def test_large_followers_lower_end_from_ritz_values():
     ring[0, 0] += 1e-4
     e = ps.essential_phase_bound(ring.tocsr())
     assert 1.5 < e.lower <= eigen_angle(ring.toarray()) + 1e-9 and e.lower <= e.value
+
+
+def test_the_ritz_lower_end_takes_no_lu_above_the_proven_limit(monkeypatch):
+    """Above PROVEN_BOUND_LIMIT the sparse LU's fill is not bounded: the lower end comes
+    from the largest imaginary parts alone (still a valid, positive lower end)."""
+    rng = np.random.default_rng(4)
+    r = 600
+    A = sp.random(r, r, density=4 / r, random_state=rng, data_rvs=lambda k: rng.uniform(
+        0.5, 2.0, k), format="csr")
+    A.setdiag(0)
+    A = A + sp.diags(np.ones(r - 1), -1)  # a path through every node: irreducible with
+    A = A + sp.csr_matrix(([1.0], ([0], [r - 1])), shape=(r, r))  # the closing edge
+    M = (sp.diags(np.asarray(A.sum(axis=1)).ravel() + 0.5 * (np.arange(r) < 3)) - A).tocsr()
+    calls = []
+    real = E.spla.splu
+    monkeypatch.setattr(E.spla, "splu", lambda *a, **k: calls.append(1) or real(*a, **k))
+    monkeypatch.setattr(E, "PROVEN_BOUND_LIMIT", 100)
+    low = E.sparse_eigen_angle(M)
+    assert calls == [] and 0.1 < low <= E.eigen_angle(M.toarray()) + 1e-9

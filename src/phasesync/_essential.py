@@ -1403,7 +1403,8 @@ def sparse_eigen_angle(M: sp.csr_matrix) -> float:
     relative): the largest angle among them, lowered by the first-order
     allowance ``kappa (rho_x + rho_y + 64 eps sqrt(r) ||M||_1) / |lambda|`` (``rho`` the
     Ritz residuals, ``kappa = 1 / |y^H x|`` with ``y`` the same Ritz value's vector of
-    ``M^T``: one sparse LU of ``M`` serves both sides). ``0`` where no candidate
+    ``M^T``: one sparse LU of ``M`` serves both sides, up to :data:`PROVEN_BOUND_LIMIT`
+    agents; above, the largest imaginary parts alone). ``0`` where no candidate
     converges on both sides: it is only ever a lower end.
     On a 1500-agent ring fed by two weak edges it gave 1.5175 (the dense eigenvalues'
     largest angle 1.5241), on followers of 1000 agents with chords 0.46-0.50 (dense
@@ -1415,10 +1416,12 @@ def sparse_eigen_angle(M: sp.csr_matrix) -> float:
         return 0.0
     k = min(ANGLE_RITZ, r - 2)
     v0 = start_vector(r)
-    try:
-        lu = spla.splu(M.tocsc())
-    except RuntimeError:  # numerically singular
-        lu = None
+    lu = None
+    if r <= PROVEN_BOUND_LIMIT:  # beyond, the LU's fill (140x at 3333 agents) unbounded
+        try:
+            lu = spla.splu(M.tocsc())
+        except RuntimeError:  # numerically singular
+            lu = None
     MT = M.T.tocsr()
     right = _ritz_ends(M, None if lu is None else lu.solve, k, v0)
     norm1 = float(abs(M).sum(axis=0).max())

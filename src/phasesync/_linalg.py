@@ -160,12 +160,9 @@ def _batched(M: NDArray, vectors: bool):
             return _shifted(M, fn)
     flat = M.reshape(-1, *M.shape[-2:])
     h = flat.shape[0] // 2
+    # one member: as a matrix (shifted where it fails); several: by halves
     parts = [_batched(flat[:h], vectors), _batched(flat[h:], vectors)] if h else \
         [_batched(flat[0], vectors)]
-    if h == 0:  # one member
-        out = parts[0]
-        return (out[0].reshape(M.shape[:-1]), out[1].reshape(M.shape)) if vectors else \
-            out.reshape(M.shape[:-1])
     if vectors:
         return (np.concatenate([p[0] for p in parts]).reshape(M.shape[:-1]),
                 np.concatenate([p[1] for p in parts]).reshape(M.shape))
