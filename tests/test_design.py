@@ -363,9 +363,18 @@ def test_arpack_that_stalls_falls_back_to_dense(monkeypatch):
     forced = disagreement_radius(loops, net.omegas, net.m, 1.0, dense_limit=10, tol=1e-15)
     assert forced.method == "dense" and forced.converged
     assert forced.radius == dense.radius
-    # a breakdown (ARPACK's error -9, "starting vector is zero") also goes dense
+    # the loops stay dense at the next gains: no ARPACK restarts spent again
     import scipy.sparse.linalg as spla
 
+    calls = []
+    real_eigs = lp.spla.eigs
+    monkeypatch.setattr(lp.spla, "eigs", lambda *a, **k: calls.append(1) or real_eigs(*a, **k))
+    again = disagreement_radius(loops, net.omegas, net.m, 0.9, dense_limit=10)
+    assert again.method == "dense" and calls == []
+    for loop in loops:
+        loop.warm.pop("dense")
+
+    # a breakdown (ARPACK's error -9, "starting vector is zero") also goes dense
     def broken(*args, **kwargs):
         raise spla.ArpackError(-9)
 
@@ -373,6 +382,8 @@ def test_arpack_that_stalls_falls_back_to_dense(monkeypatch):
     assert disagreement_radius(loops, net.omegas, net.m, 1.0, dense_limit=10).radius == \
         dense.radius
     monkeypatch.undo()
+    for loop in loops:
+        loop.warm.pop("dense")
     monkeypatch.setattr(lp, "ARPACK_RESTARTS", 1)
     # above the fallback size ARPACK keeps its own budget (no dense solve of a large block)
     monkeypatch.setattr(lp, "ARPACK_FALLBACK_STATES", 5)

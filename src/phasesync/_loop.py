@@ -193,7 +193,8 @@ class ComponentLoop:
     A_b: sp.csr_matrix
     root: bool
     n_persistent: int
-    #: the last top Ritz vector (warm start of the next ARPACK solve at a nearby gain)
+    #: the last top Ritz vector (warm start of the next ARPACK solve at a nearby gain),
+    #: and ``"dense"`` once ARPACK stalled or broke down on it (solved dense from then on)
     warm: dict = field(default_factory=dict, compare=False, repr=False)
 
     def matrix(self, eps: float = 1.0) -> sp.csr_matrix:
@@ -281,7 +282,7 @@ def _block_radius(loop: ComponentLoop, eps: float, poles, dense_limit: int,
     (``upper``: :attr:`RadiusResult.upper`, the radius itself without ``bound``)."""
     A = loop.matrix(eps)
     npers = loop.n_persistent
-    if A.shape[0] <= dense_limit:
+    if A.shape[0] <= dense_limit or loop.warm.get("dense"):
         Ad = A.toarray()
         if bound:  # balanced as LAPACK's eigensolver balances (exact: powers of two)
             Ad = sla.matrix_balance(Ad)[0]
@@ -311,7 +312,9 @@ def _block_radius(loop: ComponentLoop, eps: float, poles, dense_limit: int,
         lam, V = spla.eigs(A, k=k, which="LM", tol=tol, ncv=ncv, v0=v0,
                            maxiter=ARPACK_RESTARTS if small else 50000)
     except spla.ArpackNoConvergence as exc:
-        if small:  # a crowded spectrum: dense costs less than ARPACK's restarts
+        if small:  # a crowded spectrum: dense costs less than ARPACK's restarts (and at
+            # the next gains too: the loop is solved dense from now on)
+            loop.warm["dense"] = True
             return _block_radius(loop, eps, poles, A.shape[0], tol, bound)
         lam, V, converged = exc.eigenvalues, exc.eigenvectors, False
         if lam.size <= npers:
@@ -319,6 +322,7 @@ def _block_radius(loop: ComponentLoop, eps: float, poles, dense_limit: int,
     except spla.ArpackError:  # a breakdown (not a lack of convergence)
         if not small:
             raise
+        loop.warm["dense"] = True
         return _block_radius(loop, eps, poles, A.shape[0], tol, bound)
     keep, worst = match_poles(lam, poles if loop.root else [])
     res = np.linalg.norm(A @ V - V * lam[None, :], axis=0) / np.linalg.norm(V, axis=0)
