@@ -297,6 +297,11 @@ def test_a_component_no_partition_can_satisfy_is_left_whole_without_a_search():
     assert "component 1: pi/2 - phi_ess = 0.009833 rad is not above the margin 0.01" in text
     # with no margin asked for, one agent per controller would do
     assert dataclasses.replace(c, margin=0.0).unreachable == ()
+    d = ps.design(net, "4c", search=False, throw=False)
+    assert d.gain is None
+    assert ("component 1: pi/2 - phi_ess = 0.009833 rad is not above the clustering's "
+            "margin 0.01 rad: one controller per agent (diversity 0) would meet Theorem 3 "
+            "itself with the margin 0.009833 rad") in d.message
 
 
 def test_pair_bounds_in_closed_form_agree_with_lapack():

@@ -1876,9 +1876,17 @@ def _failure_message(network: Network, cond: ConditionReport) -> str:
     cl = cond.clustering
     if cl is not None:
         lines.append(f"the automatic 4C clustering found {cl.n_controllers} controller(s) "
-                     f"(at least {cl.lower_bound} needed) but could not certify every "
-                     "intersection: some agents cannot be aligned even alone at the margin "
-                     "asked for")
+                     f"(at least {cl.lower_bound} needed at its margin {cl.margin:g} rad) "
+                     "but could not certify every intersection: some agents cannot be "
+                     "aligned even alone at that margin")
+        for j in cl.unreachable:
+            room = np.pi / 2 - cl.phi_ess[j]
+            alone = (f"one controller per agent (diversity 0) would meet Theorem 3 itself "
+                     f"with the margin {room:.4g} rad (`clusters` in the spec: one label "
+                     "per agent), a design that converges very slowly" if room > 0 else
+                     "not even one controller per agent meets Theorem 3")
+            lines.append(f"component {j}: pi/2 - phi_ess = {room:.4g} rad is not above the "
+                         f"clustering's margin {cl.margin:g} rad: {alone}")
     how = ("other `clusters` in the spec's [network] table (the given ones fail), or none "
            "there: --architecture 4c then finds them" if given else
            "--architecture 4c finds them, or give `clusters` in the spec's [network] table")
