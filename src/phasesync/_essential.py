@@ -1372,15 +1372,15 @@ def eigen_angle(M) -> float:
 ANGLE_RITZ = 6
 
 
-def _ritz_ends(M: sp.csr_matrix, lu, k: int, v0: NDArray):
+def _ritz_ends(M: sp.csr_matrix, solve, k: int, v0: NDArray):
     """Ritz pairs of ``M`` of largest imaginary part, and those nearest 0 by shift-invert
-    (``lu(b)`` solves with ``M``; ``None``: skipped), for :func:`sparse_eigen_angle`."""
+    (``solve(b)`` solves with ``M``; ``None``: skipped), for :func:`sparse_eigen_angle`."""
     r = M.shape[0]
     out = []
     ops = [(M, {"which": "LI"}, False)]
-    if lu is not None:
-        ops.append((spla.LinearOperator((r, r), matvec=lu, dtype=float), {"which": "LM"},
-                    True))
+    if solve is not None:
+        ops.append((spla.LinearOperator((r, r), matvec=solve, dtype=float),
+                    {"which": "LM"}, True))
     for op, kw, inverted in ops:
         try:
             lam, V = spla.eigs(op, k=k, v0=v0, tol=1e-10, maxiter=1000, **kw)
