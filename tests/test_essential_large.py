@@ -1143,3 +1143,19 @@ def test_the_ritz_lower_end_takes_no_lu_above_the_proven_limit(monkeypatch):
     monkeypatch.setattr(E, "PROVEN_BOUND_LIMIT", 100)
     low = E.sparse_eigen_angle(M)
     assert calls == [] and 0.1 < low <= E.eigen_angle(M.toarray()) + 1e-9
+
+
+def test_analysis_lifts_a_follower_lower_end_to_its_dense_eigenvalue_angle():
+    """A 600-agent follower's bracket read [0.48, 0.83] beside an eigenvalue-angle lower
+    bound of 0.57 in the same report (an independent user's): the analysis, which
+    computes the dense eigenvalues of blocks up to SPARSE_ABOVE anyway, takes the larger
+    of the two lower ends."""
+    net = ps.random_network(1200, components=2, seed=1, nonlinear=None)
+    an = ps.analyze_graph(net.L)
+    e, lb = an.essential[1], an.eigen_angles[1]
+    assert len(an.components[1]) > E.DENSE_LIMIT and e.method == "perron-bound"
+    ritz = E.sparse_eigen_angle(net.L[np.ix_(an.components[1], an.components[1])]
+                                if not sp.issparse(net.L) else
+                                net.L[an.components[1]][:, an.components[1]])
+    assert 0 < ritz < lb  # the Ritz values miss the largest angle here
+    assert e.lower == lb <= e.value

@@ -6,13 +6,10 @@ CLI, reports and design read (Sec. IV-C and the start of Sec. V).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
-import numpy as np
-
-from ._essential import EssentialPhase, essential_phase
+from ._essential import EssentialPhase, eigen_angle, essential_phase
 from ._graph import FrobeniusForm, decompose, is_networkx
-from ._linalg import eigvals
 from ._threads import single_threaded
 from ._tolerances import SPARSE_ABOVE
 
@@ -29,8 +26,11 @@ class GraphAnalysis:
     essential : list of EssentialPhase
         One per component, root first.
     eigen_angles : list of float
-        ``max |angle lambda(L_jj)|`` over nonzero eigenvalues: a lower bound on each
-        essential phase (eigenvalues lie in the numerical range of every ``D^-1 L D``).
+        ``max |angle lambda(L_jj)|`` over nonzero eigenvalues, less its first-order
+        rounding allowance (:func:`phasesync._essential.eigen_angle`): a lower bound on
+        each essential phase (eigenvalues lie in the numerical range of every ``D^-1 L
+        D``), and the lower end of its bracket where that is lower (NaN above
+        ``SPARSE_ABOVE`` agents: no dense eigenvalues there).
     """
 
     form: FrobeniusForm
@@ -46,12 +46,6 @@ class GraphAnalysis:
     def essential_phases(self) -> list[float]:
         """Essential phase value of each component."""
         return [e.value for e in self.essential]
-
-
-def _eigen_angle(B) -> float:
-    w = eigvals(np.asarray(B, dtype=float))
-    w = w[np.abs(w) > 1e-9 * np.abs(w).max()]  # relative: weights in any units
-    return float(np.abs(np.angle(w)).max()) if w.size else 0.0
 
 
 @single_threaded
@@ -75,6 +69,10 @@ def analyze_graph(L, tol: float = 1e-6) -> GraphAnalysis:
     ess, eig = [], []
     for j in range(F.n_components):
         B = F.block(j)
-        ess.append(essential_phase(B, tol=tol, root=j == 0))  # block 0 is the root
-        eig.append(_eigen_angle(B) if F.sizes[j] <= SPARSE_ABOVE else float("nan"))
+        e = essential_phase(B, tol=tol, root=j == 0)  # block 0 is the root
+        lb = eigen_angle(B) if F.sizes[j] <= SPARSE_ABOVE else float("nan")
+        if lb > e.lower:  # a Perron bound's lower end from Ritz values (0.48 against 0.57)
+            e = replace(e, lower=min(lb, e.value))
+        ess.append(e)
+        eig.append(lb)
     return GraphAnalysis(F, ess, eig)

@@ -1770,7 +1770,8 @@ def essential_phase(block, tol: float = 1e-6, root: bool | None = None) -> Essen
     A root component (Lemma 6) or a follower block: exact LMI infimum (up to
     ``LMI_LIMIT`` agents, ~17 s at 500) or the Lemma 9 Perron bound (larger blocks;
     ``lower`` the eigenvalue angles, of ARPACK's Ritz values for blocks above
-    ``DENSE_LIMIT`` (:func:`sparse_eigen_angle`), flagged ``unknown``). :func:`essential_phase_exact` itself has no size limit.
+    ``DENSE_LIMIT`` (:func:`sparse_eigen_angle`), flagged ``unknown``).
+    :func:`essential_phase_exact` itself has no size limit.
     ``root`` says which (the graph knows: :func:`phasesync.analyze_graph` passes it);
     ``None`` decides by the row sums, zero to :data:`ROOT_ROW_SUMS` of the largest
     entry (a follower grounded below that is read as a root: pass ``root=False``).
