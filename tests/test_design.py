@@ -321,6 +321,20 @@ def test_4c_never_slower_than_component_wise():
     assert any(label.startswith("coarser design (component") for label, *_ in f.gain.search)
 
 
+def test_4c_with_the_components_as_clusters_is_tuned_once():
+    """4C whose clusters are the components re-tuned the component-wise design as a
+    baseline, then the same groups again (157 s against 102 s on a 1200-agent network,
+    an independent user's): a coarser condition with the chosen's groups is no baseline."""
+    net = random_network(12, components=2, diversity=0.2, seed=0, nonlinear=None)
+    c = design(net, architecture="component", search=False)
+    f = design(net, architecture="4c", search=False)
+    assert [set(g.agents) for g in f.groups] == [set(g.agents) for g in c.groups]
+    labels = [s[0] for s in f.gain.search]
+    assert not any(lab.startswith("coarser design (component") for lab in labels)
+    assert any(lab.startswith("coarser design (uniform") for lab in labels)
+    assert f.radius == c.radius
+
+
 def test_finer_architectures_never_slower_with_the_search():
     """With the search the uniform baseline of the finer architectures was tuned without
     it: the searched and polished uniform design (r = 0.982963) beat the component-wise

@@ -1694,8 +1694,14 @@ def _pipeline(network: Network, architecture: str, clusters, tol: float, search:
     t = time.perf_counter()
     baselines: list = []
     order = ("uniform", "component", "4c")
+    def partition(c):
+        return {frozenset(g.agents) for g in c.groups}
+
+    # (a coarser condition with the chosen's groups, 4C clusters that are the components,
+    # would be tuned twice alike: 157 s against 102 s on a 1200-agent network)
     coarser = [c for c in cond.all if c.holds and c.architecture in order and
-               order.index(c.architecture) < order.index(chosen.architecture)]
+               order.index(c.architecture) < order.index(chosen.architecture)
+               and partition(c) != partition(chosen)]
     try:
         for base_cond in sorted(coarser, key=lambda c: order.index(c.architecture)):
             # each coarser design as the user would get it (searched and polished alike,
