@@ -335,6 +335,22 @@ def test_4c_with_the_components_as_clusters_is_tuned_once():
     assert f.radius == c.radius
 
 
+def test_slow_gain_search_evaluations_are_logged_with_an_estimate(monkeypatch, caplog):
+    """A 2000-agent 4C design sat silent for over 290 s in its gain search: evaluations
+    slower than SLOW_EVALUATION are logged with their count and the time left."""
+    import logging
+
+    import phasesync._design as dz
+
+    monkeypatch.setattr(dz, "SLOW_EVALUATION", 0.0)
+    net = random_network(12, components=2, seed=1, nonlinear=None)
+    with caplog.at_level(logging.INFO, logger="phasesync"):
+        design(net, architecture="uniform", search=False)
+    lines = [r.getMessage() for r in caplog.records if "gain search: r = " in r.getMessage()]
+    assert len(lines) >= 9 and "evaluation 1 of about 9," in lines[0]
+    assert lines[-1].endswith("about 0 s left)")
+
+
 def test_finer_architectures_never_slower_with_the_search():
     """With the search the uniform baseline of the finer architectures was tuned without
     it: the searched and polished uniform design (r = 0.982963) beat the component-wise

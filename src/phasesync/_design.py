@@ -129,6 +129,10 @@ SEARCH_TOL = 1e-9
 #: by their coarse radius: 36 candidates of a 35-agent network took 540 dense
 #: evaluations, 252 of them the coarse grids.
 REFINED_CANDIDATES = 6
+#: A radius evaluation of the gain search that takes this long (seconds) is logged, with
+#: its count and the expected total: a 2000-agent 4C design sat silent in its search for
+#: over 290 s.
+SLOW_EVALUATION = 2.0
 
 
 def settling_steps(r: float, level: float = SETTLE_LEVEL) -> float:
@@ -743,6 +747,9 @@ def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[Alig
     grid = [(c, e, f) for c in kinds for e in extras for f in rel_grid]
     coarse, refine = (7, 8) if search else (5, 4)
     dense = SMALL_SEARCH_DENSE if search and small else SEARCH_DENSE
+    groups_n = len(cond.groups) if per_block and len(cond.groups) > 1 else 1
+    radius_of = _heartbeat(groups_n * (len(grid) * coarse + min(REFINED_CANDIDATES, len(grid))
+                                       * refine))
     pending = []  # every candidate's coarse gain grid, per group when each has its block
     for ch, ex, rel in progress_bar(grid, "gain search (candidates)"):
         scales = dict(_mode_scales(network, side, cond, ch.aligners))
@@ -757,8 +764,8 @@ def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[Alig
         loops_all = component_loops(side, ctrls, index)
         groups = ([[lp for lp in loops_all if index[lp.agents[0]] == g]
                    for g in range(len(cond.groups))] if split else [loops_all])
-        searches = [GainSearch(lambda x, loops=loops: disagreement_radius(
-            loops, side.omegas, m, x, dense, SEARCH_TOL).radius, 0.01, 2.0, coarse)
+        searches = [GainSearch(lambda x, loops=loops: radius_of(disagreement_radius, (
+            loops, side.omegas, m, x, dense, SEARCH_TOL), x), 0.01, 2.0, coarse)
             for loops in groups]
         pending.append((ch, scales, ctrls, label, split, searches))
     # the golden-section refinement for the most promising candidates (by their coarse
@@ -800,6 +807,27 @@ def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[Alig
                           r)
     reason = "fastest convergence of the linear network among the candidates"
     return GainChoice(float(eps), ctrls, float(r), label, scales, lin, tuple(log), reason)
+
+
+def _heartbeat(expected: int):
+    """``radius_of(fn, args, eps)``: ``fn(*args).radius``, each evaluation that takes
+    :data:`SLOW_EVALUATION` or longer logged with its count, of about ``expected``."""
+    done = [0]
+    t0 = time.perf_counter()
+
+    def radius_of(fn, args, eps: float) -> float:
+        t = time.perf_counter()
+        r = float(fn(*args).radius)
+        done[0] += 1
+        took = time.perf_counter() - t
+        if took >= SLOW_EVALUATION:
+            total = max(expected, done[0])
+            left = (total - done[0]) * (time.perf_counter() - t0) / done[0]
+            logger.info("gain search: r = %.6f at eps = %.4g (%.1f s; evaluation %d of about "
+                        "%d, about %.0f s left)", r, eps, took, done[0], total, left)
+        return r
+
+    return radius_of
 
 
 def _coarse_owner(fine: Conditions, coarse: Conditions) -> list[int] | None:
