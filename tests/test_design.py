@@ -403,6 +403,11 @@ def test_arpack_that_stalls_falls_back_to_dense(monkeypatch):
     assert again.method == "dense" and calls == []
     for loop in loops:
         loop.warm.pop("dense")
+    # not above DENSE_STATES (a dense solve there may cost more than ARPACK elsewhere)
+    monkeypatch.setattr(lp, "DENSE_STATES", 5)
+    disagreement_radius(loops, net.omegas, net.m, 1.0, dense_limit=10, tol=1e-15)
+    assert not any(loop.warm.pop("dense") for loop in loops)
+    monkeypatch.setattr(lp, "DENSE_STATES", 10 ** 6)
 
     # a breakdown (ARPACK's error -9, "starting vector is zero") also goes dense
     def broken(*args, **kwargs):

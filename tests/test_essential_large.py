@@ -1159,3 +1159,15 @@ def test_analysis_lifts_a_follower_lower_end_to_its_dense_eigenvalue_angle():
                                 net.L[an.components[1]][:, an.components[1]])
     assert 0 < ritz < lb  # the Ritz values miss the largest angle here
     assert e.lower == lb <= e.value
+
+
+def test_eigen_angle_of_a_real_spectrum_is_zero_without_warnings():
+    """A symmetric Laplacian (real spectrum, a zero eigenvalue first): the argmax of
+    the angles picked the zero eigenvalue and divided by it (RuntimeWarning, seen in
+    the suite once the analysis called eigen_angle on every block)."""
+    import warnings
+
+    L = np.array([[1.0, -1.0, 0.0], [-1.0, 2.0, -1.0], [0.0, -1.0, 1.0]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert E.eigen_angle(L) == 0.0

@@ -1349,6 +1349,8 @@ def eigen_angle(M) -> float:
         return 0.0
     ang = np.where(big, np.abs(np.angle(w)), 0.0)
     k = int(np.argmax(ang))
+    if ang[k] == 0.0:  # a real spectrum (w[k] may then be a zero eigenvalue)
+        return 0.0
     lam = w[k]
     # right and left eigenvectors of lam by inverse iteration (A - mu I, mu next to lam)
     mu = lam * (1 + 1e-10) + 1e-14 * np.linalg.norm(A, 1)

@@ -194,7 +194,8 @@ class ComponentLoop:
     root: bool
     n_persistent: int
     #: the last top Ritz vector (warm start of the next ARPACK solve at a nearby gain),
-    #: and ``"dense"`` once ARPACK stalled or broke down on it (solved dense from then on)
+    #: and ``"dense"`` once ARPACK stalled or broke down on it (solved dense from then on,
+    #: up to ``DENSE_STATES`` states)
     warm: dict = field(default_factory=dict, compare=False, repr=False)
 
     def matrix(self, eps: float = 1.0) -> sp.csr_matrix:
@@ -313,8 +314,10 @@ def _block_radius(loop: ComponentLoop, eps: float, poles, dense_limit: int,
                            maxiter=ARPACK_RESTARTS if small else 50000)
     except spla.ArpackNoConvergence as exc:
         if small:  # a crowded spectrum: dense costs less than ARPACK's restarts (and at
-            # the next gains too: the loop is solved dense from now on)
-            loop.warm["dense"] = True
+            # the next gains too, up to DENSE_STATES: the loop is solved dense from now on;
+            # a larger block's dense solve, 20 s at 4000 states, may cost more than ARPACK
+            # at a gain where it converges)
+            loop.warm["dense"] = A.shape[0] <= DENSE_STATES
             return _block_radius(loop, eps, poles, A.shape[0], tol, bound)
         lam, V, converged = exc.eigenvalues, exc.eigenvectors, False
         if lam.size <= npers:
@@ -322,7 +325,7 @@ def _block_radius(loop: ComponentLoop, eps: float, poles, dense_limit: int,
     except spla.ArpackError:  # a breakdown (not a lack of convergence)
         if not small:
             raise
-        loop.warm["dense"] = True
+        loop.warm["dense"] = A.shape[0] <= DENSE_STATES
         return _block_radius(loop, eps, poles, A.shape[0], tol, bound)
     keep, worst = match_poles(lam, poles if loop.root else [])
     res = np.linalg.norm(A @ V - V * lam[None, :], axis=0) / np.linalg.norm(V, axis=0)
