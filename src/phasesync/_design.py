@@ -834,10 +834,10 @@ def _coarse_owner(fine: Conditions, coarse: Conditions) -> list[int] | None:
     """Per group of ``fine``, the group of ``coarse`` that holds all its agents (``None``
     if some group straddles two: ``coarse`` is not coarser)."""
     where = {i: k for k, grp in enumerate(coarse.groups) for i in grp.agents}
-    owner = []
+    owner: list[int] = []
     for grp in fine.groups:
-        ks = {where.get(i) for i in grp.agents}
-        if len(ks) != 1 or None in ks:
+        ks = {where.get(i, -1) for i in grp.agents}
+        if len(ks) != 1 or -1 in ks:
             return None
         owner.append(ks.pop())
     return owner

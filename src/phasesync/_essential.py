@@ -1435,7 +1435,7 @@ def sparse_eigen_angle(M: sp.csr_matrix) -> float:
     for lam, x in right:
         if not left or abs(np.angle(lam)) <= best:
             continue
-        mu, w = min(left, key=lambda c, lam=lam: abs(c[0] - lam))
+        mu, w = left[int(np.argmin([abs(c[0] - lam) for c in left]))]
         if not abs(mu - lam) <= 1e-6 * abs(lam):  # ARPACK found it on one side only
             continue
         x, w = x / np.linalg.norm(x), w / np.linalg.norm(w)
