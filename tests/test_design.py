@@ -403,8 +403,24 @@ def test_arpack_that_stalls_falls_back_to_dense(monkeypatch):
     assert again.method == "dense" and calls == []
     for loop in loops:
         loop.warm.pop("dense")
+    # the restart budget grows as n^2 above DENSE_STATES (a 3335-state follower loop of a
+    # 2000-agent network converged after 1000 restarts; the dense solves took 9.5 s each,
+    # its 4C design 156 s, now 65 s)
+    monkeypatch.setattr(lp, "ARPACK_RESTARTS", 200)
+    assert lp.arpack_restarts(840) == 200 and lp.arpack_restarts(3335) == 989
+    seen = []
+    monkeypatch.setattr(lp.spla, "eigs", lambda *a, **k: seen.append(k["maxiter"]) or
+                        real_eigs(*a, **k))
+    monkeypatch.setattr(lp, "DENSE_STATES", 10)
+    n0 = loops[0].matrix(1.0).shape[0]
+    disagreement_radius(loops[:1], net.omegas, net.m, 1.0, dense_limit=10)
+    assert seen and seen[0] == round(200 * (n0 / 10) ** 2) > 200
+    for loop in loops:
+        loop.warm.pop("dense", None)
+    monkeypatch.setattr(lp, "ARPACK_RESTARTS", 1)
     # not above DENSE_STATES (a dense solve there may cost more than ARPACK elsewhere)
     monkeypatch.setattr(lp, "DENSE_STATES", 5)
+    monkeypatch.setattr(lp, "arpack_restarts", lambda n: 1)
     disagreement_radius(loops, net.omegas, net.m, 1.0, dense_limit=10, tol=1e-15)
     assert not any(loop.warm.pop("dense") for loop in loops)
     monkeypatch.setattr(lp, "DENSE_STATES", 10 ** 6)

@@ -42,12 +42,22 @@ __all__ = ["AgentSide", "agent_side", "ComponentLoop", "component_loops", "Radiu
 
 #: Blocks up to this many states use dense eigenvalues (single-threaded, ~1 s at 1500).
 DENSE_STATES = 1500
-#: ARPACK restarts per solve (``ncv`` products each) before a block of up to
+#: ARPACK restarts per solve (``ncv`` products each; up to :data:`DENSE_STATES` states,
+#: more above: :func:`arpack_restarts`) before a block of up to
 #: :data:`ARPACK_FALLBACK_STATES` states is solved dense instead: on a 120-agent
 #: directed ring (840 states, its eigenvalues crowded near the unit circle) each solve
 #: of the gain search took 18.6 s and 227,000 products, where dense ones take 0.4 s.
 ARPACK_RESTARTS = 200
 ARPACK_FALLBACK_STATES = 4000
+
+
+def arpack_restarts(n: int) -> int:
+    """ARPACK's restart budget on a block of ``n <= ARPACK_FALLBACK_STATES`` states before
+    it is solved dense: :data:`ARPACK_RESTARTS`, growing as ``n^2`` above
+    :data:`DENSE_STATES` (a restart costs ``O(n)``, a dense solve ``O(n^3)``): on a
+    follower loop of 3335 states ARPACK failed after 200 restarts (1.3 s) and converged
+    after 1000 (2.5 s), where the dense solve took 9.5 s."""
+    return max(ARPACK_RESTARTS, round(ARPACK_RESTARTS * (n / DENSE_STATES) ** 2))
 #: The rounding allowance of the certificate (:attr:`RadiusResult.upper`) covers the
 #: eigenvalues of modulus above this: the first-order condition bound holds for simple
 #: eigenvalues, and the FIR controllers' delay chains are Jordan blocks at 0 (infinite
@@ -311,7 +321,7 @@ def _block_radius(loop: ComponentLoop, eps: float, poles, dense_limit: int,
     small = A.shape[0] <= ARPACK_FALLBACK_STATES
     try:
         lam, V = spla.eigs(A, k=k, which="LM", tol=tol, ncv=ncv, v0=v0,
-                           maxiter=ARPACK_RESTARTS if small else 50000)
+                           maxiter=arpack_restarts(A.shape[0]) if small else 50000)
     except spla.ArpackNoConvergence as exc:
         if small:  # a crowded spectrum: dense costs less than ARPACK's restarts (and at
             # the next gains too, up to DENSE_STATES: the loop is solved dense from now on;
