@@ -307,7 +307,7 @@ def test_cluster_options_are_checked_before_any_work(tmp_path):
 
 def test_workers_beyond_the_available_memory_are_refused(monkeypatch):
     """Within 4 per core, but more than the memory holds at 256 MiB a worker."""
-    monkeypatch.setattr(sw, "_available_memory", lambda: 300 * 2**20)
+    monkeypatch.setattr(sw, "available_memory", lambda: 300 * 2**20)
     monkeypatch.setattr("phasesync._threads.usable_cores", lambda: 8)
     with pytest.raises(ps.errors.PhaseSyncError,
                        match=r"--workers 2 needs about 0\.5 GiB \(256 MiB a worker\); 0\.3 GiB"):

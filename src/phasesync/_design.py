@@ -40,7 +40,7 @@ from ._agents import mode_label
 from ._analysis import GraphAnalysis, analyze_graph
 from ._arcs import ARC_CENTRES, ARC_METHOD, PEAK_WIDTH, loop_transfer, probe, sweep
 from ._clustering import ClusterCheck, Clustering
-from ._conditions import Conditions, evaluate_conditions
+from ._conditions import ARCHITECTURES, Conditions, evaluate_conditions
 from ._controllers import FIRController
 from ._hinf import HinfBracket, hinf_below, hinf_norm
 from ._loop import (
@@ -830,6 +830,11 @@ def _heartbeat(expected: int):
     return radius_of
 
 
+def _partition(cond: Conditions) -> set:
+    """The groups of ``cond`` as a set of agent sets."""
+    return {frozenset(g.agents) for g in cond.groups}
+
+
 def _coarse_owner(fine: Conditions, coarse: Conditions) -> list[int] | None:
     """Per group of ``fine``, the group of ``coarse`` that holds all its agents (``None``
     if some group straddles two: ``coarse`` is not coarser)."""
@@ -1487,7 +1492,7 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
                           throw, reference, progress=False,
                           small_gain_states=small_gain_states)
     require_network(network, "design", DesignError)
-    if architecture not in ("auto", "uniform", "component", "4c"):
+    if architecture not in ("auto", *ARCHITECTURES):
         raise DesignError(f"unknown architecture {architecture!r}; use auto, uniform, "
                           "component or 4c")
     seed = as_count(seed, "seed", low=0, error=DesignError)
@@ -1508,7 +1513,7 @@ def design(network: Network, architecture: str = "auto", clusters=None, tol: flo
     # with one controller, 0.89 with 4C): the finer architectures are designed too, and
     # the fastest kept (not without the search: a quick design, as sweeps run it, whose
     # slowness the usefulness warning points at)
-    order = ["uniform", "component", "4c"]
+    order = list(ARCHITECTURES)
     first, slow = chosen.architecture, radius_text(d.radius)
     kept, tried = d, []
     for arch in order[order.index(first) + 1:]:
@@ -1721,15 +1726,12 @@ def _pipeline(network: Network, architecture: str, clusters, tol: float, search:
     times["aligners"] = time.perf_counter() - t
     t = time.perf_counter()
     baselines: list = []
-    order = ("uniform", "component", "4c")
-    def partition(c):
-        return {frozenset(g.agents) for g in c.groups}
-
+    order = ARCHITECTURES
     # (a coarser condition with the chosen's groups, 4C clusters that are the components,
     # would be tuned twice alike: 157 s against 102 s on a 1200-agent network)
     coarser = [c for c in cond.all if c.holds and c.architecture in order and
                order.index(c.architecture) < order.index(chosen.architecture)
-               and partition(c) != partition(chosen)]
+               and _partition(c) != _partition(chosen)]
     try:
         for base_cond in sorted(coarser, key=lambda c: order.index(c.architecture)):
             # each coarser design as the user would get it (searched and polished alike,

@@ -1365,8 +1365,16 @@ def eigen_angle(M) -> float:
         return 0.0
     x, y = x / np.linalg.norm(x), y / np.linalg.norm(y)
     kappa = 1.0 / max(abs(np.vdot(y, x)), 1e-300)
-    err = 64 * np.finfo(float).eps * kappa * np.linalg.norm(A, 1) * np.sqrt(r) / abs(lam)
-    return float(max(ang[k] - err, 0.0))
+    return _lowered_angle(lam, kappa, 0.0, r, float(np.linalg.norm(A, 1)))
+
+
+def _lowered_angle(lam: complex, kappa: float, rho: float, r: int, norm1: float) -> float:
+    """``|angle lam|`` less the first-order allowance ``kappa (rho + 64 eps sqrt(r)
+    ||M||_1) / |lam|`` (``kappa`` the eigenvalue's condition number, ``rho`` the
+    residuals of its computed vectors), at least 0: a lower end of the angle of the
+    eigenvalue of ``M`` that ``lam`` approximates."""
+    err = kappa * (rho + 64 * np.finfo(float).eps * np.sqrt(r) * norm1) / abs(lam)
+    return float(max(abs(np.angle(lam)) - err, 0.0)) if np.isfinite(err) else 0.0
 
 
 #: Ritz values of each end of a large follower's spectrum tried by
@@ -1402,12 +1410,12 @@ def sparse_eigen_angle(M: sp.csr_matrix) -> float:
     The candidates are ARPACK's Ritz values of largest imaginary part and, by
     shift-invert at 0, those nearest 0 (where the angles of weakly grounded rings
     approach ``pi/2``), each found for ``M`` and ``M^T`` alike (within ``1e-6``
-    relative): the largest angle among them, lowered by the first-order
-    allowance ``kappa (rho_x + rho_y + 64 eps sqrt(r) ||M||_1) / |lambda|`` (``rho`` the
-    Ritz residuals, ``kappa = 1 / |y^H x|`` with ``y`` the same Ritz value's vector of
-    ``M^T``: one sparse LU of ``M`` serves both sides, up to :data:`PROVEN_BOUND_LIMIT`
-    agents; above, the largest imaginary parts alone). ``0`` where no candidate
-    converges on both sides: it is only ever a lower end.
+    relative): the largest angle among them, lowered by the first-order allowance of
+    :func:`_lowered_angle` (``rho = rho_x + rho_y`` the Ritz residuals, ``kappa = 1 /
+    |y^H x|`` with ``y`` the same Ritz value's vector of ``M^T``: one sparse LU of ``M``
+    serves both sides, up to :data:`PROVEN_BOUND_LIMIT` agents; above, the largest
+    imaginary parts alone). ``0`` where no candidate converges on both sides: it is only
+    ever a lower end.
     On a 1500-agent ring fed by two weak edges it gave 1.5175 (the dense eigenvalues'
     largest angle 1.5241), on followers of 1000 agents with chords 0.46-0.50 (dense
     0.57-0.58).
@@ -1441,9 +1449,7 @@ def sparse_eigen_angle(M: sp.csr_matrix) -> float:
         x, w = x / np.linalg.norm(x), w / np.linalg.norm(w)
         rho = float(np.linalg.norm(M @ x - lam * x) + np.linalg.norm(MT @ w - lam * w))
         kappa = 1.0 / max(abs(np.dot(w, x)), 1e-300)  # y = conj(w): y^H x = w^T x
-        err = kappa * (rho + 64 * np.finfo(float).eps * np.sqrt(r) * norm1) / abs(lam)
-        if np.isfinite(err):
-            best = max(best, float(abs(np.angle(lam)) - err))
+        best = max(best, _lowered_angle(lam, kappa, rho, r, norm1))
     return best
 
 

@@ -50,14 +50,6 @@ DENSE_STATES = 1500
 ARPACK_RESTARTS = 200
 ARPACK_FALLBACK_STATES = 4000
 
-
-def arpack_restarts(n: int) -> int:
-    """ARPACK's restart budget on a block of ``n <= ARPACK_FALLBACK_STATES`` states before
-    it is solved dense: :data:`ARPACK_RESTARTS`, growing as ``n^2`` above
-    :data:`DENSE_STATES` (a restart costs ``O(n)``, a dense solve ``O(n^3)``): on a
-    follower loop of 3335 states ARPACK failed after 200 restarts (1.3 s) and converged
-    after 1000 (2.5 s), where the dense solve took 9.5 s."""
-    return max(ARPACK_RESTARTS, round(ARPACK_RESTARTS * (n / DENSE_STATES) ** 2))
 #: The rounding allowance of the certificate (:attr:`RadiusResult.upper`) covers the
 #: eigenvalues of modulus above this: the first-order condition bound holds for simple
 #: eigenvalues, and the FIR controllers' delay chains are Jordan blocks at 0 (infinite
@@ -287,6 +279,15 @@ class RadiusResult:
     upper: float | None = None
 
 
+def arpack_restarts(n: int) -> int:
+    """ARPACK's restart budget on a block of ``n <= ARPACK_FALLBACK_STATES`` states before
+    it is solved dense: :data:`ARPACK_RESTARTS`, growing as ``n^2`` above
+    :data:`DENSE_STATES` (a restart costs ``O(n)``, a dense solve ``O(n^3)``): on a
+    follower loop of 3335 states ARPACK failed after 200 restarts (1.3 s) and converged
+    after 1000 (2.5 s), where the dense solve took 9.5 s."""
+    return max(ARPACK_RESTARTS, round(ARPACK_RESTARTS * (n / DENSE_STATES) ** 2))
+
+
 def _block_radius(loop: ComponentLoop, eps: float, poles, dense_limit: int,
                   tol: float = 1e-12, bound: bool = False):
     """``(radius, mode residual, Ritz residual, method, converged, upper)`` of one block
@@ -322,21 +323,19 @@ def _block_radius(loop: ComponentLoop, eps: float, poles, dense_limit: int,
     try:
         lam, V = spla.eigs(A, k=k, which="LM", tol=tol, ncv=ncv, v0=v0,
                            maxiter=arpack_restarts(A.shape[0]) if small else 50000)
-    except spla.ArpackNoConvergence as exc:
+    except (spla.ArpackNoConvergence, spla.ArpackError) as exc:
+        stalled = isinstance(exc, spla.ArpackNoConvergence)  # else a breakdown
         if small:  # a crowded spectrum: dense costs less than ARPACK's restarts (and at
             # the next gains too, up to DENSE_STATES: the loop is solved dense from now on;
             # a larger block's dense solve, 20 s at 4000 states, may cost more than ARPACK
             # at a gain where it converges)
             loop.warm["dense"] = A.shape[0] <= DENSE_STATES
             return _block_radius(loop, eps, poles, A.shape[0], tol, bound)
+        if not stalled:
+            raise
         lam, V, converged = exc.eigenvalues, exc.eigenvectors, False
         if lam.size <= npers:
             return float("nan"), float("nan"), float("inf"), "arpack", False, float("nan")
-    except spla.ArpackError:  # a breakdown (not a lack of convergence)
-        if not small:
-            raise
-        loop.warm["dense"] = A.shape[0] <= DENSE_STATES
-        return _block_radius(loop, eps, poles, A.shape[0], tol, bound)
     keep, worst = match_poles(lam, poles if loop.root else [])
     res = np.linalg.norm(A @ V - V * lam[None, :], axis=0) / np.linalg.norm(V, axis=0)
     rest = np.flatnonzero(keep)

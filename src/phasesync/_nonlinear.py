@@ -25,6 +25,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numpy.typing import NDArray
 
+from ._validate import as_bounded
 from .errors import NonlinearityError
 
 __all__ = [
@@ -53,14 +54,8 @@ register_nonlinearity = register
 
 
 def _positive(name, value, kind, strict=True):
-    try:
-        v = float(value)
-    except (TypeError, ValueError) as exc:
-        raise NonlinearityError(f"{kind}: {name} must be a number; got {value!r}") from exc
-    if not np.isfinite(v) or (v <= 0 if strict else v < 0):
-        raise NonlinearityError(f"{kind}: {name} must be a finite number "
-                                f"{'>' if strict else '>='} 0; got {v}")
-    return v
+    return as_bounded(value, f"{kind}: {name}", low=0.0, strict=strict, booleans=True,
+                      error=NonlinearityError)
 
 
 class StableNonlinearity:

@@ -31,7 +31,7 @@ from ._controllers import as_controller
 from ._linalg import sparse_block_diag
 from ._network import Network
 from ._tolerances import is_real_mode
-from ._validate import as_count
+from ._validate import as_bounded, as_count
 from .errors import ControllerError, PhaseSyncError
 
 __all__ = ["SimulationResult", "simulate", "canonical_states", "SYNC_TOL"]
@@ -298,8 +298,8 @@ def simulate(
         raise ControllerError(f"simulate: eps must be a positive number (the gain); got "
                               f"{eps!r}")
     seed = as_count(seed, "simulate: seed", low=0)
-    x0_scale = _finite_number(x0_scale, "x0_scale", low=0.0)
-    sync_tol = _finite_number(sync_tol, "sync_tol", low=0.0, strict=True)
+    x0_scale = as_bounded(x0_scale, "simulate: x0_scale")
+    sync_tol = as_bounded(sync_tol, "simulate: sync_tol", strict=True)
     n, m = network.n, network.m
     need = ((steps - 1) // store_every + 1) * n * m * 8 * 2
     if need > MAX_STORE_BYTES:
@@ -382,21 +382,6 @@ def simulate(
         sync_step = int(stored[first])
     return SimulationResult(stored, Ys, d, ybar, bool(ok[-1]), sync_step, sync_tol,
                             overflow)
-
-
-def _finite_number(value, name: str, low: float, strict: bool = False) -> float:
-    """``value`` as a finite float ``>= low`` (``> low`` when ``strict``), or a
-    :class:`PhaseSyncError` naming ``name``."""
-    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
-        value, bool) and math.isfinite(float(value))
-    if ok:
-        v = float(value)
-        ok = v > low if strict else v >= low
-    if not ok:
-        rel = ">" if strict else ">="
-        raise PhaseSyncError(f"simulate: {name} must be a finite number {rel} {low:g}; got "
-                             f"{value!r}")
-    return v
 
 
 def _all_finite(X: NDArray, name: str) -> None:

@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._machine import available_memory
 from ._outputs import MARKER, SWEEP_MARKER, check_sweep_dir
 from ._schema import check_name
 from .errors import PhaseSyncError, SpecError
@@ -706,16 +707,6 @@ WORKERS_PER_CORE = 4
 WORKER_MEMORY = 256 * 2**20
 
 
-def _available_memory() -> int | None:
-    """Bytes of memory available to new processes (``None`` if unknown)."""
-    try:
-        import psutil
-
-        return int(psutil.virtual_memory().available)
-    except (ImportError, OSError, AttributeError):  # pragma: no cover - distributed has it
-        return None
-
-
 def check_cluster(scheduler, workers) -> None:
     """Refuse ``workers`` below 1, given with a ``scheduler``, or more than the machine
     holds (:data:`WORKERS_PER_CORE` per usable core, :data:`WORKER_MEMORY` each in the
@@ -737,8 +728,8 @@ def check_cluster(scheduler, workers) -> None:
         raise PhaseSyncError(f"--workers {workers} is more than {WORKERS_PER_CORE} per core "
                              f"(this machine: {cores} usable cores, at most "
                              f"{WORKERS_PER_CORE * cores} workers; each is a process)")
-    avail = _available_memory()
-    if avail is not None and workers * WORKER_MEMORY > avail:
+    avail = available_memory()
+    if workers * WORKER_MEMORY > avail:
         need = workers * WORKER_MEMORY / 2**30
         raise PhaseSyncError(f"--workers {workers} needs about {need:.1f} GiB "
                              f"({WORKER_MEMORY // 2**20} MiB a worker); "
@@ -1055,8 +1046,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--scheduler", default=None,
                    help="address of a running distributed scheduler (default: a local cluster)")
     p.add_argument("--workers", type=int, default=None,
-                   help="workers of the local cluster (default: every core; at most "
-                        "4 per core, 256 MiB of available memory each)")
+                   help=f"workers of the local cluster (default: every core; at most "
+                        f"{WORKERS_PER_CORE} per core, {WORKER_MEMORY // 2**20} MiB of "
+                        "available memory each)")
     p.add_argument("--out", default="phasesync-sweep",
                    help="output folder (store, figures, report; default: %(default)s)")
     p.add_argument("--report", metavar="DIR", default=None,

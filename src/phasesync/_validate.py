@@ -7,6 +7,7 @@ Each caller passes the error type of its layer (:class:`~phasesync.errors.Matrix
 
 from __future__ import annotations
 
+import math
 import numbers
 
 import numpy as np
@@ -88,6 +89,25 @@ def _check_shape(shp, name, square, ndim, shape, nonempty, error):
         raise error(f"{name} must be square; got shape {shp}")
     if shape is not None and tuple(shp) != tuple(shape):
         raise error(f"{name} must have shape {tuple(shape)}; got {tuple(shp)}")
+
+
+def as_bounded(x, name: str, *, low: float = 0.0, strict: bool = False,
+               booleans: bool = False, error: type[PhaseSyncError] = PhaseSyncError) -> float:
+    """A finite number ``>= low`` (``> low`` when ``strict``) as a float.
+
+    ``booleans``: accept ``True``/``False`` as ``1``/``0`` (nonlinearity parameters, as
+    before; elsewhere a boolean is refused).
+    """
+    rel = ">" if strict else ">="
+    if isinstance(x, bool) and not booleans:
+        raise error(f"{name} must be a finite number {rel} {low:g}; got {x!r}")
+    try:
+        v = float(x)
+    except (TypeError, ValueError) as exc:
+        raise error(f"{name} must be a number; got {x!r}") from exc
+    if not math.isfinite(v) or (v <= low if strict else v < low):
+        raise error(f"{name} must be a finite number {rel} {low:g}; got {v}")
+    return v
 
 
 def as_count(x, name: str, *, low: int = 0, high: int | None = None,
