@@ -474,3 +474,30 @@ def test_ctrl_c_on_a_two_worker_sweep_is_one_line(tmp_path):
     lines = [x for x in err.splitlines() if x.strip()]
     assert lines[-1] == "phasesync: interrupted"
     assert "Traceback" not in err and len(lines) <= 2, err[-2000:]
+
+
+def test_the_loggers_are_quiet_as_soon_as_sigint_arrives():
+    """The CommClosedError traceback of the client's loop thread was still printed before
+    "interrupted" now and then (CI): the loggers were quieted only where the interrupt
+    reached the context. The SIGINT handler quiets them first: code unwinding inside the
+    context already sees them at CRITICAL; the previous handler is restored."""
+    import logging
+    import os
+    import signal
+
+    names = ("asyncio", "distributed", "tornado")
+    before = {n: logging.getLogger(n).level for n in names}
+    handler = signal.getsignal(signal.SIGINT)
+    seen = {}
+    try:
+        with pytest.raises(KeyboardInterrupt), sw._quiet_on_interrupt():
+            try:
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(5)  # interrupted here
+            finally:
+                seen = {n: logging.getLogger(n).level for n in names}
+        assert seen == {n: logging.CRITICAL for n in names}
+        assert signal.getsignal(signal.SIGINT) is handler
+    finally:
+        for n, lv in before.items():
+            logging.getLogger(n).setLevel(lv)

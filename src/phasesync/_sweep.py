@@ -620,13 +620,35 @@ def _quiet_on_interrupt():
     logged "Task exception was never retrieved" with a 30-line ``CommClosedError``
     traceback, now and then, after the one "interrupted" line (seen in CI): on an
     interrupt the loggers of asyncio and distributed keep only critical records from
-    there on (the sweep says itself what was lost, and a rerun resumes it)."""
+    there on (the sweep says itself what was lost, and a rerun resumes it). They are
+    quieted by the SIGINT handler itself, before the interrupt unwinds: quieted where the
+    interrupt reached this context, the traceback was still printed before the
+    "interrupted" line now and then (the client's loop thread logs while the main thread
+    unwinds; seen in CI)."""
+    import signal
+    import threading
+
+    def quiet() -> None:
+        for name in ("asyncio", "distributed", "tornado"):
+            logging.getLogger(name).setLevel(logging.CRITICAL)
+
+    def on_sigint(signum, frame):
+        quiet()
+        raise KeyboardInterrupt
+
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.getsignal(signal.SIGINT) if main else None
+    ours = previous is signal.default_int_handler  # an ignored SIGINT stays ignored
+    if ours:
+        signal.signal(signal.SIGINT, on_sigint)
     try:
         yield
     except KeyboardInterrupt:
-        for name in ("asyncio", "distributed", "tornado"):
-            logging.getLogger(name).setLevel(logging.CRITICAL)
+        quiet()
         raise
+    finally:
+        if ours:
+            signal.signal(signal.SIGINT, previous)
 
 
 @contextlib.contextmanager
