@@ -1171,3 +1171,29 @@ def test_eigen_angle_of_a_real_spectrum_is_zero_without_warnings():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert E.eigen_angle(L) == 0.0
+
+
+@pytest.mark.parametrize("n, components", [(1200, 2), (60, 3)])
+def test_analysis_computes_each_follower_eigenvalue_angle_once(monkeypatch, n, components):
+    """The follower's bracket and the analysis's column both need the eigenvalue angle:
+    computed twice before (dense eigenvalues of a 600-agent block after ARPACK's Ritz
+    values, or two dense ones at 20 agents), now once, carried by the bracket."""
+    import phasesync._analysis as A
+
+    net = ps.random_network(n, components=components, seed=1, nonlinear=None)
+    ref = ps.analyze_graph(net.L)
+    calls, ritz = [], []
+    real = E.eigen_angle
+    counting = lambda M: calls.append(M.shape[0]) or real(M)  # noqa: E731
+    monkeypatch.setattr(E, "eigen_angle", counting)
+    monkeypatch.setattr(A, "eigen_angle", counting)
+    real_ritz = E.sparse_eigen_angle
+    monkeypatch.setattr(E, "sparse_eigen_angle",
+                        lambda M: ritz.append(M.shape[0]) or real_ritz(M))
+    an = ps.analyze_graph(net.L)
+    sizes = [len(c) for c in an.components]
+    assert sorted(calls) == sorted(sizes) and ritz == []  # one per block, root included
+    assert an.eigen_angles == ref.eigen_angles
+    for j in range(1, len(sizes)):
+        assert an.essential[j].eigen_angle == an.eigen_angles[j] > 0
+        assert an.essential[j].lower >= an.eigen_angles[j] - 1e-15

@@ -29,8 +29,11 @@ class GraphAnalysis:
         ``max |angle lambda(L_jj)|`` over nonzero eigenvalues, less its first-order
         rounding allowance (:func:`phasesync._essential.eigen_angle`): a lower bound on
         each essential phase (eigenvalues lie in the numerical range of every ``D^-1 L
-        D``), and the lower end of its bracket where that is lower (NaN above
-        ``SPARSE_ABOVE`` agents: no dense eigenvalues there).
+        D``), and the lower end of its bracket where that is lower. Above
+        ``SPARSE_ABOVE`` agents a follower's comes from ARPACK's Ritz values
+        (:func:`phasesync._essential.sparse_eigen_angle`) and a root's is NaN (no dense
+        eigenvalues there). Computed once per block: a follower's bracket carries it
+        (:attr:`phasesync._essential.EssentialPhase.eigen_angle`).
     """
 
     form: FrobeniusForm
@@ -70,7 +73,9 @@ def analyze_graph(L, tol: float = 1e-6) -> GraphAnalysis:
     for j in range(F.n_components):
         B = F.block(j)
         e = essential_phase(B, tol=tol, root=j == 0)  # block 0 is the root
-        lb = eigen_angle(B) if F.sizes[j] <= SPARSE_ABOVE else float("nan")
+        lb = e.eigen_angle  # a follower's bracket computed it
+        if lb is None:
+            lb = eigen_angle(B) if F.sizes[j] <= SPARSE_ABOVE else float("nan")
         if lb > e.lower:  # a Perron bound's lower end from Ritz values (0.48 against 0.57)
             e = replace(e, lower=min(lb, e.value))
         ess.append(e)

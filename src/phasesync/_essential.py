@@ -49,6 +49,7 @@ from ._threads import (
     summed_on_pieces,
     times_rows,
 )
+from ._tolerances import SPARSE_ABOVE
 from ._trees import LevelTree, root_sums
 from ._validate import as_matrix
 from .errors import GraphError, PhaseSyncError, SolverError
@@ -100,6 +101,11 @@ class EssentialPhase:
     n_solves : int
     unknown : bool
         The bracket is wider than the tolerance asked for (it is still valid).
+    eigen_angle : float or None
+        The eigenvalue-angle lower bound (:func:`eigen_angle`, or
+        :func:`sparse_eigen_angle` above ``SPARSE_ABOVE`` agents) where the bracket's
+        computation found it (follower blocks); ``None`` where it did not, so that
+        :func:`phasesync.analyze_graph` computes it (once).
     """
 
     value: float
@@ -110,6 +116,7 @@ class EssentialPhase:
     bound: float | None = None
     n_solves: int = 0
     unknown: bool = False
+    eigen_angle: float | None = None
 
     @property
     def outcome(self) -> Outcome:
@@ -1529,8 +1536,11 @@ def _sparse_perron_bound(M: sp.csr_matrix) -> EssentialPhase:
             top = _top_pencil(_diagonal_similar(A, d))
             b = float(np.arctan(top[0])) if top is not None else 0.0
         b = _proven_scaled_phase(A, d, b, resolution=PROVEN_BOUND_RESOLUTION)
-    return EssentialPhase(b, min(sparse_eigen_angle(M), b), b, d, "perron-bound", bound=b,
-                          unknown=True)
+    # the dense eigenvalues up to SPARSE_ABOVE agents (0.3-1.3 s, tighter: 0.57 against
+    # the Ritz values' 0.48 on 1000-agent followers, and analyze_graph reports them)
+    lb = eigen_angle(M) if r <= SPARSE_ABOVE else sparse_eigen_angle(M)
+    return EssentialPhase(b, min(lb, b), b, d, "perron-bound", bound=b, unknown=True,
+                          eigen_angle=lb)
 
 
 @single_threaded
@@ -1555,8 +1565,9 @@ def essential_phase_bound(M) -> EssentialPhase:
         return EssentialPhase(0.0, 0.0, 0.0, np.ones(1), "scalar", bound=0.0)
     d = _perron_scaling(A)
     b = _proven_scaled_phase(A, d)
-    return EssentialPhase(b, min(eigen_angle(A), b), b, d, "perron-bound", bound=b,
-                          unknown=True)
+    lb = eigen_angle(A)
+    return EssentialPhase(b, min(lb, b), b, d, "perron-bound", bound=b, unknown=True,
+                          eigen_angle=lb)
 
 
 def _diagonal_similar(A: NDArray, d: NDArray) -> NDArray:
@@ -1726,13 +1737,16 @@ def _essential_phase_exact(A: NDArray, tol: float, backend: str) -> EssentialPha
 
     r = A.shape[0]
     if np.array_equal(A, A.T):  # symmetric: Re(D^{-1} A D) = A > 0 at D = I, phase 0
-        return EssentialPhase(0.0, 0.0, 0.0, np.ones(r), "symmetric", bound=0.0)
+        return EssentialPhase(0.0, 0.0, 0.0, np.ones(r), "symmetric", bound=0.0,
+                              eigen_angle=0.0)  # a real spectrum
     b = essential_phase_bound(A)
     if r == 1 or b.value == 0.0:
-        return EssentialPhase(b.value, b.value, b.value, b.scaling, b.method, b.value)
+        return EssentialPhase(b.value, b.value, b.value, b.scaling, b.method, b.value,
+                              eigen_angle=b.eigen_angle)
     low0 = b.lower
     if b.value - low0 <= tol:
-        return EssentialPhase(b.value, low0, b.value, b.scaling, "perron-bound", b.value)
+        return EssentialPhase(b.value, low0, b.value, b.scaling, "perron-bound", b.value,
+                              eigen_angle=b.eigen_angle)
     # The program runs on A0 = D0^{-1} A D0, D0 the Perron scaling rounded to powers of
     # two: exactly similar, so the same infimum, but balanced (weights over 6 decades
     # left the barrier iteration on A without a feasible point on 12 agents)
@@ -1752,7 +1766,7 @@ def _essential_phase_exact(A: NDArray, tol: float, backend: str) -> EssentialPha
     if res.x is None or not np.all(res.x > 0):
         return EssentialPhase(b.value, min(max(res.lower, low0), b.value), b.value,
                               b.scaling, "perron-bound", b.value, res.n_solves,
-                              unknown=True)
+                              unknown=True, eigen_angle=b.eigen_angle)
     d = np.sqrt(res.x)
     up = _proven_scaled_phase(A0, d, worst_phase(prog, res.x))
     d = d0 * d
@@ -1762,7 +1776,7 @@ def _essential_phase_exact(A: NDArray, tol: float, backend: str) -> EssentialPha
     if lo > up:  # the dual's numbers contradict a proven upper end: not trusted
         lo = min(low0, up)
     return EssentialPhase(up, lo, up, d / d.max(), "lmi", b.value, res.n_solves,
-                          unknown=up - lo > tol)
+                          unknown=up - lo > tol, eigen_angle=b.eigen_angle)
 
 
 #: Row sums (relative to the largest entry) below which :func:`essential_phase` reads a
