@@ -1,6 +1,8 @@
 """The figures of a design get what they show only (phasesync._report's jobs): the
 trajectories of the first agents draw as from the whole simulation."""
 
+from dataclasses import replace
+
 import numpy as np
 
 from phasesync import _plots
@@ -29,3 +31,37 @@ def test_trajectories_of_the_shown_agents_draw_as_of_all():
             assert np.array_equal(l1.get_xydata(), l2.get_xydata())
             assert l1.get_label() == l2.get_label()
     _plots._plt().close("all")
+
+
+def test_each_figure_is_closed_once_written(quick_paper_design, tmp_path, monkeypatch):
+    """A design with m = 40 draws one trajectory figure per output: all 40 stayed open
+    until the end, and matplotlib warned ("More than 20 figures have been opened") on
+    the user's terminal. Each is closed once saved (here 24 trajectory figures)."""
+    import warnings
+
+    import matplotlib.pyplot as plt
+
+    import phasesync._report as R
+
+    real = R._figure_jobs
+
+    def many(d, out):
+        jobs = real(d, out)
+        traj = next(j for j in jobs if j.key.startswith("trajectories"))
+        return jobs + [replace(traj, key=f"extra {k}", path=out / f"extra{k}.png")
+                       for k in range(22)]
+
+    monkeypatch.setattr(R, "_figure_jobs", many)
+    plt.close("all")
+    keep = plt.figure()  # a user's own figure stays open
+    open_at = []
+    real_close = plt.close
+    monkeypatch.setattr(plt, "close", lambda f=None: open_at.append(
+        len(plt.get_fignums())) or real_close(f))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        paths = R.write_outputs(quick_paper_design, tmp_path / "out")
+    assert len([k for k in paths if k.startswith("extra")]) == 22
+    assert open_at and max(open_at) <= 2  # the user's figure and the one just drawn
+    assert plt.get_fignums() == [keep.number]
+    real_close(keep)

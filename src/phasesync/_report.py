@@ -441,10 +441,11 @@ def _write_all(d: Design, out: Path, figures: bool) -> dict:
     data = design_json(d)
     (out / "design.json").write_text(json.dumps(data, indent=2, default=float) + "\n")
     (out / "report.md").write_text(report_markdown(d, figs))
-    for job in jobs:
-        job.func(*job.args, path=job.path, **job.kwargs)
     if jobs:
         from . import _plots
 
-        _plots._plt().close("all")
+        plt = _plots._plt()
+        for job in jobs:  # each closed once saved: one trajectory figure per output (m
+            # = 40 left 40 open, and matplotlib warned past 20)
+            plt.close(job.func(*job.args, path=job.path, **job.kwargs))
     return {"design.json": out / "design.json", "report.md": out / "report.md", **figs}
