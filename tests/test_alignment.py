@@ -441,13 +441,18 @@ def test_diversity_logs_each_solve_and_announces_large_problems(caplog, monkeypa
 
     import phasesync._alignment as AL
 
-    monkeypatch.setattr(AL, "LARGE_D", 0)
     P = planted_phase_set(6, 3, 0.7, seed=2)
     with caplog.at_level(logging.DEBUG, logger="phasesync"):
         d = diversity(P.matrices)
     msgs = [r.getMessage() for r in caplog.records]
     assert sum(m.startswith("sector solve") for m in msgs) == d.n_solves
-    assert any("real unknowns" in m and "Hessian" in m for m in msgs)
+    assert not any("real unknowns" in m for m in msgs)  # a fraction of a second
+    monkeypatch.setattr(AL, "ANNOUNCE_SECONDS", 0)
+    caplog.clear()
+    with caplog.at_level(logging.DEBUG, logger="phasesync"):
+        diversity(P.matrices)
+    msgs = [m for m in (r.getMessage() for r in caplog.records) if "real unknowns" in m]
+    assert len(msgs) == 1 and "Hessian about 100 times" in msgs[0] and " in all" in msgs[0]
 
 
 def _graded_family(seed, m=4, n=6, alpha=1e-3, spread=27, mixed=False):

@@ -82,9 +82,12 @@ ALPHA_MAX = np.pi / 2 - 1e-6
 #: Largest number of real unknowns for the solver-free SLP descent; above, the start is
 #: made accretive by one barrier solve and the margin iteration descends.
 DESCENT_MAX_D = 200
-#: Unknowns from which :meth:`AlignmentProblem.diversity` announces its cost (logging),
-#: and the dense factorization rate (flop/s, one core) the estimate assumes.
-LARGE_D = 2000
+#: Estimated seconds from which :meth:`AlignmentProblem.diversity` announces its cost
+#: (logging), the dense factorization rate (flop/s, one core) the estimate assumes, and
+#: the Hessian factorizations of a bracket it counts (209 for the two brackets of 6
+#: agents with m = 40, 1600 and 3200 unknowns: 23 s and 55 s here).
+ANNOUNCE_SECONDS = 5.0
+BRACKET_FACTORIZATIONS = 100
 #: Peak memory of a diversity per squared unknown (the barrier's Hessian, its factor and
 #: its scaled copy, the complex Kronecker accumulators): 1.5 GB measured at d = 5000.
 DIVERSITY_BYTES = 64
@@ -942,13 +945,14 @@ class AlignmentProblem:
             return Diversity(float(np.pi / 2), float(np.pi / 2), None, [], 0, False, reason,
                              certificate="facial")
         d = self.operator.d
-        if d >= LARGE_D:
+        step = d ** 3 / 3 / NEWTON_FLOPS
+        if BRACKET_FACTORIZATIONS * step >= ANNOUNCE_SECONDS:
             # dense Newton steps in d unknowns: one Cholesky of a d x d Hessian each
             logger.info("diversity of %d %d x %d matrices: %d real unknowns; a bracket "
-                        "takes a few hundred barrier Newton steps, each a factor of a %d x "
-                        "%d Hessian (about %.1f s here) or, while it preconditions them "
-                        "well, conjugate gradients on exact products", len(self.mats),
-                        self.m, self.m, d, d, d, d ** 3 / 3 / NEWTON_FLOPS)
+                        "factors a %d x %d Hessian about %d times (%.2g s each here): "
+                        "about %.0f s in all, less where conjugate gradients on exact "
+                        "products take over", len(self.mats), self.m, self.m, d, d, d,
+                        BRACKET_FACTORIZATIONS, step, BRACKET_FACTORIZATIONS * step)
         x0, warm = self.warm_start()
         initial = max(ACTIVE_INITIAL, self.operator.d + 1)
         if len(self.members) <= initial:
