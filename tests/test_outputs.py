@@ -76,13 +76,57 @@ def test_failure_mid_write_keeps_previous_folder(tmp_path):
 def test_second_run_replaces_its_own_folder(tmp_path, quick_paper_design):
     out = tmp_path / "run"
     d = quick_paper_design
-    _report.write_outputs(d, out, figures=False)
-    (out / "stale.txt").write_text("from an older run")
-    (out / "stale.txt").rename(out / "old-output.png")
-    paths = _report.write_outputs(d, out, figures=False)
+    first = _report.write_outputs(d, out, figures=True)
+    assert any(p.name.endswith(".png") for p in first.values())
+    paths = _report.write_outputs(d, out, figures=False)  # the figures of the first go
     names = sorted(p.name for p in out.iterdir())
     assert names == sorted([MARKER, "design.json", "report.md"])
     assert all(os.path.exists(p) for p in paths.values())
+
+
+def test_a_rerun_refuses_files_the_user_added(tmp_path, quick_paper_design, capsys):
+    """An independent user's notes.txt and sub/y, added to an output folder after a run,
+    were deleted by the next run (exit 0, no word): the folder is replaced as a whole, so
+    a file phasesync did not write there is refused, as in a foreign folder."""
+    out = tmp_path / "run"
+    d = quick_paper_design
+    _report.write_outputs(d, out, figures=False)
+    assert "design.json" in (out / MARKER).read_text()  # the marker lists what it wrote
+    (out / "notes.txt").write_text("precious")
+    (out / "sub").mkdir()
+    (out / "sub" / "y").write_text("mine")
+    with pytest.raises(OutputError, match=r"holds 'notes.txt' and 1 more, which phasesync "
+                                          "did not write"):
+        _report.write_outputs(d, out, figures=False)
+    code, err = run(["design", "--out", str(out), "--no-figures"], capsys)
+    assert code == 2 and err.count("\n") == 1 and "notes.txt" in err
+    assert (out / "notes.txt").read_text() == "precious" and (out / "sub" / "y").exists()
+    # a marker of an earlier version lists nothing: its design files may go, others not
+    (out / "notes.txt").unlink()
+    shutil.rmtree(out / "sub")
+    (out / MARKER).write_text("written by phasesync; a later run replaces this folder\n")
+    (out / "graph.png").write_bytes(b"")
+    _report.write_outputs(d, out, figures=False)
+    (out / MARKER).write_text("written by phasesync; a later run replaces this folder\n")
+    (out / "keep.csv").write_text("1")
+    with pytest.raises(OutputError, match="'keep.csv'"):
+        check_out_dir(out)
+
+
+def test_the_current_folder_is_refused(tmp_path, quick_paper_design, capsys, monkeypatch,
+                                       no_design):
+    """``--out .`` replaced the folder the user stood in (the shell left in a deleted
+    folder), then failed with a bare "[Errno 2] No such file or directory", exit 2."""
+    here = tmp_path / "work" / "here"
+    here.mkdir(parents=True)
+    monkeypatch.chdir(here)
+    for target in (".", str(here), "..", str(tmp_path)):
+        code, err = run(["design", "--out", target], capsys)
+        assert code == 2 and err.count("\n") == 1 and "current folder" in err, err
+        with pytest.raises(OutputError, match="current folder"):
+            _report.write_outputs(quick_paper_design, target, figures=False)
+    assert here.is_dir() and os.path.samefile(os.getcwd(), here)
+    assert check_out_dir("sub") == here / "sub"  # a folder inside it is fine
 
 
 def test_symlink_inside_output_is_not_followed(tmp_path, quick_paper_design):
@@ -91,6 +135,8 @@ def test_symlink_inside_output_is_not_followed(tmp_path, quick_paper_design):
     victim.write_text("untouched")
     with output_folder(out) as tmp:
         (tmp / "design.json").write_text("{}")
+        (tmp / "report.md").write_text("")
+    (out / "report.md").unlink()
     (out / "report.md").symlink_to(victim)   # planted between runs
     d = quick_paper_design
     _report.write_outputs(d, out, figures=False)

@@ -318,7 +318,8 @@ def build_parser() -> argparse.ArgumentParser:
                    default="auto", help=_ARCH_HELP)
     d.add_argument("--out", default="phasesync-out",
                    help="output folder (default: %(default)s); a later run replaces a folder "
-                        "that phasesync wrote, and refuses any other non-empty folder")
+                        "that phasesync wrote (unless it holds files phasesync did not "
+                        "write), and refuses any other non-empty folder")
     d.add_argument("--no-search", action="store_true",
                    help="one aligner candidate and a coarse gain search: faster, but the "
                         "design can converge much more slowly")

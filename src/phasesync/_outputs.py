@@ -46,6 +46,14 @@ def check_out_dir(out, inputs=()) -> Path:
         not writable.
     """
     p = _folder(out, inputs, "a run replaces the folder")
+    try:
+        here = Path.cwd().resolve()
+    except OSError:  # the current folder was removed: nothing to protect
+        here = None
+    if here is not None and (p.resolve() == here or p.resolve() in here.parents):
+        raise OutputError(f"--out {str(out)!r} is the current folder or holds it, and a run "
+                          "replaces the folder as a whole: give a folder inside it, e.g. "
+                          "--out phasesync-out")
     if p.is_dir():
         entries = [e.name for e in p.iterdir()]
         if SWEEP_MARKER in entries or _sweep_folder(p, entries):
@@ -54,7 +62,31 @@ def check_out_dir(out, inputs=()) -> Path:
         if entries and MARKER not in entries:
             raise OutputError(f"--out {str(p)!r} already holds files that phasesync did not "
                               f"write ({_holds(entries)}): choose an empty or new folder")
+        added = sorted(set(entries) - _written(p) - {MARKER})
+        if added:
+            raise OutputError(f"--out {str(p)!r} holds {_holds(added)}, which phasesync did "
+                              "not write, and a run replaces the folder as a whole: move "
+                              "them out, or choose another folder")
     return _writable(p)
+
+
+#: The marker's line before the names of the files a run wrote (one per line).
+WROTE = "files:"
+
+
+def _written(p: Path) -> set[str]:
+    """The names the marker of ``p`` lists as written by phasesync; for a marker without
+    the list (an earlier version's), the names a design writes: ``design.json``,
+    ``report.md`` and ``.png`` figures."""
+    try:
+        text = (p / MARKER).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        text = ""
+    lines = text.splitlines()
+    if WROTE in lines:
+        return {n for n in lines[lines.index(WROTE) + 1:] if n}
+    return {e.name for e in p.iterdir() if e.is_file() and not e.is_symlink() and (
+        e.name in ("design.json", "report.md") or e.name.endswith(".png"))}
 
 
 def check_sweep_dir(out, inputs=(), name: str | None = None) -> Path:
@@ -168,6 +200,10 @@ def output_folder(out, inputs=()) -> Iterator[Path]:
         os.chmod(tmp, 0o777 & ~_umask())
         (tmp / MARKER).write_text("written by phasesync; a later run replaces this folder\n")
         yield tmp
+        names = sorted(e.name for e in tmp.iterdir() if e.name != MARKER)
+        (tmp / MARKER).write_text("written by phasesync; a later run replaces this folder "
+                                  "(and refuses it if it holds other files)\n" + WROTE
+                                  + "\n" + "".join(n + "\n" for n in names))
         old = None
         if target.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
