@@ -313,3 +313,24 @@ def test_a_repeated_pole_that_the_numerator_cancels_says_so():
         PersistentPart.from_transfer_function([([[[1.0, -1.0]]], [1.0, -2.0, 1.0])])
     with pytest.raises(errors.ModeError, match=r"not be semisimple$"):
         PersistentPart.from_transfer_function([([[[1.0, 0.0]]], [1.0, -2.0, 1.0])])
+
+
+def test_a_network_derived_with_a_new_laplacian_is_written_with_it():
+    """``dataclasses.replace(net, L=3 L)`` kept the loaded spec's edges in its meta, and
+    dumps_network wrote those: the saved spec gave the old weights back (an independent
+    user's rescaling lost without a word). The edges as written are kept while they
+    still give L (their order and zero weights), else L's own."""
+    import dataclasses
+
+    from phasesync._generate import random_network
+
+    text = dumps_network(random_network(6, components=2, seed=3))
+    net = loads_network(text)
+    assert "edges" in net.meta["graph"]
+    assert dumps_network(net) == text  # the given edges, kept
+    for L in (3.0 * net.laplacian(),
+              np.diag(np.r_[0.0, np.ones(net.n - 1)]) - np.eye(net.n, k=-1)):
+        derived = dataclasses.replace(net, L=L)
+        back = loads_network(dumps_network(derived))
+        np.testing.assert_array_equal(back.laplacian(), L)
+        assert back == derived

@@ -49,7 +49,7 @@ from ._network import Network
 from ._nonlinear import make_nonlinearity
 from ._schema import MAX_NAME, SPEC, check, name_key, quote
 from ._tolerances import SPARSE_ABOVE
-from .errors import PhaseSyncError, SpecError
+from .errors import GraphError, PhaseSyncError, SpecError
 
 __all__ = ["load_network", "loads_network", "network_from_dict", "dump_network",
            "dumps_network"]
@@ -386,11 +386,18 @@ def _exact_edges(L) -> list | None:
     from a sparse ``L`` is then written as its edges, not as ``n^2`` numbers (10^8 at
     10^4 agents), and any other ``L`` as it is."""
     rows, cols, w = laplacian_edges(L)
-    edges = [(int(j), int(i), float(a)) for i, j, a in zip(rows, cols, w, strict=True)]
-    n = L.shape[0]
-    back = laplacian_matrix(adjacency_from_edges(edges, n=n), sparse=True)
-    same = back.shape == L.shape and (sp.csr_matrix(L, dtype=float) != back).nnz == 0
-    return [list(e) for e in edges] if same else None
+    edges = [[int(j), int(i), float(a)] for i, j, a in zip(rows, cols, w, strict=True)]
+    return edges if _gives(edges, L) else None
+
+
+def _gives(edges: list, L) -> bool:
+    """Loading ``edges`` gives ``L`` bit for bit."""
+    try:
+        back = laplacian_matrix(adjacency_from_edges([tuple(e) for e in edges],
+                                                     n=L.shape[0]), sparse=True)
+    except GraphError:  # an index past the agents (a network with fewer agents)
+        return False
+    return back.shape == L.shape and (sp.csr_matrix(L, dtype=float) != back).nnz == 0
 
 
 def dumps_network(net: Network) -> str:
@@ -403,8 +410,14 @@ def dumps_network(net: Network) -> str:
     if net.clusters is not None:
         head["clusters"] = [int(c) for c in net.clusters]
     g = net.meta.get("graph")
-    if g and "edges" in g:
-        graph = {"edges": [[int(e[0]), int(e[1]), *(float(w) for w in e[2:])] for e in g["edges"]]}
+    given = None
+    if g and "edges" in g:  # the edges as written (their order, zero weights), while they
+        # still give L: a network derived by dataclasses.replace(net, L=...) carries the
+        # old ones in its meta, and was written with the old graph
+        given = [[int(e[0]), int(e[1]), *(float(w) for w in e[2:])] for e in g["edges"]]
+        given = given if _gives(given, net.L) else None
+    if given is not None:
+        graph = {"edges": given}
     else:
         edges = _exact_edges(net.L)
         graph = {"edges": edges} if edges is not None else {"laplacian": net.laplacian().tolist()}
