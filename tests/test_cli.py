@@ -663,3 +663,48 @@ def test_analyze_notes_what_design_refuses(tmp_path, capsys):
     assert "edge weights span 1.0e+20" in capsys.readouterr().err
     assert main(["analyze", str(src)]) == 0
     assert "refuses" not in capsys.readouterr().out
+
+
+def test_report_table_rows_keep_their_cells_with_a_stable_part():
+    """An agent with a stable linear part printed ``||.||_inf <= 0.6`` in its row: the
+    unescaped bars split it into 10 cells under 6 headers (the H-inf and gain bounds
+    vanished when rendered)."""
+    import re
+
+    import phasesync as ps
+    from phasesync._report import report_markdown
+
+    net = ps.loads_network('''
+[network]
+name = "stable part"
+[graph]
+edges = [[0, 1, 1.0], [1, 2, 2.0], [2, 0, 0.5]]
+[[agents]]
+name = "a|b"
+[agents.persistent]
+form = "residues"
+modes = [{ omega = 0.0, residue = [[1.0]] }]
+[[agents]]
+name = "tf"
+[agents.persistent]
+form = "transfer_function"
+terms = [{ num = [[[0.5]]], den = [1.0, -1.0] }, { num = [[[0.3]]], den = [1.0, -0.5] }]
+[[agents]]
+name = "c"
+[agents.persistent]
+form = "residues"
+modes = [{ omega = 0.0, residue = [[2.0]] }]
+[agents.nonlinear]
+kind = "saturation"
+gain = 0.05
+''')
+    assert net.agents[1].stable is not None
+    d = ps.design(net, search=False, throw=False)
+    text = report_markdown(d, {})
+    lines = text.splitlines()
+    head = next(k for k, s in enumerate(lines) if s.startswith("| # | agent |"))
+    cells = lambda s: len(re.split(r"(?<!\\)\|", s)) - 2  # noqa: E731 - unescaped bars
+    assert cells(lines[head]) == 6
+    rows = lines[head + 2: head + 2 + net.n]
+    assert [cells(r) for r in rows] == [6] * net.n, rows
+    assert "H-inf norm <=" in rows[1]

@@ -212,8 +212,9 @@ def report_markdown(d: Design, figures: dict) -> str:
     for i, a in enumerate(net.agents[:50]):
         nl, st = a.nonlinear, a.stable
         gain = (0.0 if nl is None else nl.gain_bound()) + (0.0 if st is None else st.gain)
-        L.append(f"| {i} | {md(a.name)} | {a.order} | {nl.kind if nl else '-'} | "
-                 f"{f'order {st.order}, ||.||_inf <= {st.gain:.4g}' if st else '-'} | "
+        # no '|' in a cell: "||.||_inf" split the row into 10 cells under 6 headers
+        L.append(f"| {i} | {md(a.name)} | {a.order} | {md(nl.kind) if nl else '-'} | "
+                 f"{f'order {st.order}, H-inf norm <= {st.gain:.4g}' if st else '-'} | "
                  + (f"{gain:.4g} |" if (nl or st) else "- |"))
     if net.n > 50:
         L.append(f"| | ... {net.n - 50} more | | | | |")
