@@ -2,6 +2,7 @@
 trajectories of the first agents draw as from the whole simulation."""
 
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
@@ -65,3 +66,23 @@ def test_each_figure_is_closed_once_written(quick_paper_design, tmp_path, monkey
     assert open_at and max(open_at) <= 2  # the user's figure and the one just drawn
     assert plt.get_fignums() == [keep.number]
     real_close(keep)
+
+
+def test_an_exempt_root_is_not_shown_as_a_violation():
+    """A certified 12-agent tree (12 components, the root a single agent) drew its root's
+    panels first among "those of least margin", reading "max |phase| 3.1416 >= allowed
+    1.5708": an unaligned single leader needs no condition. Exempt panels come last and
+    say so."""
+    import phasesync as ps
+    import phasesync._report as R
+
+    net = ps.random_network(12, components=12, m=1, graph="tree", seed=1)
+    d = ps.design(net, architecture="component", search=False, throw=False)
+    assert d.groups[0].exempt and len(d.groups) * len(net.omegas) > R.MAX_RANGE_PANELS
+    job = next(j for j in R._figure_jobs(d, Path("unused"))
+               if j.key == "aligned numerical ranges")
+    shown = job.args[0]
+    assert len(shown) == R.MAX_RANGE_PANELS and not any(p["exempt"] for p in shown)
+    fig = _plots.plot_aligned_ranges([{**shown[0], "exempt": True}])
+    texts = [t.get_text() for ax in fig.axes for t in ax.texts]
+    assert any("exempt" in t for t in texts) and not any(">=" in t for t in texts)

@@ -442,7 +442,8 @@ def plot_aligned_ranges(panels, path=None, of: int | None = None):
     ----------
     panels : list of dict
         Each with ``title``, ``matrices`` (list of (label, matrix)), ``beta`` (the
-        allowed half-angle ``pi/2 - phi_ess``) and optionally ``max_phase``.
+        allowed half-angle ``pi/2 - phi_ess``) and optionally ``max_phase`` and
+        ``exempt`` (a single-agent root: no condition, said instead of a comparison).
     of : int, optional
         The number of panels there were, when ``panels`` shows a selection (said in
         the title).
@@ -485,6 +486,8 @@ def plot_aligned_ranges(panels, path=None, of: int | None = None):
                 ax.plot([0, rmax * np.cos(mp)], [0, sgn * rmax * np.sin(mp)], ":",
                         color="tab:red", lw=1.2)
             note = f"max |phase| {mp:.4f} {'<' if mp < b else '>='} allowed {b:.4f}"
+        if pan.get("exempt"):
+            note = "exempt: a single-agent root needs no condition"
         ax.text(0.02, 0.02, note, transform=ax.transAxes, fontsize=8,
                 bbox={"facecolor": "white", "alpha": 0.8, "lw": 0})
         ax.axhline(0, color="0.7", lw=0.5)

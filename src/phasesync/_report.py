@@ -410,11 +410,12 @@ def _figure_jobs(d: Design, out: Path) -> list[FigureJob]:
                                          d.network.agents[i].persistent.residue(w) @ K)
                                         for i in grp.agents[:20]],
                            "beta": np.pi / 2 - grp.phi_ess,
-                           "max_phase": al.max_phase[(w, g)]})
+                           "max_phase": al.max_phase[(w, g)], "exempt": grp.exempt})
     shown = panels
-    if len(panels) > MAX_RANGE_PANELS:  # the least margin to the allowed sector
-        shown = sorted(panels, key=lambda p: p["beta"] - (
-            np.inf if p["max_phase"] is None else p["max_phase"]))[:MAX_RANGE_PANELS]
+    if len(panels) > MAX_RANGE_PANELS:  # the least margin to the allowed sector (an
+        # exempt single-agent root last: its unaligned phase is no violation)
+        shown = sorted(panels, key=lambda p: (p["exempt"], p["beta"] - (
+            np.inf if p["max_phase"] is None else p["max_phase"])))[:MAX_RANGE_PANELS]
     jobs.append(FigureJob("aligned numerical ranges", out / "aligned_ranges.png",
                           plots.plot_aligned_ranges, (shown,), {"of": len(panels)}))
     first = replace(sim, y=sim.y[:, :plots.SHOWN_AGENTS])
