@@ -159,3 +159,76 @@ def test_the_output_folder_gets_the_umask_mode(tmp_path):
         assert stat.S_IMODE((tmp_path / "run2").stat().st_mode) == 0o700
     finally:
         os.umask(old)
+
+
+def test_os_errors_name_the_flag_and_the_path(tmp_path, capsys, no_design):
+    """An independent user's "[Errno 36] File name too long", "--out '.' exists" for an
+    empty name, and "the folder does not exist" for a folder that is a file."""
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    long = str(tmp_path / ("a" * 300))
+    cases = [(["generate", "5", "--out", ""], "--out is empty"),
+             (["generate", "5", "--out", str(afile / "x.toml")], "is a file, not a folder"),
+             (["generate", "5", "--out", long + ".toml"], "File name too long"),
+             (["design", "--out", str(afile / "sub")], "is a file, not a folder"),
+             (["design", "--out", long], "File name too long")]
+    for argv, words in cases:
+        code, err = run(argv, capsys)
+        assert code == 2 and err.count("\n") == 1 and words in err, (argv, err)
+        assert "[Errno" not in err and "--out" in err
+    assert afile.read_text() == ""
+
+
+def test_library_writers_raise_the_projects_errors(tmp_path, quick_paper_design):
+    """write_outputs(network, dir) raised AttributeError, write_outputs(d, 5) TypeError,
+    dump_network into a missing folder FileNotFoundError, a figure with an unknown
+    extension ValueError; OutputError lived in a private module only."""
+    import matplotlib.pyplot as plt
+
+    import phasesync as ps
+    from phasesync import errors
+    from phasesync._plots import save_figure
+
+    assert errors.OutputError is OutputError and issubclass(OutputError, errors.PhaseSyncError)
+    d = quick_paper_design
+    with pytest.raises(errors.PhaseSyncError, match="needs a Design"):
+        _report.write_outputs(d.network, tmp_path / "a")
+    with pytest.raises(OutputError, match="must be a path"):
+        _report.write_outputs(d, 5)
+    with pytest.raises(OutputError, match="cannot write the spec"):
+        ps.dump_network(d.network, tmp_path / "missing" / "x.toml")
+    fig = plt.figure()
+    try:
+        for bad in (tmp_path / "missing" / "f.png", tmp_path / "f.nosuchformat"):
+            with pytest.raises(OutputError, match="cannot save the figure"):
+                save_figure(fig, bad)
+    finally:
+        plt.close(fig)
+    assert not (tmp_path / "a").exists()
+
+
+def test_a_failed_design_has_no_taps_to_apply():
+    """taps_as_applied(0) on a design whose conditions fail raised IndexError."""
+    import phasesync as ps
+    from phasesync.errors import DesignError
+
+    net = ps.loads_network('''
+[network]
+name = "opposed"
+[graph]
+edges = [[0, 1, 1.0], [1, 0, 1.0]]
+[[agents]]
+name = "a"
+[agents.persistent]
+form = "residues"
+modes = [{ omega = 1.0, residue = [[1.0]] }]
+[[agents]]
+name = "b"
+[agents.persistent]
+form = "residues"
+modes = [{ omega = 1.0, residue = [[-1.0]] }]
+''')
+    d = ps.design(net, architecture="uniform", search=False, throw=False)
+    assert d.controllers == () and d.outcome.label == "infeasible"
+    with pytest.raises(DesignError, match="has no controllers"):
+        d.taps_as_applied(0)

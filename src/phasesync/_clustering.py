@@ -990,7 +990,9 @@ def plot_clusters(network: Network, clustering: Clustering, ax=None, mode: int |
             ax.legend(loc="lower left", fontsize=7)  # the labels S_jk are on the right
         fig.tight_layout()
         if path is not None:
-            fig.savefig(path)
+            from ._plots import save_figure
+
+            save_figure(fig, path)
     return fig
 
 

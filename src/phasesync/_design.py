@@ -507,8 +507,21 @@ class Design:
         return self.certificate.small_gain.holds
 
     def taps_as_applied(self, g: int) -> NDArray:
-        """Taps of group ``g`` with ``eps`` included (``u_i = sum_k C_k z^-k e_i``)."""
-        return self.eps * self.controllers[g].taps
+        """Taps of group ``g`` with ``eps`` included (``u_i = sum_k C_k z^-k e_i``).
+
+        Raises
+        ------
+        DesignError
+            The design has no controllers (its conditions failed), or ``g`` is not one
+            of its groups.
+        """
+        ctrls = self.controllers
+        if self.eps is None or not ctrls:
+            raise DesignError(f"the design has no controllers: {self.message.splitlines()[0]}")
+        if isinstance(g, bool) or not isinstance(g, (int, np.integer)) or not \
+                0 <= g < len(ctrls):
+            raise DesignError(f"group {g!r}: the design has groups 0 to {len(ctrls) - 1}")
+        return self.eps * ctrls[g].taps
 
     def controllers_as_applied(self) -> dict:
         """``{group: FIRController}`` with ``eps`` included."""

@@ -17,7 +17,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from .errors import PhaseSyncError
+from .errors import OutputError
 
 __all__ = ["OutputError", "MARKER", "SWEEP_MARKER", "SWEEP_FILES", "check_out_dir",
            "check_sweep_dir", "sweep_name", "output_folder"]
@@ -29,10 +29,6 @@ SWEEP_MARKER = ".phasesync-sweep"
 #: What a sweep writes in its folder (a folder of these alone is a sweep's, marked or not).
 SWEEP_FILES = frozenset({SWEEP_MARKER, "store", "tradeoff.png", "conservatism.png",
                          "sweep_report.md"})
-
-
-class OutputError(PhaseSyncError):
-    """The output folder cannot be used (the message says why and what to do)."""
 
 
 def check_out_dir(out, inputs=()) -> Path:
@@ -143,20 +139,31 @@ def _sweep_folder(p: Path, entries: list[str]) -> bool:
 
 def _folder(out, inputs, why: str) -> Path:
     """``out`` as an absolute path: not empty, a symlink, a file, or an input's folder."""
-    if out is None or str(out).strip() == "":
+    if not isinstance(out, (str, os.PathLike)):
+        raise OutputError(f"the output folder must be a path (str or os.PathLike); got "
+                          f"{type(out).__name__}")
+    if str(out).strip() == "":
         raise OutputError("--out is empty: give a folder name")
     p = Path(out)
-    if p.is_symlink():
-        raise OutputError(f"--out {str(p)!r} is a symlink; give a real folder")
-    p = p.absolute()
-    if p.exists() and not p.is_dir():
-        raise OutputError(f"--out {str(p)!r} is an existing file, not a folder")
-    for inp in inputs:
-        q = Path(inp).resolve()
-        r = p.resolve()
-        if q == r or r in q.parents:
-            raise OutputError(f"--out {str(p)!r} holds the input {str(inp)!r}; {why}: "
-                              "choose another one")
+    try:  # a name too long, a component that is a file: the OS says why, named here
+        if p.is_symlink():
+            raise OutputError(f"--out {str(p)!r} is a symlink; give a real folder")
+        p = p.absolute()
+        if p.exists() and not p.is_dir():
+            raise OutputError(f"--out {str(p)!r} is an existing file, not a folder")
+        for up in p.parents:
+            if up.exists():
+                if not up.is_dir():
+                    raise OutputError(f"--out {str(p)!r}: {str(up)!r} is a file, not a folder")
+                break
+        for inp in inputs:
+            q = Path(inp).resolve()
+            r = p.resolve()
+            if q == r or r in q.parents:
+                raise OutputError(f"--out {str(p)!r} holds the input {str(inp)!r}; {why}: "
+                                  "choose another one")
+    except OSError as exc:
+        raise OutputError(f"--out {str(out)!r}: {exc.strerror or exc}") from None
     return p
 
 

@@ -16,7 +16,7 @@ import numpy as np
 from ._agents import mode_label
 from ._graph import laplacian_edges
 from ._linalg import eigvals
-from .errors import GraphError
+from .errors import GraphError, OutputError
 
 __all__ = [
     "literal",
@@ -56,13 +56,28 @@ def mode_text(omega: float) -> str:
     return mode_label(omega).replace(" pi", "π").replace("pi", "π").replace("{j ", "{j")
 
 
+def save_figure(fig, path, **kwargs) -> None:
+    """``fig.savefig(path)``, a failure as :class:`~phasesync.errors.OutputError` naming
+    the file (a missing folder, an extension matplotlib has no writer for).
+
+    Raises
+    ------
+    OutputError
+    """
+    try:
+        fig.savefig(path, **kwargs)
+    except (OSError, ValueError) as exc:
+        why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise OutputError(f"{os.fspath(path)!s}: cannot save the figure ({why})") from None
+
+
 def _save(fig, path):
     """Save ``fig``; characters the font has no glyph for (an emoji in a name) print as
     boxes, said once in the log rather than as matplotlib's warning with a source line."""
     if path is not None:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            fig.savefig(path, dpi=100)
+            save_figure(fig, path, dpi=100)
         glyphs = [w for w in caught if "missing from font" in str(w.message)]
         if glyphs:
             log.info("%s: some characters of its text have no glyph in the font (drawn as "

@@ -16,6 +16,7 @@ from ._agents import mode_label
 from ._arcs import ARC_METHOD
 from ._design import Design
 from ._outputs import output_folder
+from .errors import PhaseSyncError
 
 __all__ = ["design_json", "write_outputs", "report_markdown"]
 
@@ -375,6 +376,9 @@ def write_outputs(d: Design, out_dir, figures: bool = True, inputs=()) -> dict:
     ``out_dir`` must be new, empty, or a folder an earlier run wrote; ``inputs`` (the spec)
     may not lie inside it.
     """
+    if not isinstance(d, Design):
+        raise PhaseSyncError(f"write_outputs needs a Design (the result of phasesync.design); "
+                             f"got {type(d).__name__}")
     with output_folder(out_dir, inputs) as tmp:
         paths = _write_all(d, tmp, figures)
     final = Path(out_dir).absolute()

@@ -49,7 +49,7 @@ from ._network import Network
 from ._nonlinear import make_nonlinearity
 from ._schema import MAX_NAME, SPEC, check, name_key, quote
 from ._tolerances import SPARSE_ABOVE
-from .errors import GraphError, PhaseSyncError, SpecError
+from .errors import GraphError, OutputError, PhaseSyncError, SpecError
 
 __all__ = ["load_network", "loads_network", "network_from_dict", "dump_network",
            "dumps_network"]
@@ -439,5 +439,16 @@ def _compact_arrays(text: str) -> str:
 
 
 def dump_network(net: Network, path: str | os.PathLike) -> None:
-    """Write ``net`` as a TOML spec to ``path``."""
-    Path(path).write_text(dumps_network(net), encoding="utf-8")
+    """Write ``net`` as a TOML spec to ``path``.
+
+    Raises
+    ------
+    OutputError
+        ``path`` cannot be written (the folder is missing or read-only ...).
+    """
+    text = dumps_network(net)
+    try:
+        Path(path).write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise OutputError(f"{os.fspath(path)!s}: cannot write the spec "
+                          f"({exc.strerror or exc})") from None

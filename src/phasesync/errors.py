@@ -20,6 +20,7 @@ __all__ = [
     "ControllerError",
     "SolverError",
     "DesignError",
+    "OutputError",
 ]
 
 
@@ -69,3 +70,7 @@ class SolverError(PhaseSyncError):
 
 class DesignError(PhaseSyncError):
     """A requested synthesis is impossible; the message says which condition fails."""
+
+
+class OutputError(PhaseSyncError):
+    """An output file or folder cannot be written (the message names it and says why)."""
