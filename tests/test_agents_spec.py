@@ -334,3 +334,21 @@ def test_a_network_derived_with_a_new_laplacian_is_written_with_it():
         back = loads_network(dumps_network(derived))
         np.testing.assert_array_equal(back.laplacian(), L)
         assert back == derived
+
+
+@pytest.mark.parametrize("stem, name", [(" lead space", "lead space"),
+                                        ("tab\tname", "tab name"),
+                                        ("zero\u200bwidth", "zerowidth"),
+                                        ("\u200b", "network")])
+def test_a_file_name_makes_a_valid_network_name(tmp_path, stem, name):
+    """Without network.name, the file name is the network's: files named " lead
+    space.toml", with a tab or a zero-width space were refused with an error about a
+    network.name the spec never had."""
+    import re
+
+    body = re.sub(r'(\[network\]\n)name = "[^"]*"\n', r"\1", dumps_network(paper_network()),
+                  count=1)
+    assert body.startswith("[network]\n") and "paper-section-vi" not in body
+    f = tmp_path / f"{stem}.toml"
+    f.write_text(body)
+    assert load_network(f).name == name

@@ -210,3 +210,26 @@ def test_networkx_parallel_edges_and_bad_weights_are_refused_by_their_labels():
     G.add_edge("z", "z")
     with pytest.raises(ps.errors.GraphError, match=r"edge 'z' -> 'z': a self-loop"):
         ps.Network(agents, G)
+
+
+def test_networkx_nodes_match_agent_names_in_nfc_form():
+    """An agent 'é' (one character) and a node 'é' written as 'e' and a combining accent:
+    "node(s) 'é' are not agents, agent(s) 'é' are not nodes", while a spec compares
+    names in NFC form. Two nodes of the same NFC name are refused."""
+    import dataclasses
+
+    import networkx as nx
+
+    import phasesync as ps
+    from phasesync.errors import GraphError
+
+    base = ps.random_network(3, components=1, seed=3, nonlinear=None)
+    ag = [dataclasses.replace(a, name=n) for a, n in zip(base.agents, ["\u00e9", "b", "c"],
+                                                         strict=True)]
+    G = nx.DiGraph([("e\u0301", "b"), ("b", "c"), ("c", "e\u0301")])
+    net = ps.Network(ag, G)
+    L = net.laplacian()
+    assert L[0, 2] == -1 and L[1, 0] == -1 and L[2, 1] == -1  # c -> é, é -> b, b -> c
+    G.add_edge("\u00e9", "b")
+    with pytest.raises(GraphError, match="same name"):
+        ps.Network(ag, G)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as sla
 
+from ._schema import name_key
 from ._tolerances import SPARSE_ABOVE
 from .errors import GraphError, PhaseSyncError
 
@@ -143,15 +144,23 @@ def laplacian_from_networkx(G, weight: str = "weight", names=None):
     if not isinstance(G, nx.Graph):
         raise PhaseSyncError(f"expected a networkx graph; got {type(G).__name__}")
     listed = list(G.nodes)
-    agent_names = set(names) if names is not None else set()
-    named = [v for v in listed if isinstance(v, str) and v in agent_names]
-    if names is not None and len(names) == len(listed) and set(names) == set(listed):
-        nodes = list(names)
+    # names compare in their NFC form, as in a spec ("é" as one character or two)
+    by_key: dict = {}
+    for v in listed:
+        if isinstance(v, str):
+            if name_key(v) in by_key:
+                raise GraphError(f"nodes {by_key[name_key(v)]!r} and {v!r} are the same name "
+                                 "(in Unicode NFC form): rename one")
+            by_key[name_key(v)] = v
+    agent_keys = {name_key(a) for a in names} if names is not None else set()
+    named = [v for v in listed if isinstance(v, str) and name_key(v) in agent_keys]
+    if names is not None and len(names) == len(listed) == len(named) and \
+            len(agent_keys) == len(names):
+        nodes = [by_key[name_key(a)] for a in names]
     elif named:
         # some nodes are agents' names, not all: sorting would put agents on other
         # nodes (a typo 'w' for agent 'z' moved every agent by one)
-        nodes_set = set(listed)
-        missing = [a for a in names if a not in nodes_set]
+        missing = [a for a in names if name_key(a) not in by_key]
         extra = [v for v in listed if v not in named]
         parts = ([f"node(s) {_few(extra)} are not agents"] if extra else []) + \
             ([f"agent(s) {_few(missing)} are not nodes"] if missing else [])

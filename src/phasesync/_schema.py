@@ -170,6 +170,18 @@ def name_key(name: str) -> str:
     return unicodedata.normalize("NFC", name)
 
 
+def derived_name(text: str, fallback: str = "network") -> str:
+    """A valid name made from ``text`` that the user did not give as a name (a spec's
+    file name, when it has no ``network.name``): whitespace runs as one space, invisible
+    characters dropped, cut to :data:`MAX_NAME`; ``fallback`` when nothing is left (a
+    file named " lead space.toml" or with a tab was refused for a ``network.name`` the
+    spec did not have)."""
+    s = " ".join(str(text).split())
+    s = "".join(c for c in s if unicodedata.category(c) not in INVISIBLE)
+    s = " ".join(s[:MAX_NAME].split())
+    return s or fallback
+
+
 def check_name(x, path: str) -> None:
     """The spec's rules for a name (:class:`String`: a string of at most
     :data:`MAX_NAME` characters, not blank, nothing invisible), for names given from

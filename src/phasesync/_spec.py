@@ -47,7 +47,7 @@ from ._graph import (
 )
 from ._network import Network
 from ._nonlinear import make_nonlinearity
-from ._schema import MAX_NAME, SPEC, check, name_key, quote
+from ._schema import SPEC, check, derived_name, name_key, quote
 from ._tolerances import SPARSE_ABOVE
 from .errors import GraphError, OutputError, PhaseSyncError, SpecError
 
@@ -278,7 +278,7 @@ def _build(doc: dict, src: str) -> Network:
     if clusters is not None and len(clusters) != len(agents):
         raise SpecError(f"network.clusters: {len(clusters)} labels for {len(agents)} agents")
     try:
-        return Network(agents, L, clusters, name=net.get("name", Path(src).stem[:MAX_NAME]),
+        return Network(agents, L, clusters, name=net.get("name", derived_name(Path(src).stem)),
                        meta={"graph": graph_src, "source": src},
                        dt=float(net["dt"]) if "dt" in net else None)
     except PhaseSyncError as exc:
