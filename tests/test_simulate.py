@@ -185,3 +185,20 @@ def test_non_finite_or_misshapen_simulation_inputs_are_refused_by_name():
             simulate(net, [[[0.05]]], 20, **kw)
     ok = simulate(net, [[[0.05]]], 20, x0_scale=0.0, bias=np.zeros((20, n, 1)))
     assert ok.overflow is None and np.isfinite(ok.disagreement).all()
+
+
+def test_a_list_of_group_controllers_is_told_to_be_a_dict():
+    """A list of two per-group controllers with ``groups=`` failed with "FIR taps must
+    have shape (K+1, m, m); got (2, 2, 2, 2)": a list is one controller per agent, a dict
+    one per group label."""
+    from phasesync.errors import ControllerError
+
+    net = paper_network()
+    taps = np.zeros((2, net.m, net.m))
+    with pytest.raises(ControllerError, match=r"one controller per agent \(5\); got 2; with "
+                                              r"`groups`, give a dict"):
+        simulate(net, [taps, taps], 5, groups=[0, 0, 0, 1, 1])
+    with pytest.raises(ControllerError, match="`groups` is for a dict"):
+        simulate(net, taps, 5, groups=[0, 0, 0, 1, 1])
+    r = simulate(net, {0: taps, 1: taps}, 5, groups=[0, 0, 0, 1, 1])
+    assert r.y.shape[0] == 5

@@ -155,6 +155,17 @@ def _controller_groups(network: Network, controllers, groups):
                  enumerate(controllers)]
         index = np.arange(n)
     else:
+        if isinstance(controllers, (list, tuple)) and controllers and all(
+                _is_one_controller(c) for c in controllers):
+            # a list of per-group controllers read as one stacked array: the taps' shape
+            # error said nothing of lists and dicts
+            per = ("; with `groups`, give a dict {label: controller}" if groups is not None
+                   else "")
+            raise ControllerError(f"controllers: a list gives one controller per agent ({n}); "
+                                  f"got {len(controllers)}{per}")
+        if groups is not None:
+            raise ControllerError("`groups` is for a dict of controllers {label: controller}; "
+                                  "one controller (or one per agent) needs none")
         ctrls = [as_controller(controllers, m, "controller")]
         index = np.zeros(n, dtype=int)
     return ctrls, index
