@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from ._agents import MODE_TOL, Agent, mode_label
 from ._graph import is_networkx, validate_laplacian
 from ._schema import check_name, name_key, quote
+from ._tolerances import MODE_MATCH
 from ._validate import as_labels
 from .errors import AgentError, GraphError, ModeError, PhaseSyncError, SpecError
 
@@ -107,6 +108,13 @@ class Network:
                 if not np.any(np.abs(ref - w) <= MODE_TOL):
                     raise ModeError(f"agent {a.name!r} has the mode {mode_label(w)} that agent "
                                     f"{agents[0].name!r} lacks: the agents must share modes")
+                gap = float(np.abs(ref - w).min())
+                if gap > MODE_MATCH:
+                    w0 = float(ref[int(np.argmin(np.abs(ref - w)))])
+                    raise ModeError(f"agent {a.name!r}: its mode at omega = {w:.12g} differs "
+                                    f"from agent {agents[0].name!r}'s omega = {w0:.12g} by "
+                                    f"{gap:.1e} rad; the agents share their modes (to "
+                                    f"{MODE_MATCH:g} rad): give the same value")
         if self.clusters is not None:
             cl = tuple(int(c) for c in as_labels(self.clusters, "clusters", len(agents)))
             object.__setattr__(self, "clusters", cl)

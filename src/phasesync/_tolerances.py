@@ -9,13 +9,18 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["UNIT_TOL", "MODE_TOL", "RANK_TOL", "SPARSE_ABOVE", "REAL_MODE_EXACT",
+__all__ = ["UNIT_TOL", "MODE_TOL", "MODE_MATCH", "RANK_TOL", "SPARSE_ABOVE", "REAL_MODE_EXACT",
            "is_real_mode", "snap_mode", "unresolved_real_mode", "numerical_rank"]
 
 #: An eigenvalue is on the unit circle when ``| |lambda| - 1 | <= UNIT_TOL``.
 UNIT_TOL = 1e-8
 #: Two mode angles are the same mode when they differ by at most ``MODE_TOL`` rad.
 MODE_TOL = 1e-6
+#: Two agents' angles of one mode may differ by at most this (the rounding of poles
+#: computed from a transfer function or a state space); farther, but within ``MODE_TOL``,
+#: they are refused: the design takes the first agent's, and an agent at pi/2 + 5e-7
+#: beside pi/2 had a closed-loop eigenvalue of modulus 1 + 5.4e-8 in a certified design.
+MODE_MATCH = 1e-9
 #: A mode angle within this of 0 or pi is that real mode (the rounding of a written pi);
 #: one farther but within ``MODE_TOL`` is refused (:func:`unresolved_real_mode`).
 REAL_MODE_EXACT = 1e-12
