@@ -86,3 +86,47 @@ def test_an_exempt_root_is_not_shown_as_a_violation():
     fig = _plots.plot_aligned_ranges([{**shown[0], "exempt": True}])
     texts = [t.get_text() for ax in fig.axes for t in ax.texts]
     assert any("exempt" in t for t in texts) and not any(">=" in t for t in texts)
+
+
+def test_a_design_without_controllers_still_draws_its_graph(tmp_path):
+    """A design whose conditions fail wrote no figure at all, not even graph.png."""
+    import phasesync as ps
+    import phasesync._report as R
+
+    net = ps.loads_network('''
+[network]
+name = "opposed"
+[graph]
+edges = [[0, 1, 1.0], [1, 0, 1.0]]
+[[agents]]
+name = "a"
+[agents.persistent]
+form = "residues"
+modes = [{ omega = 1.0, residue = [[1.0]] }]
+[[agents]]
+name = "b"
+[agents.persistent]
+form = "residues"
+modes = [{ omega = 1.0, residue = [[-1.0]] }]
+''')
+    bad = ps.design(net, architecture="uniform", search=False, throw=False)
+    assert bad.gain is None
+    paths = R.write_outputs(bad, tmp_path / "out")
+    assert (tmp_path / "out" / "graph.png").is_file() and "graph" in paths
+    assert "graph.png" in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_the_disagreement_figure_has_no_empty_legend():
+    """plot_disagreement(result) without labels, radius or level drew an empty legend
+    box, with matplotlib's "No artists with labels found" warning."""
+    import warnings
+
+    import matplotlib.pyplot as plt
+
+    r = SimulationResult(np.arange(5), np.zeros((5, 2, 1)),
+                         np.array([1.0, 0.5, 0.2, 0.1, 0.05]), np.zeros((5, 1)), False, None)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fig = _plots.plot_disagreement(r)
+    assert fig.axes[0].get_legend() is None
+    plt.close(fig)

@@ -197,7 +197,9 @@ def plot_disagreement(results, labels=None, path=None, title="Disagreement",
     ax.set_title(title + ": d(t) = ||y(t) - 1 ybar(t)||, relative to its peak", fontsize=10)
     d_first = first.disagreement
     decays = d_first.size > 1 and d_first[-1] < 1e-2 * float(np.max(d_first))
-    ax.legend(fontsize=8, loc="lower left" if decays else "best")  # a decay leaves it free
+    if ax.get_legend_handles_labels()[1]:  # none without labels or a level: no empty box
+        ax.legend(fontsize=8, loc="lower left" if decays else "best")  # a decay leaves it
+        # free
     ax.grid(alpha=0.3, which="both")
     _ticks(ax)
     return _save(fig, path)

@@ -16,7 +16,7 @@ from ._agents import mode_label
 from ._arcs import ARC_METHOD
 from ._design import Design
 from ._outputs import output_folder
-from .errors import PhaseSyncError
+from .errors import DesignError, PhaseSyncError
 
 __all__ = ["design_json", "write_outputs", "report_markdown"]
 
@@ -264,6 +264,7 @@ def report_markdown(d: Design, figures: dict) -> str:
     if d.gain is None:
         L.append("## No design\n")
         L.append("\n".join(f"    {line}" for line in d.message.splitlines()))
+        L += _figure_list(figures)
         return "\n".join(L) + "\n"
     al, gain, cert, sim, _ = d.records()
     L.append(f"## Design: {d.architecture} architecture ({len(d.groups)} controller(s))\n")
@@ -357,11 +358,15 @@ def report_markdown(d: Design, figures: dict) -> str:
         L.append(f"- designed controller: settling {d.settling:.1f} steps: **"
                  f"{ref['settling_ratio_printed_over_designed']:.2f}x faster** (same radius "
                  "code, same gain search)")
-    if figures:
-        L.append("\n## Figures\n")
-        for k, v in figures.items():
-            L.append(f"- {k}: `{Path(v).name}`")
+    L += _figure_list(figures)
     return "\n".join(L) + "\n"
+
+
+def _figure_list(figures: dict) -> list[str]:
+    """The report's lines naming the figures (none without figures)."""
+    if not figures:
+        return []
+    return ["\n## Figures\n", *(f"- {k}: `{Path(v).name}`" for k, v in figures.items())]
 
 
 #: Panels of ``aligned_ranges.png`` at most (one per mode and controller: a 4C design of
@@ -401,10 +406,13 @@ def _figure_jobs(d: Design, out: Path) -> list[FigureJob]:
     trajectories of the first agents, the panels closest to the sector)."""
     from . import _plots as plots
 
-    al, _, _, sim, sim_lin = d.records()
     names = [a.name for a in d.network.agents]
     jobs = [FigureJob("graph", out / "graph.png", plots.plot_graph,
                       (d.network.L, d.analysis.components), {"names": names})]
+    try:
+        al, _, _, sim, sim_lin = d.records()
+    except DesignError:  # no controllers (the conditions failed): the graph alone
+        return jobs
     panels = []
     for g, grp in enumerate(d.groups):
         for w in d.network.omegas:
@@ -442,7 +450,7 @@ def _figure_jobs(d: Design, out: Path) -> list[FigureJob]:
 
 
 def _write_all(d: Design, out: Path, figures: bool) -> dict:
-    jobs = _figure_jobs(d, out) if figures and d.gain is not None else []
+    jobs = _figure_jobs(d, out) if figures else []
     figs = {job.key: job.path for job in jobs}
     data = design_json(d)
     (out / "design.json").write_text(json.dumps(data, indent=2, default=float) + "\n")
