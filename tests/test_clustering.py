@@ -350,3 +350,29 @@ def test_planted_family_network_takes_mixed_nonlinear_parts_as_random_network_do
     kinds = [type(a.nonlinear).__name__ for a in net.agents]
     assert kinds == [type(a.nonlinear).__name__ for a in ref.agents]
     assert len(set(kinds)) == 5
+
+
+def test_a_4c_design_does_not_depend_on_cluster_labels_or_agent_order():
+    """An independent tester's 14-agent network with given clusters: renumbering the
+    clusters (0, 1, 2, 3 -> 17, 3, 10, 24) gave r = 0.989571 against 0.988974, because
+    the groups of a component were ordered by label and the polish's path followed the
+    order. They are ordered by their agents' names now: labels, and the agents' order in
+    the spec, change nothing."""
+    import dataclasses
+    import os
+
+    import numpy as np
+
+    import phasesync as ps
+
+    path = os.path.join(os.path.dirname(__file__), "data", "clusters_4c_n14.toml")
+    net = ps.load_network(path)
+    rename = {0: 17, 1: 3, 2: 10, 3: 24}
+    renamed = dataclasses.replace(net, clusters=tuple(rename[c] for c in net.clusters))
+    perm = np.random.default_rng(5).permutation(net.n)
+    L = net.laplacian()[np.ix_(perm, perm)]
+    permuted = ps.Network([net.agents[i] for i in perm], L,
+                          [net.clusters[i] for i in perm], name=net.name)
+    radii = [ps.design(x, architecture="4c", throw=False).radius
+             for x in (net, renamed, permuted)]
+    assert abs(radii[1] - radii[0]) < 1e-12 and abs(radii[2] - radii[0]) < 1e-12, radii

@@ -24,6 +24,7 @@ from ._agents import mode_label
 from ._alignment import AlignmentProblem, Diversity
 from ._analysis import GraphAnalysis
 from ._network import Network
+from ._schema import name_key
 from ._validate import as_labels
 from .errors import DesignError
 
@@ -130,7 +131,15 @@ def controller_groups(network: Network, analysis: GraphAnalysis, architecture: s
         cl = [int(v) for v in as_labels(cl, "clusters", network.n, error=DesignError)]
         out = []
         for j, c in enumerate(comps):
-            for k in sorted({cl[i] for i in c}):
+            # the clusters of a component in the order of their agents' names: not of the
+            # labels' values or the agents' indices, on which the search's path (and a 4C
+            # radius, 0.989571 against 0.988974) depended when clusters were renumbered
+            first = {}
+            for i in c:
+                key = name_key(network.agents[i].name)
+                if cl[i] not in first or key < first[cl[i]]:
+                    first[cl[i]] = key
+            for k in sorted(first, key=first.__getitem__):
                 members = tuple(i for i in c if cl[i] == k)
                 out.append(ControllerGroup(members, j, int(k), float(phis[j]),
                                            exempt=leader and j == 0))
