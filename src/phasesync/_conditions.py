@@ -134,7 +134,7 @@ def controller_groups(network: Network, analysis: GraphAnalysis, architecture: s
             # the clusters of a component in the order of their agents' names: not of the
             # labels' values or the agents' indices, on which the search's path (and a 4C
             # radius, 0.989571 against 0.988974) depended when clusters were renumbered
-            first = {}
+            first: dict[int, str] = {}
             for i in c:
                 key = name_key(network.agents[i].name)
                 if cl[i] not in first or key < first[cl[i]]:
