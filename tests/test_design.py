@@ -1222,3 +1222,37 @@ def test_unit_weight_path_of_210_agents_designs():
     agents = [Agent(f"a{i}", PersistentPart.from_residues({0.0: N[i]})) for i in range(n)]
     d = design(Network(agents, L), search=False, simulate_steps=50, throw=False)
     assert d.verified_linear and d.radius < 1
+
+
+def test_a_slow_design_names_an_agent_whose_outputs_dwarf_its_groups():
+    """An agent whose residues were 1e12 times its neighbours' left one gain for all and
+    r = 1 - 4e-14, warned about but with no hint; a cluster of its own gave r = 0.968."""
+    net = ps.loads_network('''
+[network]
+name = "dwarfed"
+[graph]
+edges = [[0, 1, 1.0], [1, 2, 1.0], [2, 0, 1.0]]
+[[agents]]
+name = "a"
+[agents.persistent]
+form = "residues"
+modes = [{ omega = 0.0, residue = [[1.0]] }, { omega = 1.0, residue = [[1.0]] }]
+[[agents]]
+name = "b"
+[agents.persistent]
+form = "residues"
+modes = [{ omega = 0.0, residue = [[2.0]] }, { omega = 1.0, residue = [[1.5]] }]
+[[agents]]
+name = "huge"
+[agents.persistent]
+form = "residues"
+modes = [{ omega = 0.0, residue = [[1e12]] }, { omega = 1.0, residue = [[1e12]] }]
+''')
+    d = ps.design(net, architecture="uniform", search=False, throw=False)
+    assert d.warning is not None and "'huge'" in d.warning and "cluster" in d.warning, \
+        d.warning
+    import dataclasses
+
+    split = dataclasses.replace(net, clusters=(0, 0, 1))
+    d2 = ps.design(split, architecture="4c", search=False, throw=False)
+    assert d2.radius < d.radius and (d2.warning is None or "'huge'" not in d2.warning)

@@ -1662,7 +1662,37 @@ def usefulness_warning(d: Design) -> str | None:
     hint = (" The design ran without the aligner search (search=False, --no-search in the "
             "CLI), which can cost orders of magnitude in convergence speed: run it with the "
             "search." if not d.search else "")
+    if not unstable and (d.radius > 0.9999 or d.settling > 1e5):
+        hint += _size_hint(d)
     return "; ".join(why).capitalize() + "." + hint
+
+
+#: Residue sizes spreading by more than this within one controller group are named when
+#: a design converges very slowly: one gain serves the group, and an agent whose outputs
+#: were 1e12 times its neighbours' left r = 1 - 4e-14, where a cluster of its own gave
+#: r = 0.968 (an independent user's network).
+SIZE_SPREAD_HINT = 1e3
+
+
+def _size_hint(d: Design) -> str:
+    """A sentence naming the agents whose residues are :data:`SIZE_SPREAD_HINT` times
+    the smallest of their controller group or more (``""`` when none)."""
+    net = d.network
+    size = np.array([max(float(np.abs(N).max()) for N in a.persistent.residues)
+                     for a in net.agents])
+    for grp in d.groups:
+        idx = np.asarray(grp.agents)
+        s = size[idx]
+        if idx.size < 2 or not s.min() > 0 or s.max() < SIZE_SPREAD_HINT * s.min():
+            continue
+        big = idx[s >= SIZE_SPREAD_HINT * s.min()]
+        names = ", ".join(repr(net.agents[i].name) for i in big[:3]) + (
+            f" and {big.size - 3} more" if big.size > 3 else "")
+        where = "Among all agents" if grp.component is None else f"In {grp.label}"
+        return (f" {where}, the residues of {names} are {s.max() / s.min():.2g} times "
+                "the smallest: a controller of their own (their own cluster in the spec's "
+                "network.clusters, architecture 4c) may converge much faster.")
+    return ""
 
 
 def radius_text(r: float) -> str:
