@@ -130,3 +130,18 @@ def test_the_disagreement_figure_has_no_empty_legend():
         fig = _plots.plot_disagreement(r)
     assert fig.axes[0].get_legend() is None
     plt.close(fig)
+
+
+def test_a_one_panel_range_figure_keeps_its_title_inside():
+    """One panel (a one-agent design) clipped the figure's title on both sides: it is
+    wrapped to the figure's width."""
+    M = np.array([[1.0, 0.2], [0.0, 1.0]])
+    fig = _plots.plot_aligned_ranges([{"title": "mode 1, all agents", "matrices": [("a", M)],
+                                       "beta": 1.2, "max_phase": 0.3}])
+    fig.canvas.draw()
+    box = fig._suptitle.get_window_extent()
+    width = fig.get_window_extent().width
+    assert box.x0 >= 0 and box.x1 <= width, (box, width)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)

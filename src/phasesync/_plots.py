@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import os
+import textwrap
 import warnings
 
 import numpy as np
@@ -325,8 +326,12 @@ def plot_graph(L, components, path=None, names=None, max_labels: int = 30):
     nx.draw_networkx_nodes(G, pos, node_color=[cmap(c % 10) for c in comp_of], ax=ax,
                            node_size=300 if n <= 50 else 60)
     if n <= 60:
+        # on a light box: a coloured marker hid the middle of short labels ("α-agent"
+        # read "agent")
         nx.draw_networkx_labels(G, pos, labels={i: literal(names[i]) if names else str(i)
-                                                for i in G}, ax=ax, font_size=8)
+                                                for i in G}, ax=ax, font_size=8,
+                                bbox={"facecolor": "white", "alpha": 0.75, "lw": 0,
+                                      "pad": 0.4})
     style = "arc3,rad=0.15"
     nx.draw_networkx_edges(G, pos, ax=ax, arrows=True, connectionstyle=style,
                            node_size=300 if n <= 50 else 60)
@@ -475,6 +480,9 @@ def plot_aligned_ranges(panels, path=None, of: int | None = None):
              "largest phase, dots: eigenvalues")
     if of is not None and of > k:
         title += f"\n{k} of {of} (mode, controller) panels: those of least margin"
+    # wrapped to the figure's width (about 60 characters per column at this size: one
+    # panel clipped the title on both sides)
+    title = "\n".join(textwrap.fill(line, 60 * cols) for line in title.split("\n"))
     fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 4.0 * rows), squeeze=False)
     # the panel titles below the figure's (one or two lines)
     fig.subplots_adjust(**_margins(fig, left=0.6, top=0.75 + 0.15 * title.count("\n"),
