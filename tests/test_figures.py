@@ -145,3 +145,16 @@ def test_a_one_panel_range_figure_keeps_its_title_inside():
     import matplotlib.pyplot as plt
 
     plt.close(fig)
+
+
+def test_a_disagreement_that_is_zero_throughout_says_so():
+    """A one-agent design drew empty log axes, with legend entries for curves that
+    cannot be drawn."""
+    import matplotlib.pyplot as plt
+
+    r = SimulationResult(np.arange(4), np.zeros((4, 1, 1)), np.zeros(4), np.zeros((4, 1)),
+                         True, 0)
+    fig = _plots.plot_disagreement([r, r], ["nonlinear", "linear"], radius=0.5, level=1e-3)
+    texts = [t.get_text() for t in fig.axes[0].texts]
+    assert any("no disagreement" in t for t in texts) and fig.axes[0].get_legend() is None
+    plt.close(fig)

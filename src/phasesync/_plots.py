@@ -175,6 +175,12 @@ def plot_disagreement(results, labels=None, path=None, title="Disagreement",
         results = [results]
     fig, ax = plt.subplots(figsize=(7.5, 3.8))
     fig.subplots_adjust(**_margins(fig))
+    if all(not np.any(r.disagreement > 0) for r in results):  # one agent: nothing to draw
+        ax.text(0.5, 0.5, "no disagreement to draw (a single agent, or outputs equal "
+                "throughout)", ha="center", va="center", transform=ax.transAxes)
+        ax.set_title(title, fontsize=10)
+        ax.axis("off")
+        return _save(fig, path)
     for k, r in enumerate(results):
         d = np.maximum(r.disagreement / max(float(np.max(r.disagreement)), 1e-300), 1e-300)
         ax.semilogy(r.steps, d, ["-", "--", ":", "-."][k % 4], lw=1.2 if k == 0 else 1.0,
