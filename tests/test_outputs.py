@@ -232,3 +232,46 @@ modes = [{ omega = 1.0, residue = [[-1.0]] }]
     assert d.controllers == () and d.outcome.label == "infeasible"
     with pytest.raises(DesignError, match="has no controllers"):
         d.taps_as_applied(0)
+
+
+def test_a_path_through_the_folder_itself_keeps_the_previous_output(tmp_path,
+                                                                     quick_paper_design):
+    """``--out r/../r`` passed the checks, then the run moved ``r`` aside, found no
+    ``r/..`` any more, and failed: the previous output sat in a hidden folder."""
+    d = quick_paper_design
+    out = tmp_path / "r"
+    _report.write_outputs(d, out, figures=False)
+    paths = _report.write_outputs(d, str(out) + "/../r", figures=False)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]  # nothing hidden left
+    assert all(p.exists() and p.parent == out for p in paths.values())
+
+
+@pytest.mark.parametrize("case", ["empty marker", "old marker", "binary marker",
+                                  "folder of a listed name", "marker is a folder"])
+def test_a_rerun_refuses_what_a_marker_does_not_vouch_for(tmp_path, quick_paper_design,
+                                                          case):
+    """A tester's user files deleted by a rerun: a user's .png beside an empty, old or
+    unreadable marker (any .png counted as phasesync's), a folder named report.md, and a
+    marker that was a folder."""
+    d = quick_paper_design
+    out = tmp_path / "m"
+    _report.write_outputs(d, out, figures=False)
+    mine = out / "my_plot.png"
+    if case == "empty marker":
+        (out / MARKER).write_text("")
+    elif case == "old marker":
+        (out / MARKER).write_text("written by phasesync; a later run replaces this folder\n")
+    elif case == "binary marker":
+        (out / MARKER).write_bytes(b"\xff\xfe")
+    elif case == "folder of a listed name":
+        (out / "report.md").unlink()
+        (out / "report.md").mkdir()
+        mine = out / "report.md" / "mine.txt"
+    else:
+        (out / MARKER).unlink()
+        (out / MARKER).mkdir()
+        mine = out / MARKER / "x"
+    mine.write_text("mine")
+    with pytest.raises(OutputError):
+        _report.write_outputs(d, out, figures=False)
+    assert mine.read_text() == "mine"

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Iterator
@@ -55,10 +56,13 @@ def check_out_dir(out, inputs=()) -> Path:
         if SWEEP_MARKER in entries or _sweep_folder(p, entries):
             raise OutputError(f"--out {str(p)!r} holds a sweep's store, which a design would "
                               "replace: choose another folder")
-        if entries and MARKER not in entries:
+        marked = (p / MARKER).is_file() and not (p / MARKER).is_symlink()
+        if entries and not marked:
             raise OutputError(f"--out {str(p)!r} already holds files that phasesync did not "
                               f"write ({_holds(entries)}): choose an empty or new folder")
-        added = sorted(set(entries) - _written(p) - {MARKER})
+        written = _written(p)
+        added = sorted(e for e in set(entries) - {MARKER}
+                       if e not in written or (p / e).is_dir() and not (p / e).is_symlink())
         if added:
             raise OutputError(f"--out {str(p)!r} holds {_holds(added)}, which phasesync did "
                               "not write, and a run replaces the folder as a whole: move "
@@ -70,19 +74,24 @@ def check_out_dir(out, inputs=()) -> Path:
 WROTE = "files:"
 
 
+#: The files a design writes, by name: what a marker without its list (an earlier
+#: version's, or an edited one) lets a later run replace.
+DESIGN_FILES = re.compile(r"design\.json|report\.md|graph\.png|aligned_ranges\.png|"
+                          r"disagreement\.png|clusters\.png|trajectories_output[0-9]+\.png")
+
+
 def _written(p: Path) -> set[str]:
-    """The names the marker of ``p`` lists as written by phasesync; for a marker without
-    the list (an earlier version's), the names a design writes: ``design.json``,
-    ``report.md`` and ``.png`` figures."""
+    """The names the marker of ``p`` lists as written by phasesync (files only: a folder
+    of a listed name is the user's); for a marker without the list, the names a design
+    writes (:data:`DESIGN_FILES`)."""
     try:
         text = (p / MARKER).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError):
         text = ""
     lines = text.splitlines()
     if WROTE in lines:
-        return {n for n in lines[lines.index(WROTE) + 1:] if n}
-    return {e.name for e in p.iterdir() if e.is_file() and not e.is_symlink() and (
-        e.name in ("design.json", "report.md") or e.name.endswith(".png"))}
+        return {n for n in lines[lines.index(WROTE) + 1:] if DESIGN_FILES.fullmatch(n)}
+    return {e.name for e in p.iterdir() if DESIGN_FILES.fullmatch(e.name)}
 
 
 def check_sweep_dir(out, inputs=(), name: str | None = None) -> Path:
@@ -148,7 +157,9 @@ def _folder(out, inputs, why: str) -> Path:
     try:  # a name too long, a component that is a file: the OS says why, named here
         if p.is_symlink():
             raise OutputError(f"--out {str(p)!r} is a symlink; give a real folder")
-        p = p.absolute()
+        # the real path, '..' resolved: 'r/../r' went through 'r' itself, which the run
+        # moves aside, and the previous output was lost in a hidden folder
+        p = p.resolve()
         if p.exists() and not p.is_dir():
             raise OutputError(f"--out {str(p)!r} is an existing file, not a folder")
         for up in p.parents:

@@ -386,7 +386,7 @@ def write_outputs(d: Design, out_dir, figures: bool = True, inputs=()) -> dict:
                              f"got {type(d).__name__}")
     with output_folder(out_dir, inputs) as tmp:
         paths = _write_all(d, tmp, figures)
-    final = Path(out_dir).absolute()
+    final = Path(out_dir).resolve()  # as the folder was checked and written (r/../r: r)
     return {k: final / Path(v).name for k, v in paths.items()}
 
 
