@@ -382,3 +382,24 @@ modes = [{{ omega = {float(np.pi / 2 + off)!r}, residue = [[1.0]] }}]
     else:
         with pytest.raises(PhaseSyncError, match="share their modes"):
             loads_network(text)
+
+
+@pytest.mark.parametrize("offsets", [(0.0, 9e-10, 1.8e-9), (9e-10, 0.0, 1.8e-9),
+                                     (0.0, 1e-9, -1e-9)])
+def test_the_mode_rule_holds_for_every_pair_in_any_order(offsets):
+    """Each agent was compared with the first only: (0, 9e-10, 1.8e-9) failed and the
+    same agents as (9e-10, 0, 1.8e-9) passed; (0, 1e-9, -1e-9) passed at 2e-9 apart."""
+    import dataclasses
+
+    import phasesync as ps
+    from phasesync._agents import PersistentPart
+    from phasesync.errors import PhaseSyncError
+
+    agents = [ps.Agent(f"a{k}", PersistentPart.from_residues(
+        [(np.pi / 4 + o, np.array([[1.0 + k]]))])) for k, o in enumerate(offsets)]
+    L = np.array([[1.0, -1.0, 0.0], [0.0, 1.0, -1.0], [-1.0, 0.0, 1.0]])
+    with pytest.raises(PhaseSyncError, match="share their modes"):
+        ps.Network(agents, L)
+    ps.Network([dataclasses.replace(a, persistent=PersistentPart.from_residues(
+        [(np.pi / 4 + o / 10, np.array([[1.0 + k]]))])) for k, (a, o) in
+        enumerate(zip(agents, offsets, strict=True))], L)

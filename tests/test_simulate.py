@@ -202,3 +202,13 @@ def test_a_list_of_group_controllers_is_told_to_be_a_dict():
         simulate(net, taps, 5, groups=[0, 0, 0, 1, 1])
     r = simulate(net, {0: taps, 1: taps}, 5, groups=[0, 0, 0, 1, 1])
     assert r.y.shape[0] == 5
+
+
+def test_groups_beside_a_list_of_one_controller_per_agent_is_refused():
+    """``simulate(net, [c0, ..., c4], groups=[...])`` ignored ``groups`` without a word."""
+    from phasesync.errors import ControllerError
+
+    net = paper_network()
+    taps = np.zeros((2, net.m, net.m))
+    with pytest.raises(ControllerError, match="`groups` is for a dict"):
+        simulate(net, [taps] * net.n, 5, groups=[1, 0, 0, 0, 0])

@@ -24,6 +24,21 @@ from .errors import AgentError, GraphError, ModeError, PhaseSyncError, SpecError
 __all__ = ["Network"]
 
 
+def _check_mode_spread(agents) -> None:
+    """Every mode's angles over all agents within :data:`MODE_MATCH` of each other (not
+    of the first agent's only: 0, 9e-10 and 1.8e-9 passed in one order and failed in
+    another). ``ModeError`` names the two agents farthest apart."""
+    for w in agents[0].persistent.omegas:
+        near = [(float(om[int(np.argmin(np.abs(om - w)))]), a.name) for a in agents
+                for om in [a.persistent.omegas]]
+        lo, hi = min(near), max(near)
+        if hi[0] - lo[0] > MODE_MATCH:
+            raise ModeError(f"agents {lo[1]!r} (omega = {lo[0]!r}) and {hi[1]!r} (omega = "
+                            f"{hi[0]!r}) differ by {hi[0] - lo[0]:.1e} rad in one mode; the "
+                            f"agents share their modes (to {MODE_MATCH:g} rad): give the "
+                            "same value")
+
+
 def _check_names(agents) -> None:
     """Agent names as a spec allows them (unique, visible, not blank, at most
     ``MAX_NAME`` characters), so that every network a user builds can be written as a
@@ -108,13 +123,8 @@ class Network:
                 if not np.any(np.abs(ref - w) <= MODE_TOL):
                     raise ModeError(f"agent {a.name!r} has the mode {mode_label(w)} that agent "
                                     f"{agents[0].name!r} lacks: the agents must share modes")
-                gap = float(np.abs(ref - w).min())
-                if gap > MODE_MATCH:
-                    w0 = float(ref[int(np.argmin(np.abs(ref - w)))])
-                    raise ModeError(f"agent {a.name!r}: its mode at omega = {w:.12g} differs "
-                                    f"from agent {agents[0].name!r}'s omega = {w0:.12g} by "
-                                    f"{gap:.1e} rad; the agents share their modes (to "
-                                    f"{MODE_MATCH:g} rad): give the same value")
+
+        _check_mode_spread(agents)
         if self.clusters is not None:
             cl = tuple(int(c) for c in as_labels(self.clusters, "clusters", len(agents)))
             object.__setattr__(self, "clusters", cl)

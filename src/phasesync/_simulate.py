@@ -151,6 +151,10 @@ def _controller_groups(network: Network, controllers, groups):
     elif isinstance(controllers, (list, tuple)) and len(controllers) == n and all(
         _is_one_controller(c) for c in controllers
     ):
+        if groups is not None:  # it was ignored: the list already gives each agent's
+            raise ControllerError("`groups` is for a dict of controllers {label: "
+                                  "controller}; a list of one controller per agent needs "
+                                  "none")
         ctrls = [as_controller(c, m, f"controller of agent {i}") for i, c in
                  enumerate(controllers)]
         index = np.arange(n)
