@@ -275,3 +275,34 @@ def test_a_rerun_refuses_what_a_marker_does_not_vouch_for(tmp_path, quick_paper_
     with pytest.raises(OutputError):
         _report.write_outputs(d, out, figures=False)
     assert mine.read_text() == "mine"
+
+
+def test_bad_arguments_of_the_writers_are_the_projects_errors(tmp_path, quick_paper_design):
+    """A tester's: inputs="t.toml" read as its characters ("holds the input 't'"),
+    inputs=None or [3] a TypeError, dump_network(net, None or 3 or "") a TypeError or
+    ": cannot write the spec (Is a directory)", dumps_network of a non-Network an
+    AttributeError, a figure with path=5 an AttributeError."""
+    import matplotlib.pyplot as plt
+
+    import phasesync as ps
+    from phasesync._plots import save_figure
+    from phasesync.errors import PhaseSyncError
+
+    d = quick_paper_design
+    spec = tmp_path / "t.toml"
+    spec.write_text("")
+    _report.write_outputs(d, tmp_path / "out", figures=False, inputs=str(spec))  # one path
+    for bad in (None, [3]):
+        with pytest.raises(PhaseSyncError, match="inputs must be paths"):
+            _report.write_outputs(d, tmp_path / "out2", figures=False, inputs=bad)
+    for bad in (None, 3, "", "  "):
+        with pytest.raises(OutputError, match="path must be a file name"):
+            ps.dump_network(d.network, bad)
+    with pytest.raises(PhaseSyncError, match="needs a Network"):
+        ps.dumps_network("not a network")
+    fig = plt.figure()
+    try:
+        with pytest.raises(OutputError, match="must be a file name"):
+            save_figure(fig, 5)
+    finally:
+        plt.close(fig)

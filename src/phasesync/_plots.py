@@ -65,6 +65,9 @@ def save_figure(fig, path, **kwargs) -> None:
     ------
     OutputError
     """
+    if not isinstance(path, (str, os.PathLike)) or not str(path).strip():
+        raise OutputError(f"a figure's path must be a file name (str or os.PathLike); got "
+                          f"{path!r}")
     try:
         fig.savefig(path, **kwargs)
     except (OSError, ValueError) as exc:

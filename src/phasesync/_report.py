@@ -6,6 +6,7 @@ Formatting only: every number comes from the :class:`~phasesync._design.Design` 
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -384,6 +385,11 @@ def write_outputs(d: Design, out_dir, figures: bool = True, inputs=()) -> dict:
     if not isinstance(d, Design):
         raise PhaseSyncError(f"write_outputs needs a Design (the result of phasesync.design); "
                              f"got {type(d).__name__}")
+    if isinstance(inputs, (str, os.PathLike)):  # one path, not its characters
+        inputs = (inputs,)
+    if inputs is None or not all(isinstance(i, (str, os.PathLike)) for i in inputs):
+        raise PhaseSyncError(f"write_outputs: inputs must be paths (str or os.PathLike); got "
+                             f"{inputs!r}")
     with output_folder(out_dir, inputs) as tmp:
         paths = _write_all(d, tmp, figures)
     final = Path(out_dir).resolve()  # as the folder was checked and written (r/../r: r)

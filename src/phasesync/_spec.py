@@ -404,6 +404,9 @@ def dumps_network(net: Network) -> str:
     """TOML text for ``net`` (written by ``tomli_w``); loading it gives the same network."""
     import tomli_w
 
+    if not isinstance(net, Network):
+        raise PhaseSyncError(f"dumps_network needs a Network; got {type(net).__name__}")
+
     head: dict = {"name": net.name}
     if net.dt is not None:
         head["dt"] = float(net.dt)
@@ -446,6 +449,9 @@ def dump_network(net: Network, path: str | os.PathLike) -> None:
     OutputError
         ``path`` cannot be written (the folder is missing or read-only ...).
     """
+    if not isinstance(path, (str, os.PathLike)) or not str(path).strip():
+        raise OutputError(f"dump_network: path must be a file name (str or os.PathLike); got "
+                          f"{path!r}")
     text = dumps_network(net)
     try:
         Path(path).write_text(text, encoding="utf-8")
