@@ -152,7 +152,7 @@ def _folder(out, inputs, why: str) -> Path:
         raise OutputError(f"the output folder must be a path (str or os.PathLike); got "
                           f"{type(out).__name__}")
     if str(out).strip() == "":
-        raise OutputError("--out is empty: give a folder name")
+        raise OutputError(f"--out {str(out)!r} is empty or blank: give a folder name")
     p = Path(out)
     try:  # a name too long, a component that is a file: the OS says why, named here
         if p.is_symlink():
