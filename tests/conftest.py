@@ -33,3 +33,28 @@ def quick_paper_design():
     import phasesync as ps
 
     return ps.design(ps.paper_network(), search=False, throw=False)
+
+
+@pytest.fixture(scope="session")
+def infeasible_design():
+    """Two agents with opposed residues in one component: the uniform condition fails
+    (no controllers; the Design is frozen: shared)."""
+    import phasesync as ps
+
+    net = ps.loads_network('''
+[network]
+name = "opposed"
+[graph]
+edges = [[0, 1, 1.0], [1, 0, 1.0]]
+[[agents]]
+name = "a"
+[agents.persistent]
+form = "residues"
+modes = [{ omega = 1.0, residue = [[1.0]] }]
+[[agents]]
+name = "b"
+[agents.persistent]
+form = "residues"
+modes = [{ omega = 1.0, residue = [[-1.0]] }]
+''')
+    return ps.design(net, architecture="uniform", search=False, throw=False)

@@ -88,28 +88,11 @@ def test_an_exempt_root_is_not_shown_as_a_violation():
     assert any("exempt" in t for t in texts) and not any(">=" in t for t in texts)
 
 
-def test_a_design_without_controllers_still_draws_its_graph(tmp_path):
+def test_a_design_without_controllers_still_draws_its_graph(tmp_path, infeasible_design):
     """A design whose conditions fail wrote no figure at all, not even graph.png."""
-    import phasesync as ps
     import phasesync._report as R
 
-    net = ps.loads_network('''
-[network]
-name = "opposed"
-[graph]
-edges = [[0, 1, 1.0], [1, 0, 1.0]]
-[[agents]]
-name = "a"
-[agents.persistent]
-form = "residues"
-modes = [{ omega = 1.0, residue = [[1.0]] }]
-[[agents]]
-name = "b"
-[agents.persistent]
-form = "residues"
-modes = [{ omega = 1.0, residue = [[-1.0]] }]
-''')
-    bad = ps.design(net, architecture="uniform", search=False, throw=False)
+    bad = infeasible_design
     assert bad.gain is None
     paths = R.write_outputs(bad, tmp_path / "out")
     assert (tmp_path / "out" / "graph.png").is_file() and "graph" in paths

@@ -207,28 +207,11 @@ def test_library_writers_raise_the_projects_errors(tmp_path, quick_paper_design)
     assert not (tmp_path / "a").exists()
 
 
-def test_a_failed_design_has_no_taps_to_apply():
+def test_a_failed_design_has_no_taps_to_apply(infeasible_design):
     """taps_as_applied(0) on a design whose conditions fail raised IndexError."""
-    import phasesync as ps
     from phasesync.errors import DesignError
 
-    net = ps.loads_network('''
-[network]
-name = "opposed"
-[graph]
-edges = [[0, 1, 1.0], [1, 0, 1.0]]
-[[agents]]
-name = "a"
-[agents.persistent]
-form = "residues"
-modes = [{ omega = 1.0, residue = [[1.0]] }]
-[[agents]]
-name = "b"
-[agents.persistent]
-form = "residues"
-modes = [{ omega = 1.0, residue = [[-1.0]] }]
-''')
-    d = ps.design(net, architecture="uniform", search=False, throw=False)
+    d = infeasible_design
     assert d.controllers == () and d.outcome.label == "infeasible"
     with pytest.raises(DesignError, match="has no controllers"):
         d.taps_as_applied(0)
