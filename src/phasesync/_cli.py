@@ -6,7 +6,6 @@ Thin: parses, calls public functions, prints. ``main(argv) -> int``.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from contextlib import contextmanager
 
@@ -130,29 +129,12 @@ def _about(spec):
 
 
 def _cmd_generate(args) -> int:
-    from pathlib import Path
-
     from ._generate import GRAPH_FAMILIES, default_components, diversity_values, random_network
+    from ._outputs import check_new_file, write_new_file
     from ._spec import MAX_SPEC_BYTES, dumps_network
     from ._validate import as_count
 
-    if not args.out.strip():
-        raise PhaseSyncError("--out is empty: give the name of the spec file to write")
-    out = Path(args.out)
-    try:
-        if out.exists() or out.is_symlink():
-            raise PhaseSyncError(f"--out {str(out)!r} exists; a generated spec is written to "
-                                 "a new path only (it never overwrites): choose a new name")
-        if out.parent.exists() and not out.parent.is_dir():
-            raise PhaseSyncError(f"--out {str(out)!r}: {str(out.parent)!r} is a file, not a "
-                                 "folder")
-        if not out.parent.is_dir():
-            raise PhaseSyncError(f"--out {str(out)!r}: the folder {str(out.parent)!r} does "
-                                 "not exist")
-    except OSError as exc:  # a name too long ...
-        raise PhaseSyncError(f"--out {str(out)!r}: {exc.strerror or exc}") from None
-    if not os.access(out.parent, os.W_OK):
-        raise PhaseSyncError(f"--out {str(out)!r}: cannot write in {str(out.parent)!r}")
+    out = check_new_file(args.out)
     n = as_count(args.agents, "agents", low=1, high=100_000)
     if args.family not in GRAPH_FAMILIES:
         raise PhaseSyncError(f"--family {args.family!r}: use one of {', '.join(GRAPH_FAMILIES)}")
@@ -201,18 +183,7 @@ def _cmd_generate(args) -> int:
     if len(data) > MAX_SPEC_BYTES:
         raise PhaseSyncError(f"the spec would take {len(data)} bytes, beyond the "
                              f"{MAX_SPEC_BYTES} a spec may hold: fewer agents or a smaller --m")
-    try:
-        f = open(out, "xb")  # never overwrites, even a file made meanwhile
-    except OSError as exc:
-        raise PhaseSyncError(f"--out {str(out)!r}: cannot write the spec "
-                             f"({exc.strerror or exc})") from None
-    try:
-        with f:
-            f.write(data)
-    except OSError as exc:  # a full disk: no half spec left behind
-        out.unlink(missing_ok=True)
-        raise PhaseSyncError(f"--out {str(out)!r}: cannot write the spec "
-                             f"({exc.strerror or exc})") from None
+    write_new_file(out, data)
     print(f"wrote {out}: {net.name!r}, {net.n} agents, {comps} component(s), m = {net.m}, "
           f"modes 1 and e^{{j pi/4}}, graph {args.family}, seed {seed}")
     return EXIT_OK

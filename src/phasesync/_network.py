@@ -29,8 +29,10 @@ def _check_mode_spread(agents) -> None:
     of the first agent's only: 0, 9e-10 and 1.8e-9 passed in one order and failed in
     another). ``ModeError`` names the two agents farthest apart."""
     for w in agents[0].persistent.omegas:
-        near = [(float(om[int(np.argmin(np.abs(om - w)))]), a.name) for a in agents
-                for om in [a.persistent.omegas]]
+        near = []
+        for a in agents:
+            om = a.persistent.omegas
+            near.append((float(om[int(np.argmin(np.abs(om - w)))]), a.name))
         lo, hi = min(near), max(near)
         if hi[0] - lo[0] > MODE_MATCH:
             raise ModeError(f"agents {lo[1]!r} (omega = {lo[0]!r}) and {hi[1]!r} (omega = "
@@ -123,7 +125,6 @@ class Network:
                 if not np.any(np.abs(ref - w) <= MODE_TOL):
                     raise ModeError(f"agent {a.name!r} has the mode {mode_label(w)} that agent "
                                     f"{agents[0].name!r} lacks: the agents must share modes")
-
         _check_mode_spread(agents)
         if self.clusters is not None:
             cl = tuple(int(c) for c in as_labels(self.clusters, "clusters", len(agents)))

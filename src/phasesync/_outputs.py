@@ -21,7 +21,8 @@ from pathlib import Path
 from .errors import OutputError
 
 __all__ = ["OutputError", "MARKER", "SWEEP_MARKER", "SWEEP_FILES", "check_out_dir",
-           "check_sweep_dir", "sweep_name", "output_folder"]
+           "check_sweep_dir", "check_new_file", "write_new_file", "sweep_name",
+           "output_folder"]
 
 #: File that marks a folder written by phasesync (safe to replace by a later run).
 MARKER = ".phasesync-output"
@@ -47,7 +48,7 @@ def check_out_dir(out, inputs=()) -> Path:
         here = Path.cwd().resolve()
     except OSError:  # the current folder was removed: nothing to protect
         here = None
-    if here is not None and (p.resolve() == here or p.resolve() in here.parents):
+    if here is not None and (p == here or p in here.parents):  # p is resolved
         raise OutputError(f"--out {str(out)!r} is the current folder or holds it, and a run "
                           "replaces the folder as a whole: give a folder inside it, e.g. "
                           "--out phasesync-out")
@@ -169,13 +170,58 @@ def _folder(out, inputs, why: str) -> Path:
                 break
         for inp in inputs:
             q = Path(inp).resolve()
-            r = p.resolve()
-            if q == r or r in q.parents:
+            if q == p or p in q.parents:
                 raise OutputError(f"--out {str(p)!r} holds the input {str(inp)!r}; {why}: "
                                   "choose another one")
     except OSError as exc:
         raise OutputError(f"--out {str(out)!r}: {exc.strerror or exc}") from None
     return p
+
+
+def check_new_file(out) -> Path:
+    """Check that a new file can be written at ``out`` (``--out`` of ``generate``: it
+    never overwrites); return it as a ``Path``.
+
+    Raises
+    ------
+    OutputError
+        ``out`` is blank or exists; its folder is missing, a file, or not writable; or
+        the OS refuses the name (too long ...).
+    """
+    if not isinstance(out, (str, os.PathLike)) or not str(out).strip():
+        raise OutputError("--out is empty: give the name of the spec file to write")
+    p = Path(out)
+    try:
+        if p.exists() or p.is_symlink():
+            raise OutputError(f"--out {str(p)!r} exists; a generated spec is written to a "
+                              "new path only (it never overwrites): choose a new name")
+        if p.parent.exists() and not p.parent.is_dir():
+            raise OutputError(f"--out {str(p)!r}: {str(p.parent)!r} is a file, not a folder")
+        if not p.parent.is_dir():
+            raise OutputError(f"--out {str(p)!r}: the folder {str(p.parent)!r} does not "
+                              "exist")
+    except OSError as exc:  # a name too long ...
+        raise OutputError(f"--out {str(p)!r}: {exc.strerror or exc}") from None
+    if not os.access(p.parent, os.W_OK):
+        raise OutputError(f"--out {str(p)!r}: cannot write in {str(p.parent)!r}")
+    return p
+
+
+def write_new_file(p: Path, data: bytes) -> None:
+    """Write ``data`` to the new file ``p`` exclusively (never over a file made
+    meanwhile), leaving no half file behind when the write fails (a full disk)."""
+    try:
+        f = open(p, "xb")
+    except OSError as exc:
+        raise OutputError(f"--out {str(p)!r}: cannot write the spec "
+                          f"({exc.strerror or exc})") from None
+    try:
+        with f:
+            f.write(data)
+    except OSError as exc:
+        p.unlink(missing_ok=True)
+        raise OutputError(f"--out {str(p)!r}: cannot write the spec "
+                          f"({exc.strerror or exc})") from None
 
 
 def _writable(p: Path) -> Path:

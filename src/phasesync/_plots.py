@@ -17,6 +17,7 @@ import numpy as np
 from ._agents import mode_label
 from ._graph import laplacian_edges
 from ._linalg import eigvals
+from ._validate import is_path_name
 from .errors import GraphError, OutputError
 
 __all__ = [
@@ -65,7 +66,7 @@ def save_figure(fig, path, **kwargs) -> None:
     ------
     OutputError
     """
-    if not isinstance(path, (str, os.PathLike)) or not str(path).strip():
+    if not is_path_name(path):
         raise OutputError(f"a figure's path must be a file name (str or os.PathLike); got "
                           f"{path!r}")
     try:

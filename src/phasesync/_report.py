@@ -17,6 +17,7 @@ from ._agents import mode_label
 from ._arcs import ARC_METHOD
 from ._design import Design
 from ._outputs import output_folder
+from ._validate import is_path_name
 from .errors import DesignError, PhaseSyncError
 
 __all__ = ["design_json", "write_outputs", "report_markdown"]
@@ -387,7 +388,7 @@ def write_outputs(d: Design, out_dir, figures: bool = True, inputs=()) -> dict:
                              f"got {type(d).__name__}")
     if isinstance(inputs, (str, os.PathLike)):  # one path, not its characters
         inputs = (inputs,)
-    if inputs is None or not all(isinstance(i, (str, os.PathLike)) for i in inputs):
+    if inputs is None or not all(is_path_name(i) for i in inputs):
         raise PhaseSyncError(f"write_outputs: inputs must be paths (str or os.PathLike); got "
                              f"{inputs!r}")
     with output_folder(out_dir, inputs) as tmp:

@@ -148,30 +148,26 @@ def _controller_groups(network: Network, controllers, groups):
             raise ControllerError(f"no controller for group(s) {missing}")
         ctrls = [as_controller(controllers[k], m, f"controller {k!r}") for k in keys]
         index = np.array([keys.index(g) for g in groups])
-    elif isinstance(controllers, (list, tuple)) and len(controllers) == n and all(
-        _is_one_controller(c) for c in controllers
-    ):
-        if groups is not None:  # it was ignored: the list already gives each agent's
-            raise ControllerError("`groups` is for a dict of controllers {label: "
-                                  "controller}; a list of one controller per agent needs "
-                                  "none")
-        ctrls = [as_controller(c, m, f"controller of agent {i}") for i, c in
-                 enumerate(controllers)]
-        index = np.arange(n)
     else:
-        if isinstance(controllers, (list, tuple)) and controllers and all(
-                _is_one_controller(c) for c in controllers):
+        listed = isinstance(controllers, (list, tuple)) and bool(controllers) and all(
+            _is_one_controller(c) for c in controllers)
+        if listed and len(controllers) != n:
             # a list of per-group controllers read as one stacked array: the taps' shape
             # error said nothing of lists and dicts
             per = ("; with `groups`, give a dict {label: controller}" if groups is not None
                    else "")
             raise ControllerError(f"controllers: a list gives one controller per agent ({n}); "
                                   f"got {len(controllers)}{per}")
-        if groups is not None:
+        if groups is not None:  # it was ignored: one controller, or one per agent
             raise ControllerError("`groups` is for a dict of controllers {label: controller}; "
-                                  "one controller (or one per agent) needs none")
-        ctrls = [as_controller(controllers, m, "controller")]
-        index = np.zeros(n, dtype=int)
+                                  "one controller, or a list of one per agent, needs none")
+        if listed:
+            ctrls = [as_controller(c, m, f"controller of agent {i}") for i, c in
+                     enumerate(controllers)]
+            index = np.arange(n)
+        else:
+            ctrls = [as_controller(controllers, m, "controller")]
+            index = np.zeros(n, dtype=int)
     return ctrls, index
 
 

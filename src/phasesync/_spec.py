@@ -49,6 +49,7 @@ from ._network import Network
 from ._nonlinear import make_nonlinearity
 from ._schema import SPEC, check, derived_name, name_key, quote
 from ._tolerances import SPARSE_ABOVE
+from ._validate import is_path_name
 from .errors import GraphError, OutputError, PhaseSyncError, SpecError
 
 __all__ = ["load_network", "loads_network", "network_from_dict", "dump_network",
@@ -449,7 +450,7 @@ def dump_network(net: Network, path: str | os.PathLike) -> None:
     OutputError
         ``path`` cannot be written (the folder is missing or read-only ...).
     """
-    if not isinstance(path, (str, os.PathLike)) or not str(path).strip():
+    if not is_path_name(path):
         raise OutputError(f"dump_network: path must be a file name (str or os.PathLike); got "
                           f"{path!r}")
     text = dumps_network(net)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
 
 import numpy as np
 import scipy.sparse as sp
@@ -132,3 +133,8 @@ def as_labels(x, name: str, n: int, error: type[PhaseSyncError] = PhaseSyncError
     for k, v in enumerate(vals):
         as_count(v, f"{name}[{k}]", error=error)
     return np.asarray(vals, dtype=int)
+
+
+def is_path_name(x) -> bool:
+    """``x`` names a file or folder: a ``str`` or ``os.PathLike``, not blank."""
+    return isinstance(x, (str, os.PathLike)) and bool(str(x).strip())
