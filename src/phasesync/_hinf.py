@@ -41,6 +41,15 @@ __all__ = ["HinfBracket", "hinf_norm", "hinf_below"]
 #: ``sigma_max(G(j Im lambda)) >= gamma`` (an axis eigenvalue forces it), so lightly
 #: damped poles do not stall the iteration and real crossings are never dismissed.
 IMAG_TOL = 1e-8
+#: A candidate frequency counts as a crossing unless ``sigma_max`` there is more than this
+#: fraction below ``gamma``: a true crossing's frequency is computed to rounding only.
+#: On a follower's loop with one input channel in units 1e3 larger (states scaled from
+#: 2^-12 to 2^5), both crossings read 2.4e-7 and 4.3e-7 below ``gamma``; the 1e-9 of
+#: before dismissed them and returned the bracket [0.26669, 0.26669] for a norm of
+#: 0.28253. The realization is now balanced first (:func:`_balanced_states`: 1e-14 there).
+CROSSING_TOL = 1e-6
+#: Sweeps of :func:`_balanced_states`.
+BALANCE_SWEEPS = 8
 
 
 @dataclass(frozen=True)
@@ -112,10 +121,45 @@ def _bilinear(A: NDArray, B: NDArray, C: NDArray, D: NDArray):
 
 
 def _checked(A, B, C, D):
+    """``(A, B, C, D)`` as float arrays (finite), the states balanced
+    (:func:`_balanced_states`)."""
     A, B, C, D = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (A, B, C, D))
     if not all(np.all(np.isfinite(M)) for M in (A, B, C, D)):
         raise PhaseSyncError("hinf_norm needs finite A, B, C, D (a NaN or inf entry)")
-    return A, B, C, D
+    return (*_balanced_states(A, B, C), D)
+
+
+def _balanced_states(A: NDArray, B: NDArray, C: NDArray, sweeps: int = BALANCE_SWEEPS):
+    """``(T^-1 A T, T^-1 B, C T)`` for ``T = diag(2^t)`` that balances, state by state, the
+    2-norm of the row ``[A_k, B_k]`` against that of the column ``[A_:k; C_:k]`` (the
+    diagonal of ``A`` left out; Osborne's iteration, as ``ssbal`` balances a state
+    space). The transfer function is the same, and powers of two make the similarity
+    exact; the eigenvalues of the Hamiltonian of a badly scaled realization were off by
+    enough to dismiss true crossings (:data:`CROSSING_TOL`)."""
+    n = A.shape[0]
+    if n == 0:
+        return A, B, C
+    t = np.zeros(n, dtype=int)
+    A2, B2, C2 = A * A, B * B, C * C
+    diag2 = np.diag(A2).copy()
+    for _ in range(sweeps):
+        changed = False
+        for k in range(n):
+            s2 = np.ldexp(1.0, 2 * (t - t[k]))  # (s_j / s_k)^2
+            row = float(A2[k] @ s2 - diag2[k] + B2[k].sum() * np.ldexp(1.0, -2 * t[k]))
+            col = float(A2[:, k] @ (1.0 / s2) - diag2[k] + C2[:, k].sum() * np.ldexp(
+                1.0, 2 * t[k]))
+            if row > 0 and col > 0 and np.isfinite(row) and np.isfinite(col):
+                step = int(np.round(0.25 * np.log2(row / col)))
+                if step:
+                    t[k] += step
+                    changed = True
+        if not changed:
+            break
+    if not t.any():
+        return A, B, C
+    s = np.ldexp(1.0, t)
+    return A * s[None, :] / s[:, None], B / s[:, None], C * s[None, :]
 
 
 def _stable_radius(lam: NDArray) -> float:
@@ -202,7 +246,7 @@ def hinf_norm(A: NDArray, B: NDArray, C: NDArray, D: NDArray, tol: float = 1e-6,
         # an eigenvalue j w of H(gamma) makes gamma a singular value of G(j w): a flagged
         # frequency where sigma_max stays below gamma is not on the axis (rounding)
         sig = {float(w): res.sigma(float(w)) for w in ws}
-        real_axis = [w for w in ws if sig[float(w)] >= gamma * (1 - 1e-9)]
+        real_axis = [w for w in ws if sig[float(w)] >= gamma * (1 - CROSSING_TOL)]
         for w, sv in sig.items():
             if sv > lower:
                 lower, w_best = sv, w
@@ -301,7 +345,7 @@ def hinf_below(A: NDArray, B: NDArray, C: NDArray, D: NDArray,
     if lower >= level:  # (the frequency inf gives sigma_max(D_s))
         return None
     for w in _axis_frequencies(As, Bs, Cs, Ds, level):
-        if res.sigma(float(w)) >= level * (1 - 1e-9):
+        if res.sigma(float(w)) >= level * (1 - CROSSING_TOL):
             return None  # a confirmed crossing: the norm reaches the level
     theta = _omega_to_theta(w_best) if np.isfinite(w_best) else np.pi
     return HinfBracket(lower, level, abs(theta), 1, method)
