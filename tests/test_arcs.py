@@ -20,10 +20,10 @@ def _captured(net, monkeypatch):
     calls = []
     orig = D._small_gain
 
-    def wrap(network, side, ctrls, index, eps, gamma, limit=None, injection_scale=None,
+    def wrap(network, side, ctrls, index, eps, gamma, limit=None, channels=None,
              hints=None):
-        calls.append((network, side, ctrls, np.asarray(index), eps, injection_scale))
-        return orig(network, side, ctrls, index, eps, gamma, limit, injection_scale, hints)
+        calls.append((network, side, ctrls, np.asarray(index), eps, channels))
+        return orig(network, side, ctrls, index, eps, gamma, limit, channels, hints)
 
     monkeypatch.setattr(D, "_small_gain", wrap)
     design(net, search=False, simulate_steps=0)
@@ -54,13 +54,14 @@ def _response(A, B, C, Dm, theta):
 def test_laurent_form_is_the_loop_transfer_function(m, omegas, taps, groups):
     # T_jj(e^{j theta}) = -q K W~^{-1} L D equals C (zI - A)^{-1} B + D of the state
     # space (root: persistent modes removed; followers as they are), for other modes, m,
-    # tap counts, several controllers and a channel scale of the injection
+    # tap counts, several controllers and channel scales of the injection and the output
+    # (the loop of balanced channels, read in the units as given: diag(e) T diag(d))
     rng = np.random.default_rng(7)
     net = random_network(14, m=m, omegas=omegas, components=3, seed=3)
     side = agent_side(net)
     ctrls = [FIRController(0.05 * rng.standard_normal((taps, m, m))) for _ in range(groups)]
     index = rng.integers(0, groups, net.n)
-    scale = rng.uniform(0.5, 2.0, m)
+    scale = (rng.uniform(0.5, 2.0, m), rng.uniform(0.5, 2.0, m))
     for j in range(len(side.components)):
         tf = AR.loop_transfer(side, ctrls, index, j, scale)
         assert (tf.ell is not None) == (j == 0) and tf.n == len(side.components[j]) * m

@@ -79,12 +79,17 @@ def test_interpolation_of_aligners_of_very_different_sizes(tmp_path, capsys):
     spec.write_text(dumps_network(_three_agents(a_mode1=[[1.0, 0.0], [0.0, 1e-9]])))
     rc = main(["design", str(spec), "--out", str(tmp_path / "out"), "--no-figures"])
     err = capsys.readouterr().err
-    assert rc == 1 and "error" not in err
+    assert rc == 0 and "error" not in err
     data = json.loads((tmp_path / "out" / "design.json").read_text())
-    assert data["outcome"] != "certified"
-    # the gain search reaches gains where r = 1 - 4.5e-10 while the persistent modes
-    # moved by 9e-10: a gap within the eigenvalues' rounding is not a certificate
-    assert "not proven to synchronize" in data["message"], data["message"]
+    # before the input channels were balanced the gain search reached only r = 1 -
+    # 4.5e-10 (not proven: the persistent modes moved by 9e-10); now r = 0.898, and the
+    # dense eigenvalues of the closed loop as given (python-control) agree: six on the
+    # circle (the synchronized modes), the rest within the certified radius
+    assert data["outcome"] == "certified"
+    d = ps.design(ps.load_network(spec), throw=False)
+    ev = np.sort(np.abs(np.linalg.eigvals(d.closed_loop().A)))[::-1]
+    np.testing.assert_allclose(ev[:6], 1.0, atol=1e-9)
+    assert ev[6] == pytest.approx(d.radius, rel=1e-9) and d.radius < 0.95
 
 
 def test_paper_design_certificates(paper_design):
@@ -97,7 +102,12 @@ def test_paper_design_certificates(paper_design):
         for w in d.network.omegas:
             K = d.aligner_as_applied(w, g)
             for i in grp.agents:
-                assert max_abs_phase(d.network.agents[i].persistent.residue(w) @ K) < beta
+                # in the balanced output units (D N_i K D^-1, similar to N_i K)
+                M = d.aligned_residue(w, g, i)
+                assert max_abs_phase(M) < beta
+                Dg = np.diag(d.balance.outputs)
+                N = d.network.agents[i].persistent.residue(w)
+                np.testing.assert_allclose(M, Dg @ N @ K @ np.linalg.inv(Dg), rtol=1e-12)
             # the FIR interpolates e^{jw} K_l at the modes
             p = np.exp(1j * w)
             np.testing.assert_allclose(d.controllers[g].evaluate(p), p * K, atol=1e-9)
@@ -185,10 +195,12 @@ def test_small_gain_loop_is_a_cascade_of_component_loops(paper_design, net_kind)
             np.testing.assert_allclose(T[np.ix_(rows[a], rows[a])], Tjj, atol=1e-9 * scale)
             for b in range(a + 1, len(parts)):  # upstream does not read downstream
                 assert abs(T[np.ix_(rows[a], rows[b])]).max() <= 1e-10 * scale
-        # injections in other units (diag(d) delta): T diag(d) for every agent's channels
-        dsc = np.array([3.0, 0.25])[:m]
-        Ts = _transfer(small_gain_system(side, ctrls, index, res, injection_scale=dsc), z)
-        np.testing.assert_allclose(Ts, T * np.tile(dsc, net.n)[None, :], atol=1e-9 * scale)
+        # injections and outputs in other units (diag(d) delta, u read as diag(e) u):
+        # diag(e) T diag(d) for every agent's channels
+        dsc, esc = np.array([3.0, 0.25])[:m], np.array([0.5, 7.0])[:m]
+        Ts = _transfer(small_gain_system(side, ctrls, index, res, channels=(dsc, esc)), z)
+        np.testing.assert_allclose(Ts, np.tile(esc, net.n)[:, None] * T * np.tile(
+            dsc, net.n)[None, :], atol=1e-8 * scale)
     sg = d.certificate.small_gain
     assert sg.holds and len(sg.per_component) == len(parts)
     whole_norm = hinf_norm(*whole[:4]).upper
@@ -1144,15 +1156,16 @@ def test_report_of_an_exempt_root_states_no_false_inequality(tmp_path):
                  "--seed", "6", "--out", str(spec)]) == 0
     main(["design", str(spec), "--out", str(tmp_path / "o")])
     text = (tmp_path / "o" / "report.md").read_text()
-    for line in text.splitlines():
-        if "recomputed max |phase(N_i K)|" in line:
-            ph, rest = line.split("= ")[-1].split(" ", 1)
-            if rest.startswith("<"):
-                assert float(ph) < float(rest[2:])
-            elif rest.startswith(">="):
-                assert float(ph) >= float(rest[3:])
-            else:
-                assert rest.startswith("(exempt")
+    lines = [line for line in text.splitlines() if "recomputed max |phase(" in line]
+    assert lines
+    for line in lines:
+        ph, rest = line.split("= ")[-1].split(" ", 1)
+        if rest.startswith("<"):
+            assert float(ph) < float(rest[2:])
+        elif rest.startswith(">="):
+            assert float(ph) >= float(rest[3:])
+        else:
+            assert rest.startswith("(exempt")
     assert "(exempt: a single-agent root needs no condition)" in text
 
 

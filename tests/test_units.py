@@ -93,7 +93,8 @@ def test_outputs_in_other_units_per_channel(output_unit_designs, s):
     """One output channel in other units (the second row of every residue times s).
     Before the outputs were balanced, s = 1e3 gave r = 0.99999999808 (1.0 - 2e-9: no
     convergence; 0.99928 as given) and s = 1e6 no design (an aligner's recomputed phase
-    of pi). Now every such change gives the same balanced design: the same radius, and
+    of pi). Now every such change, and the units as given, give the same balanced
+    design: the same radius, and
     taps that differ by the units only (``C_k S^-1`` the same)."""
     ref, d = output_unit_designs[1e3], output_unit_designs[s]
     assert d.outcome is ps.Outcome.CERTIFIED
@@ -109,9 +110,11 @@ def test_outputs_in_other_units_per_channel(output_unit_designs, s):
     # D S, the balanced outputs in the units of the outputs as given, is the same up to a
     # factor for every s (the channels' largest residue entries made equal)
     bal = np.array(design_json(d)["units"]["output_balance"]) * [1.0, s]
-    ref_bal = np.array(ref.outputs.factors) * [1.0, 1e3]
+    ref_bal = np.array(ref.balance.outputs) * [1.0, 1e3]
     np.testing.assert_allclose(bal / bal.max(), ref_bal / ref_bal.max(), rtol=1e-12)
-    assert design_json(output_unit_designs[1.0])["units"]["output_balance"] is None
+    # the units as given are balanced alike (they were used as given within 2x, and
+    # crossing the 2x line changed the design)
+    assert output_unit_designs[1.0].radius == pytest.approx(ref.radius, rel=1e-9)
     # the certificate was computed with the outputs as given: the closed loop of the
     # recorded controllers has the recorded radius
     from phasesync._loop import agent_side, component_loops, disagreement_radius
@@ -127,13 +130,24 @@ def test_outputs_in_other_units_per_channel(output_unit_designs, s):
     assert r == pytest.approx(d.radius, rel=1e-9)
 
 
-def test_output_balance_is_trivial_for_balanced_outputs():
-    from phasesync._units import output_balance
+def test_channel_balance_equilibrates_and_follows_the_units():
+    from phasesync._units import channel_balance
 
     net = ps.paper_network()
-    assert output_balance(net).trivial
-    b = output_balance(_outputs_in(net, np.diag([1.0, 1e-4])))
-    assert not b.trivial and b.factors[0] == 1.0 and b.factors[1] > 1e3
+    b = channel_balance(net)
+    S = np.max([np.abs(N) for a in net.agents for N in a.persistent.residues], axis=0)
+    Sb = (np.array(b.outputs)[:, None] * S * np.array(b.inputs)) ** 2
+    np.testing.assert_allclose(Sb.sum(axis=1), Sb.sum(axis=1).mean(), rtol=1e-12)
+    np.testing.assert_allclose(Sb.sum(axis=0), Sb.sum(axis=1).mean(), rtol=1e-12)
+    assert min(b.outputs) == 1.0 and np.sqrt(Sb).max() == pytest.approx(S.max(), rel=1e-14)
+    # output 2 in units 1e4 smaller: its factor 1e4 larger, the inputs' as they were
+    c = channel_balance(_outputs_in(net, np.diag([1.0, 1e-4])))
+    assert c.outputs[1] / c.outputs[0] == pytest.approx(1e4 * b.outputs[1] / b.outputs[0],
+                                                        rel=1e-10)
+    assert c.inputs[1] / c.inputs[0] == pytest.approx(b.inputs[1] / b.inputs[0], rel=1e-10)
+    one = ps.Network([ps.Agent("a", ps.PersistentPart.from_residues({0.0: [[2.0]]}))],
+                     np.zeros((1, 1)))
+    assert channel_balance(one).trivial
 
 
 def test_small_gain_on_balanced_outputs_with_injections_as_given():
@@ -155,7 +169,7 @@ def test_small_gain_on_balanced_outputs_with_injections_as_given():
 
     a, b = (ps.design(rescaled(f), search=False, throw=False) for f in (1e6, 1e10))
     for d in (a, b):
-        assert d.outcome is ps.Outcome.CERTIFIED and d.outputs is not None
+        assert d.outcome is ps.Outcome.CERTIFIED and d.balance is not None
     assert b.radius == pytest.approx(a.radius, rel=1e-9)
     assert b.certificate.small_gain.bound == pytest.approx(a.certificate.small_gain.bound,
                                                            rel=1e-6)
@@ -240,3 +254,120 @@ def test_gain_bounds_come_back_exactly_as_given(tmp_path):
     assert sg is not None and d.scaling.plant != 1.0
     assert sg.gamma == 1000.0
     assert [t.gamma for t in sg.per_component] == [1000.0]
+
+
+def _channels_in(net, S=None, T=None, nonlinear=False):
+    """The network with its outputs in units ``S`` and its inputs in units ``T``
+    (residues ``S N T``, ``C -> S C``, ``B -> B T``); nonlinear and stable parts kept as
+    they are with ``nonlinear``, else dropped."""
+    m = net.m
+    S = np.eye(m) if S is None else np.asarray(S, dtype=float)
+    T = np.eye(m) if T is None else np.asarray(T, dtype=float)
+    agents = []
+    for a in net.agents:
+        p = a.persistent
+        pn = replace(p, C=S @ p.C, B=p.B @ T, residues=[S @ N @ T for N in p.residues])
+        agents.append(Agent(a.name, pn, a.nonlinear if nonlinear else None, a.x0,
+                            a.stable if nonlinear else None))
+    return ps.Network(agents, net.L, net.clusters, name=net.name)
+
+
+def _radius_as_given(d):
+    """The radius of the design's controllers as applied, on the network as given."""
+    from phasesync._loop import agent_side, component_loops, disagreement_radius
+
+    net = d.network
+    side = agent_side(net, d.analysis.form.components)
+    ctrls = d.controllers_as_applied()
+    index = np.zeros(net.n, dtype=int)
+    for g, grp in enumerate(d.groups):
+        index[list(grp.agents)] = g
+    loops = component_loops(side, [ctrls[g] for g in sorted(ctrls)], index)
+    return disagreement_radius(loops, net.omegas, net.m, 1.0).radius
+
+
+@pytest.fixture(scope="module")
+def input_unit_designs():
+    net = ps.paper_network()
+    return {s: ps.design(_channels_in(net, T=np.diag([1.0, s])), search=False, throw=False)
+            for s in (1.0, 2.0, 1e3, 1e6, 1e-5)}
+
+
+@pytest.mark.parametrize("s", [2.0, 1e3, 1e6, 1e-5])
+def test_inputs_in_other_units_per_channel(input_unit_designs, s):
+    """One input channel in other units (the second column of every residue and of
+    ``B`` times s). Before the inputs were balanced, input 1 of a tester's 12-agent
+    network in units 1e6 larger gave r = 0.995277 against 0.994898 as given. Now every
+    such change gives the same design: the same radius and settling, and controllers that
+    differ by the units only (``T K`` the same)."""
+    ref, d = input_unit_designs[1.0], input_unit_designs[s]
+    assert d.outcome is ps.Outcome.CERTIFIED is ref.outcome
+    assert d.radius == pytest.approx(ref.radius, rel=1e-9)
+    assert d.settling == pytest.approx(ref.settling, rel=1e-6)
+    T = np.diag([1.0, s])
+    np.testing.assert_allclose(T @ d.taps_as_applied(0), ref.taps_as_applied(0), rtol=1e-7,
+                               atol=1e-12 * np.abs(ref.taps_as_applied(0)).max())
+    assert _radius_as_given(d) == pytest.approx(d.radius, rel=1e-9)
+    assert d.simulation.synchronized
+    from phasesync._report import design_json
+
+    # T E (the balanced inputs in the units as given) is the same for every s
+    units = design_json(d)["units"]
+    e = np.array(units["input_balance"]) * [1.0, s]
+    e_ref = np.array(design_json(ref)["units"]["input_balance"])
+    np.testing.assert_allclose(e / e.max(), e_ref / e_ref.max(), rtol=1e-12)
+
+
+@pytest.mark.parametrize("S, T", [
+    (np.diag([2.0, 1.0]), None),            # output 1 doubled: 0.987088 against 0.986176
+    (None, np.diag([1.0, 1e6])),
+    (np.diag([3.0, 0.5]), np.diag([1e-4, 7.0])),
+])
+def test_the_searched_design_does_not_depend_on_channel_units(S, T):
+    """With the search and its polish: the paper's network (linear parts) in other units
+    per channel, on either side, gives the design of the units as given. Channels
+    within 2x were used as given before, so output 1 doubled gave r = 0.987088 against
+    0.986176."""
+    net = _channels_in(ps.paper_network())
+    ref = _searched_paper_linear()
+    d = ps.design(_channels_in(net, S, T), throw=False)
+    assert d.outcome is ps.Outcome.CERTIFIED is ref.outcome
+    assert d.radius == pytest.approx(ref.radius, rel=1e-8)
+    assert _radius_as_given(d) == pytest.approx(d.radius, rel=1e-9)
+
+
+_SEARCHED: dict = {}
+
+
+def _searched_paper_linear():
+    if "d" not in _SEARCHED:
+        _SEARCHED["d"] = ps.design(_channels_in(ps.paper_network()), throw=False)
+    return _SEARCHED["d"]
+
+
+def test_small_gain_with_inputs_in_other_units_is_that_of_the_network_as_given():
+    """Nonlinear parts kept as they are (their inputs in the units as given) and input
+    channel 2 in units 1e3 larger: the certified bracket of every ``||T_jj||_inf``
+    (computed on the balanced channels, ``E T_b D``) overlaps the Hamiltonian bracket of
+    the loop formed on the network as given with the controllers as applied."""
+    from phasesync._hinf import hinf_norm
+    from phasesync._loop import agent_side, component_small_gain_systems
+
+    net = _channels_in(ps.random_network(8, components=2, seed=3), T=np.diag([1.0, 1e3]),
+                       nonlinear=True)
+    d = ps.design(net, search=False, throw=False)
+    assert d.outcome is ps.Outcome.CERTIFIED and d.balance is not None
+    side = agent_side(net, d.analysis.form.components)
+    ctrls = d.controllers_as_applied()
+    index = np.zeros(net.n, dtype=int)
+    for g, grp in enumerate(d.groups):
+        index[list(grp.agents)] = g
+    residues = [np.stack(net.residues(w)) for w in net.omegas]
+    terms = {t.component: t for t in d.certificate.small_gain.per_component
+             if t.hinf is not None}
+    assert terms
+    for j, _, (A, B, C, Dm, leak) in component_small_gain_systems(
+            side, [ctrls[g] for g in sorted(ctrls)], index, residues, set(terms)):
+        ref, got = hinf_norm(A, B, C, Dm), terms[j].hinf
+        assert leak < 1e-8
+        assert got.lower <= ref.upper * (1 + 1e-6) and ref.lower <= got.upper * (1 + 1e-6)

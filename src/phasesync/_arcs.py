@@ -118,7 +118,8 @@ class LoopTransfer:
     nk, nk_pow : (K, n_j, m, m) ndarray, (K,) ndarray
         Coefficients of ``N_i(z) K_i(z)`` and their powers of ``z``.
     qk, qk_pow : ndarray
-        The same for ``q(z) K_i(z)``.
+        The same for ``q(z) K_i(z)`` (read in other input units: ``diag(e) q K_i``,
+        :func:`loop_transfer`).
     ell : (n_j,) ndarray or None
         Left null vector of a root's ``L_jj`` (``sum ell = 1``); ``None`` for a follower.
     c : float
@@ -257,9 +258,11 @@ def _laurent(coefs_a, pows_a, coefs_b, pows_b):
 
 
 def loop_transfer(side: AgentSide, ctrls, index, j: int,
-                  injection_scale: NDArray | None = None) -> LoopTransfer:
+                  channels=None) -> LoopTransfer:
     """:class:`LoopTransfer` of component ``j`` with FIR controllers ``ctrls`` as applied
-    (gain included; ``index[i]`` the controller of agent ``i``).
+    (gain included; ``index[i]`` the controller of agent ``i``). ``channels``: ``(d, e)``
+    of :func:`phasesync._loop.small_gain_system`, the loop ``diag(e) T_jj diag(d)`` (the
+    rows of ``qK`` scaled by ``e``, the injection by ``d``).
 
     Raises
     ------
@@ -292,6 +295,8 @@ def loop_transfer(side: AgentSide, ctrls, index, j: int,
     qI = a[:, None, None, None] * np.eye(m)[None, None]
     qk, qk_pow = _laurent(np.broadcast_to(qI, (d + 1, len(J), m, m)), np.arange(d + 1),
                           taps, tpow)
+    if channels is not None:  # u = diag(e) u_side: the rows of every block of qK
+        qk = qk * np.asarray(channels[1], dtype=float)[:, None]
     ell, c = None, 0.0
     if j == 0 and len(J) > 0 and abs(float(np.asarray(Ljj.sum(axis=1)).max())) < 1e-12 * (
             1 + abs(Ljj).max()):
@@ -300,7 +305,7 @@ def loop_transfer(side: AgentSide, ctrls, index, j: int,
         if not leak <= 1e-10 * max(1.0, float(abs(Ljj).max())):
             raise PhaseSyncError(f"root component: left null vector residual {leak:.1e}")
         c = 2.0 * float(np.abs(a).sum())
-    inject = np.ones(m) if injection_scale is None else np.asarray(injection_scale, float)
+    inject = np.ones(m) if channels is None else np.asarray(channels[0], float)
     return LoopTransfer(Ljj, m, a, nk, nk_pow, qk, qk_pow, ell, c, inject)
 
 

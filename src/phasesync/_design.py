@@ -61,7 +61,7 @@ from ._search import GainSearch, balanced_aligner, max_phase, mode_spectrum_max
 from ._simulate import SimulationResult, simulate
 from ._threads import blas_single_thread, single_threaded, threads_now
 from ._tolerances import is_real_mode
-from ._units import OutputBalance, UnitScaling, output_balance, unit_scaling
+from ._units import ChannelBalance, UnitScaling, channel_balance, unit_scaling
 from ._validate import as_count
 from .errors import DesignError, PhaseSyncError, SolverError
 
@@ -429,9 +429,9 @@ class Design:
 
     ``outcome`` / ``message`` say how far it got; with ``throw=False`` a design whose
     conditions fail is returned with ``outcome = INFEASIBLE`` and only the first stages.
-    ``scaling``: the network's units (:class:`phasesync._units.UnitScaling`); ``outputs``:
-    the per-channel output balance the linear stages ran on, ``None`` when the outputs
-    were used as given (:class:`phasesync._units.OutputBalance`).
+    ``scaling``: the network's units (:class:`phasesync._units.UnitScaling`); ``balance``:
+    the per-channel balance of outputs and inputs the linear stages ran on, ``None`` when
+    the channels were used as given (:class:`phasesync._units.ChannelBalance`).
     """
 
     network: Network
@@ -449,7 +449,7 @@ class Design:
     seed: int = 0
     scaling: UnitScaling | None = None
     search: bool = True
-    outputs: OutputBalance | None = None
+    balance: ChannelBalance | None = None
 
     # -- conveniences (read-only views of the records) --------------------------------
     @property
@@ -568,6 +568,20 @@ class Design:
         """The aligner the controller of group ``g`` interpolates at mode ``w``."""
         al, gain, *_ = self.records()
         return gain.mode_scales[(w, g)] * al.aligners[(w, g)]
+
+    def aligned_residue(self, w: float, g: int, i: int) -> NDArray:
+        """Agent ``i``'s residue at mode ``w`` aligned by group ``g``'s aligner as applied,
+        in the balanced output units: ``D N_i K D^-1`` (``D`` the output factors of
+        :attr:`balance`; ``N_i K`` when the channels are used as given). This is the
+        matrix whose phases the design certifies (``N_b K_b`` of the balanced residues
+        ``D N_i E`` and aligner ``K_b = E^-1 K D^-1``); ``N_i K`` is similar to it (the
+        same eigenvalues and loop) but its numerical range, and so its phases, are those
+        of other units."""
+        M = self.network.agents[i].persistent.residue(w) @ self.aligner_as_applied(w, g)
+        if self.balance is None:
+            return M
+        d = np.asarray(self.balance.outputs, dtype=float)
+        return d[:, None] * M / d[None, :]
 
 
 # -- stage 1 ----------------------------------------------------------------------------
@@ -1113,7 +1127,7 @@ def _norm_bytes(states: int, inputs: int) -> float:
 
 
 def _small_gain(network, side, ctrls, index, eps, gamma,
-                limit: int | None = None, injection_scale=None,
+                limit: int | None = None, channels=None,
                 hints: dict | None = None, screen: bool = False) -> SmallGain | None:
     """:class:`SmallGain` at gain ``eps``, one bound per component that has nonlinear
     parts (each limited to ``limit`` states, and to half the physical memory; ``None``:
@@ -1121,12 +1135,13 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
     :data:`BISECTION_STATES` states, above them frequency arcs at the level
     ``LEVEL_FRACTION / gamma_j`` (:func:`phasesync._arcs.hinf_arcs`: ``O((n_j m)^3)`` per
     arc instead of ``O(states^3)``; the supremum on the circle is the norm because
-    :func:`certify` proves the loop stable at the same gain). ``injection_scale``: the
-    output balance of ``side`` (the nonlinear parts' outputs are in the units as given,
-    :func:`phasesync._loop.small_gain_system`). ``hints``: per component, the angles
-    where earlier arc tests failed (each refined to the local peak of the measured norm
-    first; updated here). ``screen``: only that measurement: the failed test it decides,
-    or ``None`` when no hinted peak reaches its level (nothing swept)."""
+    :func:`certify` proves the loop stable at the same gain). ``channels``: the
+    channel balance ``(D, E)`` of ``side`` (the nonlinear parts' inputs and outputs are
+    in the units as given, :func:`phasesync._loop.small_gain_system`). ``hints``: per
+    component, the angles where earlier arc tests failed (each refined to the local peak
+    of the measured norm first; updated here). ``screen``: only that measurement: the
+    failed test it decides, or ``None`` when no hinted peak reaches its level (nothing
+    swept)."""
     limit = HINF_STATES if limit is None else limit
     hints = {} if hints is None else hints
     per_agent = _gammas(network)
@@ -1162,7 +1177,7 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
     transfers = {}
     for j in (j for j in arcs if not screen or hints.get(j)):
         try:
-            transfers[j] = loop_transfer(side, applied, index, j, injection_scale)
+            transfers[j] = loop_transfer(side, applied, index, j, channels)
         except Exception as exc:  # noqa: BLE001 - a failed norm is a missing certificate
             return SmallGain(gamma, None, None, eps,
                              f"component {j}: H-infinity bound failed: {exc}")
@@ -1185,7 +1200,7 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
                              "components not tested at this gain)", per_component=(t,))
     if screen:
         return _level_screen(side, applied, index, residues, want - set(arcs), eps,
-                             per_agent, sizes, injection_scale, hints)
+                             per_agent, sizes, channels, hints)
 
     def arc_bound(j: int):
         # the gain in the line: a lowered gain's test read as the same line twice
@@ -1219,7 +1234,7 @@ def _small_gain(network, side, ctrls, index, eps, gamma,
             _add_hint(hints, j, hb.frequency)
         terms[j] = ComponentGain(j, len(J), sizes[j], float(per_agent[J].max()), hb)
     for j, J, (A, B, C, D, leak) in component_small_gain_systems(
-            side, applied, index, residues, want - set(arcs), injection_scale):
+            side, applied, index, residues, want - set(arcs), channels):
         if leak > 1e-8:
             return SmallGain(gamma, None, None, eps, f"component {j}: synchronized subspace "
                              f"not unobservable (residual {leak:.1e})")
@@ -1267,7 +1282,7 @@ LEVEL_HINTS = "levels"
 
 
 def _level_screen(side, applied, index, residues, comps, eps, per_agent, sizes,
-                  injection_scale, hints: dict) -> SmallGain | None:
+                  channels, hints: dict) -> SmallGain | None:
     """The screen of the components bounded by the Hamiltonian bracket (``comps``): one
     Hamiltonian test at the level ``1 / gamma_j`` each (:func:`phasesync._hinf.hinf_below`,
     a tenth of a bracket's cost: 0.8-0.9 s against 8.5-10.8 s at 400 states, one BLAS
@@ -1278,7 +1293,7 @@ def _level_screen(side, applied, index, residues, comps, eps, per_agent, sizes,
     failed = [j for j in hints.get(LEVEL_HINTS, []) if j in comps]
     for j in failed + sorted(set(comps) - set(failed)):
         for _, J, (A, B, C, D, leak) in component_small_gain_systems(
-                side, applied, index, residues, {j}, injection_scale):
+                side, applied, index, residues, {j}, channels):
             if leak > 1e-8:
                 return None
             g = float(per_agent[J].max())
@@ -1315,12 +1330,12 @@ def _lowering_helps(sg: SmallGain) -> bool:
 
 def certify(network: Network, side: AgentSide, groups, gain: GainChoice,
             small_gain_states: int | None = None,
-            injection_scale=None) -> Certificate:
+            channels=None) -> Certificate:
     """Prove the design: exact radius, and the small-gain bound (lowering the gain by
     halves, at most 12 times, until it holds; the radius is recomputed at the gain used;
     components above ``small_gain_states`` loop states are not bounded).
-    ``injection_scale``: ``network``'s output balance, for nonlinear parts whose outputs
-    are in the units as given (:func:`_small_gain`).
+    ``channels``: ``network``'s channel balance ``(D, E)``, for nonlinear parts whose
+    inputs and outputs are in the units as given (:func:`_small_gain`).
     """
     index = np.zeros(network.n, dtype=int)
     for g, grp in enumerate(groups):
@@ -1336,12 +1351,12 @@ def certify(network: Network, side: AgentSide, groups, gain: GainChoice,
 
     def small_gain_at(e: float) -> SmallGain:
         return cast(SmallGain, _small_gain(  # None only from a screen
-            network, side, ctrls, index, e, gamma, small_gain_states, injection_scale, hints))
+            network, side, ctrls, index, e, gamma, small_gain_states, channels, hints))
 
     def screen(e: float) -> bool:
         """Not excluded by the hints: no hinted peak reaches its level at gain ``e``."""
         return _small_gain(network, side, ctrls, index, e, gamma, small_gain_states,
-                           injection_scale, hints, screen=True) is None
+                           channels, hints, screen=True) is None
 
     sg = small_gain_at(eps)
     if not _lowering_helps(sg):
@@ -1726,11 +1741,11 @@ def _pipeline(network: Network, architecture: str, clusters, tol: float, search:
     given = network
     scaling = unit_scaling(network)
     network = scaling.normalize(network)
-    # every stage on outputs balanced per channel (OutputBalance); the controllers are
+    # every stage on channels balanced per channel (ChannelBalance); the controllers are
     # mapped back after the certificates
-    balance = output_balance(network)
+    balance = channel_balance(network)
     network = balance.normalize(network)
-    outputs = None if balance.trivial else balance  # as recorded in Design.outputs
+    outputs = None if balance.trivial else balance  # as recorded in Design.balance
     if prior is None:
         logger.info("analysing the graph (Frobenius form, essential phases)")
         analysis = analyze_graph(network.L)
@@ -1813,14 +1828,14 @@ def _pipeline(network: Network, architecture: str, clusters, tol: float, search:
     times["tune"] = time.perf_counter() - t
     t = time.perf_counter()
     logger.info("certifying (spectral radius, small-gain bound)")
-    # on the balanced outputs (the same state-space loop, better conditioned; measured
+    # on the balanced channels (the same state-space loop, better conditioned; measured
     # with the outputs as given, one channel 1e10 larger made the reduced small-gain
-    # realization unstable), the nonlinear parts injecting in the units as given
+    # realization unstable), the nonlinear parts in the units as given
     cert = certify(network, side, chosen.groups, gain,
                    None if small_gain_states is None else int(small_gain_states),
-                   None if balance.trivial else np.asarray(balance.factors))
+                   None if balance.trivial else balance.scales)
     if not balance.trivial:
-        gain, aligners = _in_given_outputs(balance, gain, aligners)
+        gain, aligners = _in_given_channels(balance, gain, aligners)
     times["certify"] = time.perf_counter() - t
     gain, cert, aligners = _in_given_units(scaling, gain, cert, aligners,
                                            (_gammas(given), analysis.form.components))
@@ -1852,9 +1867,9 @@ def _pipeline(network: Network, architecture: str, clusters, tol: float, search:
     return d
 
 
-def _in_given_outputs(balance: OutputBalance, gain: GainChoice, aligners: AlignerChoice):
-    """Controllers and aligners designed on balanced outputs, for the outputs as given
-    (``K_b D``, :meth:`phasesync._units.OutputBalance.taps`); the recorded phases are
+def _in_given_channels(balance: ChannelBalance, gain: GainChoice, aligners: AlignerChoice):
+    """Controllers and aligners designed on balanced channels, for the channels as given
+    (``E K_b D``, :meth:`phasesync._units.ChannelBalance.taps`); the recorded phases are
     those of the balanced residues ``N_b K_b``, the similar ``N K`` has the same loop."""
     ctrls = tuple(FIRController(balance.taps(c.taps)) for c in gain.controllers)
     return (replace(gain, controllers=ctrls),

@@ -403,7 +403,7 @@ def _agent_major_to_loop(v: NDArray, n: int, p: int, P: int) -> NDArray:
 
 
 def small_gain_system(side: AgentSide, ctrls, index, residues: list[NDArray],
-                      reduce: bool = True, injection_scale: NDArray | None = None):
+                      reduce: bool = True, channels=None):
     """Stable realization ``(A, B, C, D)`` of the loop seen by the nonlinear parts, and
     the residual ``max |C S|`` of the removed subspace (0 when nothing is removed).
 
@@ -416,10 +416,12 @@ def small_gain_system(side: AgentSide, ctrls, index, residues: list[NDArray],
     and no persistent mode (checked). Without it (a follower block's grounded ``L_jj``,
     whose loop has no persistent mode) the realization is returned as it is.
 
-    ``injection_scale``: ``(m,)`` factors ``d`` of an injection given in other output
+    ``channels``: ``(d, e)``, ``(m,)`` factors of an injection given in other output
     units than ``side``'s (``delta_side = diag(d) delta``; the columns of ``B`` and ``D``
-    scaled), so that the loop of outputs balanced per channel
-    (:class:`phasesync._units.OutputBalance`) is bounded for the injections as given.
+    scaled) and of an output ``u`` read in other input units (``u = diag(e) u_side``; the
+    rows of ``C`` and ``D`` scaled), so that the loop of channels balanced
+    (:class:`phasesync._units.ChannelBalance`) is bounded for the nonlinear parts as
+    given: ``E T_side D``.
     """
     n, m = side.n, side.m
     index = np.asarray(index)
@@ -441,10 +443,12 @@ def small_gain_system(side: AgentSide, ctrls, index, residues: list[NDArray],
         B = sp.vstack([-(Bx @ Dc @ Lk), -(Bc @ Lk)]).toarray()
         C = sp.hstack([Dc @ E, Cc]).toarray()
     D = (-(Dc @ Lk)).toarray()
-    if injection_scale is not None:
-        cols = np.tile(np.asarray(injection_scale, dtype=float), n)
+    if channels is not None:
+        cols = np.tile(np.asarray(channels[0], dtype=float), n)
+        rows = np.tile(np.asarray(channels[1], dtype=float), n)[:, None]
         B = B * cols
-        D = D * cols
+        C = C * rows
+        D = rows * D * cols
     if not reduce:
         return A, B, C, D, 0.0
     S = synchronized_basis(side, residues, P)
@@ -454,7 +458,7 @@ def small_gain_system(side: AgentSide, ctrls, index, residues: list[NDArray],
 
 
 def component_small_gain_systems(side: AgentSide, ctrls, index, residues: list[NDArray],
-                                 which=None, injection_scale: NDArray | None = None):
+                                 which=None, channels=None):
     """:func:`small_gain_system` of every strongly connected component's own loop.
 
     In the Frobenius order the map ``T`` from the injections ``delta`` to the controller
@@ -463,7 +467,7 @@ def component_small_gain_systems(side: AgentSide, ctrls, index, residues: list[N
     ``>= j``), and its diagonal block ``T_jj`` is the loop of component ``j`` alone, with
     ``L_jj`` (grounded for a follower). Yields ``(j, agents, (A, B, C, D, leak))``; the
     root's persistent modes are removed (``reduce``), a follower's loop is stable as it
-    is. ``which``: the components to build (all by default); ``injection_scale``: see
+    is. ``which``: the components to build (all by default); ``channels``: see
     :func:`small_gain_system`.
     """
     index = np.asarray(index)
@@ -474,4 +478,4 @@ def component_small_gain_systems(side: AgentSide, ctrls, index, residues: list[N
         sub = AgentSide(side.A0, side.B0, side.C[J], sp.csr_matrix(side.L[J][:, J]),
                         [np.arange(len(J))], side.omegas)
         yield j, J, small_gain_system(sub, ctrls, index[J], [R[J] for R in residues],
-                                      reduce=(j == 0), injection_scale=injection_scale)
+                                      reduce=(j == 0), channels=channels)

@@ -486,8 +486,8 @@ def plot_aligned_ranges(panels, path=None, of: int | None = None):
     k = len(panels)
     cols = min(k, 3)
     rows = int(np.ceil(k / cols))
-    title = ("Numerical ranges of aligned residues N K; dashed: allowed sector, dotted: "
-             "largest phase, dots: eigenvalues")
+    title = ("Numerical ranges of aligned residues N K (outputs in balanced units); "
+             "dashed: allowed sector, dotted: largest phase, dots: eigenvalues")
     if of is not None and of > k:
         title += f"\n{k} of {of} (mode, controller) panels: those of least margin"
     # wrapped to the figure's width (about 60 characters per column at this size: one

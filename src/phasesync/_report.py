@@ -66,8 +66,9 @@ def design_json(d: Design) -> dict:
         "search": d.search,
         "units": None if d.scaling is None else {
             "laplacian_scale": d.scaling.laplacian, "plant_scale": d.scaling.plant,
-            # linear stages on outputs balanced per channel (y_b = D y), if any
-            "output_balance": None if d.outputs is None else list(d.outputs.factors)},
+            # linear stages on channels balanced (y_b = D y, u = E u_b), if any
+            "output_balance": None if d.balance is None else list(d.balance.outputs),
+            "input_balance": None if d.balance is None else list(d.balance.inputs)},
         "warning": d.warning,
     }
     cl = d.conditions.clustering
@@ -270,6 +271,15 @@ def report_markdown(d: Design, figures: dict) -> str:
         return "\n".join(L) + "\n"
     al, gain, cert, sim, _ = d.records()
     L.append(f"## Design: {d.architecture} architecture ({len(d.groups)} controller(s))\n")
+    aligned = "N_i K"
+    if d.balance is not None:
+        aligned = "D N_i K D^-1"
+        L.append("The linear stages ran on channels in balanced units (the same closed loop, "
+                 "whatever the units as given): outputs y_b = D y, D = "
+                 f"diag({', '.join(f'{f:.6g}' for f in d.balance.outputs)}); inputs u = "
+                 f"E u_b, E = diag({', '.join(f'{f:.6g}' for f in d.balance.inputs)}). "
+                 "The aligners K below are in the units as given; the phases are those of "
+                 "D N_i K D^-1, similar to N_i K (the same eigenvalues).\n")
     for g, grp in enumerate(d.groups):
         beta = np.pi / 2 - grp.phi_ess
         L.append(f"### Group {g}: {grp.label} ({_names(net, grp.agents)})\n")
@@ -279,8 +289,8 @@ def report_markdown(d: Design, figures: dict) -> str:
             ph = al.max_phase[(w, g)]
             rel = ("(exempt: a single-agent root needs no condition)" if grp.exempt
                    else f"< {beta:.6f}" if ph < beta else f">= {beta:.6f}")
-            L.append(f"- mode {mode_label(w)}: K = {_mat(K)}; recomputed max |phase(N_i K)| = "
-                     f"{ph:.6f} {rel}")
+            L.append(f"- mode {mode_label(w)}: K = {_mat(K)}; recomputed max |phase({aligned})| "
+                     f"= {ph:.6f} {rel}")
         L.append(f"\nController as applied (eps = {cert.eps:.6g} included), "
                  f"u_i = sum_k C_k z^-k sum_j a_ij (y_j - y_i):\n")
         taps = d.taps_as_applied(g)
@@ -423,10 +433,8 @@ def _figure_jobs(d: Design, out: Path) -> list[FigureJob]:
     panels = []
     for g, grp in enumerate(d.groups):
         for w in d.network.omegas:
-            K = d.aligner_as_applied(w, g)
             panels.append({"title": f"mode {plots.mode_text(w)}, {grp.label}",
-                           "matrices": [(names[i],
-                                         d.network.agents[i].persistent.residue(w) @ K)
+                           "matrices": [(names[i], d.aligned_residue(w, g, i))
                                         for i in grp.agents[:20]],
                            "beta": np.pi / 2 - grp.phi_ess,
                            "max_phase": al.max_phase[(w, g)], "exempt": grp.exempt})

@@ -23,7 +23,7 @@ from ._network import Network
 from .errors import PhaseSyncError
 
 __all__ = ["UnitScaling", "ScaledNonlinearity", "unit_scaling", "MAX_SPREAD",
-           "OutputBalance", "output_balance"]
+           "ChannelBalance", "channel_balance"]
 
 #: Largest ratio between the largest and the smallest nonzero weight (or residue norm)
 #: that a double-precision design can represent.
@@ -93,15 +93,20 @@ class UnitScaling:
         return np.asarray(taps_normalized) / self.plant
 
 
-def _with_outputs(net: Network, d: np.ndarray, L, whole: bool) -> Network:
+def _with_outputs(net: Network, d: np.ndarray, L, whole: bool,
+                  inputs: np.ndarray | None = None) -> Network:
     """``net`` with every agent's outputs scaled per channel (``C -> diag(d) C``, residues
-    ``diag(d) N``) and Laplacian ``L``; ``whole`` (one factor ``c`` for every channel):
-    the nonlinear and stable parts' outputs too (``c Delta``), which keeps the loop."""
+    ``diag(d) N``; with ``inputs`` ``e`` its inputs too, ``B -> B diag(e)``, residues ``N
+    diag(e)``) and Laplacian ``L``; ``whole`` (one factor ``c`` for every output
+    channel): the nonlinear and stable parts' outputs too (``c Delta``), which keeps the
+    loop."""
     c = float(d[0])
+    e = np.ones(net.m) if inputs is None else inputs
     agents = []
     for a in net.agents:
         p = a.persistent
-        pn = replace(p, C=d[:, None] * p.C, residues=[d[:, None] * N for N in p.residues])
+        pn = replace(p, C=d[:, None] * p.C, B=p.B * e[None, :],
+                     residues=[d[:, None] * N * e[None, :] for N in p.residues])
         nl, lin = a.nonlinear, a.stable
         if whole:
             nl = None if nl is None else ScaledNonlinearity(nl, c)
@@ -110,84 +115,137 @@ def _with_outputs(net: Network, d: np.ndarray, L, whole: bool) -> Network:
     return Network(agents, L, net.clusters, name=net.name, meta=net.meta, dt=net.dt)
 
 
-#: Output channels whose residue rows spread by more than this factor are balanced
-#: (:func:`output_balance`); below, the outputs are used as given. A tester found the
-#: paper's network (rows 24 and 34) slowed from r = 0.99928 to 0.99998 with one channel
-#: in units 22x smaller and unbalanced at 16: within a factor 2 that remains possible.
-OUTPUT_SPREAD = 2.0
+#: Sinkhorn sweeps of :func:`channel_balance` and their tolerance (row and column sums
+#: equal to this, relative); a pattern without total support (a triangular one) does not
+#: converge, and its outputs are balanced alone by their largest entries.
+SINKHORN_SWEEPS = 2000
+SINKHORN_TOL = 1e-14
 
 
 @dataclass(frozen=True)
-class OutputBalance:
-    """Outputs in balanced units ``y_b = D y``, ``D = diag(d)`` (one factor per output
-    channel: the largest residue entry of every channel made that of the largest).
+class ChannelBalance:
+    """Channels in balanced units: outputs ``y_b = D y``, inputs ``u = E u_b`` (``D =
+    diag(outputs)``, ``E = diag(inputs)``), so that the residues are ``D N E``.
 
-    Outputs measured in other units per channel (``y_k`` in mm, ``y_l`` in km) scale the
-    rows of every residue, ``N -> S N``. The diversity does not change (a common left
-    factor, :func:`phasesync._alignment._balance`), but the aligner that a design applies
-    as its controller does: the mode matrices ``L (x) N_i K`` are those of the balanced
-    outputs only for ``K = K_b D`` (``N K = D^{-1} (N_b K_b) D``, a similarity), while
-    ``N K`` for the congruent aligner has its eigenvalues spread by ``D^2``: the radius
-    went to 1 (0.99999999808 instead of 0.99928 with one output of the paper's network in
-    units 1000x smaller; at 10^6 no aligner passed its recheck). The closed loop in state
-    space is the same for ``(D C_i, K_b)`` and ``(C_i, K_b D)``, so every stage runs on
-    the balanced outputs, the certificates included (the radius of that same loop; the
-    small gain with the nonlinear parts' injections scaled back to the units as given,
+    Outputs or inputs measured in other units per channel (``y_k`` in mm, ``y_l`` in km)
+    scale the rows or the columns of every residue, ``N -> S N T``. The diversity does not
+    change (common diagonal factors, :func:`phasesync._alignment._balance`), but the
+    aligner that a design applies as its controller does: the mode matrices ``L (x) N_i
+    K`` are those of the balanced channels only for ``K = E K_b D`` (``N K = D^{-1} (N_b
+    K_b) D``, a similarity), while ``N K`` for the congruent aligner has its eigenvalues
+    spread by ``D^2``: the radius went to 1 (0.99999999808 instead of 0.99928 with one
+    output of the paper's network in units 1000x smaller; at 10^6 no aligner passed its
+    recheck). With one input in units 10^6 larger, r = 0.995277 against 0.994898 on a
+    tester's 12-agent network. The closed loop in state space is the same for ``(D C_i,
+    B E, K_b)`` and ``(C_i, B, E K_b D)``, so every stage runs on the balanced channels,
+    the certificates included (the radius of that same loop; the small gain of ``E T_b
+    D``, the nonlinear parts' injections and inputs in the units as given,
     :func:`phasesync._loop.small_gain_system`), and the controllers and aligners are
     mapped back with :meth:`taps` (a test recomputes the radius from the mapped
-    controllers on the network as given). Channels are balanced only when they spread
-    by more than :data:`OUTPUT_SPREAD`: every such change of units gives the same
-    balanced network, up to rounding.
+    controllers on the network as given). The factors are those of the Sinkhorn scaling
+    (unique for a pattern of total support), so every change of units gives the same
+    balanced network, up to rounding, and the same design.
+
+    The channels are always balanced: an earlier rule left channels within 2x of each
+    other as given, so that a change of units that crossed the 2x line changed the design
+    (the paper's network: r = 0.986176 as given, 0.987088 with output 1 doubled, 0.987077
+    beyond). Balanced, the paper's design gives r = 0.985756 in any units; on six
+    generated networks of 8 and 12 agents the balanced radius was better on four, worse
+    on two (by 3.7e-4 at most).
     """
 
-    factors: tuple
+    outputs: tuple
+    inputs: tuple
 
     @property
     def trivial(self) -> bool:
         """No channel is rescaled."""
-        return all(f == 1.0 for f in self.factors)
+        return all(f == 1.0 for f in self.outputs + self.inputs)
 
     def normalize(self, net: Network) -> Network:
-        """The network with balanced outputs: ``C_i -> D C_i``, residues ``D N``; the
-        nonlinear and stable parts are kept as they are (their outputs stay in the units
-        as given: the small gain scales their injections, see the class notes)."""
+        """The network with balanced channels: ``C_i -> D C_i``, ``B_i -> B_i E``,
+        residues ``D N E``; the nonlinear and stable parts are kept as they are (their
+        inputs and outputs stay in the units as given: the small gain scales the loop
+        they see, see the class notes)."""
         if self.trivial:
             return net
-        return _with_outputs(net, np.asarray(self.factors, dtype=float), net.L, whole=False)
+        return _with_outputs(net, np.asarray(self.outputs, dtype=float), net.L,
+                             whole=False, inputs=np.asarray(self.inputs, dtype=float))
 
     def taps(self, taps_balanced):
-        """Controller taps (or aligners) for the outputs as given: ``K_b D``."""
+        """Controller taps (or aligners) for the channels as given: ``E K_b D``."""
         T = np.asarray(taps_balanced)
-        return T if self.trivial else T * np.asarray(self.factors, dtype=float)
+        if self.trivial:
+            return T
+        return np.asarray(self.inputs, dtype=float)[:, None] * T * np.asarray(
+            self.outputs, dtype=float)
+
+    @property
+    def scales(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(D, E)`` diagonals, for the small-gain loop ``E T_b D``."""
+        return np.asarray(self.outputs, dtype=float), np.asarray(self.inputs, dtype=float)
 
 
-def output_balance(net: Network) -> OutputBalance:
-    """:class:`OutputBalance` equilibrating the largest residue entry of every output
-    channel over agents and modes; trivial when they spread by less than
-    :data:`OUTPUT_SPREAD` (a channel whose residues all vanish is kept as it is).
+def _sinkhorn(S: np.ndarray):
+    """``(d, e)`` with ``diag(d) S diag(e)`` of equal row and column sums of squares
+    (Sinkhorn-Knopp on ``S * S``), or ``None`` when the sweeps do not converge (no total
+    support)."""
+    A = S * S
+    r = np.ones(A.shape[0])
+    c = np.ones(A.shape[1])
+    for _ in range(SINKHORN_SWEEPS):
+        c = 1.0 / (A.T @ r)
+        r = 1.0 / (A @ c)
+        rows = (r[:, None] * A * c[None, :]).sum(axis=1)
+        cols = (r[:, None] * A * c[None, :]).sum(axis=0)
+        if np.ptp(rows) <= SINKHORN_TOL * rows.mean() and \
+                np.ptp(cols) <= SINKHORN_TOL * cols.mean():
+            return np.sqrt(r), np.sqrt(c)
+    return None
+
+
+def channel_balance(net: Network) -> ChannelBalance:
+    """:class:`ChannelBalance` of ``net``: the Sinkhorn factors of the channels' largest
+    residue entries (``S_kl = max |N_kl|`` over agents and modes), normalized so that the
+    smallest output factor is 1 and the largest residue entry is kept. A pattern without total
+    support (every agent's residues triangular alike) balances its outputs alone by their
+    largest entries; a channel whose residues all vanish is kept as it is.
 
     Raises
     ------
     PhaseSyncError
-        The channels span more than :data:`MAX_SPREAD` (no double-precision design).
+        The output or input channels span more than :data:`MAX_SPREAD` (no
+        double-precision design).
 
     Examples
     --------
     >>> import phasesync as ps
-    >>> output_balance(ps.paper_network()).trivial
-    True
+    >>> b = channel_balance(ps.paper_network())
+    >>> [round(f, 4) for f in b.outputs], [round(f, 4) for f in b.inputs]
+    ([1.4288, 1.0], [0.9842, 1.9895])
     """
-    rows = np.zeros(net.m)
+    m = net.m
+    S = np.zeros((m, m))
     for a in net.agents:
         for N in a.persistent.residues:
-            rows = np.maximum(rows, np.abs(N).max(axis=1))
-    pos = rows[rows > 0]
-    if pos.size >= 2:
-        _spread(pos, "output channels' largest residue entries", net.name)
-    if pos.size < 2 or pos.max() <= OUTPUT_SPREAD * pos.min():
-        return OutputBalance(tuple(1.0 for _ in range(net.m)))
-    d = np.where(rows > 0, pos.max() / np.where(rows > 0, rows, 1.0), 1.0)
-    return OutputBalance(tuple(float(f) for f in d))
+            S = np.maximum(S, np.abs(N))
+    ones = tuple(1.0 for _ in range(m))
+    rows, cols = S.max(axis=1), S.max(axis=0)
+    for what, v in (("output", rows), ("input", cols)):
+        if np.count_nonzero(v) >= 2:
+            _spread(v, f"{what} channels' largest residue entries", net.name)
+    live_r, live_c = rows > 0, cols > 0
+    if m < 2 or not live_r.any():
+        return ChannelBalance(ones, ones)
+    found = _sinkhorn(S[np.ix_(live_r, live_c)])
+    d, e = np.ones(m), np.ones(m)
+    if found is None:  # no total support: the outputs by their largest entries
+        d[live_r] = rows[live_r].max() / rows[live_r]
+    else:
+        d[live_r], e[live_c] = found
+        d /= d[live_r].min()
+        e *= S.max() / (d[:, None] * S * e[None, :]).max()
+    return ChannelBalance(tuple(float(f) for f in d), tuple(float(f) for f in e))
 
 
 def _spread(values: np.ndarray, what: str, name: str, label=None) -> float:
