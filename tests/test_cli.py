@@ -328,6 +328,12 @@ def test_the_graph_summary_says_what_it_leaves_out():
      "must be a finite number >= 0; got inf"),
     (["--nonlinear", "foo:0.1"], "--nonlinear 'foo:0.1': unknown nonlinearity kind 'foo'"),
     (["--family", "tree", "--components", "3"], "a tree of 37 agents has 37 components"),
+    # a spec the loader refuses was written (exit 0), and a 250-digit seed was refused
+    # for the network.name the user never gave
+    (["--nonlinear", "mixed:1e308"], "--nonlinear 'mixed:1e308': the gain is beyond 1e+300"),
+    (["--nonlinear", "saturation:nan"], "got nan"),
+    (["--seed", str(10 ** 250)], "--seed = 1000"),
+    (["--seed", str(2 ** 64 - 1)], None),
 ])
 def test_generate_refuses_bad_options_as_bad_input(tmp_path, capsys, opts, says):
     """Bad option values are input errors (exit 2, one line), never internal errors (exit

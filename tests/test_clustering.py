@@ -376,3 +376,39 @@ def test_a_4c_design_does_not_depend_on_cluster_labels_or_agent_order():
     radii = [ps.design(x, architecture="4c", throw=False).radius
              for x in (net, renamed, permuted)]
     assert abs(radii[1] - radii[0]) < 1e-12 and abs(radii[2] - radii[0]) < 1e-12, radii
+
+
+@pytest.mark.parametrize(("n", "diversity", "seed"), [(80, 0.9, 0), (40, 1.3, 2)])
+def test_automatic_clusters_do_not_depend_on_the_agents_order(n, diversity, seed):
+    """A tester's 80-agent network got 8 controllers (proven minimal) as given and 9 (not
+    minimal) with its agents reordered, and 20 of 48 generated networks of 40-300 agents
+    changed their count that way. The search now runs on the agents in the order of
+    their names, each component with a random stream of its own: the same count, bound
+    and partition (agent names) whatever the order."""
+    import numpy as np
+
+    import phasesync as ps
+
+    net = ps.random_network(n, m=2, components=3, diversity=diversity, seed=seed,
+                            nonlinear=None)
+    perm = np.random.default_rng(0).permutation(n)
+    L = net.laplacian()
+    L = L.toarray() if hasattr(L, "toarray") else np.asarray(L)
+    other = ps.Network([net.agents[i] for i in perm], L[np.ix_(perm, perm)], name="p")
+
+    def by_name(c, x):
+        return sorted(sorted(x.agents[i].name for i in s.agents) for s in c.intersections)
+
+    a, b = ps.cluster_agents(net), ps.cluster_agents(other)
+    assert (a.n_controllers, a.lower_bound, a.minimal) == (b.n_controllers, b.lower_bound,
+                                                           b.minimal)
+    assert by_name(a, net) == by_name(b, other)
+    assert {net.agents[i].name for i in a.clique} == {other.agents[i].name for i in b.clique}
+    # labels follow the agents; the diversities' members are the intersections' agents
+    assert [a.labels[i] for i in perm] == list(b.labels)
+    for s in b.intersections:
+        for w, d in zip(s.omegas, s.diversities, strict=True):
+            if d.K is not None:
+                R = np.stack([other.agents[i].persistent.residue(w) for i in s.agents])
+                ph = np.abs(np.angle(np.linalg.eigvals(R @ d.K))).max()
+                assert ph <= d.upper + 1e-9

@@ -17,6 +17,7 @@ pd = pytest.importorskip("pandas")
 pytest.importorskip("pyarrow")
 
 from phasesync import _sweep as sw  # noqa: E402
+from phasesync._cli import main  # noqa: E402
 from phasesync._outputs import SWEEP_MARKER  # noqa: E402
 from phasesync._tightness import search_controllers  # noqa: E402
 
@@ -87,10 +88,13 @@ def test_example_sweep_file_loads():
     ("[network]\nfamily = 'ring_chord'\n", r"did you mean 'ring_chords'\?"),
     ("[network]\nn = 4\ncomponents = 5\n", r"5 components exceed n = 4"),
     ("[network]\ndiversity = [[0.1, 0.2, 0.3]]\n", r"3 per-mode values for 2 modes"),
-    ("[sweep]\nseeds = 600000\n[network]\nn = [5, 6]\n", r"1200000 points .* limit is 1000000"),
+    ("[sweep]\nseeds = 60000\n[network]\nn = [5, 6]\n", r"120000 points .* limit is 100000"),
     ("[sweep]\nseeds = 10000000000\n", r"sweep\.seeds: expected an integer in"),
     ("[tightness]\nmethod = 'bfgs'\n", r"tightness\.method: expected one of slp, nelder-mead"),
     ("[network\n", r"x\.toml: not valid TOML"),
+    # a tree is every agent its own component: three values ran each tree three times
+    ("[network]\nfamily = 'tree'\ncomponents = [1, 2, 3]\n",
+     r"network\.components: 3 values with the family 'tree'"),
 ])
 def test_bad_sweep_files_are_refused_in_one_line(text, match):
     with pytest.raises(ps.errors.SpecError, match=match) as info:
@@ -180,6 +184,33 @@ def test_sweep_on_local_cluster_same_seed_same_store(tmp_path):
     paths = sw.sweep_report(tmp_path / "a")
     assert all(p.stat().st_size > 0 for p in paths.values())
     assert "Conservatism by condition margin" in paths["report"].read_text()
+
+
+def test_a_damaged_point_file_is_named_and_computed_again(tmp_path, cluster, capsys):
+    """An emptied or truncated point file gave "internal error: ArrowInvalid ..." (exit 3)
+    from the report and from a resumed sweep, which counted it as finished."""
+    spec = tiny(tmp_path)
+    addr = cluster.scheduler_address
+    first = sw.run_sweep(spec, tmp_path / "out", scheduler=addr, progress=False)
+    files = sorted((tmp_path / "out" / "store").glob("point-*.parquet"))
+    files[0].write_bytes(files[0].read_bytes()[:100])  # truncated
+    files[1].write_bytes(b"")  # emptied
+    assert main(["sweep", "--report", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and str(files[0]) in err and "damaged point" in err
+    again = sw.run_sweep(spec, tmp_path / "out", scheduler=addr, progress=False)
+    assert again.attrs["computed"] == 2 and again.attrs["damaged"] == [str(f) for f in
+                                                                        files[:2]]
+    same_store(first, again)
+
+
+def test_a_tree_takes_no_component_count():
+    with pytest.raises(ps.errors.PhaseSyncError, match="a tree of 5 agents has 5 comp"):
+        ps.random_network(5, components=3, graph="tree")
+    with pytest.raises(ps.errors.PhaseSyncError, match="a tree of 5 agents has 5 comp"):
+        ps.random_graph(5, "tree", 2)
+    assert ps.random_network(5, components=5, graph="tree").name == \
+        ps.random_network(5, graph="tree").name == "random-tree-n5-c5-s0"
 
 
 def test_resume_does_not_recompute_and_same_store(tmp_path, cluster):
@@ -501,3 +532,23 @@ def test_the_loggers_are_quiet_as_soon_as_sigint_arrives():
     finally:
         for n, lv in before.items():
             logging.getLogger(n).setLevel(lv)
+
+
+def test_the_tradeoff_figure_claims_no_region_it_did_not_sample():
+    """A band up to the largest conservative div + phi_ess was hatched across every
+    phi_ess (0 to pi/2) while the networks sampled had phi_ess <= 0.64, and networks that
+    only an agent-specific controller synchronizes sat inside it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    df = pd.DataFrame({"error": [""] * 3, "sweep": ["s"] * 3,
+                       "category": ["conservative", "agent-specific only", "certified"],
+                       "worst_phi": [0.3, 0.35, 0.1], "worst_div": [1.5, 1.4, 0.5],
+                       "conservative": [True, False, False]})
+    ax = sw.plot_tradeoff(df)
+    assert not [c for c in ax.collections if c.get_hatch()]
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert any("up to div + phi_ess = 1.80" in t for t in labels), labels
+    plt.close(ax.figure)

@@ -129,8 +129,15 @@ def _about(spec):
 
 
 def _cmd_generate(args) -> int:
-    from ._generate import GRAPH_FAMILIES, default_components, diversity_values, random_network
+    from ._generate import (
+        GRAPH_FAMILIES,
+        MAX_SEED,
+        default_components,
+        diversity_values,
+        random_network,
+    )
     from ._outputs import check_new_file, write_new_file
+    from ._schema import MAX_ABS
     from ._spec import MAX_SPEC_BYTES, dumps_network
     from ._validate import as_count
 
@@ -148,7 +155,7 @@ def _cmd_generate(args) -> int:
     else:
         comps = as_count(args.components, "--components", low=1, high=n)
     m = as_count(args.m, "--m", low=1)
-    seed = as_count(args.seed, "--seed", low=0)
+    seed = as_count(args.seed, "--seed", low=0, high=MAX_SEED)
     # the spec must load again: refuse what would exceed the loader's size limit before
     # drawing anything
     est = _spec_estimate(n, m)
@@ -166,6 +173,9 @@ def _cmd_generate(args) -> int:
         except ValueError as exc:
             raise PhaseSyncError(f"--nonlinear {args.nonlinear!r}: use KIND[:GAIN], e.g. "
                                  "saturation:0.01, mixed:0.02 or none") from exc
+        if np.isfinite(nonlinear[1]) and abs(nonlinear[1]) > MAX_ABS:  # it must load again
+            raise PhaseSyncError(f"--nonlinear {args.nonlinear!r}: the gain is beyond "
+                                 f"{MAX_ABS:.0e}, the largest magnitude a spec holds")
     try:
         div = [float(x) for x in args.diversity.split(",")]
     except ValueError:

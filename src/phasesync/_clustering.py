@@ -90,7 +90,8 @@ class Intersection:
     ----------
     component, cluster : int
     agents : tuple of int
-        0-based agent indices.
+        0-based agent indices (from :func:`cluster_agents`: in the order of the agents'
+        names, the order of the diversities' members).
     omegas : tuple of float
         The modes, in the order of ``diversities``.
     diversities : tuple of Diversity
@@ -483,10 +484,12 @@ def _farthest_first(R: list[NDArray], agents: NDArray, count: int, start: int) -
 class _Search:
     """State of one call of :func:`cluster_agents` (counters and the certified check)."""
 
-    def __init__(self, network: Network, margin: float, tol: float, say):
+    def __init__(self, network: Network, margin: float, tol: float, say, order=None):
         self.net = network
         self.omegas = tuple(float(w) for w in network.omegas)
-        self.R = [np.stack(network.residues(w)).astype(complex) for w in self.omegas]
+        # agent k of the search is agent order[k] of the network (its canonical order)
+        pick = slice(None) if order is None else np.asarray(order, dtype=np.intp)
+        self.R = [np.stack(network.residues(w)).astype(complex)[pick] for w in self.omegas]
         self.margin = margin
         self.tol = tol
         self.say = say
@@ -793,12 +796,21 @@ def cluster_agents(network: Network, analysis: GraphAnalysis | None = None, *,
     t0 = time.perf_counter()
     if analysis is None:
         analysis = analyze_graph(network.L)
-    S = _Search(network, float(margin), float(tol), say)
+    # the search runs on the agents in the order of their names, each component with a
+    # random stream of its own (keyed by its first agent in that order), so that the
+    # agents' order in the spec does not change the clusters: a tester's 80-agent network
+    # got 8 controllers (proven minimal) or 9 (not) by the order alone
+    canon = np.array(sorted(range(network.n), key=lambda i: network.agents[i].name),
+                     dtype=np.intp)
+    pos = np.empty(network.n, dtype=np.intp)
+    pos[canon] = np.arange(network.n)
+    S = _Search(network, float(margin), float(tol), say, order=canon)
     leader = analysis.form.single_leader
-    rng = as_rng(seed)
+    base = int(as_rng(seed).integers(2 ** 63))
     comps_groups, comps_divs, cliques, statuses, phis = [], [], [], [], []
     for j, members in enumerate(analysis.components):
-        comp = np.asarray(members, int)
+        comp = np.sort(pos[np.asarray(members, dtype=np.intp)])
+        rng = np.random.default_rng([base, int(comp[0]) if comp.size else 0])
         ess = analysis.essential[j]
         phi, phi_low = float(ess.value), float(min(ess.lower, ess.value))
         phis.append(phi)
@@ -820,17 +832,23 @@ def cluster_agents(network: Network, analysis: GraphAnalysis | None = None, *,
         statuses.append(status)
         say(f"  component {j} ({comp.size} agents, phi_ess = {phi:.4f}): {len(groups)} "
             f"controllers, lower bound {len(clique)}")
-    labels_per = _match_labels(S.R, comps_groups)
+    # labels matched component by component in the canonical order of their first agents
+    first = sorted(range(len(comps_groups)),
+                   key=lambda j: min(int(g.min()) for g in comps_groups[j] if g.size))
+    matched = _match_labels(S.R, [comps_groups[j] for j in first])
+    labels_per = [matched[first.index(j)] for j in range(len(comps_groups))]
     labels = np.zeros(network.n, int)
     inters = []
     for j, (groups, divs, labs) in enumerate(zip(comps_groups, comps_divs, labels_per,
                                                  strict=True)):
         order = np.argsort(labs)
         for t in order:
-            labels[groups[t]] = labs[t]
-            inters.append(Intersection(j, int(labs[t]), tuple(int(i) for i in groups[t]),
+            agents = canon[groups[t]]  # the network's indices, in the order of the names
+            labels[agents] = labs[t]
+            inters.append(Intersection(j, int(labs[t]), tuple(int(i) for i in agents),
                                        S.omegas, tuple(divs[t]), phis[j],
                                        exempt=bool(leader and j == 0)))
+    cliques = [tuple(sorted(int(canon[v]) for v in c)) for c in cliques]
     count = len(inters)
     bound = sum(len(c) for c in cliques)
     out = Clustering(tuple(int(v) for v in labels), tuple(inters), count, bound,

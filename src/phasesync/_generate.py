@@ -35,12 +35,18 @@ __all__ = [
 ]
 
 
+#: Largest seed accepted (a generated network's name carries its seed, and names hold at
+#: most 200 characters: a 250-digit seed was refused for a ``network.name`` the user never
+#: gave).
+MAX_SEED = 2 ** 64 - 1
+
+
 def as_rng(seed) -> np.random.Generator:
-    """``numpy.random.default_rng(seed)`` for a nonnegative integer ``seed``, or ``seed``
-    itself when it is a Generator."""
+    """``numpy.random.default_rng(seed)`` for an integer ``seed`` in ``[0,``
+    :data:`MAX_SEED` ``]``, or ``seed`` itself when it is a Generator."""
     if isinstance(seed, np.random.Generator):
         return seed
-    return np.random.default_rng(as_count(seed, "seed", low=0))
+    return np.random.default_rng(as_count(seed, "seed", low=0, high=MAX_SEED))
 
 
 @dataclass(frozen=True)
@@ -205,7 +211,7 @@ def _strong_component(size: int, family: str, rng: np.random.Generator, chords: 
     return sorted(edges)
 
 
-def random_graph(n: int, family: str = "ring_chords", components: int = 1, seed=0,
+def random_graph(n: int, family: str = "ring_chords", components: int | None = None, seed=0,
                  weights: tuple[float, float] = (0.5, 2.0), chords: int = 2,
                  p: float | None = None, k: int = 3, upstream: float = 0.25):
     """A weighted digraph with a spanning tree, its components in Frobenius order.
@@ -219,9 +225,10 @@ def random_graph(n: int, family: str = "ring_chords", components: int = 1, seed=
         in-edges per node, an Erdős–Rényi digraph (edge probability ``p``, default
         ``2 / size``) over a ring, or a directed small world (each node receives from its
         ``k`` predecessors, a quarter rewired). ``"tree"``: a random leader-follower tree
-        (edges parent -> child; every agent its own component, ``components`` ignored).
-    components : int
-        Strongly connected components, root (component 0, agents ``0..``) first.
+        (edges parent -> child; every agent its own component).
+    components : int, optional
+        Strongly connected components, root (component 0, agents ``0..``) first (default
+        1; a tree has ``n``, and another count is refused).
     seed : int or Generator
     weights : (low, high)
         Edge weights uniform in this range.
@@ -246,9 +253,12 @@ def random_graph(n: int, family: str = "ring_chords", components: int = 1, seed=
     if not (0 < lo <= hi) or not np.isfinite(hi):
         raise PhaseSyncError(f"weights must satisfy 0 < low <= high < inf; got {weights}")
     if family == "tree":
+        if components is not None and components != n:
+            raise PhaseSyncError(f"components = {components}: a tree of {n} agents has {n} "
+                                 "components (every agent its own); leave it out")
         parents = [int(rng.integers(v)) for v in range(1, n)]
         return [(u, v + 1, float(rng.uniform(lo, hi))) for v, u in enumerate(parents)]
-    sizes = _component_sizes(n, components)
+    sizes = _component_sizes(n, 1 if components is None else components)
     offsets = np.concatenate([[0], np.cumsum(sizes)])
     edges = []
     for j, size in enumerate(sizes):
@@ -410,7 +420,7 @@ def random_network(n: int, m: int = 2, omegas=(0.0, np.pi / 4), components: int 
     from ._network import Network
 
     rng = as_rng(seed)
-    if components is None:
+    if components is None and graph != "tree":
         components = default_components(as_count(n, "n", low=1))
     edges = random_graph(n, graph, components, rng, weights, chords)
     agents = random_agents(n, m, omegas, diversity, rng, nonlinear=nonlinear)

@@ -48,8 +48,12 @@ from .errors import PhaseSyncError, SpecError
 __all__ = ["SweepSpec", "load_sweep", "loads_sweep", "run_point", "run_sweep", "read_store",
            "conservatism_table", "sweep_report", "add_parser", "MAX_POINTS", "WALL_COLUMNS"]
 
+logger = logging.getLogger("phasesync")
+
 #: Largest grid (combinations x seeds) accepted; a larger one is refused before any work.
-MAX_POINTS = 10**6
+#: The grid's points are held in memory before the first is run (about 1.1 KB each: 10^6
+#: of them took 1.1 GB and 17 s before a worker started), so 10^5: about 110 MB, 2 s.
+MAX_POINTS = 10**5
 #: Bumped whenever :func:`run_point` changes what it computes (it is part of every key).
 STORE_VERSION = 1
 #: Columns that hold wall times: they differ between runs and are left out of comparisons.
@@ -307,6 +311,11 @@ def _check_combinations(ck: _Checker, axes: dict) -> None:
     """Constraints between axes, checked on every combination before any work."""
     from ._nonlinear import make_nonlinearity
 
+    if "tree" in axes["family"] and len(axes["components"]) > 1:
+        ck.fail("network.components", f"{len(axes['components'])} values with the family "
+                                      "'tree', whose every agent is its own component: the "
+                                      "grid would run each tree that many times alike (give "
+                                      "one value, or sweep the tree apart)")
     for fam, n, c in itertools.product(axes["family"], axes["n"], axes["components"]):
         if fam != "tree" and c > n:
             ck.fail("network.components", f"{c} components exceed n = {n} agents (every "
@@ -367,7 +376,8 @@ def make_network(point: dict):
 
     rng = np.random.default_rng(point["seed"])
     n = point["n"]
-    edges = random_graph(n, point["family"], point["components"], rng,
+    tree = point["family"] == "tree"  # every agent its own component
+    edges = random_graph(n, point["family"], None if tree else point["components"], rng,
                          tuple(point["weights"]), point["chords"])
     kind, gain = point["nonlinearity"], point["gain"]
     nl = None if (kind == "none" or gain == 0) else (kind, gain)
@@ -539,12 +549,39 @@ def _store(out) -> Path:
     return Path(out) / "store"
 
 
-def finished_keys(out) -> set[str]:
-    """Keys of the points already in the store of ``out``."""
+def _intact(path: Path) -> bool:
+    """``path`` begins and ends with Parquet's magic bytes (a truncated or emptied point
+    file does not)."""
+    try:
+        size = path.stat().st_size
+        if size < 12:
+            return False
+        with open(path, "rb") as fh:
+            head = fh.read(4)
+            fh.seek(size - 4)
+            return head == b"PAR1" and fh.read(4) == b"PAR1"
+    except OSError:
+        return False
+
+
+def _scan_store(out) -> tuple[set[str], list[Path]]:
+    """Keys of the intact point files of ``out``'s store, and the damaged files."""
     st = _store(out)
     if not st.is_dir():
-        return set()
-    return {p.name[len("point-"):-len(".parquet")] for p in st.glob("point-*.parquet")}
+        return set(), []
+    keys, damaged = set(), []
+    for p in sorted(st.glob("point-*.parquet")):
+        if _intact(p):
+            keys.add(p.name[len("point-"):-len(".parquet")])
+        else:
+            damaged.append(p)
+    return keys, damaged
+
+
+def finished_keys(out) -> set[str]:
+    """Keys of the points already in the store of ``out`` (a damaged point file is not
+    finished: a resumed sweep computes its point again, and says so)."""
+    return _scan_store(out)[0]
 
 
 def write_point(out, row: dict) -> Path:
@@ -570,13 +607,28 @@ def read_store(out, keys=None):
     files = sorted(_store(out).glob("point-*.parquet"))
     if not files:
         return pd.DataFrame()
-    df = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True)
+    df = pd.concat([_read_point(f) for f in files], ignore_index=True)
     if keys is None:
         return df.sort_values("key", kind="stable").reset_index(drop=True)
     pos = {k: i for i, k in enumerate(keys)}
     df = df[df["key"].isin(pos)]
     return df.iloc[np.argsort(df["key"].map(pos).to_numpy(), kind="stable")].reset_index(
         drop=True)
+
+
+def _read_point(path: Path):
+    """One point file as a ``DataFrame``; a damaged one is named (the sweep, run again,
+    computes its point anew)."""
+    import pandas as pd
+
+    try:
+        if not _intact(path):
+            raise ValueError("not a whole Parquet file")
+        return pd.read_parquet(path)
+    except Exception as exc:  # noqa: BLE001 - pyarrow's errors: one line, the file named
+        why = " ".join(str(exc).split()) or type(exc).__name__
+        raise PhaseSyncError(f"{path}: a damaged point of the sweep's store ({why[:200]}): "
+                             "run the sweep again to compute it anew") from None
 
 
 # -- the cluster -------------------------------------------------------------------------
@@ -790,7 +842,8 @@ def run_sweep(spec, out, scheduler: str | None = None, workers: int | None = Non
         One row per point of the sweep (grid order) found in the store. ``attrs``:
         ``computed`` (points run now), ``skipped`` (already finished), ``failed``
         (``(key, error)`` of tasks lost after their retries: they are not in the store,
-        so a rerun resumes them).
+        so a rerun resumes them), ``damaged`` (point files that were not whole Parquet
+        files: their points were computed again).
 
     Notes
     -----
@@ -803,7 +856,10 @@ def run_sweep(spec, out, scheduler: str | None = None, workers: int | None = Non
     out = check_sweep_dir(out, inputs, spec.name)
     check_cluster(scheduler, workers)
     points = spec.points()
-    done = finished_keys(out)
+    done, damaged = _scan_store(out)
+    for path in damaged:
+        logger.warning("sweep: %s is damaged (not a whole Parquet file): its point is "
+                       "computed again", path)
     todo = [p for p in points if p["key"] not in done]
     failed = []
     if todo:
@@ -814,7 +870,7 @@ def run_sweep(spec, out, scheduler: str | None = None, workers: int | None = Non
         _mark(out, spec.name)
     df = read_store(out, [p["key"] for p in points])
     df.attrs.update(computed=len(todo) - len(failed), skipped=len(points) - len(todo),
-                    failed=failed)
+                    failed=failed, damaged=[str(p) for p in damaged])
     return df
 
 
@@ -874,8 +930,8 @@ def plot_tradeoff(df, ax=None):
     """Draw diversity against essential phase, one point per network (its worst term).
 
     Coloured by outcome, with the line ``div + phi_ess = pi/2`` of Theorem 1; failing
-    conservative points (a synchronizing controller found anyway) are ringed, the region
-    the condition excludes is shaded and the conservative band hatched.
+    conservative points (a synchronizing controller found anyway) are ringed and the
+    region the condition excludes is shaded.
     """
     import matplotlib.pyplot as plt
 
@@ -893,13 +949,14 @@ def plot_tradeoff(df, ax=None):
                        label=f"{cat} ({len(sel)})", zorder=2)
     cons = ok[ok["conservative"]]
     if len(cons):
+        # the points only: a band up to the largest conservative div + phi_ess was
+        # hatched across every phi_ess, where no network was sampled and where networks
+        # that only an agent-specific controller synchronizes sat inside it
         top = float(min((cons["worst_phi"] + cons["worst_div"]).max(), np.pi))
-        ax.fill_between(x, np.pi / 2 - x, np.clip(top - x, 0, np.pi / 2), color="tab:orange",
-                        alpha=0.15, hatch="//", lw=0, zorder=1,
-                        label=f"conservative region (up to div + phi_ess = {top:.2f})")
         ax.scatter(cons["worst_phi"], cons["worst_div"], s=60, facecolors="none",
                    edgecolors="tab:orange", lw=1, zorder=3,
-                   label="conservative: fails, yet a component FIR synchronizes")
+                   label="conservative: fails, yet a component FIR synchronizes (up to "
+                         f"div + phi_ess = {top:.2f})")
     ax.set_xlim(0, np.pi / 2)
     ax.set_ylim(0, np.pi / 2)
     ax.set_xlabel("essential phase phi_ess of the worst term (rad)")
@@ -1049,6 +1106,8 @@ def _cmd_sweep(args) -> int:
     a = df.attrs
     print(f"{len(df)} of {spec.size} points in the store ({a['computed']} computed now, "
           f"{a['skipped']} already finished) in {time.perf_counter() - t0:.1f} s")
+    for path in a["damaged"]:
+        print(f"  damaged: {path} (not a whole Parquet file): its point computed again")
     for key, err in a["failed"]:
         print(f"  lost: point {key}: {err}")
     print("wrote " + ", ".join(str(p) for p in paths.values()))
