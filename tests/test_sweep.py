@@ -471,11 +471,13 @@ iterations = 20
 """
 
 
-def test_ctrl_c_on_a_two_worker_sweep_is_one_line(tmp_path):
+@pytest.mark.parametrize("twice", [False, True])
+def test_ctrl_c_on_a_two_worker_sweep_is_one_line(tmp_path, twice):
     """A Ctrl-C (SIGINT to the process group) printed two tracebacks of the workers and
     two of their nannies, about 50 lines, before 'phasesync: interrupted' (an independent
     user's report): the cluster's processes now start with SIGINT ignored and end when it
-    closes."""
+    closes. A second Ctrl-C 0.3 s later interrupted the cluster's close, which then waited
+    out its timeouts (10.6 s to exit, against 1.2 s for one; a tester, 4 of 4 runs)."""
     import subprocess
     import sys
 
@@ -495,13 +497,19 @@ def test_ctrl_c_on_a_two_worker_sweep_is_one_line(tmp_path):
         time.sleep(0.1)
     if p.poll() is not None:
         pytest.skip("the sweep ended before it could be interrupted")
+    t0 = time.time()
     os.killpg(p.pid, signal.SIGINT)
+    if twice:
+        time.sleep(0.3)
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGINT)
     try:
         _, err = p.communicate(timeout=60)
     finally:
         if p.poll() is None:
             os.killpg(p.pid, signal.SIGKILL)
     assert p.returncode == 130
+    assert time.time() - t0 < 8.0
     lines = [x for x in err.splitlines() if x.strip()]
     assert lines[-1] == "phasesync: interrupted"
     assert "Traceback" not in err and len(lines) <= 2, err[-2000:]
@@ -552,3 +560,16 @@ def test_the_tradeoff_figure_claims_no_region_it_did_not_sample():
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
     assert any("up to div + phi_ess = 1.80" in t for t in labels), labels
     plt.close(ax.figure)
+
+
+def test_the_report_says_how_many_certified_designs_the_simulation_saw_synchronize():
+    """Rows read "the nonlinear simulation did not synchronize within its length" for
+    certified designs whose settling exceeds the simulated steps, and the report never
+    said so."""
+    ok = pd.DataFrame({"outcome": ["certified", "certified", "certified", "failed"],
+                       "simulated_sync": [True, False, False, False],
+                       "settling": [80.0, 500.0, 700.0, np.inf]})
+    line = sw._simulated_line(ok)
+    assert line.startswith("Simulation: 1 of 3 certified designs synchronized")
+    assert "the other 2 settle in 600 steps (median" in line
+    assert sw._simulated_line(ok.iloc[:1]).endswith("(`design.simulate_steps`).")

@@ -643,11 +643,11 @@ def _client(scheduler, workers):
             why = " ".join(str(exc).split()) or type(exc).__name__
             raise PhaseSyncError(f"--scheduler {scheduler!r}: cannot connect ({why})"
                                  ) from None
-        try:
-            with _quiet_on_interrupt():
+        with _quiet_on_interrupt():  # (its handler outlives the close: see below)
+            try:
                 yield client
-        finally:
-            client.close()
+            finally:
+                client.close()
         return
     from ._threads import usable_cores
 
@@ -662,7 +662,10 @@ def _client(scheduler, workers):
         warnings.filterwarnings("ignore", message="Port .* is already in use")
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                dashboard_address=None, env=one, silence_logs=logging.ERROR)
-    with cluster, Client(cluster) as client, _quiet_on_interrupt():
+    # the interrupt handler set first and restored last: a second Ctrl-C during the
+    # cluster's close is ignored (restored before, it interrupted the close, which then
+    # waited out its timeouts: 10.6 s instead of 1.2 s)
+    with _quiet_on_interrupt(), cluster, Client(cluster) as client:
         yield client
 
 
@@ -686,6 +689,7 @@ def _quiet_on_interrupt():
 
     def on_sigint(signum, frame):
         quiet()
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # the shutdown is under way
         raise KeyboardInterrupt
 
     main = threading.current_thread() is threading.main_thread()
@@ -1049,6 +1053,7 @@ def sweep_report(out, keys=None) -> dict:
              "fail): " + ", ".join(
                  f"{k or 'none'} {v} ({certified_by.get(k, 0)} certified)"
                  for k, v in sorted(ok["architecture"].value_counts().items())) + ".", "",
+             _simulated_line(ok), "",
              f"Conservatism: of {int(allrow['searched'])} failing networks searched, "
              f"{int(allrow['conservative'])} synchronize with one FIR per component anyway "
              f"(fraction {allrow['fraction']:.3g}); {int(allrow['agent-specific'])} with "
@@ -1060,6 +1065,21 @@ def sweep_report(out, keys=None) -> dict:
              "![trade-off](tradeoff.png)", "", "![conservatism](conservatism.png)", ""]
     paths["report"].write_text("\n".join(lines))
     return paths
+
+
+def _simulated_line(ok) -> str:
+    """How many certified designs the nonlinear simulation saw synchronize within its
+    length (``design.simulate_steps``): shorter than a design's settling, it cannot."""
+    cert = ok[ok["outcome"] == "certified"]
+    synced = int(cert["simulated_sync"].sum()) if len(cert) else 0
+    line = (f"Simulation: {synced} of {len(cert)} certified designs synchronized within the "
+            "simulated steps (`design.simulate_steps`)")
+    rest = cert[~cert["simulated_sync"].astype(bool)]
+    if len(rest):
+        line += (f"; the other {len(rest)} settle in {float(rest['settling'].median()):.0f} "
+                 "steps (median, from their certified radius): a simulation shorter than "
+                 "that cannot show it, and their certificates are unaffected")
+    return line + "."
 
 
 # -- command line ------------------------------------------------------------------------
