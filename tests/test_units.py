@@ -21,6 +21,17 @@ def in_units(net, weights=1.0, outputs=1.0):
     return ps.Network(agents, net.L * weights, net.clusters, name=net.name)
 
 
+def _radius_as_given(d):
+    """The radius of the design's controllers as applied, on the network as given."""
+    from phasesync._loop import agent_side, component_loops, disagreement_radius
+
+    net = d.network
+    side = agent_side(net, d.analysis.form.components)
+    ctrls = d.controllers_as_applied()
+    loops = component_loops(side, [ctrls[g] for g in sorted(ctrls)], d.group_index())
+    return disagreement_radius(loops, net.omegas, net.m, 1.0).radius
+
+
 @pytest.fixture(scope="module")
 def reference(quick_paper_design):
     return quick_paper_design
@@ -115,19 +126,9 @@ def test_outputs_in_other_units_per_channel(output_unit_designs, s):
     # the units as given are balanced alike (they were used as given within 2x, and
     # crossing the 2x line changed the design)
     assert output_unit_designs[1.0].radius == pytest.approx(ref.radius, rel=1e-9)
-    # the certificate was computed with the outputs as given: the closed loop of the
-    # recorded controllers has the recorded radius
-    from phasesync._loop import agent_side, component_loops, disagreement_radius
-
-    net = d.network
-    side = agent_side(net, d.analysis.form.components)
-    ctrls = d.controllers_as_applied()
-    index = np.zeros(net.n, dtype=int)
-    for g, grp in enumerate(d.groups):
-        index[list(grp.agents)] = g
-    loops = component_loops(side, [ctrls[g] for g in sorted(ctrls)], index)
-    r = disagreement_radius(loops, net.omegas, net.m, 1.0).radius
-    assert r == pytest.approx(d.radius, rel=1e-9)
+    # the certificate was computed on the balanced outputs: the closed loop of the
+    # recorded controllers, on the network as given, has the recorded radius
+    assert _radius_as_given(d) == pytest.approx(d.radius, rel=1e-9)
 
 
 def test_channel_balance_equilibrates_and_follows_the_units():
@@ -272,20 +273,6 @@ def _channels_in(net, S=None, T=None, nonlinear=False):
     return ps.Network(agents, net.L, net.clusters, name=net.name)
 
 
-def _radius_as_given(d):
-    """The radius of the design's controllers as applied, on the network as given."""
-    from phasesync._loop import agent_side, component_loops, disagreement_radius
-
-    net = d.network
-    side = agent_side(net, d.analysis.form.components)
-    ctrls = d.controllers_as_applied()
-    index = np.zeros(net.n, dtype=int)
-    for g, grp in enumerate(d.groups):
-        index[list(grp.agents)] = g
-    loops = component_loops(side, [ctrls[g] for g in sorted(ctrls)], index)
-    return disagreement_radius(loops, net.omegas, net.m, 1.0).radius
-
-
 @pytest.fixture(scope="module")
 def input_unit_designs():
     net = ps.paper_network()
@@ -359,9 +346,7 @@ def test_small_gain_with_inputs_in_other_units_is_that_of_the_network_as_given()
     assert d.outcome is ps.Outcome.CERTIFIED and d.balance is not None
     side = agent_side(net, d.analysis.form.components)
     ctrls = d.controllers_as_applied()
-    index = np.zeros(net.n, dtype=int)
-    for g, grp in enumerate(d.groups):
-        index[list(grp.agents)] = g
+    index = d.group_index()
     residues = [np.stack(net.residues(w)) for w in net.omegas]
     terms = {t.component: t for t in d.certificate.small_gain.per_component
              if t.hinf is not None}
