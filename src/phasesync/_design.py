@@ -1745,7 +1745,7 @@ def _pipeline(network: Network, architecture: str, clusters, tol: float, search:
     # mapped back after the certificates
     balance = channel_balance(network)
     network = balance.normalize(network)
-    outputs = None if balance.trivial else balance  # as recorded in Design.balance
+    recorded = None if balance.trivial else balance  # Design.balance
     if prior is None:
         logger.info("analysing the graph (Frobenius form, essential phases)")
         analysis = analyze_graph(network.L)
@@ -1763,7 +1763,7 @@ def _pipeline(network: Network, architecture: str, clusters, tol: float, search:
             raise DesignError(msg.replace("\n", " | "))
         return Design(given, analysis, cond, None, None, None, None, None,
                       Outcome.INFEASIBLE, msg, times, None, seed, scaling, search,
-                      outputs)
+                      recorded)
     chosen = cond.chosen
     logger.info("architecture: %s (%s)", chosen.architecture, chosen.theorem)
     t = time.perf_counter()
@@ -1787,7 +1787,7 @@ def _pipeline(network: Network, architecture: str, clusters, tol: float, search:
                    if worst > 1e8 else ""))
         return Design(given, analysis, cond, None, None, None, None, None, Outcome.FAILED,
                       msg, times, None, seed, scaling, search,
-                      outputs)
+                      recorded)
     times["aligners"] = time.perf_counter() - t
     t = time.perf_counter()
     baselines: list = []
@@ -1821,7 +1821,7 @@ def _pipeline(network: Network, architecture: str, clusters, tol: float, search:
         return Design(given, analysis, cond, None, None, None, None, None, Outcome.FAILED,
                       f"{chosen.architecture}: its condition holds, but the controllers "
                       f"could not be tuned: {exc}", times, None, seed, scaling, search,
-                      outputs)
+                      recorded)
     aligners = _choice_of(gain, choices)
     if search and not gain.kind.startswith("coarser"):  # the coarser one came polished
         gain, aligners = _polished(network, side, chosen, gain, aligners)
@@ -1855,7 +1855,7 @@ def _pipeline(network: Network, architecture: str, clusters, tol: float, search:
     outcome = cert.outcome
     msg = _outcome_message(cert, sim)
     d = Design(network, analysis, cond, aligners, gain, cert, sim, sim_lin, outcome, msg,
-               times, None, seed, scaling, search, outputs)
+               times, None, seed, scaling, search, recorded)
     if reference is not None:
         t = time.perf_counter()
         ref = reference(d)
