@@ -287,7 +287,9 @@ def test_a_pair_of_poles_within_the_mode_tolerance_of_1_is_refused_in_every_form
     w = 5e-7
     with pytest.raises(errors.ModeError, match=r"modes\[0\]\.omega: .*not told apart"):
         PersistentPart.from_residues([(w, [[1.0]])])
-    with pytest.raises(errors.ModeError, match=r"not told apart"):
+    # the angle in full and its distance: pi - 5e-7 was printed as "3.14"
+    with pytest.raises(errors.ModeError, match=r"the angle 3\.141592153589793 \(5e-07 rad "
+                       r"from -1\) .*not told apart"):
         PersistentPart.from_residues([(np.pi - w, [[1.0]])])
     den = [1.0, -2 * np.cos(w), 1.0]
     with pytest.raises(errors.ModeError, match=r"terms\[0\]: pole .*not told apart"):

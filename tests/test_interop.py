@@ -231,5 +231,6 @@ def test_networkx_nodes_match_agent_names_in_nfc_form():
     L = net.laplacian()
     assert L[0, 2] == -1 and L[1, 0] == -1 and L[2, 1] == -1  # c -> é, é -> b, b -> c
     G.add_edge("\u00e9", "b")
-    with pytest.raises(GraphError, match="same name"):
+    # the two forms written so that they can be told apart (they printed alike)
+    with pytest.raises(GraphError, match=r"nodes 'e\\u0301' and '\\xe9' are the same name"):
         ps.Network(ag, G)

@@ -149,8 +149,9 @@ def laplacian_from_networkx(G, weight: str = "weight", names=None):
     for v in listed:
         if isinstance(v, str):
             if name_key(v) in by_key:
-                raise GraphError(f"nodes {by_key[name_key(v)]!r} and {v!r} are the same name "
-                                 "(in Unicode NFC form): rename one")
+                # ascii(): the two forms print alike otherwise ("é" and "e" + U+0301)
+                raise GraphError(f"nodes {ascii(by_key[name_key(v)])} and {ascii(v)} are the "
+                                 "same name (in Unicode NFC form): rename one")
             by_key[name_key(v)] = v
     agent_keys = {name_key(a) for a in names} if names is not None else set()
     named = [v for v in listed if isinstance(v, str) and name_key(v) in agent_keys]

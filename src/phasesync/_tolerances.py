@@ -77,7 +77,10 @@ def unresolved_real_mode(omega: float) -> str | None:
 def unresolved_real_mode_message(omega: float, label: str) -> str:
     """The one-line reason for :func:`unresolved_real_mode` (the caller adds where)."""
     exact = "omega = 0" if label == "1" else "omega = pi = 3.141592653589793"
-    return (f"the angle {omega:.3g} lies within {MODE_TOL:g} rad of the real mode {label} "
+    # the angle in full: pi - 5e-7 printed as "3.14" (a tester), as if it were pi
+    off = abs(abs(float(omega)) - (0.0 if label == "1" else float(np.pi)))
+    return (f"the angle {float(omega)!r} ({off:.2g} rad from {label}) lies within "
+            f"{MODE_TOL:g} rad of the real mode {label} "
             f"but is not it: a pair of poles e^(+-j omega) this close to {label} is not told "
             f"apart from it (and reads twice as large); give the real mode itself ({exact}) "
             "or a pair farther from it")
