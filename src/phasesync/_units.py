@@ -188,13 +188,15 @@ class ChannelBalance:
 
 def _sinkhorn(S: np.ndarray):
     """``(d, e)`` with ``diag(d) S diag(e)`` of equal row and column sums of squares
-    (Sinkhorn-Knopp on ``S * S``), or ``None`` when the sweeps do not converge (no total
+    (Sinkhorn-Knopp on ``S * S``; row sums 1 and column sums ``rows / columns`` for a
+    rectangular ``S``), or ``None`` when the sweeps do not converge (no total
     support)."""
     A = S * S
     r = np.ones(A.shape[0])
     c = np.ones(A.shape[1])
+    target = A.shape[0] / A.shape[1]
     for _ in range(SINKHORN_SWEEPS):
-        c = 1.0 / (A.T @ r)
+        c = target / (A.T @ r)
         r = 1.0 / (A @ c)
         rows = (r[:, None] * A * c[None, :]).sum(axis=1)
         cols = (r[:, None] * A * c[None, :]).sum(axis=0)
