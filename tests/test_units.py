@@ -356,3 +356,63 @@ def test_small_gain_with_inputs_in_other_units_is_that_of_the_network_as_given()
         ref, got = hinf_norm(A, B, C, Dm), terms[j].hinf
         assert leak < 1e-8
         assert got.lower <= ref.upper * (1 + 1e-6) and ref.lower <= got.upper * (1 + 1e-6)
+
+
+def _lower_scaled(net, f):
+    """The network with the entries below the diagonal of every residue times ``f``
+    (rebuilt from its residues, linear parts only)."""
+    agents = []
+    for a in net.agents:
+        res = {}
+        for w in a.persistent.omegas:
+            N = np.array(a.persistent.residue(w))
+            N[np.tril_indices(N.shape[0], -1)] *= f
+            res[float(w)] = N
+        agents.append(Agent(a.name, ps.PersistentPart.from_residues(res), None))
+    return ps.Network(agents, net.L, name="lower")
+
+
+def test_a_nearly_triangular_pattern_is_balanced_in_any_units():
+    """A tester's network whose residues' largest entries are about [[11.6, 14.3], [0.012,
+    9.24]]: 2000 Sinkhorn sweeps did not converge, the inputs were left unbalanced
+    (reported as balanced), and r = 0.997912 as given against 0.997965 with S =
+    diag(1.827, 407.79), T = diag(78.55, 1e-3). Newton's method converges there."""
+    from phasesync._units import channel_balance
+
+    base = _lower_scaled(ps.random_network(8, m=2, components=2, seed=1, diversity=0.2),
+                         1e-3)
+    other = _channels_in(base, np.diag([1.827, 407.7881]), np.diag([78.5455, 1e-3]))
+    assert channel_balance(base).method == channel_balance(other).method == "sinkhorn"
+    a, b = (ps.design(x, search=False, throw=False) for x in (base, other))
+    assert a.outcome is b.outcome is ps.Outcome.CERTIFIED
+    assert b.radius == pytest.approx(a.radius, rel=1e-9)
+
+
+def test_a_pattern_without_total_support_is_balanced_in_any_units():
+    """Residues with one pattern in every agent that has no total support (no Sinkhorn
+    scaling exists): the outputs were balanced alone by their largest entries, and input
+    1 in units 1e-3 turned the uniform condition from 'does not hold' (diversity bracket
+    [0, pi/2]) to 'holds', and r = 0.427427 to 0.9999993 (a tester's 3-agent network).
+    The log least-squares scaling is unique in any units: the balanced networks agree to
+    rounding. (Their conditions may still differ: with entries of 1e-300 and a residue of
+    condition 1e6 the diversity brackets are flagged unknown, and their ends follow the
+    rounding.)"""
+    from phasesync._units import channel_balance
+
+    res = [[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.3, 0.0, 1.0]],
+           [[1.0, 0.0, 0.0], [0.0, 2.0, 0.0], [1e-300, 0.0, 1.0]],
+           [[2.0, 0.0, 0.0], [0.0, 1e6, 0.0], [0.0, 0.0, 1e-6]]]
+    agents = [Agent(f"a{k}", ps.PersistentPart.from_residues({0.0: np.array(N)}), None)
+              for k, N in enumerate(res)]
+    L = np.array([[1.0, -1.0, 0.0], [-1.0, 1.0, 0.0], [0.0, -1.0, 1.0]])
+    base = ps.Network(agents, L, name="zerocol")
+    nets = [base] + [_channels_in(base, S=np.diag(s), T=np.diag(t)) for s, t in (
+        ([1, 1, 1], [1e-3, 1, 1]), ([1, 1, 1], [1, 1, 1e4]), ([5, 1e-3, 1], [1, 7, 0.1]))]
+    balances = [channel_balance(x) for x in nets]
+    assert {b.method for b in balances} == {"log least squares"}
+    balanced = [np.stack([np.abs(b.normalize(x).agents[i].persistent.residue(0.0))
+                          for i in range(3)]) for b, x in zip(balances, nets, strict=True)]
+    balanced = [B / B.max() for B in balanced]  # the plant's scale is the units' own
+    for other in balanced[1:]:
+        for Na, Nb in zip(balanced[0], other, strict=True):
+            np.testing.assert_allclose(Nb, Na, rtol=1e-10, atol=0)

@@ -68,7 +68,8 @@ def design_json(d: Design) -> dict:
             "laplacian_scale": d.scaling.laplacian, "plant_scale": d.scaling.plant,
             # linear stages on channels balanced (y_b = D y, u = E u_b), if any
             "output_balance": None if d.balance is None else list(d.balance.outputs),
-            "input_balance": None if d.balance is None else list(d.balance.inputs)},
+            "input_balance": None if d.balance is None else list(d.balance.inputs),
+            "balance_method": None if d.balance is None else d.balance.method},
         "warning": d.warning,
     }
     cl = d.conditions.clustering
@@ -274,8 +275,10 @@ def report_markdown(d: Design, figures: dict) -> str:
     aligned = "N_i K"
     if d.balance is not None:
         aligned = "D N_i K D^-1"
-        L.append("The linear stages ran on channels in balanced units (the same closed loop, "
-                 "whatever the units as given): outputs y_b = D y, D = "
+        how = ("Sinkhorn scaling" if d.balance.method == "sinkhorn" else
+               "least squares of the logarithms: the residues' pattern has no total support")
+        L.append(f"The linear stages ran on channels in balanced units ({how}; the same "
+                 "closed loop, whatever the units as given): outputs y_b = D y, D = "
                  f"diag({', '.join(f'{f:.6g}' for f in d.balance.outputs)}); inputs u = "
                  f"E u_b, E = diag({', '.join(f'{f:.6g}' for f in d.balance.inputs)}). "
                  "The aligners K below are in the units as given; the phases are those of "

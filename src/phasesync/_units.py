@@ -12,6 +12,7 @@ gains are mapped back with :meth:`UnitScaling.eps` and :meth:`UnitScaling.taps`.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -24,6 +25,8 @@ from .errors import PhaseSyncError
 
 __all__ = ["UnitScaling", "ScaledNonlinearity", "unit_scaling", "MAX_SPREAD",
            "ChannelBalance", "channel_balance"]
+
+logger = logging.getLogger("phasesync")
 
 #: Largest ratio between the largest and the smallest nonzero weight (or residue norm)
 #: that a double-precision design can represent.
@@ -115,11 +118,14 @@ def _with_outputs(net: Network, d: np.ndarray, L, whole: bool,
     return Network(agents, L, net.clusters, name=net.name, meta=net.meta, dt=net.dt)
 
 
-#: Sinkhorn sweeps of :func:`channel_balance` and their tolerance (row and column sums
-#: equal to this, relative); a pattern without total support (a triangular one) does not
-#: converge, and its outputs are balanced alone by their largest entries.
-SINKHORN_SWEEPS = 2000
-SINKHORN_TOL = 1e-14
+#: Newton steps of :func:`_sinkhorn` and its tolerance (row and column sums of squares
+#: equal to this, relative). Plain Sinkhorn sweeps took more than 2000 on ``[[1, 1], [3e-3,
+#: 1]]`` (a tester's network, then left with its inputs unbalanced); Newton on the convex
+#: dual converges quadratically wherever the scaling exists (total support). A pattern
+#: without it (one triangular pattern in every agent) takes the log least-squares scaling
+#: (:func:`_log_balance`).
+SINKHORN_STEPS = 200
+SINKHORN_TOL = 1e-13
 
 
 @dataclass(frozen=True)
@@ -143,8 +149,10 @@ class ChannelBalance:
     :func:`phasesync._loop.small_gain_system`), and the controllers and aligners are
     mapped back with :meth:`taps` (a test recomputes the radius from the mapped
     controllers on the network as given). The factors are those of the Sinkhorn scaling
-    (unique for a pattern of total support), so every change of units gives the same
-    balanced network, up to rounding, and the same design.
+    (unique for a pattern of total support; a pattern without it, ``method = "log least
+    squares"``, takes the least-squares scaling of the logarithms of its entries, unique
+    too), so every change of units gives the same balanced network, up to rounding, and
+    the same design.
 
     The channels are always balanced: an earlier rule left channels within 2x of each
     other as given, so that a change of units that crossed the 2x line changed the design
@@ -156,6 +164,7 @@ class ChannelBalance:
 
     outputs: tuple
     inputs: tuple
+    method: str = "sinkhorn"
 
     @property
     def trivial(self) -> bool:
@@ -187,31 +196,86 @@ class ChannelBalance:
 
 
 def _sinkhorn(S: np.ndarray):
-    """``(d, e)`` with ``diag(d) S diag(e)`` of equal row and column sums of squares
-    (Sinkhorn-Knopp on ``S * S``; row sums 1 and column sums ``rows / columns`` for a
-    rectangular ``S``), or ``None`` when the sweeps do not converge (no total
-    support)."""
+    """``(d, e)`` with ``diag(d) S diag(e)`` of equal row and column sums of squares (row
+    sums 1, column sums ``rows / columns``), or ``None`` where no such scaling exists.
+
+    The Sinkhorn scaling of ``A = S * S`` minimises the convex ``f(u, v) = sum_ij A_ij
+    e^(u_i + v_j) - sum_i u_i - (rows / columns) sum_j v_j`` (``d^2 = e^u``, ``e^2 =
+    e^v``); Newton's method with a backtracking line search (the minimum-norm step: the
+    Hessian is singular along ``u + c, v - c`` and, for a block pattern, per block). A
+    pattern without total support has no minimiser (:func:`channel_balance` does not
+    call it there); ``None`` if the steps do not converge.
+    """
     A = S * S
-    r = np.ones(A.shape[0])
-    c = np.ones(A.shape[1])
-    target = A.shape[0] / A.shape[1]
-    for _ in range(SINKHORN_SWEEPS):
-        c = target / (A.T @ r)
-        r = 1.0 / (A @ c)
-        rows = (r[:, None] * A * c[None, :]).sum(axis=1)
-        cols = (r[:, None] * A * c[None, :]).sum(axis=0)
-        if np.ptp(rows) <= SINKHORN_TOL * rows.mean() and \
-                np.ptp(cols) <= SINKHORN_TOL * cols.mean():
-            return np.sqrt(r), np.sqrt(c)
+    nr, nc = A.shape
+    target = np.concatenate([np.ones(nr), np.full(nc, nr / nc)])
+    x = np.zeros(nr + nc)
+
+    def parts(x):
+        P = A * np.exp(x[:nr, None] + x[None, nr:])
+        return P, float(P.sum() - target @ x)
+
+    P, f = parts(x)
+    for _ in range(SINKHORN_STEPS):
+        sums = np.concatenate([P.sum(axis=1), P.sum(axis=0)])
+        g = sums - target
+        if np.abs(g).max() <= SINKHORN_TOL * target.max():
+            return np.exp(x[:nr] / 2), np.exp(x[nr:] / 2)
+        H = np.block([[np.diag(sums[:nr]), P], [P.T, np.diag(sums[nr:])]])
+        step = np.linalg.lstsq(H, -g, rcond=None)[0]
+        t = 1.0
+        while t > 1e-12:
+            P_new, f_new = parts(x + t * step)
+            if np.isfinite(f_new) and f_new <= f + 1e-4 * t * float(g @ step):
+                break
+            t /= 2
+        else:
+            return None
+        x, P, f = x + t * step, P_new, f_new
+        if not np.all(np.isfinite(x)) or np.abs(x).max() > 700:
+            return None
     return None
+
+
+def _total_support(Z: np.ndarray) -> bool:
+    """Every nonzero of the square boolean pattern ``Z`` lies on a positive diagonal (a
+    perfect matching through it): where the Sinkhorn scaling exists (Sinkhorn and Knopp,
+    1967). One bipartite matching per nonzero (``m <= 40`` channels: a few ms)."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import maximum_bipartite_matching
+
+    n = Z.shape[0]
+    if Z.shape[1] != n:
+        return False
+    for i, j in zip(*np.nonzero(Z), strict=True):
+        rest = np.delete(np.delete(Z, i, axis=0), j, axis=1)
+        if n > 1 and (maximum_bipartite_matching(csr_matrix(rest.astype(np.int8)),
+                                                 perm_type="column") < 0).any():
+            return False
+    return True
+
+
+def _log_balance(S: np.ndarray):
+    """``(d, e)`` minimising ``sum (log(d_i S_ij e_j))^2`` over the nonzero entries (a
+    linear least-squares problem: it always has a solution, and the balanced entries
+    ``d_i S_ij e_j`` are the same for every solution and every diagonal change of units
+    ``S -> T S W``): the scaling of a pattern without total support."""
+    nr, nc = S.shape
+    ii, jj = np.nonzero(S)
+    M = np.zeros((ii.size, nr + nc))
+    M[np.arange(ii.size), ii] = 1.0
+    M[np.arange(ii.size), nr + jj] = 1.0
+    x = np.linalg.lstsq(M, -np.log(S[ii, jj]), rcond=None)[0]
+    return np.exp(x[:nr]), np.exp(x[nr:])
 
 
 def channel_balance(net: Network) -> ChannelBalance:
     """:class:`ChannelBalance` of ``net``: the Sinkhorn factors of the channels' largest
     residue entries (``S_kl = max |N_kl|`` over agents and modes), normalized so that the
     smallest output factor is 1 and the largest residue entry is kept. A pattern without total
-    support (every agent's residues triangular alike) balances its outputs alone by their
-    largest entries; a channel whose residues all vanish is kept as it is.
+    support (every agent's residues triangular alike) takes the least-squares scaling of
+    the logarithms of its nonzero entries instead (:func:`_log_balance`); a channel whose
+    residues all vanish is kept as it is.
 
     Raises
     ------
@@ -239,15 +303,23 @@ def channel_balance(net: Network) -> ChannelBalance:
     live_r, live_c = rows > 0, cols > 0
     if m < 2 or not live_r.any():
         return ChannelBalance(ones, ones)
-    found = _sinkhorn(S[np.ix_(live_r, live_c)])
-    d, e = np.ones(m), np.ones(m)
-    if found is None:  # no total support: the outputs by their largest entries
-        d[live_r] = rows[live_r].max() / rows[live_r]
+    live = S[np.ix_(live_r, live_c)]
+    # the log least-squares scaling first: the Sinkhorn scaling of a pattern of total
+    # support from there (Newton's steps were lost in rounding on diag(1, 1e-18))
+    d0, e0 = _log_balance(live)
+    found, method = None, "log least squares"
+    if _total_support(live > 0):
+        found = _sinkhorn(d0[:, None] * live * e0[None, :])
+    if found is not None:
+        d0, e0, method = d0 * found[0], e0 * found[1], "sinkhorn"
     else:
-        d[live_r], e[live_c] = found
-        d /= d[live_r].min()
-        e *= S.max() / (d[:, None] * S * e[None, :]).max()
-    return ChannelBalance(tuple(float(f) for f in d), tuple(float(f) for f in e))
+        logger.info("channel balance: the residues' pattern has no total support, or its "
+                    "Sinkhorn scaling did not converge: the log least-squares scaling")
+    d, e = np.ones(m), np.ones(m)
+    d[live_r], e[live_c] = d0, e0
+    d /= d[live_r].min()
+    e *= S.max() / (d[:, None] * S * e[None, :]).max()
+    return ChannelBalance(tuple(float(f) for f in d), tuple(float(f) for f in e), method)
 
 
 def _spread(values: np.ndarray, what: str, name: str, label=None) -> float:
