@@ -338,6 +338,40 @@ def test_a_network_derived_with_a_new_laplacian_is_written_with_it():
         assert back == derived
 
 
+def test_a_part_changed_after_it_was_built_is_written_as_it_is():
+    """``dataclasses.replace(part, C=S C, residues=[S N ...])`` kept the part's source, and
+    dumps_network wrote the original residues without a word (a tester). A part that no
+    longer matches its source is written as its realization; an unchanged one keeps its
+    form; a changed one beside a stable linear part is refused."""
+    import dataclasses
+
+    from phasesync._generate import random_network
+
+    net = loads_network(dumps_network(random_network(4, components=1, seed=2,
+                                                     nonlinear=None)))
+    assert all(a.persistent.from_source for a in net.agents)
+    assert dumps_network(net) == dumps_network(loads_network(dumps_network(net)))
+    S = np.diag([2.0, 1e-3])
+    p0 = net.agents[0].persistent
+    changed = dataclasses.replace(p0, C=S @ p0.C, residues=[S @ N for N in p0.residues])
+    assert not changed.from_source and changed.source == p0.source
+    other = ps.Network([dataclasses.replace(net.agents[0], persistent=changed),
+                        *net.agents[1:]], net.L, name=net.name)
+    back = loads_network(dumps_network(other))
+    for w in other.omegas:
+        np.testing.assert_allclose(back.agents[0].persistent.residue(w),
+                                   changed.residue(w), rtol=1e-10, atol=1e-14)
+        np.testing.assert_array_equal(back.agents[1].persistent.residue(w),
+                                      net.agents[1].persistent.residue(w))
+    stable = ps.Agent.from_transfer_function(
+        "s", [([[[1.0]]], [1.0, -1.0]), ([[[0.5]]], [1.0, -0.5])])
+    bad = dataclasses.replace(stable, persistent=dataclasses.replace(
+        stable.persistent, C=2.0 * stable.persistent.C,
+        residues=[2.0 * N for N in stable.persistent.residues]))
+    with pytest.raises(errors.SpecError, match="changed after it was built, beside a stable"):
+        dumps_network(ps.Network([bad], np.zeros((1, 1))))
+
+
 @pytest.mark.parametrize("stem, name", [(" lead space", "lead space"),
                                         ("tab\tname", "tab name"),
                                         ("zero\u200bwidth", "zerowidth"),

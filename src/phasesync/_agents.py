@@ -167,6 +167,11 @@ class PersistentPart:
         ``N_l`` at ``e^{j omega_l}`` (real at ``1`` and ``-1``).
     source : dict
         The data as given (kept so that nothing a user wrote is lost).
+    made : str
+        A digest of ``A, B, C`` and the residues as built from ``source``: a part changed
+        since (``dataclasses.replace`` copies ``source`` and this digest, not the data)
+        no longer matches it (:meth:`from_source`), and a spec writes its realization
+        instead of the stale source.
     """
 
     A: NDArray
@@ -175,6 +180,27 @@ class PersistentPart:
     omegas: NDArray
     residues: list
     source: dict = field(default_factory=dict, compare=False, repr=False)
+    made: str | None = field(default=None, compare=False, repr=False)
+
+    def __post_init__(self):
+        if self.made is None:
+            object.__setattr__(self, "made", self.digest())
+
+    def digest(self) -> str:
+        """A digest of the part's data (``A, B, C``, the modes and the residues)."""
+        import hashlib
+
+        h = hashlib.blake2b(digest_size=16)
+        for M in (self.A, self.B, self.C, self.omegas, *self.residues):
+            a = np.ascontiguousarray(np.asarray(M))
+            h.update(str((a.shape, a.dtype.str)).encode())
+            h.update(a.tobytes())
+        return h.hexdigest()
+
+    @property
+    def from_source(self) -> bool:
+        """The part is the one built from :attr:`source` (not changed since)."""
+        return bool(self.source) and self.made == self.digest()
 
     @property
     def m(self) -> int:

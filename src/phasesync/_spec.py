@@ -360,6 +360,17 @@ def _spec_x0(a, form: str, src: dict):
 
 def _agent_doc(a) -> dict:
     src = a.persistent.source
+    if not a.persistent.from_source:
+        # changed since it was built (dataclasses.replace keeps the old source): its
+        # realization as it is, not the stale data (a test's helper dumped the original
+        # residues of a part whose residues it had changed, without a word)
+        P = a.persistent
+        if a.stable is not None:  # its state space is the sum's, which the part lost
+            raise SpecError(f"agent {quote(a.name)}: its persistent part was changed after "
+                            "it was built, beside a stable linear part: the agent cannot be "
+                            "written as it is (build it again from its data)")
+        src = {"form": "state_space", "A": P.A.tolist(), "B": P.B.tolist(),
+               "C": P.C.tolist()}
     form = src.get("form", "state_space")
     pers: dict = {"form": form}
     if form == "state_space":
