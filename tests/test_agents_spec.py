@@ -391,28 +391,13 @@ def test_a_file_name_makes_a_valid_network_name(tmp_path, stem, name):
 
 
 @pytest.mark.parametrize("off, ok", [(1e-10, True), (5e-7, False), (1e-3, False)])
-def test_agents_share_their_modes_to_rounding(off, ok):
+def test_agents_share_their_modes_to_rounding(off, ok, pair_spec):
     """An agent at pi/2 + 5e-7 beside one at pi/2 was accepted and the design took the
     first agent's angle: the network built from the agents as given then had a
     closed-loop eigenvalue of modulus 1 + 5.4e-8 in a "certified" design."""
     from phasesync.errors import PhaseSyncError
 
-    text = f'''
-[network]
-name = "modes"
-[graph]
-edges = [[0, 1, 1.0], [1, 0, 1.0]]
-[[agents]]
-name = "a"
-[agents.persistent]
-form = "residues"
-modes = [{{ omega = 1.5707963267948966, residue = [[1.0]] }}]
-[[agents]]
-name = "b"
-[agents.persistent]
-form = "residues"
-modes = [{{ omega = {float(np.pi / 2 + off)!r}, residue = [[1.0]] }}]
-'''
+    text = pair_spec("modes", np.pi / 2, 1.0, np.pi / 2 + off, 1.0)
     if ok:
         assert loads_network(text).n == 2
     else:

@@ -48,8 +48,6 @@ IMAG_TOL = 1e-8
 #: before dismissed them and returned the bracket [0.26669, 0.26669] for a norm of
 #: 0.28253. The realization is now balanced first (:func:`_balanced_states`: 1e-14 there).
 CROSSING_TOL = 1e-6
-#: Sweeps of :func:`_balanced_states`.
-BALANCE_SWEEPS = 8
 
 
 @dataclass(frozen=True)
@@ -129,37 +127,24 @@ def _checked(A, B, C, D):
     return (*_balanced_states(A, B, C), D)
 
 
-def _balanced_states(A: NDArray, B: NDArray, C: NDArray, sweeps: int = BALANCE_SWEEPS):
-    """``(T^-1 A T, T^-1 B, C T)`` for ``T = diag(2^t)`` that balances, state by state, the
-    2-norm of the row ``[A_k, B_k]`` against that of the column ``[A_:k; C_:k]`` (the
-    diagonal of ``A`` left out; Osborne's iteration, as ``ssbal`` balances a state
-    space). The transfer function is the same, and powers of two make the similarity
-    exact; the eigenvalues of the Hamiltonian of a badly scaled realization were off by
-    enough to dismiss true crossings (:data:`CROSSING_TOL`)."""
-    n = A.shape[0]
+def _balanced_states(A: NDArray, B: NDArray, C: NDArray):
+    """``(T^-1 A T, T^-1 B, C T)`` for the diagonal ``T`` (powers of two) of the states'
+    part of LAPACK's balancing (``gebal``, :func:`scipy.linalg.matrix_balance`) of the
+    system matrix ``[[A, B], [C, 0]]``, as ``ssbal`` balances a state space. The transfer
+    function is the same, and powers of two make the similarity exact; the eigenvalues
+    of the Hamiltonian of a badly scaled realization were off by enough to dismiss true
+    crossings (:data:`CROSSING_TOL`)."""
+    n, p, q = A.shape[0], B.shape[1], C.shape[0]
     if n == 0:
         return A, B, C
-    t = np.zeros(n, dtype=int)
-    A2, B2, C2 = A * A, B * B, C * C
-    diag2 = np.diag(A2).copy()
-    for _ in range(sweeps):
-        changed = False
-        for k in range(n):
-            s2 = np.ldexp(1.0, 2 * (t - t[k]))  # (s_j / s_k)^2
-            row = float(A2[k] @ s2 - diag2[k] + B2[k].sum() * np.ldexp(1.0, -2 * t[k]))
-            col = float(A2[:, k] @ (1.0 / s2) - diag2[k] + C2[:, k].sum() * np.ldexp(
-                1.0, 2 * t[k]))
-            if row > 0 and col > 0 and np.isfinite(row) and np.isfinite(col):
-                step = int(np.round(0.25 * np.log2(row / col)))
-                if step:
-                    t[k] += step
-                    changed = True
-        if not changed:
-            break
-    if not t.any():
+    k = n + max(p, q)
+    M = np.zeros((k, k))
+    M[:n, :n], M[:n, n:n + p], M[n:n + q, :n] = A, B, C
+    _, (scale, _) = sla.matrix_balance(M, permute=False, separate=True)
+    t = scale[:n]
+    if np.all(t == 1.0):
         return A, B, C
-    s = np.ldexp(1.0, t)
-    return A * s[None, :] / s[:, None], B / s[:, None], C * s[None, :]
+    return A * t[None, :] / t[:, None], B / t[:, None], C * t[None, :]
 
 
 def _stable_radius(lam: NDArray) -> float:

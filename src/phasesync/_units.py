@@ -84,7 +84,7 @@ class UnitScaling:
         """The network in its own units (``L / s_L``, outputs ``/ s_P``)."""
         if self.laplacian == 1.0 and self.plant == 1.0:
             return net
-        return _with_outputs(net, np.full(net.m, 1.0 / self.plant), net.L / self.laplacian,
+        return _rescaled(net, np.full(net.m, 1.0 / self.plant), net.L / self.laplacian,
                              whole=True)
 
     def eps(self, eps_normalized: float) -> float:
@@ -96,8 +96,8 @@ class UnitScaling:
         return np.asarray(taps_normalized) / self.plant
 
 
-def _with_outputs(net: Network, d: np.ndarray, L, whole: bool,
-                  inputs: np.ndarray | None = None) -> Network:
+def _rescaled(net: Network, d: np.ndarray, L, whole: bool,
+              inputs: np.ndarray | None = None) -> Network:
     """``net`` with every agent's outputs scaled per channel (``C -> diag(d) C``, residues
     ``diag(d) N``; with ``inputs`` ``e`` its inputs too, ``B -> B diag(e)``, residues ``N
     diag(e)``) and Laplacian ``L``; ``whole`` (one factor ``c`` for every output
@@ -178,7 +178,7 @@ class ChannelBalance:
         they see, see the class notes)."""
         if self.trivial:
             return net
-        return _with_outputs(net, np.asarray(self.outputs, dtype=float), net.L,
+        return _rescaled(net, np.asarray(self.outputs, dtype=float), net.L,
                              whole=False, inputs=np.asarray(self.inputs, dtype=float))
 
     def taps(self, taps_balanced):
