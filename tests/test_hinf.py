@@ -32,3 +32,25 @@ def test_a_state_similarity_does_not_change_the_bracket(seed):
     assert hinf_below(As, Bs, Cs, D, ref.lower * (1 - 1e-4)) is None
     above = hinf_below(As, Bs, Cs, D, ref.upper * 1.5)
     assert above is not None and above.upper == ref.upper * 1.5
+
+
+def test_balancing_near_the_overflow_threshold_is_silent_and_exact():
+    """A spec's denominator of 1e300 left LAPACK's balancing scales undefined, and numpy
+    printed "RuntimeWarning: invalid value encountered in cast" during loading: the
+    realization is then used as it is."""
+    import warnings
+
+    from phasesync._hinf import _balanced_states
+
+    A = np.array([[0.5, 1e300], [1e-300, 0.25]])
+    B, C = np.array([[1e300], [1.0]]), np.array([[1.0, 1e-300]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        A2, B2, C2 = _balanced_states(A, B, C)
+    for X in (A2, B2, C2):
+        assert np.all(np.isfinite(X))
+    # a similarity: the transfer function at one point is unchanged
+    z = 2.0
+    g = C @ np.linalg.solve(z * np.eye(2) - A, B)
+    g2 = C2 @ np.linalg.solve(z * np.eye(2) - A2, B2)
+    np.testing.assert_allclose(g2, g, rtol=1e-12)

@@ -26,6 +26,7 @@ solve, ``O(n^2 p)``) and ``O((2n)^3)`` per iteration, a few iterations.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -140,9 +141,13 @@ def _balanced_states(A: NDArray, B: NDArray, C: NDArray):
     k = n + max(p, q)
     M = np.zeros((k, k))
     M[:n, :n], M[:n, n:n + p], M[n:n + q, :n] = A, B, C
-    _, (scale, _) = sla.matrix_balance(M, permute=False, separate=True)
-    t = scale[:n]
-    if np.all(t == 1.0):
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        # entries near the overflow threshold (a spec's denominator of 1e300) leave
+        # gebal's scales undefined: the realization is then used as it is
+        warnings.simplefilter("ignore", RuntimeWarning)
+        _, (scale, _) = sla.matrix_balance(M, permute=False, separate=True)
+    t = np.asarray(scale[:n], dtype=float)
+    if not (np.all(np.isfinite(t)) and np.all(t > 0)) or np.all(t == 1.0):
         return A, B, C
     return A * t[None, :] / t[:, None], B / t[:, None], C * t[None, :]
 
