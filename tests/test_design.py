@@ -82,14 +82,17 @@ def test_interpolation_of_aligners_of_very_different_sizes(tmp_path, capsys):
     assert rc == 0 and "error" not in err
     data = json.loads((tmp_path / "out" / "design.json").read_text())
     # before the input channels were balanced the gain search reached only r = 1 -
-    # 4.5e-10 (not proven: the persistent modes moved by 9e-10); now r = 0.898, and the
-    # dense eigenvalues of the closed loop as given (python-control) agree: six on the
-    # circle (the synchronized modes), the rest within the certified radius
+    # 4.5e-10 (not proven: the persistent modes moved by 9e-10). Now the uniform design
+    # (auto's first) is polished to r = 0.9942, below auto's SLOW_RADIUS, and the
+    # component-wise one to r = 0.841; the dense eigenvalues of the closed loop as given
+    # agree: six on the circle (the synchronized modes), the rest within the radius
     assert data["outcome"] == "certified"
-    d = ps.design(ps.load_network(spec), throw=False)
-    ev = np.sort(np.abs(np.linalg.eigvals(d.closed_loop().A)))[::-1]
-    np.testing.assert_allclose(ev[:6], 1.0, atol=1e-9)
-    assert ev[6] == pytest.approx(d.radius, rel=1e-9) and d.radius < 0.95
+    assert data["verification"]["spectral_radius"] < 0.9999
+    for arch, top in (("auto", 0.9999), ("component", 0.95)):
+        d = ps.design(ps.load_network(spec), throw=False, architecture=arch)
+        ev = np.sort(np.abs(np.linalg.eigvals(d.closed_loop().A)))[::-1]
+        np.testing.assert_allclose(ev[:6], 1.0, atol=1e-9)
+        assert ev[6] == pytest.approx(d.radius, rel=1e-9) and d.radius < top
 
 
 def test_paper_design_certificates(paper_design):
@@ -1269,3 +1272,16 @@ modes = [{ omega = 0.0, residue = [[1e12]] }, { omega = 1.0, residue = [[1e12]] 
     split = dataclasses.replace(net, clusters=(0, 0, 1))
     d2 = ps.design(split, architecture="4c", search=False, throw=False)
     assert d2.radius < d.radius and (d2.warning is None or "'huge'" not in d2.warning)
+
+
+def test_the_polish_reaches_ten_times_the_printed_rate_in_few_steps(paper_design):
+    """The SLP polish with its step price (:data:`phasesync._polish.L1_WEIGHT`): the
+    paper's network settles at least 10x faster than under the printed controller, in
+    fewer than 500 SLP steps (without the price the polish crawled 960 steps to 10.5x;
+    the radius is recomputed independently in ``test_independent_closed_loop_check``)."""
+    import re
+
+    d = paper_design
+    steps = int(re.search(r"polished \((\d+) SLP steps", d.gain.kind).group(1))
+    assert steps < 500
+    assert d.reference["settling_ratio_printed_over_designed"] >= 10

@@ -162,3 +162,89 @@ def test_step_lp_matches_scipy_linprog_and_reports_infeasible():
     # x_0 <= -1 and x_0 >= 0: infeasible
     assert lp.solve(np.array([1.0]), np.array([[1.0]]), np.array([-1.0]), np.zeros(1),
                     np.ones(1)) is None
+
+
+def test_step_lp_takes_dense_constraints_with_zero_entries():
+    # the LP's matrix is passed column by column with its zeros: a gradient row that is
+    # zero in some parameters (and a zero column) gives scipy's optimum
+    from scipy.optimize import linprog
+
+    from phasesync._polish import _StepLP
+
+    rng = np.random.default_rng(6)
+    lp = _StepLP()
+    d, m = 6, 8
+    G = rng.standard_normal((m, d))
+    G[rng.random((m, d)) < 0.4] = 0.0
+    G[:, 2] = 0.0
+    A = np.hstack([G, -np.ones((m, 1))])
+    b = -rng.uniform(0.5, 1.0, m)
+    c = np.zeros(d + 1)
+    c[-1] = 1.0
+    box = np.append(np.full(d, 0.1), np.inf)
+    x = lp.solve(c, A, b, -box, box)
+    ref = linprog(c, A_ub=A, b_ub=b, bounds=list(zip(-box, box, strict=True)), method="highs")
+    assert x is not None and x[-1] == pytest.approx(ref.fun, abs=1e-12)
+
+
+def test_block_spectrum_is_the_whole_matrix_spectrum():
+    """``AffineFamily.spectrum`` works on the diagonal blocks no parameter couples (four
+    here: the pole at 1 alone, and one block moved by no parameter): the same
+    eigenvalues as the whole matrix, the
+    persistent pole removed once, and right and left vectors of the whole matrix."""
+    rng = np.random.default_rng(7)
+    sizes = [5, 3, 4]
+    n = sum(sizes)
+    perm = rng.permutation(n)  # the blocks interleaved: found from the pattern
+    A0 = np.zeros((n, n))
+    basis = [np.zeros((n, n)) for _ in range(2)]
+    o = 0
+    for b, s in enumerate(sizes):
+        idx = perm[o:o + s]
+        A0[np.ix_(idx, idx)] = rng.standard_normal((s, s)) / 3
+        if b < 2:
+            basis[b][np.ix_(idx, idx)] = rng.standard_normal((s, s))
+        o += s
+    A0[perm[0], perm[0]] = 1.0  # a pole at 1 (the rest of its row and column cleared)
+    A0[perm[0], perm[1:5]] = 0.0
+    A0[perm[1:5], perm[0]] = 0.0
+    basis[0][perm[0], :] = basis[0][:, perm[0]] = 0.0
+    fam = P.AffineFamily(A0, basis)
+    assert sorted(len(b) for b in fam.blocks) == [1, 3, 4, 4]  # the pole alone
+    theta = np.array([0.3, -0.2])
+    lam, vl, vr = fam.spectrum(theta, [1.0])
+    A = fam.matrix(theta)
+    whole = list(np.linalg.eigvals(A))
+    whole.pop(int(np.argmin(np.abs(np.array(whole) - 1.0))))
+    assert lam.size == n - 1
+    assert np.allclose(np.sort_complex(lam), np.sort_complex(np.array(whole)), atol=1e-12)
+    assert np.allclose(A @ vr, vr * lam, atol=1e-10)
+    assert np.allclose(vl.conj().T @ A, lam[:, None] * vl.conj().T, atol=1e-10)
+    assert np.all(np.abs(np.einsum("ik,ik->k", vl.conj(), vr)) > 1e-6)  # simple ones
+
+
+def test_branches_from_given_pencils_are_the_branches():
+    # the polish hands its cached pencils to branches: the same values and gradients
+    from phasesync._descent import branches
+    from phasesync._operators import KroneckerOperator
+    from phasesync._phase import accretive_pencil
+
+    rng = np.random.default_rng(8)
+    N = np.eye(2) + 0.2 * (rng.standard_normal((4, 2, 2)) + 1j * rng.standard_normal((4, 2, 2)))
+    eye = np.broadcast_to(np.eye(2, dtype=complex), N.shape).copy()
+    op = KroneckerOperator([N], [eye], True)
+    x = np.concatenate([np.eye(2).ravel(), 0.05 * rng.standard_normal(4)])
+    ref = branches(op, x)
+    got = branches(op, x, [accretive_pencil(B) for B in op.blocks(x)])
+    assert ref is not None and got is not None
+    assert np.array_equal(ref[0], got[0]) and np.array_equal(ref[1], got[1])
+
+
+def test_a_step_price_too_high_for_any_step_is_lowered():
+    """With a price above every possible decrease the LP proposes no step; the price is
+    divided by 10 until a step pays, and the minimiser is still reached."""
+    A0 = np.diag([0.9, 0.1])
+    A1 = np.diag([-1.0, 0.0])
+    theta, r, _ = P.minimize_radius(A0, [A1], np.array([0.1]), [], lambda th: True,
+                                    max_iter=200, l1=1e3)
+    assert r == pytest.approx(0.1, abs=1e-6)  # |0.9 - theta| down to the other, 0.1

@@ -29,7 +29,8 @@ from ._phase import accretive_pencil
 __all__ = ["accretive_point", "branches", "local_descent"]
 
 
-def branches(op: BlockOperator, x: NDArray) -> tuple[NDArray, NDArray] | None:
+def branches(op: BlockOperator, x: NDArray,
+             pencils: list | None = None) -> tuple[NDArray, NDArray] | None:
     """Tangent branches ``(values, gradients)`` of every block at ``x``.
 
     Returns ``values`` of shape ``(2 sum_k r_k,)``: every pencil eigenvalue
@@ -39,11 +40,14 @@ def branches(op: BlockOperator, x: NDArray) -> tuple[NDArray, NDArray] | None:
     so that eigenvalues that coalesce at the optimum (blocks larger than 2 x 2) each
     bring their own linear piece to the LP. The gradient of ``lambda`` with eigenvector
     ``v`` (``v* Re B v = 1``) is ``Re tr(W B(e_p))`` with ``W = (-j - lambda) v v*``:
-    one batched operator adjoint (:meth:`BlockOperator.adjoint_each`).
+    one batched operator adjoint (:meth:`BlockOperator.adjoint_each`). ``pencils``, the
+    :func:`phasesync._phase.accretive_pencil` of each of ``op.blocks(x)`` where the caller
+    has them already.
     """
     vals, grads = [], []
-    for g, B in enumerate(op.blocks(x)):
-        mu, V = accretive_pencil(B)  # V: pencil eigenvectors with v* H v = 1
+    if pencils is None:
+        pencils = [accretive_pencil(B) for B in op.blocks(x)]
+    for g, (mu, V) in enumerate(pencils):  # V: pencil eigenvectors with v* H v = 1
         if np.isnan(mu).any():
             return None
         N, r = mu.shape

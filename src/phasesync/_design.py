@@ -915,6 +915,7 @@ def polish(network: Network, side: AgentSide, cond: Conditions, gain: GainChoice
     from ._descent import branches
     from ._loop import persistent_poles
     from ._operators import KroneckerOperator
+    from ._phase import accretive_pencil
     from ._polish import minimize_radius
 
     keys = [(w, g) for g in range(len(cond.groups)) for w in network.omegas]
@@ -979,12 +980,6 @@ def polish(network: Network, side: AgentSide, cond: Conditions, gain: GainChoice
     beta = {k: np.pi / 2 - cond.groups[k[1]].phi_ess - margin for k in keys}
     exempt = {k: cond.groups[k[1]].exempt for k in keys}
 
-    def feasible(theta):
-        al, _ = unpack(theta)
-        return all(exempt[k] or max_phase(stacks[k], al[k]) <= beta[k] for k in keys)
-
-    if not feasible(theta0):
-        return gain, aligners
     ops, offsets, o = {}, {}, 0
     for k in keys:
         offsets[k] = (o, o + sizes[k])
@@ -992,12 +987,31 @@ def polish(network: Network, side: AgentSide, cond: Conditions, gain: GainChoice
         if not exempt[k]:
             eye = np.broadcast_to(np.eye(m, dtype=complex), stacks[k].shape).copy()
             ops[k] = KroneckerOperator([stacks[k]], [eye], not real[k])
+    memo: dict = {}
+
+    def pencils(theta):
+        """The pencils of the aligned residues ``N_i K`` of every constrained key (a
+        step's feasibility test and the next step's linearised condition share them)."""
+        tag = theta.tobytes()
+        if tag not in memo:
+            memo.clear()
+            memo[tag] = {k: [accretive_pencil(B) for B in op.blocks(theta[slice(*offsets[k])])]
+                         for k, op in ops.items()}
+        return memo[tag]
+
+    def feasible(theta):
+        return all(not np.isnan(mu).any() and float(np.abs(np.arctan(mu)).max()) <= beta[k]
+                   for k, pen in pencils(theta).items() for mu, _ in pen)
+
+    if not feasible(theta0):
+        return gain, aligners
 
     def constraints(theta):
         vals, rows, ubs = [], [], []
+        pen = pencils(theta)
         for k, op in ops.items():
             a, b = offsets[k]
-            br = branches(op, theta[a:b])
+            br = branches(op, theta[a:b], pen[k])
             if br is None:
                 continue
             v, Gr = br

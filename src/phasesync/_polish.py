@@ -10,8 +10,10 @@ scheme as :func:`phasesync._descent.local_descent`):
 
 * the modulus of a simple eigenvalue ``lambda`` with right and left eigenvectors ``x``,
   ``y`` has gradient ``d|lambda|/d theta_p = Re(conj(lambda) y* A_p x / (|lambda| y* x))``;
-* the LP minimises ``t`` subject to ``|lambda_k| + g_k . dtheta <= t`` for the eigenvalues
-  within reach of the maximum and a trust region ``|dtheta|_inf <= delta``;
+* the LP minimises ``t + l1 |dtheta|_1 / max|theta_0|`` subject to ``|lambda_k| + g_k .
+  dtheta <= t`` for the eigenvalues within reach of the maximum and a trust region
+  ``|dtheta|_inf <= delta`` (the small price of a step keeps the directions the model
+  does not see at rest: :data:`L1_WEIGHT`);
 * a step is accepted only when the recomputed radius decreases and ``feasible(theta)``
   (the theorem's phase condition, recomputed) holds, so every iterate is a valid design.
 """
@@ -24,6 +26,7 @@ import highspy
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
+from scipy.sparse.csgraph import connected_components
 
 from ._linalg import eig_left_right, eigvals, match_poles
 
@@ -33,16 +36,16 @@ __all__ = ["minimize_radius", "AffineFamily"]
 #: linearised phase condition overshoots its boundary; on the paper's network 181 of
 #: 564 steps were rejected so, and backing off took 321 steps to a lower radius).
 BACKTRACK = (0.5, 0.25)
+#: Price of a step in the LP, per unit of ``|dtheta|_1 / max|theta|``, in units of the
+#: radius. Without it the LP's solution sits at a corner of the trust region whenever
+#: fewer moduli tie than there are parameters, its free components arbitrary: on the
+#: paper's network SLP then crawled 960 steps to r = 0.985756; priced at 1e-4 it
+#: reaches 0.985184 in 286. Divided by 10 (to ``L1_FLOOR``) when no step pays.
+L1_WEIGHT = 1e-4
+L1_FLOOR = 1e-8
 #: Stop when ``WINDOW`` accepted steps improved ``1 - radius`` by less than ``PROGRESS``.
 PROGRESS = 1e-3
 WINDOW = 50
-
-
-def _spectrum(A: NDArray, poles: list[complex]):
-    """Eigenvalues, right and left eigenvectors, with the persistent ones removed."""
-    lam, vl, vr = eig_left_right(A)
-    keep, _ = match_poles(lam, poles)
-    return lam[keep], vl[:, keep], vr[:, keep]
 
 
 def _radius_only(A: NDArray, poles: list[complex]) -> float:
@@ -70,11 +73,16 @@ class _StepLP:
         lp.num_col_, lp.num_row_ = c.size, b.size
         lp.col_cost_, lp.col_lower_, lp.col_upper_ = c, lower, upper
         lp.row_lower_, lp.row_upper_ = np.full(b.size, -highspy.kHighsInf), b
-        Ac = sp.csc_matrix(A)
+        # the dense A column by column, zeros included (HiGHS drops entries below its
+        # small_matrix_value as it would from a sparse matrix): scipy's csc conversion
+        # cost as much as the LP
+        rows, cols = A.shape
         mat = lp.a_matrix_
         mat.format_ = highspy.MatrixFormat.kColwise
-        mat.num_col_, mat.num_row_ = c.size, b.size
-        mat.start_, mat.index_, mat.value_ = Ac.indptr, Ac.indices, Ac.data
+        mat.num_col_, mat.num_row_ = cols, rows
+        mat.start_ = np.arange(0, rows * cols + 1, rows, dtype=np.int32)
+        mat.index_ = np.tile(np.arange(rows, dtype=np.int32), cols)
+        mat.value_ = np.asarray(A, dtype=float).ravel(order="F")
         self.h.passModel(lp)
         self.h.run()
         if self.h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
@@ -112,12 +120,34 @@ class AffineFamily:
                                   shape=(self.n * self.n, self.d))
         self.stack = sp.csr_matrix((self.vals, (self.p * self.n + self.i, self.j)),
                                    shape=(self.d * self.n, self.n))  # [A_1; ...; A_d]
+        # the diagonal blocks that no parameter couples (a network's components): the
+        # spectrum is the union of theirs, at a fraction of the cost (the paper's
+        # network, 70 states in blocks of 42, 14 and 14: 4.3x fewer flops per step)
+        pattern = sp.coo_matrix(self.A0 != 0) + sp.coo_matrix(
+            (np.ones(self.i.size), (self.i, self.j)), shape=(self.n, self.n))
+        _, label = connected_components(pattern, directed=True, connection="weak")
+        self.blocks = [np.flatnonzero(label == b) for b in range(int(label.max()) + 1)]
 
     def matrix(self, theta: NDArray) -> NDArray:
         """``A(theta)``, dense."""
         A = self.A0.astype(np.result_type(self.A0, self.vals, theta), copy=True)
         A += (self.flat @ theta).reshape(self.n, self.n)
         return A
+
+    def spectrum(self, theta: NDArray, poles: list[complex]):
+        """Eigenvalues, right and left eigenvectors of ``A(theta)``, block by block, with
+        the persistent ones (``poles``, matched among all) removed."""
+        A = self.matrix(theta)
+        if len(self.blocks) == 1:
+            lam, vl, vr = eig_left_right(A)
+        else:
+            lam = np.zeros(self.n, complex)
+            vl, vr = np.zeros((self.n, self.n), complex), np.zeros((self.n, self.n), complex)
+            for idx in self.blocks:
+                lam[idx], vl[np.ix_(idx, idx)], vr[np.ix_(idx, idx)] = eig_left_right(
+                    A[np.ix_(idx, idx)])
+        keep, _ = match_poles(lam, poles)
+        return lam[keep], vl[:, keep], vr[:, keep]
 
     def sandwich(self, Y: NDArray, X: NDArray) -> NDArray:
         """``(d, k)`` array of ``Y[:, k]^* A_p X[:, k]``."""
@@ -127,7 +157,8 @@ class AffineFamily:
 
 def minimize_radius(A0: NDArray, basis: list, theta0: NDArray, poles: list[complex],
                     feasible, max_iter: int = 200, budget_s: float = 3.0, cap: int = 40,
-                    constraints=None, progress: float = PROGRESS, window: int = WINDOW):
+                    constraints=None, progress: float = PROGRESS, window: int = WINDOW,
+                    l1: float = L1_WEIGHT):
     """SLP on the spectral radius of ``A0 + sum theta_p basis[p]`` (module notes).
 
     Parameters
@@ -151,6 +182,9 @@ def minimize_radius(A0: NDArray, basis: list, theta0: NDArray, poles: list[compl
         by less than the fraction ``progress``: SLP crawls along a valley where fewer
         eigenvalues tie than there are parameters (a 10-agent network spent 10 s on its
         last 0.9 % of ``1 - radius``).
+    l1 : float
+        Price of a step, ``l1 |dtheta|_1 / max|theta_0|`` added to the LP's objective
+        (:data:`L1_WEIGHT`; 0 for plain SLP).
 
     Returns
     -------
@@ -164,7 +198,7 @@ def minimize_radius(A0: NDArray, basis: list, theta0: NDArray, poles: list[compl
     scale = max(float(np.abs(theta).max()), 1e-300)
 
     def evaluate(th):
-        return _spectrum(fam.matrix(th), poles)
+        return fam.spectrum(th, poles)
 
     lam, vl, vr = evaluate(theta)
     r = float(np.abs(lam).max()) if lam.size else 0.0
@@ -185,25 +219,30 @@ def minimize_radius(A0: NDArray, basis: list, theta0: NDArray, poles: list[compl
         yAx = fam.sandwich(vl[:, near], vr[:, near])  # y* A_p x: (d, k)
         g = (np.conj(lam[near])[None, :] * yAx / (den[None, :] * mod[near][None, :])).real.T
         d = theta.size
-        c = np.zeros(d + 1)
-        c[-1] = 1.0
-        A_ub = np.hstack([g, -np.ones((near.size, 1))])
+        # the step dtheta = u - v (u, v >= 0) costs l1 |dtheta|_1 / scale: the LP's
+        # free directions (fewer moduli tie than there are parameters) then get no step
+        c = np.concatenate([np.full(2 * d, l1 / scale), [1.0]])
+        rows = [np.hstack([g, -g, -np.ones((near.size, 1))])]
         b_ub = -mod[near]
         if constraints is not None:
             cv, cg, cb = constraints(theta)
             if cv.size:
-                A_ub = np.vstack([A_ub, np.hstack([cg, np.zeros((cv.size, 1))])])
+                rows.append(np.hstack([cg, -cg, np.zeros((cv.size, 1))]))
                 b_ub = np.concatenate([b_ub, cb - cv])
-        box = np.append(np.full(d, delta * scale), highspy.kHighsInf)
-        x = lp.solve(c, A_ub, b_ub, -box, box)
+        upper = np.append(np.full(2 * d, delta * scale), highspy.kHighsInf)
+        lower = np.append(np.zeros(2 * d), -highspy.kHighsInf)
+        x = lp.solve(c, np.vstack(rows), b_ub, lower, upper)
         if x is None:
             delta /= 4
             continue
-        step = x[:d]
+        step = x[:d] - x[d:2 * d]
         predicted = r - float(x[-1])
         trial = theta + step
         if predicted <= 1e-14:
-            delta /= 4
+            if l1 > L1_FLOOR:  # the price of a step exceeds its decrease: lower it first
+                l1 /= 10
+            else:
+                delta /= 4
             continue
         if not feasible(trial):
             # the linearised phase condition overshoots: back along the step (the LP's
