@@ -157,7 +157,7 @@ class ChannelBalance:
     The channels are always balanced: an earlier rule left channels within 2x of each
     other as given, so that a change of units that crossed the 2x line changed the design
     (the paper's network: r = 0.986176 as given, 0.987088 with output 1 doubled, 0.987077
-    beyond). Balanced, the paper's design gives r = 0.985756 in any units; on six
+    beyond). Balanced, the paper's design gives one radius in any units; on six
     generated networks of 8 and 12 agents the balanced radius was better on four, worse
     on two (by 3.7e-4 at most).
     """
