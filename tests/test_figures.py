@@ -11,8 +11,10 @@ from phasesync._simulate import SimulationResult
 
 
 def test_trajectories_of_the_shown_agents_draw_as_of_all():
-    """The job sends the first SHOWN_AGENTS agents and the count: the same figure as the
-    whole simulation of 27 agents, titled "first 20 of 27"."""
+    """The job sends the shown agents (20, in turn from each component) with their
+    indices and the count: the same figure as the whole simulation of 27 agents, titled
+    "20 of 27 agents", with agents of both components (the first 20 were all but one of
+    the first component's, and of 110 agents only the root's)."""
     rng = np.random.default_rng(4)
     T, n, m = 300, 27, 2
     y = rng.standard_normal((T, n, m)).cumsum(axis=0)
@@ -21,16 +23,21 @@ def test_trajectories_of_the_shown_agents_draw_as_of_all():
                             ybar, False, None)
     from dataclasses import replace
 
-    comps = [list(range(10)), list(range(10, 27))]
+    comps = [list(range(10, 27)), list(range(10))]  # the root holds the later agents
+    shown = _plots.shown_agents(n, comps)
+    assert shown == list(range(10, 20)) + list(range(10))
     f1 = _plots.plot_outputs(full, 1, comps)
-    f2 = _plots.plot_outputs(replace(full, y=y[:, :_plots.SHOWN_AGENTS]), 1, comps, agents=n)
-    assert "first 20 of 27 agents" in f1.axes[0].get_title() == f2.axes[0].get_title()
+    f2 = _plots.plot_outputs(replace(full, y=y[:, shown]), 1, comps, agents=n, indices=shown)
+    assert "20 of 27 agents, in turn from each component" in f1.axes[0].get_title()
+    assert f1.axes[0].get_title() == f2.axes[0].get_title()
     for a1, a2 in zip(f1.axes, f2.axes, strict=True):
         lines1, lines2 = a1.get_lines(), a2.get_lines()
         assert len(lines1) == len(lines2) == 20
         for l1, l2 in zip(lines1, lines2, strict=True):
             assert np.array_equal(l1.get_xydata(), l2.get_xydata())
             assert l1.get_label() == l2.get_label()
+    labels = [ln.get_label() for ln in f1.axes[0].get_lines()]
+    assert labels[0] == "agent 10 (component 0)" and labels[-1] == "agent 9 (component 1)"
     _plots._plt().close("all")
 
 

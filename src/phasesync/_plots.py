@@ -24,6 +24,7 @@ __all__ = [
     "literal",
     "mode_text",
     "plot_outputs",
+    "shown_agents",
     "plot_disagreement",
     "plot_graph",
     "plot_graph_summary",
@@ -109,8 +110,29 @@ def _ticks(ax):
     ax.xaxis.set_major_locator(MaxNLocator(nbins=6, integer=True))
 
 
+def shown_agents(n: int, components=None, limit: int = SHOWN_AGENTS) -> list[int]:
+    """The agents a trajectories figure draws: up to ``limit``, taken in turn from each
+    component (in the given order), listed component by component. (The first ``limit``
+    were drawn: a 110-agent network showed 20 agents of its root component only.)
+
+    Examples
+    --------
+    >>> shown_agents(7, [[0, 1, 2, 3, 4], [5], [6]], limit=4)
+    [0, 1, 5, 6]
+    """
+    queues = [list(c) for c in components] if components else [list(range(n))]
+    picked: list[list[int]] = [[] for _ in queues]
+    left = min(int(limit), n)
+    while left > 0 and any(queues):
+        for q, p in zip(queues, picked, strict=True):
+            if q and left > 0:
+                p.append(q.pop(0))
+                left -= 1
+    return [i for p in picked for i in p]
+
+
 def plot_outputs(result, output: int = 0, components=None, names=None, path=None, title=None,
-                 zoom: int = 80, agents: int | None = None):
+                 zoom: int = 80, agents: int | None = None, indices=None):
     """Output ``output`` of every agent: deviation from the mean, and the raw outputs.
 
     Top: ``y_i(t) - ybar(t)`` over the whole run (the synchronization error, which
@@ -126,9 +148,13 @@ def plot_outputs(result, output: int = 0, components=None, names=None, path=None
     components : list of lists of int, optional
         The strongly connected components (for the legend); not controller groups.
     names : list of str, optional
+        Per column of ``result.y``.
     agents : int, optional
-        The network's agents when ``result`` holds only the first ones (the ones shown:
-        :data:`SHOWN_AGENTS`); default ``result.y.shape[1]``.
+        The network's agents when ``result`` holds only the ones shown (``indices``);
+        default ``result.y.shape[1]``, and then :func:`shown_agents` are drawn.
+    indices : list of int, optional
+        With ``agents``: the network's index of each column of ``result.y`` (default
+        the first ones).
     """
     plt = _plt()
     fig = plt.figure(figsize=(9, 5.8))
@@ -140,20 +166,27 @@ def plot_outputs(result, output: int = 0, components=None, names=None, path=None
     cmap = plt.get_cmap("tab10")
     styles = ["-", "--", ":", "-."]
     T = result.steps.size
-    shown = range(min(result.y.shape[1], SHOWN_AGENTS))
+    if agents is None:  # the whole simulation: the columns are the agents
+        shown = shown_agents(n, components)
+        index = list(range(n))
+    else:
+        shown = list(range(min(result.y.shape[1], SHOWN_AGENTS)))
+        index = list(range(result.y.shape[1]) if indices is None else indices)
     dev = result.y[:, :, output] - result.synchronized_trajectory[:, None, output]
     stride = max(1, T // 2000)
-    for i in shown:
-        label = literal(names[i]) if names else f"agent {i}"
+    for k, i in enumerate(shown):
+        label = literal(names[i]) if names else f"agent {index[i]}"
         if comp_of is not None:
-            label += f" (component {comp_of[i]})"
-        axes[0].plot(result.steps[::stride], dev[::stride, i], styles[i % 4],
-                     color=cmap(i % 10), lw=0.9, label=label)
+            label += f" (component {comp_of[index[i]]})"
+        axes[0].plot(result.steps[::stride], dev[::stride, i], styles[k % 4],
+                     color=cmap(k % 10), lw=0.9, label=label)
         for ax, win in ((axes[1], slice(0, min(zoom, T))), (axes[2], slice(max(0, T - zoom), T))):
-            ax.plot(result.steps[win], result.y[win, i, output], styles[i % 4],
-                    color=cmap(i % 10), lw=1.0)
+            ax.plot(result.steps[win], result.y[win, i, output], styles[k % 4],
+                    color=cmap(k % 10), lw=1.0)
     axes[0].set_ylabel(f"y_{output + 1},i - mean")
-    more = f" (first {len(shown)} of {n} agents)" if n > len(shown) else ""
+    spread = comp_of is not None and len(components) > 1
+    more = (f" ({len(shown)} of {n} agents" + (", in turn from each component" if spread
+                                               else "") + ")") if n > len(shown) else ""
     axes[0].set_title(title or f"Output {output + 1}: deviation from the mean of all agents"
                       + more, fontsize=10)
     axes[0].legend(fontsize=7, ncol=3)

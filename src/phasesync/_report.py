@@ -448,12 +448,13 @@ def _figure_jobs(d: Design, out: Path) -> list[FigureJob]:
             np.inf if p["max_phase"] is None else p["max_phase"])))[:MAX_RANGE_PANELS]
     jobs.append(FigureJob("aligned numerical ranges", out / "aligned_ranges.png",
                           plots.plot_aligned_ranges, (shown,), {"of": len(panels)}))
-    first = replace(sim, y=sim.y[:, :plots.SHOWN_AGENTS])
+    shown = plots.shown_agents(d.network.n, d.analysis.components)
+    first = replace(sim, y=sim.y[:, shown])
     for k in range(d.network.m):
         jobs.append(FigureJob(f"trajectories of output {k + 1} (nonlinear network)",
                               out / f"trajectories_output{k + 1}.png", plots.plot_outputs,
-                              (first, k, d.analysis.components, names[:plots.SHOWN_AGENTS]),
-                              {"agents": d.network.n}))
+                              (first, k, d.analysis.components, [names[i] for i in shown]),
+                              {"agents": d.network.n, "indices": shown}))
     if d.conditions.clustering is not None:
         from ._clustering import plot_clusters
 
