@@ -1285,3 +1285,26 @@ def test_the_polish_reaches_ten_times_the_printed_rate_in_few_steps(paper_design
     steps = int(re.search(r"polished \((\d+) SLP steps", d.gain.kind).group(1))
     assert steps < 500
     assert d.reference["settling_ratio_printed_over_designed"] >= 10
+
+
+def test_a_copied_coarser_design_reports_its_own_aligners_and_is_polished(paper_design):
+    """Component-wise on the paper's network: the search keeps the uniform controller
+    copied to every component, which is then polished in the component-wise parameters
+    (r = 0.982606 against the uniform 0.985184). The aligners reported are those the
+    applied controllers interpolate, ``K_g(e^{jw}) = e^{jw} K_{w,g}`` (the finer
+    architecture's own were reported: the phases of P4 and P5 were given as 0 where the
+    applied controller aligns them to 1.1488), and their recomputed phases are the
+    reported ones, within the allowed sector."""
+    d = design(paper_network(), architecture="component")
+    assert d.outcome is Outcome.CERTIFIED and len(d.groups) == 3
+    assert d.gain.kind.startswith("coarser design (uniform")
+    assert d.radius < paper_design.radius - 1e-3
+    al, gain, *_ = d.records()
+    for g, grp in enumerate(d.groups):
+        for w in d.network.omegas:
+            p = np.exp(1j * w)
+            np.testing.assert_allclose(gain.controllers[g].evaluate(p) / p,
+                                       d.aligner_as_applied(w, g), atol=1e-12)
+            ph = max(max_abs_phase(d.aligned_residue(w, g, i)) for i in grp.agents)
+            assert ph == pytest.approx(al.max_phase[(w, g)], abs=1e-9)
+            assert ph < al.allowed[(w, g)]

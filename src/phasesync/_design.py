@@ -758,11 +758,12 @@ def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[Alig
         Also try longer FIRs (+2 taps), the other aligner kinds and mode scalings: every
         candidate's gain on a coarse grid, the :data:`REFINED_CANDIDATES` best refined
         by golden section. Without it one candidate and a shorter gain search.
-    baselines : sequence of (GainChoice, Conditions)
+    baselines : sequence of (GainChoice, Conditions, AlignerChoice)
         Coarser architectures' designs (uniform for component-wise; uniform and
         component-wise for 4C) with the conditions whose groups their controllers
-        serve: each, its controller copied to every group inside its group, is a
-        candidate too, so the result is never slower.
+        serve and the aligners they interpolate: each, its controller copied to every
+        group inside its group, is a candidate too (labelled :func:`_coarser_label`), so
+        the result is never slower.
     """
     m = network.m
     index = np.zeros(network.n, dtype=int)
@@ -821,15 +822,14 @@ def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[Alig
         else:
             log += [(label, a, b) for a, b in searches[0].log]
             cands.append((best[0][1], best[0][0], ctrls, label, scales, ch))
-    for base, coarse in baselines:
+    for base, coarse, _ in baselines:
         # the coarser design: each group gets the controller of the coarse group it lies in
         owner = _coarse_owner(cond, coarse)
         if owner is None:
             continue
         ctrls = tuple(base.controllers[k] for k in owner)
         r = controller_radius(side, ctrls, index, base.eps, SEARCH_DENSE).radius
-        what = f"coarser design ({coarse.architecture}, {len(base.controllers)} " \
-            f"controller{'s' if len(base.controllers) > 1 else ''})"
+        what = _coarser_label(base, coarse)
         log.append((what, base.eps, r))
         scales = {(w, g): base.mode_scales[(w, k)] for w in network.omegas
                   for g, k in enumerate(owner)}
@@ -841,6 +841,37 @@ def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[Alig
                           r)
     reason = "fastest convergence of the linear network among the candidates"
     return GainChoice(float(eps), ctrls, float(r), label, scales, lin, tuple(log), reason)
+
+
+def _coarser_label(base: GainChoice, coarse: Conditions) -> str:
+    """The candidate's name of a coarser design copied to finer groups (:func:`tune`)."""
+    k = len(base.controllers)
+    return f"coarser design ({coarse.architecture}, {k} controller{'s' if k > 1 else ''})"
+
+
+def _tuned_aligners(network: Network, cond: Conditions, gain: GainChoice,
+                    choices: list[AlignerChoice], baselines) -> AlignerChoice:
+    """The aligners that ``gain``'s controllers interpolate, per group of ``cond``: those
+    of the candidate that :func:`tune` chose, a coarser design's taken by every group
+    inside its group, their phases recomputed on the group's agents. (The finer
+    architecture's own were reported, and polished from, while the controllers applied
+    were the coarser design's: on the paper's network component-wise, the report gave
+    the phases of P4 and P5 as 0 where the applied controller aligns them to 1.1488.)"""
+    for base, coarse, base_al in baselines:
+        owner = _coarse_owner(cond, coarse)
+        if owner is None or gain.kind != _coarser_label(base, coarse):
+            continue
+        al, ph, allowed = {}, {}, {}
+        for g, (grp, k) in enumerate(zip(cond.groups, owner, strict=True)):
+            for w in network.omegas:
+                K = base_al.aligners[(w, k)]
+                al[(w, g)] = K
+                ph[(w, g)] = max_phase(np.stack([network.agents[i].persistent.residue(w)
+                                                 for i in grp.agents]), K)
+                allowed[(w, g)] = np.pi / 2 - grp.phi_ess
+        return AlignerChoice(al, f"{base_al.kind}, of the {coarse.architecture} design", ph,
+                             allowed)
+    return _choice_of(gain, choices)
 
 
 def _heartbeat(expected: int):
@@ -1821,10 +1852,10 @@ def _pipeline(network: Network, architecture: str, clusters, tol: float, search:
             logger.info("tuning the %s design as a baseline", base_cond.architecture)
             base_choice = select_aligners(network, base_cond, "balanced")
             base = tune(network, side, base_cond, [base_choice], search, list(baselines))
-            if search and not base.kind.startswith("coarser"):
-                base, _ = _polished(network, side, base_cond, base,
-                                    _choice_of(base, [base_choice]))
-            baselines.append((base, base_cond))
+            base_al = _tuned_aligners(network, base_cond, base, [base_choice], baselines)
+            if search:  # a coarser design copied is polished in this one's parameters
+                base, base_al = _polished(network, side, base_cond, base, base_al)
+            baselines.append((base, base_cond, base_al))
         logger.info("tuning the controllers and the gain")
         gain = tune(network, side, chosen, choices, search, baselines)
     except SolverError as exc:
@@ -1836,8 +1867,8 @@ def _pipeline(network: Network, architecture: str, clusters, tol: float, search:
                       f"{chosen.architecture}: its condition holds, but the controllers "
                       f"could not be tuned: {exc}", times, None, seed, scaling, search,
                       recorded)
-    aligners = _choice_of(gain, choices)
-    if search and not gain.kind.startswith("coarser"):  # the coarser one came polished
+    aligners = _tuned_aligners(network, chosen, gain, choices, baselines)
+    if search:  # a coarser design copied too: its groups' controllers may now differ
         gain, aligners = _polished(network, side, chosen, gain, aligners)
     times["tune"] = time.perf_counter() - t
     t = time.perf_counter()
