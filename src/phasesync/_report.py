@@ -448,13 +448,13 @@ def _figure_jobs(d: Design, out: Path) -> list[FigureJob]:
             np.inf if p["max_phase"] is None else p["max_phase"])))[:MAX_RANGE_PANELS]
     jobs.append(FigureJob("aligned numerical ranges", out / "aligned_ranges.png",
                           plots.plot_aligned_ranges, (shown,), {"of": len(panels)}))
-    shown = plots.shown_agents(d.network.n, d.analysis.components)
-    first = replace(sim, y=sim.y[:, shown])
+    drawn = plots.shown_agents(d.network.n, d.analysis.components)
+    first = replace(sim, y=sim.y[:, drawn])
     for k in range(d.network.m):
         jobs.append(FigureJob(f"trajectories of output {k + 1} (nonlinear network)",
                               out / f"trajectories_output{k + 1}.png", plots.plot_outputs,
-                              (first, k, d.analysis.components, [names[i] for i in shown]),
-                              {"agents": d.network.n, "indices": shown}))
+                              (first, k, d.analysis.components, [names[i] for i in drawn]),
+                              {"agents": d.network.n, "indices": drawn}))
     if d.conditions.clustering is not None:
         from ._clustering import plot_clusters
 
