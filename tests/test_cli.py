@@ -512,9 +512,10 @@ def test_progress_bars_stay_out_of_a_log(tmp_path, monkeypatch, capsys):
 
 
 def test_disagreement_legend_leaves_the_decay_visible():
-    """A decaying disagreement keeps its legend in the lower left, which the decay
-    leaves free (upper middle, where "best" put it among the reference lines, it
-    covered the curves); a flat one lets matplotlib choose."""
+    """The disagreement's legend lies below the axes, clear of every curve: inside,
+    in the lower left, it covered the last third of the decay (the paper's network, a
+    110-agent one), and "best" put it among the reference lines; a flat disagreement
+    too."""
     from types import SimpleNamespace
 
     import matplotlib.pyplot as plt
@@ -524,9 +525,14 @@ def test_disagreement_legend_leaves_the_decay_visible():
     t = np.arange(400)
     decaying = SimpleNamespace(steps=t, disagreement=0.98 ** t, sync_step=342)
     flat = SimpleNamespace(steps=t, disagreement=1.0 + 0.1 * np.sin(t), sync_step=None)
-    for res, loc in ((decaying, 3), (flat, 0)):  # matplotlib's codes: 3 lower left, 0 best
+    for res, entries in ((decaying, 4), (flat, 3)):  # curve, r^t, threshold (, settled)
         fig = plot_disagreement(res, labels=["nonlinear"], radius=0.98, level=1e-3)
-        assert fig.axes[0].get_legend()._loc == loc
+        fig.canvas.draw()
+        assert fig.axes[0].get_legend() is None and len(fig.legends) == 1
+        box = fig.legends[0].get_window_extent()
+        axes = fig.axes[0].get_tightbbox(fig.canvas.get_renderer())  # with its labels
+        assert box.y1 <= axes.y0 and box.y0 >= 0, (box, axes)
+        assert len(fig.legends[0].get_texts()) == entries
         plt.close(fig)
 
 

@@ -200,6 +200,10 @@ def plot_outputs(result, output: int = 0, components=None, names=None, path=None
     return _save(fig, path)
 
 
+#: Inches below the disagreement axes for its legend (five entries, one per line).
+LEGEND_BELOW = 1.0
+
+
 def plot_disagreement(results, labels=None, path=None, title="Disagreement",
                       radius: float | None = None, level: float | None = None):
     """Relative disagreement ``d(t) / max d`` on a log scale, ``d = ||y - 1 kron ybar||_2``.
@@ -210,8 +214,8 @@ def plot_disagreement(results, labels=None, path=None, title="Disagreement",
     plt = _plt()
     if not isinstance(results, (list, tuple)):
         results = [results]
-    fig, ax = plt.subplots(figsize=(7.5, 3.8))
-    fig.subplots_adjust(**_margins(fig))
+    fig, ax = plt.subplots(figsize=(7.5, 3.8 + LEGEND_BELOW))
+    fig.subplots_adjust(**_margins(fig, bottom=0.55 + LEGEND_BELOW))
     if all(not np.any(r.disagreement > 0) for r in results):  # one agent: nothing to draw
         ax.text(0.5, 0.5, "no disagreement to draw (a single agent, or outputs equal "
                 "throughout)", ha="center", va="center", transform=ax.transAxes)
@@ -239,11 +243,11 @@ def plot_disagreement(results, labels=None, path=None, title="Disagreement",
     ax.set_ylabel("d(t) / max d")
     ax.set_ylim(bottom=max(1e-16, ax.get_ylim()[0]))
     ax.set_title(title + ": d(t) = ||y(t) - 1 ybar(t)||, relative to its peak", fontsize=10)
-    d_first = first.disagreement
-    decays = d_first.size > 1 and d_first[-1] < 1e-2 * float(np.max(d_first))
-    if ax.get_legend_handles_labels()[1]:  # none without labels or a level: no empty box
-        ax.legend(fontsize=8, loc="lower left" if decays else "best")  # a decay leaves it
-        # free
+    handles, texts = ax.get_legend_handles_labels()
+    if texts:  # none without labels or a level: no empty box. Below the axes: inside,
+        # lower left, it covered the decay's last third (the paper's network, 110 agents)
+        fig.legend(handles, texts, fontsize=8, loc="lower left", frameon=False,
+                   bbox_to_anchor=(0.75 / 7.5, 0.02))
     ax.grid(alpha=0.3, which="both")
     _ticks(ax)
     return _save(fig, path)
