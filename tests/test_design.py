@@ -1299,6 +1299,7 @@ def test_a_copied_coarser_design_reports_its_own_aligners_and_is_polished(paper_
     assert d.outcome is Outcome.CERTIFIED and len(d.groups) == 3
     assert d.gain.kind.startswith("coarser design (uniform")
     assert d.radius < paper_design.radius - 1e-3
+    assert "polished polished" not in d.aligners.kind  # polished twice, named once
     al, gain, *_ = d.records()
     for g, grp in enumerate(d.groups):
         for w in d.network.omegas:
@@ -1308,3 +1309,27 @@ def test_a_copied_coarser_design_reports_its_own_aligners_and_is_polished(paper_
             ph = max(max_abs_phase(d.aligned_residue(w, g, i)) for i in grp.agents)
             assert ph == pytest.approx(al.max_phase[(w, g)], abs=1e-9)
             assert ph < al.allowed[(w, g)]
+
+
+def test_a_finer_design_whose_gain_the_small_gain_lowers_keeps_the_coarser_copy(tmp_path):
+    """A tester's 9-agent ring (m = 1): the component-wise candidate beat the uniform
+    copy on the linear radius (0.991686 against 0.993582), and the small-gain
+    certificate then lowered its gain to r = 0.995561, slower than uniform. The copy,
+    certified at its own gain, is kept: never slower than the coarser design, with the
+    aligners its controllers interpolate."""
+    spec = tmp_path / "g9.toml"
+    assert main(["generate", "9", "--family", "ring_chords", "--m", "1", "--diversity",
+                 "0.9", "--seed", "2", "--out", str(spec)]) == 0
+    net = ps.load_network(spec)
+    uni = ps.design(net, architecture="uniform")
+    comp = ps.design(net, architecture="component")
+    assert uni.outcome is comp.outcome is Outcome.CERTIFIED
+    assert comp.radius <= uni.radius + 1e-12
+    assert comp.gain.kind.startswith("coarser design (uniform") and "lowered" in \
+        comp.gain.reason
+    al, gain, *_ = comp.records()
+    for g in range(len(comp.groups)):
+        for w in comp.network.omegas:
+            p = np.exp(1j * w)
+            np.testing.assert_allclose(gain.controllers[g].evaluate(p) / p,
+                                       comp.aligner_as_applied(w, g), atol=1e-12)

@@ -148,3 +148,21 @@ def test_a_disagreement_that_is_zero_throughout_says_so():
     texts = [t.get_text() for t in fig.axes[0].texts]
     assert any("no disagreement" in t for t in texts) and fig.axes[0].get_legend() is None
     plt.close(fig)
+
+
+def test_more_components_than_shown_agents_are_named_in_the_title():
+    # 30 components of 2 agents: one agent from each of the first 20, and the title
+    # says so (it said "in turn from each component")
+    import matplotlib.pyplot as plt
+
+    T, n = 50, 60
+    y = np.random.default_rng(5).standard_normal((T, n, 1)).cumsum(axis=0)
+    ybar = y.mean(axis=1)
+    r = SimulationResult(np.arange(T), y, np.linalg.norm(y - ybar[:, None], axis=(1, 2)),
+                         ybar, False, None)
+    comps = [[2 * i, 2 * i + 1] for i in range(30)]
+    assert _plots.shown_agents(n, comps) == [2 * i for i in range(20)]
+    fig = _plots.plot_outputs(r, 0, comps)
+    assert "20 of 60 agents, one from each of the first 20 components" in \
+        fig.axes[0].get_title()
+    plt.close(fig)

@@ -823,17 +823,11 @@ def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[Alig
             log += [(label, a, b) for a, b in searches[0].log]
             cands.append((best[0][1], best[0][0], ctrls, label, scales, ch))
     for base, coarse, _ in baselines:
-        # the coarser design: each group gets the controller of the coarse group it lies in
-        owner = _coarse_owner(cond, coarse)
-        if owner is None:
-            continue
-        ctrls = tuple(base.controllers[k] for k in owner)
-        r = controller_radius(side, ctrls, index, base.eps, SEARCH_DENSE).radius
-        what = _coarser_label(base, coarse)
-        log.append((what, base.eps, r))
-        scales = {(w, g): base.mode_scales[(w, k)] for w in network.omegas
-                  for g, k in enumerate(owner)}
-        cands.append((r, base.eps, ctrls, what, scales, None))
+        copy = _copied(side, cond, base, coarse)
+        if copy is not None:
+            log.append((copy.kind, copy.eps, copy.radius))
+            cands.append((copy.radius, copy.eps, copy.controllers, copy.kind,
+                          copy.mode_scales, None))
     r, eps, ctrls, label, scales, _ = min(cands, key=lambda c: c[0])
     lin = None
     if side.n * (side.p + ctrls[0].taps.shape[0] * m) <= SMALL_LOOP:
@@ -847,6 +841,57 @@ def _coarser_label(base: GainChoice, coarse: Conditions) -> str:
     """The candidate's name of a coarser design copied to finer groups (:func:`tune`)."""
     k = len(base.controllers)
     return f"coarser design ({coarse.architecture}, {k} controller{'s' if k > 1 else ''})"
+
+
+def _copied(side: AgentSide, cond: Conditions, base: GainChoice,
+            coarse: Conditions) -> GainChoice | None:
+    """A coarser design for ``cond``'s groups: each group gets the controller of the
+    coarse group it lies in, at the coarse gain, its radius computed (``None`` when some
+    group straddles two coarse ones)."""
+    owner = _coarse_owner(cond, coarse)
+    if owner is None:
+        return None
+    index = np.zeros(side.n, dtype=int)
+    for g, grp in enumerate(cond.groups):
+        index[list(grp.agents)] = g
+    ctrls = tuple(base.controllers[k] for k in owner)
+    r = controller_radius(side, ctrls, index, base.eps, SEARCH_DENSE).radius
+    omegas = {w for w, _ in base.mode_scales}
+    scales = {(w, g): base.mode_scales[(w, k)] for w in omegas for g, k in enumerate(owner)}
+    return GainChoice(base.eps, ctrls, float(r), _coarser_label(base, coarse), scales, None,
+                      base.search, base.reason)
+
+
+def _certified_best(network: Network, side: AgentSide, cond: Conditions, gain: GainChoice,
+                    aligners: AlignerChoice, cert, baselines, certify_with):
+    """``(gain, aligners, cert)``: the chosen design, or a coarser design copied to its
+    groups where the small gain lowered the chosen one's gain and the copy certifies
+    faster at its own (the search compares linear radii: on a 9-agent ring, m = 1, the
+    component-wise candidate beat the uniform copy, r = 0.991686 against 0.993582, and
+    was lowered to r = 0.995561 by the small-gain certificate, which the copy met at its
+    gain)."""
+    if cert.lowered_from is None:
+        return gain, aligners, cert
+
+    def key(c):
+        return (c.outcome is not Outcome.CERTIFIED, c.radius.radius)
+
+    for base, coarse, _ in baselines:
+        copy = _copied(side, cond, base, coarse)
+        if copy is None:
+            continue
+        alt = certify_with(copy)
+        if key(alt) < key(cert):
+            logger.info("the %s is faster certified (r = %.6f against %.6f)", copy.kind,
+                        alt.radius.radius, cert.radius.radius)
+            why = (f"{copy.kind}: certified at its own gain faster (r = "
+                   f"{alt.radius.radius:.6f}) than the fastest linear candidate, whose gain "
+                   f"the small-gain certificate lowered (r = {cert.radius.radius:.6f})")
+            copy = replace(copy, search=gain.search + ((copy.kind, copy.eps, copy.radius),),
+                           reason=why)
+            gain, cert = copy, alt
+            aligners = _tuned_aligners(network, cond, copy, [aligners], baselines)
+    return gain, aligners, cert
 
 
 def _tuned_aligners(network: Network, cond: Conditions, gain: GainChoice,
@@ -1066,7 +1111,9 @@ def polish(network: Network, side: AgentSide, cond: Conditions, gain: GainChoice
     al, _ = unpack(theta)
     ctrls = tuple(FIRController(c.taps / gain.eps) for c in taps_of(theta))
     unit = {k: al[k] / gain.eps for k in keys}
-    new_al = AlignerChoice(unit, f"polished {aligners.kind}",
+    kind = aligners.kind if aligners.kind.startswith("polished") else \
+        f"polished {aligners.kind}"  # once: a polished coarser design is polished again
+    new_al = AlignerChoice(unit, kind,
                            {k: max_phase(stacks[k], unit[k]) for k in keys},
                            dict(aligners.allowed))
     lin = None
@@ -1876,9 +1923,15 @@ def _pipeline(network: Network, architecture: str, clusters, tol: float, search:
     # on the balanced channels (the same state-space loop, better conditioned; measured
     # with the outputs as given, one channel 1e10 larger made the reduced small-gain
     # realization unstable), the nonlinear parts in the units as given
-    cert = certify(network, side, chosen.groups, gain,
-                   None if small_gain_states is None else int(small_gain_states),
-                   None if balance.trivial else balance.scales)
+
+    def certify_with(g: GainChoice) -> Certificate:
+        return certify(network, side, chosen.groups, g,
+                       None if small_gain_states is None else int(small_gain_states),
+                       None if balance.trivial else balance.scales)
+
+    cert = certify_with(gain)
+    gain, aligners, cert = _certified_best(network, side, chosen, gain, aligners, cert,
+                                           baselines, certify_with)
     if not balance.trivial:
         gain, aligners = _in_given_channels(balance, gain, aligners)
     times["certify"] = time.perf_counter() - t

@@ -184,9 +184,12 @@ def plot_outputs(result, output: int = 0, components=None, names=None, path=None
             ax.plot(result.steps[win], result.y[win, i, output], styles[k % 4],
                     color=cmap(k % 10), lw=1.0)
     axes[0].set_ylabel(f"y_{output + 1},i - mean")
-    spread = comp_of is not None and len(components) > 1
-    more = (f" ({len(shown)} of {n} agents" + (", in turn from each component" if spread
-                                               else "") + ")") if n > len(shown) else ""
+    how = ""
+    if comp_of is not None and len(components) > len(shown):
+        how = f", one from each of the first {len(shown)} components"
+    elif comp_of is not None and len(components) > 1:
+        how = ", in turn from each component"
+    more = f" ({len(shown)} of {n} agents{how})" if n > len(shown) else ""
     axes[0].set_title(title or f"Output {output + 1}: deviation from the mean of all agents"
                       + more, fontsize=10)
     axes[0].legend(fontsize=7, ncol=3)
