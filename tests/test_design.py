@@ -1327,6 +1327,11 @@ def test_a_finer_design_whose_gain_the_small_gain_lowers_keeps_the_coarser_copy(
     assert comp.radius <= uni.radius + 1e-12
     assert comp.gain.kind.startswith("coarser design (uniform") and "lowered" in \
         comp.gain.reason
+    from phasesync._report import report_markdown
+
+    report = report_markdown(comp, {})
+    assert "candidate: coarser design (uniform, 1 controller): certified at its own " \
+        "gain faster" in report and "fastest linear convergence" not in report
     al, gain, *_ = comp.records()
     for g in range(len(comp.groups)):
         for w in comp.network.omegas:

@@ -862,6 +862,10 @@ def _copied(side: AgentSide, cond: Conditions, base: GainChoice,
                       base.search, base.reason)
 
 
+#: Said in the reason of a coarser design copied and kept by :func:`_certified_best`.
+CERTIFIED_COPY = "certified at its own gain faster"
+
+
 def _certified_best(network: Network, side: AgentSide, cond: Conditions, gain: GainChoice,
                     aligners: AlignerChoice, cert, baselines, certify_with):
     """``(gain, aligners, cert)``: the chosen design, or a coarser design copied to its
@@ -884,7 +888,7 @@ def _certified_best(network: Network, side: AgentSide, cond: Conditions, gain: G
         if key(alt) < key(cert):
             logger.info("the %s is faster certified (r = %.6f against %.6f)", copy.kind,
                         alt.radius.radius, cert.radius.radius)
-            why = (f"{copy.kind}: certified at its own gain faster (r = "
+            why = (f"{copy.kind}: {CERTIFIED_COPY} (r = "
                    f"{alt.radius.radius:.6f}) than the fastest linear candidate, whose gain "
                    f"the small-gain certificate lowered (r = {cert.radius.radius:.6f})")
             copy = replace(copy, search=gain.search + ((copy.kind, copy.eps, copy.radius),),
