@@ -747,8 +747,9 @@ def _linear_max(radius, eps: float, r0: float) -> float | None:
 
 
 def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[AlignerChoice],
-         search: bool = True, baselines=()) -> GainChoice:
-    """Controllers and gain: the fastest candidate on the exact radius (module notes).
+         search: bool = True, baselines=()) -> tuple[GainChoice, AlignerChoice]:
+    """Controllers and gain: the fastest candidate on the exact radius (module notes),
+    with the aligners its controllers interpolate.
 
     Parameters
     ----------
@@ -762,8 +763,8 @@ def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[Alig
         Coarser architectures' designs (uniform for component-wise; uniform and
         component-wise for 4C) with the conditions whose groups their controllers
         serve and the aligners they interpolate: each, its controller copied to every
-        group inside its group, is a candidate too (labelled :func:`_coarser_label`), so
-        the result is never slower.
+        group inside its group, is a candidate too (:func:`_copied`, its aligners
+        :func:`_mapped_aligners`), so the result is never slower.
     """
     m = network.m
     index = np.zeros(network.n, dtype=int)
@@ -822,19 +823,20 @@ def tune(network: Network, side: AgentSide, cond: Conditions, choices: list[Alig
         else:
             log += [(label, a, b) for a, b in searches[0].log]
             cands.append((best[0][1], best[0][0], ctrls, label, scales, ch))
-    for base, coarse, _ in baselines:
+    for base, coarse, base_al in baselines:
         copy = _copied(side, cond, base, coarse)
         if copy is not None:
             log.append((copy.kind, copy.eps, copy.radius))
             cands.append((copy.radius, copy.eps, copy.controllers, copy.kind,
-                          copy.mode_scales, None))
-    r, eps, ctrls, label, scales, _ = min(cands, key=lambda c: c[0])
+                          copy.mode_scales, _mapped_aligners(network, cond, coarse, base_al)))
+    r, eps, ctrls, label, scales, chosen = min(cands, key=lambda c: c[0])
     lin = None
     if side.n * (side.p + ctrls[0].taps.shape[0] * m) <= SMALL_LOOP:
         lin = _linear_max(lambda x, c=ctrls: controller_radius(side, c, index, x).radius, eps,
                           r)
     reason = "fastest convergence of the linear network among the candidates"
-    return GainChoice(float(eps), ctrls, float(r), label, scales, lin, tuple(log), reason)
+    return (GainChoice(float(eps), ctrls, float(r), label, scales, lin, tuple(log), reason),
+            chosen)
 
 
 def _coarser_label(base: GainChoice, coarse: Conditions) -> str:
@@ -862,10 +864,6 @@ def _copied(side: AgentSide, cond: Conditions, base: GainChoice,
                       base.search, base.reason)
 
 
-#: Said in the reason of a coarser design copied and kept by :func:`_certified_best`.
-CERTIFIED_COPY = "certified at its own gain faster"
-
-
 def _certified_best(network: Network, side: AgentSide, cond: Conditions, gain: GainChoice,
                     aligners: AlignerChoice, cert, baselines, certify_with):
     """``(gain, aligners, cert)``: the chosen design, or a coarser design copied to its
@@ -880,7 +878,7 @@ def _certified_best(network: Network, side: AgentSide, cond: Conditions, gain: G
     def key(c):
         return (c.outcome is not Outcome.CERTIFIED, c.radius.radius)
 
-    for base, coarse, _ in baselines:
+    for base, coarse, base_al in baselines:
         copy = _copied(side, cond, base, coarse)
         if copy is None:
             continue
@@ -888,39 +886,35 @@ def _certified_best(network: Network, side: AgentSide, cond: Conditions, gain: G
         if key(alt) < key(cert):
             logger.info("the %s is faster certified (r = %.6f against %.6f)", copy.kind,
                         alt.radius.radius, cert.radius.radius)
-            why = (f"{copy.kind}: {CERTIFIED_COPY} (r = "
-                   f"{alt.radius.radius:.6f}) than the fastest linear candidate, whose gain "
-                   f"the small-gain certificate lowered (r = {cert.radius.radius:.6f})")
-            copy = replace(copy, search=gain.search + ((copy.kind, copy.eps, copy.radius),),
+            why = (f"certified at its own gain faster (r = {alt.radius.radius:.6f}) than the "
+                   "fastest linear candidate, whose gain the small-gain certificate lowered "
+                   f"(r = {cert.radius.radius:.6f})")
+            gain = replace(copy, search=gain.search + ((copy.kind, copy.eps, copy.radius),),
                            reason=why)
-            gain, cert = copy, alt
-            aligners = _tuned_aligners(network, cond, copy, [aligners], baselines)
+            cert, aligners = alt, _mapped_aligners(network, cond, coarse, base_al)
     return gain, aligners, cert
 
 
-def _tuned_aligners(network: Network, cond: Conditions, gain: GainChoice,
-                    choices: list[AlignerChoice], baselines) -> AlignerChoice:
-    """The aligners that ``gain``'s controllers interpolate, per group of ``cond``: those
-    of the candidate that :func:`tune` chose, a coarser design's taken by every group
-    inside its group, their phases recomputed on the group's agents. (The finer
-    architecture's own were reported, and polished from, while the controllers applied
-    were the coarser design's: on the paper's network component-wise, the report gave
-    the phases of P4 and P5 as 0 where the applied controller aligns them to 1.1488.)"""
-    for base, coarse, base_al in baselines:
-        owner = _coarse_owner(cond, coarse)
-        if owner is None or gain.kind != _coarser_label(base, coarse):
-            continue
-        al, ph, allowed = {}, {}, {}
-        for g, (grp, k) in enumerate(zip(cond.groups, owner, strict=True)):
-            for w in network.omegas:
-                K = base_al.aligners[(w, k)]
-                al[(w, g)] = K
-                ph[(w, g)] = max_phase(np.stack([network.agents[i].persistent.residue(w)
-                                                 for i in grp.agents]), K)
-                allowed[(w, g)] = np.pi / 2 - grp.phi_ess
-        return AlignerChoice(al, f"{base_al.kind}, of the {coarse.architecture} design", ph,
-                             allowed)
-    return _choice_of(gain, choices)
+def _mapped_aligners(network: Network, cond: Conditions, coarse: Conditions,
+                     base_al: AlignerChoice) -> AlignerChoice:
+    """The aligners of a coarser design (:func:`_copied`) for ``cond``'s groups: each
+    group takes those of the coarse group it lies in, their phases recomputed on the
+    group's agents. (The finer architecture's own were reported, and polished from,
+    while the controllers applied were the coarser design's: on the paper's network
+    component-wise, the report gave the phases of P4 and P5 as 0 where the applied
+    controller aligns them to 1.1488.)"""
+    owner = _coarse_owner(cond, coarse)
+    assert owner is not None  # as _copied
+    al, ph, allowed = {}, {}, {}
+    for g, (grp, k) in enumerate(zip(cond.groups, owner, strict=True)):
+        for w in network.omegas:
+            K = base_al.aligners[(w, k)]
+            al[(w, g)] = K
+            ph[(w, g)] = max_phase(np.stack([network.agents[i].persistent.residue(w)
+                                             for i in grp.agents]), K)
+            allowed[(w, g)] = np.pi / 2 - grp.phi_ess
+    return AlignerChoice(al, f"{base_al.kind}, of the {coarse.architecture} design", ph,
+                         allowed)
 
 
 def _heartbeat(expected: int):
@@ -1902,13 +1896,13 @@ def _pipeline(network: Network, architecture: str, clusters, tol: float, search:
             # slower than it (0.992561 against 0.991193, 12 agents)
             logger.info("tuning the %s design as a baseline", base_cond.architecture)
             base_choice = select_aligners(network, base_cond, "balanced")
-            base = tune(network, side, base_cond, [base_choice], search, list(baselines))
-            base_al = _tuned_aligners(network, base_cond, base, [base_choice], baselines)
+            base, base_al = tune(network, side, base_cond, [base_choice], search,
+                                 list(baselines))
             if search:  # a coarser design copied is polished in this one's parameters
                 base, base_al = _polished(network, side, base_cond, base, base_al)
             baselines.append((base, base_cond, base_al))
         logger.info("tuning the controllers and the gain")
-        gain = tune(network, side, chosen, choices, search, baselines)
+        gain, aligners = tune(network, side, chosen, choices, search, baselines)
     except SolverError as exc:
         # the condition holds, but no controller could be built or tuned (a numerical
         # failure, not bad input): a failed design when throw is False
@@ -1918,7 +1912,6 @@ def _pipeline(network: Network, architecture: str, clusters, tol: float, search:
                       f"{chosen.architecture}: its condition holds, but the controllers "
                       f"could not be tuned: {exc}", times, None, seed, scaling, search,
                       recorded)
-    aligners = _tuned_aligners(network, chosen, gain, choices, baselines)
     if search:  # a coarser design copied too: its groups' controllers may now differ
         gain, aligners = _polished(network, side, chosen, gain, aligners)
     times["tune"] = time.perf_counter() - t
@@ -2016,10 +2009,6 @@ def _in_given_units(scaling: UnitScaling, gain: GainChoice, cert: Certificate,
     aligners = replace(aligners, aligners={k: scaling.taps(K)
                                            for k, K in aligners.aligners.items()})
     return gain, cert, aligners
-
-
-def _choice_of(gain: GainChoice, choices: list[AlignerChoice]) -> AlignerChoice:
-    return next((c for c in choices if gain.kind.startswith(c.kind)), choices[0])
 
 
 def _outcome_message(cert: Certificate, sim: SimulationResult) -> str:

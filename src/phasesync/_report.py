@@ -15,7 +15,7 @@ import numpy as np
 
 from ._agents import mode_label
 from ._arcs import ARC_METHOD
-from ._design import CERTIFIED_COPY, Design
+from ._design import Design
 from ._outputs import output_folder
 from ._validate import is_path_name
 from .errors import DesignError, PhaseSyncError
@@ -310,12 +310,9 @@ def report_markdown(d: Design, figures: dict) -> str:
              "small-gain certificate (Lemma 1), which proves the whole network.\n")
     if gain.linear_max is not None:
         L.append(f"- exact interval for the linear network: eps in (0, {gain.linear_max:.6g})")
-    copied = CERTIFIED_COPY in gain.reason  # a coarser copy kept (_certified_best)
-    L.append((f"- fastest linear convergence at eps = {gain.eps:.6g} " if gain.radius < 1
-              and not copied else f"- eps = {gain.eps:.6g} " if copied
+    L.append((f"- eps = {gain.eps:.6g} " if gain.radius < 1
               else f"- no stabilizing gain found; the least radius at eps = {gain.eps:.6g} ")
-             + f"(r = {gain.radius:.6f}); candidate: "
-             + (gain.reason if copied else gain.kind))
+             + f"(r = {gain.radius:.6f}); candidate: {gain.kind}: {gain.reason}")
     if cert.reason:
         L.append(f"- the gain was {cert.reason}")
     L.append(f"- **eps = {cert.eps:.6g}**: spectral radius of the disagreement dynamics "
